@@ -1,0 +1,17 @@
+//! The nuScenes reader: the 13 tables as typed records, a token index per
+//! table, and the ONE place where global -> ego -> sensor happens
+//! ([`NuScenes::build_scene`]). Lyft Level 5 tables load through the same code.
+
+mod db;
+mod error;
+pub mod map_expansion;
+mod pcd;
+mod scene;
+pub mod tables;
+mod token;
+
+pub use db::{NuScenes, Record, TABLE_NAMES, Table};
+pub use error::{LoadError, RecordProblem, SceneError};
+pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
+pub use scene::SceneOptions;
+pub use token::Token;

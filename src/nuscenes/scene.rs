@@ -1,0 +1,249 @@
+//! Building the ego-frame [`Scene`] of one sample: the ONE place where
+//! nuScenes poses are chained global -> ego -> sensor.
+
+use nalgebra::{Isometry3, Point3};
+
+use super::db::NuScenes;
+use super::error::SceneError;
+use super::pcd::read_pcd_bin;
+use super::tables::SampleAnnotation;
+use crate::geometry::{Pinhole, yaw_of};
+use crate::scene::{
+    AnnotationId, CameraChannel, CameraView, DetectionClass, EgoWaypoint, FutureBox, InstanceId,
+    LidarPoint, LidarSweep, Object, Scene, Visibility,
+};
+
+/// What to load besides the annotations.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct SceneOptions {
+    /// Read the LIDAR_TOP sweep and move its points into the ego frame.
+    pub load_points: bool,
+}
+
+/// nuscenes-devkit's `box_velocity` default: neighbours further apart than
+/// this (twice this for a centred difference) give no velocity.
+const MAX_TIME_DIFF_S: f64 = 1.5;
+
+impl NuScenes {
+    /// Position of a sample by token.
+    pub fn sample_index(&self, token: &str) -> Option<usize> {
+        self.sample.index_of(&super::Token::new(token))
+    }
+
+    /// Sample tokens of every sample, sorted by (scene name, timestamp).
+    pub fn sample_tokens_sorted(&self) -> Vec<String> {
+        let mut keyed: Vec<(&str, i64, &str)> = self
+            .sample
+            .records()
+            .iter()
+            .map(|s| {
+                let scene = self.scene.get(&s.scene_token).map_or("", |sc| sc.name.as_str());
+                (scene, s.timestamp, s.token.as_str())
+            })
+            .collect();
+        keyed.sort();
+        keyed.into_iter().map(|(_, _, t)| t.to_string()).collect()
+    }
+
+    /// The ego-frame model of one keyframe.
+    pub fn build_scene(&self, sample_token: &str, options: SceneOptions) -> Result<Scene, SceneError> {
+        let s = self
+            .sample_index(sample_token)
+            .ok_or_else(|| SceneError::UnknownSample(sample_token.to_string()))?;
+        let sample = &self.sample.records()[s];
+        // References were checked at load, so these lookups cannot miss.
+        let scene = self.scene.get(&sample.scene_token).ok_or_else(|| unknown(sample_token))?;
+        let location = self.log.get(&scene.log_token).map(|l| l.location.clone()).unwrap_or_default();
+
+        let lidar_sd = self.keyframe(s, "LIDAR_TOP").ok_or_else(|| SceneError::MissingChannel {
+            sample: sample_token.to_string(),
+            channel: "LIDAR_TOP",
+        })?;
+        let global_from_ego = self.global_from_ego_of(&lidar_sd.ego_pose_token);
+        let ego_from_global = global_from_ego.inverse();
+        let lidar_from_ego = self.ego_from_sensor_of(&lidar_sd.calibrated_sensor_token).inverse();
+
+        let mut cameras = Vec::new();
+        for channel in CameraChannel::ALL {
+            let Some(sd) = self.keyframe(s, channel.name()) else { continue };
+            let cs = self.calibrated_sensor.index_of(&sd.calibrated_sensor_token).unwrap_or(0);
+            let Some(intrinsic) = self.intrinsic[cs] else { continue };
+            let camera_from_ego = self.ego_from_sensor[cs].inverse()
+                * self.global_from_ego_of(&sd.ego_pose_token).inverse()
+                * global_from_ego;
+            cameras.push(CameraView {
+                channel,
+                pinhole: Pinhole { intrinsic, width_px: sd.width, height_px: sd.height },
+                image_path: self.dataroot.join(&sd.filename),
+                timestamp_us: sd.timestamp,
+                camera_from_ego,
+            });
+        }
+
+        let objects = self.annotations_of_sample[s]
+            .iter()
+            .map(|&a| self.object(a, sample.timestamp, &ego_from_global, &cameras))
+            .collect();
+
+        let mut ego_future = Vec::new();
+        let mut next = sample.next.as_ref().and_then(|t| self.sample.index_of(t));
+        while let Some(n) = next {
+            let later = &self.sample.records()[n];
+            if let Some(sd) = self.keyframe(n, "LIDAR_TOP") {
+                let ego_from_later = ego_from_global * self.global_from_ego_of(&sd.ego_pose_token);
+                ego_future.push(EgoWaypoint {
+                    dt_us: later.timestamp - sample.timestamp,
+                    position_m: Point3::from(ego_from_later.translation.vector),
+                    yaw_rad: yaw_of(&ego_from_later.rotation),
+                });
+            }
+            next = later.next.as_ref().and_then(|t| self.sample.index_of(t));
+            if ego_future.len() > self.sample.len() {
+                break;
+            }
+        }
+
+        let lidar_path = self.dataroot.join(&lidar_sd.filename);
+        let points = if options.load_points {
+            let ego_from_lidar = lidar_from_ego.inverse();
+            let raw = read_pcd_bin(&lidar_path)?;
+            Some(
+                raw.iter()
+                    .map(|p| {
+                        let q = ego_from_lidar
+                            * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                        LidarPoint {
+                            xyz_in_ego: [q.x as f32, q.y as f32, q.z as f32],
+                            intensity: p[3],
+                            ring: p[4],
+                        }
+                    })
+                    .collect(),
+            )
+        } else {
+            None
+        };
+
+        Ok(Scene {
+            sample_token: sample.token.to_string(),
+            scene_token: scene.token.to_string(),
+            scene_name: scene.name.clone(),
+            timestamp_us: sample.timestamp,
+            location,
+            ego_from_global,
+            objects,
+            cameras,
+            lidar: LidarSweep { path: lidar_path, lidar_from_ego, points },
+            ego_future,
+            lanes: Vec::new(),
+        })
+    }
+
+    fn global_from_ego_of(&self, pose: &super::Token<super::tables::EgoPose>) -> Isometry3<f64> {
+        self.ego_pose.index_of(pose).map_or_else(Isometry3::identity, |i| self.global_from_ego[i])
+    }
+
+    fn ego_from_sensor_of(&self, cs: &super::Token<super::tables::CalibratedSensor>) -> Isometry3<f64> {
+        self.calibrated_sensor
+            .index_of(cs)
+            .map_or_else(Isometry3::identity, |i| self.ego_from_sensor[i])
+    }
+
+    fn annotation(&self, token: &super::Token<SampleAnnotation>) -> Option<(usize, &SampleAnnotation)> {
+        let i = self.sample_annotation.index_of(token)?;
+        Some((i, &self.sample_annotation.records()[i]))
+    }
+
+    fn sample_time_us(&self, ann: &SampleAnnotation) -> i64 {
+        self.sample.get(&ann.sample_token).map_or(0, |s| s.timestamp)
+    }
+
+    fn object(
+        &self,
+        a: usize,
+        timestamp_us: i64,
+        ego_from_global: &Isometry3<f64>,
+        cameras: &[CameraView],
+    ) -> Object {
+        let ann = &self.sample_annotation.records()[a];
+        let category = self
+            .instance
+            .get(&ann.instance_token)
+            .and_then(|inst| self.category.get(&inst.category_token))
+            .map(|c| c.name.clone())
+            .unwrap_or_default();
+        let box_in_ego = self.box_in_global[a].transformed(ego_from_global);
+        let visibility = ann.visibility_token.as_ref().and_then(|v| {
+            let level = self.visibility.get(v).map(|r| r.level.as_str()).unwrap_or_default();
+            let from_level = match level {
+                "v0-40" => Some(1),
+                "v40-60" => Some(2),
+                "v60-80" => Some(3),
+                "v80-100" => Some(4),
+                _ => v.as_str().parse::<u8>().ok(),
+            };
+            from_level.and_then(Visibility::from_level)
+        });
+        let boxes_2d = cameras
+            .iter()
+            .filter_map(|c| c.image_box(&box_in_ego).map(|r| (c.channel, r)))
+            .collect();
+
+        let mut future = Vec::new();
+        let mut next = ann.next.as_ref().and_then(|t| self.annotation(t));
+        while let Some((i, later)) = next {
+            future.push(FutureBox {
+                annotation: AnnotationId(later.token.to_string()),
+                dt_us: self.sample_time_us(later) - timestamp_us,
+                box_in_ego: self.box_in_global[i].transformed(ego_from_global),
+            });
+            next = later.next.as_ref().and_then(|t| self.annotation(t));
+            if future.len() > self.sample_annotation.len() {
+                break;
+            }
+        }
+
+        Object {
+            annotation: AnnotationId(ann.token.to_string()),
+            instance: InstanceId(ann.instance_token.to_string()),
+            class: DetectionClass::from_category(&category),
+            category,
+            box_in_ego,
+            velocity_in_ego_mps: self.velocity_in_global(a).map(|v| {
+                let v = ego_from_global.rotation * nalgebra::Vector3::new(v[0], v[1], v[2]);
+                [v.x, v.y]
+            }),
+            num_lidar_pts: u32::try_from(ann.num_lidar_pts).ok(),
+            num_radar_pts: u32::try_from(ann.num_radar_pts).ok(),
+            visibility,
+            boxes_2d,
+            future,
+        }
+    }
+
+    /// nuscenes-devkit `box_velocity`: centre difference over the previous and
+    /// next annotations (or one of them and the current one), global frame.
+    fn velocity_in_global(&self, a: usize) -> Option<[f64; 3]> {
+        let current = &self.sample_annotation.records()[a];
+        let prev = current.prev.as_ref().and_then(|t| self.annotation(t));
+        let next = current.next.as_ref().and_then(|t| self.annotation(t));
+        if prev.is_none() && next.is_none() {
+            return None;
+        }
+        let (first_i, first) = prev.unwrap_or((a, current));
+        let (last_i, last) = next.unwrap_or((a, current));
+        let p0 = self.box_in_global[first_i].center;
+        let p1 = self.box_in_global[last_i].center;
+        let dt_s = 1e-6 * self.sample_time_us(last) as f64 - 1e-6 * self.sample_time_us(first) as f64;
+        let max = if prev.is_some() && next.is_some() { 2.0 * MAX_TIME_DIFF_S } else { MAX_TIME_DIFF_S };
+        if dt_s > max || dt_s == 0.0 {
+            return None;
+        }
+        let d = p1 - p0;
+        Some([d.x / dt_s, d.y / dt_s, d.z / dt_s])
+    }
+}
+
+fn unknown(token: &str) -> SceneError {
+    SceneError::UnknownSample(token.to_string())
+}

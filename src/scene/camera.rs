@@ -1,0 +1,90 @@
+//! The six cameras of the nuScenes rig and one camera's view of the keyframe.
+
+use std::path::PathBuf;
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::geometry::{Box3, Pinhole, Rect, image_box_of_points};
+
+/// The six surround cameras, in the order saqa lists them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum CameraChannel {
+    Front,
+    FrontRight,
+    FrontLeft,
+    Back,
+    BackLeft,
+    BackRight,
+}
+
+impl CameraChannel {
+    pub const ALL: [CameraChannel; 6] = [
+        CameraChannel::Front,
+        CameraChannel::FrontRight,
+        CameraChannel::FrontLeft,
+        CameraChannel::Back,
+        CameraChannel::BackLeft,
+        CameraChannel::BackRight,
+    ];
+
+    /// The nuScenes channel name, e.g. `CAM_FRONT_LEFT`.
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraChannel::Front => "CAM_FRONT",
+            CameraChannel::FrontRight => "CAM_FRONT_RIGHT",
+            CameraChannel::FrontLeft => "CAM_FRONT_LEFT",
+            CameraChannel::Back => "CAM_BACK",
+            CameraChannel::BackLeft => "CAM_BACK_LEFT",
+            CameraChannel::BackRight => "CAM_BACK_RIGHT",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+}
+
+impl std::fmt::Display for CameraChannel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// One camera of the keyframe.
+#[derive(Debug, Clone)]
+pub struct CameraView {
+    pub channel: CameraChannel,
+    pub pinhole: Pinhole,
+    /// The image file, under the dataroot.
+    pub image_path: PathBuf,
+    pub timestamp_us: i64,
+    /// From the SAMPLE's ego frame to this camera. It includes the ego's motion
+    /// between the lidar and camera timestamps (each sample_data has its own pose).
+    pub camera_from_ego: Isometry3<f64>,
+}
+
+impl CameraView {
+    /// The 2D box of a box in the ego frame, as nuscenes-devkit's
+    /// `export_2d_annotations_as_json` computes it: corners in front of the
+    /// camera (depth > 0), projected, convex hull clipped to the image.
+    pub fn image_box(&self, box_in_ego: &Box3) -> Option<Rect> {
+        let box_in_camera = box_in_ego.transformed(&self.camera_from_ego);
+        let projected: Vec<[f64; 2]> = box_in_camera
+            .corners()
+            .iter()
+            .filter(|c| c.z > 0.0)
+            .map(|c| self.pinhole.project(c))
+            .collect();
+        image_box_of_points(
+            &projected,
+            f64::from(self.pinhole.width_px),
+            f64::from(self.pinhole.height_px),
+        )
+    }
+
+    /// Pixel of a point in the ego frame, or `None` when it is behind the camera.
+    pub fn project(&self, p_in_ego: &Point3<f64>) -> Option<[f64; 2]> {
+        let p = self.camera_from_ego * p_in_ego;
+        (p.z > 0.0).then(|| self.pinhole.project(&p))
+    }
+}

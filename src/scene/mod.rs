@@ -1,0 +1,140 @@
+//! The dataset-neutral ego-frame model of one keyframe: objects, cameras,
+//! lidar points, lanes and the ego's own future.
+//!
+//! Everything here is in the sample's ego frame (the ego pose of its LIDAR_TOP
+//! sample_data): x forward, y left, z up, metres; yaw counter-clockwise from
+//! +x. Readers (`crate::nuscenes`, `crate::openlane`) build it; tasks, render
+//! and eval read it and never learn which dataset it came from.
+
+mod camera;
+mod class;
+
+pub use camera::{CameraChannel, CameraView};
+pub use class::{DetectionClass, Visibility};
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::geometry::{Box3, Rect};
+
+/// An annotation's identity (the nuScenes sample_annotation token).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct AnnotationId(pub String);
+
+/// A tracked object's identity across keyframes (the nuScenes instance token).
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct InstanceId(pub String);
+
+/// One annotated object of the keyframe.
+#[derive(Debug, Clone)]
+pub struct Object {
+    pub annotation: AnnotationId,
+    pub instance: InstanceId,
+    /// The detection class, or `None` for categories that are not targets.
+    pub class: Option<DetectionClass>,
+    /// The general category name, e.g. `vehicle.car`.
+    pub category: String,
+    pub box_in_ego: Box3,
+    /// Ground-plane velocity in the ego frame, m/s: the instance's centre
+    /// difference over its neighbours (nuscenes-devkit `box_velocity`);
+    /// `None` where the devkit gives NaN.
+    pub velocity_in_ego_mps: Option<[f64; 2]>,
+    /// Lidar points in the box; `None` where the dataset did not count (Lyft's -1).
+    pub num_lidar_pts: Option<u32>,
+    pub num_radar_pts: Option<u32>,
+    pub visibility: Option<Visibility>,
+    /// The 2D box in each camera where it is non-empty, sorted by camera.
+    pub boxes_2d: Vec<(CameraChannel, Rect)>,
+    /// Later annotations of the same instance, in time order, moved into
+    /// THIS sample's ego frame.
+    pub future: Vec<FutureBox>,
+}
+
+impl Object {
+    pub fn yaw_rad(&self) -> f64 {
+        self.box_in_ego.yaw_rad()
+    }
+
+    pub fn box_2d(&self, camera: CameraChannel) -> Option<Rect> {
+        self.boxes_2d.iter().find(|(c, _)| *c == camera).map(|(_, r)| *r)
+    }
+
+    /// The candidate rule of SPEC sec. 1: a non-empty 2D box of at least
+    /// `min_box_px` on each side, visibility >= 2 when known, and at least one
+    /// lidar point (an uncounted object, Lyft's -1, passes like unknown visibility).
+    pub fn is_candidate(&self, camera: CameraChannel, min_box_px: f64) -> bool {
+        let Some(b) = self.box_2d(camera) else { return false };
+        b.width() >= min_box_px
+            && b.height() >= min_box_px
+            && self.visibility.is_none_or(|v| v >= Visibility::V40To60)
+            && self.num_lidar_pts.is_none_or(|n| n >= 1)
+    }
+}
+
+/// An instance's annotation at a later keyframe.
+#[derive(Debug, Clone)]
+pub struct FutureBox {
+    pub annotation: AnnotationId,
+    /// Time after the current keyframe, microseconds.
+    pub dt_us: i64,
+    /// In the current sample's ego frame.
+    pub box_in_ego: Box3,
+}
+
+/// The ego pose at a later keyframe of the same scene, in the current ego frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EgoWaypoint {
+    pub dt_us: i64,
+    pub position_m: Point3<f64>,
+    pub yaw_rad: f64,
+}
+
+/// A lidar point in the ego frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LidarPoint {
+    pub xyz_in_ego: [f32; 3],
+    pub intensity: f32,
+    pub ring: f32,
+}
+
+/// The LIDAR_TOP sweep of the keyframe.
+#[derive(Debug, Clone)]
+pub struct LidarSweep {
+    pub path: std::path::PathBuf,
+    pub lidar_from_ego: Isometry3<f64>,
+    /// `None` until loaded (building a scene may skip the points).
+    pub points: Option<Vec<LidarPoint>>,
+}
+
+/// A lane centerline in the ego frame, ordered along the driving direction.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lane {
+    pub id: String,
+    pub points_in_ego: Vec<Point3<f64>>,
+    pub is_intersection_or_connector: bool,
+}
+
+/// One keyframe in its ego frame.
+#[derive(Debug, Clone)]
+pub struct Scene {
+    pub sample_token: String,
+    pub scene_token: String,
+    pub scene_name: String,
+    pub timestamp_us: i64,
+    pub location: String,
+    pub ego_from_global: Isometry3<f64>,
+    /// Sorted by annotation token.
+    pub objects: Vec<Object>,
+    /// In [`CameraChannel::ALL`] order; a dataset may lack some.
+    pub cameras: Vec<CameraView>,
+    pub lidar: LidarSweep,
+    /// The following keyframes of the scene, in time order.
+    pub ego_future: Vec<EgoWaypoint>,
+    /// Filled from OpenLane-V2 when available.
+    pub lanes: Vec<Lane>,
+}
+
+impl Scene {
+    pub fn camera(&self, channel: CameraChannel) -> Option<&CameraView> {
+        self.cameras.iter().find(|c| c.channel == channel)
+    }
+}
