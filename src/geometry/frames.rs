@@ -79,19 +79,20 @@ fn translation3(v: &[f64]) -> Result<Translation3<f64>, RotationError> {
     }
 }
 
-/// Heading of a rotation in its frame's xy plane: the angle of the rotated
-/// +x axis, counter-clockwise from +x, in (-pi, pi] radians.
+/// Heading of a rotation about its frame's z axis, radians in (-pi, pi].
 ///
-/// This is nuscenes-devkit's `quaternion_yaw`, and for rotations about z alone
-/// equals pyquaternion's `yaw_pitch_roll[0]`.
+/// This is pyquaternion's `yaw_pitch_roll[0]`, which mmdetection3d and most
+/// nuScenes pipelines store as the box yaw. For a rotation about z alone it
+/// is the angle of the rotated +x axis; for a tilted one (a box seen from a
+/// pitched ego or sensor) it differs from devkit's `quaternion_yaw` (the
+/// heading of the rotated +x axis) by up to ~1e-3 rad, and matching the
+/// stored values of those pipelines to 1e-6 needs this formula, sign quirk
+/// of the `x * y` term included.
 pub fn yaw_of(rotation: &UnitQuaternion<f64>) -> f64 {
-    let x_axis = rotation * nalgebra::Vector3::x();
-    let yaw = x_axis.y.atan2(x_axis.x);
-    if yaw == -std::f64::consts::PI {
-        std::f64::consts::PI
-    } else {
-        yaw
-    }
+    let q = rotation.quaternion();
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let yaw = (2.0 * (w * z - x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    if yaw == -std::f64::consts::PI { std::f64::consts::PI } else { yaw }
 }
 
 #[cfg(test)]
