@@ -166,6 +166,44 @@ pub struct NuScenes {
     pub(crate) keyframes: Vec<Vec<(String, usize)>>,
     /// Per sample (by position): its annotations' positions, sorted by token.
     pub(crate) annotations_of_sample: Vec<Vec<usize>>,
+    /// What loading tolerated, for the caller to report.
+    pub report: LoadReport,
+}
+
+/// Links (prev/next, first/last) that point outside the tables. A trimmed
+/// database (a subset of scenes, Lyft's sample fixture) has them; the devkit
+/// only follows links on demand, so they are not errors. saqa treats them as
+/// absent and counts them here, per (table, field). Required references
+/// (sample_token, instance_token, ego_pose_token, ...) must resolve.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LoadReport {
+    pub dangling_links: std::collections::BTreeMap<(&'static str, &'static str), usize>,
+}
+
+impl LoadReport {
+    fn count_link(&mut self, table: &'static str, field: &'static str) {
+        *self.dangling_links.entry((table, field)).or_default() += 1;
+    }
+    pub fn total_dangling_links(&self) -> usize {
+        self.dangling_links.values().sum()
+    }
+}
+
+/// Clear `prev`/`next` links of a table that name no record of it, counting them.
+fn clear_dangling<T: Record>(
+    table: &mut Table<T>,
+    report: &mut LoadReport,
+    links: impl Fn(&mut T) -> [&mut Option<Token<T>>; 2],
+) {
+    let Table { records, index, .. } = table;
+    for r in records.iter_mut() {
+        for (field, link) in ["prev", "next"].into_iter().zip(links(r)) {
+            if link.as_ref().is_some_and(|t| !index.contains_key(t)) {
+                *link = None;
+                report.count_link(T::TABLE, field);
+            }
+        }
+    }
 }
 
 impl NuScenes {
@@ -209,6 +247,7 @@ impl NuScenes {
             box_in_global: Vec::new(),
             keyframes: Vec::new(),
             annotations_of_sample: Vec::new(),
+            report: LoadReport::default(),
         };
         db.check_references()?;
         db.convert_values()?;
@@ -216,7 +255,7 @@ impl NuScenes {
         Ok(db)
     }
 
-    fn check_references(&self) -> Result<(), LoadError> {
+    fn check_references(&mut self) -> Result<(), LoadError> {
         let t = &self.calibrated_sensor;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "sensor_token", &self.sensor, &r.sensor_token)?;
@@ -225,8 +264,14 @@ impl NuScenes {
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "category_token", &self.category, &r.category_token)?;
             let anns = &self.sample_annotation;
-            t.check_ref(i, "first_annotation_token", anns, &r.first_annotation_token)?;
-            t.check_ref(i, "last_annotation_token", anns, &r.last_annotation_token)?;
+            for (field, link) in [
+                ("first_annotation_token", &r.first_annotation_token),
+                ("last_annotation_token", &r.last_annotation_token),
+            ] {
+                if anns.index_of(link).is_none() {
+                    self.report.count_link("instance", field);
+                }
+            }
         }
         let t = &self.map;
         for (i, r) in t.records.iter().enumerate() {
@@ -237,11 +282,6 @@ impl NuScenes {
         let t = &self.sample;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "scene_token", &self.scene, &r.scene_token)?;
-            for (field, link) in [("prev", &r.prev), ("next", &r.next)] {
-                if let Some(link) = link {
-                    t.check_ref(i, field, t, link)?;
-                }
-            }
         }
         let t = &self.sample_annotation;
         for (i, r) in t.records.iter().enumerate() {
@@ -253,11 +293,6 @@ impl NuScenes {
             for a in &r.attribute_tokens {
                 t.check_ref(i, "attribute_tokens", &self.attribute, a)?;
             }
-            for (field, link) in [("prev", &r.prev), ("next", &r.next)] {
-                if let Some(link) = link {
-                    t.check_ref(i, field, t, link)?;
-                }
-            }
         }
         let t = &self.sample_data;
         for (i, r) in t.records.iter().enumerate() {
@@ -265,18 +300,21 @@ impl NuScenes {
             t.check_ref(i, "ego_pose_token", &self.ego_pose, &r.ego_pose_token)?;
             let cs = &self.calibrated_sensor;
             t.check_ref(i, "calibrated_sensor_token", cs, &r.calibrated_sensor_token)?;
-            for (field, link) in [("prev", &r.prev), ("next", &r.next)] {
-                if let Some(link) = link {
-                    t.check_ref(i, field, t, link)?;
-                }
-            }
         }
         let t = &self.scene;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "log_token", &self.log, &r.log_token)?;
-            t.check_ref(i, "first_sample_token", &self.sample, &r.first_sample_token)?;
-            t.check_ref(i, "last_sample_token", &self.sample, &r.last_sample_token)?;
+            for (field, link) in
+                [("first_sample_token", &r.first_sample_token), ("last_sample_token", &r.last_sample_token)]
+            {
+                if self.sample.index_of(link).is_none() {
+                    self.report.count_link("scene", field);
+                }
+            }
         }
+        clear_dangling(&mut self.sample, &mut self.report, |r| [&mut r.prev, &mut r.next]);
+        clear_dangling(&mut self.sample_annotation, &mut self.report, |r| [&mut r.prev, &mut r.next]);
+        clear_dangling(&mut self.sample_data, &mut self.report, |r| [&mut r.prev, &mut r.next]);
         Ok(())
     }
 

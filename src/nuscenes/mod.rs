@@ -10,7 +10,7 @@ mod scene;
 pub mod tables;
 mod token;
 
-pub use db::{NuScenes, Record, TABLE_NAMES, Table};
+pub use db::{LoadReport, NuScenes, Record, TABLE_NAMES, Table};
 pub use error::{LoadError, RecordProblem, SceneError};
 pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
 pub use scene::SceneOptions;
