@@ -1,1 +1,180 @@
-//! x
+//! Dataset splits: which scenes make up train, val, test.
+//!
+//! Two sources: a splits JSON of scene-name lists, as published by
+//! nuscenes-devkit (`nuscenes.utils.splits.create_splits_scenes()`), either
+//! flat `{"train": [...], "val": [...]}` or wrapped `{"splits": {...}}`; or the
+//! OpenLane-V2 subset_B index (its train / val / test segments mapped to
+//! scenes through their CAM_FRONT keyframe timestamps).
+//!
+//! Without `--splits`, saqa looks for `DATAROOT/splits.json` ([`default_path`]).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use crate::nuscenes::NuScenes;
+use crate::openlane::SubsetIndex;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SplitError {
+    #[error(
+        "{}: no split file. Pass --splits FILE, a JSON object of scene-name lists \
+         ({{\"train\": [\"scene-0001\", ...], \"val\": [...]}}), or write one with nuscenes-devkit: \
+         python3 -c \"import json; from nuscenes.utils.splits import create_splits_scenes as c; \
+         json.dump(c(), open('splits.json', 'w'))\"",
+        path.display()
+    )]
+    Missing { path: PathBuf },
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Json {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{}: {message}", path.display())]
+    Shape { path: PathBuf, message: String },
+    #[error("no split {split:?} in {source_name} (it has: {})", available.join(", "))]
+    UnknownSplit {
+        split: String,
+        source_name: String,
+        available: Vec<String>,
+    },
+}
+
+/// Named lists of scene names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Splits {
+    /// Where the lists came from, for messages.
+    pub source_name: String,
+    lists: BTreeMap<String, Vec<String>>,
+}
+
+/// `DATAROOT/splits.json`.
+pub fn default_path(dataroot: &Path) -> PathBuf {
+    dataroot.join("splits.json")
+}
+
+impl Splits {
+    pub fn new(source_name: impl Into<String>, lists: BTreeMap<String, Vec<String>>) -> Self {
+        Splits {
+            source_name: source_name.into(),
+            lists,
+        }
+    }
+
+    pub fn load(path: &Path) -> Result<Self, SplitError> {
+        let text = std::fs::read_to_string(path).map_err(|source| {
+            if source.kind() == std::io::ErrorKind::NotFound {
+                SplitError::Missing {
+                    path: path.to_path_buf(),
+                }
+            } else {
+                SplitError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                }
+            }
+        })?;
+        let value: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| SplitError::Json {
+                path: path.to_path_buf(),
+                line: e.line(),
+                column: e.column(),
+                message: e.to_string(),
+            })?;
+        let shape = |message: String| SplitError::Shape {
+            path: path.to_path_buf(),
+            message,
+        };
+        let object = value
+            .as_object()
+            .ok_or_else(|| shape("expected a JSON object of scene-name lists".into()))?;
+        let object = match object.get("splits") {
+            Some(serde_json::Value::Object(inner)) => inner,
+            _ => object,
+        };
+        let mut lists = BTreeMap::new();
+        for (name, v) in object {
+            let Some(items) = v.as_array() else {
+                // Metadata such as "source" sits beside the lists.
+                if v.is_string() {
+                    continue;
+                }
+                return Err(shape(format!(
+                    "split {name:?}: expected a list of scene names"
+                )));
+            };
+            let scenes = items
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    s.as_str().map(String::from).ok_or_else(|| {
+                        shape(format!(
+                            "split {name:?} item {i}: expected a scene name, found {s}"
+                        ))
+                    })
+                })
+                .collect::<Result<Vec<_>, _>>()?;
+            lists.insert(name.clone(), scenes);
+        }
+        if lists.is_empty() {
+            return Err(shape("no scene-name lists found".into()));
+        }
+        Ok(Splits {
+            source_name: path.display().to_string(),
+            lists,
+        })
+    }
+
+    /// Splits from the OpenLane-V2 index: a scene belongs to the split whose
+    /// segment lists the CAM_FRONT timestamp of one of its keyframes. Scenes
+    /// the index does not cover are in no split.
+    pub fn from_openlane(index: &SubsetIndex, db: &NuScenes) -> Self {
+        let mut lists: BTreeMap<String, Vec<String>> = BTreeMap::new();
+        for name in index.split_names() {
+            lists.insert(name.to_string(), Vec::new());
+        }
+        for scene in db.scene.records() {
+            let located = db.scene_samples(scene).into_iter().find_map(|s| {
+                let i = db.sample.index_of(&s.token)?;
+                let cam = db.keyframe(i, "CAM_FRONT")?;
+                index.locate(cam.timestamp)
+            });
+            if let Some((split, _segment)) = located {
+                lists
+                    .entry(split.to_string())
+                    .or_default()
+                    .push(scene.name.clone());
+            }
+        }
+        for v in lists.values_mut() {
+            v.sort();
+        }
+        Splits {
+            source_name: format!("OpenLane-V2 index {}", index.path().display()),
+            lists,
+        }
+    }
+
+    /// The scene names of a split, in the file's order.
+    pub fn scenes(&self, split: &str) -> Result<&[String], SplitError> {
+        self.lists
+            .get(split)
+            .map(Vec::as_slice)
+            .ok_or_else(|| SplitError::UnknownSplit {
+                split: split.to_string(),
+                source_name: self.source_name.clone(),
+                available: self.lists.keys().cloned().collect(),
+            })
+    }
+
+    /// Split names, sorted.
+    pub fn names(&self) -> Vec<&str> {
+        self.lists.keys().map(String::as_str).collect()
+    }
+}

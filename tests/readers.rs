@@ -12,7 +12,9 @@ use saqa::nuscenes::{LoadError, NuScenes, RecordProblem, SceneOptions};
 
 #[test]
 fn lyft_tables_load() {
-    let Some(data) = shared_data("lyft_tables_load") else { return };
+    let Some(data) = shared_data("lyft_tables_load") else {
+        return;
+    };
     let db = NuScenes::load(data.join("lyft-sample"), "v1.01-train").expect("Lyft loads");
     assert_eq!(db.sample.len(), 1);
     assert_eq!(db.sample_annotation.len(), 4);
@@ -21,7 +23,9 @@ fn lyft_tables_load() {
     assert_eq!(db.sample.records()[0].timestamp, 1_556_675_185_903_083);
     let token = db.sample.records()[0].token.to_string();
     assert_eq!(token.len(), 64);
-    let scene = db.build_scene(&token, SceneOptions::default()).expect("scene builds");
+    let scene = db
+        .build_scene(&token, SceneOptions::default())
+        .expect("scene builds");
     assert_eq!(scene.objects.len(), 4);
     for o in &scene.objects {
         assert_eq!(o.visibility, None, "Lyft visibility is empty");
@@ -34,7 +38,12 @@ fn lyft_tables_load() {
     let links = &db.report.dangling_links;
     assert_eq!(links.get(&("sample_annotation", "prev")), Some(&4));
     assert_eq!(links.get(&("sample", "next")), Some(&1));
-    assert!(db.sample_annotation.records().iter().all(|a| a.prev.is_none()));
+    assert!(
+        db.sample_annotation
+            .records()
+            .iter()
+            .all(|a| a.prev.is_none())
+    );
     // Lyft's rig has 1920x1080 cameras and a CAM_FRONT_ZOOMED outside the six.
     assert!(scene.cameras.iter().all(|c| c.pinhole.width_px == 1920));
 }
@@ -43,7 +52,9 @@ fn lyft_tables_load() {
 fn second_sample_calibration_projects_centres() {
     // mmdetection3d's COCO export of scene-0001's first sample: camera-frame
     // box centres and their projections, with quaternion calibration.
-    let Some(data) = shared_data("second_sample_calibration_projects_centres") else { return };
+    let Some(data) = shared_data("second_sample_calibration_projects_centres") else {
+        return;
+    };
     let coco = read_json(&data.join("nuscenes-mmdet3d-tests/nus_infos_mono3d.coco.json"));
     let images = coco["images"].as_array().unwrap();
     assert_eq!(images.len(), 6);
@@ -59,12 +70,21 @@ fn second_sample_calibration_projects_centres() {
         let b = f64s(&ann["bbox_cam3d"]);
         let expected = f64s(&ann["center2d"]);
         let [u, v] = pinhole.project(&Point3::new(b[0], b[1], b[2]));
-        assert!((u - expected[0]).abs() < 1e-3 && (v - expected[1]).abs() < 1e-3, "{u} {v} vs {expected:?}");
+        assert!(
+            (u - expected[0]).abs() < 1e-3 && (v - expected[1]).abs() < 1e-3,
+            "{u} {v} vs {expected:?}"
+        );
         // The calibration quaternions load as proper rotations.
-        let ego_from_cam =
-            isometry_from_wxyz(&f64s(&img["cam2ego_translation"]), &f64s(&img["cam2ego_rotation"])).unwrap();
-        let global_from_ego =
-            isometry_from_wxyz(&f64s(&img["ego2global_translation"]), &f64s(&img["ego2global_rotation"])).unwrap();
+        let ego_from_cam = isometry_from_wxyz(
+            &f64s(&img["cam2ego_translation"]),
+            &f64s(&img["cam2ego_rotation"]),
+        )
+        .unwrap();
+        let global_from_ego = isometry_from_wxyz(
+            &f64s(&img["ego2global_translation"]),
+            &f64s(&img["ego2global_rotation"]),
+        )
+        .unwrap();
         // A camera looks roughly horizontally: its optical axis (+z) has a small vertical part in the ego frame.
         let axis = ego_from_cam.rotation * Vector3::z();
         assert!(axis.z.abs() < 0.05, "{axis:?}");
@@ -109,7 +129,9 @@ fn load_err(tmp: &tempfile::TempDir) -> (LoadError, String) {
 
 #[test]
 fn malformed_json_names_file_and_line() {
-    let Some(data) = shared_data("malformed_json_names_file_and_line") else { return };
+    let Some(data) = shared_data("malformed_json_names_file_and_line") else {
+        return;
+    };
     let (tmp, dir) = corrupt_copy(&data);
     let path = dir.join("sample_data.json");
     let text = std::fs::read_to_string(&path).unwrap();
@@ -125,34 +147,56 @@ fn malformed_json_names_file_and_line() {
 
 #[test]
 fn missing_table_is_named() {
-    let Some(data) = shared_data("missing_table_is_named") else { return };
+    let Some(data) = shared_data("missing_table_is_named") else {
+        return;
+    };
     let (tmp, dir) = corrupt_copy(&data);
     std::fs::remove_file(dir.join("visibility.json")).unwrap();
     let (err, text) = load_err(&tmp);
-    assert!(matches!(err, LoadError::MissingTable { table: "visibility", .. }), "{text}");
+    assert!(
+        matches!(
+            err,
+            LoadError::MissingTable {
+                table: "visibility",
+                ..
+            }
+        ),
+        "{text}"
+    );
     assert!(text.contains("missing table visibility.json"), "{text}");
 }
 
 #[test]
 fn dangling_token_names_record_and_field() {
-    let Some(data) = shared_data("dangling_token_names_record_and_field") else { return };
+    let Some(data) = shared_data("dangling_token_names_record_and_field") else {
+        return;
+    };
     let (tmp, dir) = corrupt_copy(&data);
     edit_table(&dir, "sample_annotation", |v| {
         v[7]["instance_token"] = "00000000000000000000000000000000".into();
     });
     let (err, text) = load_err(&tmp);
     match err {
-        LoadError::Record { index: 7, problem: RecordProblem::DanglingToken { field, table, .. }, .. } => {
+        LoadError::Record {
+            index: 7,
+            problem: RecordProblem::DanglingToken { field, table, .. },
+            ..
+        } => {
             assert_eq!((field, table), ("instance_token", "instance"));
         }
         other => panic!("wrong error: {other}"),
     }
-    assert!(text.contains("sample_annotation.json: record 7 (token "), "{text}");
+    assert!(
+        text.contains("sample_annotation.json: record 7 (token "),
+        "{text}"
+    );
 }
 
 #[test]
 fn bad_quaternion_is_reported() {
-    let Some(data) = shared_data("bad_quaternion_is_reported") else { return };
+    let Some(data) = shared_data("bad_quaternion_is_reported") else {
+        return;
+    };
     for (bad, expect) in [
         (serde_json::json!([0.5, 0.5, 0.5]), "expected 4 numbers"),
         (serde_json::json!([0.0, 0.0, 0.0, 0.0]), "too close to 0"),
@@ -161,27 +205,58 @@ fn bad_quaternion_is_reported() {
         edit_table(&dir, "ego_pose", |v| v[2]["rotation"] = bad.clone());
         let (err, text) = load_err(&tmp);
         assert!(
-            matches!(err, LoadError::Record { index: 2, problem: RecordProblem::Rotation { field: "rotation", .. }, .. }),
+            matches!(
+                err,
+                LoadError::Record {
+                    index: 2,
+                    problem: RecordProblem::Rotation {
+                        field: "rotation",
+                        ..
+                    },
+                    ..
+                }
+            ),
             "{text}"
         );
-        assert!(text.contains("ego_pose.json: record 2") && text.contains(expect), "{text}");
+        assert!(
+            text.contains("ego_pose.json: record 2") && text.contains(expect),
+            "{text}"
+        );
     }
     // A string where a number belongs is a JSON error at its line.
     let (tmp, dir) = corrupt_copy(&data);
-    edit_table(&dir, "calibrated_sensor", |v| v[0]["rotation"][1] = "x".into());
+    edit_table(&dir, "calibrated_sensor", |v| {
+        v[0]["rotation"][1] = "x".into()
+    });
     let (err, text) = load_err(&tmp);
-    assert!(matches!(err, LoadError::Json { .. }) && text.contains("calibrated_sensor.json:"), "{text}");
+    assert!(
+        matches!(err, LoadError::Json { .. }) && text.contains("calibrated_sensor.json:"),
+        "{text}"
+    );
 }
 
 #[test]
 fn non_positive_size_is_reported() {
-    let Some(data) = shared_data("non_positive_size_is_reported") else { return };
-    for bad in [serde_json::json!([1.9, 0.0, 1.5]), serde_json::json!([1.9, -4.0, 1.5]), serde_json::json!([1.9, 4.0])] {
+    let Some(data) = shared_data("non_positive_size_is_reported") else {
+        return;
+    };
+    for bad in [
+        serde_json::json!([1.9, 0.0, 1.5]),
+        serde_json::json!([1.9, -4.0, 1.5]),
+        serde_json::json!([1.9, 4.0]),
+    ] {
         let (tmp, dir) = corrupt_copy(&data);
         edit_table(&dir, "sample_annotation", |v| v[11]["size"] = bad.clone());
         let (err, text) = load_err(&tmp);
         assert!(
-            matches!(err, LoadError::Record { index: 11, problem: RecordProblem::Size(_), .. }),
+            matches!(
+                err,
+                LoadError::Record {
+                    index: 11,
+                    problem: RecordProblem::Size(_),
+                    ..
+                }
+            ),
             "{text}"
         );
         assert!(text.contains("positive"), "{text}");
@@ -190,7 +265,9 @@ fn non_positive_size_is_reported() {
 
 #[test]
 fn duplicate_token_is_reported() {
-    let Some(data) = shared_data("duplicate_token_is_reported") else { return };
+    let Some(data) = shared_data("duplicate_token_is_reported") else {
+        return;
+    };
     let (tmp, dir) = corrupt_copy(&data);
     edit_table(&dir, "instance", |v| {
         let first = v[0]["token"].clone();
@@ -198,14 +275,23 @@ fn duplicate_token_is_reported() {
     });
     let (err, text) = load_err(&tmp);
     assert!(
-        matches!(err, LoadError::Record { index: 3, problem: RecordProblem::DuplicateToken { first: 0 }, .. }),
+        matches!(
+            err,
+            LoadError::Record {
+                index: 3,
+                problem: RecordProblem::DuplicateToken { first: 0 },
+                ..
+            }
+        ),
         "{text}"
     );
 }
 
 #[test]
 fn garbage_never_panics() {
-    let Some(data) = shared_data("garbage_never_panics") else { return };
+    let Some(data) = shared_data("garbage_never_panics") else {
+        return;
+    };
     // Truncate every table at a few points: each load is an error, never a panic.
     for table in saqa::nuscenes::TABLE_NAMES {
         let (tmp, dir) = corrupt_copy(&data);
@@ -221,7 +307,18 @@ fn garbage_never_panics() {
 
 #[test]
 fn trimmed_upstream_tables_name_the_missing_table() {
-    let Some(data) = shared_data("trimmed_upstream_tables_name_the_missing_table") else { return };
+    let Some(data) = shared_data("trimmed_upstream_tables_name_the_missing_table") else {
+        return;
+    };
     let err = NuScenes::load(data.join("nuscenes-sample"), "upstream-trimmed-tables").unwrap_err();
-    assert!(matches!(err, LoadError::MissingTable { table: "instance", .. }), "{err}");
+    assert!(
+        matches!(
+            err,
+            LoadError::MissingTable {
+                table: "instance",
+                ..
+            }
+        ),
+        "{err}"
+    );
 }

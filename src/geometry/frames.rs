@@ -55,7 +55,9 @@ pub fn isometry_from_matrix(
     let t = translation3(translation)?;
     if rotation_rows.len() != 3 || rotation_rows.iter().any(|r| r.len() != 3) {
         let shape: Vec<usize> = rotation_rows.iter().map(Vec::len).collect();
-        return Err(RotationError::MatrixShape(format!("rows of lengths {shape:?}")));
+        return Err(RotationError::MatrixShape(format!(
+            "rows of lengths {shape:?}"
+        )));
     }
     let m = Matrix3::from_fn(|r, c| rotation_rows[r][c]);
     if !m.iter().all(|v| v.is_finite()) {
@@ -92,7 +94,11 @@ pub fn yaw_of(rotation: &UnitQuaternion<f64>) -> f64 {
     let q = rotation.quaternion();
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
     let yaw = (2.0 * (w * z - x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
-    if yaw == -std::f64::consts::PI { std::f64::consts::PI } else { yaw }
+    if yaw == -std::f64::consts::PI {
+        std::f64::consts::PI
+    } else {
+        yaw
+    }
 }
 
 #[cfg(test)]
@@ -131,10 +137,15 @@ mod tests {
     fn matrix_round_trip() {
         let q = UnitQuaternion::from_euler_angles(0.01, -0.02, 2.5);
         let m = q.to_rotation_matrix().into_inner();
-        let rows: Vec<Vec<f64>> = (0..3).map(|r| (0..3).map(|c| m[(r, c)]).collect()).collect();
+        let rows: Vec<Vec<f64>> = (0..3)
+            .map(|r| (0..3).map(|c| m[(r, c)]).collect())
+            .collect();
         let t = isometry_from_matrix(&[1.0, 0.0, 0.0], &rows).unwrap();
         assert!(t.rotation.angle_to(&q) < 1e-12);
-        let scaled: Vec<Vec<f64>> = rows.iter().map(|r| r.iter().map(|v| v * 2.0).collect()).collect();
+        let scaled: Vec<Vec<f64>> = rows
+            .iter()
+            .map(|r| r.iter().map(|v| v * 2.0).collect())
+            .collect();
         assert!(matches!(
             isometry_from_matrix(&[0.0; 3], &scaled),
             Err(RotationError::MatrixNotRotation { .. })

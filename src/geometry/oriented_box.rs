@@ -113,7 +113,10 @@ mod tests {
     #[test]
     fn transformed_moves_centre_and_heading() {
         let b = unit_box(0.3);
-        let t = Isometry3::new(nalgebra::Vector3::new(1.0, 0.0, 0.0), nalgebra::Vector3::z() * 0.2);
+        let t = Isometry3::new(
+            nalgebra::Vector3::new(1.0, 0.0, 0.0),
+            nalgebra::Vector3::z() * 0.2,
+        );
         let moved = b.transformed(&t);
         assert!((moved.yaw_rad() - 0.5).abs() < 1e-12);
         assert!((moved.center - (t * b.center)).norm() < 1e-12);

@@ -46,7 +46,8 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
             Box::new(pts.iter().rev())
         };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
             {
                 hull.pop();
             }
@@ -60,17 +61,31 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
 /// Clip a convex polygon to a rectangle (Sutherland-Hodgman).
 fn clip_to_rect(polygon: &[[f64; 2]], rect: &Rect) -> Vec<[f64; 2]> {
     // Each edge: (axis, bound, keep_greater).
-    let edges = [(0, rect.x1, true), (0, rect.x2, false), (1, rect.y1, true), (1, rect.y2, false)];
+    let edges = [
+        (0, rect.x1, true),
+        (0, rect.x2, false),
+        (1, rect.y1, true),
+        (1, rect.y2, false),
+    ];
     let mut out = polygon.to_vec();
     for (axis, bound, keep_greater) in edges {
-        let inside = |p: &[f64; 2]| if keep_greater { p[axis] >= bound } else { p[axis] <= bound };
+        let inside = |p: &[f64; 2]| {
+            if keep_greater {
+                p[axis] >= bound
+            } else {
+                p[axis] <= bound
+            }
+        };
         let input = std::mem::take(&mut out);
         for (i, cur) in input.iter().enumerate() {
             let prev = &input[(i + input.len() - 1) % input.len()];
             let (cin, pin) = (inside(cur), inside(prev));
             if cin != pin {
                 let t = (bound - prev[axis]) / (cur[axis] - prev[axis]);
-                let mut x = [prev[0] + t * (cur[0] - prev[0]), prev[1] + t * (cur[1] - prev[1])];
+                let mut x = [
+                    prev[0] + t * (cur[0] - prev[0]),
+                    prev[1] + t * (cur[1] - prev[1]),
+                ];
                 x[axis] = bound;
                 out.push(x);
             }
@@ -108,12 +123,22 @@ pub fn image_box_of_points(points: &[[f64; 2]], width: f64, height: f64) -> Opti
     if hull.len() < 3 {
         return None;
     }
-    let canvas = Rect { x1: 0.0, y1: 0.0, x2: width, y2: height };
+    let canvas = Rect {
+        x1: 0.0,
+        y1: 0.0,
+        x2: width,
+        y2: height,
+    };
     let clipped = clip_to_rect(&hull, &canvas);
     if clipped.len() < 3 || area(&clipped) <= 0.0 {
         return None;
     }
-    let mut r = Rect { x1: f64::INFINITY, y1: f64::INFINITY, x2: f64::NEG_INFINITY, y2: f64::NEG_INFINITY };
+    let mut r = Rect {
+        x1: f64::INFINITY,
+        y1: f64::INFINITY,
+        x2: f64::NEG_INFINITY,
+        y2: f64::NEG_INFINITY,
+    };
     for p in &clipped {
         r.x1 = r.x1.min(p[0]);
         r.y1 = r.y1.min(p[1]);
@@ -129,15 +154,26 @@ mod tests {
 
     #[test]
     fn hull_drops_interior_points() {
-        let h = convex_hull(&[[0.0, 0.0], [2.0, 0.0], [1.0, 1.0], [2.0, 2.0], [0.0, 2.0], [1.0, 0.0]]);
+        let h = convex_hull(&[
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [1.0, 1.0],
+            [2.0, 2.0],
+            [0.0, 2.0],
+            [1.0, 0.0],
+        ]);
         assert_eq!(h.len(), 4);
         assert!((area(&h) - 4.0).abs() < 1e-12);
     }
 
     #[test]
     fn box_is_clipped_to_canvas() {
-        let r = image_box_of_points(&[[-50.0, 10.0], [100.0, -20.0], [120.0, 80.0], [-10.0, 60.0]], 1600.0, 900.0)
-            .unwrap();
+        let r = image_box_of_points(
+            &[[-50.0, 10.0], [100.0, -20.0], [120.0, 80.0], [-10.0, 60.0]],
+            1600.0,
+            900.0,
+        )
+        .unwrap();
         assert_eq!(r.x1, 0.0);
         assert_eq!(r.y1, 0.0);
         assert_eq!(r.x2, 120.0);
@@ -147,16 +183,30 @@ mod tests {
     #[test]
     fn triangle_clipping_cuts_the_corner() {
         // The hull's corner at (1700, 1000) is outside; the box ends where its edges cross the canvas.
-        let r = image_box_of_points(&[[1500.0, 800.0], [1700.0, 800.0], [1500.0, 1000.0]], 1600.0, 900.0).unwrap();
+        let r = image_box_of_points(
+            &[[1500.0, 800.0], [1700.0, 800.0], [1500.0, 1000.0]],
+            1600.0,
+            900.0,
+        )
+        .unwrap();
         assert_eq!(r.to_array(), [1500.0, 800.0, 1600.0, 900.0]);
-        let r = image_box_of_points(&[[1500.0, 800.0], [1700.0, 820.0], [1550.0, 850.0]], 1600.0, 900.0).unwrap();
+        let r = image_box_of_points(
+            &[[1500.0, 800.0], [1700.0, 820.0], [1550.0, 850.0]],
+            1600.0,
+            900.0,
+        )
+        .unwrap();
         assert_eq!(r.to_array(), [1500.0, 800.0, 1600.0, 850.0]);
     }
 
     #[test]
     fn outside_or_touching_gives_none() {
-        assert!(image_box_of_points(&[[-5.0, 0.0], [-1.0, 0.0], [-3.0, 5.0]], 1600.0, 900.0).is_none());
-        assert!(image_box_of_points(&[[-5.0, 0.0], [0.0, 0.0], [-3.0, 5.0]], 1600.0, 900.0).is_none());
+        assert!(
+            image_box_of_points(&[[-5.0, 0.0], [-1.0, 0.0], [-3.0, 5.0]], 1600.0, 900.0).is_none()
+        );
+        assert!(
+            image_box_of_points(&[[-5.0, 0.0], [0.0, 0.0], [-3.0, 5.0]], 1600.0, 900.0).is_none()
+        );
         assert!(image_box_of_points(&[[1.0, 1.0], [5.0, 5.0]], 1600.0, 900.0).is_none());
     }
 }

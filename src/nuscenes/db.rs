@@ -64,16 +64,27 @@ impl<T: Record> Table<T> {
         let path = dir.join(format!("{}.json", T::TABLE));
         let bytes = std::fs::read(&path).map_err(|source| {
             if source.kind() == std::io::ErrorKind::NotFound {
-                LoadError::MissingTable { dir: dir.to_path_buf(), table: T::TABLE }
+                LoadError::MissingTable {
+                    dir: dir.to_path_buf(),
+                    table: T::TABLE,
+                }
             } else {
-                LoadError::Io { path: path.clone(), source }
+                LoadError::Io {
+                    path: path.clone(),
+                    source,
+                }
             }
         })?;
         let records: Vec<T> = serde_json::from_slice(&bytes).map_err(|e| LoadError::Json {
             path: path.clone(),
             line: e.line(),
             column: e.column(),
-            message: e.to_string().split(" at line ").next().unwrap_or_default().to_string(),
+            message: e
+                .to_string()
+                .split(" at line ")
+                .next()
+                .unwrap_or_default()
+                .to_string(),
         })?;
         let mut index = HashMap::with_capacity(records.len());
         for (i, r) in records.iter().enumerate() {
@@ -86,7 +97,11 @@ impl<T: Record> Table<T> {
                 });
             }
         }
-        Ok(Table { path, records, index })
+        Ok(Table {
+            path,
+            records,
+            index,
+        })
     }
 
     pub fn records(&self) -> &[T] {
@@ -130,7 +145,11 @@ impl<T: Record> Table<T> {
         } else {
             Err(self.problem(
                 index,
-                RecordProblem::DanglingToken { field, table: U::TABLE, token: token.to_string() },
+                RecordProblem::DanglingToken {
+                    field,
+                    table: U::TABLE,
+                    token: token.to_string(),
+                },
             ))
         }
     }
@@ -304,17 +323,24 @@ impl NuScenes {
         let t = &self.scene;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "log_token", &self.log, &r.log_token)?;
-            for (field, link) in
-                [("first_sample_token", &r.first_sample_token), ("last_sample_token", &r.last_sample_token)]
-            {
+            for (field, link) in [
+                ("first_sample_token", &r.first_sample_token),
+                ("last_sample_token", &r.last_sample_token),
+            ] {
                 if self.sample.index_of(link).is_none() {
                     self.report.count_link("scene", field);
                 }
             }
         }
-        clear_dangling(&mut self.sample, &mut self.report, |r| [&mut r.prev, &mut r.next]);
-        clear_dangling(&mut self.sample_annotation, &mut self.report, |r| [&mut r.prev, &mut r.next]);
-        clear_dangling(&mut self.sample_data, &mut self.report, |r| [&mut r.prev, &mut r.next]);
+        clear_dangling(&mut self.sample, &mut self.report, |r| {
+            [&mut r.prev, &mut r.next]
+        });
+        clear_dangling(&mut self.sample_annotation, &mut self.report, |r| {
+            [&mut r.prev, &mut r.next]
+        });
+        clear_dangling(&mut self.sample_data, &mut self.report, |r| {
+            [&mut r.prev, &mut r.next]
+        });
         Ok(())
     }
 
@@ -325,8 +351,15 @@ impl NuScenes {
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                isometry_from_wxyz(&r.translation, &r.rotation)
-                    .map_err(|source| t.problem(i, RecordProblem::Rotation { field: "rotation", source }))
+                isometry_from_wxyz(&r.translation, &r.rotation).map_err(|source| {
+                    t.problem(
+                        i,
+                        RecordProblem::Rotation {
+                            field: "rotation",
+                            source,
+                        },
+                    )
+                })
             })
             .collect::<Result<_, _>>()?;
         let t = &self.calibrated_sensor;
@@ -335,8 +368,15 @@ impl NuScenes {
             .iter()
             .enumerate()
             .map(|(i, r)| {
-                isometry_from_wxyz(&r.translation, &r.rotation)
-                    .map_err(|source| t.problem(i, RecordProblem::Rotation { field: "rotation", source }))
+                isometry_from_wxyz(&r.translation, &r.rotation).map_err(|source| {
+                    t.problem(
+                        i,
+                        RecordProblem::Rotation {
+                            field: "rotation",
+                            source,
+                        },
+                    )
+                })
             })
             .collect::<Result<_, _>>()?;
         self.intrinsic = t
@@ -346,7 +386,9 @@ impl NuScenes {
             .map(|(i, r)| match r.camera_intrinsic.as_slice() {
                 [] => Ok(None),
                 rows if rows.len() == 3
-                    && rows.iter().all(|row| row.len() == 3 && row.iter().all(|v| v.is_finite())) =>
+                    && rows
+                        .iter()
+                        .all(|row| row.len() == 3 && row.iter().all(|v| v.is_finite())) =>
                 {
                     Ok(Some(Matrix3::from_fn(|r, c| rows[r][c])))
                 }
@@ -367,7 +409,9 @@ impl NuScenes {
                     t.problem(i, RecordProblem::Rotation { field, source })
                 })?;
                 let size_lwh = match r.size.as_slice() {
-                    [w, l, h] if [w, l, h].iter().all(|v| v.is_finite() && **v > 0.0) => [*l, *w, *h],
+                    [w, l, h] if [w, l, h].iter().all(|v| v.is_finite() && **v > 0.0) => {
+                        [*l, *w, *h]
+                    }
                     other => return Err(t.problem(i, RecordProblem::Size(other.to_vec()))),
                 };
                 Ok(Box3 {

@@ -7,16 +7,29 @@ use crate::geometry::RotationError;
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error(
         "{dir}: missing table {table}.json (a nuScenes version folder holds all 13 tables: {all})",
         all = super::db::TABLE_NAMES.join(", ")
     )]
     MissingTable { dir: PathBuf, table: &'static str },
     #[error("{path}:{line}:{column}: {message}")]
-    Json { path: PathBuf, line: usize, column: usize, message: String },
+    Json {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
     #[error("{path}: record {index} (token {token}): {problem}")]
-    Record { path: PathBuf, index: usize, token: String, problem: RecordProblem },
+    Record {
+        path: PathBuf,
+        index: usize,
+        token: String,
+        problem: RecordProblem,
+    },
     #[error("{path}: {message}")]
     Points { path: PathBuf, message: String },
 }
@@ -27,9 +40,16 @@ pub enum RecordProblem {
     #[error("token appears again (first at record {first})")]
     DuplicateToken { first: usize },
     #[error("field `{field}` names {table} token {token:?}, which is not in {table}.json")]
-    DanglingToken { field: &'static str, table: &'static str, token: String },
+    DanglingToken {
+        field: &'static str,
+        table: &'static str,
+        token: String,
+    },
     #[error("field `{field}`: {source}")]
-    Rotation { field: &'static str, source: RotationError },
+    Rotation {
+        field: &'static str,
+        source: RotationError,
+    },
     #[error("field `size` must be 3 positive finite numbers [w, l, h], found {0:?}")]
     Size(Vec<f64>),
     #[error("field `camera_intrinsic` must be a 3x3 matrix of finite numbers or [], found {0}")]
@@ -42,7 +62,10 @@ pub enum SceneError {
     #[error("sample {0:?} is not in sample.json")]
     UnknownSample(String),
     #[error("sample {sample}: no key-frame sample_data for channel {channel}")]
-    MissingChannel { sample: String, channel: &'static str },
+    MissingChannel {
+        sample: String,
+        channel: &'static str,
+    },
     #[error(transparent)]
     Load(#[from] LoadError),
 }

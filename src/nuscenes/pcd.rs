@@ -9,7 +9,10 @@ use super::error::LoadError;
 pub type RawPoint = [f32; 5];
 
 pub fn read_pcd_bin(path: &Path) -> Result<Vec<RawPoint>, LoadError> {
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     if bytes.len() % 20 != 0 {
         return Err(LoadError::Points {
             path: path.to_path_buf(),
@@ -21,11 +24,18 @@ pub fn read_pcd_bin(path: &Path) -> Result<Vec<RawPoint>, LoadError> {
     }
     Ok(bytes
         .chunks_exact(20)
-        .map(|c| std::array::from_fn(|i| f32::from_le_bytes([c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]])))
+        .map(|c| {
+            std::array::from_fn(|i| {
+                f32::from_le_bytes([c[4 * i], c[4 * i + 1], c[4 * i + 2], c[4 * i + 3]])
+            })
+        })
         .collect())
 }
 
 /// The bytes of a sweep, for writers.
 pub fn encode_pcd_bin(points: &[RawPoint]) -> Vec<u8> {
-    points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect()
+    points
+        .iter()
+        .flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes()))
+        .collect()
 }

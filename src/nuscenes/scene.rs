@@ -37,7 +37,10 @@ impl NuScenes {
             .records()
             .iter()
             .map(|s| {
-                let scene = self.scene.get(&s.scene_token).map_or("", |sc| sc.name.as_str());
+                let scene = self
+                    .scene
+                    .get(&s.scene_token)
+                    .map_or("", |sc| sc.name.as_str());
                 (scene, s.timestamp, s.token.as_str())
             })
             .collect();
@@ -46,34 +49,60 @@ impl NuScenes {
     }
 
     /// The ego-frame model of one keyframe.
-    pub fn build_scene(&self, sample_token: &str, options: SceneOptions) -> Result<Scene, SceneError> {
+    pub fn build_scene(
+        &self,
+        sample_token: &str,
+        options: SceneOptions,
+    ) -> Result<Scene, SceneError> {
         let s = self
             .sample_index(sample_token)
             .ok_or_else(|| SceneError::UnknownSample(sample_token.to_string()))?;
         let sample = &self.sample.records()[s];
         // References were checked at load, so these lookups cannot miss.
-        let scene = self.scene.get(&sample.scene_token).ok_or_else(|| unknown(sample_token))?;
-        let location = self.log.get(&scene.log_token).map(|l| l.location.clone()).unwrap_or_default();
+        let scene = self
+            .scene
+            .get(&sample.scene_token)
+            .ok_or_else(|| unknown(sample_token))?;
+        let location = self
+            .log
+            .get(&scene.log_token)
+            .map(|l| l.location.clone())
+            .unwrap_or_default();
 
-        let lidar_sd = self.keyframe(s, "LIDAR_TOP").ok_or_else(|| SceneError::MissingChannel {
-            sample: sample_token.to_string(),
-            channel: "LIDAR_TOP",
-        })?;
+        let lidar_sd = self
+            .keyframe(s, "LIDAR_TOP")
+            .ok_or_else(|| SceneError::MissingChannel {
+                sample: sample_token.to_string(),
+                channel: "LIDAR_TOP",
+            })?;
         let global_from_ego = self.global_from_ego_of(&lidar_sd.ego_pose_token);
         let ego_from_global = global_from_ego.inverse();
-        let lidar_from_ego = self.ego_from_sensor_of(&lidar_sd.calibrated_sensor_token).inverse();
+        let lidar_from_ego = self
+            .ego_from_sensor_of(&lidar_sd.calibrated_sensor_token)
+            .inverse();
 
         let mut cameras = Vec::new();
         for channel in CameraChannel::ALL {
-            let Some(sd) = self.keyframe(s, channel.name()) else { continue };
-            let cs = self.calibrated_sensor.index_of(&sd.calibrated_sensor_token).unwrap_or(0);
-            let Some(intrinsic) = self.intrinsic[cs] else { continue };
+            let Some(sd) = self.keyframe(s, channel.name()) else {
+                continue;
+            };
+            let cs = self
+                .calibrated_sensor
+                .index_of(&sd.calibrated_sensor_token)
+                .unwrap_or(0);
+            let Some(intrinsic) = self.intrinsic[cs] else {
+                continue;
+            };
             let camera_from_ego = self.ego_from_sensor[cs].inverse()
                 * self.global_from_ego_of(&sd.ego_pose_token).inverse()
                 * global_from_ego;
             cameras.push(CameraView {
                 channel,
-                pinhole: Pinhole { intrinsic, width_px: sd.width, height_px: sd.height },
+                pinhole: Pinhole {
+                    intrinsic,
+                    width_px: sd.width,
+                    height_px: sd.height,
+                },
                 image_path: self.dataroot.join(&sd.filename),
                 timestamp_us: sd.timestamp,
                 camera_from_ego,
@@ -133,29 +162,43 @@ impl NuScenes {
             ego_from_global,
             objects,
             cameras,
-            lidar: LidarSweep { path: lidar_path, lidar_from_ego, points },
+            lidar: LidarSweep {
+                path: lidar_path,
+                lidar_from_ego,
+                points,
+            },
             ego_future,
             lanes: Vec::new(),
         })
     }
 
     fn global_from_ego_of(&self, pose: &super::Token<super::tables::EgoPose>) -> Isometry3<f64> {
-        self.ego_pose.index_of(pose).map_or_else(Isometry3::identity, |i| self.global_from_ego[i])
+        self.ego_pose
+            .index_of(pose)
+            .map_or_else(Isometry3::identity, |i| self.global_from_ego[i])
     }
 
-    fn ego_from_sensor_of(&self, cs: &super::Token<super::tables::CalibratedSensor>) -> Isometry3<f64> {
+    fn ego_from_sensor_of(
+        &self,
+        cs: &super::Token<super::tables::CalibratedSensor>,
+    ) -> Isometry3<f64> {
         self.calibrated_sensor
             .index_of(cs)
             .map_or_else(Isometry3::identity, |i| self.ego_from_sensor[i])
     }
 
-    fn annotation(&self, token: &super::Token<SampleAnnotation>) -> Option<(usize, &SampleAnnotation)> {
+    fn annotation(
+        &self,
+        token: &super::Token<SampleAnnotation>,
+    ) -> Option<(usize, &SampleAnnotation)> {
         let i = self.sample_annotation.index_of(token)?;
         Some((i, &self.sample_annotation.records()[i]))
     }
 
     fn sample_time_us(&self, ann: &SampleAnnotation) -> i64 {
-        self.sample.get(&ann.sample_token).map_or(0, |s| s.timestamp)
+        self.sample
+            .get(&ann.sample_token)
+            .map_or(0, |s| s.timestamp)
     }
 
     fn object(
@@ -174,7 +217,11 @@ impl NuScenes {
             .unwrap_or_default();
         let box_in_ego = self.box_in_global[a].transformed(ego_from_global);
         let visibility = ann.visibility_token.as_ref().and_then(|v| {
-            let level = self.visibility.get(v).map(|r| r.level.as_str()).unwrap_or_default();
+            let level = self
+                .visibility
+                .get(v)
+                .map(|r| r.level.as_str())
+                .unwrap_or_default();
             let from_level = match level {
                 "v0-40" => Some(1),
                 "v40-60" => Some(2),
@@ -234,8 +281,13 @@ impl NuScenes {
         let (last_i, last) = next.unwrap_or((a, current));
         let p0 = self.box_in_global[first_i].center;
         let p1 = self.box_in_global[last_i].center;
-        let dt_s = 1e-6 * self.sample_time_us(last) as f64 - 1e-6 * self.sample_time_us(first) as f64;
-        let max = if prev.is_some() && next.is_some() { 2.0 * MAX_TIME_DIFF_S } else { MAX_TIME_DIFF_S };
+        let dt_s =
+            1e-6 * self.sample_time_us(last) as f64 - 1e-6 * self.sample_time_us(first) as f64;
+        let max = if prev.is_some() && next.is_some() {
+            2.0 * MAX_TIME_DIFF_S
+        } else {
+            MAX_TIME_DIFF_S
+        };
         if dt_s > max || dt_s == 0.0 {
             return None;
         }

@@ -18,7 +18,9 @@ pub fn timestamp_us<'de, D: Deserializer<'de>>(d: D) -> Result<i64, D::Error> {
     }
     match v.as_f64() {
         Some(f) if f.is_finite() && f.abs() < 9.0e18 => Ok(f.round() as i64),
-        _ => Err(D::Error::custom(format!("timestamp {v} is not a number of microseconds"))),
+        _ => Err(D::Error::custom(format!(
+            "timestamp {v} is not a number of microseconds"
+        ))),
     }
 }
 

@@ -15,7 +15,10 @@ pub struct Token<T> {
 
 impl<T> Token<T> {
     pub fn new(value: impl Into<Box<str>>) -> Self {
-        Token { value: value.into(), table: PhantomData }
+        Token {
+            value: value.into(),
+            table: PhantomData,
+        }
     }
     pub fn as_str(&self) -> &str {
         &self.value
@@ -73,5 +76,9 @@ impl<'de, T> Deserialize<'de> for Token<T> {
 /// unknown visibility).
 pub fn optional_token<'de, D: Deserializer<'de>, T>(d: D) -> Result<Option<Token<T>>, D::Error> {
     let s = String::deserialize(d)?;
-    Ok(if s.is_empty() { None } else { Some(Token::new(s)) })
+    Ok(if s.is_empty() {
+        None
+    } else {
+        Some(Token::new(s))
+    })
 }

@@ -1,1 +1,202 @@
-//! x
+//! OpenLane-V2 subset_B (nuScenes-based): the frame index and per-frame lane
+//! centerlines, moved into a sample's ego frame.
+//!
+//! Layout under the OpenLane-V2 root: `data_dict_subset_B.json`
+//! (`{split: {segment_id: ["<timestamp>.json", ...]}}`) and frame files
+//! `<split>/<segment_id>/info/<timestamp>.json`. A frame is matched to a
+//! nuScenes sample by (scene token = `meta_data.source_id`, CAM_FRONT
+//! keyframe timestamp = `timestamp`); there is no sample token.
+//!
+//! No real frame file was available when this reader was written: it follows
+//! the dataset's documented format and rejects any field it does not know
+//! (`deny_unknown_fields`), so a format surprise is a loud error naming the
+//! file, never a silent misreading.
+
+mod frame;
+
+pub use frame::{
+    Frame, FrameLane, RawAnnotation, RawFrame, RawIntrinsic, RawLane, RawMetaData, RawPose,
+    RawScalar, RawSensor, RawTrafficElement,
+};
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::scene::Lane;
+
+pub const INDEX_FILE: &str = "data_dict_subset_B.json";
+
+#[derive(Debug, thiserror::Error)]
+pub enum OpenLaneError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Json {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{}: {message}", path.display())]
+    Format { path: PathBuf, message: String },
+    #[error("{}: frame belongs to scene {found:?}, expected {expected:?} (same CAM_FRONT timestamp, other scene)", path.display())]
+    SceneMismatch {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+}
+
+pub(crate) fn json_error(path: &Path, e: serde_json::Error) -> OpenLaneError {
+    OpenLaneError::Json {
+        path: path.to_path_buf(),
+        line: e.line(),
+        column: e.column(),
+        message: e
+            .to_string()
+            .split(" at line ")
+            .next()
+            .unwrap_or_default()
+            .to_string(),
+    }
+}
+
+/// The subset_B frame index.
+#[derive(Debug, Clone)]
+pub struct SubsetIndex {
+    root: PathBuf,
+    path: PathBuf,
+    /// split -> segment -> frame timestamps (file order).
+    splits: BTreeMap<String, BTreeMap<String, Vec<i64>>>,
+    by_timestamp: HashMap<i64, (String, String)>,
+}
+
+impl SubsetIndex {
+    /// Read `root/data_dict_subset_B.json`.
+    pub fn load(root: &Path) -> Result<Self, OpenLaneError> {
+        let path = root.join(INDEX_FILE);
+        let bytes = std::fs::read(&path).map_err(|source| OpenLaneError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let raw: BTreeMap<String, BTreeMap<String, Vec<String>>> =
+            serde_json::from_slice(&bytes).map_err(|e| json_error(&path, e))?;
+        let mut splits = BTreeMap::new();
+        let mut by_timestamp = HashMap::new();
+        for (split, segments) in raw {
+            let mut parsed = BTreeMap::new();
+            for (segment, files) in segments {
+                let mut stamps = Vec::with_capacity(files.len());
+                for f in files {
+                    let ts = f
+                        .strip_suffix(".json")
+                        .and_then(|s| s.parse::<i64>().ok())
+                        .ok_or_else(|| OpenLaneError::Format {
+                            path: path.clone(),
+                            message: format!(
+                                "{split}/{segment}: frame name {f:?} is not <timestamp>.json"
+                            ),
+                        })?;
+                    if let Some((s0, g0)) =
+                        by_timestamp.insert(ts, (split.clone(), segment.clone()))
+                    {
+                        return Err(OpenLaneError::Format {
+                            path: path.clone(),
+                            message: format!(
+                                "timestamp {ts} listed in {s0}/{g0} and again in {split}/{segment}"
+                            ),
+                        });
+                    }
+                    stamps.push(ts);
+                }
+                parsed.insert(segment, stamps);
+            }
+            splits.insert(split, parsed);
+        }
+        Ok(SubsetIndex {
+            root: root.to_path_buf(),
+            path,
+            splits,
+            by_timestamp,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn split_names(&self) -> impl Iterator<Item = &str> {
+        self.splits.keys().map(String::as_str)
+    }
+
+    /// Segments of a split, sorted, with their frame timestamps.
+    pub fn segments(&self, split: &str) -> Option<&BTreeMap<String, Vec<i64>>> {
+        self.splits.get(split)
+    }
+
+    /// (split, segment) of the frame with this CAM_FRONT timestamp.
+    pub fn locate(&self, cam_front_timestamp_us: i64) -> Option<(&str, &str)> {
+        self.by_timestamp
+            .get(&cam_front_timestamp_us)
+            .map(|(s, g)| (s.as_str(), g.as_str()))
+    }
+
+    pub fn frame_path(&self, split: &str, segment: &str, timestamp_us: i64) -> PathBuf {
+        self.root
+            .join(split)
+            .join(segment)
+            .join("info")
+            .join(format!("{timestamp_us}.json"))
+    }
+
+    /// The lane centerlines of the sample with this scene token and CAM_FRONT
+    /// keyframe timestamp, in the sample's ego frame (`ego_from_global`), or
+    /// `None` when the index has no such frame.
+    ///
+    /// Lanes are moved through the frame's own `pose` to the global frame,
+    /// then into the sample's ego frame: the frame's ego pose need not be the
+    /// sample's LIDAR_TOP one. Sorted by lane id (numerically where ids are integers).
+    pub fn lanes_for(
+        &self,
+        scene_token: &str,
+        cam_front_timestamp_us: i64,
+        ego_from_global: &Isometry3<f64>,
+    ) -> Result<Option<Vec<Lane>>, OpenLaneError> {
+        let Some((split, segment)) = self.locate(cam_front_timestamp_us) else {
+            return Ok(None);
+        };
+        let path = self.frame_path(split, segment, cam_front_timestamp_us);
+        let frame = Frame::load(&path)?;
+        if frame.scene_token != scene_token {
+            return Err(OpenLaneError::SceneMismatch {
+                path,
+                expected: scene_token.to_string(),
+                found: frame.scene_token,
+            });
+        }
+        let ego_from_frame = ego_from_global * frame.global_from_ego;
+        let mut lanes: Vec<Lane> = frame
+            .lanes
+            .into_iter()
+            .map(|l| Lane {
+                id: l.id,
+                points_in_ego: l
+                    .points_in_frame_ego
+                    .iter()
+                    .map(|p| ego_from_frame * p)
+                    .collect::<Vec<Point3<f64>>>(),
+                is_intersection_or_connector: l.is_intersection_or_connector,
+            })
+            .collect();
+        // Ids are usually integers: order them as numbers, then as text.
+        lanes.sort_by(|a, b| {
+            (a.id.parse::<i64>().ok(), &a.id).cmp(&(b.id.parse::<i64>().ok(), &b.id))
+        });
+        Ok(Some(lanes))
+    }
+}

@@ -55,14 +55,19 @@ impl Object {
     }
 
     pub fn box_2d(&self, camera: CameraChannel) -> Option<Rect> {
-        self.boxes_2d.iter().find(|(c, _)| *c == camera).map(|(_, r)| *r)
+        self.boxes_2d
+            .iter()
+            .find(|(c, _)| *c == camera)
+            .map(|(_, r)| *r)
     }
 
     /// The candidate rule of SPEC sec. 1: a non-empty 2D box of at least
     /// `min_box_px` on each side, visibility >= 2 when known, and at least one
     /// lidar point (an uncounted object, Lyft's -1, passes like unknown visibility).
     pub fn is_candidate(&self, camera: CameraChannel, min_box_px: f64) -> bool {
-        let Some(b) = self.box_2d(camera) else { return false };
+        let Some(b) = self.box_2d(camera) else {
+            return false;
+        };
         b.width() >= min_box_px
             && b.height() >= min_box_px
             && self.visibility.is_none_or(|v| v >= Visibility::V40To60)
