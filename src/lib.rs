@@ -5,6 +5,7 @@
 //! modules) turns it into SA-QA pairs and evaluates model answers.
 //! See `SPEC.md`-derived docs in each module and the README.
 
+pub mod cli;
 pub mod geometry;
 pub mod nuscenes;
 pub mod openlane;

@@ -1,0 +1,35 @@
+//! The command line: clap arguments, validated into typed configs, one file
+//! per subcommand. The only place in the crate that prints.
+
+mod dataset;
+mod inspect;
+mod synth;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "saqa",
+    version,
+    about = "Spatial-aware QA for driving VLMs: nuScenes readers, SA-QA generation, evaluation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Print the ego-frame scene model of one keyframe as JSON.
+    Inspect(inspect::Args),
+    /// Write the bundled example world (the `fixtures/` folder) in the real formats.
+    Synth(synth::Args),
+}
+
+pub fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Inspect(args) => inspect::run(args),
+        Command::Synth(args) => synth::run(args),
+    }
+}

@@ -1,0 +1,475 @@
+//! The example world: roads of constant curvature, actors moving along them,
+//! the ego's trajectory, and the sensor rig. Pure functions of time.
+
+use std::f64::consts::{FRAC_PI_2, PI};
+
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use crate::geometry::Box3;
+use crate::scene::CameraChannel;
+
+/// Lane centres, metres left of the road centreline. Negative lanes drive
+/// along +s (the ego's direction), positive ones against it.
+pub const LANE_OFFSETS_M: [f64; 4] = [-5.25, -1.75, 1.75, 5.25];
+pub const LANE_WIDTH_M: f64 = 3.5;
+/// Outer edge of the travel lanes; a shoulder runs to [`ROAD_HALF_WIDTH_M`].
+pub const LANES_HALF_WIDTH_M: f64 = 7.0;
+/// Edge of the drivable surface (lanes + shoulders).
+pub const ROAD_HALF_WIDTH_M: f64 = 9.0;
+/// Outer edge of the sidewalk.
+pub const SIDEWALK_OUTER_M: f64 = 12.0;
+
+/// A road of constant curvature: s along it, d to its left.
+#[derive(Debug, Clone, Copy)]
+pub struct Road {
+    pub origin: [f64; 2],
+    pub heading0_rad: f64,
+    /// 1/m, positive turns left; 0 is straight.
+    pub curvature: f64,
+    pub length_m: f64,
+}
+
+impl Road {
+    pub fn heading(&self, s: f64) -> f64 {
+        self.heading0_rad + self.curvature * s
+    }
+
+    /// Global (x, y) of the point at arc length `s`, offset `d` to the left.
+    pub fn point(&self, s: f64, d: f64) -> [f64; 2] {
+        let h = self.heading(s);
+        let (c, n) = if self.curvature.abs() < 1e-12 {
+            let c = [
+                self.origin[0] + s * self.heading0_rad.cos(),
+                self.origin[1] + s * self.heading0_rad.sin(),
+            ];
+            (c, [-h.sin(), h.cos()])
+        } else {
+            let k = self.curvature;
+            let h0 = self.heading0_rad;
+            let c = [
+                self.origin[0] + (h.sin() - h0.sin()) / k,
+                self.origin[1] - (h.cos() - h0.cos()) / k,
+            ];
+            (c, [-h.sin(), h.cos()])
+        };
+        [c[0] + d * n[0], c[1] + d * n[1]]
+    }
+
+    /// (s, d) of a global point; exact inverse of [`Road::point`].
+    pub fn to_sd(&self, x: f64, y: f64) -> (f64, f64) {
+        let h0 = self.heading0_rad;
+        let n0 = [-h0.sin(), h0.cos()];
+        if self.curvature.abs() < 1e-12 {
+            let (dx, dy) = (x - self.origin[0], y - self.origin[1]);
+            return (dx * h0.cos() + dy * h0.sin(), dx * n0[0] + dy * n0[1]);
+        }
+        let k = self.curvature;
+        let centre = [self.origin[0] + n0[0] / k, self.origin[1] + n0[1] / k];
+        let (rx, ry) = (x - centre[0], y - centre[1]);
+        let r = (rx * rx + ry * ry).sqrt();
+        let d = 1.0 / k - k.signum() * r;
+        // The left normal n(s) points from the centre to the point for k < 0, away for k > 0.
+        let (nx, ny) = if k > 0.0 { (-rx, -ry) } else { (rx, ry) };
+        let h = (-nx).atan2(ny);
+        let mut dh = h - h0;
+        // Unwrap towards the road's own range of headings.
+        let mid = 0.5 * k * self.length_m;
+        while dh - mid > PI {
+            dh -= 2.0 * PI;
+        }
+        while dh - mid < -PI {
+            dh += 2.0 * PI;
+        }
+        (dh / k, d)
+    }
+}
+
+/// What kind of thing an actor is: its category, size and colour.
+#[derive(Debug, Clone, Copy)]
+pub struct Kind {
+    pub category: &'static str,
+    /// Width, length, height, metres (nuScenes order).
+    pub size_wlh: [f64; 3],
+    pub rgb: [u8; 3],
+    /// Lidar return intensity.
+    pub intensity: f32,
+}
+
+pub const CAR: Kind = Kind {
+    category: "vehicle.car",
+    size_wlh: [1.9, 4.6, 1.6],
+    rgb: [170, 40, 45],
+    intensity: 35.0,
+};
+pub const CAR_BLUE: Kind = Kind {
+    category: "vehicle.car",
+    size_wlh: [1.8, 4.3, 1.5],
+    rgb: [40, 70, 160],
+    intensity: 30.0,
+};
+pub const CAR_WHITE: Kind = Kind {
+    category: "vehicle.car",
+    size_wlh: [1.95, 4.8, 1.7],
+    rgb: [215, 215, 210],
+    intensity: 60.0,
+};
+pub const TRUCK: Kind = Kind {
+    category: "vehicle.truck",
+    size_wlh: [2.5, 7.5, 3.2],
+    rgb: [230, 200, 60],
+    intensity: 45.0,
+};
+pub const BUS: Kind = Kind {
+    category: "vehicle.bus.rigid",
+    size_wlh: [2.9, 11.5, 3.4],
+    rgb: [60, 150, 90],
+    intensity: 50.0,
+};
+pub const TRAILER: Kind = Kind {
+    category: "vehicle.trailer",
+    size_wlh: [2.5, 9.0, 3.6],
+    rgb: [140, 140, 150],
+    intensity: 40.0,
+};
+pub const CONSTRUCTION: Kind = Kind {
+    category: "vehicle.construction",
+    size_wlh: [2.6, 6.0, 3.0],
+    rgb: [240, 150, 20],
+    intensity: 45.0,
+};
+pub const MOTORCYCLE: Kind = Kind {
+    category: "vehicle.motorcycle",
+    size_wlh: [0.8, 2.1, 1.5],
+    rgb: [30, 30, 30],
+    intensity: 20.0,
+};
+pub const BICYCLE: Kind = Kind {
+    category: "vehicle.bicycle",
+    size_wlh: [0.6, 1.8, 1.4],
+    rgb: [20, 120, 200],
+    intensity: 20.0,
+};
+pub const ADULT: Kind = Kind {
+    category: "human.pedestrian.adult",
+    size_wlh: [0.7, 0.75, 1.75],
+    rgb: [120, 60, 140],
+    intensity: 15.0,
+};
+pub const CHILD: Kind = Kind {
+    category: "human.pedestrian.child",
+    size_wlh: [0.5, 0.5, 1.2],
+    rgb: [200, 90, 160],
+    intensity: 15.0,
+};
+pub const CONE: Kind = Kind {
+    category: "movable_object.trafficcone",
+    size_wlh: [0.4, 0.4, 0.75],
+    rgb: [250, 110, 20],
+    intensity: 80.0,
+};
+pub const BARRIER: Kind = Kind {
+    category: "movable_object.barrier",
+    size_wlh: [2.2, 0.5, 1.0],
+    rgb: [235, 235, 235],
+    intensity: 90.0,
+};
+pub const CART: Kind = Kind {
+    category: "movable_object.pushable_pullable",
+    size_wlh: [0.8, 1.1, 1.1],
+    rgb: [110, 80, 50],
+    intensity: 25.0,
+};
+
+/// One thing in the world, moving along its road at constant speed.
+#[derive(Debug, Clone, Copy)]
+pub struct Actor {
+    pub kind: Kind,
+    /// Position along the road at t = 0 (the scene's first keyframe), metres.
+    pub s0_m: f64,
+    pub d_m: f64,
+    /// Speed along +s, m/s (negative for oncoming traffic).
+    pub speed_mps: f64,
+    /// Heading relative to the road direction of travel (0 along +s).
+    pub heading_offset_rad: f64,
+}
+
+impl Actor {
+    pub fn moving(&self) -> bool {
+        self.speed_mps.abs() > 0.05
+    }
+
+    /// The actor's box in the global frame at time `t_s` after the scene start.
+    pub fn box_at(&self, road: &Road, t_s: f64) -> Box3 {
+        let s = self.s0_m + self.speed_mps * t_s;
+        let [x, y] = road.point(s, self.d_m);
+        let base = if self.speed_mps < 0.0 { PI } else { 0.0 };
+        let yaw = wrap(road.heading(s) + base + self.heading_offset_rad);
+        let [w, l, h] = self.kind.size_wlh;
+        Box3 {
+            center: Point3::new(x, y, h / 2.0),
+            size_lwh: [l, w, h],
+            rotation: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        }
+    }
+}
+
+pub fn wrap(a: f64) -> f64 {
+    let w = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if w <= -PI { w + 2.0 * PI } else { w }
+}
+
+/// One scene of the example world.
+#[derive(Debug, Clone)]
+pub struct SceneSpec {
+    pub name: &'static str,
+    pub description: &'static str,
+    pub split: &'static str,
+    pub road: Road,
+    pub ego_s0_m: f64,
+    pub ego_speed_mps: f64,
+    pub actors: Vec<Actor>,
+    /// Microseconds, first keyframe.
+    pub start_us: i64,
+}
+
+impl SceneSpec {
+    /// The ego's lane.
+    pub const EGO_D_M: f64 = -1.75;
+
+    /// `global_from_ego` at time `t_s` after the scene start: along the lane,
+    /// with a little pitch and roll so that frames are never trivially flat.
+    pub fn global_from_ego(&self, t_s: f64) -> Isometry3<f64> {
+        let s = self.ego_s0_m + self.ego_speed_mps * t_s;
+        let [x, y] = self.road.point(s, Self::EGO_D_M);
+        let yaw = self.road.heading(s);
+        let roll = 0.010 * (2.0 * PI * t_s / 3.1).sin();
+        let pitch = 0.008 * (2.0 * PI * t_s / 2.3 + 0.4).sin();
+        let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw)
+            * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), pitch)
+            * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), roll);
+        Isometry3::from_parts(Translation3::new(x, y, 0.0), r)
+    }
+}
+
+/// A camera of the rig: mounting in the ego frame and intrinsics.
+#[derive(Debug, Clone, Copy)]
+pub struct CameraSpec {
+    pub channel: CameraChannel,
+    pub position_m: [f64; 3],
+    pub yaw_rad: f64,
+    pub focal_px: f64,
+    /// Offset from the lidar timestamp at which this camera fires, microseconds.
+    pub offset_us: i64,
+}
+
+pub const IMAGE_W: u32 = 1600;
+pub const IMAGE_H: u32 = 900;
+
+pub fn cameras() -> [CameraSpec; 6] {
+    let deg = |d: f64| d.to_radians();
+    [
+        CameraSpec {
+            channel: CameraChannel::Front,
+            position_m: [1.72, 0.0, 1.51],
+            yaw_rad: 0.0,
+            focal_px: 1260.0,
+            offset_us: -35_500,
+        },
+        CameraSpec {
+            channel: CameraChannel::FrontRight,
+            position_m: [1.55, -0.49, 1.52],
+            yaw_rad: deg(-55.0),
+            focal_px: 1260.0,
+            offset_us: -27_600,
+        },
+        CameraSpec {
+            channel: CameraChannel::FrontLeft,
+            position_m: [1.52, 0.49, 1.51],
+            yaw_rad: deg(55.0),
+            focal_px: 1260.0,
+            offset_us: -43_100,
+        },
+        CameraSpec {
+            channel: CameraChannel::Back,
+            position_m: [0.03, 0.0, 1.57],
+            yaw_rad: PI,
+            focal_px: 800.0,
+            offset_us: -10_400,
+        },
+        CameraSpec {
+            channel: CameraChannel::BackLeft,
+            position_m: [1.03, 0.48, 1.56],
+            yaw_rad: deg(110.0),
+            focal_px: 1260.0,
+            offset_us: -500,
+        },
+        CameraSpec {
+            channel: CameraChannel::BackRight,
+            position_m: [1.05, -0.48, 1.56],
+            yaw_rad: deg(-110.0),
+            focal_px: 1260.0,
+            offset_us: -20_100,
+        },
+    ]
+}
+
+impl CameraSpec {
+    /// `ego_from_camera`: camera z forward along the mounting yaw, x right, y
+    /// down, tilted 0.5 degrees towards the road.
+    pub fn ego_from_camera(&self) -> Isometry3<f64> {
+        // Columns: where the camera's x, y, z axes point in the ego frame at yaw 0.
+        let base = Rotation3::from_matrix_unchecked(Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
+        let tilt = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.5f64.to_radians());
+        let r = Rotation3::from_axis_angle(&Vector3::z_axis(), self.yaw_rad) * tilt * base;
+        let [x, y, z] = self.position_m;
+        Isometry3::from_parts(
+            Translation3::new(x, y, z),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
+    }
+
+    pub fn intrinsic(&self) -> Matrix3<f64> {
+        Matrix3::new(
+            self.focal_px,
+            0.0,
+            800.0,
+            0.0,
+            self.focal_px,
+            450.0,
+            0.0,
+            0.0,
+            1.0,
+        )
+    }
+}
+
+/// `ego_from_lidar`: LIDAR_TOP has x right and y forward, as in nuScenes.
+pub fn ego_from_lidar() -> Isometry3<f64> {
+    let r = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -FRAC_PI_2)
+        * UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.003);
+    Isometry3::from_parts(Translation3::new(0.94, 0.0, 1.84), r)
+}
+
+/// The three scenes of the bundled example data.
+pub fn scenes() -> Vec<SceneSpec> {
+    let a = |kind, s0_m, d_m, speed_mps| Actor {
+        kind,
+        s0_m,
+        d_m,
+        speed_mps,
+        heading_offset_rad: 0.0,
+    };
+    let turned = |kind, s0_m, d_m, heading: f64| Actor {
+        kind,
+        s0_m,
+        d_m,
+        speed_mps: 0.0,
+        heading_offset_rad: heading.to_radians(),
+    };
+    let base_us = 1_767_225_600_000_000; // 2026-01-01
+    vec![
+        SceneSpec {
+            name: "synth-0001",
+            description: "Straight road, truck ahead, parked cars, construction zone with cones",
+            split: "train",
+            road: Road {
+                origin: [600.0, 1200.0],
+                heading0_rad: 30f64.to_radians(),
+                curvature: 0.0,
+                length_m: 320.0,
+            },
+            ego_s0_m: 90.0,
+            ego_speed_mps: 7.0,
+            start_us: base_us + 9 * 3_600_000_000,
+            actors: vec![
+                a(TRUCK, 118.0, -1.75, 6.0),
+                a(CAR, 75.0, -1.75, 7.5),
+                a(CAR_BLUE, 100.0, -5.25, 9.0),
+                a(CAR_WHITE, 185.0, 1.75, -8.0),
+                a(BUS, 230.0, 5.25, -6.0),
+                a(MOTORCYCLE, 60.0, -5.25, 11.0),
+                a(CAR, 130.0, -8.0, 0.0),
+                a(CAR_WHITE, 137.0, -8.0, 0.0),
+                a(CAR_BLUE, 112.0, 8.0, 0.0),
+                turned(TRAILER, 165.0, 8.2, 180.0),
+                a(CONE, 150.0, -7.3, 0.0),
+                a(CONE, 154.0, -7.3, 0.0),
+                a(CONE, 158.0, -7.3, 0.0),
+                turned(BARRIER, 162.0, -7.6, 90.0),
+                a(CONSTRUCTION, 168.0, -8.0, 0.0),
+                a(ADULT, 95.0, -10.5, 1.3),
+                a(ADULT, 120.0, 10.6, -1.1),
+                a(CHILD, 121.0, 10.0, -1.1),
+                turned(ADULT, 142.0, -10.3, 90.0),
+                a(BICYCLE, 80.0, -8.4, 4.0),
+                turned(CART, 126.0, 10.8, 30.0),
+            ],
+        },
+        SceneSpec {
+            name: "synth-0002",
+            description: "Left curve, oncoming bus and cars, pedestrians, cyclist on the shoulder",
+            split: "train",
+            road: Road {
+                origin: [900.0, 1500.0],
+                heading0_rad: (-60f64).to_radians(),
+                curvature: 1.0 / 160.0,
+                length_m: 320.0,
+            },
+            ego_s0_m: 80.0,
+            ego_speed_mps: 6.0,
+            start_us: base_us + 11 * 3_600_000_000,
+            actors: vec![
+                a(CAR, 104.0, -1.75, 6.5),
+                a(CAR_WHITE, 96.0, -5.25, 5.0),
+                a(BUS, 170.0, 1.75, -7.0),
+                a(CAR_BLUE, 140.0, 5.25, -9.0),
+                a(CAR, 215.0, 1.75, -8.0),
+                a(TRUCK, 55.0, -5.25, 7.0),
+                a(CAR_WHITE, 118.0, 8.0, 0.0),
+                a(CAR, 70.0, -8.0, 0.0),
+                a(BICYCLE, 90.0, -8.3, 3.5),
+                a(MOTORCYCLE, 150.0, -5.25, 8.0),
+                a(ADULT, 100.0, 10.4, -1.4),
+                a(ADULT, 130.0, -10.6, 1.2),
+                turned(ADULT, 112.0, -10.2, -90.0),
+                a(CHILD, 131.0, -10.0, 1.2),
+                a(BARRIER, 160.0, 9.3, 0.0),
+                a(CONE, 175.0, -7.5, 0.0),
+                a(CONE, 178.0, -7.5, 0.0),
+            ],
+        },
+        SceneSpec {
+            name: "synth-0003",
+            description: "Right curve, traffic ahead and behind, roadworks on the far side",
+            split: "val",
+            road: Road {
+                origin: [1300.0, 900.0],
+                heading0_rad: 120f64.to_radians(),
+                curvature: -1.0 / 220.0,
+                length_m: 320.0,
+            },
+            ego_s0_m: 85.0,
+            ego_speed_mps: 9.0,
+            start_us: base_us + 14 * 3_600_000_000,
+            actors: vec![
+                a(CAR_BLUE, 112.0, -1.75, 8.5),
+                a(CAR, 68.0, -1.75, 9.5),
+                a(TRUCK, 100.0, -5.25, 8.0),
+                a(CAR_WHITE, 200.0, 1.75, -10.0),
+                a(CAR, 160.0, 5.25, -7.0),
+                a(TRAILER, 250.0, 5.25, -6.0),
+                a(CAR_WHITE, 140.0, -8.0, 0.0),
+                turned(CONSTRUCTION, 180.0, 8.1, 180.0),
+                a(CONE, 170.0, 7.4, 0.0),
+                a(CONE, 173.0, 7.4, 0.0),
+                turned(BARRIER, 176.0, 7.6, 90.0),
+                a(ADULT, 105.0, -10.5, 1.5),
+                a(ADULT, 150.0, 10.5, -1.2),
+                a(MOTORCYCLE, 135.0, 1.75, -9.0),
+                turned(CART, 122.0, -10.9, 45.0),
+            ],
+        },
+    ]
+}
