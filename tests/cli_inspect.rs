@@ -7,8 +7,16 @@ use std::process::Command;
 use serde_json::Value;
 
 fn inspect(args: &[&str]) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_saqa")).arg("inspect").args(args).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = Command::new(env!("CARGO_BIN_EXE_saqa"))
+        .arg("inspect")
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -19,11 +27,21 @@ fn keys(v: &Value) -> Vec<&str> {
 }
 
 fn check_shape(v: &Value) {
-    for k in ["sample_token", "scene", "timestamp", "objects", "cameras", "lidar_points"] {
+    for k in [
+        "sample_token",
+        "scene",
+        "timestamp",
+        "objects",
+        "cameras",
+        "lidar_points",
+    ] {
         assert!(v.get(k).is_some(), "missing {k}");
     }
     let objects = v["objects"].as_array().unwrap();
-    let tokens: Vec<&str> = objects.iter().map(|o| o["annotation_token"].as_str().unwrap()).collect();
+    let tokens: Vec<&str> = objects
+        .iter()
+        .map(|o| o["annotation_token"].as_str().unwrap())
+        .collect();
     let mut sorted = tokens.clone();
     sorted.sort();
     assert_eq!(tokens, sorted, "objects sorted by annotation token");
@@ -31,8 +49,17 @@ fn check_shape(v: &Value) {
         assert_eq!(
             keys(o),
             [
-                "annotation_token", "boxes_2d", "category", "center", "class", "instance_token", "num_lidar_pts",
-                "size_lwh", "velocity", "visibility", "yaw_deg"
+                "annotation_token",
+                "boxes_2d",
+                "category",
+                "center",
+                "class",
+                "instance_token",
+                "num_lidar_pts",
+                "size_lwh",
+                "velocity",
+                "visibility",
+                "yaw_deg"
             ]
         );
         assert_eq!(o["center"].as_array().unwrap().len(), 3);
@@ -43,7 +70,12 @@ fn check_shape(v: &Value) {
         assert!(o["visibility"].is_null() || (1..=4).contains(&o["visibility"].as_u64().unwrap()));
         for (cam, b) in o["boxes_2d"].as_object().unwrap() {
             assert!(cam.starts_with("CAM_"));
-            let b: Vec<f64> = b.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+            let b: Vec<f64> = b
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
             assert!(b.len() == 4 && b[0] < b[2] && b[1] < b[3]);
         }
     }
@@ -53,17 +85,30 @@ fn check_shape(v: &Value) {
 #[test]
 fn inspect_example_data() {
     let root = common::fixtures().join("nuscenes");
-    let v = inspect(&["--dataroot", root.to_str().unwrap(), "--openlane", common::fixtures().join("openlane").to_str().unwrap()]);
+    let v = inspect(&[
+        "--dataroot",
+        root.to_str().unwrap(),
+        "--openlane",
+        common::fixtures().join("openlane").to_str().unwrap(),
+    ]);
     check_shape(&v);
     assert_eq!(v["scene"], "synth-0001");
     assert!(v["lidar_points"].as_u64().unwrap() > 1000);
     assert!(v["lanes"].as_array().unwrap().len() >= 8);
-    assert!(v["objects"].as_array().unwrap().iter().any(|o| o["class"].is_null()));
+    assert!(
+        v["objects"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|o| o["class"].is_null())
+    );
 }
 
 #[test]
 fn inspect_real_sample() {
-    let Some(data) = common::shared_data("inspect_real_sample") else { return };
+    let Some(data) = common::shared_data("inspect_real_sample") else {
+        return;
+    };
     let root = data.join("nuscenes-sample");
     let v = inspect(&[
         "--dataroot",
@@ -78,7 +123,12 @@ fn inspect_real_sample() {
     assert_eq!(v["lidar_points"], 34_688);
     assert_eq!(v["objects"].as_array().unwrap().len(), 69);
     // A verbatim annotation: its visibility token is "1" and it has one lidar point.
-    let o = v["objects"].as_array().unwrap().iter().find(|o| o["annotation_token"] == "ef63a697930c4b20a6b9791f423351da").unwrap();
+    let o = v["objects"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|o| o["annotation_token"] == "ef63a697930c4b20a6b9791f423351da")
+        .unwrap();
     assert_eq!(o["visibility"], 1);
     assert_eq!(o["num_lidar_pts"], 1);
     assert_eq!(o["class"], "pedestrian");
@@ -88,10 +138,19 @@ fn inspect_real_sample() {
 fn inspect_unknown_sample_is_a_clear_error() {
     let root = common::fixtures().join("nuscenes");
     let out = Command::new(env!("CARGO_BIN_EXE_saqa"))
-        .args(["inspect", "--dataroot", root.to_str().unwrap(), "--sample", "nope"])
+        .args([
+            "inspect",
+            "--dataroot",
+            root.to_str().unwrap(),
+            "--sample",
+            "nope",
+        ])
         .output()
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("sample \"nope\" is not in sample.json"), "{err}");
+    assert!(
+        err.contains("sample \"nope\" is not in sample.json"),
+        "{err}"
+    );
 }

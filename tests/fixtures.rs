@@ -25,7 +25,10 @@ fn load() -> NuScenes {
 fn all_scenes(db: &NuScenes) -> Vec<Scene> {
     db.sample_tokens_sorted()
         .iter()
-        .map(|t| db.build_scene(t, SceneOptions { load_points: true }).unwrap())
+        .map(|t| {
+            db.build_scene(t, SceneOptions { load_points: true })
+                .unwrap()
+        })
         .collect()
 }
 
@@ -38,7 +41,10 @@ fn files_under(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
             if p.is_dir() {
                 stack.push(p);
             } else {
-                out.insert(p.strip_prefix(root).unwrap().to_path_buf(), std::fs::read(&p).unwrap());
+                out.insert(
+                    p.strip_prefix(root).unwrap().to_path_buf(),
+                    std::fs::read(&p).unwrap(),
+                );
             }
         }
     }
@@ -56,7 +62,11 @@ fn example_data_regenerates_byte_identically() {
     let committed_names: Vec<_> = committed.keys().collect();
     assert_eq!(fresh_names, committed_names, "file lists differ");
     for (name, bytes) in &fresh {
-        assert!(bytes == &committed[name], "{} differs from the committed file", name.display());
+        assert!(
+            bytes == &committed[name],
+            "{} differs from the committed file",
+            name.display()
+        );
     }
     let total: usize = committed.values().map(Vec::len).sum();
     assert!(total < 15 * 1024 * 1024, "fixtures are {total} bytes");
@@ -74,7 +84,10 @@ fn tables_have_the_promised_content() {
         assert!(samples.len() >= 10);
         for pair in samples.windows(2) {
             let dt = pair[1].timestamp - pair[0].timestamp;
-            assert!((490_000..=510_000).contains(&dt), "keyframes at 2 Hz, got {dt} us");
+            assert!(
+                (490_000..=510_000).contains(&dt),
+                "keyframes at 2 Hz, got {dt} us"
+            );
         }
     }
     for s in all_scenes(&db) {
@@ -90,10 +103,14 @@ fn tables_have_the_promised_content() {
     }
     assert!(classes.len() >= 10, "{classes:?}");
     assert!(classes.contains(&None), "a non-target category is present");
-    assert!(moving > 50 && parked > 50, "{moving} moving, {parked} static");
+    assert!(
+        moving > 50 && parked > 50,
+        "{moving} moving, {parked} static"
+    );
     // Visibility levels vary.
     let anns = db.sample_annotation.records();
-    let levels: std::collections::BTreeSet<_> = anns.iter().map(|a| a.visibility_token.clone()).collect();
+    let levels: std::collections::BTreeSet<_> =
+        anns.iter().map(|a| a.visibility_token.clone()).collect();
     assert!(levels.len() >= 3, "{levels:?}");
 }
 
@@ -103,9 +120,15 @@ fn lidar_counts_reproduce_num_lidar_pts() {
     let mut checked = 0;
     for s in all_scenes(&db) {
         let raw = read_pcd_bin(&s.lidar.path).unwrap();
-        let points: Vec<[f64; 3]> = raw.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
+        let points: Vec<[f64; 3]> = raw
+            .iter()
+            .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64])
+            .collect();
         for o in &s.objects {
-            let test = o.box_in_ego.transformed(&s.lidar.lidar_from_ego).point_test();
+            let test = o
+                .box_in_ego
+                .transformed(&s.lidar.lidar_from_ego)
+                .point_test();
             let n = points.iter().filter(|p| test.contains(**p)).count();
             assert_eq!(Some(n as u32), o.num_lidar_pts, "{}", o.annotation.0);
             checked += 1;
@@ -162,7 +185,11 @@ fn objects_appear_in_the_cameras_that_see_them() {
             }
         }
         // Something ahead is seen by the front camera.
-        assert!(s.objects.iter().any(|o| o.box_2d(CameraChannel::Front).is_some()));
+        assert!(
+            s.objects
+                .iter()
+                .any(|o| o.box_2d(CameraChannel::Front).is_some())
+        );
     }
     assert!(candidates > 100, "{candidates}");
 }
@@ -171,12 +198,23 @@ fn objects_appear_in_the_cameras_that_see_them() {
 fn rendered_boxes_land_on_their_2d_boxes() {
     // The truck ahead in the first keyframe is a yellow solid: its 2D box's centre pixel is yellow.
     let db = load();
-    let s = db.build_scene(&db.sample_tokens_sorted()[0], SceneOptions::default()).unwrap();
-    let truck = s.objects.iter().find(|o| o.class == Some(DetectionClass::Truck)).unwrap();
+    let s = db
+        .build_scene(&db.sample_tokens_sorted()[0], SceneOptions::default())
+        .unwrap();
+    let truck = s
+        .objects
+        .iter()
+        .find(|o| o.class == Some(DetectionClass::Truck))
+        .unwrap();
     let r = truck.box_2d(CameraChannel::Front).unwrap();
-    let img = image::open(&s.camera(CameraChannel::Front).unwrap().image_path).unwrap().to_rgb8();
+    let img = image::open(&s.camera(CameraChannel::Front).unwrap().image_path)
+        .unwrap()
+        .to_rgb8();
     let px = img.get_pixel(((r.x1 + r.x2) / 2.0) as u32, ((r.y1 + r.y2) / 2.0) as u32);
-    assert!(px[0] > 80 && px[1] > 70 && px[2] < 60, "{px:?} is not truck yellow");
+    assert!(
+        px[0] > 80 && px[1] > 70 && px[2] < 60,
+        "{px:?} is not truck yellow"
+    );
 }
 
 #[test]
@@ -196,7 +234,11 @@ fn openlane_lanes_match_the_road_in_the_ego_frame() {
             .iter()
             .map(|l| distance_to_polyline([0.0, 0.0], &l.points_in_ego))
             .fold(f64::INFINITY, f64::min);
-        assert!(d < 0.02, "{}: ego is {d} m from the nearest centerline", s.sample_token);
+        assert!(
+            d < 0.02,
+            "{}: ego is {d} m from the nearest centerline",
+            s.sample_token
+        );
         // And centerlines run along the driving direction (the ego lane points forward).
         let ego_lane = lanes
             .iter()
@@ -227,8 +269,14 @@ fn splits_from_file_and_from_openlane_agree() {
     assert_eq!(file.scenes("val").unwrap(), ["synth-0003"]);
     let index = SubsetIndex::load(&fixtures().join("openlane")).unwrap();
     let from_index = Splits::from_openlane(&index, &db);
-    assert_eq!(from_index.scenes("train").unwrap(), file.scenes("train").unwrap());
-    assert_eq!(from_index.scenes("val").unwrap(), file.scenes("val").unwrap());
+    assert_eq!(
+        from_index.scenes("train").unwrap(),
+        file.scenes("train").unwrap()
+    );
+    assert_eq!(
+        from_index.scenes("val").unwrap(),
+        file.scenes("val").unwrap()
+    );
     assert!(from_index.scenes("test").unwrap().is_empty());
 }
 
@@ -241,11 +289,19 @@ fn drivable_area_holds_the_ego() {
     for s in all_scenes(&db) {
         assert_eq!(s.location, "synth-town");
         let ego = s.ego_from_global.inverse().translation.vector;
-        let inside = map.drivable_area.iter().filter(|p| point_in_ring([ego.x, ego.y], &p.exterior)).count();
+        let inside = map
+            .drivable_area
+            .iter()
+            .filter(|p| point_in_ring([ego.x, ego.y], &p.exterior))
+            .count();
         assert_eq!(inside, 1, "{}", s.sample_token);
         // 15 m to the side of the road centre is not drivable.
         let side = s.ego_from_global.inverse() * Point3::new(0.0, -15.0, 0.0);
-        assert!(!map.drivable_area.iter().any(|p| point_in_ring([side.x, side.y], &p.exterior)));
+        assert!(
+            !map.drivable_area
+                .iter()
+                .any(|p| point_in_ring([side.x, side.y], &p.exterior))
+        );
     }
 }
 
@@ -253,7 +309,9 @@ fn point_in_ring(p: [f64; 2], ring: &[[f64; 2]]) -> bool {
     let mut inside = false;
     for i in 0..ring.len() {
         let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
-        if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0]) {
+        if (a[1] > p[1]) != (b[1] > p[1])
+            && p[0] < a[0] + (p[1] - a[1]) / (b[1] - a[1]) * (b[0] - a[0])
+        {
             inside = !inside;
         }
     }
