@@ -10,7 +10,12 @@ pub fn shared_data(test: &str) -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        println!("SKIPPED {test}: ../shared/data is not present (fresh clone); CI has it");
+        // Written to the stderr handle directly: libtest captures print!/eprint!, not this.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr().lock(),
+            "SKIPPED {test}: ../shared/data is not present (fresh clone); CI has it"
+        );
         None
     }
 }
