@@ -66,6 +66,14 @@ pub enum SceneError {
         sample: String,
         channel: &'static str,
     },
+    #[error(
+        "sample {sample}: {channel} uses calibrated_sensor {calibrated_sensor}, which has no camera_intrinsic"
+    )]
+    NotACamera {
+        sample: String,
+        channel: &'static str,
+        calibrated_sensor: String,
+    },
     #[error(transparent)]
     Load(#[from] LoadError),
 }

@@ -143,3 +143,59 @@ impl Scene {
         self.cameras.iter().find(|c| c.channel == channel)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::UnitQuaternion;
+
+    fn object(visibility: Option<Visibility>, lidar: Option<u32>, rect: Rect) -> Object {
+        Object {
+            annotation: AnnotationId("a".into()),
+            instance: InstanceId("i".into()),
+            class: Some(DetectionClass::Car),
+            category: "vehicle.car".into(),
+            box_in_ego: Box3 {
+                center: Point3::origin(),
+                size_lwh: [4.0, 2.0, 1.5],
+                rotation: UnitQuaternion::identity(),
+            },
+            velocity_in_ego_mps: None,
+            num_lidar_pts: lidar,
+            num_radar_pts: None,
+            visibility,
+            boxes_2d: vec![(CameraChannel::Front, rect)],
+            future: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn candidate_rule() {
+        let big = Rect {
+            x1: 100.0,
+            y1: 100.0,
+            x2: 140.0,
+            y2: 130.0,
+        };
+        let front = CameraChannel::Front;
+        assert!(object(Some(Visibility::V40To60), Some(1), big).is_candidate(front, 16.0));
+        assert!(
+            object(None, None, big).is_candidate(front, 16.0),
+            "unknowns pass"
+        );
+        assert!(!object(Some(Visibility::V0To40), Some(10), big).is_candidate(front, 16.0));
+        assert!(!object(Some(Visibility::V80To100), Some(0), big).is_candidate(front, 16.0));
+        assert!(
+            !object(None, Some(3), big).is_candidate(CameraChannel::Back, 16.0),
+            "no box there"
+        );
+        let thin = Rect {
+            x1: 100.0,
+            y1: 100.0,
+            x2: 115.9,
+            y2: 300.0,
+        };
+        assert!(!object(None, Some(3), thin).is_candidate(front, 16.0));
+        assert!(object(None, Some(3), thin).is_candidate(front, 15.0));
+    }
+}
