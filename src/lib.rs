@@ -6,9 +6,13 @@
 //! See `SPEC.md`-derived docs in each module and the README.
 
 pub mod cli;
+pub mod generate;
 pub mod geometry;
 pub mod nuscenes;
 pub mod openlane;
+pub mod render;
 pub mod scene;
+pub mod seed;
 pub mod splits;
 pub mod synth;
+pub mod tasks;

@@ -2,6 +2,7 @@
 //! per subcommand. The only place in the crate that prints.
 
 mod dataset;
+mod generate;
 mod inspect;
 mod synth;
 
@@ -22,6 +23,8 @@ struct Cli {
 enum Command {
     /// Print the ego-frame scene model of one keyframe as JSON.
     Inspect(inspect::Args),
+    /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
+    Generate(generate::Args),
     /// Write the bundled example world (the `fixtures/` folder) in the real formats.
     Synth(synth::Args),
 }
@@ -29,6 +32,7 @@ enum Command {
 pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Generate(args) => generate::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Synth(args) => synth::run(args),
     }

@@ -8,8 +8,12 @@ mod frames;
 mod oriented_box;
 mod pinhole;
 mod polygon;
+mod polyline;
 
 pub use frames::{RotationError, isometry_from_matrix, isometry_from_wxyz, yaw_of};
 pub use oriented_box::Box3;
 pub use pinhole::Pinhole;
 pub use polygon::{Rect, convex_hull, image_box_of_points};
+pub use polyline::{
+    arc_position, distance_to_polyline, distance_to_segment, point_at_arc, polyline_length,
+};

@@ -47,24 +47,9 @@ pub struct SynthSummary {
     pub files: usize,
 }
 
-/// A 32-hex-character token from a name: two FNV-1a passes, mixed.
+/// A 32-hex-character token from a name.
 pub fn token(parts: &[&str]) -> String {
-    let mut out = String::with_capacity(32);
-    for seed in [0xcbf2_9ce4_8422_2325u64, 0x8422_2325_cbf2_9ce4] {
-        let mut h = seed;
-        for p in parts {
-            for b in p.bytes().chain(std::iter::once(0x1f)) {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0100_0000_01b3);
-            }
-        }
-        // splitmix64 finaliser.
-        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        h ^= h >> 31;
-        out.push_str(&format!("{h:016x}"));
-    }
-    out
+    crate::seed::token32(parts)
 }
 
 fn wxyz(q: &nalgebra::UnitQuaternion<f64>) -> [f64; 4] {

@@ -1,0 +1,180 @@
+//! `saqa generate`: write the SA-QA dataset of a split.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+
+use super::dataset::{DatasetArgs, bundled_dataroot};
+use crate::generate::{Format, GenerateConfig, Shard, generate};
+use crate::nuscenes::NuScenes;
+use crate::openlane::SubsetIndex;
+use crate::splits::{Splits, default_path};
+use crate::tasks::{TaskConfig, TaskId, Templates};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// Split to generate (a name in the split source: train, val, ...).
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// OpenLane-V2 subset_B root (lanes for SP-01 and SR-01). Default: the
+    /// bundled fixtures/openlane when reading the bundled example data.
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+    /// Splits JSON (scene-name lists). Default: DATAROOT/splits.json, else the
+    /// OpenLane-V2 index when --openlane is given.
+    #[arg(long)]
+    splits: Option<PathBuf>,
+    /// Tasks, comma-separated (SP-01,...,SR-04). Default: all eight.
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Pairs per task per sample.
+    #[arg(long, default_value_t = 1)]
+    per_sample: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Keep the split's scenes K, K+N, K+2N, ... (0 <= K < N, by sorted scene name).
+    #[arg(long, default_value = "0/1")]
+    shard: Shard,
+    #[arg(long, default_value = "saqa-out")]
+    out: PathBuf,
+    #[arg(long, value_parser = ["jsonl", "llava"], default_value = "jsonl")]
+    format: String,
+    /// A folder of <TASK>.json phrasings replacing the bundled templates/.
+    #[arg(long)]
+    templates: Option<PathBuf>,
+    /// Candidate rule: smallest 2D box side in pixels.
+    #[arg(long, default_value_t = 16.0)]
+    min_box_px: f64,
+    /// SP-04: lidar points an object needs.
+    #[arg(long, default_value_t = 5)]
+    min_lidar_pts: u32,
+    /// JPEG quality of rendered images.
+    #[arg(long, default_value_t = 90)]
+    jpeg_quality: u8,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let bundled = args.dataset.dataroot.is_none();
+    let ds = args.dataset.resolve()?;
+    let templates = match &args.templates {
+        Some(dir) => Templates::load_dir(dir)?,
+        None => Templates::bundled()?,
+    };
+    let tasks: Vec<TaskId> = if args.tasks.is_empty() {
+        TaskId::ALL.to_vec()
+    } else {
+        args.tasks
+            .iter()
+            .map(|t| {
+                TaskId::from_code(t)
+                    .with_context(|| format!("unknown task {t:?} (SP-01..SP-04, SR-01..SR-04)"))
+            })
+            .collect::<anyhow::Result<_>>()?
+    };
+    if args.per_sample == 0 {
+        bail!("--per-sample must be at least 1");
+    }
+    if !(1..=100).contains(&args.jpeg_quality) {
+        bail!("--jpeg-quality must be 1..=100");
+    }
+    let openlane_root = args.openlane.clone().or_else(|| {
+        let root = bundled_dataroot().with_file_name("openlane");
+        (bundled && root.is_dir()).then_some(root)
+    });
+
+    let db = NuScenes::load(&ds.dataroot, &ds.version)
+        .with_context(|| format!("loading {}/{}", ds.dataroot.display(), ds.version))?;
+    let openlane = openlane_root
+        .as_deref()
+        .map(SubsetIndex::load)
+        .transpose()?;
+    let splits = match (&args.splits, &openlane) {
+        (Some(file), _) => Splits::load(file)?,
+        (None, Some(index)) if !default_path(&ds.dataroot).is_file() => {
+            Splits::from_openlane(index, &db)
+        }
+        (None, _) => Splits::load(&default_path(&ds.dataroot))?,
+    };
+    let split_scenes = splits.scenes(&args.split)?.to_vec();
+    let config = GenerateConfig {
+        split_scenes,
+        tasks,
+        per_sample: args.per_sample,
+        seed: args.seed,
+        shard: args.shard,
+        out: args.out.clone(),
+        format: if args.format == "llava" {
+            Format::Llava
+        } else {
+            Format::Jsonl
+        },
+        task_config: TaskConfig {
+            min_box_px: args.min_box_px,
+            min_lidar_pts_masked: args.min_lidar_pts,
+            ..TaskConfig::default()
+        },
+        jpeg_quality: args.jpeg_quality,
+        chunk: 64,
+    };
+
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "generating [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let summary = generate(&db, openlane.as_ref(), &templates, &config, &progress)?;
+    bar.finish_and_clear();
+
+    println!(
+        "{} split {:?}: {} scenes, {} samples -> {} pairs, {} rendered images in {}",
+        ds.dataroot.display(),
+        args.split,
+        summary.scenes,
+        summary.samples,
+        summary.records,
+        summary.images_rendered,
+        args.out.display()
+    );
+    if summary.scenes_not_in_tables > 0 {
+        println!(
+            "note: {} scenes of the split are not in the tables",
+            summary.scenes_not_in_tables
+        );
+    }
+    if openlane.is_some() && summary.samples_without_lanes > 0 {
+        println!(
+            "note: {} samples have no OpenLane-V2 frame",
+            summary.samples_without_lanes
+        );
+    } else if openlane.is_none() {
+        println!("note: no --openlane: SP-01 and SR-01 need lanes and are skipped");
+    }
+    println!(
+        "{:<6} {:>7} {:>8}  skipped because",
+        "task", "made", "skipped"
+    );
+    for (t, c) in &summary.per_task {
+        let skipped: usize = c.skipped.values().sum();
+        let why: Vec<String> = c
+            .skipped
+            .iter()
+            .map(|(s, n)| format!("{} x{n}", s.reason()))
+            .collect();
+        println!(
+            "{:<6} {:>7} {:>8}  {}",
+            t.code(),
+            c.made,
+            skipped,
+            why.join(", ")
+        );
+    }
+    Ok(())
+}

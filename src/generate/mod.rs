@@ -1,0 +1,476 @@
+//! `saqa generate`: the SA-QA dataset for a split, written as it is made.
+//!
+//! Samples are processed in chunks, in parallel within a chunk, and written
+//! in a fixed order (scene name, timestamp, task, k), so the same seed gives
+//! byte-identical output whatever the thread count, and memory stays flat as
+//! the split grows. `qa.jsonl` (and `llava.json`) are written to a temp file
+//! and renamed when complete; each rendered image is written the same way.
+//!
+//! Shards: `--shard K/N` (0 <= K < N) keeps the scenes whose position in the
+//! split's name-sorted scene list is K modulo N. Records depend only on
+//! (seed, sample, task, k), so the shards' records together are exactly the
+//! unsharded run's.
+
+mod record;
+
+pub use record::{ImageRef, PromptGeometry, QaRecord};
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::geometry::Rect;
+use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
+use crate::openlane::{OpenLaneError, SubsetIndex};
+use crate::render::{MASK_RGB, draw_arrow, encode_jpeg, fill_box, layout_arrow};
+use crate::scene::{CameraChannel, Scene};
+use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
+
+/// Output layout.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    /// `qa.jsonl` only.
+    Jsonl,
+    /// `qa.jsonl` (typed targets, for evaluation) and `llava.json`.
+    Llava,
+}
+
+/// `--shard K/N`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("{s:?}: expected K/N, e.g. 0/4"))?;
+        let index: usize = k
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s:?}: K is not a number"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s:?}: N is not a number"))?;
+        if count == 0 || index >= count {
+            return Err(format!("{s:?}: need 0 <= K < N"));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+/// A validated generation run.
+#[derive(Debug, Clone)]
+pub struct GenerateConfig {
+    /// Scene names of the split (from the split source), before sharding.
+    pub split_scenes: Vec<String>,
+    pub tasks: Vec<TaskId>,
+    pub per_sample: usize,
+    pub seed: u64,
+    pub shard: Shard,
+    pub out: PathBuf,
+    pub format: Format,
+    pub task_config: TaskConfig,
+    pub jpeg_quality: u8,
+    /// Samples per parallel chunk (bounds memory).
+    pub chunk: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum GenerateError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    #[error(transparent)]
+    OpenLane(#[from] OpenLaneError),
+    #[error("{}: {message}", path.display())]
+    Image { path: PathBuf, message: String },
+}
+
+/// Pairs made and skipped for one task.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct TaskCounts {
+    pub made: usize,
+    pub skipped: BTreeMap<Skip, usize>,
+}
+
+/// What a run made.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+pub struct Summary {
+    pub scenes: usize,
+    /// Split scenes that are not in the tables (e.g. a mini database with the full split lists).
+    pub scenes_not_in_tables: usize,
+    pub samples: usize,
+    pub samples_without_lanes: usize,
+    pub records: usize,
+    pub images_rendered: usize,
+    pub per_task: BTreeMap<TaskId, TaskCounts>,
+}
+
+struct SampleOutput {
+    records: Vec<QaRecord>,
+    skips: Vec<(TaskId, Skip)>,
+    images: Vec<(String, Vec<u8>)>,
+    has_lanes: bool,
+}
+
+/// Generate the split into `config.out`.
+pub fn generate(
+    db: &NuScenes,
+    openlane: Option<&SubsetIndex>,
+    templates: &Templates,
+    config: &GenerateConfig,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<Summary, GenerateError> {
+    let mut summary = Summary::default();
+    for t in &config.tasks {
+        summary.per_task.insert(*t, TaskCounts::default());
+    }
+    let mut names: Vec<&String> = config.split_scenes.iter().collect();
+    names.sort();
+    names.dedup();
+    let by_name: BTreeMap<&str, &crate::nuscenes::tables::Scene> = db
+        .scene
+        .records()
+        .iter()
+        .map(|s| (s.name.as_str(), s))
+        .collect();
+    let mut samples: Vec<String> = Vec::new();
+    for (i, name) in names.iter().enumerate() {
+        if i % config.shard.count != config.shard.index {
+            continue;
+        }
+        match by_name.get(name.as_str()) {
+            Some(scene) => {
+                summary.scenes += 1;
+                samples.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
+            }
+            None => summary.scenes_not_in_tables += 1,
+        }
+    }
+    summary.samples = samples.len();
+
+    let out = &config.out;
+    let images_dir = out.join("images");
+    std::fs::create_dir_all(&images_dir).map_err(|source| GenerateError::Io {
+        path: images_dir.clone(),
+        source,
+    })?;
+    let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
+    let mut llava = match config.format {
+        Format::Llava => Some(AtomicFile::create(&out.join("llava.json"))?),
+        Format::Jsonl => None,
+    };
+    if let Some(l) = &mut llava {
+        l.write(b"[")?;
+    }
+    let mut first_llava = true;
+
+    let mut done = 0;
+    for chunk in samples.chunks(config.chunk.max(1)) {
+        let outputs = chunk
+            .par_iter()
+            .map(|token| sample_pairs(db, openlane, templates, config, token))
+            .collect::<Result<Vec<_>, _>>()?;
+        for o in outputs {
+            for (name, bytes) in &o.images {
+                write_atomic(&images_dir.join(name), bytes)?;
+            }
+            summary.images_rendered += o.images.len();
+            if !o.has_lanes {
+                summary.samples_without_lanes += 1;
+            }
+            for (t, skip) in o.skips {
+                *summary
+                    .per_task
+                    .entry(t)
+                    .or_default()
+                    .skipped
+                    .entry(skip)
+                    .or_default() += 1;
+            }
+            for r in o.records {
+                summary.per_task.entry(r.task).or_default().made += 1;
+                summary.records += 1;
+                let mut line = serde_json::to_vec(&r).map_err(|e| io_err(&qa.path, e.into()))?;
+                line.push(b'\n');
+                qa.write(&line)?;
+                if let Some(l) = &mut llava {
+                    let sep: &[u8] = if first_llava { b"\n" } else { b",\n" };
+                    first_llava = false;
+                    let item = serde_json::to_vec(&llava_item(&r))
+                        .map_err(|e| io_err(&l.path, e.into()))?;
+                    l.write(sep)?;
+                    l.write(&item)?;
+                }
+            }
+        }
+        done += chunk.len();
+        progress(done, samples.len());
+    }
+    if let Some(mut l) = llava {
+        l.write(b"\n]\n")?;
+        l.commit()?;
+    }
+    qa.commit()?;
+    let mut s = serde_json::to_vec_pretty(&summary)
+        .map_err(|e| io_err(&out.join("summary.json"), e.into()))?;
+    s.push(b'\n');
+    write_atomic(&out.join("summary.json"), &s)?;
+    Ok(summary)
+}
+
+fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
+    GenerateError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// The scene model of a sample with its lanes (when OpenLane-V2 covers it).
+pub fn scene_with_lanes(
+    db: &NuScenes,
+    openlane: Option<&SubsetIndex>,
+    token: &str,
+) -> Result<Scene, GenerateError> {
+    let mut scene = db.build_scene(token, SceneOptions::default())?;
+    if let (Some(index), Some(front)) = (openlane, scene.camera(CameraChannel::Front))
+        && let Some(lanes) = index.lanes_for(
+            &scene.scene_token,
+            front.timestamp_us,
+            &scene.ego_from_global,
+        )?
+    {
+        scene.lanes = lanes;
+    }
+    Ok(scene)
+}
+
+fn sample_pairs(
+    db: &NuScenes,
+    openlane: Option<&SubsetIndex>,
+    templates: &Templates,
+    config: &GenerateConfig,
+    token: &str,
+) -> Result<SampleOutput, GenerateError> {
+    let scene = scene_with_lanes(db, openlane, token)?;
+    let mut out = SampleOutput {
+        records: Vec::new(),
+        skips: Vec::new(),
+        images: Vec::new(),
+        has_lanes: !scene.lanes.is_empty(),
+    };
+    for &id in &config.tasks {
+        for k in 0..config.per_sample {
+            let input = TaskInput {
+                scene: &scene,
+                config: &config.task_config,
+                seed: config.seed,
+                k,
+            };
+            let pair = match make_pair(task(id), &input, templates) {
+                Ok(p) => p,
+                Err(skip) => {
+                    out.skips.push((id, skip));
+                    continue;
+                }
+            };
+            let record_id = format!("{}-{}-{}", id.code(), scene.sample_token, k);
+            match render_images(&scene, &pair, &input, &record_id, config.jpeg_quality)? {
+                Ok((images, rendered)) => {
+                    out.images.extend(rendered);
+                    out.records.push(QaRecord {
+                        id: record_id,
+                        task: id,
+                        sample_token: scene.sample_token.clone(),
+                        scene: scene.scene_name.clone(),
+                        timestamp: scene.timestamp_us,
+                        images,
+                        question: pair.question,
+                        answer: pair.answer,
+                        target: pair.target,
+                    });
+                }
+                Err(skip) => out.skips.push((id, skip)),
+            }
+        }
+    }
+    Ok(out)
+}
+
+type Rendered = (Vec<ImageRef>, Vec<(String, Vec<u8>)>);
+
+/// The six image references of a pair, rendering the prompted cameras.
+fn render_images(
+    scene: &Scene,
+    pair: &Pair,
+    input: &TaskInput,
+    record_id: &str,
+    quality: u8,
+) -> Result<Result<Rendered, Skip>, GenerateError> {
+    let mut refs = Vec::new();
+    let mut files = Vec::new();
+    for camera in &scene.cameras {
+        let prompts: Vec<&Prompt> = pair
+            .prompts
+            .iter()
+            .filter(|p| p.camera() == camera.channel)
+            .collect();
+        let dataroot_rel = relative_to_dataroot(&camera.image_path);
+        if prompts.is_empty() {
+            refs.push(ImageRef {
+                camera: camera.channel.name().into(),
+                path: dataroot_rel,
+                rendered: false,
+                prompts: Vec::new(),
+            });
+            continue;
+        }
+        let mut img = image::open(&camera.image_path)
+            .map_err(|e| GenerateError::Image {
+                path: camera.image_path.clone(),
+                message: e.to_string(),
+            })?
+            .to_rgb8();
+        let mut geometry = Vec::new();
+        for (i, p) in prompts.iter().enumerate() {
+            match p {
+                Prompt::Arrow { box_2d, .. } => {
+                    let mut rng =
+                        input.rng(pair.task, &format!("arrow-{}-{i}", camera.channel.name()));
+                    let Some(arrow) = layout_arrow(box_2d, img.width(), img.height(), &mut rng)
+                    else {
+                        return Ok(Err(Skip::ArrowDoesNotFit));
+                    };
+                    draw_arrow(&mut img, &arrow);
+                    geometry.push(PromptGeometry::Arrow {
+                        tail: arrow.tail,
+                        tip: arrow.tip,
+                    });
+                }
+                Prompt::Mask { box_2d, .. } => {
+                    let px = fill_box(&mut img, box_2d, MASK_RGB);
+                    geometry.push(PromptGeometry::Mask {
+                        box_2d: rect_array(box_2d),
+                        pixels: [px.x0, px.y0, px.x1, px.y1],
+                    });
+                }
+            }
+        }
+        let name = format!("{record_id}_{}.jpg", camera.channel.name());
+        let bytes = encode_jpeg(&img, quality).map_err(|message| GenerateError::Image {
+            path: PathBuf::from(&name),
+            message,
+        })?;
+        files.push((name.clone(), bytes));
+        refs.push(ImageRef {
+            camera: camera.channel.name().into(),
+            path: format!("images/{name}"),
+            rendered: true,
+            prompts: geometry,
+        });
+    }
+    Ok(Ok((refs, files)))
+}
+
+fn rect_array(r: &Rect) -> [f64; 4] {
+    r.to_array()
+}
+
+/// `samples/CAM_X/...jpg` from `<dataroot>/samples/CAM_X/...jpg`.
+fn relative_to_dataroot(path: &Path) -> String {
+    let comps: Vec<_> = path.components().collect();
+    let start = comps
+        .iter()
+        .rposition(|c| c.as_os_str() == "samples" || c.as_os_str() == "sweeps")
+        .unwrap_or(0);
+    comps[start..]
+        .iter()
+        .collect::<PathBuf>()
+        .to_string_lossy()
+        .into_owned()
+}
+
+/// The LLaVA conversation layout of a record: one `<image>` line per camera.
+pub fn llava_item(r: &QaRecord) -> serde_json::Value {
+    let images: Vec<&str> = r.images.iter().map(|i| i.path.as_str()).collect();
+    let prefix = "<image>\n".repeat(images.len());
+    serde_json::json!({
+        "id": r.id,
+        "image": images,
+        "conversations": [
+            {"from": "human", "value": format!("{prefix}{}", r.question)},
+            {"from": "gpt", "value": r.answer},
+        ],
+    })
+}
+
+/// A file written under a temp name and renamed into place on commit; dropped uncommitted, it is removed.
+struct AtomicFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl AtomicFile {
+    fn create(path: &Path) -> Result<AtomicFile, GenerateError> {
+        let tmp = temp_name(path);
+        let file = std::fs::File::create(&tmp).map_err(|source| io_err(&tmp, source))?;
+        Ok(AtomicFile {
+            path: path.to_path_buf(),
+            tmp,
+            file: Some(std::io::BufWriter::new(file)),
+        })
+    }
+    fn write(&mut self, bytes: &[u8]) -> Result<(), GenerateError> {
+        match &mut self.file {
+            Some(f) => f
+                .write_all(bytes)
+                .map_err(|source| io_err(&self.tmp, source)),
+            None => Ok(()),
+        }
+    }
+    fn commit(mut self) -> Result<(), GenerateError> {
+        if let Some(f) = self.file.take() {
+            f.into_inner()
+                .map_err(|e| io_err(&self.tmp, e.into_error()))?
+                .sync_all()
+                .map_err(|source| io_err(&self.tmp, source))?;
+        }
+        std::fs::rename(&self.tmp, &self.path).map_err(|source| io_err(&self.path, source))
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.file.is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+fn temp_name(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
+}
+
+/// Write `bytes` to a temp file beside `path`, then rename it into place.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GenerateError> {
+    let tmp = temp_name(path);
+    std::fs::write(&tmp, bytes).map_err(|source| io_err(&tmp, source))?;
+    std::fs::rename(&tmp, path).map_err(|source| io_err(path, source))
+}

@@ -1,0 +1,44 @@
+//! The QA record: one line of `qa.jsonl`. Other tools (eval, stats, show,
+//! training code) read these fields; fields are only ever added.
+
+use serde::{Deserialize, Serialize};
+
+use crate::tasks::{Target, TaskId};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct QaRecord {
+    /// `<TASK>-<sample_token>-<k>`: stable across runs with the same seed.
+    pub id: String,
+    pub task: TaskId,
+    pub sample_token: String,
+    pub scene: String,
+    /// Keyframe timestamp, microseconds.
+    pub timestamp: i64,
+    /// The six cameras as the model sees them, in CAM_FRONT, CAM_FRONT_RIGHT,
+    /// CAM_FRONT_LEFT, CAM_BACK, CAM_BACK_LEFT, CAM_BACK_RIGHT order.
+    pub images: Vec<ImageRef>,
+    pub question: String,
+    pub answer: String,
+    pub target: Target,
+}
+
+/// One camera image of a record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ImageRef {
+    pub camera: String,
+    /// `rendered: false`: the original image, relative to the dataroot.
+    /// `rendered: true`: the image with its prompts drawn, relative to the
+    /// folder holding `qa.jsonl` (`images/<id>_<CAM>.jpg`).
+    pub path: String,
+    pub rendered: bool,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub prompts: Vec<PromptGeometry>,
+}
+
+/// What was drawn, in pixels.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PromptGeometry {
+    Arrow { tail: [f64; 2], tip: [f64; 2] },
+    Mask { box_2d: [f64; 4], pixels: [u32; 4] },
+}

@@ -1,0 +1,26 @@
+//! Drawing prompts into camera images: the SP-03 / SR-03 arrow and the SP-04
+//! mask, and JPEG encoding of the result.
+
+mod arrow;
+mod mask;
+
+pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
+pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
+
+use image::RgbImage;
+
+/// Encode an RGB image as a baseline JPEG (4:2:0). `jpeg-encoder` is ~3x
+/// faster than the `image` crate's encoder and gives smaller files.
+pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, String> {
+    let (w, h) = img.dimensions();
+    let (w16, h16) = (
+        u16::try_from(w).map_err(|_| "image too wide")?,
+        u16::try_from(h).map_err(|_| "image too tall")?,
+    );
+    let mut out = Vec::with_capacity((w * h / 8) as usize);
+    let mut enc = jpeg_encoder::Encoder::new(&mut out, quality);
+    enc.set_sampling_factor(jpeg_encoder::SamplingFactor::F_2_2);
+    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}

@@ -1,0 +1,31 @@
+//! Deterministic seeds and ids from names: the same parts give the same
+//! number on every machine, whatever the thread count or run.
+
+/// A 64-bit hash of the parts (FNV-1a over the bytes with a separator after
+/// each part, then the splitmix64 finaliser). Stable across releases: changing
+/// it changes every generated dataset.
+pub fn hash64(parts: &[&str]) -> u64 {
+    hash64_with(0xcbf2_9ce4_8422_2325, parts)
+}
+
+pub(crate) fn hash64_with(basis: u64, parts: &[&str]) -> u64 {
+    let mut h = basis;
+    for p in parts {
+        for b in p.bytes().chain(std::iter::once(0x1f)) {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    h ^ (h >> 31)
+}
+
+/// A 32-hex-character token from names (two independent 64-bit hashes).
+pub fn token32(parts: &[&str]) -> String {
+    format!(
+        "{:016x}{:016x}",
+        hash64_with(0xcbf2_9ce4_8422_2325, parts),
+        hash64_with(0x8422_2325_cbf2_9ce4, parts)
+    )
+}

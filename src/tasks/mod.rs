@@ -1,0 +1,334 @@
+//! The eight SA-QA tasks: a [`Task`] trait, one file per task, and one
+//! registry mapping the stable ids (`SP-01` ... `SR-04`) to them.
+//!
+//! Every pair is made from one keyframe's ground truth by rule, and every
+//! draw is seeded: the same (seed, sample, task, k) gives the same pair on
+//! any machine and thread count. Tasks read only the [`Scene`]; they never
+//! learn which dataset it came from.
+//!
+//! Which objects a task may name: objects of the 10 detection classes. Tasks
+//! that point into an image (SP-02/03/04, SR-03) use the candidate rule of
+//! SPEC sec. 1; tasks about the BEV scene (SR-01, SR-02, SR-04) use
+//! "observable" objects: a detection class and at least one lidar point (or
+//! an uncounted one), since a model cannot be asked about what no sensor saw.
+//!
+//! # Adding a task
+//! 1. Add a variant to [`TaskId`] (with its stable code) and a file `src/tasks/<id>.rs`
+//!    that opens with what it asks, how the answer is derived, and an example.
+//! 2. Implement [`Task`]: its template slots and `draw`.
+//! 3. Register it in `registry.rs`, add `templates/<CODE>.json` (the paper's phrasing first)
+//!    and its entry in `templates.rs`'s bundled list.
+//! 4. Add its golden snapshot and a property test re-deriving its answer.
+
+pub mod format;
+mod registry;
+mod sp01_drivable;
+mod sp02_box_query;
+mod sp03_arrow;
+mod sp04_mask;
+mod sr01_lane_objects;
+mod sr02_nearest_in_sector;
+mod sr03_distance;
+mod sr04_future_position;
+mod target;
+mod templates;
+
+use std::collections::BTreeMap;
+
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+
+pub use registry::{registry, task};
+pub use target::{ObjectTarget, Sector, Target};
+pub use templates::{Template, TemplateError, Templates};
+
+use crate::geometry::Rect;
+use crate::scene::{CameraChannel, Object, Scene};
+
+/// The stable task ids.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum TaskId {
+    #[serde(rename = "SP-01")]
+    Sp01,
+    #[serde(rename = "SP-02")]
+    Sp02,
+    #[serde(rename = "SP-03")]
+    Sp03,
+    #[serde(rename = "SP-04")]
+    Sp04,
+    #[serde(rename = "SR-01")]
+    Sr01,
+    #[serde(rename = "SR-02")]
+    Sr02,
+    #[serde(rename = "SR-03")]
+    Sr03,
+    #[serde(rename = "SR-04")]
+    Sr04,
+}
+
+impl TaskId {
+    pub const ALL: [TaskId; 8] = [
+        TaskId::Sp01,
+        TaskId::Sp02,
+        TaskId::Sp03,
+        TaskId::Sp04,
+        TaskId::Sr01,
+        TaskId::Sr02,
+        TaskId::Sr03,
+        TaskId::Sr04,
+    ];
+
+    pub fn code(self) -> &'static str {
+        match self {
+            TaskId::Sp01 => "SP-01",
+            TaskId::Sp02 => "SP-02",
+            TaskId::Sp03 => "SP-03",
+            TaskId::Sp04 => "SP-04",
+            TaskId::Sr01 => "SR-01",
+            TaskId::Sr02 => "SR-02",
+            TaskId::Sr03 => "SR-03",
+            TaskId::Sr04 => "SR-04",
+        }
+    }
+
+    /// Accepts `SP-01`, `sp01`, `SP01`.
+    pub fn from_code(code: &str) -> Option<TaskId> {
+        let norm: String = code
+            .chars()
+            .filter(|c| *c != '-' && *c != '_')
+            .collect::<String>()
+            .to_ascii_uppercase();
+        TaskId::ALL
+            .into_iter()
+            .find(|t| t.code().replace('-', "") == norm)
+    }
+}
+
+impl std::fmt::Display for TaskId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.code())
+    }
+}
+
+/// Rule parameters (SPEC defaults).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TaskConfig {
+    /// Candidate rule: smallest 2D box side, pixels.
+    pub min_box_px: f64,
+    /// SP-04: lidar points an object needs to be answerable from LiDAR.
+    pub min_lidar_pts_masked: u32,
+    /// SP-01 / SR-01: half-width of a lane around its centerline, metres.
+    pub lane_half_width_m: f64,
+    /// SR-04: furthest horizon, in 0.5 s keyframe steps.
+    pub max_future_steps: u32,
+    /// SR-03: chance to look for the second object in another camera first.
+    pub cross_camera_probability: f64,
+}
+
+impl Default for TaskConfig {
+    fn default() -> Self {
+        TaskConfig {
+            min_box_px: 16.0,
+            min_lidar_pts_masked: 5,
+            lane_half_width_m: 1.75,
+            max_future_steps: 6,
+            cross_camera_probability: 0.75,
+        }
+    }
+}
+
+/// What a task's templates may use: the question's slots, and each answer form with its slots.
+#[derive(Debug, Clone, Copy)]
+pub struct TemplateSpec {
+    pub question_slots: &'static [&'static str],
+    pub answer_forms: &'static [(&'static str, &'static [&'static str])],
+}
+
+/// Why a pair could not be made (counted and reported, never silent).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Skip {
+    /// No lane centerlines for the sample (no OpenLane-V2 frame).
+    NoLanes,
+    /// No candidate object in any camera.
+    NoCandidate,
+    /// No candidate with enough lidar points (SP-04).
+    NoLidarCandidate,
+    /// No observable object around the ego (SR-02).
+    NoObject,
+    /// No object with a future annotation in range (SR-04).
+    NoFuture,
+    /// Fewer than two distinct candidates (SR-03).
+    NoPair,
+    /// Draw k is past the number of distinct choices this sample offers.
+    Exhausted,
+    /// No arrow of the required length fits inside the image.
+    ArrowDoesNotFit,
+}
+
+impl Skip {
+    pub fn reason(self) -> &'static str {
+        match self {
+            Skip::NoLanes => "no lane centerlines",
+            Skip::NoCandidate => "no candidate object",
+            Skip::NoLidarCandidate => "no candidate with enough lidar points",
+            Skip::NoObject => "no observable object",
+            Skip::NoFuture => "no object with a future annotation",
+            Skip::NoPair => "fewer than two candidates",
+            Skip::Exhausted => "fewer distinct choices than --per-sample",
+            Skip::ArrowDoesNotFit => "no arrow fits in the image",
+        }
+    }
+}
+
+/// A change drawn into a camera image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Prompt {
+    /// A red arrow pointing at the centre of `box_2d`.
+    Arrow { camera: CameraChannel, box_2d: Rect },
+    /// `box_2d` filled.
+    Mask { camera: CameraChannel, box_2d: Rect },
+}
+
+impl Prompt {
+    pub fn camera(&self) -> CameraChannel {
+        match self {
+            Prompt::Arrow { camera, .. } | Prompt::Mask { camera, .. } => *camera,
+        }
+    }
+}
+
+/// What a task draws: slot values, the answer form, image prompts, the target.
+#[derive(Debug, Clone)]
+pub struct Draft {
+    pub question: BTreeMap<&'static str, String>,
+    pub answer_form: &'static str,
+    pub answer: BTreeMap<&'static str, String>,
+    pub prompts: Vec<Prompt>,
+    pub target: Target,
+}
+
+/// The inputs of one draw.
+pub struct TaskInput<'a> {
+    pub scene: &'a Scene,
+    pub config: &'a TaskConfig,
+    pub seed: u64,
+    pub k: usize,
+}
+
+impl TaskInput<'_> {
+    /// The generator for draw k of this (seed, sample, task).
+    pub fn rng(&self, task: TaskId, purpose: &str) -> Pcg64 {
+        let seed = self.seed.to_string();
+        let k = self.k.to_string();
+        Pcg64::seed_from_u64(crate::seed::hash64(&[
+            &seed,
+            &self.scene.sample_token,
+            task.code(),
+            &k,
+            purpose,
+        ]))
+    }
+
+    /// A generator shared by all draws of this (seed, sample, task): used to
+    /// order choices once so that draws 0, 1, 2 ... take distinct ones.
+    pub fn shared_rng(&self, task: TaskId) -> Pcg64 {
+        let seed = self.seed.to_string();
+        Pcg64::seed_from_u64(crate::seed::hash64(&[
+            &seed,
+            &self.scene.sample_token,
+            task.code(),
+            "order",
+        ]))
+    }
+
+    /// Choice k of `n`, without repeats across k (a seeded permutation).
+    pub fn kth_choice(&self, task: TaskId, n: usize) -> Result<usize, Skip> {
+        if self.k >= n {
+            return Err(Skip::Exhausted);
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut self.shared_rng(task));
+        Ok(order[self.k])
+    }
+}
+
+/// One SA-QA task.
+pub trait Task: Sync {
+    fn id(&self) -> TaskId;
+    fn templates(&self) -> TemplateSpec;
+    fn draw(&self, input: &TaskInput) -> Result<Draft, Skip>;
+}
+
+/// Objects that are candidates in some camera: (object index, camera, 2D box),
+/// in (annotation token, camera) order.
+pub fn candidates(scene: &Scene, config: &TaskConfig) -> Vec<(usize, CameraChannel, Rect)> {
+    let mut out = Vec::new();
+    for (i, o) in scene.objects.iter().enumerate() {
+        if o.class.is_none() {
+            continue;
+        }
+        for (camera, rect) in &o.boxes_2d {
+            if o.is_candidate(*camera, config.min_box_px) {
+                out.push((i, *camera, *rect));
+            }
+        }
+    }
+    out
+}
+
+/// A detection class and at least one lidar point (or not counted).
+pub fn is_observable(o: &Object) -> bool {
+    o.class.is_some() && o.num_lidar_pts.is_none_or(|n| n >= 1)
+}
+
+/// The slots of an object description: class, x, y, length, width, height, yaw.
+pub fn object_slots(o: &ObjectTarget, slots: &mut BTreeMap<&'static str, String>) {
+    slots.insert("class", o.class.name().to_string());
+    slots.insert("x", format::signed(o.center[0]));
+    slots.insert("y", format::signed(o.center[1]));
+    slots.insert("length", format::unsigned(o.size_lwh[0]));
+    slots.insert("width", format::unsigned(o.size_lwh[1]));
+    slots.insert("height", format::unsigned(o.size_lwh[2]));
+    slots.insert("yaw", format::signed(o.yaw_deg));
+}
+
+/// The slots of an SP-02 style answer.
+pub const OBJECT_SLOTS: [&str; 7] = ["class", "x", "y", "length", "width", "height", "yaw"];
+
+/// A made pair: question and answer text, prompts, target.
+#[derive(Debug, Clone)]
+pub struct Pair {
+    pub task: TaskId,
+    pub question: String,
+    pub answer: String,
+    pub prompts: Vec<Prompt>,
+    pub target: Target,
+}
+
+/// Draw k of `task` on `scene` and phrase it with `templates`.
+pub fn make_pair(task: &dyn Task, input: &TaskInput, templates: &Templates) -> Result<Pair, Skip> {
+    let draft = task.draw(input)?;
+    let t = templates.of(task.id());
+    let mut rng = input.rng(task.id(), "phrasing");
+    let q = &t.questions[rand::RngExt::random_range(&mut rng, 0..t.questions.len())];
+    // Forms are checked at load against the task's spec, which lists every form `draw` uses.
+    let forms = t
+        .answers
+        .get(draft.answer_form)
+        .map(Vec::as_slice)
+        .unwrap_or_default();
+    let answer = if forms.is_empty() {
+        String::new()
+    } else {
+        forms[rand::RngExt::random_range(&mut rng, 0..forms.len())].fill(&draft.answer)
+    };
+    Ok(Pair {
+        task: task.id(),
+        question: q.fill(&draft.question),
+        answer,
+        prompts: draft.prompts,
+        target: draft.target,
+    })
+}
