@@ -42,3 +42,34 @@ pub fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
     d.min(std::f64::consts::TAU - d)
 }
+
+/// The example data's database and OpenLane-V2 index.
+pub fn fixture_world() -> (saqa::nuscenes::NuScenes, saqa::openlane::SubsetIndex) {
+    let db = saqa::nuscenes::NuScenes::load(fixtures().join("nuscenes"), "v1.0-mini").expect("fixtures load");
+    let index = saqa::openlane::SubsetIndex::load(&fixtures().join("openlane")).expect("openlane index");
+    (db, index)
+}
+
+/// A generation config over the given scenes.
+pub fn gen_config(scenes: &[&str], out: &std::path::Path, per_sample: usize, seed: u64) -> saqa::generate::GenerateConfig {
+    saqa::generate::GenerateConfig {
+        split_scenes: scenes.iter().map(|s| s.to_string()).collect(),
+        tasks: saqa::tasks::TaskId::ALL.to_vec(),
+        per_sample,
+        seed,
+        shard: saqa::generate::Shard { index: 0, count: 1 },
+        out: out.to_path_buf(),
+        format: saqa::generate::Format::Jsonl,
+        task_config: saqa::tasks::TaskConfig::default(),
+        jpeg_quality: 90,
+        chunk: 7,
+    }
+}
+
+pub fn read_records(path: &std::path::Path) -> Vec<saqa::generate::QaRecord> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: {e}: {l}", path.display())))
+        .collect()
+}

@@ -1,0 +1,144 @@
+//! `saqa generate`: reproducible bytes whatever the thread count, shards that
+//! partition the split, the LLaVA layout, and the summary's counts.
+
+mod common;
+
+use std::collections::BTreeSet;
+
+use common::{fixture_world, gen_config, read_records};
+use saqa::generate::{Format, Shard, generate};
+use saqa::tasks::Templates;
+
+const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];
+
+fn run_in_pool(threads: usize, config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
+    let (db, index) = fixture_world();
+    let templates = Templates::bundled().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| generate(&db, Some(&index), &templates, config, &|_, _| {}).unwrap())
+}
+
+fn image_bytes(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
+    let mut v: Vec<_> = std::fs::read_dir(dir.join("images"))
+        .unwrap()
+        .map(|e| {
+            let p = e.unwrap().path();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn same_seed_same_bytes_on_one_and_two_threads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let sa = run_in_pool(1, &gen_config(&ALL, &a, 2, 7));
+    let sb = run_in_pool(2, &gen_config(&ALL, &b, 2, 7));
+    assert_eq!(sa, sb);
+    let qa = std::fs::read(a.join("qa.jsonl")).unwrap();
+    assert_eq!(qa, std::fs::read(b.join("qa.jsonl")).unwrap());
+    assert_eq!(image_bytes(&a), image_bytes(&b));
+    assert_eq!(std::fs::read(a.join("summary.json")).unwrap(), std::fs::read(b.join("summary.json")).unwrap());
+    // Another seed gives other pairs.
+    let c = tmp.path().join("c");
+    run_in_pool(2, &gen_config(&ALL, &c, 2, 8));
+    assert_ne!(qa, std::fs::read(c.join("qa.jsonl")).unwrap());
+    // No temp files are left behind.
+    for dir in [&a, &b, &c] {
+        for e in std::fs::read_dir(dir).unwrap() {
+            assert!(!e.unwrap().file_name().to_string_lossy().contains(".partial"));
+        }
+    }
+}
+
+#[test]
+fn three_shards_partition_the_unsharded_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let whole = tmp.path().join("whole");
+    run_in_pool(2, &gen_config(&ALL, &whole, 2, 3));
+    let whole_lines: Vec<String> = std::fs::read_to_string(whole.join("qa.jsonl")).unwrap().lines().map(String::from).collect();
+    let mut union = Vec::new();
+    let mut scenes_per_shard = Vec::new();
+    for k in 0..3 {
+        let dir = tmp.path().join(format!("shard{k}"));
+        let mut config = gen_config(&ALL, &dir, 2, 3);
+        config.shard = Shard { index: k, count: 3 };
+        run_in_pool(2, &config);
+        let lines: Vec<String> = std::fs::read_to_string(dir.join("qa.jsonl")).unwrap().lines().map(String::from).collect();
+        let scenes: BTreeSet<String> = read_records(&dir.join("qa.jsonl")).into_iter().map(|r| r.scene).collect();
+        scenes_per_shard.push(scenes);
+        union.extend(lines);
+        // Rendered images of the shard are the whole run's images.
+        for (name, bytes) in image_bytes(&dir) {
+            assert_eq!(std::fs::read(whole.join("images").join(&name)).unwrap(), bytes, "{name}");
+        }
+    }
+    // Each shard holds whole scenes, no scene in two shards.
+    for (i, a) in scenes_per_shard.iter().enumerate() {
+        assert_eq!(a.len(), 1);
+        for b in &scenes_per_shard[i + 1..] {
+            assert!(a.is_disjoint(b));
+        }
+    }
+    let mut sorted_union = union.clone();
+    sorted_union.sort();
+    let mut sorted_whole = whole_lines.clone();
+    sorted_whole.sort();
+    assert_eq!(sorted_union, sorted_whole);
+    // Shards in scene order concatenate to the unsharded file exactly.
+    assert_eq!(union, whole_lines);
+}
+
+#[test]
+fn llava_layout_mirrors_the_records() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut config = gen_config(&["synth-0003"], tmp.path(), 1, 0);
+    config.format = Format::Llava;
+    run_in_pool(2, &config);
+    let records = read_records(&tmp.path().join("qa.jsonl"));
+    let llava: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("llava.json")).unwrap()).unwrap();
+    let items = llava.as_array().unwrap();
+    assert_eq!(items.len(), records.len());
+    for (item, r) in items.iter().zip(&records) {
+        assert_eq!(item["id"], r.id.as_str());
+        let images = item["image"].as_array().unwrap();
+        assert_eq!(images.len(), 6);
+        let conv = item["conversations"].as_array().unwrap();
+        assert_eq!(conv[0]["from"], "human");
+        assert_eq!(conv[1]["from"], "gpt");
+        let human = conv[0]["value"].as_str().unwrap();
+        assert!(human.starts_with("<image>\n<image>\n<image>\n<image>\n<image>\n<image>\n"));
+        assert!(human.ends_with(&r.question));
+        assert_eq!(conv[1]["value"], r.answer.as_str());
+    }
+}
+
+#[test]
+fn summary_counts_every_pair_made_or_skipped() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = run_in_pool(2, &gen_config(&ALL, tmp.path(), 3, 1));
+    assert_eq!(s.samples, 30);
+    for (task, c) in &s.per_task {
+        let skipped: usize = c.skipped.values().sum();
+        assert_eq!(c.made + skipped, 30 * 3, "{task}");
+    }
+    let records = read_records(&tmp.path().join("qa.jsonl"));
+    assert_eq!(records.len(), s.records);
+    let ids: BTreeSet<&str> = records.iter().map(|r| r.id.as_str()).collect();
+    assert_eq!(ids.len(), records.len(), "ids are unique");
+    // Every task made pairs on the example data.
+    assert!(s.per_task.values().all(|c| c.made > 0));
+    // Rendered image files exist for every rendered reference.
+    for r in &records {
+        for img in &r.images {
+            if img.rendered {
+                assert!(tmp.path().join(&img.path).is_file(), "{}", img.path);
+            } else {
+                assert!(common::fixtures().join("nuscenes").join(&img.path).is_file(), "{}", img.path);
+            }
+        }
+    }
+}
