@@ -285,7 +285,7 @@ fn drivable_area_holds_the_ego() {
     let db = load();
     let map = MapExpansion::load(&dataroot(), "synth-town").unwrap();
     assert_eq!(map.drivable_area.len(), 3);
-    assert_eq!(map.lanes.len(), 12);
+    assert_eq!(map.lanes.len(), 10, "4 + 4 + 2 lanes");
     for s in all_scenes(&db) {
         assert_eq!(s.location, "synth-town");
         let ego = s.ego_from_global.inverse().translation.vector;

@@ -14,7 +14,10 @@ const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];
 fn run_in_pool(threads: usize, config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
     let (db, index) = fixture_world();
     let templates = Templates::bundled().unwrap();
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
     pool.install(|| generate(&db, Some(&index), &templates, config, &|_, _| {}).unwrap())
 }
 
@@ -23,7 +26,10 @@ fn image_bytes(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
         .unwrap()
         .map(|e| {
             let p = e.unwrap().path();
-            (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&p).unwrap())
+            (
+                p.file_name().unwrap().to_string_lossy().into_owned(),
+                std::fs::read(&p).unwrap(),
+            )
         })
         .collect();
     v.sort();
@@ -40,7 +46,10 @@ fn same_seed_same_bytes_on_one_and_two_threads() {
     let qa = std::fs::read(a.join("qa.jsonl")).unwrap();
     assert_eq!(qa, std::fs::read(b.join("qa.jsonl")).unwrap());
     assert_eq!(image_bytes(&a), image_bytes(&b));
-    assert_eq!(std::fs::read(a.join("summary.json")).unwrap(), std::fs::read(b.join("summary.json")).unwrap());
+    assert_eq!(
+        std::fs::read(a.join("summary.json")).unwrap(),
+        std::fs::read(b.join("summary.json")).unwrap()
+    );
     // Another seed gives other pairs.
     let c = tmp.path().join("c");
     run_in_pool(2, &gen_config(&ALL, &c, 2, 8));
@@ -48,7 +57,12 @@ fn same_seed_same_bytes_on_one_and_two_threads() {
     // No temp files are left behind.
     for dir in [&a, &b, &c] {
         for e in std::fs::read_dir(dir).unwrap() {
-            assert!(!e.unwrap().file_name().to_string_lossy().contains(".partial"));
+            assert!(
+                !e.unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .contains(".partial")
+            );
         }
     }
 }
@@ -58,7 +72,11 @@ fn three_shards_partition_the_unsharded_run() {
     let tmp = tempfile::tempdir().unwrap();
     let whole = tmp.path().join("whole");
     run_in_pool(2, &gen_config(&ALL, &whole, 2, 3));
-    let whole_lines: Vec<String> = std::fs::read_to_string(whole.join("qa.jsonl")).unwrap().lines().map(String::from).collect();
+    let whole_lines: Vec<String> = std::fs::read_to_string(whole.join("qa.jsonl"))
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
     let mut union = Vec::new();
     let mut scenes_per_shard = Vec::new();
     for k in 0..3 {
@@ -66,13 +84,24 @@ fn three_shards_partition_the_unsharded_run() {
         let mut config = gen_config(&ALL, &dir, 2, 3);
         config.shard = Shard { index: k, count: 3 };
         run_in_pool(2, &config);
-        let lines: Vec<String> = std::fs::read_to_string(dir.join("qa.jsonl")).unwrap().lines().map(String::from).collect();
-        let scenes: BTreeSet<String> = read_records(&dir.join("qa.jsonl")).into_iter().map(|r| r.scene).collect();
+        let lines: Vec<String> = std::fs::read_to_string(dir.join("qa.jsonl"))
+            .unwrap()
+            .lines()
+            .map(String::from)
+            .collect();
+        let scenes: BTreeSet<String> = read_records(&dir.join("qa.jsonl"))
+            .into_iter()
+            .map(|r| r.scene)
+            .collect();
         scenes_per_shard.push(scenes);
         union.extend(lines);
         // Rendered images of the shard are the whole run's images.
         for (name, bytes) in image_bytes(&dir) {
-            assert_eq!(std::fs::read(whole.join("images").join(&name)).unwrap(), bytes, "{name}");
+            assert_eq!(
+                std::fs::read(whole.join("images").join(&name)).unwrap(),
+                bytes,
+                "{name}"
+            );
         }
     }
     // Each shard holds whole scenes, no scene in two shards.
@@ -99,7 +128,8 @@ fn llava_layout_mirrors_the_records() {
     run_in_pool(2, &config);
     let records = read_records(&tmp.path().join("qa.jsonl"));
     let llava: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("llava.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(tmp.path().join("llava.json")).unwrap())
+            .unwrap();
     let items = llava.as_array().unwrap();
     assert_eq!(items.len(), records.len());
     for (item, r) in items.iter().zip(&records) {
@@ -137,7 +167,14 @@ fn summary_counts_every_pair_made_or_skipped() {
             if img.rendered {
                 assert!(tmp.path().join(&img.path).is_file(), "{}", img.path);
             } else {
-                assert!(common::fixtures().join("nuscenes").join(&img.path).is_file(), "{}", img.path);
+                assert!(
+                    common::fixtures()
+                        .join("nuscenes")
+                        .join(&img.path)
+                        .is_file(),
+                    "{}",
+                    img.path
+                );
             }
         }
     }

@@ -45,7 +45,10 @@ fn snapshot(records: &[QaRecord], summary: &Summary, task: TaskId) -> String {
                 .iter()
                 .map(|p| match p {
                     PromptGeometry::Arrow { tail, tip } => {
-                        format!("arrow {:.1},{:.1} -> {:.1},{:.1}", tail[0], tail[1], tip[0], tip[1])
+                        format!(
+                            "arrow {:.1},{:.1} -> {:.1},{:.1}",
+                            tail[0], tail[1], tip[0], tip[1]
+                        )
                     }
                     PromptGeometry::Mask { pixels, .. } => format!("mask {pixels:?}"),
                 })
@@ -63,10 +66,18 @@ fn check(dir: &Path, name: &str, actual: &str) {
         std::fs::write(&path, actual).unwrap();
         return;
     }
-    let expected = std::fs::read_to_string(&path)
-        .unwrap_or_else(|_| panic!("{} is missing: run SAQA_UPDATE_GOLDEN=1 cargo test --test golden", path.display()));
+    let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| {
+        panic!(
+            "{} is missing: run SAQA_UPDATE_GOLDEN=1 cargo test --test golden",
+            path.display()
+        )
+    });
     if expected != actual {
-        let line = expected.lines().zip(actual.lines()).position(|(a, b)| a != b).unwrap_or(0);
+        let line = expected
+            .lines()
+            .zip(actual.lines())
+            .position(|(a, b)| a != b)
+            .unwrap_or(0);
         panic!(
             "{} differs at line {}:\n  expected: {}\n  actual:   {}\n(accept with SAQA_UPDATE_GOLDEN=1 if intended)",
             path.display(),
@@ -78,7 +89,9 @@ fn check(dir: &Path, name: &str, actual: &str) {
 }
 
 fn golden_dir(which: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(which)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/golden")
+        .join(which)
 }
 
 #[test]
@@ -86,7 +99,14 @@ fn golden_example_data() {
     let (db, index) = common::fixture_world();
     let tmp = tempfile::tempdir().unwrap();
     let config = common::gen_config(&["synth-0003"], tmp.path(), 1, 42);
-    let summary = generate(&db, Some(&index), &Templates::bundled().unwrap(), &config, &|_, _| {}).unwrap();
+    let summary = generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
     let records = common::read_records(&tmp.path().join("qa.jsonl"));
     let mut files = BTreeMap::new();
     for t in TaskId::ALL {
@@ -99,14 +119,34 @@ fn golden_example_data() {
 
 #[test]
 fn golden_real_sample() {
-    let Some(data) = common::shared_data("golden_real_sample") else { return };
+    let Some(data) = common::shared_data("golden_real_sample") else {
+        return;
+    };
     let db = NuScenes::load(data.join("nuscenes-sample"), "v1.0-mini").unwrap();
     let tmp = tempfile::tempdir().unwrap();
     let mut config = common::gen_config(&["scene-0061"], tmp.path(), 2, 42);
-    config.tasks = vec![TaskId::Sp02, TaskId::Sp03, TaskId::Sp04, TaskId::Sr02, TaskId::Sr03, TaskId::Sr04];
-    let summary = generate(&db, None, &Templates::bundled().unwrap(), &config, &|_, _| {}).unwrap();
+    config.tasks = vec![
+        TaskId::Sp02,
+        TaskId::Sp03,
+        TaskId::Sp04,
+        TaskId::Sr02,
+        TaskId::Sr03,
+        TaskId::Sr04,
+    ];
+    let summary = generate(
+        &db,
+        None,
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
     let records = common::read_records(&tmp.path().join("qa.jsonl"));
     for &t in &config.tasks {
-        check(&golden_dir("real_sample"), &format!("{}.txt", t.code()), &snapshot(&records, &summary, t));
+        check(
+            &golden_dir("real_sample"),
+            &format!("{}.txt", t.code()),
+            &snapshot(&records, &summary, t),
+        );
     }
 }

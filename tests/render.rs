@@ -19,7 +19,10 @@ fn scenes() -> Vec<Scene> {
     }
     if let Some(data) = common::shared_data("render (real sample part)") {
         let db = NuScenes::load(data.join("nuscenes-sample"), "v1.0-mini").unwrap();
-        out.push(db.build_scene("ca9a282c9e77460f8360f564131a8af5", SceneOptions::default()).unwrap());
+        out.push(
+            db.build_scene("ca9a282c9e77460f8360f564131a8af5", SceneOptions::default())
+                .unwrap(),
+        );
     }
     out
 }
@@ -32,13 +35,19 @@ fn inside(r: &Rect, p: [f64; 2]) -> bool {
 fn arrows_point_into_their_boxes_from_outside() {
     let mut drawn = 0;
     for scene in scenes() {
-        for (i, (_, camera, rect)) in candidates(&scene, &TaskConfig::default()).into_iter().enumerate() {
+        for (i, (_, camera, rect)) in candidates(&scene, &TaskConfig::default())
+            .into_iter()
+            .enumerate()
+        {
             let view = scene.camera(camera).unwrap();
             let source = image::open(&view.image_path).unwrap().to_rgb8();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(i as u64);
             let Some(arrow) = layout_arrow(&rect, source.width(), source.height(), &mut rng) else {
                 // Only boxes that fill most of the image may have no room for an arrow.
-                assert!(rect.width() > 0.6 * 1600.0 || rect.height() > 0.6 * 900.0, "{rect:?}");
+                assert!(
+                    rect.width() > 0.6 * 1600.0 || rect.height() > 0.6 * 900.0,
+                    "{rect:?}"
+                );
                 continue;
             };
             let mut img = source.clone();
@@ -46,11 +55,18 @@ fn arrows_point_into_their_boxes_from_outside() {
             // The tip pixel is inside the target's 2D box and red.
             let tip = arrow.tip;
             assert!(inside(&rect, tip));
-            assert_eq!(img.get_pixel(tip[0].round() as u32, tip[1].round() as u32).0, [255, 0, 0]);
+            assert_eq!(
+                img.get_pixel(tip[0].round() as u32, tip[1].round() as u32)
+                    .0,
+                [255, 0, 0]
+            );
             // The tail is outside the box; the whole arrow inside the image.
             assert!(!inside(&rect, arrow.tail), "{rect:?} {arrow:?}");
             for v in arrow.vertices() {
-                assert!(v[0] >= 0.0 && v[0] <= 1599.0 && v[1] >= 0.0 && v[1] <= 899.0, "{v:?}");
+                assert!(
+                    v[0] >= 0.0 && v[0] <= 1599.0 && v[1] >= 0.0 && v[1] <= 899.0,
+                    "{v:?}"
+                );
             }
             // Only arrow-red pixels changed, and a solid arrow's worth of them.
             let mut changed = 0;
@@ -71,11 +87,18 @@ fn arrows_point_into_their_boxes_from_outside() {
 fn masks_fill_their_box_and_nothing_else() {
     let scene = &scenes()[0];
     for (_, camera, rect) in candidates(scene, &TaskConfig::default()) {
-        let source = image::open(&scene.camera(camera).unwrap().image_path).unwrap().to_rgb8();
+        let source = image::open(&scene.camera(camera).unwrap().image_path)
+            .unwrap()
+            .to_rgb8();
         let mut img: RgbImage = source.clone();
         let p = fill_box(&mut img, &rect, MASK_RGB);
         assert_eq!(p, pixel_rect(&rect, 1600, 900));
-        assert!(p.x0 as f64 <= rect.x1 && p.x1 as f64 >= rect.x2 && p.y0 as f64 <= rect.y1 && p.y1 as f64 >= rect.y2);
+        assert!(
+            p.x0 as f64 <= rect.x1
+                && p.x1 as f64 >= rect.x2
+                && p.y0 as f64 <= rect.y1
+                && p.y1 as f64 >= rect.y2
+        );
         for (x, y, px) in img.enumerate_pixels() {
             let in_box = x >= p.x0 && x < p.x1 && y >= p.y0 && y < p.y1;
             if in_box {
@@ -93,9 +116,19 @@ fn rendered_files_show_their_prompts() {
     let tmp = tempfile::tempdir().unwrap();
     let (db, index) = common::fixture_world();
     let mut config = common::gen_config(&["synth-0001"], tmp.path(), 2, 5);
-    config.tasks = vec![saqa::tasks::TaskId::Sp03, saqa::tasks::TaskId::Sp04, saqa::tasks::TaskId::Sr03];
-    saqa::generate::generate(&db, Some(&index), &saqa::tasks::Templates::bundled().unwrap(), &config, &|_, _| {})
-        .unwrap();
+    config.tasks = vec![
+        saqa::tasks::TaskId::Sp03,
+        saqa::tasks::TaskId::Sp04,
+        saqa::tasks::TaskId::Sr03,
+    ];
+    saqa::generate::generate(
+        &db,
+        Some(&index),
+        &saqa::tasks::Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
     let records = common::read_records(&tmp.path().join("qa.jsonl"));
     assert!(records.len() > 40);
     for r in &records {
@@ -110,13 +143,19 @@ fn rendered_files_show_their_prompts() {
                         let (dx, dy) = (tail[0] - tip[0], tail[1] - tip[1]);
                         let n = dx.hypot(dy);
                         let q = [tip[0] + dx / n * 12.0, tip[1] + dy / n * 12.0];
-                        let px = decoded.get_pixel(q[0].round() as u32, q[1].round() as u32).0;
+                        let px = decoded
+                            .get_pixel(q[0].round() as u32, q[1].round() as u32)
+                            .0;
                         assert!(px[0] > 180 && px[1] < 90 && px[2] < 90, "{}: {px:?}", r.id);
                     }
                     saqa::generate::PromptGeometry::Mask { pixels, .. } => {
                         let (cx, cy) = ((pixels[0] + pixels[2]) / 2, (pixels[1] + pixels[3]) / 2);
                         let px = decoded.get_pixel(cx, cy).0;
-                        assert!(px.iter().all(|v| (*v as i32 - 127).abs() <= 6), "{}: {px:?}", r.id);
+                        assert!(
+                            px.iter().all(|v| (*v as i32 - 127).abs() <= 6),
+                            "{}: {px:?}",
+                            r.id
+                        );
                     }
                 }
             }

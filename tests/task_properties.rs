@@ -8,7 +8,9 @@ use nalgebra::Point3;
 use saqa::generate::scene_with_lanes;
 use saqa::nuscenes::NuScenes;
 use saqa::scene::{CameraChannel, Object, Scene, Visibility};
-use saqa::tasks::{ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, format, make_pair, task};
+use saqa::tasks::{
+    ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, format, make_pair, task,
+};
 
 /// Every pair of every fixture sample for seeds 0..3 and k 0..3.
 fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
@@ -21,7 +23,12 @@ fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
         for id in TaskId::ALL {
             for seed in 0..3 {
                 for k in 0..3 {
-                    let input = TaskInput { scene: &scene, config: &config, seed, k };
+                    let input = TaskInput {
+                        scene: &scene,
+                        config: &config,
+                        seed,
+                        k,
+                    };
                     if let Ok(p) = make_pair(task(id), &input, &templates) {
                         out.push((scene.clone(), id, p));
                     }
@@ -33,7 +40,11 @@ fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
 }
 
 fn find<'a>(scene: &'a Scene, t: &ObjectTarget) -> &'a Object {
-    scene.objects.iter().find(|o| o.annotation.0 == t.annotation_token).expect("target is a scene object")
+    scene
+        .objects
+        .iter()
+        .find(|o| o.annotation.0 == t.annotation_token)
+        .expect("target is a scene object")
 }
 
 fn assert_same_object(scene: &Scene, t: &ObjectTarget) {
@@ -48,7 +59,13 @@ fn assert_same_object(scene: &Scene, t: &ObjectTarget) {
 /// The SP-02 description, written out here independently of the templates.
 fn description(t: &ObjectTarget) -> String {
     let r = |v: f64| (v * 10.0).round() / 10.0;
-    let s = |v: f64| if r(v) == 0.0 { "0.0".into() } else { format!("{:+.1}", r(v)) };
+    let s = |v: f64| {
+        if r(v) == 0.0 {
+            "0.0".into()
+        } else {
+            format!("{:+.1}", r(v))
+        }
+    };
     format!(
         "location: ({}, {}), length: {:.1}, width: {:.1}, height: {:.1}, angles in degree: {}",
         s(t.center[0]),
@@ -91,19 +108,35 @@ fn identification_answers_agree_with_the_scene() {
         if !matches!(id, TaskId::Sp02 | TaskId::Sp03 | TaskId::Sp04) {
             continue;
         }
-        let Target::Object { object } = &pair.target else { panic!("{id}: {:?}", pair.target) };
+        let Target::Object { object } = &pair.target else {
+            panic!("{id}: {:?}", pair.target)
+        };
         assert_same_object(&scene, object);
         let o = find(&scene, object);
         let camera = object.camera.as_deref().unwrap();
         assert!(candidate_in(o, camera), "{id}: not a candidate");
         let b = o.box_2d(CameraChannel::from_name(camera).unwrap()).unwrap();
         assert_eq!(object.box_2d, Some(b.to_array()));
-        let expected = format!("The object is a {} in the {camera}, {}.", object.class.name(), description(object));
+        let expected = format!(
+            "The object is a {} in the {camera}, {}.",
+            object.class.name(),
+            description(object)
+        );
         assert_eq!(pair.answer, expected);
         if id == TaskId::Sp02 {
             let px = |v: f64| (v.round() as i64).to_string();
-            let boxed = format!("<{camera}, {}, {}, {}, {}>", px(b.x1), px(b.y1), px(b.x2), px(b.y2));
-            assert!(pair.question.contains(&boxed), "{} lacks {boxed}", pair.question);
+            let boxed = format!(
+                "<{camera}, {}, {}, {}, {}>",
+                px(b.x1),
+                px(b.y1),
+                px(b.x2),
+                px(b.y2)
+            );
+            assert!(
+                pair.question.contains(&boxed),
+                "{} lacks {boxed}",
+                pair.question
+            );
         }
         if id == TaskId::Sp04 {
             assert!(o.num_lidar_pts.unwrap() >= 5);
@@ -132,7 +165,12 @@ fn sp01_agrees_with_a_point_to_polyline_check() {
         .collect();
     for scene in one_lane {
         for k in 0..5 {
-            let input = TaskInput { scene: &scene, config: &config, seed: 11, k };
+            let input = TaskInput {
+                scene: &scene,
+                config: &config,
+                seed: 11,
+                k,
+            };
             let pair = make_pair(task(TaskId::Sp01), &input, &templates).unwrap();
             pairs.push((scene.clone(), TaskId::Sp01, pair));
         }
@@ -141,13 +179,30 @@ fn sp01_agrees_with_a_point_to_polyline_check() {
         if id != TaskId::Sp01 {
             continue;
         }
-        let Target::DrivablePoint { point, drivable, .. } = pair.target else { panic!() };
+        let Target::DrivablePoint {
+            point, drivable, ..
+        } = pair.target
+        else {
+            panic!()
+        };
         assert!((5.0..=20.0).contains(&point[0]) && (-5.0..=5.0).contains(&point[1]));
-        assert_eq!(point[0], (point[0] * 10.0).round() / 10.0, "the written point is the one judged");
+        assert_eq!(
+            point[0],
+            (point[0] * 10.0).round() / 10.0,
+            "the written point is the one judged"
+        );
         let d = scene
             .lanes
             .iter()
-            .map(|l| independent_distance(point, &l.points_in_ego.iter().map(|p| [p.x, p.y]).collect::<Vec<_>>()))
+            .map(|l| {
+                independent_distance(
+                    point,
+                    &l.points_in_ego
+                        .iter()
+                        .map(|p| [p.x, p.y])
+                        .collect::<Vec<_>>(),
+                )
+            })
             .fold(f64::INFINITY, f64::min);
         if (d - 1.75).abs() > 1e-3 {
             assert_eq!(drivable, d <= 1.75, "{point:?}: distance {d}");
@@ -166,7 +221,15 @@ fn sr01_lists_exactly_the_objects_on_the_lane() {
         if id != TaskId::Sr01 {
             continue;
         }
-        let Target::LaneObjects { lane_id, lane_points, query_points, objects } = &pair.target else { panic!() };
+        let Target::LaneObjects {
+            lane_id,
+            lane_points,
+            query_points,
+            objects,
+        } = &pair.target
+        else {
+            panic!()
+        };
         let lane = scene.lanes.iter().find(|l| &l.id == lane_id).unwrap();
         let line: Vec<[f64; 2]> = lane.points_in_ego.iter().map(|p| [p.x, p.y]).collect();
         assert_eq!(&line, lane_points);
@@ -176,10 +239,15 @@ fn sr01_lists_exactly_the_objects_on_the_lane() {
             .objects
             .iter()
             .filter(|o| o.class.is_some() && o.num_lidar_pts.is_none_or(|n| n >= 1))
-            .filter(|o| independent_distance([o.box_in_ego.center.x, o.box_in_ego.center.y], &line) <= 1.75)
+            .filter(|o| {
+                independent_distance([o.box_in_ego.center.x, o.box_in_ego.center.y], &line) <= 1.75
+            })
             .map(|o| o.annotation.0.as_str())
             .collect();
-        let mut got: Vec<&str> = objects.iter().map(|o| o.annotation_token.as_str()).collect();
+        let mut got: Vec<&str> = objects
+            .iter()
+            .map(|o| o.annotation_token.as_str())
+            .collect();
         expected.sort();
         got.sort();
         assert_eq!(got, expected, "lane {lane_id}");
@@ -190,7 +258,10 @@ fn sr01_lists_exactly_the_objects_on_the_lane() {
         match objects.len() {
             0 => assert_eq!(pair.answer, "There is no object on the lane."),
             1 => assert!(pair.answer.starts_with("There is 1 object on the lane: a ")),
-            n => assert!(pair.answer.starts_with(&format!("There are {n} objects on the lane: "))),
+            n => assert!(
+                pair.answer
+                    .starts_with(&format!("There are {n} objects on the lane: "))
+            ),
         }
         if !objects.is_empty() {
             nonempty += 1;
@@ -205,7 +276,14 @@ fn sr02_answers_are_the_nearest_in_their_sector() {
         if id != TaskId::Sr02 {
             continue;
         }
-        let Target::NearestInSector { sector, object, distance_m } = &pair.target else { panic!() };
+        let Target::NearestInSector {
+            sector,
+            object,
+            distance_m,
+        } = &pair.target
+        else {
+            panic!()
+        };
         assert_same_object(&scene, object);
         let (x, y) = (object.center[0], object.center[1]);
         assert_eq!(Sector::of(x, y), *sector);
@@ -218,7 +296,10 @@ fn sr02_answers_are_the_nearest_in_their_sector() {
             }
         }
         assert!(pair.question.contains(sector.words()));
-        assert!(pair.answer.contains(&format!("in the {}, ", sector.words())));
+        assert!(
+            pair.answer
+                .contains(&format!("in the {}, ", sector.words()))
+        );
         assert!(pair.answer.ends_with(&format!("{}.", description(object))));
     }
 }
@@ -230,13 +311,21 @@ fn sr03_distances_and_cameras() {
         if id != TaskId::Sr03 {
             continue;
         }
-        let Target::Distance { objects: [a, b], distance_m } = &pair.target else { panic!() };
+        let Target::Distance {
+            objects: [a, b],
+            distance_m,
+        } = &pair.target
+        else {
+            panic!()
+        };
         assert_ne!(a.annotation_token, b.annotation_token);
         for o in [a, b] {
             assert_same_object(&scene, o);
             assert!(candidate_in(find(&scene, o), o.camera.as_deref().unwrap()));
         }
-        let d = Point3::from(a.center).coords.metric_distance(&Point3::from(b.center).coords);
+        let d = Point3::from(a.center)
+            .coords
+            .metric_distance(&Point3::from(b.center).coords);
         assert!((d - distance_m).abs() < 1e-12);
         assert_eq!(pair.answer, format!("{:.1}", (d * 10.0).round() / 10.0));
         assert_eq!(pair.prompts.len(), 2);
@@ -256,7 +345,15 @@ fn sr04_positions_are_future_annotations_in_the_current_ego_frame() {
         if id != TaskId::Sr04 {
             continue;
         }
-        let Target::FuturePosition { object, dt_s, future_annotation_token, position } = &pair.target else { panic!() };
+        let Target::FuturePosition {
+            object,
+            dt_s,
+            future_annotation_token,
+            position,
+        } = &pair.target
+        else {
+            panic!()
+        };
         assert_same_object(&scene, object);
         let (translation, instance, sample_ts) = raw_annotation(&db, future_annotation_token);
         assert_eq!(instance, object.instance_token);
@@ -273,7 +370,22 @@ fn sr04_positions_are_future_annotations_in_the_current_ego_frame() {
 
 /// (translation, instance token, sample timestamp) straight from the table.
 fn raw_annotation(db: &NuScenes, token: &str) -> ([f64; 3], String, i64) {
-    let a = db.sample_annotation.records().iter().find(|a| a.token.as_str() == token).unwrap();
-    let ts = db.sample.records().iter().find(|s| s.token == a.sample_token).unwrap().timestamp;
-    ([a.translation[0], a.translation[1], a.translation[2]], a.instance_token.to_string(), ts)
+    let a = db
+        .sample_annotation
+        .records()
+        .iter()
+        .find(|a| a.token.as_str() == token)
+        .unwrap();
+    let ts = db
+        .sample
+        .records()
+        .iter()
+        .find(|s| s.token == a.sample_token)
+        .unwrap()
+        .timestamp;
+    (
+        [a.translation[0], a.translation[1], a.translation[2]],
+        a.instance_token.to_string(),
+        ts,
+    )
 }

@@ -4,6 +4,7 @@
 mod dataset;
 mod generate;
 mod inspect;
+mod stats;
 mod synth;
 
 use clap::{Parser, Subcommand};
@@ -25,6 +26,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
     Generate(generate::Args),
+    /// Summarise a generated qa.jsonl: counts per task and class, answer distributions.
+    Stats(stats::Args),
     /// Write the bundled example world (the `fixtures/` folder) in the real formats.
     Synth(synth::Args),
 }
@@ -34,6 +37,7 @@ pub fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Generate(args) => generate::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Stats(args) => stats::run(args),
         Command::Synth(args) => synth::run(args),
     }
 }

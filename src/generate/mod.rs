@@ -12,6 +12,7 @@
 //! unsharded run's.
 
 mod record;
+pub mod stats;
 
 pub use record::{ImageRef, PromptGeometry, QaRecord};
 

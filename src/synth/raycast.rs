@@ -3,7 +3,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
 
-use super::world::{LANES_HALF_WIDTH_M, ROAD_HALF_WIDTH_M, Road, SIDEWALK_OUTER_M};
+use super::world::{LANE_WIDTH_M, Road};
 use crate::geometry::Box3;
 
 /// A box prepared for rays given in some sensor frame.
@@ -79,20 +79,24 @@ pub fn surface_at(road: &Road, x: f64, y: f64) -> Surface {
         return Surface::Grass;
     }
     let a = d.abs();
-    if a <= ROAD_HALF_WIDTH_M {
+    let lanes_edge = road.lanes_half_width();
+    // Dashed dividers between lanes of one direction.
+    let divider =
+        (1..road.lanes_per_direction).any(|j| (a - f64::from(j) * LANE_WIDTH_M).abs() <= 0.075);
+    if a <= road.road_half_width() {
         if (0.1..=0.25).contains(&a) {
             Surface::YellowLine
-        } else if ((a - 3.5).abs() <= 0.075 && s.rem_euclid(9.0) < 3.0)
-            || (LANES_HALF_WIDTH_M - 0.1..=LANES_HALF_WIDTH_M + 0.05).contains(&a)
+        } else if (divider && s.rem_euclid(9.0) < 3.0)
+            || (lanes_edge - 0.1..=lanes_edge + 0.05).contains(&a)
         {
             // Dashed lane divider, solid edge line.
             Surface::WhiteLine
         } else {
             Surface::Asphalt
         }
-    } else if a <= ROAD_HALF_WIDTH_M + 0.2 {
+    } else if a <= road.road_half_width() + 0.2 {
         Surface::Curb
-    } else if a <= SIDEWALK_OUTER_M {
+    } else if a <= road.sidewalk_outer() {
         Surface::Sidewalk
     } else {
         Surface::Grass

@@ -8,16 +8,10 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 use crate::geometry::Box3;
 use crate::scene::CameraChannel;
 
-/// Lane centres, metres left of the road centreline. Negative lanes drive
-/// along +s (the ego's direction), positive ones against it.
-pub const LANE_OFFSETS_M: [f64; 4] = [-5.25, -1.75, 1.75, 5.25];
 pub const LANE_WIDTH_M: f64 = 3.5;
-/// Outer edge of the travel lanes; a shoulder runs to [`ROAD_HALF_WIDTH_M`].
-pub const LANES_HALF_WIDTH_M: f64 = 7.0;
-/// Edge of the drivable surface (lanes + shoulders).
-pub const ROAD_HALF_WIDTH_M: f64 = 9.0;
-/// Outer edge of the sidewalk.
-pub const SIDEWALK_OUTER_M: f64 = 12.0;
+/// Shoulder beyond the outer lane edge (drivable), then the sidewalk.
+pub const SHOULDER_M: f64 = 2.0;
+pub const SIDEWALK_M: f64 = 3.0;
 
 /// A road of constant curvature: s along it, d to its left.
 #[derive(Debug, Clone, Copy)]
@@ -27,9 +21,35 @@ pub struct Road {
     /// 1/m, positive turns left; 0 is straight.
     pub curvature: f64,
     pub length_m: f64,
+    /// Travel lanes in each direction.
+    pub lanes_per_direction: u32,
 }
 
 impl Road {
+    /// Lane centres, metres left of the centreline, right to left. Negative
+    /// lanes drive along +s (the ego's direction), positive ones against it.
+    pub fn lane_offsets(&self) -> Vec<f64> {
+        let n = self.lanes_per_direction as i32;
+        (-n..n)
+            .map(|i| (f64::from(i) + 0.5) * LANE_WIDTH_M)
+            .collect()
+    }
+
+    /// Outer edge of the travel lanes.
+    pub fn lanes_half_width(&self) -> f64 {
+        f64::from(self.lanes_per_direction) * LANE_WIDTH_M
+    }
+
+    /// Edge of the drivable surface (lanes and shoulders).
+    pub fn road_half_width(&self) -> f64 {
+        self.lanes_half_width() + SHOULDER_M
+    }
+
+    /// Outer edge of the sidewalk.
+    pub fn sidewalk_outer(&self) -> f64 {
+        self.road_half_width() + SIDEWALK_M
+    }
+
     pub fn heading(&self, s: f64) -> f64 {
         self.heading0_rad + self.curvature * s
     }
@@ -379,6 +399,7 @@ pub fn scenes() -> Vec<SceneSpec> {
                 heading0_rad: 30f64.to_radians(),
                 curvature: 0.0,
                 length_m: 320.0,
+                lanes_per_direction: 2,
             },
             ego_s0_m: 90.0,
             ego_speed_mps: 7.0,
@@ -394,11 +415,12 @@ pub fn scenes() -> Vec<SceneSpec> {
                 a(CAR_WHITE, 137.0, -8.0, 0.0),
                 a(CAR_BLUE, 112.0, 8.0, 0.0),
                 turned(TRAILER, 165.0, 8.2, 180.0),
-                a(CONE, 150.0, -7.3, 0.0),
-                a(CONE, 154.0, -7.3, 0.0),
-                a(CONE, 158.0, -7.3, 0.0),
-                turned(BARRIER, 162.0, -7.6, 90.0),
-                a(CONSTRUCTION, 168.0, -8.0, 0.0),
+                a(CONE, 104.0, -7.3, 0.0),
+                a(CONE, 108.0, -7.3, 0.0),
+                a(CONE, 112.0, -7.3, 0.0),
+                turned(BARRIER, 116.0, -7.6, 90.0),
+                a(BARRIER, 145.0, -7.4, 0.0),
+                a(CONSTRUCTION, 124.0, -8.0, 0.0),
                 a(ADULT, 95.0, -10.5, 1.3),
                 a(ADULT, 120.0, 10.6, -1.1),
                 a(CHILD, 121.0, 10.0, -1.1),
@@ -416,6 +438,7 @@ pub fn scenes() -> Vec<SceneSpec> {
                 heading0_rad: (-60f64).to_radians(),
                 curvature: 1.0 / 160.0,
                 length_m: 320.0,
+                lanes_per_direction: 2,
             },
             ego_s0_m: 80.0,
             ego_speed_mps: 6.0,
@@ -435,20 +458,22 @@ pub fn scenes() -> Vec<SceneSpec> {
                 a(ADULT, 130.0, -10.6, 1.2),
                 turned(ADULT, 112.0, -10.2, -90.0),
                 a(CHILD, 131.0, -10.0, 1.2),
-                a(BARRIER, 160.0, 9.3, 0.0),
-                a(CONE, 175.0, -7.5, 0.0),
-                a(CONE, 178.0, -7.5, 0.0),
+                a(BARRIER, 98.0, 7.6, 0.0),
+                a(CONE, 101.0, -7.5, 0.0),
+                a(CONE, 104.0, -7.5, 0.0),
+                turned(BARRIER, 107.0, -7.7, 90.0),
             ],
         },
         SceneSpec {
             name: "synth-0003",
-            description: "Right curve, traffic ahead and behind, roadworks on the far side",
+            description: "Right curve on a two-lane road, traffic ahead and behind, roadworks on the far shoulder",
             split: "val",
             road: Road {
                 origin: [1300.0, 900.0],
                 heading0_rad: 120f64.to_radians(),
                 curvature: -1.0 / 220.0,
                 length_m: 320.0,
+                lanes_per_direction: 1,
             },
             ego_s0_m: 85.0,
             ego_speed_mps: 9.0,
@@ -456,19 +481,20 @@ pub fn scenes() -> Vec<SceneSpec> {
             actors: vec![
                 a(CAR_BLUE, 112.0, -1.75, 8.5),
                 a(CAR, 68.0, -1.75, 9.5),
-                a(TRUCK, 100.0, -5.25, 8.0),
+                a(TRUCK, 150.0, -1.75, 8.0),
                 a(CAR_WHITE, 200.0, 1.75, -10.0),
-                a(CAR, 160.0, 5.25, -7.0),
-                a(TRAILER, 250.0, 5.25, -6.0),
-                a(CAR_WHITE, 140.0, -8.0, 0.0),
-                turned(CONSTRUCTION, 180.0, 8.1, 180.0),
-                a(CONE, 170.0, 7.4, 0.0),
-                a(CONE, 173.0, 7.4, 0.0),
-                turned(BARRIER, 176.0, 7.6, 90.0),
-                a(ADULT, 105.0, -10.5, 1.5),
-                a(ADULT, 150.0, 10.5, -1.2),
+                a(CAR, 230.0, 1.75, -7.0),
+                a(TRAILER, 280.0, 1.75, -6.0),
+                a(CAR_WHITE, 110.0, -4.6, 0.0),
+                turned(CONSTRUCTION, 140.0, 4.8, 180.0),
+                a(CONE, 114.0, 4.0, 0.0),
+                a(CONE, 118.0, 4.0, 0.0),
+                turned(BARRIER, 122.0, 4.2, 90.0),
+                a(ADULT, 105.0, -7.0, 1.5),
+                a(ADULT, 150.0, 7.0, -1.2),
                 a(MOTORCYCLE, 135.0, 1.75, -9.0),
-                turned(CART, 122.0, -10.9, 45.0),
+                a(BICYCLE, 95.0, -4.3, 4.5),
+                turned(CART, 122.0, -7.4, 45.0),
             ],
         },
     ]

@@ -9,9 +9,7 @@ use serde_json::{Value, json};
 
 use super::lidar::sweep;
 use super::render::render;
-use super::world::{
-    self, Actor, IMAGE_H, IMAGE_W, LANE_OFFSETS_M, LANE_WIDTH_M, ROAD_HALF_WIDTH_M, SceneSpec,
-};
+use super::world::{self, Actor, IMAGE_H, IMAGE_W, LANE_WIDTH_M, SceneSpec};
 use crate::geometry::{Box3, isometry_from_wxyz};
 use crate::nuscenes::encode_pcd_bin;
 
@@ -741,7 +739,8 @@ fn openlane_frame(
     let n_segments = (spec.road.length_m / SEGMENT_M) as usize;
     // (lane, segment index, points)
     let mut lanes: Vec<(usize, usize, Vec<[f64; 3]>)> = Vec::new();
-    for (li, &d) in LANE_OFFSETS_M.iter().enumerate() {
+    let offsets = spec.road.lane_offsets();
+    for (li, &d) in offsets.iter().enumerate() {
         for si in 0..n_segments {
             let mut pts: Vec<[f64; 3]> = (0..11)
                 .map(|j| {
@@ -763,7 +762,7 @@ fn openlane_frame(
     let mut lclc = vec![vec![0; n]; n];
     for (i, a) in lanes.iter().enumerate() {
         for (j, b) in lanes.iter().enumerate() {
-            let forward = LANE_OFFSETS_M[a.0] < 0.0;
+            let forward = offsets[a.0] < 0.0;
             if a.0 == b.0 && ((forward && b.1 == a.1 + 1) || (!forward && b.1 + 1 == a.1)) {
                 lclc[i][j] = 1;
             }
@@ -831,13 +830,13 @@ fn write_map(w: &mut Writer, scenes: &[SceneSpec], map_token: &str) -> Result<()
         let p = band(
             format!("{}/road", spec.name),
             &spec.road,
-            -ROAD_HALF_WIDTH_M,
-            ROAD_HALF_WIDTH_M,
+            -spec.road.road_half_width(),
+            spec.road.road_half_width(),
         );
         drivable
             .push(json!({"token": token(&["drivable_area", spec.name]), "polygon_tokens": [p]}));
         road_segments.push(json!({"token": token(&["road_segment", spec.name]), "polygon_token": p, "is_intersection": false}));
-        for (li, d) in LANE_OFFSETS_M.iter().enumerate() {
+        for (li, d) in spec.road.lane_offsets().iter().enumerate() {
             let p = band(
                 format!("{}/lane{li}", spec.name),
                 &spec.road,
@@ -865,7 +864,8 @@ fn write_map(w: &mut Writer, scenes: &[SceneSpec], map_token: &str) -> Result<()
             let (x, y) = (x0 + col as f64 + 0.5, y0 + (height - 1 - row) as f64 + 0.5);
             let on_road = scenes.iter().any(|s| {
                 let (sa, d) = s.road.to_sd(x, y);
-                d.abs() <= ROAD_HALF_WIDTH_M && (-30.0..=s.road.length_m + 30.0).contains(&sa)
+                d.abs() <= s.road.road_half_width()
+                    && (-30.0..=s.road.length_m + 30.0).contains(&sa)
             });
             if on_road {
                 raster[(row * width + col) as usize] = 255;

@@ -45,13 +45,20 @@ pub fn angle_diff(a: f64, b: f64) -> f64 {
 
 /// The example data's database and OpenLane-V2 index.
 pub fn fixture_world() -> (saqa::nuscenes::NuScenes, saqa::openlane::SubsetIndex) {
-    let db = saqa::nuscenes::NuScenes::load(fixtures().join("nuscenes"), "v1.0-mini").expect("fixtures load");
-    let index = saqa::openlane::SubsetIndex::load(&fixtures().join("openlane")).expect("openlane index");
+    let db = saqa::nuscenes::NuScenes::load(fixtures().join("nuscenes"), "v1.0-mini")
+        .expect("fixtures load");
+    let index =
+        saqa::openlane::SubsetIndex::load(&fixtures().join("openlane")).expect("openlane index");
     (db, index)
 }
 
 /// A generation config over the given scenes.
-pub fn gen_config(scenes: &[&str], out: &std::path::Path, per_sample: usize, seed: u64) -> saqa::generate::GenerateConfig {
+pub fn gen_config(
+    scenes: &[&str],
+    out: &std::path::Path,
+    per_sample: usize,
+    seed: u64,
+) -> saqa::generate::GenerateConfig {
     saqa::generate::GenerateConfig {
         split_scenes: scenes.iter().map(|s| s.to_string()).collect(),
         tasks: saqa::tasks::TaskId::ALL.to_vec(),

@@ -1,0 +1,158 @@
+//! `saqa stats`: what a generated dataset holds (counts per task and class,
+//! SP-01's Yes/No balance, distance histograms, cameras used).
+
+use std::collections::BTreeMap;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use super::QaRecord;
+use crate::tasks::{ObjectTarget, Target, TaskId};
+
+/// BEV distance groups from the ego, metres (those of the grounding benchmark).
+pub const RANGES: [(&str, f64, f64); 4] = [
+    ("0-15", 0.0, 15.0),
+    ("15-30", 15.0, 30.0),
+    ("30-45", 30.0, 45.0),
+    ("45-inf", 45.0, f64::INFINITY),
+];
+
+pub fn range_of(distance_m: f64) -> &'static str {
+    RANGES
+        .iter()
+        .find(|(_, lo, hi)| distance_m >= *lo && distance_m < *hi)
+        .map_or("45-inf", |r| r.0)
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct DatasetStats {
+    pub records: usize,
+    pub samples: usize,
+    pub per_task: BTreeMap<TaskId, usize>,
+    /// Target objects by class (every object an answer names).
+    pub per_class: BTreeMap<String, usize>,
+    /// SP-01 answers.
+    pub sp01_yes: usize,
+    pub sp01_no: usize,
+    /// Target objects by BEV distance group, per task.
+    pub object_ranges: BTreeMap<TaskId, BTreeMap<&'static str, usize>>,
+    /// SR-03 distances in 10 m bins ("0-10", ...).
+    pub sr03_distance_bins: BTreeMap<String, usize>,
+    /// SR-01 objects per lane: "0", "1", "2", "3+".
+    pub sr01_objects_per_lane: BTreeMap<String, usize>,
+    /// SR-04 horizons, seconds as written.
+    pub sr04_horizons: BTreeMap<String, usize>,
+    /// Cameras the questions point into, and cameras with rendered prompts.
+    pub question_cameras: BTreeMap<String, usize>,
+    pub rendered_cameras: BTreeMap<String, usize>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum StatsError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}:{line}: {message}", path.display())]
+    Record {
+        path: PathBuf,
+        line: usize,
+        message: String,
+    },
+}
+
+/// Read `qa.jsonl` (every line must be a record; the first bad one is an error naming its line).
+pub fn read_qa(path: &Path) -> Result<Vec<QaRecord>, StatsError> {
+    let file = std::fs::File::open(path).map_err(|source| StatsError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut out = Vec::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|source| StatsError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let r: QaRecord = serde_json::from_str(&line).map_err(|e| StatsError::Record {
+            path: path.to_path_buf(),
+            line: i + 1,
+            message: format!("not a QA record: {e}"),
+        })?;
+        out.push(r);
+    }
+    Ok(out)
+}
+
+impl DatasetStats {
+    pub fn of(records: &[QaRecord]) -> DatasetStats {
+        let mut s = DatasetStats {
+            records: records.len(),
+            ..Default::default()
+        };
+        let mut samples: Vec<&str> = records.iter().map(|r| r.sample_token.as_str()).collect();
+        samples.sort();
+        samples.dedup();
+        s.samples = samples.len();
+        for r in records {
+            *s.per_task.entry(r.task).or_default() += 1;
+            for img in r.images.iter().filter(|i| i.rendered) {
+                *s.rendered_cameras.entry(img.camera.clone()).or_default() += 1;
+            }
+            let mut objects: Vec<&ObjectTarget> = Vec::new();
+            match &r.target {
+                Target::DrivablePoint { drivable, .. } => {
+                    if *drivable {
+                        s.sp01_yes += 1
+                    } else {
+                        s.sp01_no += 1
+                    }
+                }
+                Target::Object { object } => objects.push(object),
+                Target::LaneObjects {
+                    objects: listed, ..
+                } => {
+                    let key = if listed.len() >= 3 {
+                        "3+".to_string()
+                    } else {
+                        listed.len().to_string()
+                    };
+                    *s.sr01_objects_per_lane.entry(key).or_default() += 1;
+                    objects.extend(listed);
+                }
+                Target::NearestInSector { object, .. } => objects.push(object),
+                Target::Distance {
+                    objects: pair,
+                    distance_m,
+                } => {
+                    let lo = (distance_m / 10.0).floor() as i64 * 10;
+                    *s.sr03_distance_bins
+                        .entry(format!("{lo:03}-{:03}", lo + 10))
+                        .or_default() += 1;
+                    objects.extend(pair.iter());
+                }
+                Target::FuturePosition { object, dt_s, .. } => {
+                    *s.sr04_horizons.entry(format!("{dt_s:.1}")).or_default() += 1;
+                    objects.push(object);
+                }
+            }
+            for o in objects {
+                *s.per_class.entry(o.class.name().to_string()).or_default() += 1;
+                let d = o.center[0].hypot(o.center[1]);
+                *s.object_ranges
+                    .entry(r.task)
+                    .or_default()
+                    .entry(range_of(d))
+                    .or_default() += 1;
+                if let Some(c) = &o.camera {
+                    *s.question_cameras.entry(c.clone()).or_default() += 1;
+                }
+            }
+        }
+        s
+    }
+}
