@@ -179,3 +179,46 @@ fn summary_counts_every_pair_made_or_skipped() {
         }
     }
 }
+
+#[test]
+fn stats_and_show_on_generated_pairs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = run_in_pool(2, &gen_config(&ALL, tmp.path(), 2, 4));
+    let qa = tmp.path().join("qa.jsonl");
+    let records = read_records(&qa);
+    let stats = saqa::generate::stats::DatasetStats::of(&records);
+    assert_eq!(stats.records, s.records);
+    for (task, n) in &stats.per_task {
+        assert_eq!(*n, s.per_task[task].made);
+    }
+    assert_eq!(stats.sp01_yes + stats.sp01_no, s.per_task[&saqa::tasks::TaskId::Sp01].made);
+    assert!(stats.sp01_no > 0, "the two-lane val scene gives No answers");
+    // The CLI: stats as JSON, and one picture per task.
+    let bin = env!("CARGO_BIN_EXE_saqa");
+    let out = std::process::Command::new(bin).args(["stats", qa.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["records"], s.records);
+    let fixtures = common::fixtures().join("nuscenes");
+    for task in saqa::tasks::TaskId::ALL {
+        let r = records.iter().find(|r| r.task == task).unwrap();
+        let png = tmp.path().join(format!("{}.png", task.code()));
+        let out = std::process::Command::new(bin)
+            .args(["show", &r.id, "--qa", qa.to_str().unwrap(), "--out", png.to_str().unwrap()])
+            .args(["--dataroot", fixtures.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let img = image::open(&png).unwrap();
+        assert_eq!((img.width(), img.height()), (1800, 600));
+    }
+    // A bad line in qa.jsonl is an error naming its line.
+    let bad = tmp.path().join("bad.jsonl");
+    let mut text = std::fs::read_to_string(&qa).unwrap();
+    text.push_str("{\"id\": 3}\n");
+    std::fs::write(&bad, text).unwrap();
+    let out = std::process::Command::new(bin).args(["stats", bad.to_str().unwrap()]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("bad.jsonl:{}:", records.len() + 1)), "{err}");
+}

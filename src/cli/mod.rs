@@ -4,6 +4,7 @@
 mod dataset;
 mod generate;
 mod inspect;
+mod show;
 mod stats;
 mod synth;
 
@@ -26,6 +27,8 @@ enum Command {
     Inspect(inspect::Args),
     /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
     Generate(generate::Args),
+    /// Draw one pair (its camera images beside a bird's-eye view of the answer) as a PNG.
+    Show(show::Args),
     /// Summarise a generated qa.jsonl: counts per task and class, answer distributions.
     Stats(stats::Args),
     /// Write the bundled example world (the `fixtures/` folder) in the real formats.
@@ -37,6 +40,7 @@ pub fn run() -> anyhow::Result<()> {
     match cli.command {
         Command::Generate(args) => generate::run(args),
         Command::Inspect(args) => inspect::run(args),
+        Command::Show(args) => show::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Synth(args) => synth::run(args),
     }

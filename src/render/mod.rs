@@ -3,9 +3,11 @@
 
 mod arrow;
 mod mask;
+mod show;
 
 pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
+pub use show::show_picture;
 
 use image::RgbImage;
 

@@ -1,0 +1,69 @@
+//! `saqa show ID --qa QA.jsonl --out FILE.png`: one picture of a pair.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use super::dataset::{DatasetArgs, bundled_dataroot};
+use crate::generate::stats::read_qa;
+use crate::generate::{scene_with_lanes, write_atomic};
+use crate::nuscenes::NuScenes;
+use crate::openlane::SubsetIndex;
+use crate::render::show_picture;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The record id (e.g. SP-03-<sample_token>-0).
+    id: String,
+    /// The qa.jsonl holding it.
+    #[arg(long)]
+    qa: PathBuf,
+    /// PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// The dataroot the pairs were generated from (default: the bundled example data).
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// OpenLane-V2 root for the lanes (default: the bundled one with the bundled data).
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let bundled = args.dataset.dataroot.is_none();
+    let records = read_qa(&args.qa)?;
+    let record = records
+        .iter()
+        .find(|r| r.id == args.id)
+        .with_context(|| format!("no record {:?} in {}", args.id, args.qa.display()))?;
+    let ds = args.dataset.resolve()?;
+    let db = NuScenes::load(&ds.dataroot, &ds.version)?;
+    let openlane_root = args.openlane.clone().or_else(|| {
+        let root = bundled_dataroot().with_file_name("openlane");
+        (bundled && root.is_dir()).then_some(root)
+    });
+    let index = openlane_root.as_deref().map(SubsetIndex::load).transpose()?;
+    let scene = scene_with_lanes(&db, index.as_ref(), &record.sample_token)?;
+    let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
+    let images: Vec<_> = record
+        .images
+        .iter()
+        .map(|i| {
+            let path = if i.rendered { qa_dir.join(&i.path) } else { ds.dataroot.join(&i.path) };
+            image::open(&path).ok().map(|img| img.to_rgb8())
+        })
+        .collect();
+    let missing = images.iter().filter(|i| i.is_none()).count();
+    let picture = show_picture(record, &scene, &images);
+    let mut png = Vec::new();
+    picture
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .context("encoding the PNG")?;
+    write_atomic(&args.out, &png)?;
+    println!("{}\nQ: {}\nA: {}", record.id, record.question, record.answer);
+    if missing > 0 {
+        println!("note: {missing} of the record's images could not be read and are shown grey");
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}
