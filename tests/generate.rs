@@ -191,11 +191,17 @@ fn stats_and_show_on_generated_pairs() {
     for (task, n) in &stats.per_task {
         assert_eq!(*n, s.per_task[task].made);
     }
-    assert_eq!(stats.sp01_yes + stats.sp01_no, s.per_task[&saqa::tasks::TaskId::Sp01].made);
+    assert_eq!(
+        stats.sp01_yes + stats.sp01_no,
+        s.per_task[&saqa::tasks::TaskId::Sp01].made
+    );
     assert!(stats.sp01_no > 0, "the two-lane val scene gives No answers");
     // The CLI: stats as JSON, and one picture per task.
     let bin = env!("CARGO_BIN_EXE_saqa");
-    let out = std::process::Command::new(bin).args(["stats", qa.to_str().unwrap(), "--json"]).output().unwrap();
+    let out = std::process::Command::new(bin)
+        .args(["stats", qa.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["records"], s.records);
@@ -204,11 +210,22 @@ fn stats_and_show_on_generated_pairs() {
         let r = records.iter().find(|r| r.task == task).unwrap();
         let png = tmp.path().join(format!("{}.png", task.code()));
         let out = std::process::Command::new(bin)
-            .args(["show", &r.id, "--qa", qa.to_str().unwrap(), "--out", png.to_str().unwrap()])
+            .args([
+                "show",
+                &r.id,
+                "--qa",
+                qa.to_str().unwrap(),
+                "--out",
+                png.to_str().unwrap(),
+            ])
             .args(["--dataroot", fixtures.to_str().unwrap()])
             .output()
             .unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let img = image::open(&png).unwrap();
         assert_eq!((img.width(), img.height()), (1800, 600));
     }
@@ -217,8 +234,14 @@ fn stats_and_show_on_generated_pairs() {
     let mut text = std::fs::read_to_string(&qa).unwrap();
     text.push_str("{\"id\": 3}\n");
     std::fs::write(&bad, text).unwrap();
-    let out = std::process::Command::new(bin).args(["stats", bad.to_str().unwrap()]).output().unwrap();
+    let out = std::process::Command::new(bin)
+        .args(["stats", bad.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains(&format!("bad.jsonl:{}:", records.len() + 1)), "{err}");
+    assert!(
+        err.contains(&format!("bad.jsonl:{}:", records.len() + 1)),
+        "{err}"
+    );
 }

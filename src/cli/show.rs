@@ -42,14 +42,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let root = bundled_dataroot().with_file_name("openlane");
         (bundled && root.is_dir()).then_some(root)
     });
-    let index = openlane_root.as_deref().map(SubsetIndex::load).transpose()?;
+    let index = openlane_root
+        .as_deref()
+        .map(SubsetIndex::load)
+        .transpose()?;
     let scene = scene_with_lanes(&db, index.as_ref(), &record.sample_token)?;
     let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
     let images: Vec<_> = record
         .images
         .iter()
         .map(|i| {
-            let path = if i.rendered { qa_dir.join(&i.path) } else { ds.dataroot.join(&i.path) };
+            let path = if i.rendered {
+                qa_dir.join(&i.path)
+            } else {
+                ds.dataroot.join(&i.path)
+            };
             image::open(&path).ok().map(|img| img.to_rgb8())
         })
         .collect();
@@ -60,7 +67,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .context("encoding the PNG")?;
     write_atomic(&args.out, &png)?;
-    println!("{}\nQ: {}\nA: {}", record.id, record.question, record.answer);
+    println!(
+        "{}\nQ: {}\nA: {}",
+        record.id, record.question, record.answer
+    );
     if missing > 0 {
         println!("note: {missing} of the record's images could not be read and are shown grey");
     }

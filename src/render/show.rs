@@ -10,7 +10,9 @@
 //! the future position.
 
 use image::{Rgb, RgbImage, imageops};
-use imageproc::drawing::{draw_filled_circle_mut, draw_hollow_polygon_mut, draw_line_segment_mut, draw_polygon_mut};
+use imageproc::drawing::{
+    draw_filled_circle_mut, draw_hollow_polygon_mut, draw_line_segment_mut, draw_polygon_mut,
+};
 use imageproc::point::Point;
 
 use crate::generate::QaRecord;
@@ -23,19 +25,37 @@ const TILE_W: u32 = 400;
 const TILE_H: u32 = 225;
 
 /// Where each camera goes: front row left to right, back row as seen from behind.
-const LAYOUT: [&str; 6] = ["CAM_FRONT_LEFT", "CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_LEFT", "CAM_BACK", "CAM_BACK_RIGHT"];
+const LAYOUT: [&str; 6] = [
+    "CAM_FRONT_LEFT",
+    "CAM_FRONT",
+    "CAM_FRONT_RIGHT",
+    "CAM_BACK_LEFT",
+    "CAM_BACK",
+    "CAM_BACK_RIGHT",
+];
 
 /// `images`: the record's camera images, in its `images` order (missing ones grey).
 pub fn show_picture(record: &QaRecord, scene: &Scene, images: &[Option<RgbImage>]) -> RgbImage {
-    let mut canvas = RgbImage::from_pixel(3 * TILE_W + BEV_PX, BEV_PX.max(2 * TILE_H), Rgb([30, 30, 30]));
+    let mut canvas = RgbImage::from_pixel(
+        3 * TILE_W + BEV_PX,
+        BEV_PX.max(2 * TILE_H),
+        Rgb([30, 30, 30]),
+    );
     for (img_ref, img) in record.images.iter().zip(images) {
-        let Some(i) = LAYOUT.iter().position(|c| *c == img_ref.camera) else { continue };
+        let Some(i) = LAYOUT.iter().position(|c| *c == img_ref.camera) else {
+            continue;
+        };
         let tile = match img {
             Some(img) => imageops::resize(img, TILE_W, TILE_H, imageops::FilterType::Triangle),
             None => RgbImage::from_pixel(TILE_W, TILE_H, Rgb([90, 90, 90])),
         };
         let (col, row) = ((i % 3) as i64, (i / 3) as i64);
-        imageops::overlay(&mut canvas, &tile, col * i64::from(TILE_W), row * i64::from(TILE_H) + 75);
+        imageops::overlay(
+            &mut canvas,
+            &tile,
+            col * i64::from(TILE_W),
+            row * i64::from(TILE_H) + 75,
+        );
     }
     let bev = bev(record, scene);
     imageops::overlay(&mut canvas, &bev, i64::from(3 * TILE_W), 0);
@@ -60,8 +80,10 @@ fn box_points(center: [f64; 3], size_lwh: [f64; 3], yaw_deg: f64) -> Vec<Point<f
 }
 
 fn fill_box(img: &mut RgbImage, o: &ObjectTarget, rgb: [u8; 3]) {
-    let pts: Vec<Point<i32>> =
-        box_points(o.center, o.size_lwh, o.yaw_deg).iter().map(|p| Point::new(p.x.round() as i32, p.y.round() as i32)).collect();
+    let pts: Vec<Point<i32>> = box_points(o.center, o.size_lwh, o.yaw_deg)
+        .iter()
+        .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
+        .collect();
     let mut dedup = pts.clone();
     dedup.dedup();
     if dedup.len() >= 3 && dedup.first() != dedup.last() {
@@ -78,9 +100,17 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
             Sector::BackLeft => (-1.0, 1.0),
             Sector::BackRight => (-1.0, -1.0),
         };
-        let corners = [(0.0, 0.0), (50.0 * sx, 0.0), (50.0 * sx, 50.0 * sy), (0.0, 50.0 * sy)];
-        let pts: Vec<Point<i32>> =
-            corners.iter().map(|(x, y)| to_px(*x, *y)).map(|(u, v)| Point::new(u as i32, v as i32)).collect();
+        let corners = [
+            (0.0, 0.0),
+            (50.0 * sx, 0.0),
+            (50.0 * sx, 50.0 * sy),
+            (0.0, 50.0 * sy),
+        ];
+        let pts: Vec<Point<i32>> = corners
+            .iter()
+            .map(|(x, y)| to_px(*x, *y))
+            .map(|(u, v)| Point::new(u as i32, v as i32))
+            .collect();
         draw_polygon_mut(&mut img, &pts, Rgb([40, 40, 70]));
     }
     for m in (-50..=50).step_by(10) {
@@ -94,15 +124,32 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
         _ => None,
     };
     for lane in &scene.lanes {
-        let rgb = if Some(lane.id.as_str()) == highlight_lane { [240, 210, 40] } else { [60, 110, 200] };
+        let rgb = if Some(lane.id.as_str()) == highlight_lane {
+            [240, 210, 40]
+        } else {
+            [60, 110, 200]
+        };
         for w in lane.points_in_ego.windows(2) {
-            draw_line_segment_mut(&mut img, to_px(w[0].x, w[0].y), to_px(w[1].x, w[1].y), Rgb(rgb));
+            draw_line_segment_mut(
+                &mut img,
+                to_px(w[0].x, w[0].y),
+                to_px(w[1].x, w[1].y),
+                Rgb(rgb),
+            );
         }
     }
     for o in &scene.objects {
         let b = &o.box_in_ego;
-        let pts = box_points([b.center.x, b.center.y, b.center.z], b.size_lwh, b.yaw_rad().to_degrees());
-        let rgb = if o.class.is_some() { [150, 150, 150] } else { [90, 90, 90] };
+        let pts = box_points(
+            [b.center.x, b.center.y, b.center.z],
+            b.size_lwh,
+            b.yaw_rad().to_degrees(),
+        );
+        let rgb = if o.class.is_some() {
+            [150, 150, 150]
+        } else {
+            [90, 90, 90]
+        };
         draw_hollow_polygon_mut(&mut img, &pts, Rgb(rgb));
     }
     let ego = ObjectTarget {
@@ -118,13 +165,25 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
     fill_box(&mut img, &ego, [235, 235, 235]);
     const RED: [u8; 3] = [230, 40, 40];
     match &record.target {
-        Target::DrivablePoint { point, drivable, .. } => {
+        Target::DrivablePoint {
+            point, drivable, ..
+        } => {
             let (u, v) = to_px(point[0], point[1]);
-            let rgb = if *drivable { [40, 220, 90] } else { [230, 40, 230] };
+            let rgb = if *drivable {
+                [40, 220, 90]
+            } else {
+                [230, 40, 230]
+            };
             draw_filled_circle_mut(&mut img, (u as i32, v as i32), 5, Rgb(rgb));
         }
-        Target::Object { object } | Target::NearestInSector { object, .. } => fill_box(&mut img, object, RED),
-        Target::LaneObjects { query_points, objects, .. } => {
+        Target::Object { object } | Target::NearestInSector { object, .. } => {
+            fill_box(&mut img, object, RED)
+        }
+        Target::LaneObjects {
+            query_points,
+            objects,
+            ..
+        } => {
             for o in objects {
                 fill_box(&mut img, o, RED);
             }
@@ -137,10 +196,15 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
             for o in objects {
                 fill_box(&mut img, o, RED);
             }
-            let (a, b) = (to_px(objects[0].center[0], objects[0].center[1]), to_px(objects[1].center[0], objects[1].center[1]));
+            let (a, b) = (
+                to_px(objects[0].center[0], objects[0].center[1]),
+                to_px(objects[1].center[0], objects[1].center[1]),
+            );
             draw_line_segment_mut(&mut img, a, b, Rgb([255, 255, 0]));
         }
-        Target::FuturePosition { object, position, .. } => {
+        Target::FuturePosition {
+            object, position, ..
+        } => {
             fill_box(&mut img, object, RED);
             let a = to_px(object.center[0], object.center[1]);
             let b = to_px(position[0], position[1]);
