@@ -5,11 +5,14 @@
 //! modules) turns it into SA-QA pairs and evaluates model answers.
 //! See `SPEC.md`-derived docs in each module and the README.
 
+pub mod bench;
 pub mod cli;
+pub mod eval;
 pub mod generate;
 pub mod geometry;
 pub mod nuscenes;
 pub mod openlane;
+pub mod output;
 pub mod render;
 pub mod scene;
 pub mod seed;

@@ -1,7 +1,9 @@
 //! The command line: clap arguments, validated into typed configs, one file
 //! per subcommand. The only place in the crate that prints.
 
+mod bench;
 mod dataset;
+mod eval;
 mod generate;
 mod inspect;
 mod show;
@@ -25,6 +27,12 @@ struct Cli {
 enum Command {
     /// Print the ego-frame scene model of one keyframe as JSON.
     Inspect(inspect::Args),
+    /// Build an evaluation benchmark (grounding, planning) for a split.
+    #[command(subcommand)]
+    Bench(bench::Which),
+    /// Evaluate predictions (grounding, planning, language, qa).
+    #[command(subcommand)]
+    Eval(eval::Which),
     /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
     Generate(generate::Args),
     /// Draw one pair (its camera images beside a bird's-eye view of the answer) as a PNG.
@@ -38,6 +46,8 @@ enum Command {
 pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Bench(w) => bench::run(w),
+        Command::Eval(w) => eval::run(w),
         Command::Generate(args) => generate::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Show(args) => show::run(args),

@@ -17,7 +17,6 @@ pub mod stats;
 pub use record::{ImageRef, PromptGeometry, QaRecord};
 
 use std::collections::BTreeMap;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
@@ -98,6 +97,18 @@ pub enum GenerateError {
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
 }
+
+impl From<crate::output::OutputError> for GenerateError {
+    fn from(e: crate::output::OutputError) -> Self {
+        GenerateError::Io {
+            path: e.path,
+            source: e.source,
+        }
+    }
+}
+
+use crate::output::AtomicFile;
+pub use crate::output::write_atomic;
 
 /// Pairs made and skipped for one task.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
@@ -415,63 +426,4 @@ pub fn llava_item(r: &QaRecord) -> serde_json::Value {
             {"from": "gpt", "value": r.answer},
         ],
     })
-}
-
-/// A file written under a temp name and renamed into place on commit; dropped uncommitted, it is removed.
-struct AtomicFile {
-    path: PathBuf,
-    tmp: PathBuf,
-    file: Option<std::io::BufWriter<std::fs::File>>,
-}
-
-impl AtomicFile {
-    fn create(path: &Path) -> Result<AtomicFile, GenerateError> {
-        let tmp = temp_name(path);
-        let file = std::fs::File::create(&tmp).map_err(|source| io_err(&tmp, source))?;
-        Ok(AtomicFile {
-            path: path.to_path_buf(),
-            tmp,
-            file: Some(std::io::BufWriter::new(file)),
-        })
-    }
-    fn write(&mut self, bytes: &[u8]) -> Result<(), GenerateError> {
-        match &mut self.file {
-            Some(f) => f
-                .write_all(bytes)
-                .map_err(|source| io_err(&self.tmp, source)),
-            None => Ok(()),
-        }
-    }
-    fn commit(mut self) -> Result<(), GenerateError> {
-        if let Some(f) = self.file.take() {
-            f.into_inner()
-                .map_err(|e| io_err(&self.tmp, e.into_error()))?
-                .sync_all()
-                .map_err(|source| io_err(&self.tmp, source))?;
-        }
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| io_err(&self.path, source))
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        if self.file.is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
-    }
-}
-
-fn temp_name(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.partial-{}", std::process::id()))
-}
-
-/// Write `bytes` to a temp file beside `path`, then rename it into place.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GenerateError> {
-    let tmp = temp_name(path);
-    std::fs::write(&tmp, bytes).map_err(|source| io_err(&tmp, source))?;
-    std::fs::rename(&tmp, path).map_err(|source| io_err(path, source))
 }

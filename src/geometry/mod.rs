@@ -4,12 +4,14 @@
 //! Transforms are `nalgebra::Isometry3<f64>` named `<to>_from_<from>`, so a
 //! composition reads right to left: `camera_from_ego * ego_from_global * p_global`.
 
+mod bev_iou;
 mod frames;
 mod oriented_box;
 mod pinhole;
 mod polygon;
 mod polyline;
 
+pub use bev_iou::{BevBox, bev_iou, convex_intersection, polygon_area};
 pub use frames::{RotationError, isometry_from_matrix, isometry_from_wxyz, yaw_of};
 pub use oriented_box::Box3;
 pub use pinhole::Pinhole;

@@ -106,7 +106,12 @@ pub fn path_for(dataroot: &Path, location: &str) -> PathBuf {
 
 impl MapExpansion {
     pub fn load(dataroot: &Path, location: &str) -> Result<Self, MapError> {
-        let path = path_for(dataroot, location);
+        Self::load_file(&path_for(dataroot, location), location)
+    }
+
+    /// Read one map-expansion file.
+    pub fn load_file(path: &Path, location: &str) -> Result<Self, MapError> {
+        let path = path.to_path_buf();
         let bytes = std::fs::read(&path).map_err(|source| MapError::Io {
             path: path.clone(),
             source,

@@ -1,0 +1,109 @@
+//! `saqa bench grounding`: for every frame, the GT objects grouped by BEV
+//! distance from the ego into [0,15), [15,30), [30,45), [45,inf) m, and one
+//! camera-visible object (a candidate of SPEC sec. 1 in some camera) drawn
+//! from each non-empty group, seeded by (seed, sample, group). The question
+//! is SP-02's (the paper's phrasing) for that object's box in that camera.
+//! (On real nuScenes val the paper's counts were 5,304 / 5,684 / 5,367 / 3,903.)
+
+use std::collections::BTreeMap;
+
+use rand::{RngExt, SeedableRng};
+use serde::{Deserialize, Serialize};
+
+use crate::generate::stats::{RANGES, range_of};
+use crate::scene::{DetectionClass, Scene};
+use crate::tasks::{TaskConfig, TaskId, Templates, candidates, format};
+
+/// The GT box of a benchmark record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundingTarget {
+    pub class: DetectionClass,
+    pub center: [f64; 3],
+    pub size_lwh: [f64; 3],
+    pub yaw_deg: f64,
+}
+
+/// One benchmark record (other tools read these fields).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GroundingRecord {
+    pub id: String,
+    pub sample_token: String,
+    pub annotation_token: String,
+    pub camera: String,
+    pub box_2d: [f64; 4],
+    /// "0-15", "15-30", "30-45" or "45-inf".
+    pub range: String,
+    pub question: String,
+    pub answer: String,
+    pub target: GroundingTarget,
+}
+
+/// The benchmark records of one frame, in range order.
+pub fn frame_records(
+    scene: &Scene,
+    seed: u64,
+    templates: &Templates,
+    config: &TaskConfig,
+) -> Vec<GroundingRecord> {
+    let mut groups: BTreeMap<
+        usize,
+        Vec<(usize, crate::scene::CameraChannel, crate::geometry::Rect)>,
+    > = BTreeMap::new();
+    for c in candidates(scene, config) {
+        let o = &scene.objects[c.0];
+        let d = o.box_in_ego.center.x.hypot(o.box_in_ego.center.y);
+        let range = range_of(d);
+        let g = RANGES.iter().position(|r| r.0 == range).unwrap_or(3);
+        groups.entry(g).or_default().push(c);
+    }
+    let t = templates.of(TaskId::Sp02);
+    let mut out = Vec::new();
+    for (g, members) in groups {
+        let range = RANGES[g].0;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(crate::seed::hash64(&[
+            &seed.to_string(),
+            &scene.sample_token,
+            "grounding",
+            range,
+        ]));
+        let (i, camera, rect) = members[rng.random_range(0..members.len())];
+        let o = &scene.objects[i];
+        let Some(class) = o.class else { continue };
+        let b = &o.box_in_ego;
+        let target = GroundingTarget {
+            class,
+            center: [b.center.x, b.center.y, b.center.z],
+            size_lwh: b.size_lwh,
+            yaw_deg: b.yaw_rad().to_degrees(),
+        };
+        let q = BTreeMap::from([
+            ("camera", camera.name().to_string()),
+            ("x1", format::pixel(rect.x1)),
+            ("y1", format::pixel(rect.y1)),
+            ("x2", format::pixel(rect.x2)),
+            ("y2", format::pixel(rect.y2)),
+        ]);
+        let a = BTreeMap::from([
+            ("camera", camera.name().to_string()),
+            ("class", class.name().to_string()),
+            ("x", format::signed(target.center[0])),
+            ("y", format::signed(target.center[1])),
+            ("length", format::unsigned(target.size_lwh[0])),
+            ("width", format::unsigned(target.size_lwh[1])),
+            ("height", format::unsigned(target.size_lwh[2])),
+            ("yaw", format::signed(target.yaw_deg)),
+        ]);
+        out.push(GroundingRecord {
+            id: format!("GR-{}-{range}", scene.sample_token),
+            sample_token: scene.sample_token.clone(),
+            annotation_token: o.annotation.0.clone(),
+            camera: camera.name().to_string(),
+            box_2d: rect.to_array(),
+            range: range.to_string(),
+            question: t.questions[0].fill(&q),
+            answer: t.answers["answer"][0].fill(&a),
+            target,
+        });
+    }
+    out
+}

@@ -1,0 +1,160 @@
+//! `saqa bench planning`: one self-contained GT record per valid sample (a
+//! scene with 6 more keyframes): the GT ego trajectory in the current ego
+//! frame, the obstacles per future step, and the drivable area around the ego.
+//!
+//! Obstacles, OmniDrive: the current sample's boxes of the ten `vehicle.*`
+//! categories, each at step t where its track has an annotation at that
+//! keyframe, placed at that annotation's centre and heading (its GT motion up
+//! to t) with the current size. BEV-Planner: the boxes of the next six
+//! keyframes themselves (car, truck, construction_vehicle, bus, trailer,
+//! motorcycle, bicycle; boxes with no lidar and no radar point dropped), moved
+//! into the current ego frame; its road boundary is drawn from the rings of
+//! the map's drivable-area polygons (which in nuScenes cover road segments and
+//! lanes; saqa does not union the road_segment and lane layers itself).
+
+use nalgebra::Point3;
+
+use crate::eval::planning::{DrivablePolygon, PlanningGt, Protocol, STEPS};
+use crate::nuscenes::map_expansion::{MapExpansion, MapPolygon};
+use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
+use crate::scene::{DetectionClass, Scene};
+
+/// The GT record of a sample, or `None` when it has fewer than 6 future keyframes.
+pub fn frame_record(
+    db: &NuScenes,
+    scene: &Scene,
+    protocol: Protocol,
+    map: Option<&MapExpansion>,
+) -> Result<Option<PlanningGt>, SceneError> {
+    if scene.ego_future.len() < STEPS {
+        return Ok(None);
+    }
+    let future = &scene.ego_future[..STEPS];
+    let gt_trajectory: Vec<[f64; 2]> = future
+        .iter()
+        .map(|w| [w.position_m.x, w.position_m.y])
+        .collect();
+    let obstacles = match protocol {
+        Protocol::Omnidrive => future
+            .iter()
+            .map(|w| {
+                scene
+                    .objects
+                    .iter()
+                    .filter(|o| o.category.starts_with("vehicle."))
+                    .filter_map(|o| {
+                        let f = o.future.iter().find(|f| f.dt_us == w.dt_us)?;
+                        let c = f.box_in_ego.center;
+                        Some([
+                            c.x,
+                            c.y,
+                            o.box_in_ego.size_lwh[0],
+                            o.box_in_ego.size_lwh[1],
+                            f.box_in_ego.yaw_rad(),
+                        ])
+                    })
+                    .collect()
+            })
+            .collect(),
+        Protocol::Bevplanner => {
+            let mut steps = Vec::with_capacity(STEPS);
+            let mut token = next_sample(db, &scene.sample_token);
+            for _ in 0..STEPS {
+                let Some(t) = token else { break };
+                let later = db.build_scene(&t, SceneOptions::default())?;
+                let current_from_later = scene.ego_from_global * later.ego_from_global.inverse();
+                use DetectionClass::*;
+                let boxes = later
+                    .objects
+                    .iter()
+                    .filter(|o| {
+                        matches!(
+                            o.class,
+                            Some(
+                                Car | Truck
+                                    | ConstructionVehicle
+                                    | Bus
+                                    | Trailer
+                                    | Motorcycle
+                                    | Bicycle
+                            )
+                        )
+                    })
+                    .filter(|o| o.num_lidar_pts.unwrap_or(1) + o.num_radar_pts.unwrap_or(0) > 0)
+                    .map(|o| {
+                        let b = o.box_in_ego.transformed(&current_from_later);
+                        [
+                            b.center.x,
+                            b.center.y,
+                            b.size_lwh[0],
+                            b.size_lwh[1],
+                            b.yaw_rad(),
+                        ]
+                    })
+                    .collect();
+                steps.push(boxes);
+                token = next_sample(db, &t);
+            }
+            steps
+        }
+    };
+    let to_ego = |p: &[f64; 2]| {
+        let q = scene.ego_from_global * Point3::new(p[0], p[1], 0.0);
+        [q.x, q.y]
+    };
+    let near = |poly: &MapPolygon| {
+        let ring: Vec<[f64; 2]> = poly.exterior.iter().map(to_ego).collect();
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in &ring {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        (lo[0] <= 60.0 && hi[0] >= -60.0 && lo[1] <= 60.0 && hi[1] >= -60.0).then(|| {
+            DrivablePolygon {
+                exterior: ring,
+                holes: poly
+                    .holes
+                    .iter()
+                    .map(|h| h.iter().map(to_ego).collect())
+                    .collect(),
+            }
+        })
+    };
+    let polygons: Option<Vec<DrivablePolygon>> =
+        map.map(|m| m.drivable_area.iter().filter_map(near).collect());
+    let (drivable, boundary) = match protocol {
+        Protocol::Omnidrive => (polygons, None),
+        Protocol::Bevplanner => (
+            None,
+            polygons.map(|ps| {
+                ps.into_iter()
+                    .flat_map(|p| {
+                        let mut rings = vec![p.exterior];
+                        rings.extend(p.holes);
+                        rings.into_iter().map(|mut r| {
+                            if let Some(first) = r.first().copied() {
+                                r.push(first);
+                            }
+                            r
+                        })
+                    })
+                    .collect()
+            }),
+        ),
+    };
+    Ok(Some(PlanningGt {
+        sample_token: scene.sample_token.clone(),
+        protocol,
+        gt_trajectory,
+        obstacles,
+        drivable,
+        boundary,
+    }))
+}
+
+fn next_sample(db: &NuScenes, token: &str) -> Option<String> {
+    let i = db.sample_index(token)?;
+    db.sample.records()[i].next.as_ref().map(|t| t.to_string())
+}

@@ -1,0 +1,181 @@
+//! `saqa bench grounding|planning`: build the evaluation benchmarks of a split.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use rayon::prelude::*;
+
+use super::dataset::DatasetArgs;
+use crate::bench::{grounding, planning};
+use crate::eval::planning::Protocol;
+use crate::nuscenes::map_expansion::MapExpansion;
+use crate::nuscenes::{NuScenes, SceneOptions};
+use crate::output::AtomicFile;
+use crate::splits::{Splits, default_path};
+use crate::tasks::{TaskConfig, Templates};
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Which {
+    /// The 3D-grounding benchmark: one object per distance group per frame.
+    Grounding(GroundingArgs),
+    /// Open-loop planning GT: trajectories, obstacles, drivable area.
+    Planning(PlanningArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Common {
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    #[arg(long, default_value = "val")]
+    split: String,
+    /// Splits JSON (default: DATAROOT/splits.json).
+    #[arg(long)]
+    splits: Option<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct GroundingArgs {
+    #[command(flatten)]
+    common: Common,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanningArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Add the drivable area from DATAROOT/maps/expansion/<location>.json.
+    #[arg(long)]
+    map: bool,
+    /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps.
+    #[arg(long)]
+    map_dir: Option<PathBuf>,
+    #[arg(long, value_parser = ["omnidrive", "bevplanner"], default_value = "omnidrive")]
+    protocol: String,
+}
+
+fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
+    let ds = c.dataset.resolve()?;
+    let db = NuScenes::load(&ds.dataroot, &ds.version)
+        .with_context(|| format!("loading {}/{}", ds.dataroot.display(), ds.version))?;
+    let splits = Splits::load(
+        &c.splits
+            .clone()
+            .unwrap_or_else(|| default_path(&ds.dataroot)),
+    )?;
+    let mut names = splits.scenes(&c.split)?.to_vec();
+    names.sort();
+    let mut tokens = Vec::new();
+    let mut missing = 0;
+    for name in &names {
+        match db.scene.records().iter().find(|s| &s.name == name) {
+            Some(scene) => {
+                tokens.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()))
+            }
+            None => missing += 1,
+        }
+    }
+    if missing > 0 {
+        eprintln!(
+            "note: {missing} scenes of split {:?} are not in the tables",
+            c.split
+        );
+    }
+    Ok((db, tokens))
+}
+
+pub fn run(which: Which) -> anyhow::Result<()> {
+    match which {
+        Which::Grounding(a) => {
+            let (db, tokens) = samples(&a.common)?;
+            let templates = Templates::bundled()?;
+            let config = TaskConfig::default();
+            let mut out = AtomicFile::create(&a.common.out)?;
+            let mut counts = std::collections::BTreeMap::new();
+            for chunk in tokens.chunks(256) {
+                let recs = chunk
+                    .par_iter()
+                    .map(|t| {
+                        Ok(grounding::frame_records(
+                            &db.build_scene(t, SceneOptions::default())?,
+                            a.seed,
+                            &templates,
+                            &config,
+                        ))
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                for r in recs.into_iter().flatten() {
+                    *counts.entry(r.range.clone()).or_insert(0usize) += 1;
+                    let mut line = serde_json::to_vec(&r)?;
+                    line.push(b'\n');
+                    out.write(&line)?;
+                }
+            }
+            out.commit()?;
+            let total: usize = counts.values().sum();
+            println!(
+                "{} frames -> {total} grounding records in {}",
+                tokens.len(),
+                a.common.out.display()
+            );
+            for (range, n) in counts {
+                println!("  {range:<7} {n:>7}");
+            }
+        }
+        Which::Planning(a) => {
+            let ds = a.common.dataset.resolve()?;
+            let (db, tokens) = samples(&a.common)?;
+            let protocol = if a.protocol == "bevplanner" {
+                Protocol::Bevplanner
+            } else {
+                Protocol::Omnidrive
+            };
+            let map_dir = a
+                .map_dir
+                .clone()
+                .or_else(|| a.map.then(|| ds.dataroot.join("maps")));
+            let mut maps: std::collections::BTreeMap<String, MapExpansion> = Default::default();
+            let mut out = AtomicFile::create(&a.common.out)?;
+            let (mut written, mut skipped) = (0, 0);
+            for t in &tokens {
+                let scene = db.build_scene(t, SceneOptions::default())?;
+                let map = match &map_dir {
+                    Some(dir) => {
+                        if !maps.contains_key(&scene.location) {
+                            let file = dir
+                                .join("expansion")
+                                .join(format!("{}.json", scene.location));
+                            let m = MapExpansion::load_file(&file, &scene.location)?;
+                            maps.insert(scene.location.clone(), m);
+                        }
+                        maps.get(&scene.location)
+                    }
+                    None => None,
+                };
+                match planning::frame_record(&db, &scene, protocol, map)? {
+                    Some(r) => {
+                        let mut line = serde_json::to_vec(&r)?;
+                        line.push(b'\n');
+                        out.write(&line)?;
+                        written += 1;
+                    }
+                    None => skipped += 1,
+                }
+            }
+            out.commit()?;
+            println!(
+                "{written} planning GT records ({skipped} samples without 6 future keyframes skipped) in {}{}",
+                a.common.out.display(),
+                if map_dir.is_none() {
+                    "; no --map: intersection rate will not be computed"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    Ok(())
+}

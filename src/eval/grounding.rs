@@ -1,0 +1,242 @@
+//! `saqa eval grounding`: rotated BEV IoU between the box parsed from each
+//! answer and the GT box, mean per distance group, mIoU = the plain mean of
+//! the group means (over the groups that have records), class accuracy.
+//! Unparsed, missing or unreadable predictions score IoU 0 and are counted.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::input::{InputError, Problem, read_jsonl, str_field};
+use super::parse::parse_object;
+use crate::bench::grounding::{GroundingRecord, GroundingTarget};
+use crate::generate::stats::RANGES;
+use crate::geometry::{BevBox, bev_iou};
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct RangeScore {
+    pub count: usize,
+    pub miou: f64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct GroundingReport {
+    pub miou: f64,
+    pub n: usize,
+    pub n_unparsed: usize,
+    /// Parsed without class or height (the partial fallback).
+    pub n_partial: usize,
+    /// Benchmark records with no prediction.
+    pub n_missing: usize,
+    pub class_accuracy: f64,
+    pub ranges: BTreeMap<String, RangeScore>,
+    pub problems: Vec<Problem>,
+}
+
+/// The IoU of a predicted answer against a GT box (0 when unparsed), and its parse.
+pub fn score_answer(
+    target: &GroundingTarget,
+    prediction: &str,
+) -> (f64, Option<super::parse::ParsedObject>) {
+    let Some(p) = parse_object(prediction) else {
+        return (0.0, None);
+    };
+    let gt = BevBox {
+        x: target.center[0],
+        y: target.center[1],
+        length: target.size_lwh[0],
+        width: target.size_lwh[1],
+        yaw_rad: target.yaw_deg.to_radians(),
+    };
+    let pred = BevBox {
+        x: p.x,
+        y: p.y,
+        length: p.length,
+        width: p.width,
+        yaw_rad: p.yaw_deg.to_radians(),
+    };
+    (bev_iou(&gt, &pred), Some(p))
+}
+
+/// mIoU from (BEV distance, IoU) pairs: per-group means, then their plain mean.
+pub fn miou_by_range(items: &[(&str, f64)]) -> (f64, BTreeMap<String, RangeScore>) {
+    let mut ranges: BTreeMap<String, RangeScore> = BTreeMap::new();
+    let mut sums: BTreeMap<&str, (usize, f64)> = BTreeMap::new();
+    for (range, iou) in items {
+        let e = sums.entry(range).or_default();
+        e.0 += 1;
+        e.1 += iou;
+    }
+    let mut means = Vec::new();
+    for (name, _, _) in RANGES {
+        let (count, sum) = sums.get(name).copied().unwrap_or_default();
+        let miou = if count > 0 { sum / count as f64 } else { 0.0 };
+        if count > 0 {
+            means.push(miou);
+        }
+        ranges.insert(name.to_string(), RangeScore { count, miou });
+    }
+    let miou = if means.is_empty() {
+        0.0
+    } else {
+        means.iter().sum::<f64>() / means.len() as f64
+    };
+    (miou, ranges)
+}
+
+/// Evaluate `predictions` (benchmark records with a `prediction`, or `{id,
+/// prediction}` records when `bench` is given).
+pub fn evaluate(predictions: &Path, bench: Option<&Path>) -> Result<GroundingReport, InputError> {
+    let mut problems = Vec::new();
+    let pred_lines = read_jsonl(predictions)?;
+    problems.extend(pred_lines.problems);
+    let mut records: Vec<GroundingRecord> = Vec::new();
+    let mut answers: HashMap<String, String> = HashMap::new();
+    let file = predictions.display().to_string();
+
+    let bench_lines = match bench {
+        Some(b) => Some(read_jsonl(b)?),
+        None => None,
+    };
+    let record_source = bench_lines
+        .as_ref()
+        .map_or(&pred_lines.records, |b| &b.records);
+    let record_file = bench.map_or(file.clone(), |b| b.display().to_string());
+    if let Some(b) = &bench_lines {
+        problems.extend(b.problems.iter().cloned());
+    }
+    let mut seen = HashMap::new();
+    for (line, m) in record_source {
+        match serde_json::from_value::<GroundingRecord>(serde_json::Value::Object(m.clone())) {
+            Ok(r) => {
+                if let Some(first) = seen.insert(r.id.clone(), *line) {
+                    problems.push(Problem {
+                        file: record_file.clone(),
+                        line: *line,
+                        message: format!(
+                            "duplicate id {:?} (first at line {first}); ignored",
+                            r.id
+                        ),
+                    });
+                } else {
+                    records.push(r);
+                }
+            }
+            Err(e) => problems.push(Problem {
+                file: record_file.clone(),
+                line: *line,
+                message: format!("not a grounding benchmark record: {e}"),
+            }),
+        }
+    }
+    let known: HashMap<&str, ()> = records.iter().map(|r| (r.id.as_str(), ())).collect();
+    let mut pred_seen: HashMap<String, usize> = HashMap::new();
+    for (line, m) in &pred_lines.records {
+        let id = match str_field(m, "id") {
+            Ok(id) => id.to_string(),
+            Err(message) => {
+                if bench.is_some() {
+                    problems.push(Problem {
+                        file: file.clone(),
+                        line: *line,
+                        message,
+                    });
+                }
+                continue;
+            }
+        };
+        let prediction = match str_field(m, "prediction") {
+            Ok(p) => p.to_string(),
+            Err(message) => {
+                problems.push(Problem {
+                    file: file.clone(),
+                    line: *line,
+                    message: format!("{message}; scored as unparsed"),
+                });
+                continue;
+            }
+        };
+        if bench.is_some() && !known.contains_key(id.as_str()) {
+            problems.push(Problem {
+                file: file.clone(),
+                line: *line,
+                message: format!("id {id:?} is not in the benchmark; ignored"),
+            });
+            continue;
+        }
+        if let Some(first) = pred_seen.insert(id.clone(), *line) {
+            if bench.is_some() {
+                problems.push(Problem {
+                    file: file.clone(),
+                    line: *line,
+                    message: format!(
+                        "duplicate prediction for {id:?} (first at line {first}); ignored"
+                    ),
+                });
+            }
+            continue;
+        }
+        answers.insert(id, prediction);
+    }
+
+    let mut report = GroundingReport {
+        n: records.len(),
+        ..Default::default()
+    };
+    let mut items = Vec::with_capacity(records.len());
+    let mut correct_class = 0;
+    for r in &records {
+        let (iou, parsed) = match answers.get(&r.id) {
+            Some(p) => score_answer(&r.target, p),
+            None => {
+                report.n_missing += 1;
+                (0.0, None)
+            }
+        };
+        match parsed {
+            None => report.n_unparsed += 1,
+            Some(p) => {
+                if !p.is_full() {
+                    report.n_partial += 1;
+                }
+                if p.class == Some(r.target.class) {
+                    correct_class += 1;
+                }
+            }
+        }
+        items.push((r.range.as_str(), iou));
+    }
+    let (miou, ranges) = miou_by_range(&items);
+    report.miou = miou;
+    report.ranges = ranges;
+    report.class_accuracy = if records.is_empty() {
+        0.0
+    } else {
+        correct_class as f64 / records.len() as f64
+    };
+    report.problems = problems;
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::generate::stats::range_of;
+
+    #[test]
+    fn spec_miou_example() {
+        let d = [3.0, 14.99, 15.0, 29.0, 31.0, 44.0, 60.0];
+        let iou = [0.8, 0.6, 0.5, 0.3, 0.2, 0.0, 0.1];
+        let items: Vec<(&str, f64)> = d.iter().zip(iou).map(|(d, i)| (range_of(*d), i)).collect();
+        let (miou, ranges) = miou_by_range(&items);
+        let means: Vec<f64> = ["0-15", "15-30", "30-45", "45-inf"]
+            .iter()
+            .map(|r| ranges[*r].miou)
+            .collect();
+        for (m, e) in means.iter().zip([0.7, 0.4, 0.1, 0.1]) {
+            assert!((m - e).abs() < 1e-12, "{means:?}");
+        }
+        assert!((miou - 0.325).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,138 @@
+//! Reading JSONL inputs (predictions, benchmark and GT files) so that a bad
+//! line is a message with its line number, and the valid rest is still read.
+
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+
+/// Lines longer than this are reported and not parsed.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+
+/// A line that could not be used, and why.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Problem {
+    pub file: String,
+    pub line: usize,
+    pub message: String,
+}
+
+impl std::fmt::Display for Problem {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}: {}", self.file, self.line, self.message)
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{}: no records (the file is empty)", path.display())]
+    Empty { path: PathBuf },
+}
+
+/// The JSON objects of a JSONL file with their line numbers, and the lines
+/// that were not objects.
+#[derive(Debug, Default)]
+pub struct JsonLines {
+    pub records: Vec<(usize, serde_json::Map<String, Value>)>,
+    pub problems: Vec<Problem>,
+}
+
+pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
+    let file = std::fs::File::open(path).map_err(|source| InputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let name = path.display().to_string();
+    let mut reader = std::io::BufReader::new(file);
+    let mut out = JsonLines::default();
+    let mut buf = Vec::new();
+    let mut line_no = 0;
+    let mut any = false;
+    loop {
+        buf.clear();
+        let n = reader
+            .read_until(b'\n', &mut buf)
+            .map_err(|source| InputError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        if n == 0 {
+            break;
+        }
+        line_no += 1;
+        let problem = |message: String| Problem {
+            file: name.clone(),
+            line: line_no,
+            message,
+        };
+        let text = match std::str::from_utf8(&buf) {
+            Ok(t) => t.trim(),
+            Err(e) => {
+                out.problems.push(problem(format!("not UTF-8 ({e})")));
+                any = true;
+                continue;
+            }
+        };
+        if text.is_empty() {
+            continue;
+        }
+        any = true;
+        if text.len() > MAX_LINE_BYTES {
+            out.problems.push(problem(format!(
+                "line is {} bytes, over the {} byte limit for one record; not read",
+                text.len(),
+                MAX_LINE_BYTES
+            )));
+            continue;
+        }
+        match serde_json::from_str::<Value>(text) {
+            Ok(Value::Object(map)) => out.records.push((line_no, map)),
+            Ok(other) => out.problems.push(problem(format!(
+                "expected a JSON object, found {}",
+                kind(&other)
+            ))),
+            Err(e) => out.problems.push(problem(format!(
+                "not valid JSON ({e}){}",
+                if n == buf.len() && !buf.ends_with(b"\n") {
+                    "; the last line may be truncated"
+                } else {
+                    ""
+                }
+            ))),
+        }
+    }
+    if !any {
+        return Err(InputError::Empty {
+            path: path.to_path_buf(),
+        });
+    }
+    Ok(out)
+}
+
+pub fn kind(v: &Value) -> &'static str {
+    match v {
+        Value::Null => "null",
+        Value::Bool(_) => "a boolean",
+        Value::Number(_) => "a number",
+        Value::String(_) => "a string",
+        Value::Array(_) => "an array",
+        Value::Object(_) => "an object",
+    }
+}
+
+/// A required string field.
+pub fn str_field<'a>(m: &'a serde_json::Map<String, Value>, key: &str) -> Result<&'a str, String> {
+    match m.get(key) {
+        Some(Value::String(s)) => Ok(s),
+        Some(other) => Err(format!(
+            "field `{key}` must be a string, found {}",
+            kind(other)
+        )),
+        None => Err(format!("missing field `{key}`")),
+    }
+}

@@ -1,0 +1,11 @@
+//! Evaluation: grounding BEV mIoU, open-loop planning (L2 / collision /
+//! intersection), DriveLM language metrics, and a score per SA-QA task.
+//! Every metric follows SPEC sec. 4; the fixed values there are tests.
+
+pub mod grounding;
+pub mod input;
+pub mod language;
+pub mod parse;
+pub mod planning;
+pub mod qa;
+pub mod raster;

@@ -1,0 +1,517 @@
+//! `saqa eval planning`: open-loop L2, collision rate and intersection rate at
+//! 1 / 2 / 3 s, exactly as SPEC sec. 4 and Appendix A describe the OmniDrive
+//! evaluator (default) and BEV-Planner's variant.
+//!
+//! Per valid sample (all 6 GT steps): L2@t is the mean of the per-step
+//! errors over steps 1..2t; a sample collides at t when some step k <= 2t
+//! hits an obstacle where the GT trajectory's step k does not; it intersects
+//! at t when a footprint of steps 1..2t touches a non-drivable cell and the
+//! current footprint does not already. Rates are averaged over the valid
+//! samples with a usable prediction; malformed, short or missing predictions
+//! are counted and excluded, never guessed.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::input::{InputError, Problem, kind, read_jsonl, str_field};
+use super::raster::{GRID, Grid, PixelRule, box_cells, dx, to_cell};
+
+/// The protocol a GT record follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Protocol {
+    Omnidrive,
+    Bevplanner,
+}
+
+/// A polygon with holes, ego frame, metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DrivablePolygon {
+    pub exterior: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub holes: Vec<Vec<[f64; 2]>>,
+}
+
+/// One self-contained GT record (written by `saqa bench planning`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanningGt {
+    pub sample_token: String,
+    pub protocol: Protocol,
+    /// 6 waypoints at 0.5 s, current ego frame, metres.
+    pub gt_trajectory: Vec<[f64; 2]>,
+    /// Per future step: boxes `[x, y, l, w, yaw_rad]`.
+    pub obstacles: Vec<Vec<[f64; 5]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drivable: Option<Vec<DrivablePolygon>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boundary: Option<Vec<Vec<[f64; 2]>>>,
+}
+
+pub const STEPS: usize = 6;
+/// Ego footprint for collisions (and, 4.08 x 1.85, for intersections), and its centre ahead of the origin.
+pub const EGO_LENGTH_M: f64 = 4.084;
+pub const EGO_WIDTH_M: f64 = 1.85;
+pub const EGO_CENTER_AHEAD_M: f64 = 1.485793;
+
+/// Metric values at 1 / 2 / 3 s and their mean.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Horizons {
+    #[serde(rename = "1s")]
+    pub s1: f64,
+    #[serde(rename = "2s")]
+    pub s2: f64,
+    #[serde(rename = "3s")]
+    pub s3: f64,
+    pub avg: f64,
+}
+
+impl Horizons {
+    fn from(v: [f64; 3]) -> Horizons {
+        Horizons {
+            s1: v[0],
+            s2: v[1],
+            s3: v[2],
+            avg: (v[0] + v[1] + v[2]) / 3.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PlanningReport {
+    pub protocol: Option<Protocol>,
+    /// GT samples scored (a usable prediction).
+    pub n_valid: usize,
+    /// Predictions that could not be read as 6 waypoints.
+    pub n_unparsed: usize,
+    /// GT samples with no prediction at all.
+    pub n_missing: usize,
+    pub l2: Horizons,
+    /// Fractions (the table prints percent).
+    pub collision: Horizons,
+    /// `None` when the GT records carry no drivable area.
+    pub intersection: Option<Horizons>,
+    pub problems: Vec<Problem>,
+}
+
+/// The 41 x 18 ego cells (lattice points strictly inside the 4.084 x 1.85 m
+/// rectangle in grid units), as offsets from the grid centre 499.5.
+fn ego_cells() -> Vec<[f64; 2]> {
+    let centre = (GRID as f64 - 1.0) / 2.0;
+    let (hl, hw) = (EGO_LENGTH_M / 2.0, EGO_WIDTH_M / 2.0);
+    let (x0, x1) = (
+        (EGO_CENTER_AHEAD_M - hl - super::raster::bx()) / dx(),
+        (EGO_CENTER_AHEAD_M + hl - super::raster::bx()) / dx(),
+    );
+    let (y0, y1) = (
+        (-hw - super::raster::bx()) / dx(),
+        (hw - super::raster::bx()) / dx(),
+    );
+    let mut out = Vec::new();
+    for ix in (x0.floor() as i64)..=(x1.ceil() as i64) {
+        for iy in (y0.floor() as i64)..=(y1.ceil() as i64) {
+            let (fx, fy) = (ix as f64, iy as f64);
+            if fx > x0 && fx < x1 && fy > y0 && fy < y1 {
+                out.push([fx - centre, fy - centre]);
+            }
+        }
+    }
+    out
+}
+
+/// Per step: whether the ego footprint at waypoint k hits `obstacles[k]`.
+fn hits(traj: &[[f64; 2]], obstacles: &[Grid], cells: &[[f64; 2]]) -> [bool; STEPS] {
+    let centre = (GRID as f64 - 1.0) / 2.0;
+    let mut out = [false; STEPS];
+    let mut prev = [0.0, 0.0];
+    for k in 0..STEPS {
+        let p = traj[k];
+        let (ddx, ddy) = (p[0] - prev[0], p[1] - prev[1]);
+        let heading = if ddx.hypot(ddy) < 1.0 {
+            0.0
+        } else {
+            ddy.atan2(ddx)
+        };
+        prev = p;
+        let (c, s) = (heading.cos() as f32 as f64, heading.sin() as f32 as f64);
+        let grid = &obstacles[k];
+        out[k] = cells.iter().any(|o| {
+            let rx = (c * o[0] - s * o[1] + centre).round_ties_even() + p[0] / dx();
+            let ry = (s * o[0] + c * o[1] + centre).round_ties_even() + p[1] / dx();
+            let col = (rx.trunc() as i64).clamp(0, GRID as i64 - 1);
+            let row = (ry.trunc() as i64).clamp(0, GRID as i64 - 1);
+            grid.get(row, col)
+        });
+    }
+    out
+}
+
+fn obstacle_grids(gt: &PlanningGt) -> Vec<Grid> {
+    let rule = match gt.protocol {
+        Protocol::Omnidrive => PixelRule::Round,
+        Protocol::Bevplanner => PixelRule::Trunc,
+    };
+    (0..STEPS)
+        .map(|k| {
+            let mut g = Grid::default();
+            for b in gt.obstacles.get(k).map(Vec::as_slice).unwrap_or_default() {
+                g.fill_polygons(&[box_cells(b, rule)], 1);
+            }
+            if gt.protocol == Protocol::Bevplanner {
+                // BEV-Planner also collides with the road boundary lines.
+                for line in gt.boundary.iter().flatten() {
+                    for w in line.windows(2) {
+                        let cell = |p: [f64; 2]| {
+                            let c = |v: f64| to_cell(v, PixelRule::Trunc).clamp(0, GRID as i64 - 1);
+                            (c(p[0]), c(p[1]))
+                        };
+                        g.line(cell(w[0]), cell(w[1]), 1);
+                    }
+                }
+            }
+            g
+        })
+        .collect()
+}
+
+fn drivable_grid(polygons: &[DrivablePolygon]) -> Grid {
+    let mut g = Grid::default();
+    let ring = |r: &[[f64; 2]]| {
+        r.iter()
+            .map(|p| {
+                (
+                    to_cell(p[0], PixelRule::Round),
+                    to_cell(p[1], PixelRule::Round),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    for p in polygons {
+        g.fill_polygons(&[ring(&p.exterior)], 1);
+    }
+    for p in polygons {
+        for h in &p.holes {
+            g.fill_polygons(&[ring(h)], 0);
+        }
+    }
+    g
+}
+
+/// Whether the intersection footprint (4.08 x 1.85, centre p + (1.485793, 0),
+/// rotated by `heading`) touches a non-drivable cell on the grid.
+fn leaves(drivable: &Grid, p: [f64; 2], heading: f64) -> bool {
+    let mut foot = Grid::default();
+    let b = [p[0] + EGO_CENTER_AHEAD_M, p[1], 4.08, 1.85, heading];
+    let cells = box_cells(&b, PixelRule::Round);
+    foot.fill_polygons(std::slice::from_ref(&cells), 1);
+    let (lo_c, hi_c) = (
+        cells.iter().map(|c| c.0).min().unwrap_or(0),
+        cells.iter().map(|c| c.0).max().unwrap_or(0),
+    );
+    let (lo_r, hi_r) = (
+        cells.iter().map(|c| c.1).min().unwrap_or(0),
+        cells.iter().map(|c| c.1).max().unwrap_or(0),
+    );
+    for row in lo_r.max(0)..=hi_r.min(GRID as i64 - 1) {
+        for col in lo_c.max(0)..=hi_c.min(GRID as i64 - 1) {
+            if foot.get(row, col) && !drivable.get(row, col) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// (L2, collision, intersection or None) of one sample at 1 / 2 / 3 s.
+type SampleScore = ([f64; 3], [bool; 3], Option<[bool; 3]>);
+
+fn score_sample(gt: &PlanningGt, pred: &[[f64; 2]], cells: &[[f64; 2]]) -> SampleScore {
+    let errors: Vec<f64> = pred
+        .iter()
+        .zip(&gt.gt_trajectory)
+        .take(STEPS)
+        .map(|(p, g)| (p[0] - g[0]).hypot(p[1] - g[1]))
+        .collect();
+    let l2 = [2, 4, 6].map(|n| errors[..n].iter().sum::<f64>() / n as f64);
+    let grids = obstacle_grids(gt);
+    let pred_hits = hits(pred, &grids, cells);
+    let gt_hits = hits(&gt.gt_trajectory, &grids, cells);
+    let coll = [2, 4, 6].map(|n| (0..n).any(|k| pred_hits[k] && !gt_hits[k]));
+    let inter = gt.drivable.as_ref().map(|polys| {
+        let drivable = drivable_grid(polys);
+        let rec_out = leaves(&drivable, [0.0, 0.0], 0.0);
+        let mut out_step = [false; STEPS];
+        let mut prev = [0.0, 0.0];
+        for k in 0..STEPS {
+            let p = pred[k];
+            let heading = (p[1] - prev[1]).atan2(p[0] - prev[0]);
+            prev = p;
+            out_step[k] = leaves(&drivable, p, heading);
+        }
+        [2, 4, 6].map(|n| !rec_out && out_step[..n].iter().any(|o| *o))
+    });
+    (l2, coll, inter)
+}
+
+/// Waypoints from an OmniDrive answer: `[PT, (x1, y1), (x2, y2), ...]`, every
+/// number with a decimal point; fewer than 6 points is unparsed, more use the first 6.
+pub fn parse_waypoints(text: &str) -> Option<Vec<[f64; 2]>> {
+    let start = text.find("[PT")?;
+    let rest = &text[start + 3..];
+    let end = rest.find(']').unwrap_or(rest.len());
+    let body = &rest[..end];
+    let mut out = Vec::new();
+    for chunk in body.split('(').skip(1) {
+        let inner = chunk.split(')').next()?;
+        let nums: Vec<&str> = inner.split(',').map(str::trim).collect();
+        if nums.len() != 2 || !nums.iter().all(|n| n.contains('.')) {
+            return None;
+        }
+        let x: f64 = nums[0].parse().ok()?;
+        let y: f64 = nums[1].parse().ok()?;
+        if !x.is_finite() || !y.is_finite() {
+            return None;
+        }
+        out.push([x, y]);
+        if out.len() == STEPS {
+            break;
+        }
+    }
+    (out.len() == STEPS).then_some(out)
+}
+
+fn trajectory_field(v: &serde_json::Value) -> Result<Vec<[f64; 2]>, String> {
+    let arr = v
+        .as_array()
+        .ok_or_else(|| format!("`trajectory` must be an array of [x, y], found {}", kind(v)))?;
+    if arr.len() < STEPS {
+        return Err(format!(
+            "`trajectory` has {} waypoints, needs {STEPS}",
+            arr.len()
+        ));
+    }
+    arr.iter()
+        .take(STEPS)
+        .enumerate()
+        .map(|(i, p)| {
+            match p
+                .as_array()
+                .map(|a| a.iter().map(serde_json::Value::as_f64).collect::<Vec<_>>())
+            {
+                Some(xy) if xy.len() == 2 && xy.iter().all(|v| v.is_some_and(f64::is_finite)) => {
+                    Ok([xy[0].unwrap_or(0.0), xy[1].unwrap_or(0.0)])
+                }
+                _ => Err(format!(
+                    "`trajectory[{i}]` must be [x, y] of finite numbers"
+                )),
+            }
+        })
+        .collect()
+}
+
+/// Evaluate predictions against GT records.
+pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, InputError> {
+    let mut problems = Vec::new();
+    let gt_lines = read_jsonl(gt_path)?;
+    problems.extend(gt_lines.problems.iter().cloned());
+    let gt_file = gt_path.display().to_string();
+    let mut gts: Vec<PlanningGt> = Vec::new();
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    for (line, m) in gt_lines.records {
+        match serde_json::from_value::<PlanningGt>(serde_json::Value::Object(m)) {
+            Ok(g) if g.gt_trajectory.len() == STEPS => {
+                if let Some(first) = seen.insert(g.sample_token.clone(), line) {
+                    problems.push(Problem {
+                        file: gt_file.clone(),
+                        line,
+                        message: format!(
+                            "duplicate sample {:?} (first at line {first}); ignored",
+                            g.sample_token
+                        ),
+                    });
+                } else {
+                    gts.push(g);
+                }
+            }
+            Ok(g) => problems.push(Problem {
+                file: gt_file.clone(),
+                line,
+                message: format!(
+                    "gt_trajectory has {} steps, needs {STEPS}",
+                    g.gt_trajectory.len()
+                ),
+            }),
+            Err(e) => problems.push(Problem {
+                file: gt_file.clone(),
+                line,
+                message: format!("not a planning GT record: {e}"),
+            }),
+        }
+    }
+    let pred_lines = read_jsonl(predictions)?;
+    problems.extend(pred_lines.problems.iter().cloned());
+    let file = predictions.display().to_string();
+    let mut preds: HashMap<String, Option<Vec<[f64; 2]>>> = HashMap::new();
+    for (line, m) in &pred_lines.records {
+        let token = match str_field(m, "sample_token") {
+            Ok(t) => t.to_string(),
+            Err(message) => {
+                problems.push(Problem {
+                    file: file.clone(),
+                    line: *line,
+                    message,
+                });
+                continue;
+            }
+        };
+        if !seen.contains_key(&token) {
+            problems.push(Problem {
+                file: file.clone(),
+                line: *line,
+                message: format!("sample {token:?} has no GT record; ignored"),
+            });
+            continue;
+        }
+        if preds.contains_key(&token) {
+            problems.push(Problem {
+                file: file.clone(),
+                line: *line,
+                message: format!("second prediction for {token:?}; ignored"),
+            });
+            continue;
+        }
+        let traj = if let Some(t) = m.get("trajectory") {
+            trajectory_field(t)
+        } else if let Some(p) = m.get("prediction") {
+            match p.as_str() {
+                Some(text) => parse_waypoints(text).ok_or_else(|| {
+                    "`prediction` has no `[PT, (x, y) x 6]` with decimal points".to_string()
+                }),
+                None => Err(format!("`prediction` must be a string, found {}", kind(p))),
+            }
+        } else {
+            Err("needs `trajectory` or `prediction`".to_string())
+        };
+        match traj {
+            Ok(t) => {
+                preds.insert(token, Some(t));
+            }
+            Err(message) => {
+                problems.push(Problem {
+                    file: file.clone(),
+                    line: *line,
+                    message: format!("{message}; counted as unparsed"),
+                });
+                preds.insert(token, None);
+            }
+        }
+    }
+
+    let cells = ego_cells();
+    let mut report = PlanningReport {
+        protocol: gts.first().map(|g| g.protocol),
+        problems,
+        ..Default::default()
+    };
+    let scored: Vec<SampleScore> = gts
+        .par_iter()
+        .filter_map(|g| match preds.get(&g.sample_token) {
+            Some(Some(p)) => Some(score_sample(g, p, &cells)),
+            _ => None,
+        })
+        .collect();
+    for g in &gts {
+        match preds.get(&g.sample_token) {
+            None => report.n_missing += 1,
+            Some(None) => report.n_unparsed += 1,
+            Some(Some(_)) => {}
+        }
+    }
+    let n = scored.len();
+    report.n_valid = n;
+    if n > 0 {
+        let mean = |f: &dyn Fn(&SampleScore) -> [f64; 3]| {
+            let mut acc = [0.0; 3];
+            for s in &scored {
+                for (a, v) in acc.iter_mut().zip(f(s)) {
+                    *a += v;
+                }
+            }
+            acc.map(|a| a / n as f64)
+        };
+        report.l2 = Horizons::from(mean(&|s| s.0));
+        report.collision = Horizons::from(mean(&|s| s.1.map(|b| f64::from(u8::from(b)))));
+        if scored.iter().all(|s| s.2.is_some()) {
+            report.intersection = Some(Horizons::from(mean(&|s| {
+                s.2.unwrap_or_default().map(|b| f64::from(u8::from(b)))
+            })));
+        }
+    }
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gt(obstacle: Option<[f64; 5]>) -> PlanningGt {
+        PlanningGt {
+            sample_token: "s".into(),
+            protocol: Protocol::Omnidrive,
+            gt_trajectory: (1..=6).map(|k| [2.0 * k as f64, 0.0]).collect(),
+            obstacles: vec![obstacle.into_iter().collect(); 6],
+            drivable: None,
+            boundary: None,
+        }
+    }
+
+    #[test]
+    fn ego_has_738_cells() {
+        let c = ego_cells();
+        assert_eq!(c.len(), 738);
+        let xs: Vec<f64> = c.iter().map(|p| p[0] + 499.5).collect();
+        let ys: Vec<f64> = c.iter().map(|p| p[1] + 499.5).collect();
+        assert_eq!(xs.iter().cloned().fold(f64::INFINITY, f64::min), 494.0);
+        assert_eq!(xs.iter().cloned().fold(f64::NEG_INFINITY, f64::max), 534.0);
+        assert_eq!(ys.iter().cloned().fold(f64::INFINITY, f64::min), 491.0);
+        assert_eq!(ys.iter().cloned().fold(f64::NEG_INFINITY, f64::max), 508.0);
+    }
+
+    #[test]
+    fn spec_l2_case() {
+        let g = gt(None);
+        let pred: Vec<[f64; 2]> = (1..=6).map(|k| [2.0 * k as f64, 0.1 * k as f64]).collect();
+        let (l2, coll, _) = score_sample(&g, &pred, &ego_cells());
+        for (v, e) in l2.iter().zip([0.15, 0.25, 0.35]) {
+            assert!((v - e).abs() < 1e-12, "{l2:?}");
+        }
+        assert_eq!(coll, [false; 3]);
+    }
+
+    #[test]
+    fn spec_static_car_collision() {
+        let g = gt(Some([20.0, 0.0, 4.0, 2.0, 0.0]));
+        let pred: Vec<[f64; 2]> = (1..=6).map(|k| [3.5 * k as f64, 0.0]).collect();
+        let (_, coll, _) = score_sample(&g, &pred, &ego_cells());
+        assert_eq!(coll, [false, false, true]);
+    }
+
+    #[test]
+    fn waypoint_text() {
+        let t = "Here is the plan: [PT, (+2.10, -0.50), (+4.20, -1.00), (+6.30, -1.50), (+8.40, -2.00), (+10.50, -2.50), (+12.60, -3.00), (+14.0, 0.0)].";
+        let w = parse_waypoints(t).unwrap();
+        assert_eq!(w.len(), 6);
+        assert_eq!(w[0], [2.1, -0.5]);
+        assert_eq!(
+            parse_waypoints("[PT, (+2.10, -0.50), (+4.20, -1.00)]"),
+            None
+        );
+        assert_eq!(
+            parse_waypoints("[PT, (2, 0), (4, 0), (6, 0), (8, 0), (10, 0), (12, 0)]"),
+            None,
+            "no decimal points"
+        );
+    }
+}

@@ -1,0 +1,303 @@
+//! `saqa eval qa`: a score per SA-QA task, graded from each record's typed
+//! `target`, never by string comparison.
+//!
+//! | task | scores |
+//! |---|---|
+//! | SP-01 | accuracy (unparsed answers are wrong) |
+//! | SP-02..04 | BEV IoU (unparsed = 0), class accuracy, and over parsed answers: centre error (BEV, m), size error (mean absolute over l, w, h), yaw error (deg, wrapped) |
+//! | SR-01 | precision and recall (micro) of the listed objects: a listed object matches an unmatched GT object of its class within 2 m (BEV, nearest first) |
+//! | SR-02 | accuracy (class right and centre within 2 m), BEV IoU |
+//! | SR-03 | absolute and relative distance error over parsed answers |
+//! | SR-04 | displacement error (m) over parsed answers |
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+
+use serde::Serialize;
+
+use super::input::{InputError, Problem, read_jsonl, str_field};
+use super::parse::{
+    ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
+};
+use crate::generate::QaRecord;
+use crate::geometry::{BevBox, bev_iou};
+use crate::tasks::{ObjectTarget, Target, TaskId};
+
+/// Matching radius for listed / nearest objects, metres.
+pub const MATCH_RADIUS_M: f64 = 2.0;
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct TaskScore {
+    pub n: usize,
+    pub n_unparsed: usize,
+    pub metrics: BTreeMap<&'static str, f64>,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct QaReport {
+    pub n: usize,
+    pub n_missing: usize,
+    pub tasks: BTreeMap<TaskId, TaskScore>,
+    pub problems: Vec<Problem>,
+}
+
+fn iou(o: &ObjectTarget, p: &ParsedObject) -> f64 {
+    let gt = BevBox {
+        x: o.center[0],
+        y: o.center[1],
+        length: o.size_lwh[0],
+        width: o.size_lwh[1],
+        yaw_rad: o.yaw_deg.to_radians(),
+    };
+    let pr = BevBox {
+        x: p.x,
+        y: p.y,
+        length: p.length,
+        width: p.width,
+        yaw_rad: p.yaw_deg.to_radians(),
+    };
+    bev_iou(&gt, &pr)
+}
+
+fn yaw_error_deg(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(360.0);
+    d.min(360.0 - d)
+}
+
+fn centre_error(o: &ObjectTarget, p: &ParsedObject) -> f64 {
+    (o.center[0] - p.x).hypot(o.center[1] - p.y)
+}
+
+#[derive(Default)]
+struct Acc {
+    n: usize,
+    unparsed: usize,
+    sums: BTreeMap<&'static str, (f64, usize)>,
+}
+
+impl Acc {
+    fn add(&mut self, key: &'static str, v: f64) {
+        let e = self.sums.entry(key).or_default();
+        e.0 += v;
+        e.1 += 1;
+    }
+    fn finish(self) -> TaskScore {
+        TaskScore {
+            n: self.n,
+            n_unparsed: self.unparsed,
+            metrics: self
+                .sums
+                .into_iter()
+                .map(|(k, (s, n))| (k, if n > 0 { s / n as f64 } else { 0.0 }))
+                .collect(),
+        }
+    }
+}
+
+/// Score one record's prediction into its task's accumulator.
+fn score(r: &QaRecord, pred: &str, acc: &mut Acc, lists: &mut (usize, usize, usize)) {
+    acc.n += 1;
+    match &r.target {
+        Target::DrivablePoint { drivable, .. } => {
+            let p = parse_yes_no(pred);
+            if p.is_none() {
+                acc.unparsed += 1;
+            }
+            acc.add("accuracy", f64::from(u8::from(p == Some(*drivable))));
+        }
+        Target::Object { object } => match parse_object(pred) {
+            None => {
+                acc.unparsed += 1;
+                acc.add("iou", 0.0);
+                acc.add("class_accuracy", 0.0);
+            }
+            Some(p) => {
+                acc.add("iou", iou(object, &p));
+                acc.add(
+                    "class_accuracy",
+                    f64::from(u8::from(p.class == Some(object.class))),
+                );
+                acc.add("center_error_m", centre_error(object, &p));
+                let mut errs = vec![
+                    (p.length - object.size_lwh[0]).abs(),
+                    (p.width - object.size_lwh[1]).abs(),
+                ];
+                if let Some(h) = p.height {
+                    errs.push((h - object.size_lwh[2]).abs());
+                }
+                acc.add("size_error_m", errs.iter().sum::<f64>() / errs.len() as f64);
+                acc.add("yaw_error_deg", yaw_error_deg(p.yaw_deg, object.yaw_deg));
+            }
+        },
+        Target::LaneObjects { objects, .. } => {
+            let listed = parse_objects(pred);
+            if listed.is_empty() && !pred.to_ascii_lowercase().contains("no object") {
+                acc.unparsed += 1;
+            }
+            let mut used = vec![false; objects.len()];
+            let mut matched = 0;
+            for p in &listed {
+                let best = objects
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, o)| {
+                        !used[*i]
+                            && Some(o.class) == p.class
+                            && centre_error(o, p) <= MATCH_RADIUS_M
+                    })
+                    .min_by(|a, b| centre_error(a.1, p).total_cmp(&centre_error(b.1, p)));
+                if let Some((i, _)) = best {
+                    used[i] = true;
+                    matched += 1;
+                }
+            }
+            lists.0 += matched;
+            lists.1 += listed.len();
+            lists.2 += objects.len();
+        }
+        Target::NearestInSector { object, .. } => match parse_object(pred) {
+            None => {
+                acc.unparsed += 1;
+                acc.add("accuracy", 0.0);
+                acc.add("iou", 0.0);
+            }
+            Some(p) => {
+                let right =
+                    p.class == Some(object.class) && centre_error(object, &p) <= MATCH_RADIUS_M;
+                acc.add("accuracy", f64::from(u8::from(right)));
+                acc.add("iou", iou(object, &p));
+            }
+        },
+        Target::Distance { distance_m, .. } => match parse_number(pred) {
+            None => acc.unparsed += 1,
+            Some(d) => {
+                acc.add("abs_error_m", (d - distance_m).abs());
+                acc.add("rel_error", (d - distance_m).abs() / distance_m.max(1e-9));
+            }
+        },
+        Target::FuturePosition { position, .. } => match parse_point(pred) {
+            None => acc.unparsed += 1,
+            Some(p) => acc.add(
+                "displacement_error_m",
+                (p[0] - position[0]).hypot(p[1] - position[1]),
+            ),
+        },
+    }
+}
+
+/// Evaluate `predictions` (QA records with a `prediction`, or `{id,
+/// prediction}` records when `qa` names the generated file).
+pub fn evaluate(predictions: &Path, qa: Option<&Path>) -> Result<QaReport, InputError> {
+    let mut problems = Vec::new();
+    let pred_lines = read_jsonl(predictions)?;
+    problems.extend(pred_lines.problems.iter().cloned());
+    let qa_lines = match qa {
+        Some(p) => Some(read_jsonl(p)?),
+        None => None,
+    };
+    if let Some(q) = &qa_lines {
+        problems.extend(q.problems.iter().cloned());
+    }
+    let source = qa_lines
+        .as_ref()
+        .map_or(&pred_lines.records, |q| &q.records);
+    let source_file = qa.unwrap_or(predictions).display().to_string();
+    let mut records: Vec<QaRecord> = Vec::new();
+    let mut seen: HashMap<String, usize> = HashMap::new();
+    for (line, m) in source {
+        match serde_json::from_value::<QaRecord>(serde_json::Value::Object(m.clone())) {
+            Ok(r) => {
+                if let Some(first) = seen.insert(r.id.clone(), *line) {
+                    problems.push(Problem {
+                        file: source_file.clone(),
+                        line: *line,
+                        message: format!(
+                            "duplicate id {:?} (first at line {first}); ignored",
+                            r.id
+                        ),
+                    });
+                } else {
+                    records.push(r);
+                }
+            }
+            Err(e) => problems.push(Problem {
+                file: source_file.clone(),
+                line: *line,
+                message: format!("not a QA record: {e}"),
+            }),
+        }
+    }
+    let file = predictions.display().to_string();
+    let mut answers: HashMap<String, String> = HashMap::new();
+    for (line, m) in &pred_lines.records {
+        let Ok(id) = str_field(m, "id") else {
+            problems.push(Problem {
+                file: file.clone(),
+                line: *line,
+                message: "missing field `id`".into(),
+            });
+            continue;
+        };
+        match str_field(m, "prediction") {
+            Ok(p) => {
+                if qa.is_some() && answers.contains_key(id) {
+                    problems.push(Problem {
+                        file: file.clone(),
+                        line: *line,
+                        message: format!("second prediction for {id:?}; ignored"),
+                    });
+                } else if qa.is_some() && !seen.contains_key(id) {
+                    problems.push(Problem {
+                        file: file.clone(),
+                        line: *line,
+                        message: format!("id {id:?} is not in the QA file; ignored"),
+                    });
+                } else {
+                    answers
+                        .entry(id.to_string())
+                        .or_insert_with(|| p.to_string());
+                }
+            }
+            Err(message) => problems.push(Problem {
+                file: file.clone(),
+                line: *line,
+                message: format!("{message}; scored as unparsed"),
+            }),
+        }
+    }
+    let mut accs: BTreeMap<TaskId, Acc> = BTreeMap::new();
+    let mut lists = (0usize, 0usize, 0usize);
+    let mut report = QaReport {
+        n: records.len(),
+        ..Default::default()
+    };
+    for r in &records {
+        let acc = accs.entry(r.task).or_default();
+        match answers.get(&r.id) {
+            Some(p) => score(r, p, acc, &mut lists),
+            None => {
+                report.n_missing += 1;
+                score(r, "", acc, &mut lists);
+            }
+        }
+    }
+    for (task, acc) in accs {
+        let mut s = acc.finish();
+        if task == TaskId::Sr01 {
+            let (m, listed, gt) = lists;
+            s.metrics.insert(
+                "precision",
+                if listed > 0 {
+                    m as f64 / listed as f64
+                } else {
+                    f64::from(u8::from(gt == 0))
+                },
+            );
+            s.metrics
+                .insert("recall", if gt > 0 { m as f64 / gt as f64 } else { 1.0 });
+        }
+        report.tasks.insert(task, s);
+    }
+    report.problems = problems;
+    Ok(report)
+}
