@@ -17,7 +17,14 @@ fn grounding_bench() -> Vec<GroundingRecord> {
     let templates = Templates::bundled().unwrap();
     db.sample_tokens_sorted()
         .iter()
-        .flat_map(|t| frame_records(&db.build_scene(t, SceneOptions::default()).unwrap(), 0, &templates, &TaskConfig::default()))
+        .flat_map(|t| {
+            frame_records(
+                &db.build_scene(t, SceneOptions::default()).unwrap(),
+                0,
+                &templates,
+                &TaskConfig::default(),
+            )
+        })
         .collect()
 }
 
@@ -53,8 +60,14 @@ fn independent_iou(a: [f64; 5], b: [f64; 5]) -> f64 {
     pts.extend(pb.iter().filter(|p| inside(**p, &pa)));
     for i in 0..4 {
         for j in 0..4 {
-            let (p, r) = (pa[i], [pa[(i + 1) % 4][0] - pa[i][0], pa[(i + 1) % 4][1] - pa[i][1]]);
-            let (q, s) = (pb[j], [pb[(j + 1) % 4][0] - pb[j][0], pb[(j + 1) % 4][1] - pb[j][1]]);
+            let (p, r) = (
+                pa[i],
+                [pa[(i + 1) % 4][0] - pa[i][0], pa[(i + 1) % 4][1] - pa[i][1]],
+            );
+            let (q, s) = (
+                pb[j],
+                [pb[(j + 1) % 4][0] - pb[j][0], pb[(j + 1) % 4][1] - pb[j][1]],
+            );
             let den = r[0] * s[1] - r[1] * s[0];
             if den.abs() < 1e-15 {
                 continue;
@@ -71,9 +84,17 @@ fn independent_iou(a: [f64; 5], b: [f64; 5]) -> f64 {
     }
     let cx = pts.iter().map(|p| p[0]).sum::<f64>() / pts.len() as f64;
     let cy = pts.iter().map(|p| p[1]).sum::<f64>() / pts.len() as f64;
-    pts.sort_by(|p, q| (p[1] - cy).atan2(p[0] - cx).total_cmp(&(q[1] - cy).atan2(q[0] - cx)));
+    pts.sort_by(|p, q| {
+        (p[1] - cy)
+            .atan2(p[0] - cx)
+            .total_cmp(&(q[1] - cy).atan2(q[0] - cx))
+    });
     let n = pts.len();
-    let inter = (0..n).map(|i| pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1]).sum::<f64>().abs() / 2.0;
+    let inter = (0..n)
+        .map(|i| pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1])
+        .sum::<f64>()
+        .abs()
+        / 2.0;
     inter / (a[2] * a[3] + b[2] * b[3] - inter)
 }
 
@@ -91,10 +112,26 @@ fn grounding_with_its_own_answers() {
         assert!(p.is_full());
         assert_eq!(p.class, Some(r.target.class));
         let t = &r.target;
-        let gt = [t.center[0], t.center[1], t.size_lwh[0], t.size_lwh[1], t.yaw_deg.to_radians()];
-        let rounded = [r1(t.center[0]), r1(t.center[1]), r1(t.size_lwh[0]), r1(t.size_lwh[1]), r1(t.yaw_deg).to_radians()];
+        let gt = [
+            t.center[0],
+            t.center[1],
+            t.size_lwh[0],
+            t.size_lwh[1],
+            t.yaw_deg.to_radians(),
+        ];
+        let rounded = [
+            r1(t.center[0]),
+            r1(t.center[1]),
+            r1(t.size_lwh[0]),
+            r1(t.size_lwh[1]),
+            r1(t.yaw_deg).to_radians(),
+        ];
         let expected = independent_iou(gt, rounded);
-        assert!((iou - expected).abs() < 1e-9, "{}: {iou} vs {expected}", r.id);
+        assert!(
+            (iou - expected).abs() < 1e-9,
+            "{}: {iou} vs {expected}",
+            r.id
+        );
         per_record.push((r.range.clone(), iou));
     }
     // Through the evaluator and the file format.
@@ -114,7 +151,11 @@ fn grounding_with_its_own_answers() {
     assert_eq!(rep.class_accuracy, 1.0);
     let mut means = Vec::new();
     for (name, s) in &rep.ranges {
-        let mine: Vec<f64> = per_record.iter().filter(|(r, _)| r == name).map(|(_, v)| *v).collect();
+        let mine: Vec<f64> = per_record
+            .iter()
+            .filter(|(r, _)| r == name)
+            .map(|(_, v)| *v)
+            .collect();
         assert_eq!(s.count, mine.len());
         let m = mine.iter().sum::<f64>() / mine.len() as f64;
         assert!((s.miou - m).abs() < 1e-12);
@@ -124,8 +165,17 @@ fn grounding_with_its_own_answers() {
     assert!(rep.miou > 0.8 && rep.miou < 1.0);
     // {id, prediction} with --bench gives the same numbers.
     let bench_file = tmp.path().join("bench.jsonl");
-    write_lines(&bench_file, &bench.iter().map(|r| serde_json::to_string(r).unwrap()).collect::<Vec<_>>());
-    let short: Vec<String> = bench.iter().map(|r| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string()).collect();
+    write_lines(
+        &bench_file,
+        &bench
+            .iter()
+            .map(|r| serde_json::to_string(r).unwrap())
+            .collect::<Vec<_>>(),
+    );
+    let short: Vec<String> = bench
+        .iter()
+        .map(|r| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string())
+        .collect();
     write_lines(&preds, &short);
     let rep2 = saqa::eval::grounding::evaluate(&preds, Some(&bench_file)).unwrap();
     assert_eq!(rep2.miou, rep.miou);
@@ -143,10 +193,18 @@ fn planning_gt(protocol: Protocol) -> Vec<saqa::eval::planning::PlanningGt> {
         .collect()
 }
 
-fn eval_planning(gt: &[saqa::eval::planning::PlanningGt], preds: &[String]) -> saqa::eval::planning::PlanningReport {
+fn eval_planning(
+    gt: &[saqa::eval::planning::PlanningGt],
+    preds: &[String],
+) -> saqa::eval::planning::PlanningReport {
     let tmp = tempfile::tempdir().unwrap();
     let (g, p) = (tmp.path().join("gt.jsonl"), tmp.path().join("p.jsonl"));
-    write_lines(&g, &gt.iter().map(|r| serde_json::to_string(r).unwrap()).collect::<Vec<_>>());
+    write_lines(
+        &g,
+        &gt.iter()
+            .map(|r| serde_json::to_string(r).unwrap())
+            .collect::<Vec<_>>(),
+    );
     write_lines(&p, preds);
     saqa::eval::planning::evaluate(&p, &g).unwrap()
 }
@@ -155,11 +213,21 @@ fn eval_planning(gt: &[saqa::eval::planning::PlanningGt], preds: &[String]) -> s
 fn planning_gt_as_prediction_scores_zero() {
     for protocol in [Protocol::Omnidrive, Protocol::Bevplanner] {
         let gt = planning_gt(protocol);
-        assert_eq!(gt.len(), 12, "3 scenes x (10 - 6) samples with 6 future keyframes");
-        assert!(gt.iter().all(|g| g.obstacles.len() == 6 && g.obstacles.iter().any(|o| !o.is_empty())));
+        assert_eq!(
+            gt.len(),
+            12,
+            "3 scenes x (10 - 6) samples with 6 future keyframes"
+        );
+        assert!(
+            gt.iter()
+                .all(|g| g.obstacles.len() == 6 && g.obstacles.iter().any(|o| !o.is_empty()))
+        );
         let preds: Vec<String> = gt
             .iter()
-            .map(|g| serde_json::json!({"sample_token": g.sample_token, "trajectory": g.gt_trajectory}).to_string())
+            .map(|g| {
+                serde_json::json!({"sample_token": g.sample_token, "trajectory": g.gt_trajectory})
+                    .to_string()
+            })
             .collect();
         let r = eval_planning(&gt, &preds);
         assert_eq!((r.n_valid, r.n_unparsed, r.n_missing), (12, 0, 0));
@@ -178,7 +246,12 @@ fn planning_catches_leaving_the_road_and_hitting_the_car_ahead() {
     let off: Vec<String> = gt
         .iter()
         .map(|g| {
-            let t: Vec<[f64; 2]> = g.gt_trajectory.iter().enumerate().map(|(k, p)| [p[0], p[1] - 5.0 * (k as f64 + 1.0)]).collect();
+            let t: Vec<[f64; 2]> = g
+                .gt_trajectory
+                .iter()
+                .enumerate()
+                .map(|(k, p)| [p[0], p[1] - 5.0 * (k as f64 + 1.0)])
+                .collect();
             serde_json::json!({"sample_token": g.sample_token, "trajectory": t}).to_string()
         })
         .collect();
@@ -190,11 +263,18 @@ fn planning_catches_leaving_the_road_and_hitting_the_car_ahead() {
     let fast: Vec<String> = gt
         .iter()
         .map(|g| {
-            let t: Vec<[f64; 2]> = g.gt_trajectory.iter().map(|p| [p[0] * 3.0, p[1] * 3.0]).collect();
+            let t: Vec<[f64; 2]> = g
+                .gt_trajectory
+                .iter()
+                .map(|p| [p[0] * 3.0, p[1] * 3.0])
+                .collect();
             format!(
                 "{{\"sample_token\": \"{}\", \"prediction\": \"[PT, {}]\"}}",
                 g.sample_token,
-                t.iter().map(|p| format!("({:+.2}, {:+.2})", p[0], p[1])).collect::<Vec<_>>().join(", ")
+                t.iter()
+                    .map(|p| format!("({:+.2}, {:+.2})", p[0], p[1]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             )
         })
         .collect();
@@ -214,30 +294,53 @@ fn bad_prediction_files_are_reported_by_line() {
     let bench = grounding_bench();
     let tmp = tempfile::tempdir().unwrap();
     let bench_file = tmp.path().join("bench.jsonl");
-    write_lines(&bench_file, &bench.iter().map(|r| serde_json::to_string(r).unwrap()).collect::<Vec<_>>());
-    let ok = |r: &GroundingRecord| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string();
+    write_lines(
+        &bench_file,
+        &bench
+            .iter()
+            .map(|r| serde_json::to_string(r).unwrap())
+            .collect::<Vec<_>>(),
+    );
+    let ok =
+        |r: &GroundingRecord| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string();
 
     // Empty file: an error, not a zero score.
     let empty = tmp_file(tmp.path(), "empty.jsonl", b"");
-    let e = saqa::eval::grounding::evaluate(&empty, Some(&bench_file)).unwrap_err().to_string();
+    let e = saqa::eval::grounding::evaluate(&empty, Some(&bench_file))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("empty.jsonl") && e.contains("no records"), "{e}");
 
-    let big = format!("{{\"id\": \"{}\", \"prediction\": \"{}\"}}", bench[5].id, "x".repeat(10 << 20));
+    let big = format!(
+        "{{\"id\": \"{}\", \"prediction\": \"{}\"}}",
+        bench[5].id,
+        "x".repeat(10 << 20)
+    );
     let lines = [
-        ok(&bench[0]),                                                        // 1 fine
+        ok(&bench[0]),                                                         // 1 fine
         serde_json::json!({"id": bench[1].id, "prediction": 3.5}).to_string(), // 2 wrong type
-        ok(&bench[0]),                                                        // 3 duplicate
-        "[1, 2, 3]".to_string(),                                              // 4 not an object
-        r#"{"id": "x", "prediction": NaN}"#.to_string(),                      // 5 NaN is not JSON
-        big,                                                                  // 6 10 MB line
-        serde_json::json!({"id": "GR-nope", "prediction": "a"}).to_string(),  // 7 unknown id
-        ok(&bench[2]),                                                        // 8 fine
-        format!("{{\"id\": \"{}\", \"predic", bench[3].id),                   // 9 truncated
+        ok(&bench[0]),                                                         // 3 duplicate
+        "[1, 2, 3]".to_string(),                                               // 4 not an object
+        r#"{"id": "x", "prediction": NaN}"#.to_string(),                       // 5 NaN is not JSON
+        big,                                                                   // 6 10 MB line
+        serde_json::json!({"id": "GR-nope", "prediction": "a"}).to_string(),   // 7 unknown id
+        ok(&bench[2]),                                                         // 8 fine
+        format!("{{\"id\": \"{}\", \"predic", bench[3].id),                    // 9 truncated
     ];
     let preds = tmp_file(tmp.path(), "bad.jsonl", lines.join("\n").as_bytes());
     let r = saqa::eval::grounding::evaluate(&preds, Some(&bench_file)).unwrap();
-    let at = |line: usize| r.problems.iter().find(|p| p.line == line).map(|p| p.message.clone()).unwrap_or_default();
-    assert!(at(2).contains("`prediction` must be a string"), "{:?}", r.problems);
+    let at = |line: usize| {
+        r.problems
+            .iter()
+            .find(|p| p.line == line)
+            .map(|p| p.message.clone())
+            .unwrap_or_default()
+    };
+    assert!(
+        at(2).contains("`prediction` must be a string"),
+        "{:?}",
+        r.problems
+    );
     assert!(at(3).contains("duplicate"));
     assert!(at(4).contains("expected a JSON object"));
     assert!(at(5).contains("not valid JSON"));
@@ -254,7 +357,12 @@ fn bad_prediction_files_are_reported_by_line() {
     // Planning and language on garbage: messages, no panic.
     let gt = planning_gt(Protocol::Omnidrive);
     let g = tmp.path().join("gt.jsonl");
-    write_lines(&g, &gt.iter().map(|r| serde_json::to_string(r).unwrap()).collect::<Vec<_>>());
+    write_lines(
+        &g,
+        &gt.iter()
+            .map(|r| serde_json::to_string(r).unwrap())
+            .collect::<Vec<_>>(),
+    );
     let plan = [
         serde_json::json!({"sample_token": gt[0].sample_token, "trajectory": [[1.0, 0.0], [2.0, 0.0]]}).to_string(),
         serde_json::json!({"sample_token": gt[1].sample_token, "trajectory": "fast"}).to_string(),
@@ -264,7 +372,11 @@ fn bad_prediction_files_are_reported_by_line() {
     let p = tmp_file(tmp.path(), "plan.jsonl", plan.join("\n").as_bytes());
     let r = saqa::eval::planning::evaluate(&p, &g).unwrap();
     assert_eq!((r.n_valid, r.n_unparsed, r.n_missing), (1, 3, 8));
-    assert!(r.problems.iter().any(|p| p.line == 1 && p.message.contains("needs 6")));
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.line == 1 && p.message.contains("needs 6"))
+    );
     let lang = tmp_file(tmp.path(), "lang.jsonl", b"{\"id\": \"a\", \"prediction\": \"go\", \"references\": []}\n{\"id\": \"b\", \"prediction\": \"go\", \"references\": [\"go on\"]}\n");
     let r = saqa::eval::language::evaluate(&lang, false).unwrap();
     assert_eq!(r.scores.n, 1);
@@ -276,11 +388,21 @@ fn qa_scores_perfect_and_wrong_answers() {
     let tmp = tempfile::tempdir().unwrap();
     let (db, index) = common::fixture_world();
     let config = common::gen_config(&["synth-0001", "synth-0003"], tmp.path(), 2, 9);
-    saqa::generate::generate(&db, Some(&index), &Templates::bundled().unwrap(), &config, &|_, _| {}).unwrap();
+    saqa::generate::generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
     let qa = tmp.path().join("qa.jsonl");
     let records = common::read_records(&qa);
     // Every answer graded against its own target is perfect up to the 0.1 rounding.
-    let own: Vec<String> = records.iter().map(|r| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string()).collect();
+    let own: Vec<String> = records
+        .iter()
+        .map(|r| serde_json::json!({"id": r.id, "prediction": r.answer}).to_string())
+        .collect();
     let p = tmp.path().join("own.jsonl");
     write_lines(&p, &own);
     let rep = saqa::eval::qa::evaluate(&p, Some(&qa)).unwrap();
@@ -301,7 +423,10 @@ fn qa_scores_perfect_and_wrong_answers() {
     assert!(m(Sr04, "displacement_error_m") < 0.071);
     assert!(rep.tasks.values().all(|s| s.n_unparsed == 0));
     // Nonsense answers: every task's unparsed count is its size, accuracy 0.
-    let junk: Vec<String> = records.iter().map(|r| serde_json::json!({"id": r.id, "prediction": "I am not sure."}).to_string()).collect();
+    let junk: Vec<String> = records
+        .iter()
+        .map(|r| serde_json::json!({"id": r.id, "prediction": "I am not sure."}).to_string())
+        .collect();
     write_lines(&p, &junk);
     let rep = saqa::eval::qa::evaluate(&p, Some(&qa)).unwrap();
     assert_eq!(rep.tasks[&Sp02].n_unparsed, rep.tasks[&Sp02].n);
@@ -315,17 +440,38 @@ fn eval_cli_json_keys() {
     let bin = env!("CARGO_BIN_EXE_saqa");
     let run = |args: &[&str]| {
         let out = std::process::Command::new(bin).args(args).output().unwrap();
-        assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         out.stdout
     };
     let b = tmp.path().join("b.jsonl");
-    run(&["bench", "grounding", "--split", "val", "--out", b.to_str().unwrap()]);
+    run(&[
+        "bench",
+        "grounding",
+        "--split",
+        "val",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
     let lines: Vec<String> = std::fs::read_to_string(&b)
         .unwrap()
         .lines()
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            for k in ["id", "sample_token", "annotation_token", "camera", "box_2d", "range", "question", "answer", "target"] {
+            for k in [
+                "id",
+                "sample_token",
+                "annotation_token",
+                "camera",
+                "box_2d",
+                "range",
+                "question",
+                "answer",
+                "target",
+            ] {
                 assert!(v.get(k).is_some(), "{k}");
             }
             v["prediction"] = v["answer"].clone();
@@ -334,7 +480,9 @@ fn eval_cli_json_keys() {
         .collect();
     let p = tmp.path().join("p.jsonl");
     write_lines(&p, &lines);
-    let v: serde_json::Value = serde_json::from_slice(&run(&["eval", "grounding", p.to_str().unwrap(), "--json"])).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_slice(&run(&["eval", "grounding", p.to_str().unwrap(), "--json"]))
+            .unwrap();
     for k in ["miou", "n", "n_unparsed", "class_accuracy"] {
         assert!(v.get(k).is_some(), "{k}");
     }
@@ -342,19 +490,35 @@ fn eval_cli_json_keys() {
         assert!(v["ranges"][r]["count"].is_u64() && v["ranges"][r]["miou"].is_f64());
     }
     let g = tmp.path().join("g.jsonl");
-    run(&["bench", "planning", "--split", "train", "--map", "--out", g.to_str().unwrap()]);
+    run(&[
+        "bench",
+        "planning",
+        "--split",
+        "train",
+        "--map",
+        "--out",
+        g.to_str().unwrap(),
+    ]);
     let preds: Vec<String> = std::fs::read_to_string(&g)
         .unwrap()
         .lines()
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            serde_json::json!({"sample_token": v["sample_token"], "trajectory": v["gt_trajectory"]}).to_string()
+            serde_json::json!({"sample_token": v["sample_token"], "trajectory": v["gt_trajectory"]})
+                .to_string()
         })
         .collect();
     let pp = tmp.path().join("pp.jsonl");
     write_lines(&pp, &preds);
-    let v: serde_json::Value =
-        serde_json::from_slice(&run(&["eval", "planning", pp.to_str().unwrap(), "--gt", g.to_str().unwrap(), "--json"])).unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&run(&[
+        "eval",
+        "planning",
+        pp.to_str().unwrap(),
+        "--gt",
+        g.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
     for k in ["n_valid", "n_unparsed"] {
         assert!(v.get(k).is_some(), "{k}");
     }
@@ -365,8 +529,11 @@ fn eval_cli_json_keys() {
     }
     let l = tmp.path().join("l.jsonl");
     write_lines(&l, &[r#"{"id": "1", "prediction": "Go straight.", "references": ["go straight", "keep going straight"]}"#.into()]);
-    let v: serde_json::Value = serde_json::from_slice(&run(&["eval", "language", l.to_str().unwrap(), "--json"])).unwrap();
-    for k in ["n", "bleu_1", "bleu_2", "bleu_3", "bleu_4", "rouge_l", "cider"] {
+    let v: serde_json::Value =
+        serde_json::from_slice(&run(&["eval", "language", l.to_str().unwrap(), "--json"])).unwrap();
+    for k in [
+        "n", "bleu_1", "bleu_2", "bleu_3", "bleu_4", "rouge_l", "cider",
+    ] {
         assert!(v.get(k).is_some(), "{k}");
     }
 }

@@ -98,7 +98,7 @@ pub struct PlanningReport {
 
 /// The 41 x 18 ego cells (lattice points strictly inside the 4.084 x 1.85 m
 /// rectangle in grid units), as offsets from the grid centre 499.5.
-fn ego_cells() -> Vec<[f64; 2]> {
+pub fn ego_cells() -> Vec<[f64; 2]> {
     let centre = (GRID as f64 - 1.0) / 2.0;
     let (hl, hw) = (EGO_LENGTH_M / 2.0, EGO_WIDTH_M / 2.0);
     let (x0, x1) = (
@@ -225,9 +225,9 @@ fn leaves(drivable: &Grid, p: [f64; 2], heading: f64) -> bool {
 }
 
 /// (L2, collision, intersection or None) of one sample at 1 / 2 / 3 s.
-type SampleScore = ([f64; 3], [bool; 3], Option<[bool; 3]>);
+pub type SampleScore = ([f64; 3], [bool; 3], Option<[bool; 3]>);
 
-fn score_sample(gt: &PlanningGt, pred: &[[f64; 2]], cells: &[[f64; 2]]) -> SampleScore {
+pub fn score_sample(gt: &PlanningGt, pred: &[[f64; 2]], cells: &[[f64; 2]]) -> SampleScore {
     let errors: Vec<f64> = pred
         .iter()
         .zip(&gt.gt_trajectory)

@@ -1,7 +1,11 @@
 //! The BEV occupancy grid of the planning metrics: 1000 x 1000 cells of 0.1 m
-//! around the ego origin, rasterised as OpenCV `fillPoly` does (edges drawn
-//! 8-connected first, so boundary cells are always set; then an even-odd
-//! scan fill). Cells are indexed (row = y, column = x).
+//! around the ego origin, rasterised exactly as OpenCV's `fillPoly` (line type
+//! 8, shift 0) and `line` do: every edge drawn 8-connected with OpenCV's line
+//! iterator (clipped to the grid, run left to right), then the scan fill over
+//! 16.16 fixed-point edges with truncated slopes, each row filling the cells
+//! from ceil(x_left) to floor(x_right).
+//! A cross-check against OpenCV itself is in `scripts/crosscheck`. Cells are
+//! indexed (row = y, column = x).
 
 /// Cells per side.
 pub const GRID: usize = 1000;
@@ -61,82 +65,168 @@ impl Grid {
         self.cells.iter().filter(|c| **c != 0).count()
     }
 
-    /// An 8-connected line between two cells (Bresenham), set to `v`.
+    /// (set cells, sum of their flat indices, sum of their squares): a
+    /// fingerprint for comparing rasters with another implementation.
+    pub fn fingerprint(&self) -> (u64, u64, u64) {
+        let mut f = (0u64, 0u64, 0u64);
+        for (i, c) in self.cells.iter().enumerate() {
+            if *c != 0 {
+                let i = i as u64;
+                f = (f.0 + 1, f.1 + i, f.2.wrapping_add(i * i));
+            }
+        }
+        f
+    }
+
+    /// An 8-connected line between two cells, set to `v`: OpenCV's `line`
+    /// (a `LineIterator` run left to right after clipping to the grid).
     pub fn line(&mut self, a: (i64, i64), b: (i64, i64), v: u8) {
-        let (mut x0, mut y0) = a;
-        let (x1, y1) = b;
-        let dx = (x1 - x0).abs();
-        let dy = -(y1 - y0).abs();
-        let sx = if x0 < x1 { 1 } else { -1 };
-        let sy = if y0 < y1 { 1 } else { -1 };
-        let mut err = dx + dy;
-        // Bounded: a line visits at most max(|dx|, |dy|) + 1 cells.
-        for _ in 0..=(dx.max(-dy) as usize) {
-            self.put(y0, x0, v);
-            if x0 == x1 && y0 == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x0 += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y0 += sy;
+        let (mut p1, mut p2) = (a, b);
+        let size = GRID as i64;
+        let outside = |p: (i64, i64)| p.0 < 0 || p.0 >= size || p.1 < 0 || p.1 >= size;
+        if (outside(p1) || outside(p2)) && !clip_line(size, &mut p1, &mut p2) {
+            return;
+        }
+        let (mut dx, mut dy) = (p2.0 - p1.0, p2.1 - p1.1);
+        let (mut delta_x, mut delta_y) = (1i64, 1i64);
+        if dx < 0 {
+            // leftToRight: swap the ends instead of stepping left.
+            dx = -dx;
+            dy = -dy;
+            std::mem::swap(&mut p1, &mut p2);
+        }
+        if dy < 0 {
+            dy = -dy;
+            delta_y = -1;
+        }
+        let vert = dy > dx;
+        if vert {
+            std::mem::swap(&mut dx, &mut dy);
+            std::mem::swap(&mut delta_x, &mut delta_y);
+        }
+        let mut err = dx - (dy + dy);
+        let (plus_delta, minus_delta) = (dx + dx, -(dy + dy));
+        // Every step moves along the major axis; the minor axis moves when err < 0.
+        let (major, minor) = if vert {
+            ((0, delta_x), (delta_y, 0))
+        } else {
+            ((delta_x, 0), (0, delta_y))
+        };
+        let (mut x, mut y) = p1;
+        for _ in 0..=dx {
+            self.put(y, x, v);
+            let step_minor = err < 0;
+            err += minus_delta + if step_minor { plus_delta } else { 0 };
+            x += major.0;
+            y += major.1;
+            if step_minor {
+                x += minor.0;
+                y += minor.1;
             }
         }
     }
 
-    /// Fill polygons given as rings of (col, row) cells, even-odd across all
-    /// rings together (so holes listed as rings are left empty), after drawing
-    /// every ring's edges.
+    /// OpenCV `fillPoly` (8-connected, shift 0) of rings of (col, row) cells,
+    /// even-odd across all rings together: every edge drawn as a line, then
+    /// the scan fill over 16.16 fixed-point edges.
     pub fn fill_polygons(&mut self, rings: &[Vec<(i64, i64)>], v: u8) {
+        const SHIFT: i64 = 16;
+        const ONE: i64 = 1 << SHIFT;
+        let size = GRID as i64;
+        // (y0, y1, x at y0 in fixed point, dx per row)
+        let mut edges: Vec<(i64, i64, i64, i64)> = Vec::new();
         for ring in rings {
-            for i in 0..ring.len() {
-                self.line(ring[i], ring[(i + 1) % ring.len()], v);
+            let Some(&last) = ring.last() else { continue };
+            let mut pt0 = last;
+            for &pt1 in ring {
+                let (mut t0, mut t1) = (pt0, pt1);
+                self.line(t0, t1, v);
+                let (mut c0, mut c1) = ((pt0.0 << SHIFT, pt0.1), (pt1.0 << SHIFT, pt1.1));
+                let outside = |p: (i64, i64)| p.0 < 0 || p.0 >= size || p.1 < 0 || p.1 >= size;
+                // An edge reaching off the grid starts from its clipped ends.
+                if (outside(t0) || outside(t1)) && clip_line(size, &mut t0, &mut t1) && t0.1 != t1.1
+                {
+                    c0 = (t0.0 << SHIFT, t0.1);
+                    c1 = (t1.0 << SHIFT, t1.1);
+                }
+                if pt0.1 != pt1.1 {
+                    let dx = (c1.0 - c0.0) / (c1.1 - c0.1);
+                    let edge = if pt0.1 < pt1.1 {
+                        (pt0.1, pt1.1, c0.0 + (pt0.1 - c0.1) * dx, dx)
+                    } else {
+                        (pt1.1, pt0.1, c1.0 + (pt1.1 - c1.1) * dx, dx)
+                    };
+                    edges.push(edge);
+                }
+                pt0 = pt1;
             }
         }
-        let (mut lo, mut hi) = (i64::MAX, i64::MIN);
-        for ring in rings {
-            for p in ring {
-                lo = lo.min(p.1);
-                hi = hi.max(p.1);
-            }
+        if edges.len() < 2 {
+            return;
         }
-        let (lo, hi) = (lo.max(0), hi.min(GRID as i64 - 1));
-        let mut xs: Vec<f64> = Vec::new();
-        for row in lo..=hi {
+        let y_min = edges.iter().map(|e| e.0).min().unwrap_or(0);
+        let y_max = edges.iter().map(|e| e.1).max().unwrap_or(0).min(size);
+        let mut xs: Vec<i64> = Vec::new();
+        for y in y_min.max(0)..y_max {
             xs.clear();
-            let y = row as f64;
-            for ring in rings {
-                for i in 0..ring.len() {
-                    let (a, b) = (ring[i], ring[(i + 1) % ring.len()]);
-                    if a.1 == b.1 {
-                        continue;
-                    }
-                    let (top, bot) = if a.1 < b.1 { (a, b) } else { (b, a) };
-                    if (top.1 as f64) <= y && y < bot.1 as f64 {
-                        xs.push(
-                            top.0 as f64
-                                + (y - top.1 as f64) * (bot.0 - top.0) as f64
-                                    / (bot.1 - top.1) as f64,
-                        );
-                    }
+            for &(y0, y1, x0, dx) in &edges {
+                if y0 <= y && y < y1 {
+                    xs.push(x0 + (y - y0) * dx);
                 }
             }
-            xs.sort_by(f64::total_cmp);
+            xs.sort_unstable();
             for pair in xs.chunks_exact(2) {
-                let (from, to) = (
-                    (pair[0].ceil() as i64).max(0),
-                    (pair[1].floor() as i64).min(GRID as i64 - 1),
-                );
-                for col in from..=to {
-                    self.put(row, col, v);
+                // Cells whose index lies within [x_left, x_right].
+                let (x1, x2) = ((pair[0] + ONE - 1) >> SHIFT, pair[1] >> SHIFT);
+                if x1 < size && x2 >= 0 {
+                    for x in x1.max(0)..=x2.min(size - 1) {
+                        self.put(y, x, v);
+                    }
                 }
             }
         }
     }
+}
+
+/// OpenCV `clipLine` to a `size` x `size` image; false when nothing is inside.
+fn clip_line(size: i64, p1: &mut (i64, i64), p2: &mut (i64, i64)) -> bool {
+    let (right, bottom) = (size - 1, size - 1);
+    let code = |p: &(i64, i64)| {
+        i32::from(p.0 < 0)
+            + i32::from(p.0 > right) * 2
+            + i32::from(p.1 < 0) * 4
+            + i32::from(p.1 > bottom) * 8
+    };
+    let (mut c1, mut c2) = (code(p1), code(p2));
+    if (c1 & c2) == 0 && (c1 | c2) != 0 {
+        if c1 & 12 != 0 {
+            let a = if c1 < 8 { 0 } else { bottom };
+            p1.0 += ((a - p1.1) as f64 * (p2.0 - p1.0) as f64 / (p2.1 - p1.1) as f64) as i64;
+            p1.1 = a;
+            c1 = i32::from(p1.0 < 0) + i32::from(p1.0 > right) * 2;
+        }
+        if c2 & 12 != 0 {
+            let a = if c2 < 8 { 0 } else { bottom };
+            p2.0 += ((a - p2.1) as f64 * (p2.0 - p1.0) as f64 / (p2.1 - p1.1) as f64) as i64;
+            p2.1 = a;
+            c2 = i32::from(p2.0 < 0) + i32::from(p2.0 > right) * 2;
+        }
+        if (c1 & c2) == 0 && (c1 | c2) != 0 {
+            if c1 != 0 {
+                let a = if c1 == 1 { 0 } else { right };
+                p1.1 += ((a - p1.0) as f64 * (p2.1 - p1.1) as f64 / (p2.0 - p1.0) as f64) as i64;
+                p1.0 = a;
+                c1 = 0;
+            }
+            if c2 != 0 {
+                let a = if c2 == 1 { 0 } else { right };
+                p2.1 += ((a - p2.0) as f64 * (p2.1 - p1.1) as f64 / (p2.0 - p1.0) as f64) as i64;
+                p2.0 = a;
+                c2 = 0;
+            }
+        }
+    }
+    (c1 | c2) == 0
 }
 
 /// Corner cells (col, row) of a BEV box `[x, y, l, w, yaw_rad]`.

@@ -1,0 +1,245 @@
+//! Writes saqa's answers on deterministic random cases, for
+//! `scripts/crosscheck` to compare against the references (shapely for IoU,
+//! pycocoevalcap for BLEU / ROUGE-L / CIDEr-D, an independent Python + OpenCV
+//! implementation of the planning rules).
+//!
+//! Usage: `crosscheck_dump OUT.json [N]`.
+
+use saqa::eval::language;
+use saqa::eval::planning::{DrivablePolygon, PlanningGt, Protocol, ego_cells, score_sample};
+use saqa::geometry::{BevBox, bev_iou};
+use serde_json::json;
+
+/// xorshift64*: the cases only need to be fixed, not good.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+    fn f(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn n(&mut self, n: usize) -> usize {
+        (self.next() % n as u64) as usize
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let out = args
+        .get(1)
+        .ok_or_else(|| anyhow::anyhow!("usage: crosscheck_dump OUT.json [N]"))?;
+    let n: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(300);
+    let mut rng = Rng(0x5eed_1234_abcd_ef01);
+
+    let mut iou = Vec::new();
+    for i in 0..n {
+        let a = [
+            rng.f(-5.0, 5.0),
+            rng.f(-5.0, 5.0),
+            rng.f(0.3, 6.0),
+            rng.f(0.3, 3.0),
+            rng.f(-3.2, 3.2),
+        ];
+        let b = if i % 4 == 0 {
+            // Near-duplicates: the hard cases for clipping.
+            [
+                a[0] + rng.f(-0.3, 0.3),
+                a[1] + rng.f(-0.3, 0.3),
+                a[2] * rng.f(0.8, 1.2),
+                a[3] * rng.f(0.8, 1.2),
+                a[4] + rng.f(-0.2, 0.2),
+            ]
+        } else {
+            [
+                rng.f(-5.0, 5.0),
+                rng.f(-5.0, 5.0),
+                rng.f(0.3, 6.0),
+                rng.f(0.3, 3.0),
+                rng.f(-3.2, 3.2),
+            ]
+        };
+        let bb = |v: [f64; 5]| BevBox {
+            x: v[0],
+            y: v[1],
+            length: v[2],
+            width: v[3],
+            yaw_rad: v[4],
+        };
+        iou.push(json!({"a": a, "b": b, "saqa": bev_iou(&bb(a), &bb(b))}));
+    }
+
+    let vocab = [
+        "go",
+        "straight",
+        "turn",
+        "left",
+        "right",
+        "at",
+        "the",
+        "intersection",
+        "slow",
+        "down",
+        "and",
+        "stop",
+        "keep",
+        "going",
+        "lane",
+        "car",
+        "ahead",
+        "yield",
+        "to",
+        "pedestrian",
+        "change",
+        "wait",
+        "for",
+        "light",
+        "green",
+        "red",
+        "a",
+        "is",
+        "there",
+        "no",
+    ];
+    let sentence = |rng: &mut Rng, len: usize| {
+        (0..len)
+            .map(|_| vocab[rng.n(vocab.len())])
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut hyps = Vec::new();
+    let mut refs = Vec::new();
+    for i in 0..n {
+        let nr = 1 + rng.n(4);
+        let rs: Vec<String> = (0..nr)
+            .map(|_| {
+                let l = 1 + rng.n(12);
+                sentence(&mut rng, l)
+            })
+            .collect();
+        // Half the hypotheses are a reference with a few words changed, so n-grams overlap.
+        let hyp = if i % 2 == 0 {
+            let mut words: Vec<&str> = rs[0].split(' ').collect();
+            for _ in 0..rng.n(3) {
+                let j = rng.n(words.len());
+                words[j] = vocab[rng.n(vocab.len())];
+            }
+            words.join(" ")
+        } else {
+            let hl = 1 + rng.n(12);
+            sentence(&mut rng, hl)
+        };
+        hyps.push(hyp);
+        refs.push(rs);
+    }
+    let scores = language::score(&hyps, &refs);
+
+    let cells = ego_cells();
+    let mut planning = Vec::new();
+    for _ in 0..n / 2 {
+        let speed = rng.f(0.0, 4.0);
+        let curve = rng.f(-0.15, 0.15);
+        let traj = |rng: &mut Rng, noise: f64| -> Vec<[f64; 2]> {
+            (1..=6)
+                .map(|k| {
+                    let s = speed * k as f64;
+                    [
+                        s * (curve * k as f64).cos() + rng.f(-noise, noise),
+                        s * (curve * k as f64).sin() + rng.f(-noise, noise),
+                    ]
+                })
+                .collect()
+        };
+        let gt_traj = traj(&mut rng, 0.0);
+        let pred = traj(&mut rng, 1.5);
+        let obstacles: Vec<Vec<[f64; 5]>> = (0..6)
+            .map(|_| {
+                (0..rng.n(5))
+                    .map(|_| {
+                        [
+                            rng.f(-5.0, 25.0),
+                            rng.f(-6.0, 6.0),
+                            rng.f(1.0, 6.0),
+                            rng.f(0.5, 2.5),
+                            rng.f(-3.2, 3.2),
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+        let half = rng.f(2.0, 8.0);
+        let drivable = vec![DrivablePolygon {
+            exterior: vec![
+                [-30.0, -half],
+                [60.0, -half + rng.f(-2.0, 2.0)],
+                [60.0, half],
+                [-30.0, half],
+            ],
+            holes: if rng.n(2) == 0 {
+                vec![vec![[10.0, -1.0], [14.0, -1.0], [14.0, 1.0], [10.0, 1.0]]]
+            } else {
+                vec![]
+            },
+        }];
+        let gt = PlanningGt {
+            sample_token: String::new(),
+            protocol: Protocol::Omnidrive,
+            gt_trajectory: gt_traj,
+            obstacles,
+            drivable: Some(drivable),
+            boundary: None,
+        };
+        let (l2, coll, inter) = score_sample(&gt, &pred, &cells);
+        planning.push(
+            json!({"gt": gt, "pred": pred, "l2": l2, "collision": coll, "intersection": inter}),
+        );
+    }
+
+    // Rasters: random polygons (some reaching off the grid) and lines, as fingerprints.
+    let mut rasters = Vec::new();
+    for i in 0..n / 2 {
+        let k = 3 + rng.n(6);
+        let (cx, cy) = (rng.f(-100.0, 1100.0), rng.f(-100.0, 1100.0));
+        let r = rng.f(2.0, 400.0);
+        let ring: Vec<(i64, i64)> = (0..k)
+            .map(|_| {
+                (
+                    (cx + rng.f(-r, r)).round() as i64,
+                    (cy + rng.f(-r, r)).round() as i64,
+                )
+            })
+            .collect();
+        let mut g = saqa::eval::raster::Grid::default();
+        let is_line = i % 3 == 0;
+        if is_line {
+            g.line(ring[0], ring[1], 1);
+        } else {
+            g.fill_polygons(std::slice::from_ref(&ring), 1);
+        }
+        let f = g.fingerprint();
+        rasters
+            .push(json!({"ring": ring, "line": is_line, "count": f.0, "sum": f.1, "sumsq": f.2}));
+    }
+
+    let dump = json!({
+        "rasters": rasters,
+        "iou": iou,
+        "language": {
+            "hyps": hyps, "refs": refs,
+            "bleu": [scores.bleu_1, scores.bleu_2, scores.bleu_3, scores.bleu_4],
+            "rouge_l": scores.rouge_l, "cider": scores.cider, "cider_per_item": scores.cider_per_item,
+        },
+        "planning": planning,
+    });
+    std::fs::write(out, serde_json::to_vec(&dump)?)?;
+    println!(
+        "wrote {out}: {} IoU cases, {} language items, {} planning samples",
+        n,
+        n,
+        n / 2
+    );
+    Ok(())
+}

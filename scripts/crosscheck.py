@@ -1,0 +1,164 @@
+"""Compare saqa's metric values (written by `examples/crosscheck_dump.rs`)
+with the references: shapely for rotated-box IoU, pycocoevalcap for BLEU,
+ROUGE-L and CIDEr-D, and an independent implementation of the planning rules
+of SPEC Appendix A with OpenCV's fillPoly as the rasteriser.
+
+Usage: python crosscheck.py DUMP.json   (exit 1 on any disagreement)
+"""
+
+import json
+import math
+import sys
+
+import cv2
+import numpy as np
+from pycocoevalcap.bleu.bleu import Bleu
+from pycocoevalcap.cider.cider import Cider
+from pycocoevalcap.rouge.rouge import Rouge
+from shapely.geometry import Polygon
+
+failures = []
+
+
+def check(name, ours, ref, tol):
+    if not (abs(ours - ref) <= tol):
+        failures.append(f"{name}: saqa {ours!r} vs reference {ref!r}")
+
+
+def rect(b):
+    x, y, l, w, yaw = b
+    c, s = math.cos(yaw), math.sin(yaw)
+    return Polygon([(x + c * dx - s * dy, y + s * dx + c * dy) for dx, dy in [(l / 2, w / 2), (-l / 2, w / 2), (-l / 2, -w / 2), (l / 2, -w / 2)]])
+
+
+def iou_cases(cases):
+    for i, c in enumerate(cases):
+        a, b = rect(c["a"]), rect(c["b"])
+        inter = a.intersection(b).area
+        ref = inter / (a.area + b.area - inter)
+        check(f"iou[{i}]", c["saqa"], ref, 1e-9)
+    print(f"IoU: {len(cases)} cases against shapely")
+
+
+def language(d):
+    gts = {i: refs for i, refs in enumerate(d["refs"])}
+    res = {i: [h] for i, h in enumerate(d["hyps"])}
+    bleu, _ = Bleu(4).compute_score(gts, res, verbose=0)
+    for k in range(4):
+        check(f"bleu_{k + 1}", d["bleu"][k], bleu[k], 1e-9)
+    rouge, _ = Rouge().compute_score(gts, res)
+    check("rouge_l", d["rouge_l"], rouge, 1e-9)
+    cider, per_item = Cider().compute_score(gts, res)
+    check("cider", d["cider"], cider, 1e-9)
+    for i, (o, r) in enumerate(zip(d["cider_per_item"], per_item)):
+        check(f"cider[{i}]", o, r, 1e-9)
+    print(f"language: {len(res)} items against pycocoevalcap (BLEU {bleu[3]:.6f}, ROUGE-L {rouge:.6f}, CIDEr {cider:.6f})")
+
+
+# --- planning, written from SPEC Appendix A -------------------------------------------------
+DX = float(np.float32(0.1))
+BX = float(np.float32(-49.95))
+
+
+def cell(v):
+    return int(np.round((v - BX + DX / 2) / DX))  # numpy rounds half to even
+
+
+def box_poly(x, y, l, w, yaw):
+    c, s = math.cos(yaw), math.sin(yaw)
+    pts = [(x + c * dx - s * dy, y + s * dx + c * dy) for dx, dy in [(l / 2, w / 2), (l / 2, -w / 2), (-l / 2, -w / 2), (-l / 2, w / 2)]]
+    return np.array([[cell(px), cell(py)] for px, py in pts], dtype=np.int32)
+
+
+EGO_CELLS = np.array([[ix - 499.5, iy - 499.5] for ix in range(494, 535) for iy in range(491, 509)])
+
+
+def hits(traj, grids):
+    out = []
+    prev = (0.0, 0.0)
+    for k in range(6):
+        p = traj[k]
+        d = (p[0] - prev[0], p[1] - prev[1])
+        heading = 0.0 if math.hypot(*d) < 1.0 else math.atan2(d[1], d[0])
+        prev = p
+        c, s = float(np.float32(math.cos(heading))), float(np.float32(math.sin(heading)))
+        rx = np.round(c * EGO_CELLS[:, 0] - s * EGO_CELLS[:, 1] + 499.5) + p[0] / DX
+        ry = np.round(s * EGO_CELLS[:, 0] + c * EGO_CELLS[:, 1] + 499.5) + p[1] / DX
+        col = np.clip(np.trunc(rx).astype(np.int64), 0, 999)
+        row = np.clip(np.trunc(ry).astype(np.int64), 0, 999)
+        out.append(bool(grids[k][row, col].any()))
+    return out
+
+
+def footprint_leaves(drivable, p, heading):
+    foot = np.zeros((1000, 1000), np.uint8)
+    cv2.fillPoly(foot, [box_poly(p[0] + 1.485793, p[1], 4.08, 1.85, heading)], 1)
+    return bool(np.logical_and(foot == 1, drivable == 0).any())
+
+
+def planning(samples):
+    for i, smp in enumerate(samples):
+        gt, pred = smp["gt"], smp["pred"]
+        errs = [math.hypot(p[0] - g[0], p[1] - g[1]) for p, g in zip(pred, gt["gt_trajectory"])]
+        for t, n in enumerate([2, 4, 6]):
+            check(f"planning[{i}].l2[{t}]", smp["l2"][t], sum(errs[:n]) / n, 1e-12)
+        grids = []
+        for boxes in gt["obstacles"]:
+            g = np.zeros((1000, 1000), np.uint8)
+            for b in boxes:
+                cv2.fillPoly(g, [box_poly(*b)], 1)
+            grids.append(g)
+        ph, gh = hits(pred, grids), hits(gt["gt_trajectory"], grids)
+        coll = [any(ph[k] and not gh[k] for k in range(n)) for n in [2, 4, 6]]
+        if coll != smp["collision"]:
+            failures.append(f"planning[{i}].collision: saqa {smp['collision']} vs reference {coll}")
+        drivable = np.zeros((1000, 1000), np.uint8)
+        for poly in gt["drivable"]:
+            cv2.fillPoly(drivable, [np.array([[cell(x), cell(y)] for x, y in poly["exterior"]], np.int32)], 1)
+        for poly in gt["drivable"]:
+            for h in poly["holes"]:
+                cv2.fillPoly(drivable, [np.array([[cell(x), cell(y)] for x, y in h], np.int32)], 0)
+        rec_out = footprint_leaves(drivable, (0.0, 0.0), 0.0)
+        out = []
+        prev = (0.0, 0.0)
+        for p in pred:
+            out.append(footprint_leaves(drivable, p, math.atan2(p[1] - prev[1], p[0] - prev[0])))
+            prev = p
+        inter = [(not rec_out) and any(out[:n]) for n in [2, 4, 6]]
+        if inter != smp["intersection"]:
+            failures.append(f"planning[{i}].intersection: saqa {smp['intersection']} vs reference {inter}")
+    print(f"planning: {len(samples)} samples against an independent implementation (OpenCV fillPoly)")
+
+
+def rasters(cases):
+    for i, c in enumerate(cases):
+        g = np.zeros((1000, 1000), np.uint8)
+        ring = np.array(c["ring"], np.int64)
+        if c["line"]:
+            cv2.line(g, tuple(int(v) for v in ring[0]), tuple(int(v) for v in ring[1]), 1, 1, cv2.LINE_8)
+        else:
+            cv2.fillPoly(g, [ring.astype(np.int32)], 1, cv2.LINE_8)
+        idx = np.flatnonzero(g).astype(np.uint64)
+        ref = (len(idx), int(idx.sum()), int((idx * idx).sum()) % (1 << 64))
+        ours = (c["count"], c["sum"], c["sumsq"])
+        if ours != ref:
+            failures.append(f"raster[{i}] ({'line' if c['line'] else 'polygon'} {c['ring']}): saqa {ours} vs OpenCV {ref}")
+    print(f"rasters: {len(cases)} polygons and lines against OpenCV")
+
+
+def main():
+    d = json.load(open(sys.argv[1]))
+    rasters(d["rasters"])
+    iou_cases(d["iou"])
+    language(d["language"])
+    planning(d["planning"])
+    if failures:
+        print(f"{len(failures)} disagreements:")
+        for f in failures[:50]:
+            print("  " + f)
+        sys.exit(1)
+    print("crosscheck: all values agree")
+
+
+if __name__ == "__main__":
+    main()
