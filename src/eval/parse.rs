@@ -321,5 +321,28 @@ mod tests {
             let _ = parse_point(&s);
             let _ = parse_number(&s);
         }
+        // Arbitrary bytes (lossily decoded), and mutations of a valid answer.
+        let valid = "The object is a car in the CAM_FRONT, location: (+12.3, -4.5), length: 4.5, width: 1.9, height: 1.6, angles in degree: -3.2.";
+        for i in 0..20_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let bytes: Vec<u8> = if i % 2 == 0 {
+                (0..(x % 200))
+                    .map(|j| (x.rotate_left(j as u32) & 0xff) as u8)
+                    .collect()
+            } else {
+                let mut b = valid.as_bytes().to_vec();
+                let at = (x % b.len() as u64) as usize;
+                b[at] = (x >> 8) as u8;
+                b.truncate(((x >> 16) % (b.len() as u64 + 1)) as usize);
+                b
+            };
+            let s = String::from_utf8_lossy(&bytes);
+            let _ = parse_objects(&s);
+            let _ = parse_number(&s);
+            let _ = parse_point(&s);
+            let _ = crate::eval::planning::parse_waypoints(&s);
+        }
     }
 }
