@@ -10,6 +10,7 @@ pub mod cli;
 pub mod eval;
 pub mod generate;
 pub mod geometry;
+pub mod loader;
 pub mod nuscenes;
 pub mod openlane;
 pub mod output;

@@ -19,7 +19,7 @@ fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
     let config = TaskConfig::default();
     let mut out = Vec::new();
     for token in db.sample_tokens_sorted() {
-        let scene = scene_with_lanes(&db, Some(&index), &token).unwrap();
+        let scene = scene_with_lanes(&db, Some(&index), &token, Default::default()).unwrap();
         for id in TaskId::ALL {
             for seed in 0..3 {
                 for k in 0..3 {

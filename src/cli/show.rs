@@ -46,7 +46,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .as_deref()
         .map(SubsetIndex::load)
         .transpose()?;
-    let scene = scene_with_lanes(&db, index.as_ref(), &record.sample_token)?;
+    let scene = scene_with_lanes(
+        &db,
+        index.as_ref(),
+        &record.sample_token,
+        Default::default(),
+    )?;
     let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
     let images: Vec<_> = record
         .images

@@ -255,8 +255,9 @@ pub fn scene_with_lanes(
     db: &NuScenes,
     openlane: Option<&SubsetIndex>,
     token: &str,
+    options: SceneOptions,
 ) -> Result<Scene, GenerateError> {
-    let mut scene = db.build_scene(token, SceneOptions::default())?;
+    let mut scene = db.build_scene(token, options)?;
     if let (Some(index), Some(front)) = (openlane, scene.camera(CameraChannel::Front))
         && let Some(lanes) = index.lanes_for(
             &scene.scene_token,
@@ -276,7 +277,7 @@ fn sample_pairs(
     config: &GenerateConfig,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
-    let scene = scene_with_lanes(db, openlane, token)?;
+    let scene = scene_with_lanes(db, openlane, token, SceneOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
         skips: Vec::new(),
@@ -355,31 +356,10 @@ fn render_images(
                 message: e.to_string(),
             })?
             .to_rgb8();
-        let mut geometry = Vec::new();
-        for (i, p) in prompts.iter().enumerate() {
-            match p {
-                Prompt::Arrow { box_2d, .. } => {
-                    let mut rng =
-                        input.rng(pair.task, &format!("arrow-{}-{i}", camera.channel.name()));
-                    let Some(arrow) = layout_arrow(box_2d, img.width(), img.height(), &mut rng)
-                    else {
-                        return Ok(Err(Skip::ArrowDoesNotFit));
-                    };
-                    draw_arrow(&mut img, &arrow);
-                    geometry.push(PromptGeometry::Arrow {
-                        tail: arrow.tail,
-                        tip: arrow.tip,
-                    });
-                }
-                Prompt::Mask { box_2d, .. } => {
-                    let px = fill_box(&mut img, box_2d, MASK_RGB);
-                    geometry.push(PromptGeometry::Mask {
-                        box_2d: rect_array(box_2d),
-                        pixels: [px.x0, px.y0, px.x1, px.y1],
-                    });
-                }
-            }
-        }
+        let Some(geometry) = draw_prompts(&mut img, camera.channel, &prompts, pair.task, input)
+        else {
+            return Ok(Err(Skip::ArrowDoesNotFit));
+        };
         let name = format!("{record_id}_{}.jpg", camera.channel.name());
         let bytes = encode_jpeg(&img, quality).map_err(|message| GenerateError::Image {
             path: PathBuf::from(&name),
@@ -394,6 +374,40 @@ fn render_images(
         });
     }
     Ok(Ok((refs, files)))
+}
+
+/// Draw a camera's prompts into its decoded image; `None` when an arrow does
+/// not fit. Arrow layouts are seeded by (draw, camera, prompt index), so the
+/// loader's in-memory images equal the generator's before JPEG encoding.
+pub fn draw_prompts(
+    img: &mut image::RgbImage,
+    camera: CameraChannel,
+    prompts: &[&Prompt],
+    task: TaskId,
+    input: &TaskInput,
+) -> Option<Vec<PromptGeometry>> {
+    let mut geometry = Vec::new();
+    for (i, p) in prompts.iter().enumerate() {
+        match p {
+            Prompt::Arrow { box_2d, .. } => {
+                let mut rng = input.rng(task, &format!("arrow-{}-{i}", camera.name()));
+                let arrow = layout_arrow(box_2d, img.width(), img.height(), &mut rng)?;
+                draw_arrow(img, &arrow);
+                geometry.push(PromptGeometry::Arrow {
+                    tail: arrow.tail,
+                    tip: arrow.tip,
+                });
+            }
+            Prompt::Mask { box_2d, .. } => {
+                let px = fill_box(img, box_2d, MASK_RGB);
+                geometry.push(PromptGeometry::Mask {
+                    box_2d: rect_array(box_2d),
+                    pixels: [px.x0, px.y0, px.x1, px.y1],
+                });
+            }
+        }
+    }
+    Some(geometry)
 }
 
 fn rect_array(r: &Rect) -> [f64; 4] {

@@ -1,0 +1,333 @@
+//! The on-the-fly SA-QA loader: a dataset view over a split that turns an
+//! index into a training item (question, answer, typed target, the six camera
+//! images decoded with their prompts drawn in memory, the LIDAR_TOP points in
+//! the ego frame, and the cameras' intrinsics and extrinsics).
+//!
+//! Deterministic: item = f(seed, epoch, index). Each epoch re-draws every pair
+//! (other objects, lanes, horizons, phrasings, arrow directions) and
+//! reshuffles the order, from a per-epoch seed `hash(seed, epoch)`. Sharded:
+//! rank r of a world of size w sees indices r, r + w, r + 2w, ... of the
+//! epoch's order, so data-parallel trainers get disjoint parts. Parallel and
+//! bounded: [`SaQaDataset::epoch`] decodes and renders one batch of
+//! `prefetch` items at a time on the rayon pool, at most two batches ahead of
+//! the consumer, so memory stays flat however long it runs.
+//!
+//! ```no_run
+//! use saqa::loader::{LoaderConfig, SaQaDataset};
+//! let db = saqa::nuscenes::NuScenes::load("fixtures/nuscenes", "v1.0-mini")?;
+//! let lanes = saqa::openlane::SubsetIndex::load("fixtures/openlane".as_ref())?;
+//! let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
+//! let ds = std::sync::Arc::new(SaQaDataset::new(db, Some(lanes), saqa::tasks::Templates::bundled()?, &scenes, LoaderConfig::default()));
+//! for batch in ds.epoch(0).batches(8).take(2) {
+//!     for item in batch? {
+//!         println!("{} {}: {} -> {}", item.task, item.sample_token, item.question, item.answer);
+//!     }
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::sync::Arc;
+use std::sync::mpsc::{Receiver, sync_channel};
+
+use image::RgbImage;
+use nalgebra::{Isometry3, Matrix3};
+use rand::SeedableRng;
+use rayon::prelude::*;
+
+use crate::generate::{GenerateError, PromptGeometry, draw_prompts, scene_with_lanes};
+use crate::nuscenes::NuScenes;
+use crate::openlane::SubsetIndex;
+use crate::scene::{CameraChannel, LidarPoint};
+use crate::tasks::{Skip, Target, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
+
+/// How the loader draws and shards.
+#[derive(Debug, Clone)]
+pub struct LoaderConfig {
+    pub seed: u64,
+    pub tasks: Vec<TaskId>,
+    /// (rank, world size).
+    pub shard: (usize, usize),
+    /// Items decoded ahead of the consumer (one batch).
+    pub prefetch: usize,
+    pub load_points: bool,
+    pub task_config: TaskConfig,
+}
+
+impl Default for LoaderConfig {
+    fn default() -> Self {
+        LoaderConfig {
+            seed: 0,
+            tasks: TaskId::ALL.to_vec(),
+            shard: (0, 1),
+            prefetch: 16,
+            load_points: true,
+            task_config: TaskConfig::default(),
+        }
+    }
+}
+
+/// One camera as the model sees it.
+#[derive(Debug, Clone)]
+pub struct CameraImage {
+    pub channel: CameraChannel,
+    pub rgb: RgbImage,
+    /// Prompts drawn into this image (empty when it is the original).
+    pub prompts: Vec<PromptGeometry>,
+    pub intrinsic: Matrix3<f64>,
+    /// From the sample's ego frame to this camera.
+    pub camera_from_ego: Isometry3<f64>,
+}
+
+/// One training item.
+#[derive(Debug, Clone)]
+pub struct Item {
+    pub epoch: u64,
+    /// Position in this rank's epoch.
+    pub index: usize,
+    pub task: TaskId,
+    pub sample_token: String,
+    pub question: String,
+    pub answer: String,
+    pub target: Target,
+    /// The six cameras in `CameraChannel::ALL` order.
+    pub images: Vec<CameraImage>,
+    /// LIDAR_TOP points in the ego frame (when `load_points`).
+    pub points: Option<Vec<LidarPoint>>,
+}
+
+/// A dataset view over the samples of some scenes.
+pub struct SaQaDataset {
+    db: Arc<NuScenes>,
+    openlane: Option<Arc<SubsetIndex>>,
+    templates: Arc<Templates>,
+    samples: Vec<String>,
+    config: LoaderConfig,
+}
+
+impl SaQaDataset {
+    /// The samples of `scenes` (by name; names not in the tables are left out), in (scene, time) order.
+    pub fn new(
+        db: NuScenes,
+        openlane: Option<SubsetIndex>,
+        templates: Templates,
+        scenes: &[String],
+        config: LoaderConfig,
+    ) -> Self {
+        let mut names: Vec<&String> = scenes.iter().collect();
+        names.sort();
+        names.dedup();
+        let mut samples = Vec::new();
+        for name in names {
+            if let Some(scene) = db.scene.records().iter().find(|s| &s.name == name) {
+                samples.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
+            }
+        }
+        SaQaDataset {
+            db: Arc::new(db),
+            openlane: openlane.map(Arc::new),
+            templates: Arc::new(templates),
+            samples,
+            config,
+        }
+    }
+
+    /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
+    pub fn len(&self) -> usize {
+        let total = self.samples.len() * self.config.tasks.len();
+        let (rank, world) = self.config.shard;
+        total / world + usize::from(rank < total % world)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The epoch's order of all (sample, task) slots, before sharding.
+    fn order(&self, epoch: u64) -> Vec<usize> {
+        let mut order: Vec<usize> = (0..self.samples.len() * self.config.tasks.len()).collect();
+        let seed = crate::seed::hash64(&[
+            &self.config.seed.to_string(),
+            &epoch.to_string(),
+            "loader-order",
+        ]);
+        rand::seq::SliceRandom::shuffle(
+            order.as_mut_slice(),
+            &mut rand_pcg::Pcg64::seed_from_u64(seed),
+        );
+        order
+    }
+
+    /// Item `index` of `epoch` for this rank; `Ok(Err(skip))` when that slot's
+    /// pair cannot be made (no lanes, no candidate, ...).
+    pub fn get(&self, epoch: u64, index: usize) -> Result<Result<Item, Skip>, GenerateError> {
+        let (rank, world) = self.config.shard;
+        let order = self.order(epoch);
+        let Some(&slot) = order.get(index * world + rank) else {
+            return Ok(Err(Skip::Exhausted));
+        };
+        self.slot(epoch, index, slot)
+    }
+
+    fn slot(
+        &self,
+        epoch: u64,
+        index: usize,
+        slot: usize,
+    ) -> Result<Result<Item, Skip>, GenerateError> {
+        let ntasks = self.config.tasks.len();
+        let (sample, id) = (
+            &self.samples[slot / ntasks],
+            self.config.tasks[slot % ntasks],
+        );
+        let options = crate::nuscenes::SceneOptions {
+            load_points: self.config.load_points,
+        };
+        let mut scene = scene_with_lanes(&self.db, self.openlane.as_deref(), sample, options)?;
+        let seed = crate::seed::hash64(&[
+            &self.config.seed.to_string(),
+            &epoch.to_string(),
+            "loader-draw",
+        ]);
+        let input = TaskInput {
+            scene: &scene,
+            config: &self.config.task_config,
+            seed,
+            k: 0,
+        };
+        let pair = match make_pair(task(id), &input, &self.templates) {
+            Ok(p) => p,
+            Err(skip) => return Ok(Err(skip)),
+        };
+        let mut images = Vec::with_capacity(scene.cameras.len());
+        for camera in &scene.cameras {
+            let mut rgb = image::open(&camera.image_path)
+                .map_err(|e| GenerateError::Image {
+                    path: camera.image_path.clone(),
+                    message: e.to_string(),
+                })?
+                .to_rgb8();
+            let prompts: Vec<_> = pair
+                .prompts
+                .iter()
+                .filter(|p| p.camera() == camera.channel)
+                .collect();
+            let Some(geometry) = draw_prompts(&mut rgb, camera.channel, &prompts, id, &input)
+            else {
+                return Ok(Err(Skip::ArrowDoesNotFit));
+            };
+            images.push(CameraImage {
+                channel: camera.channel,
+                rgb,
+                prompts: geometry,
+                intrinsic: camera.pinhole.intrinsic,
+                camera_from_ego: camera.camera_from_ego,
+            });
+        }
+        let points = scene.lidar.points.take();
+        Ok(Ok(Item {
+            epoch,
+            index,
+            task: id,
+            sample_token: scene.sample_token.clone(),
+            question: pair.question,
+            answer: pair.answer,
+            target: pair.target,
+            images,
+            points,
+        }))
+    }
+
+    /// This rank's items of `epoch`, in index order, skipped slots left out
+    /// (see [`EpochIter::skipped`]). Decoding runs one batch ahead.
+    pub fn epoch(self: &Arc<Self>, epoch: u64) -> EpochIter {
+        let (tx, rx) = sync_channel::<Vec<Result<Result<Item, Skip>, GenerateError>>>(1);
+        let ds = Arc::clone(self);
+        let order = ds.order(epoch);
+        let (rank, world) = ds.config.shard;
+        let mine: Vec<(usize, usize)> = order
+            .into_iter()
+            .skip(rank)
+            .step_by(world.max(1))
+            .enumerate()
+            .collect();
+        let prefetch = ds.config.prefetch.max(1);
+        std::thread::spawn(move || {
+            for chunk in mine.chunks(prefetch) {
+                let batch: Vec<_> = chunk
+                    .par_iter()
+                    .map(|&(i, slot)| ds.slot(epoch, i, slot))
+                    .collect();
+                if tx.send(batch).is_err() {
+                    return; // the consumer stopped
+                }
+            }
+        });
+        EpochIter {
+            rx,
+            buffer: std::collections::VecDeque::new(),
+            skipped: 0,
+        }
+    }
+}
+
+/// Items of one epoch (see [`SaQaDataset::epoch`]).
+pub struct EpochIter {
+    rx: Receiver<Vec<Result<Result<Item, Skip>, GenerateError>>>,
+    buffer: std::collections::VecDeque<Result<Result<Item, Skip>, GenerateError>>,
+    skipped: usize,
+}
+
+impl EpochIter {
+    /// Slots skipped so far (their pair could not be made).
+    pub fn skipped(&self) -> usize {
+        self.skipped
+    }
+
+    /// Group items into batches of `n` (the last may be shorter).
+    pub fn batches(self, n: usize) -> Batches {
+        Batches {
+            inner: self,
+            n: n.max(1),
+        }
+    }
+}
+
+impl Iterator for EpochIter {
+    type Item = Result<Item, GenerateError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(r) = self.buffer.pop_front() {
+                match r {
+                    Ok(Ok(item)) => return Some(Ok(item)),
+                    Ok(Err(_)) => self.skipped += 1,
+                    Err(e) => return Some(Err(e)),
+                }
+                continue;
+            }
+            self.buffer.extend(self.rx.recv().ok()?);
+        }
+    }
+}
+
+/// Batches of items.
+pub struct Batches {
+    inner: EpochIter,
+    n: usize,
+}
+
+impl Iterator for Batches {
+    type Item = Result<Vec<Item>, GenerateError>;
+    fn next(&mut self) -> Option<Self::Item> {
+        let mut batch = Vec::with_capacity(self.n);
+        for r in self.inner.by_ref() {
+            match r {
+                Ok(item) => batch.push(item),
+                Err(e) => return Some(Err(e)),
+            }
+            if batch.len() == self.n {
+                break;
+            }
+        }
+        (!batch.is_empty()).then_some(Ok(batch))
+    }
+}

@@ -1,0 +1,153 @@
+//! The on-the-fly loader: item = f(seed, epoch, index), epochs re-draw,
+//! ranks partition, prompts drawn in memory, batches.
+
+mod common;
+
+use std::collections::BTreeSet;
+use std::sync::Arc;
+
+use saqa::generate::PromptGeometry;
+use saqa::loader::{Item, LoaderConfig, SaQaDataset};
+use saqa::tasks::{TaskId, Templates};
+
+fn dataset(config: LoaderConfig) -> Arc<SaQaDataset> {
+    let (db, index) = common::fixture_world();
+    let scenes = vec!["synth-0001".to_string(), "synth-0003".to_string()];
+    Arc::new(SaQaDataset::new(
+        db,
+        Some(index),
+        Templates::bundled().unwrap(),
+        &scenes,
+        config,
+    ))
+}
+
+fn key(i: &Item) -> String {
+    format!(
+        "{} {} {} {} {:?}",
+        i.task,
+        i.sample_token,
+        i.question,
+        i.answer,
+        i.images
+            .iter()
+            .map(|c| c.prompts.clone())
+            .collect::<Vec<_>>()
+    )
+}
+
+#[test]
+fn items_are_a_function_of_seed_epoch_index() {
+    let cfg = LoaderConfig {
+        load_points: false,
+        tasks: vec![TaskId::Sp01, TaskId::Sp03, TaskId::Sr03],
+        ..LoaderConfig::default()
+    };
+    let a = dataset(LoaderConfig {
+        prefetch: 1,
+        ..cfg.clone()
+    });
+    let b = dataset(LoaderConfig {
+        prefetch: 7,
+        ..cfg.clone()
+    });
+    assert_eq!(a.len(), 20 * 3);
+    let ea: Vec<String> = a.epoch(3).map(|r| key(&r.unwrap())).collect();
+    let eb: Vec<String> = b.epoch(3).map(|r| key(&r.unwrap())).collect();
+    assert_eq!(ea, eb, "prefetch depth does not change the items");
+    // Random access gives the same items as iteration.
+    let mut it = a.epoch(3);
+    let first: Vec<Item> = it.by_ref().take(12).map(Result::unwrap).collect();
+    for item in &first {
+        let again = a.get(3, item.index).unwrap().unwrap();
+        assert_eq!(key(&again), key(item));
+        for (x, y) in again.images.iter().zip(&item.images) {
+            assert!(x.rgb == y.rgb, "decoded and drawn identically");
+        }
+    }
+    // A new epoch re-draws and reorders; a new seed too.
+    let e4: Vec<String> = a.epoch(4).map(|r| key(&r.unwrap())).collect();
+    assert_ne!(ea, e4);
+    let c = dataset(LoaderConfig { seed: 1, ..cfg });
+    let c3: Vec<String> = c.epoch(3).map(|r| key(&r.unwrap())).collect();
+    assert_ne!(ea, c3);
+    // Every slot is an item or a counted skip.
+    let mut it = a.epoch(3);
+    let n = it.by_ref().count();
+    assert_eq!(n + it.skipped(), a.len());
+}
+
+#[test]
+fn ranks_partition_the_epoch() {
+    let world = 3;
+    let mut all = BTreeSet::new();
+    let mut total = 0;
+    for rank in 0..world {
+        let ds = dataset(LoaderConfig {
+            shard: (rank, world),
+            load_points: false,
+            tasks: vec![TaskId::Sp02, TaskId::Sr02],
+            ..LoaderConfig::default()
+        });
+        total += ds.len();
+        for item in ds.epoch(0) {
+            let item = item.unwrap();
+            assert!(
+                all.insert((item.sample_token.clone(), item.task)),
+                "a slot seen by two ranks"
+            );
+        }
+    }
+    assert_eq!(total, 20 * 2);
+    assert_eq!(
+        all.len(),
+        40,
+        "together the ranks see every (sample, task) slot"
+    );
+}
+
+#[test]
+fn images_points_and_prompts_in_memory() {
+    let ds = dataset(LoaderConfig {
+        tasks: vec![TaskId::Sp03, TaskId::Sp04],
+        prefetch: 4,
+        ..LoaderConfig::default()
+    });
+    let mut seen = 0;
+    for batch in ds.epoch(0).batches(5) {
+        let batch = batch.unwrap();
+        assert!(batch.len() <= 5);
+        for item in batch {
+            assert_eq!(item.images.len(), 6);
+            let pts = item.points.as_ref().unwrap();
+            assert!(pts.len() > 1000);
+            let prompted: Vec<_> = item
+                .images
+                .iter()
+                .filter(|c| !c.prompts.is_empty())
+                .collect();
+            assert_eq!(prompted.len(), 1);
+            let cam = prompted[0];
+            assert_eq!((cam.rgb.width(), cam.rgb.height()), (1600, 900));
+            match &cam.prompts[0] {
+                PromptGeometry::Arrow { tip, .. } => {
+                    assert_eq!(
+                        cam.rgb
+                            .get_pixel(tip[0].round() as u32, tip[1].round() as u32)
+                            .0,
+                        [255, 0, 0]
+                    );
+                }
+                PromptGeometry::Mask { pixels, .. } => {
+                    for y in pixels[1]..pixels[3] {
+                        for x in pixels[0]..pixels[2] {
+                            assert_eq!(cam.rgb.get_pixel(x, y).0, saqa::render::MASK_RGB);
+                        }
+                    }
+                }
+            }
+            seen += 1;
+        }
+    }
+    assert!(seen > 30, "{seen}");
+}
