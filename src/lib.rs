@@ -11,6 +11,8 @@ pub mod eval;
 pub mod generate;
 pub mod geometry;
 pub mod loader;
+#[cfg(feature = "model")]
+pub mod model;
 pub mod nuscenes;
 pub mod openlane;
 pub mod output;

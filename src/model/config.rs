@@ -1,0 +1,67 @@
+//! Model sizes.
+
+/// Sizes of the Q-Former. `paper()` is the published configuration,
+/// `demo()` a CPU-sized one for the training demo and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct QFormerConfig {
+    pub d_model: usize,
+    pub n_heads: usize,
+    pub n_layers: usize,
+    /// Learnable carrier queries (projected to the language model).
+    pub n_carrier: usize,
+    /// Learnable instance queries (detection).
+    pub n_instance: usize,
+    /// Queries propagated from the memory bank.
+    pub n_propagated: usize,
+    /// Memory tokens appended to the self-attention keys and values.
+    pub n_memory: usize,
+    pub ffn_dim: usize,
+    /// Detection classes (the 10 nuScenes classes).
+    pub n_classes: usize,
+    /// Width of the language model the carrier tokens are projected to.
+    pub llm_dim: usize,
+    /// Sine frequencies per coordinate in the positional encoding.
+    pub pe_freqs: usize,
+    /// Depth bins of the image-key frustum (PETR style).
+    pub depth_bins: usize,
+}
+
+impl QFormerConfig {
+    pub fn paper() -> Self {
+        QFormerConfig {
+            d_model: 256,
+            n_heads: 8,
+            n_layers: 6,
+            n_carrier: 256,
+            n_instance: 600,
+            n_propagated: 300,
+            n_memory: 600,
+            ffn_dim: 2048,
+            n_classes: 10,
+            llm_dim: 4096,
+            pe_freqs: 32,
+            depth_bins: 16,
+        }
+    }
+
+    pub fn demo() -> Self {
+        QFormerConfig {
+            d_model: 32,
+            n_heads: 4,
+            n_layers: 2,
+            n_carrier: 8,
+            n_instance: 24,
+            n_propagated: 8,
+            n_memory: 16,
+            ffn_dim: 64,
+            n_classes: 10,
+            llm_dim: 48,
+            pe_freqs: 4,
+            depth_bins: 4,
+        }
+    }
+
+    pub fn head_dim(&self) -> usize {
+        self.d_model / self.n_heads
+    }
+}
