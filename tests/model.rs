@@ -513,3 +513,67 @@ fn safetensors_round_trip_gives_identical_outputs() {
     assert_eq!(bits(&before.instances), bits(&after.instances));
     assert_eq!(bits(&before.llm_tokens), bits(&after.llm_tokens));
 }
+
+#[test]
+fn training_demo_runs_and_reports() {
+    // Two epochs on the example data: the report has both runs, their curves
+    // and the gates, and the first epoch (image only in both runs) is identical.
+    let (db, index) = {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+        (
+            saqa::nuscenes::NuScenes::load(root.join("nuscenes"), "v1.0-mini").unwrap(),
+            saqa::openlane::SubsetIndex::load(&root.join("openlane")).unwrap(),
+        )
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let cfg = saqa::model::train::TrainConfig {
+        seed: 3,
+        epochs: 2,
+        lr: 2e-3,
+        out: tmp.path().to_path_buf(),
+    };
+    let r = saqa::model::train::train(
+        db,
+        Some(index),
+        &["synth-0001".into()],
+        &["synth-0003".into()],
+        &cfg,
+        &|_| {},
+    )
+    .unwrap();
+    assert_eq!(r.image_only.loss_curve.len(), 2);
+    assert_eq!(
+        r.image_only.loss_curve[0], r.lidar_injected.loss_curve[0],
+        "same seed, same first epoch"
+    );
+    assert!(
+        r.image_only.loss_curve[1] < r.image_only.loss_curve[0],
+        "{:?}",
+        r.image_only.loss_curve
+    );
+    assert_eq!(r.lidar_injected.lidar_from_epoch, Some(1));
+    assert!(
+        r.image_only
+            .gates
+            .iter()
+            .flatten()
+            .flatten()
+            .all(|g| *g == 0.0),
+        "image-only training never moves the gates"
+    );
+    assert!(
+        r.lidar_injected.gates[1]
+            .iter()
+            .flatten()
+            .any(|g| *g != 0.0),
+        "with LiDAR the gates open"
+    );
+    assert!(r.image_only.heldout_records > 0);
+    for f in [
+        "report.json",
+        "image_only.safetensors",
+        "lidar_injected.safetensors",
+    ] {
+        assert!(tmp.path().join(f).is_file(), "{f}");
+    }
+}

@@ -9,6 +9,8 @@ mod inspect;
 mod show;
 mod stats;
 mod synth;
+#[cfg(feature = "model")]
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -39,6 +41,9 @@ enum Command {
     Show(show::Args),
     /// Summarise a generated qa.jsonl: counts per task and class, answer distributions.
     Stats(stats::Args),
+    /// Train the fusion-model demo: image only vs LiDAR injected through the gates.
+    #[cfg(feature = "model")]
+    Train(train::Args),
     /// Write the bundled example world (the `fixtures/` folder) in the real formats.
     Synth(synth::Args),
 }
@@ -53,5 +58,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Show(args) => show::run(args),
         Command::Stats(args) => stats::run(args),
         Command::Synth(args) => synth::run(args),
+        #[cfg(feature = "model")]
+        Command::Train(args) => train::run(args),
     }
 }

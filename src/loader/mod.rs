@@ -38,7 +38,10 @@ use crate::generate::{GenerateError, PromptGeometry, draw_prompts, scene_with_la
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::scene::{CameraChannel, LidarPoint};
-use crate::tasks::{Skip, Target, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
+use crate::tasks::{
+    ObjectTarget, Skip, Target, TaskConfig, TaskId, TaskInput, Templates, is_observable, make_pair,
+    task,
+};
 
 /// How the loader draws and shards.
 #[derive(Debug, Clone)]
@@ -93,6 +96,9 @@ pub struct Item {
     pub images: Vec<CameraImage>,
     /// LIDAR_TOP points in the ego frame (when `load_points`).
     pub points: Option<Vec<LidarPoint>>,
+    /// Every observable object of the keyframe (detection class, >= 1 lidar
+    /// point), for dense supervision such as a detection head's.
+    pub objects: Vec<ObjectTarget>,
 }
 
 /// A dataset view over the samples of some scenes.
@@ -224,6 +230,12 @@ impl SaQaDataset {
             });
         }
         let points = scene.lidar.points.take();
+        let objects = scene
+            .objects
+            .iter()
+            .filter(|o| is_observable(o))
+            .filter_map(ObjectTarget::of)
+            .collect();
         Ok(Ok(Item {
             epoch,
             index,
@@ -234,6 +246,7 @@ impl SaQaDataset {
             target: pair.target,
             images,
             points,
+            objects,
         }))
     }
 

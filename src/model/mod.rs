@@ -22,6 +22,7 @@ mod memory;
 mod norm;
 mod pe;
 mod qformer;
+pub mod train;
 
 pub use attention::{GatedCrossAttention, SelfAttention, separate_softmax_heads};
 pub use block::{BlockContext, GatedFusionBlock};
