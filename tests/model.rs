@@ -438,6 +438,7 @@ fn memory_bank_rules() {
         &Isometry3::new(Vector3::new(5.0, 0.0, 0.0), Vector3::zeros()),
     );
     assert!(bank.is_empty(), "a new scene clears the bank");
+    assert!(bank.tokens(3).unwrap().is_none());
 }
 
 #[test]

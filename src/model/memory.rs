@@ -68,4 +68,37 @@ impl MemoryBank {
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
     }
+
+    /// The first `n` entries as the model's memory (or propagated) tokens:
+    /// embeddings `[1, n, d]` and normalised reference points `[1, n, 3]`.
+    /// `None` when the bank is empty.
+    pub fn tokens(
+        &self,
+        n: usize,
+    ) -> candle_core::Result<Option<(candle_core::Tensor, candle_core::Tensor)>> {
+        let take: Vec<&MemoryEntry> = self.entries.iter().take(n).collect();
+        let Some(first) = take.first() else {
+            return Ok(None);
+        };
+        let d = first.embedding.len();
+        let emb: Vec<f32> = take
+            .iter()
+            .flat_map(|e| {
+                e.embedding
+                    .iter()
+                    .copied()
+                    .chain(std::iter::repeat(0.0))
+                    .take(d)
+            })
+            .collect();
+        let refs: Vec<f32> = take
+            .iter()
+            .flat_map(|e| super::pe::normalise(e.point_in_ego))
+            .collect();
+        let dev = candle_core::Device::Cpu;
+        Ok(Some((
+            candle_core::Tensor::from_vec(emb, (1, take.len(), d), &dev)?,
+            candle_core::Tensor::from_vec(refs, (1, take.len(), 3), &dev)?,
+        )))
+    }
 }
