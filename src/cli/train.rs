@@ -14,7 +14,7 @@ pub struct Args {
     dataset: DatasetArgs,
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 150)]
     epochs: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
