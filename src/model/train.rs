@@ -4,7 +4,8 @@
 //! supervised with every observable object's ego-frame box), twice from one
 //! seed: image only, and image pre-trained then LiDAR injected through the
 //! zero-initialised gates. Its boxes are then written as SP-02 answers for the
-//! held-out grounding benchmark and scored with `saqa eval grounding`.
+//! held-out grounding benchmark (`DIR/<run>.grounding.jsonl`, a predictions
+//! file `saqa eval grounding` reads) and scored by that evaluator.
 //!
 //! Deliberately small so it runs on 2 CPU cores: no image backbone (each
 //! camera is pooled to a 22 x 8 grid of colour and gradient cells, projected by
@@ -23,7 +24,7 @@ use serde::Serialize;
 use super::pe::{PC_RANGE, frustum_points, normalise};
 use super::{QFormer, QFormerConfig, QFormerInputs};
 use crate::bench::grounding::{GroundingRecord, frame_records};
-use crate::eval::grounding::{RangeScore, miou_by_range, score_answer};
+use crate::eval::grounding::RangeScore;
 use crate::loader::{Item, LoaderConfig, SaQaDataset};
 use crate::nuscenes::{NuScenes, SceneOptions};
 use crate::scene::DetectionClass;
@@ -418,21 +419,26 @@ fn run(
             if with_points { " (with LiDAR)" } else { "" }
         ));
     }
+    // The held-out answers, as a predictions file for the grounding evaluator.
     let with_points = lidar_from.is_some();
-    let mut items = Vec::new();
+    let msg = |e: &dyn std::fmt::Display| candle_core::Error::Msg(e.to_string());
+    let preds_path = weights.with_extension("grounding.jsonl");
+    let mut lines = String::new();
     for (frame, recs) in heldout {
         for (rec, cam) in recs {
-            let a = answer(&model, frame, with_points, rec, cam)?;
-            items.push((rec.range.clone(), score_answer(&rec.target, &a).0));
+            let mut v = serde_json::to_value(rec).map_err(|e| msg(&e))?;
+            v["prediction"] = answer(&model, frame, with_points, rec, cam)?.into();
+            lines.push_str(&v.to_string());
+            lines.push('\n');
         }
     }
-    let refs: Vec<(&str, f64)> = items.iter().map(|(r, v)| (r.as_str(), *v)).collect();
-    let (miou, ranges) = miou_by_range(&refs);
+    crate::output::write_atomic(&preds_path, lines.as_bytes()).map_err(|e| msg(&e))?;
+    let report = crate::eval::grounding::evaluate(&preds_path, None).map_err(|e| msg(&e))?;
     vm.save(weights)?;
     Ok(RunReport {
-        heldout_miou: miou,
-        heldout_ranges: ranges,
-        heldout_records: items.len(),
+        heldout_miou: report.miou,
+        heldout_ranges: report.ranges,
+        heldout_records: report.n,
         loss_curve: curve,
         gates,
         lidar_from_epoch: lidar_from,
