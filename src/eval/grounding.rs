@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::input::{InputError, Problem, read_jsonl, str_field};
+use super::input::{InputError, Problem, read_jsonl, str_field, unique_records};
 use super::parse::parse_object;
 use crate::bench::grounding::{GroundingRecord, GroundingTarget};
 use crate::generate::stats::RANGES;
@@ -106,30 +106,14 @@ pub fn evaluate(predictions: &Path, bench: Option<&Path>) -> Result<GroundingRep
     if let Some(b) = &bench_lines {
         problems.extend(b.problems.iter().cloned());
     }
-    let mut seen = HashMap::new();
-    for (line, m) in record_source {
-        match serde_json::from_value::<GroundingRecord>(serde_json::Value::Object(m.clone())) {
-            Ok(r) => {
-                if let Some(first) = seen.insert(r.id.clone(), *line) {
-                    problems.push(Problem {
-                        file: record_file.clone(),
-                        line: *line,
-                        message: format!(
-                            "duplicate id {:?} (first at line {first}); ignored",
-                            r.id
-                        ),
-                    });
-                } else {
-                    records.push(r);
-                }
-            }
-            Err(e) => problems.push(Problem {
-                file: record_file.clone(),
-                line: *line,
-                message: format!("not a grounding benchmark record: {e}"),
-            }),
-        }
-    }
+    let (found, _) = unique_records::<GroundingRecord>(
+        record_source,
+        &record_file,
+        "grounding benchmark record",
+        |r| &r.id,
+        &mut problems,
+    );
+    records.extend(found);
     let known: HashMap<&str, ()> = records.iter().map(|r| (r.id.as_str(), ())).collect();
     let mut pred_seen: HashMap<String, usize> = HashMap::new();
     for (line, m) in &pred_lines.records {

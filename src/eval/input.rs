@@ -136,3 +136,39 @@ pub fn str_field<'a>(m: &'a serde_json::Map<String, Value>, key: &str) -> Result
         None => Err(format!("missing field `{key}`")),
     }
 }
+
+/// Typed records with unique ids from JSON lines: a record that does not
+/// deserialise, or repeats an id, becomes a problem (the first one wins).
+/// Returns the records in file order and where each id was first seen.
+pub fn unique_records<T: serde::de::DeserializeOwned>(
+    lines: &[(usize, serde_json::Map<String, Value>)],
+    file: &str,
+    what: &str,
+    id: impl Fn(&T) -> &str,
+    problems: &mut Vec<Problem>,
+) -> (Vec<T>, std::collections::HashMap<String, usize>) {
+    let mut seen = std::collections::HashMap::new();
+    let mut out = Vec::new();
+    for (line, m) in lines {
+        let problem = |message: String| Problem {
+            file: file.to_string(),
+            line: *line,
+            message,
+        };
+        match serde_json::from_value::<T>(Value::Object(m.clone())) {
+            Ok(r) => {
+                let key = id(&r).to_string();
+                if let Some(first) = seen.get(&key) {
+                    problems.push(problem(format!(
+                        "duplicate id {key:?} (first at line {first}); ignored"
+                    )));
+                } else {
+                    seen.insert(key, *line);
+                    out.push(r);
+                }
+            }
+            Err(e) => problems.push(problem(format!("not a {what}: {e}"))),
+        }
+    }
+    (out, seen)
+}

@@ -15,7 +15,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::input::{InputError, Problem, read_jsonl, str_field};
+use super::input::{InputError, Problem, read_jsonl, str_field, unique_records};
 use super::parse::{
     ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
 };
@@ -202,31 +202,8 @@ pub fn evaluate(predictions: &Path, qa: Option<&Path>) -> Result<QaReport, Input
         .as_ref()
         .map_or(&pred_lines.records, |q| &q.records);
     let source_file = qa.unwrap_or(predictions).display().to_string();
-    let mut records: Vec<QaRecord> = Vec::new();
-    let mut seen: HashMap<String, usize> = HashMap::new();
-    for (line, m) in source {
-        match serde_json::from_value::<QaRecord>(serde_json::Value::Object(m.clone())) {
-            Ok(r) => {
-                if let Some(first) = seen.insert(r.id.clone(), *line) {
-                    problems.push(Problem {
-                        file: source_file.clone(),
-                        line: *line,
-                        message: format!(
-                            "duplicate id {:?} (first at line {first}); ignored",
-                            r.id
-                        ),
-                    });
-                } else {
-                    records.push(r);
-                }
-            }
-            Err(e) => problems.push(Problem {
-                file: source_file.clone(),
-                line: *line,
-                message: format!("not a QA record: {e}"),
-            }),
-        }
-    }
+    let (records, seen) =
+        unique_records::<QaRecord>(source, &source_file, "QA record", |r| &r.id, &mut problems);
     let file = predictions.display().to_string();
     let mut answers: HashMap<String, String> = HashMap::new();
     for (line, m) in &pred_lines.records {

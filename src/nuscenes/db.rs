@@ -208,6 +208,29 @@ impl LoadReport {
     }
 }
 
+/// The transform of every record's (translation, `[w, x, y, z]` rotation), by position.
+fn rigid_transforms<T: Record>(
+    table: &Table<T>,
+    pose: impl Fn(&T) -> (&Vec<f64>, &Vec<f64>),
+) -> Result<Vec<Isometry3<f64>>, LoadError> {
+    table
+        .records
+        .iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let (t, q) = pose(r);
+            isometry_from_wxyz(t, q).map_err(|source| {
+                let field = if matches!(source, crate::geometry::RotationError::Translation(_)) {
+                    "translation"
+                } else {
+                    "rotation"
+                };
+                table.problem(i, RecordProblem::Rotation { field, source })
+            })
+        })
+        .collect()
+}
+
 /// Clear `prev`/`next` links of a table that name no record of it, counting them.
 fn clear_dangling<T: Record>(
     table: &mut Table<T>,
@@ -345,40 +368,10 @@ impl NuScenes {
     }
 
     fn convert_values(&mut self) -> Result<(), LoadError> {
-        let t = &self.ego_pose;
-        self.global_from_ego = t
-            .records
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                isometry_from_wxyz(&r.translation, &r.rotation).map_err(|source| {
-                    t.problem(
-                        i,
-                        RecordProblem::Rotation {
-                            field: "rotation",
-                            source,
-                        },
-                    )
-                })
-            })
-            .collect::<Result<_, _>>()?;
+        self.global_from_ego = rigid_transforms(&self.ego_pose, |r| (&r.translation, &r.rotation))?;
+        self.ego_from_sensor =
+            rigid_transforms(&self.calibrated_sensor, |r| (&r.translation, &r.rotation))?;
         let t = &self.calibrated_sensor;
-        self.ego_from_sensor = t
-            .records
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                isometry_from_wxyz(&r.translation, &r.rotation).map_err(|source| {
-                    t.problem(
-                        i,
-                        RecordProblem::Rotation {
-                            field: "rotation",
-                            source,
-                        },
-                    )
-                })
-            })
-            .collect::<Result<_, _>>()?;
         self.intrinsic = t
             .records
             .iter()
