@@ -99,6 +99,22 @@ fn ranks_partition_the_epoch() {
         }
     }
     assert_eq!(total, 20 * 2);
+    // A world of 0 is a world of 1; a rank past the world sees nothing.
+    let whole = dataset(LoaderConfig {
+        shard: (0, 0),
+        load_points: false,
+        tasks: vec![TaskId::Sp02],
+        ..LoaderConfig::default()
+    });
+    assert_eq!(whole.len(), 20);
+    let outside = dataset(LoaderConfig {
+        shard: (5, 2),
+        load_points: false,
+        tasks: vec![TaskId::Sp02],
+        ..LoaderConfig::default()
+    });
+    assert_eq!(outside.len(), 0);
+    assert_eq!(outside.epoch(0).count(), 0);
     assert_eq!(
         all.len(),
         40,

@@ -140,12 +140,22 @@ impl SaQaDataset {
     /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
     pub fn len(&self) -> usize {
         let total = self.samples.len() * self.config.tasks.len();
-        let (rank, world) = self.config.shard;
+        let (rank, world) = self.shard();
+        if rank >= world {
+            return 0;
+        }
         total / world + usize::from(rank < total % world)
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// (rank, world size) with a world of at least 1 and a rank inside it
+    /// (a rank past the world sees nothing).
+    fn shard(&self) -> (usize, usize) {
+        let (rank, world) = self.config.shard;
+        (rank, world.max(1))
     }
 
     /// The epoch's order of all (sample, task) slots, before sharding.
@@ -166,7 +176,7 @@ impl SaQaDataset {
     /// Item `index` of `epoch` for this rank; `Ok(Err(skip))` when that slot's
     /// pair cannot be made (no lanes, no candidate, ...).
     pub fn get(&self, epoch: u64, index: usize) -> Result<Result<Item, Skip>, GenerateError> {
-        let (rank, world) = self.config.shard;
+        let (rank, world) = self.shard();
         let order = self.order(epoch);
         let Some(&slot) = order.get(index * world + rank) else {
             return Ok(Err(Skip::Exhausted));
@@ -256,7 +266,7 @@ impl SaQaDataset {
         let (tx, rx) = sync_channel::<Vec<Result<Result<Item, Skip>, GenerateError>>>(1);
         let ds = Arc::clone(self);
         let order = ds.order(epoch);
-        let (rank, world) = ds.config.shard;
+        let (rank, world) = ds.shard();
         let mine: Vec<(usize, usize)> = order
             .into_iter()
             .skip(rank)
