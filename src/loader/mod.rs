@@ -178,7 +178,7 @@ impl SaQaDataset {
     pub fn get(&self, epoch: u64, index: usize) -> Result<Result<Item, Skip>, GenerateError> {
         let (rank, world) = self.shard();
         let order = self.order(epoch);
-        let Some(&slot) = order.get(index * world + rank) else {
+        let Some(&slot) = order.get(index * world + rank).filter(|_| rank < world) else {
             return Ok(Err(Skip::Exhausted));
         };
         self.slot(epoch, index, slot)
@@ -267,12 +267,16 @@ impl SaQaDataset {
         let ds = Arc::clone(self);
         let order = ds.order(epoch);
         let (rank, world) = ds.shard();
-        let mine: Vec<(usize, usize)> = order
-            .into_iter()
-            .skip(rank)
-            .step_by(world.max(1))
-            .enumerate()
-            .collect();
+        let mine: Vec<(usize, usize)> = if rank < world {
+            order
+                .into_iter()
+                .skip(rank)
+                .step_by(world)
+                .enumerate()
+                .collect()
+        } else {
+            Vec::new()
+        };
         let prefetch = ds.config.prefetch.max(1);
         std::thread::spawn(move || {
             for chunk in mine.chunks(prefetch) {
