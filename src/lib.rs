@@ -1,9 +1,11 @@
 //! saqa: spatial-aware question answering for driving VLMs.
 //!
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an
-//! ego-frame model of each keyframe ([`scene::Scene`]), and (in later
-//! modules) turns it into SA-QA pairs and evaluates model answers.
-//! See `SPEC.md`-derived docs in each module and the README.
+//! ego-frame model of each keyframe ([`scene::Scene`]), turns it into SA-QA
+//! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`])
+//! and evaluates model answers ([`eval`]). With the `model` feature, the
+//! Gradual Fusion Q-Former (`model`). Dependencies point one way: geometry
+//! <- scene <- readers, tasks, render, eval <- loader <- model <- cli.
 
 pub mod bench;
 pub mod cli;
