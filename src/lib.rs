@@ -2,7 +2,7 @@
 //!
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an
 //! ego-frame model of each keyframe ([`scene::Scene`]), turns it into SA-QA
-//! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`])
+//! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`](mod@bench))
 //! and evaluates model answers ([`eval`]). With the `model` feature, the
 //! Gradual Fusion Q-Former (`model`). Dependencies point one way: geometry
 //! <- scene <- readers, tasks, render, eval <- loader <- model <- cli.
