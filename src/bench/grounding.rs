@@ -1,7 +1,8 @@
 //! `saqa bench grounding`: for every frame, the GT objects grouped by BEV
 //! distance from the ego into [0,15), [15,30), [30,45), [45,inf) m, and one
 //! camera-visible object (a candidate of SPEC sec. 1 in some camera) drawn
-//! from each non-empty group, seeded by (seed, sample, group). The question
+//! uniformly from each non-empty group, seeded by (seed, sample, group); it is
+//! asked about in the camera where its 2D box is largest. The question
 //! is SP-02's (the paper's phrasing) for that object's box in that camera.
 //! (On real nuScenes val the paper's counts were 5,304 / 5,684 / 5,367 / 3,903.)
 
@@ -66,7 +67,19 @@ pub fn frame_records(
             "grounding",
             range,
         ]));
-        let (i, camera, rect) = members[rng.random_range(0..members.len())];
+        // Uniform over the group's objects (not over object-camera pairs, which
+        // would favour objects seen by two cameras); the object's camera is the
+        // one where its 2D box is largest.
+        let mut objects: Vec<usize> = members.iter().map(|m| m.0).collect();
+        objects.dedup();
+        let pick = objects[rng.random_range(0..objects.len())];
+        let Some(&(i, camera, rect)) = members.iter().filter(|m| m.0 == pick).max_by(|a, b| {
+            (a.2.width() * a.2.height())
+                .total_cmp(&(b.2.width() * b.2.height()))
+                .then(b.1.cmp(&a.1))
+        }) else {
+            continue;
+        };
         let o = &scene.objects[i];
         let Some(class) = o.class else { continue };
         let b = &o.box_in_ego;
