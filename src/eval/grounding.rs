@@ -42,21 +42,8 @@ pub fn score_answer(
     let Some(p) = parse_object(prediction) else {
         return (0.0, None);
     };
-    let gt = BevBox {
-        x: target.center[0],
-        y: target.center[1],
-        length: target.size_lwh[0],
-        width: target.size_lwh[1],
-        yaw_rad: target.yaw_deg.to_radians(),
-    };
-    let pred = BevBox {
-        x: p.x,
-        y: p.y,
-        length: p.length,
-        width: p.width,
-        yaw_rad: p.yaw_deg.to_radians(),
-    };
-    (bev_iou(&gt, &pred), Some(p))
+    let gt = BevBox::from_center_size_yaw_deg(target.center, target.size_lwh, target.yaw_deg);
+    (bev_iou(&gt, &p.bev_box()), Some(p))
 }
 
 /// mIoU from (BEV distance, IoU) pairs: per-group means, then their plain mean.

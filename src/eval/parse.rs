@@ -26,6 +26,17 @@ impl ParsedObject {
     pub fn is_full(&self) -> bool {
         self.class.is_some() && self.height.is_some()
     }
+
+    /// Its BEV box, to compare with a GT box.
+    pub fn bev_box(&self) -> crate::geometry::BevBox {
+        crate::geometry::BevBox {
+            x: self.x,
+            y: self.y,
+            length: self.length,
+            width: self.width,
+            yaw_rad: self.yaw_deg.to_radians(),
+        }
+    }
 }
 
 /// A number at the start of `s` (after spaces): `[+-]digits[.digits][e[+-]digits]`,

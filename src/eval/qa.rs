@@ -42,21 +42,10 @@ pub struct QaReport {
 }
 
 fn iou(o: &ObjectTarget, p: &ParsedObject) -> f64 {
-    let gt = BevBox {
-        x: o.center[0],
-        y: o.center[1],
-        length: o.size_lwh[0],
-        width: o.size_lwh[1],
-        yaw_rad: o.yaw_deg.to_radians(),
-    };
-    let pr = BevBox {
-        x: p.x,
-        y: p.y,
-        length: p.length,
-        width: p.width,
-        yaw_rad: p.yaw_deg.to_radians(),
-    };
-    bev_iou(&gt, &pr)
+    bev_iou(
+        &BevBox::from_center_size_yaw_deg(o.center, o.size_lwh, o.yaw_deg),
+        &p.bev_box(),
+    )
 }
 
 fn yaw_error_deg(a: f64, b: f64) -> f64 {

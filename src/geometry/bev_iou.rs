@@ -14,6 +14,17 @@ pub struct BevBox {
 }
 
 impl BevBox {
+    /// From a 3D box's centre and `[l, w, h]` size with its yaw in degrees (the answer convention).
+    pub fn from_center_size_yaw_deg(center: [f64; 3], size_lwh: [f64; 3], yaw_deg: f64) -> BevBox {
+        BevBox {
+            x: center[0],
+            y: center[1],
+            length: size_lwh[0],
+            width: size_lwh[1],
+            yaw_rad: yaw_deg.to_radians(),
+        }
+    }
+
     /// Corners counter-clockwise: centre + R(yaw) (+-l/2, +-w/2).
     pub fn corners(&self) -> [[f64; 2]; 4] {
         let (s, c) = self.yaw_rad.sin_cos();

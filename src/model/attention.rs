@@ -29,23 +29,37 @@ fn attend(q: &Tensor, k: &Tensor, v: &Tensor, mask: Option<&Tensor>) -> Result<T
     candle_nn::ops::softmax(&scores, D::Minus1)?.matmul(v)
 }
 
-/// Multi-head self-attention: queries L, keys and values [L; M].
+/// The q, k, v and o projections of one attention layer.
 #[derive(Debug, Clone)]
-pub struct SelfAttention {
+struct Projections {
     q: Linear,
     k: Linear,
     v: Linear,
     o: Linear,
+}
+
+impl Projections {
+    fn new(d: usize, vb: &VarBuilder) -> Result<Self> {
+        Ok(Projections {
+            q: linear(d, d, vb.pp("q"))?,
+            k: linear(d, d, vb.pp("k"))?,
+            v: linear(d, d, vb.pp("v"))?,
+            o: linear(d, d, vb.pp("o"))?,
+        })
+    }
+}
+
+/// Multi-head self-attention: queries L, keys and values [L; M].
+#[derive(Debug, Clone)]
+pub struct SelfAttention {
+    p: Projections,
     heads: usize,
 }
 
 impl SelfAttention {
     pub fn new(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(SelfAttention {
-            q: linear(d, d, vb.pp("q"))?,
-            k: linear(d, d, vb.pp("k"))?,
-            v: linear(d, d, vb.pp("v"))?,
-            o: linear(d, d, vb.pp("o"))?,
+            p: Projections::new(d, &vb)?,
             heads,
         })
     }
@@ -59,10 +73,10 @@ impl SelfAttention {
         kv_pe: &Tensor,
         mask: Option<&Tensor>,
     ) -> Result<Tensor> {
-        let q = split_heads(&self.q.forward(&(x + x_pe)?)?, self.heads)?;
-        let k = split_heads(&self.k.forward(&(kv + kv_pe)?)?, self.heads)?;
-        let v = split_heads(&self.v.forward(kv)?, self.heads)?;
-        self.o.forward(&merge_heads(&attend(&q, &k, &v, mask)?)?)
+        let q = split_heads(&self.p.q.forward(&(x + x_pe)?)?, self.heads)?;
+        let k = split_heads(&self.p.k.forward(&(kv + kv_pe)?)?, self.heads)?;
+        let v = split_heads(&self.p.v.forward(kv)?, self.heads)?;
+        self.p.o.forward(&merge_heads(&attend(&q, &k, &v, mask)?)?)
     }
 }
 
@@ -89,10 +103,7 @@ pub fn separate_softmax_heads(
 /// features, one zero-initialised gate per head.
 #[derive(Debug, Clone)]
 pub struct GatedCrossAttention {
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    o: Linear,
+    p: Projections,
     /// `[H]`, zero at initialisation.
     pub gate: Tensor,
     heads: usize,
@@ -101,10 +112,7 @@ pub struct GatedCrossAttention {
 impl GatedCrossAttention {
     pub fn new(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(GatedCrossAttention {
-            q: linear(d, d, vb.pp("q"))?,
-            k: linear(d, d, vb.pp("k"))?,
-            v: linear(d, d, vb.pp("v"))?,
-            o: linear(d, d, vb.pp("o"))?,
+            p: Projections::new(d, &vb)?,
             gate: vb.get_with_hints(heads, "gate", candle_nn::Init::Const(0.0))?,
             heads,
         })
@@ -119,13 +127,13 @@ impl GatedCrossAttention {
         image: (&Tensor, &Tensor),
         points: Option<(&Tensor, &Tensor)>,
     ) -> Result<Tensor> {
-        let q = split_heads(&self.q.forward(&(x + x_pe)?)?, self.heads)?;
-        let k_i = split_heads(&self.k.forward(&(image.0 + image.1)?)?, self.heads)?;
-        let v_i = split_heads(&self.v.forward(image.0)?, self.heads)?;
+        let q = split_heads(&self.p.q.forward(&(x + x_pe)?)?, self.heads)?;
+        let k_i = split_heads(&self.p.k.forward(&(image.0 + image.1)?)?, self.heads)?;
+        let v_i = split_heads(&self.p.v.forward(image.0)?, self.heads)?;
         let pts = match points {
             Some((f, pe)) => Some((
-                split_heads(&self.k.forward(&(f + pe)?)?, self.heads)?,
-                split_heads(&self.v.forward(f)?, self.heads)?,
+                split_heads(&self.p.k.forward(&(f + pe)?)?, self.heads)?,
+                split_heads(&self.p.v.forward(f)?, self.heads)?,
             )),
             None => None,
         };
@@ -146,7 +154,8 @@ impl GatedCrossAttention {
         image: (&Tensor, &Tensor),
         points: Option<(&Tensor, &Tensor)>,
     ) -> Result<Tensor> {
-        self.o
+        self.p
+            .o
             .forward(&merge_heads(&self.heads(x, x_pe, image, points)?)?)
     }
 }
