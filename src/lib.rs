@@ -12,6 +12,7 @@ pub mod cli;
 pub mod eval;
 pub mod generate;
 pub mod geometry;
+pub mod json_location;
 pub mod loader;
 #[cfg(feature = "model")]
 pub mod model;

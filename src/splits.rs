@@ -80,13 +80,15 @@ impl Splits {
                 }
             }
         })?;
-        let value: serde_json::Value =
-            serde_json::from_str(&text).map_err(|e| SplitError::Json {
+        let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            let at = crate::json_location::JsonLocation::from(&e);
+            SplitError::Json {
                 path: path.to_path_buf(),
-                line: e.line(),
-                column: e.column(),
-                message: e.to_string(),
-            })?;
+                line: at.line,
+                column: at.column,
+                message: at.message,
+            }
+        })?;
         let shape = |message: String| SplitError::Shape {
             path: path.to_path_buf(),
             message,

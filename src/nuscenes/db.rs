@@ -4,6 +4,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use crate::json_location::JsonLocation;
 use nalgebra::{Isometry3, Matrix3, Point3};
 use serde::de::DeserializeOwned;
 
@@ -75,16 +76,14 @@ impl<T: Record> Table<T> {
                 }
             }
         })?;
-        let records: Vec<T> = serde_json::from_slice(&bytes).map_err(|e| LoadError::Json {
-            path: path.clone(),
-            line: e.line(),
-            column: e.column(),
-            message: e
-                .to_string()
-                .split(" at line ")
-                .next()
-                .unwrap_or_default()
-                .to_string(),
+        let records: Vec<T> = serde_json::from_slice(&bytes).map_err(|e| {
+            let at = JsonLocation::from(&e);
+            LoadError::Json {
+                path: path.clone(),
+                line: at.line,
+                column: at.column,
+                message: at.message,
+            }
         })?;
         let mut index = HashMap::with_capacity(records.len());
         for (i, r) in records.iter().enumerate() {

@@ -7,6 +7,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
+use crate::json_location::JsonLocation;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, thiserror::Error)]
@@ -116,16 +117,14 @@ impl MapExpansion {
             path: path.clone(),
             source,
         })?;
-        let raw: RawMapExpansion = serde_json::from_slice(&bytes).map_err(|e| MapError::Json {
-            path: path.clone(),
-            line: e.line(),
-            column: e.column(),
-            message: e
-                .to_string()
-                .split(" at line ")
-                .next()
-                .unwrap_or_default()
-                .to_string(),
+        let raw: RawMapExpansion = serde_json::from_slice(&bytes).map_err(|e| {
+            let at = JsonLocation::from(&e);
+            MapError::Json {
+                path: path.clone(),
+                line: at.line,
+                column: at.column,
+                message: at.message,
+            }
         })?;
         let err =
             |layer: &'static str, index: usize, token: &str, message: String| MapError::Record {

@@ -53,16 +53,12 @@ pub enum OpenLaneError {
 }
 
 pub(crate) fn json_error(path: &Path, e: serde_json::Error) -> OpenLaneError {
+    let at = crate::json_location::JsonLocation::from(&e);
     OpenLaneError::Json {
         path: path.to_path_buf(),
-        line: e.line(),
-        column: e.column(),
-        message: e
-            .to_string()
-            .split(" at line ")
-            .next()
-            .unwrap_or_default()
-            .to_string(),
+        line: at.line,
+        column: at.column,
+        message: at.message,
     }
 }
 
