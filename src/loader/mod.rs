@@ -108,6 +108,8 @@ pub struct SaQaDataset {
     templates: Arc<Templates>,
     samples: Vec<String>,
     config: LoaderConfig,
+    /// The last epoch's slot order, so random access does not reshuffle per item.
+    order_cache: std::sync::Mutex<Option<(u64, Arc<Vec<usize>>)>>,
 }
 
 impl SaQaDataset {
@@ -134,6 +136,7 @@ impl SaQaDataset {
             templates: Arc::new(templates),
             samples,
             config,
+            order_cache: std::sync::Mutex::new(None),
         }
     }
 
@@ -158,8 +161,24 @@ impl SaQaDataset {
         (rank, world.max(1))
     }
 
-    /// The epoch's order of all (sample, task) slots, before sharding.
-    fn order(&self, epoch: u64) -> Vec<usize> {
+    /// The epoch's order of all (sample, task) slots, before sharding
+    /// (computed once per epoch and shared).
+    fn order(&self, epoch: u64) -> Arc<Vec<usize>> {
+        let mut cache = self
+            .order_cache
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some((e, order)) = cache.as_ref()
+            && *e == epoch
+        {
+            return Arc::clone(order);
+        }
+        let order = Arc::new(self.shuffled(epoch));
+        *cache = Some((epoch, Arc::clone(&order)));
+        order
+    }
+
+    fn shuffled(&self, epoch: u64) -> Vec<usize> {
         let mut order: Vec<usize> = (0..self.samples.len() * self.config.tasks.len()).collect();
         let seed = crate::seed::hash64(&[
             &self.config.seed.to_string(),
@@ -269,7 +288,8 @@ impl SaQaDataset {
         let (rank, world) = ds.shard();
         let mine: Vec<(usize, usize)> = if rank < world {
             order
-                .into_iter()
+                .iter()
+                .copied()
                 .skip(rank)
                 .step_by(world)
                 .enumerate()
