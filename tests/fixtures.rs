@@ -55,7 +55,7 @@ fn files_under(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
 fn example_data_regenerates_byte_identically() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("fixtures");
-    saqa::synth::generate(&out, &|_, _| {}).unwrap();
+    saqa::synth::generate(&out, saqa::synth::Preset::Fixtures, &|_, _| {}).unwrap();
     let fresh = files_under(&out);
     let committed = files_under(&fixtures());
     let fresh_names: Vec<_> = fresh.keys().collect();
@@ -108,9 +108,8 @@ fn tables_have_the_promised_content() {
         "{moving} moving, {parked} static"
     );
     // Visibility levels vary.
-    let anns = db.sample_annotation.records();
     let levels: std::collections::BTreeSet<_> =
-        anns.iter().map(|a| a.visibility_token.clone()).collect();
+        db.sample_annotation.iter().map(|a| a.visibility).collect();
     assert!(levels.len() >= 3, "{levels:?}");
 }
 

@@ -38,12 +38,7 @@ fn lyft_tables_load() {
     let links = &db.report.dangling_links;
     assert_eq!(links.get(&("sample_annotation", "prev")), Some(&4));
     assert_eq!(links.get(&("sample", "next")), Some(&1));
-    assert!(
-        db.sample_annotation
-            .records()
-            .iter()
-            .all(|a| a.prev.is_none())
-    );
+    assert!(db.sample_annotation.iter().all(|a| a.prev.is_none()));
     // Lyft's rig has 1920x1080 cameras and a CAM_FRONT_ZOOMED outside the six.
     assert!(scene.cameras.iter().all(|c| c.pinhole.width_px == 1920));
 }

@@ -30,11 +30,11 @@ fn boxes_in_lidar_frame_match_mmdet3d() {
     let instances = oracle["instances"].as_array().unwrap();
     assert_eq!(instances.len(), 69);
     // mmdet3d lists instances in the order of sample.anns, which is the table's order.
-    for (ann, inst) in db.sample_annotation.records().iter().zip(instances) {
+    for (ann, inst) in db.sample_annotation.iter().zip(instances) {
         let obj = scene
             .objects
             .iter()
-            .find(|o| o.annotation.0 == ann.token.as_str())
+            .find(|o| o.annotation.0 == ann.token)
             .unwrap();
         let in_lidar = obj.box_in_ego.transformed(&scene.lidar.lidar_from_ego);
         let expected = f64s(&inst["bbox_3d"]);

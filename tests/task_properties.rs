@@ -372,20 +372,13 @@ fn sr04_positions_are_future_annotations_in_the_current_ego_frame() {
 fn raw_annotation(db: &NuScenes, token: &str) -> ([f64; 3], String, i64) {
     let a = db
         .sample_annotation
-        .records()
         .iter()
-        .find(|a| a.token.as_str() == token)
+        .find(|a| a.token == token)
         .unwrap();
-    let ts = db
-        .sample
-        .records()
-        .iter()
-        .find(|s| s.token == a.sample_token)
-        .unwrap()
-        .timestamp;
+    let ts = db.sample.records()[a.sample].timestamp;
     (
-        [a.translation[0], a.translation[1], a.translation[2]],
-        a.instance_token.to_string(),
+        a.translation,
+        db.instance.records()[a.instance].token.to_string(),
         ts,
     )
 }

@@ -9,22 +9,45 @@ pub struct Args {
     /// Output folder; replaced atomically when complete.
     #[arg(long, default_value = "fixtures")]
     out: PathBuf,
+    /// `fixtures`: the bundled example world (images, sweeps, maps, OpenLane-V2).
+    /// `trainval`: nuScenes v1.0-trainval-scale tables only (about 2.9 GB at scale 1).
+    #[arg(long, default_value = "fixtures", value_parser = ["fixtures", "trainval"])]
+    preset: String,
+    /// For `--preset trainval`: multiply every record count by this (0 < F <= 1).
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let preset = match args.preset.as_str() {
+        "trainval" => {
+            anyhow::ensure!(
+                args.scale > 0.0 && args.scale <= 1.0,
+                "--scale {}: expected a number in (0, 1]",
+                args.scale
+            );
+            crate::synth::Preset::Trainval { scale: args.scale }
+        }
+        _ => crate::synth::Preset::Fixtures,
+    };
+    let unit = if matches!(preset, crate::synth::Preset::Fixtures) {
+        "keyframes"
+    } else {
+        "scenes"
+    };
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:30}] {pos}/{len} keyframes ({elapsed})",
-        )
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{msg}} [{{bar:30}}] {{pos}}/{{len}} {unit} ({{elapsed}})"
+        ))
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_message("rendering");
+    bar.set_message("writing");
     let progress = |done: usize, total: usize| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let summary = crate::synth::generate(&args.out, &progress)
+    let summary = crate::synth::generate(&args.out, preset, &progress)
         .with_context(|| format!("writing the example world to {}", args.out.display()))?;
     bar.finish_and_clear();
     eprintln!(

@@ -5,13 +5,19 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use crate::json_location::JsonLocation;
-use nalgebra::{Isometry3, Matrix3, Point3};
+use nalgebra::{Isometry3, Matrix3};
 use serde::de::DeserializeOwned;
 
+use super::cache;
+use super::compact::{
+    AnnotationSink, AnnotationTable, EgoPoseSink, EgoPoseTable, SampleDataRow, SampleDataSink,
+    SampleDataTable, TokenHashBuilder, index_tokens, resolve_links, resolve_required,
+};
 use super::error::{LoadError, RecordProblem};
+use super::stream::parse_array;
 use super::tables::*;
 use super::token::Token;
-use crate::geometry::{Box3, isometry_from_wxyz};
+use crate::geometry::isometry_from_wxyz;
 
 pub const TABLE_NAMES: [&str; 13] = [
     "attribute",
@@ -47,8 +53,7 @@ macro_rules! record {
 }
 record!(
     Attribute => "attribute", CalibratedSensor => "calibrated_sensor", Category => "category",
-    EgoPose => "ego_pose", Instance => "instance", Log => "log", Map => "map", Sample => "sample",
-    SampleAnnotation => "sample_annotation", SampleData => "sample_data", Scene => "scene",
+    Instance => "instance", Log => "log", Map => "map", Sample => "sample", Scene => "scene",
     Sensor => "sensor", Visibility => "visibility",
 );
 
@@ -57,7 +62,7 @@ record!(
 pub struct Table<T: Record> {
     path: PathBuf,
     records: Vec<T>,
-    index: HashMap<Token<T>, usize>,
+    index: HashMap<Token<T>, usize, TokenHashBuilder>,
 }
 
 impl<T: Record> Table<T> {
@@ -85,7 +90,8 @@ impl<T: Record> Table<T> {
                 message: at.message,
             }
         })?;
-        let mut index = HashMap::with_capacity(records.len());
+        let mut index =
+            HashMap::with_capacity_and_hasher(records.len(), TokenHashBuilder::default());
         for (i, r) in records.iter().enumerate() {
             if let Some(first) = index.insert(r.token().clone(), i) {
                 return Err(LoadError::Record {
@@ -117,6 +123,10 @@ impl<T: Record> Table<T> {
     }
     pub fn get(&self, token: &Token<T>) -> Option<&T> {
         self.index_of(token).map(|i| &self.records[i])
+    }
+    /// [`Table::index_of`] for a token as text.
+    pub fn index_of_str(&self, token: &str) -> Option<usize> {
+        self.index.get(token).copied()
     }
     pub fn path(&self) -> &Path {
         &self.path
@@ -154,7 +164,59 @@ impl<T: Record> Table<T> {
     }
 }
 
+/// Whether and where to keep the compact cache of the big tables.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum TableCache {
+    /// Never read or write a cache.
+    Off,
+    /// `DATAROOT/.saqa-cache/VERSION.tables`: read when valid; written when
+    /// the tables add up to at least [`AUTO_CACHE_MIN_BYTES`] and the
+    /// dataroot is writable (a read-only dataroot just loads from JSON).
+    #[default]
+    Auto,
+    /// This file: read when valid, else written (whatever the table size).
+    At(PathBuf),
+}
+
+/// Tables smaller than this together load from JSON faster than a cache pays off.
+pub const AUTO_CACHE_MIN_BYTES: u64 = 64 << 20;
+
+/// How to load.
+#[derive(Debug, Clone, Default)]
+pub struct LoadOptions {
+    pub cache: TableCache,
+}
+
+/// What happened with the table cache.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum CacheStatus {
+    /// No cache involved (off, or small tables under `Auto`).
+    #[default]
+    NotUsed,
+    /// The big tables came from this cache.
+    Hit(PathBuf),
+    /// Loaded from JSON and wrote this cache (`reason`: why the old one, if any, was not used).
+    Written { path: PathBuf, reason: String },
+    /// Loaded from JSON; the cache could not be written (`reason`).
+    Unwritable { path: PathBuf, reason: String },
+}
+
+/// The links of the big tables whose dangling counts the cache keeps, in order.
+pub(crate) const BIG_TABLE_LINKS: [(&str, &str); 6] = [
+    ("sample_annotation", "prev"),
+    ("sample_annotation", "next"),
+    ("sample_data", "prev"),
+    ("sample_data", "next"),
+    ("instance", "first_annotation_token"),
+    ("instance", "last_annotation_token"),
+];
+
 /// A nuScenes-schema database (nuScenes v1.0-trainval / -mini / -test, or Lyft).
+///
+/// The ten small tables are typed records ([`Table`]); the three big ones
+/// (sample_data, ego_pose, sample_annotation) are compact columns with
+/// references resolved to positions ([`SampleDataTable`], [`EgoPoseTable`],
+/// [`AnnotationTable`]).
 #[derive(Debug)]
 pub struct NuScenes {
     pub dataroot: PathBuf,
@@ -162,28 +224,28 @@ pub struct NuScenes {
     pub attribute: Table<Attribute>,
     pub calibrated_sensor: Table<CalibratedSensor>,
     pub category: Table<Category>,
-    pub ego_pose: Table<EgoPose>,
+    pub ego_pose: EgoPoseTable,
     pub instance: Table<Instance>,
     pub log: Table<Log>,
     pub map: Table<Map>,
     pub sample: Table<Sample>,
-    pub sample_annotation: Table<SampleAnnotation>,
-    pub sample_data: Table<SampleData>,
+    pub sample_annotation: AnnotationTable,
+    pub sample_data: SampleDataTable,
     pub scene: Table<Scene>,
     pub sensor: Table<Sensor>,
     pub visibility: Table<Visibility>,
-    /// `global_from_ego` of each ego_pose record, by position.
-    pub(crate) global_from_ego: Vec<Isometry3<f64>>,
     /// `ego_from_sensor` of each calibrated_sensor record, by position.
     pub(crate) ego_from_sensor: Vec<Isometry3<f64>>,
     /// Intrinsic of each calibrated_sensor record (`None` for non-cameras).
     pub(crate) intrinsic: Vec<Option<Matrix3<f64>>>,
-    /// Each annotation's box in the global frame, by position.
-    pub(crate) box_in_global: Vec<Box3>,
-    /// Per sample (by position): the key-frame sample_data, as (channel, position), sorted by channel.
-    pub(crate) keyframes: Vec<Vec<(String, usize)>>,
+    /// Sensor position of each calibrated_sensor record.
+    pub(crate) sensor_of: Vec<usize>,
+    /// Category position of each instance.
+    pub(crate) category_of: Vec<usize>,
+    /// Per sample (by position): the key-frame sample_data, as (sensor, position), sorted by channel.
+    pub(crate) keyframes: Vec<Vec<(u32, u32)>>,
     /// Per sample (by position): its annotations' positions, sorted by token.
-    pub(crate) annotations_of_sample: Vec<Vec<usize>>,
+    pub(crate) annotations_of_sample: Vec<Vec<u32>>,
     /// What loading tolerated, for the caller to report.
     pub report: LoadReport,
 }
@@ -196,6 +258,8 @@ pub struct NuScenes {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct LoadReport {
     pub dangling_links: std::collections::BTreeMap<(&'static str, &'static str), usize>,
+    /// Whether the big tables came from the cache.
+    pub cache: CacheStatus,
 }
 
 impl LoadReport {
@@ -248,8 +312,18 @@ fn clear_dangling<T: Record>(
 }
 
 impl NuScenes {
-    /// Load `dataroot/version/*.json` and check every reference and value.
+    /// Load `dataroot/version/*.json` and check every reference and value,
+    /// with the table cache under `TableCache::Auto`.
     pub fn load(dataroot: impl AsRef<Path>, version: &str) -> Result<Self, LoadError> {
+        Self::load_with(dataroot, version, &LoadOptions::default())
+    }
+
+    /// [`NuScenes::load`] with explicit options.
+    pub fn load_with(
+        dataroot: impl AsRef<Path>,
+        version: &str,
+        options: &LoadOptions,
+    ) -> Result<Self, LoadError> {
         let dataroot = dataroot.as_ref().to_path_buf();
         let dir = dataroot.join(version);
         if !dir.is_dir() {
@@ -261,42 +335,135 @@ impl NuScenes {
                 ),
             });
         }
-        // The three big tables parse in parallel; the rest are small.
-        let (sample_annotation, (sample_data, ego_pose)) = rayon::join(
-            || Table::load(&dir),
-            || rayon::join(|| Table::load(&dir), || Table::load(&dir)),
-        );
+        for table in TABLE_NAMES {
+            if !dir.join(format!("{table}.json")).is_file() {
+                return Err(LoadError::MissingTable {
+                    dir: dir.clone(),
+                    table,
+                });
+            }
+        }
+        let small = SmallTables::load(&dir)?;
+        let key = cache::Key::of(&dir).ok();
+        let cache_path = match (&options.cache, &key) {
+            (TableCache::Off, _) | (_, None) => None,
+            (TableCache::Auto, Some(_)) => Some(cache::auto_path(&dataroot, version)),
+            (TableCache::At(p), Some(_)) => Some(p.clone()),
+        };
+        let mut report = LoadReport::default();
+        let mut miss = None;
+        let mut cached = None;
+        if let (Some(path), Some(key)) = (&cache_path, &key) {
+            match cache::read(path, key, &dir).and_then(|c| {
+                cache::check_bounds(
+                    &c,
+                    small.sample.len(),
+                    small.calibrated_sensor.len(),
+                    small.instance.len(),
+                    small.visibility.len(),
+                    small.attribute.len(),
+                )
+                .map(|()| c)
+            }) {
+                Ok(c) => cached = Some(c),
+                Err(m) => miss = Some(m),
+            }
+        }
+        let (sample_data, ego_pose, sample_annotation, dangling) = match cached {
+            Some(c) => {
+                report.cache = CacheStatus::Hit(cache_path.clone().unwrap_or_default());
+                (c.sample_data, c.ego_pose, c.sample_annotation, c.dangling)
+            }
+            None => {
+                let (sd, ep, ann, mut dangling) = big_tables_from_json(&dir, &small)?;
+                // instance first/last annotation links.
+                for field in 0..2 {
+                    dangling.push(
+                        small
+                            .instance
+                            .records
+                            .iter()
+                            .filter(|r| {
+                                let t = if field == 0 {
+                                    &r.first_annotation_token
+                                } else {
+                                    &r.last_annotation_token
+                                };
+                                ann.index_of(t.as_str()).is_none()
+                            })
+                            .count() as u64,
+                    );
+                }
+                if let (Some(path), Some(key)) = (&cache_path, &key) {
+                    let wanted = match options.cache {
+                        TableCache::Auto => key.total_bytes() >= AUTO_CACHE_MIN_BYTES,
+                        _ => true,
+                    };
+                    if wanted {
+                        let reason = miss.as_ref().map(ToString::to_string).unwrap_or_default();
+                        report.cache = match cache::write(path, key, &sd, &ep, &ann, &dangling) {
+                            Ok(()) => CacheStatus::Written {
+                                path: path.clone(),
+                                reason,
+                            },
+                            Err(e) => CacheStatus::Unwritable {
+                                path: path.clone(),
+                                reason: e.to_string(),
+                            },
+                        };
+                    }
+                }
+                (sd, ep, ann, dangling)
+            }
+        };
+        for ((table, field), n) in BIG_TABLE_LINKS.iter().zip(&dangling) {
+            if *n > 0 {
+                report.dangling_links.insert((table, field), *n as usize);
+            }
+        }
+        let SmallTables {
+            attribute,
+            calibrated_sensor,
+            category,
+            instance,
+            log,
+            map,
+            sample,
+            scene,
+            sensor,
+            visibility,
+        } = small;
         let mut db = NuScenes {
-            attribute: Table::load(&dir)?,
-            calibrated_sensor: Table::load(&dir)?,
-            category: Table::load(&dir)?,
-            ego_pose: ego_pose?,
-            instance: Table::load(&dir)?,
-            log: Table::load(&dir)?,
-            map: Table::load(&dir)?,
-            sample: Table::load(&dir)?,
-            sample_annotation: sample_annotation?,
-            sample_data: sample_data?,
-            scene: Table::load(&dir)?,
-            sensor: Table::load(&dir)?,
-            visibility: Table::load(&dir)?,
+            attribute,
+            calibrated_sensor,
+            category,
+            ego_pose,
+            instance,
+            log,
+            map,
+            sample,
+            sample_annotation,
+            sample_data,
+            scene,
+            sensor,
+            visibility,
             dataroot,
             version: version.to_string(),
-            global_from_ego: Vec::new(),
             ego_from_sensor: Vec::new(),
             intrinsic: Vec::new(),
-            box_in_global: Vec::new(),
+            sensor_of: Vec::new(),
+            category_of: Vec::new(),
             keyframes: Vec::new(),
             annotations_of_sample: Vec::new(),
-            report: LoadReport::default(),
+            report,
         };
-        db.check_references()?;
+        db.check_small_references()?;
         db.convert_values()?;
         db.build_indexes();
         Ok(db)
     }
 
-    fn check_references(&mut self) -> Result<(), LoadError> {
+    fn check_small_references(&mut self) -> Result<(), LoadError> {
         let t = &self.calibrated_sensor;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "sensor_token", &self.sensor, &r.sensor_token)?;
@@ -304,15 +471,6 @@ impl NuScenes {
         let t = &self.instance;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "category_token", &self.category, &r.category_token)?;
-            let anns = &self.sample_annotation;
-            for (field, link) in [
-                ("first_annotation_token", &r.first_annotation_token),
-                ("last_annotation_token", &r.last_annotation_token),
-            ] {
-                if anns.index_of(link).is_none() {
-                    self.report.count_link("instance", field);
-                }
-            }
         }
         let t = &self.map;
         for (i, r) in t.records.iter().enumerate() {
@@ -323,24 +481,6 @@ impl NuScenes {
         let t = &self.sample;
         for (i, r) in t.records.iter().enumerate() {
             t.check_ref(i, "scene_token", &self.scene, &r.scene_token)?;
-        }
-        let t = &self.sample_annotation;
-        for (i, r) in t.records.iter().enumerate() {
-            t.check_ref(i, "sample_token", &self.sample, &r.sample_token)?;
-            t.check_ref(i, "instance_token", &self.instance, &r.instance_token)?;
-            if let Some(v) = &r.visibility_token {
-                t.check_ref(i, "visibility_token", &self.visibility, v)?;
-            }
-            for a in &r.attribute_tokens {
-                t.check_ref(i, "attribute_tokens", &self.attribute, a)?;
-            }
-        }
-        let t = &self.sample_data;
-        for (i, r) in t.records.iter().enumerate() {
-            t.check_ref(i, "sample_token", &self.sample, &r.sample_token)?;
-            t.check_ref(i, "ego_pose_token", &self.ego_pose, &r.ego_pose_token)?;
-            let cs = &self.calibrated_sensor;
-            t.check_ref(i, "calibrated_sensor_token", cs, &r.calibrated_sensor_token)?;
         }
         let t = &self.scene;
         for (i, r) in t.records.iter().enumerate() {
@@ -357,17 +497,10 @@ impl NuScenes {
         clear_dangling(&mut self.sample, &mut self.report, |r| {
             [&mut r.prev, &mut r.next]
         });
-        clear_dangling(&mut self.sample_annotation, &mut self.report, |r| {
-            [&mut r.prev, &mut r.next]
-        });
-        clear_dangling(&mut self.sample_data, &mut self.report, |r| {
-            [&mut r.prev, &mut r.next]
-        });
         Ok(())
     }
 
     fn convert_values(&mut self) -> Result<(), LoadError> {
-        self.global_from_ego = rigid_transforms(&self.ego_pose, |r| (&r.translation, &r.rotation))?;
         self.ego_from_sensor =
             rigid_transforms(&self.calibrated_sensor, |r| (&r.translation, &r.rotation))?;
         let t = &self.calibrated_sensor;
@@ -387,75 +520,65 @@ impl NuScenes {
                 rows => Err(t.problem(i, RecordProblem::Intrinsic(format!("{rows:?}")))),
             })
             .collect::<Result<_, _>>()?;
-        let t = &self.sample_annotation;
-        self.box_in_global = t
+        // References were checked, so these lookups succeed.
+        self.sensor_of = t
             .records
             .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                let pose = isometry_from_wxyz(&r.translation, &r.rotation).map_err(|source| {
-                    let field = match source {
-                        crate::geometry::RotationError::Translation(_) => "translation",
-                        _ => "rotation",
-                    };
-                    t.problem(i, RecordProblem::Rotation { field, source })
-                })?;
-                let size_lwh = match r.size.as_slice() {
-                    [w, l, h] if [w, l, h].iter().all(|v| v.is_finite() && **v > 0.0) => {
-                        [*l, *w, *h]
-                    }
-                    other => return Err(t.problem(i, RecordProblem::Size(other.to_vec()))),
-                };
-                Ok(Box3 {
-                    center: Point3::from(pose.translation.vector),
-                    size_lwh,
-                    rotation: pose.rotation,
-                })
-            })
-            .collect::<Result<_, _>>()?;
+            .map(|r| self.sensor.index_of(&r.sensor_token).unwrap_or(0))
+            .collect();
+        self.category_of = self
+            .instance
+            .records
+            .iter()
+            .map(|r| self.category.index_of(&r.category_token).unwrap_or(0))
+            .collect();
         Ok(())
     }
 
     fn build_indexes(&mut self) {
         let n = self.sample.len();
-        let mut keyframes: Vec<Vec<(String, usize)>> = vec![Vec::new(); n];
-        for (i, sd) in self.sample_data.records.iter().enumerate() {
-            if !sd.is_key_frame {
-                continue;
-            }
-            // References were checked, so these lookups succeed.
-            let (Some(s), Some(cs)) = (
-                self.sample.index_of(&sd.sample_token),
-                self.calibrated_sensor.get(&sd.calibrated_sensor_token),
-            ) else {
-                continue;
-            };
-            if let Some(sensor) = self.sensor.get(&cs.sensor_token) {
-                keyframes[s].push((sensor.channel.clone(), i));
+        let sd = &self.sample_data;
+        let mut keyframes: Vec<Vec<(u32, u32)>> = vec![Vec::new(); n];
+        for i in 0..sd.len() {
+            if sd.is_key_frame[i] {
+                let sensor = self.sensor_of[sd.calibrated_sensor[i] as usize];
+                keyframes[sd.sample[i] as usize].push((sensor as u32, i as u32));
             }
         }
+        let sensors = self.sensor.records();
         for k in &mut keyframes {
-            k.sort();
+            k.sort_by(|a, b| {
+                (sensors[a.0 as usize].channel.as_str(), a.1)
+                    .cmp(&(sensors[b.0 as usize].channel.as_str(), b.1))
+            });
         }
-        let mut anns: Vec<Vec<usize>> = vec![Vec::new(); n];
-        for (i, a) in self.sample_annotation.records.iter().enumerate() {
-            if let Some(s) = self.sample.index_of(&a.sample_token) {
-                anns[s].push(i);
-            }
+        let ann = &self.sample_annotation;
+        let mut anns: Vec<Vec<u32>> = vec![Vec::new(); n];
+        for i in 0..ann.len() {
+            anns[ann.sample[i] as usize].push(i as u32);
         }
-        let records = &self.sample_annotation.records;
-        for a in &mut anns {
-            a.sort_by(|x, y| records[*x].token.cmp(&records[*y].token));
-        }
+        let tokens = &ann.tokens.column;
+        use rayon::prelude::*;
+        anns.par_iter_mut()
+            .for_each(|a| a.sort_by(|x, y| tokens.get(*x as usize).cmp(tokens.get(*y as usize))));
         self.keyframes = keyframes;
         self.annotations_of_sample = anns;
     }
 
-    /// The key-frame sample_data of `sample` (by position) on `channel`.
-    pub fn keyframe(&self, sample: usize, channel: &str) -> Option<&SampleData> {
+    /// Position of the key-frame sample_data of `sample` (by position) on `channel`.
+    pub fn keyframe_index(&self, sample: usize, channel: &str) -> Option<usize> {
         let frames = self.keyframes.get(sample)?;
-        let i = frames.iter().find(|(c, _)| c == channel)?.1;
-        Some(&self.sample_data.records[i])
+        let sensors = self.sensor.records();
+        frames
+            .iter()
+            .find(|(s, _)| sensors[*s as usize].channel == channel)
+            .map(|(_, i)| *i as usize)
+    }
+
+    /// The key-frame sample_data of `sample` (by position) on `channel`.
+    pub fn keyframe(&self, sample: usize, channel: &str) -> Option<SampleDataRow<'_>> {
+        self.keyframe_index(sample, channel)
+            .map(|i| self.sample_data.get(i))
     }
 
     /// The samples of a scene in time order, following `first_sample_token` and `next`.
@@ -472,4 +595,146 @@ impl NuScenes {
         }
         out
     }
+}
+
+/// The ten small tables, typed.
+struct SmallTables {
+    attribute: Table<Attribute>,
+    calibrated_sensor: Table<CalibratedSensor>,
+    category: Table<Category>,
+    instance: Table<Instance>,
+    log: Table<Log>,
+    map: Table<Map>,
+    sample: Table<Sample>,
+    scene: Table<Scene>,
+    sensor: Table<Sensor>,
+    visibility: Table<Visibility>,
+}
+
+impl SmallTables {
+    fn load(dir: &Path) -> Result<Self, LoadError> {
+        // The three largest parse beside the rest.
+        let ((instance, sample), (calibrated_sensor, rest)) = rayon::join(
+            || rayon::join(|| Table::load(dir), || Table::load(dir)),
+            || {
+                rayon::join(
+                    || Table::load(dir),
+                    || -> Result<_, LoadError> {
+                        Ok((
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                            Table::load(dir)?,
+                        ))
+                    },
+                )
+            },
+        );
+        let (attribute, category, log, map, scene, sensor, visibility) = rest?;
+        Ok(SmallTables {
+            attribute,
+            calibrated_sensor: calibrated_sensor?,
+            category,
+            instance: instance?,
+            log,
+            map,
+            sample: sample?,
+            scene,
+            sensor,
+            visibility,
+        })
+    }
+}
+
+/// Read the three big tables from JSON, resolve their references, and
+/// count their dangling prev/next links (in [`BIG_TABLE_LINKS`] order, the
+/// first four).
+fn big_tables_from_json(
+    dir: &Path,
+    small: &SmallTables,
+) -> Result<(SampleDataTable, EgoPoseTable, AnnotationTable, Vec<u64>), LoadError> {
+    let sample = |t: &str| small.sample.index_of_str(t);
+    let calibrated_sensor = |t: &str| small.calibrated_sensor.index_of_str(t);
+    let instance = |t: &str| small.instance.index_of_str(t);
+    let visibility = |t: &str| small.visibility.index_of_str(t);
+    let attribute = |t: &str| small.attribute.index_of_str(t);
+    let (sd, (ep, ann)) = rayon::join(
+        || {
+            let mut sink = SampleDataSink {
+                table: SampleDataTable {
+                    path: dir.join("sample_data.json"),
+                    ..Default::default()
+                },
+                sample: &sample,
+                calibrated_sensor: &calibrated_sensor,
+                pending: Default::default(),
+            };
+            parse_array(&sink.table.path.clone(), &mut sink)?;
+            index_tokens(&sink.table.path, &sink.table.tokens)?;
+            Ok::<_, LoadError>(sink)
+        },
+        || {
+            rayon::join(
+                || {
+                    let mut sink = EgoPoseSink {
+                        table: EgoPoseTable {
+                            path: dir.join("ego_pose.json"),
+                            ..Default::default()
+                        },
+                    };
+                    parse_array(&sink.table.path.clone(), &mut sink)?;
+                    index_tokens(&sink.table.path, &sink.table.tokens)?;
+                    Ok::<_, LoadError>(sink.table)
+                },
+                || {
+                    let mut sink = AnnotationSink {
+                        table: AnnotationTable {
+                            path: dir.join("sample_annotation.json"),
+                            ..Default::default()
+                        },
+                        sample: &sample,
+                        instance: &instance,
+                        visibility: &visibility,
+                        attribute: &attribute,
+                        pending: Default::default(),
+                    };
+                    parse_array(&sink.table.path.clone(), &mut sink)?;
+                    index_tokens(&sink.table.path, &sink.table.tokens)?;
+                    let (prev, a) = resolve_links(&sink.pending[0], &sink.table.tokens);
+                    let (next, b) = resolve_links(&sink.pending[1], &sink.table.tokens);
+                    sink.table.prev = prev;
+                    sink.table.next = next;
+                    Ok::<_, LoadError>((sink.table, [a as u64, b as u64]))
+                },
+            )
+        },
+    );
+    let mut sd = sd?;
+    let ep = ep?;
+    let (ann, ann_dangling) = ann?;
+    // sample_data -> ego_pose is required; prev/next may dangle.
+    let ego = resolve_required(&sd.pending[0], &ep.tokens).map_err(|i| LoadError::Record {
+        path: sd.table.path.clone(),
+        index: i,
+        token: sd.table.tokens.column.get(i).to_string(),
+        problem: RecordProblem::DanglingToken {
+            field: "ego_pose_token",
+            table: "ego_pose",
+            token: sd.pending[0].get(i).to_string(),
+        },
+    })?;
+    sd.table.ego_pose = ego;
+    let (prev, a) = resolve_links(&sd.pending[1], &sd.table.tokens);
+    let (next, b) = resolve_links(&sd.pending[2], &sd.table.tokens);
+    sd.table.prev = prev;
+    sd.table.next = next;
+    Ok((
+        sd.table,
+        ep,
+        ann,
+        vec![ann_dangling[0], ann_dangling[1], a as u64, b as u64],
+    ))
 }

@@ -2,15 +2,24 @@
 //! table, and the ONE place where global -> ego -> sensor happens
 //! ([`NuScenes::build_scene`]). Lyft Level 5 tables load through the same code.
 
+mod cache;
+mod compact;
 mod db;
 mod error;
 pub mod map_expansion;
 mod pcd;
 mod scene;
+mod stream;
 pub mod tables;
 mod token;
 
-pub use db::{LoadReport, NuScenes, Record, TABLE_NAMES, Table};
+pub use compact::{
+    AnnotationRow, AnnotationTable, EgoPoseRow, EgoPoseTable, SampleDataRow, SampleDataTable,
+};
+pub use db::{
+    AUTO_CACHE_MIN_BYTES, CacheStatus, LoadOptions, LoadReport, NuScenes, Record, TABLE_NAMES,
+    Table, TableCache,
+};
 pub use error::{LoadError, RecordProblem, SceneError};
 pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
 pub use scene::SceneOptions;

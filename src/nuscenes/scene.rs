@@ -6,7 +6,6 @@ use nalgebra::{Isometry3, Point3};
 use super::db::NuScenes;
 use super::error::SceneError;
 use super::pcd::read_pcd_bin;
-use super::tables::SampleAnnotation;
 use crate::geometry::{Pinhole, yaw_of};
 use crate::scene::{
     AnnotationId, CameraChannel, CameraView, DetectionClass, EgoWaypoint, FutureBox, InstanceId,
@@ -75,26 +74,21 @@ impl NuScenes {
                 sample: sample_token.to_string(),
                 channel: "LIDAR_TOP",
             })?;
-        let global_from_ego = self.global_from_ego_of(&lidar_sd.ego_pose_token);
+        let global_from_ego = self.ego_pose.global_from_ego(lidar_sd.ego_pose);
         let ego_from_global = global_from_ego.inverse();
-        let lidar_from_ego = self
-            .ego_from_sensor_of(&lidar_sd.calibrated_sensor_token)
-            .inverse();
+        let lidar_from_ego = self.ego_from_sensor[lidar_sd.calibrated_sensor].inverse();
 
         let mut cameras = Vec::new();
         for channel in CameraChannel::ALL {
             let Some(sd) = self.keyframe(s, channel.name()) else {
                 continue;
             };
-            let cs = self
-                .calibrated_sensor
-                .index_of(&sd.calibrated_sensor_token)
-                .unwrap_or(0);
+            let cs = sd.calibrated_sensor;
             let Some(intrinsic) = self.intrinsic[cs] else {
                 continue;
             };
             let camera_from_ego = self.ego_from_sensor[cs].inverse()
-                * self.global_from_ego_of(&sd.ego_pose_token).inverse()
+                * self.ego_pose.global_from_ego(sd.ego_pose).inverse()
                 * global_from_ego;
             cameras.push(CameraView {
                 channel,
@@ -103,7 +97,7 @@ impl NuScenes {
                     width_px: sd.width,
                     height_px: sd.height,
                 },
-                image_path: self.dataroot.join(&sd.filename),
+                image_path: self.dataroot.join(sd.filename),
                 timestamp_us: sd.timestamp,
                 camera_from_ego,
             });
@@ -111,7 +105,7 @@ impl NuScenes {
 
         let objects = self.annotations_of_sample[s]
             .iter()
-            .map(|&a| self.object(a, sample.timestamp, &ego_from_global, &cameras))
+            .map(|&a| self.object(a as usize, sample.timestamp, &ego_from_global, &cameras))
             .collect();
 
         let mut ego_future = Vec::new();
@@ -119,7 +113,7 @@ impl NuScenes {
         while let Some(n) = next {
             let later = &self.sample.records()[n];
             if let Some(sd) = self.keyframe(n, "LIDAR_TOP") {
-                let ego_from_later = ego_from_global * self.global_from_ego_of(&sd.ego_pose_token);
+                let ego_from_later = ego_from_global * self.ego_pose.global_from_ego(sd.ego_pose);
                 ego_future.push(EgoWaypoint {
                     dt_us: later.timestamp - sample.timestamp,
                     position_m: Point3::from(ego_from_later.translation.vector),
@@ -132,7 +126,7 @@ impl NuScenes {
             }
         }
 
-        let lidar_path = self.dataroot.join(&lidar_sd.filename);
+        let lidar_path = self.dataroot.join(lidar_sd.filename);
         let points = if options.load_points {
             let ego_from_lidar = lidar_from_ego.inverse();
             let raw = read_pcd_bin(&lidar_path)?;
@@ -172,33 +166,8 @@ impl NuScenes {
         })
     }
 
-    fn global_from_ego_of(&self, pose: &super::Token<super::tables::EgoPose>) -> Isometry3<f64> {
-        self.ego_pose
-            .index_of(pose)
-            .map_or_else(Isometry3::identity, |i| self.global_from_ego[i])
-    }
-
-    fn ego_from_sensor_of(
-        &self,
-        cs: &super::Token<super::tables::CalibratedSensor>,
-    ) -> Isometry3<f64> {
-        self.calibrated_sensor
-            .index_of(cs)
-            .map_or_else(Isometry3::identity, |i| self.ego_from_sensor[i])
-    }
-
-    fn annotation(
-        &self,
-        token: &super::Token<SampleAnnotation>,
-    ) -> Option<(usize, &SampleAnnotation)> {
-        let i = self.sample_annotation.index_of(token)?;
-        Some((i, &self.sample_annotation.records()[i]))
-    }
-
-    fn sample_time_us(&self, ann: &SampleAnnotation) -> i64 {
-        self.sample
-            .get(&ann.sample_token)
-            .map_or(0, |s| s.timestamp)
+    fn sample_time_us(&self, sample: usize) -> i64 {
+        self.sample.records()[sample].timestamp
     }
 
     fn object(
@@ -208,26 +177,21 @@ impl NuScenes {
         ego_from_global: &Isometry3<f64>,
         cameras: &[CameraView],
     ) -> Object {
-        let ann = &self.sample_annotation.records()[a];
-        let category = self
-            .instance
-            .get(&ann.instance_token)
-            .and_then(|inst| self.category.get(&inst.category_token))
-            .map(|c| c.name.clone())
-            .unwrap_or_default();
-        let box_in_ego = self.box_in_global[a].transformed(ego_from_global);
-        let visibility = ann.visibility_token.as_ref().and_then(|v| {
-            let level = self
-                .visibility
-                .get(v)
-                .map(|r| r.level.as_str())
-                .unwrap_or_default();
-            let from_level = match level {
+        let anns = &self.sample_annotation;
+        let ann = anns.get(a);
+        let instance = &self.instance.records()[ann.instance];
+        let category = self.category.records()[self.category_of[ann.instance]]
+            .name
+            .clone();
+        let box_in_ego = anns.box_in_global(a).transformed(ego_from_global);
+        let visibility = ann.visibility.and_then(|v| {
+            let record = &self.visibility.records()[v];
+            let from_level = match record.level.as_str() {
                 "v0-40" => Some(1),
                 "v40-60" => Some(2),
                 "v60-80" => Some(3),
                 "v80-100" => Some(4),
-                _ => v.as_str().parse::<u8>().ok(),
+                _ => record.token.as_str().parse::<u8>().ok(),
             };
             from_level.and_then(Visibility::from_level)
         });
@@ -237,22 +201,23 @@ impl NuScenes {
             .collect();
 
         let mut future = Vec::new();
-        let mut next = ann.next.as_ref().and_then(|t| self.annotation(t));
-        while let Some((i, later)) = next {
+        let mut next = ann.next;
+        while let Some(i) = next {
+            let later = anns.get(i);
             future.push(FutureBox {
                 annotation: AnnotationId(later.token.to_string()),
-                dt_us: self.sample_time_us(later) - timestamp_us,
-                box_in_ego: self.box_in_global[i].transformed(ego_from_global),
+                dt_us: self.sample_time_us(later.sample) - timestamp_us,
+                box_in_ego: anns.box_in_global(i).transformed(ego_from_global),
             });
-            next = later.next.as_ref().and_then(|t| self.annotation(t));
-            if future.len() > self.sample_annotation.len() {
+            next = later.next;
+            if future.len() > anns.len() {
                 break;
             }
         }
 
         Object {
             annotation: AnnotationId(ann.token.to_string()),
-            instance: InstanceId(ann.instance_token.to_string()),
+            instance: InstanceId(instance.token.to_string()),
             class: DetectionClass::from_category(&category),
             category,
             box_in_ego,
@@ -271,18 +236,18 @@ impl NuScenes {
     /// nuscenes-devkit `box_velocity`: centre difference over the previous and
     /// next annotations (or one of them and the current one), global frame.
     fn velocity_in_global(&self, a: usize) -> Option<[f64; 3]> {
-        let current = &self.sample_annotation.records()[a];
-        let prev = current.prev.as_ref().and_then(|t| self.annotation(t));
-        let next = current.next.as_ref().and_then(|t| self.annotation(t));
+        let anns = &self.sample_annotation;
+        let current = anns.get(a);
+        let (prev, next) = (current.prev, current.next);
         if prev.is_none() && next.is_none() {
             return None;
         }
-        let (first_i, first) = prev.unwrap_or((a, current));
-        let (last_i, last) = next.unwrap_or((a, current));
-        let p0 = self.box_in_global[first_i].center;
-        let p1 = self.box_in_global[last_i].center;
-        let dt_s =
-            1e-6 * self.sample_time_us(last) as f64 - 1e-6 * self.sample_time_us(first) as f64;
+        let first = prev.unwrap_or(a);
+        let last = next.unwrap_or(a);
+        let [x0, y0, z0] = anns.center(first);
+        let [x1, y1, z1] = anns.center(last);
+        let dt_s = 1e-6 * self.sample_time_us(anns.sample[last] as usize) as f64
+            - 1e-6 * self.sample_time_us(anns.sample[first] as usize) as f64;
         let max = if prev.is_some() && next.is_some() {
             2.0 * MAX_TIME_DIFF_S
         } else {
@@ -291,8 +256,7 @@ impl NuScenes {
         if dt_s > max || dt_s == 0.0 {
             return None;
         }
-        let d = p1 - p0;
-        Some([d.x / dt_s, d.y / dt_s, d.z / dt_s])
+        Some([(x1 - x0) / dt_s, (y1 - y0) / dt_s, (z1 - z0) / dt_s])
     }
 }
 

@@ -1,4 +1,5 @@
-//! The 13 nuScenes tables as typed records, one struct a table.
+//! The ten small nuScenes tables as typed records, one struct a table (the
+//! three big ones are compact columns, see `compact`).
 //!
 //! Field names follow the nuScenes schema; unknown fields are ignored (newer
 //! devkit versions add some). Lyft Level 5 writes the same schema with float
@@ -54,23 +55,12 @@ pub struct Category {
 }
 
 #[derive(Debug, Clone, Deserialize)]
-pub struct EgoPose {
-    pub token: Token<EgoPose>,
-    #[serde(deserialize_with = "timestamp_us")]
-    pub timestamp: i64,
-    /// Ego orientation in the global frame, `[w, x, y, z]`.
-    pub rotation: Vec<f64>,
-    /// Ego position in the global frame, metres.
-    pub translation: Vec<f64>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
 pub struct Instance {
     pub token: Token<Instance>,
     pub category_token: Token<Category>,
     pub nbr_annotations: i64,
-    pub first_annotation_token: Token<SampleAnnotation>,
-    pub last_annotation_token: Token<SampleAnnotation>,
+    pub first_annotation_token: Token<super::compact::AnnotationTable>,
+    pub last_annotation_token: Token<super::compact::AnnotationTable>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -104,54 +94,6 @@ pub struct Sample {
     pub prev: Option<Token<Sample>>,
     #[serde(deserialize_with = "optional_token")]
     pub next: Option<Token<Sample>>,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-pub struct SampleAnnotation {
-    pub token: Token<SampleAnnotation>,
-    pub sample_token: Token<Sample>,
-    pub instance_token: Token<Instance>,
-    #[serde(deserialize_with = "optional_token", default)]
-    pub visibility_token: Option<Token<Visibility>>,
-    #[serde(default)]
-    pub attribute_tokens: Vec<Token<Attribute>>,
-    /// Box centre in the global frame, metres.
-    pub translation: Vec<f64>,
-    /// `[w, l, h]`, metres (width first!).
-    pub size: Vec<f64>,
-    /// Box orientation in the global frame, `[w, x, y, z]`.
-    pub rotation: Vec<f64>,
-    #[serde(deserialize_with = "optional_token")]
-    pub prev: Option<Token<SampleAnnotation>>,
-    #[serde(deserialize_with = "optional_token")]
-    pub next: Option<Token<SampleAnnotation>>,
-    /// Lidar points inside the box; Lyft writes -1 for "not counted".
-    pub num_lidar_pts: i64,
-    #[serde(default)]
-    pub num_radar_pts: i64,
-}
-
-#[derive(Debug, Clone, Deserialize)]
-pub struct SampleData {
-    pub token: Token<SampleData>,
-    pub sample_token: Token<Sample>,
-    pub ego_pose_token: Token<EgoPose>,
-    pub calibrated_sensor_token: Token<CalibratedSensor>,
-    #[serde(deserialize_with = "timestamp_us")]
-    pub timestamp: i64,
-    #[serde(default)]
-    pub fileformat: String,
-    pub is_key_frame: bool,
-    #[serde(default)]
-    pub height: u32,
-    #[serde(default)]
-    pub width: u32,
-    /// Relative to the dataroot.
-    pub filename: String,
-    #[serde(deserialize_with = "optional_token")]
-    pub prev: Option<Token<SampleData>>,
-    #[serde(deserialize_with = "optional_token")]
-    pub next: Option<Token<SampleData>>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

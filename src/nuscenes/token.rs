@@ -51,6 +51,11 @@ impl<T> Hash for Token<T> {
         self.value.hash(state)
     }
 }
+impl<T> std::borrow::Borrow<str> for Token<T> {
+    fn borrow(&self) -> &str {
+        &self.value
+    }
+}
 impl<T> fmt::Debug for Token<T> {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{:?}", self.value)

@@ -19,7 +19,8 @@
 mod lidar;
 mod raycast;
 mod render;
+pub mod trainval;
 pub mod world;
 mod write;
 
-pub use write::{SynthError, SynthSummary, generate};
+pub use write::{Preset, SynthError, SynthSummary, generate};

@@ -50,7 +50,7 @@ pub fn token(parts: &[&str]) -> String {
     crate::seed::token32(parts)
 }
 
-fn wxyz(q: &nalgebra::UnitQuaternion<f64>) -> [f64; 4] {
+pub(super) fn wxyz(q: &nalgebra::UnitQuaternion<f64>) -> [f64; 4] {
     let q = q.quaternion();
     // nuScenes stores w >= 0.
     if q.w < 0.0 {
@@ -123,7 +123,7 @@ impl Writer {
     }
 }
 
-const CATEGORIES: [(&str, &str); 23] = [
+pub(super) const CATEGORIES: [(&str, &str); 23] = [
     ("human.pedestrian.adult", "Adult subcategory."),
     ("human.pedestrian.child", "Child subcategory."),
     ("human.pedestrian.wheelchair", "Wheelchairs."),
@@ -182,7 +182,7 @@ const CATEGORIES: [(&str, &str); 23] = [
     ),
 ];
 
-const ATTRIBUTES: [(&str, &str); 8] = [
+pub(super) const ATTRIBUTES: [(&str, &str); 8] = [
     ("vehicle.moving", "Vehicle is moving."),
     (
         "vehicle.stopped",
@@ -233,7 +233,7 @@ fn attribute_of(actor: &Actor) -> Option<&'static str> {
     })
 }
 
-const VISIBILITY: [(&str, &str, &str); 4] = [
+pub(super) const VISIBILITY: [(&str, &str, &str); 4] = [
     (
         "1",
         "v0-40",
@@ -291,10 +291,20 @@ struct SampleOut {
     points: usize,
 }
 
-/// Write the example world under `out`, atomically: everything goes to a
+/// Which world to write.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Preset {
+    /// The bundled example data (`fixtures/`): images, sweeps, maps, OpenLane-V2.
+    Fixtures,
+    /// Tables at nuScenes v1.0-trainval's record counts times `scale` (no sensor files).
+    Trainval { scale: f64 },
+}
+
+/// Write the world under `out`, atomically: everything goes to a
 /// sibling temp folder first, which replaces `out` at the end.
 pub fn generate(
     out: &Path,
+    preset: Preset,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary, SynthError> {
     let parent = out
@@ -316,7 +326,15 @@ pub fn generate(
             source,
         })?;
     }
-    let summary = match write_world(&tmp, progress) {
+    let written = match preset {
+        Preset::Fixtures => write_world(&tmp, progress),
+        Preset::Trainval { scale } => super::trainval::write_trainval(
+            &tmp,
+            &super::trainval::Counts::TRAINVAL.scaled(scale),
+            progress,
+        ),
+    };
+    let summary = match written {
         Ok(s) => s,
         Err(e) => {
             let _ = std::fs::remove_dir_all(&tmp);
