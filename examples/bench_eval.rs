@@ -140,6 +140,7 @@ fn main() -> anyhow::Result<()> {
         format: saqa::generate::Format::Jsonl,
         task_config: TaskConfig::default(),
         jpeg_quality: 80,
+        images: true,
         chunk: 64,
     };
     saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;

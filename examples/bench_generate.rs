@@ -36,6 +36,7 @@ fn main() -> anyhow::Result<()> {
         format: Format::Jsonl,
         task_config: TaskConfig::default(),
         jpeg_quality: 90,
+        images: true,
         chunk: 64,
     };
     let best = |f: &mut dyn FnMut() -> anyhow::Result<usize>| -> anyhow::Result<(usize, f64)> {

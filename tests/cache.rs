@@ -122,7 +122,13 @@ fn a_damaged_cache_is_rebuilt_never_trusted() {
     load(tmp.path(), "v1.0-mini", TableCache::At(cache.clone()));
     let good = std::fs::read(&cache).unwrap();
     let mut damaged: Vec<(String, Vec<u8>)> = Vec::new();
-    for at in [20, good.len() / 3, good.len() / 2, good.len() - 40, good.len() - 1] {
+    for at in [
+        20,
+        good.len() / 3,
+        good.len() / 2,
+        good.len() - 40,
+        good.len() - 1,
+    ] {
         let mut b = good.clone();
         b[at] ^= 0x5a;
         damaged.push((format!("byte {at} flipped"), b));

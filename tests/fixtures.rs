@@ -129,7 +129,7 @@ fn lidar_counts_reproduce_num_lidar_pts() {
                 .transformed(&s.lidar.lidar_from_ego)
                 .point_test();
             let n = points.iter().filter(|p| test.contains(**p)).count();
-            assert_eq!(Some(n as u32), o.num_lidar_pts, "{}", o.annotation.0);
+            assert_eq!(Some(n as u32), o.num_lidar_pts, "{}", o.annotation);
             checked += 1;
         }
     }
@@ -154,7 +154,7 @@ fn velocities_and_futures_follow_the_tracks() {
                 let dt = next.dt_us as f64 * 1e-6;
                 let predicted = o.box_in_ego.center + nalgebra::Vector3::new(v[0], v[1], 0.0) * dt;
                 let err = (predicted - next.box_in_ego.center).xy().norm();
-                assert!(err < 1e-3, "{}: {err}", o.annotation.0);
+                assert!(err < 1e-3, "{}: {err}", o.annotation);
             }
         }
         // The ego moves forward along +x.

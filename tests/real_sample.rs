@@ -34,7 +34,7 @@ fn boxes_in_lidar_frame_match_mmdet3d() {
         let obj = scene
             .objects
             .iter()
-            .find(|o| o.annotation.0 == ann.token)
+            .find(|o| o.annotation.as_str() == ann.token)
             .unwrap();
         let in_lidar = obj.box_in_ego.transformed(&scene.lidar.lidar_from_ego);
         let expected = f64s(&inst["bbox_3d"]);
@@ -79,13 +79,13 @@ fn boxes_2d_match_mmdet3d() {
                 .unwrap_or_else(|| panic!("{cam_name}: no object at {expected_centre:?}"));
             let ours = obj
                 .box_2d(channel)
-                .unwrap_or_else(|| panic!("{}: no box in {cam_name}", obj.annotation.0));
+                .unwrap_or_else(|| panic!("{}: no box in {cam_name}", obj.annotation));
             let expected = f64s(&b["bbox"]);
             for (o, e) in ours.to_array().iter().zip(&expected) {
                 assert!(
                     (o - e).abs() < 1e-3,
                     "{} in {cam_name}: {ours:?} vs {expected:?}",
-                    obj.annotation.0
+                    obj.annotation
                 );
             }
             matched += 1;
@@ -114,7 +114,7 @@ fn points_in_boxes_reproduce_num_lidar_pts() {
             .transformed(&scene.lidar.lidar_from_ego)
             .point_test();
         let n = points.iter().filter(|p| test.contains(**p)).count();
-        assert_eq!(Some(n as u32), obj.num_lidar_pts, "{}", obj.annotation.0);
+        assert_eq!(Some(n as u32), obj.num_lidar_pts, "{}", obj.annotation);
     }
     // The same count in the ego frame, with the loaded points.
     let ego_points = scene.lidar.points.as_ref().unwrap();

@@ -43,7 +43,7 @@ fn find<'a>(scene: &'a Scene, t: &ObjectTarget) -> &'a Object {
     scene
         .objects
         .iter()
-        .find(|o| o.annotation.0 == t.annotation_token)
+        .find(|o| o.annotation.as_str() == t.annotation_token)
         .expect("target is a scene object")
 }
 
@@ -242,7 +242,7 @@ fn sr01_lists_exactly_the_objects_on_the_lane() {
             .filter(|o| {
                 independent_distance([o.box_in_ego.center.x, o.box_in_ego.center.y], &line) <= 1.75
             })
-            .map(|o| o.annotation.0.as_str())
+            .map(|o| o.annotation.as_str())
             .collect();
         let mut got: Vec<&str> = objects
             .iter()
@@ -292,7 +292,7 @@ fn sr02_answers_are_the_nearest_in_their_sector() {
             let (ox, oy) = (o.box_in_ego.center.x, o.box_in_ego.center.y);
             let same_sector = (ox >= 0.0) == (x >= 0.0) && (oy >= 0.0) == (y >= 0.0);
             if o.class.is_some() && o.num_lidar_pts.is_none_or(|n| n >= 1) && same_sector {
-                assert!(ox.hypot(oy) >= *distance_m, "{} is nearer", o.annotation.0);
+                assert!(ox.hypot(oy) >= *distance_m, "{} is nearer", o.annotation);
             }
         }
         assert!(pair.question.contains(sector.words()));

@@ -109,7 +109,7 @@ pub fn frame_records(
         out.push(GroundingRecord {
             id: format!("GR-{}-{range}", scene.sample_token),
             sample_token: scene.sample_token.clone(),
-            annotation_token: o.annotation.0.clone(),
+            annotation_token: o.annotation.to_string(),
             camera: camera.name().to_string(),
             box_2d: rect.to_array(),
             range: range.to_string(),

@@ -53,6 +53,10 @@ pub struct Args {
     /// JPEG quality of rendered images.
     #[arg(long, default_value_t = 90)]
     jpeg_quality: u8,
+    /// Text only: write no images; records of SP-03, SP-04 and SR-03 point at
+    /// the original camera images and carry the prompt geometry to draw.
+    #[arg(long)]
+    no_images: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -116,6 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             ..TaskConfig::default()
         },
         jpeg_quality: args.jpeg_quality,
+        images: !args.no_images,
         chunk: 64,
     };
 

@@ -105,7 +105,7 @@ fn scene_json(scene: &Scene) -> Value {
                 .map(|(c, r)| (c.name().to_string(), json!(r.to_array())))
                 .collect();
             json!({
-                "annotation_token": o.annotation.0,
+                "annotation_token": o.annotation.as_str(),
                 "instance_token": o.instance.0,
                 "class": o.class.map(|c| c.name()),
                 "category": o.category,

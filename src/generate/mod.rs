@@ -79,6 +79,9 @@ pub struct GenerateConfig {
     pub format: Format,
     pub task_config: TaskConfig,
     pub jpeg_quality: u8,
+    /// Render prompted cameras to JPEG (`false`: `--no-images`, records keep
+    /// the original image and the prompt geometry to draw on it).
+    pub images: bool,
     /// Samples per parallel chunk (bounds memory).
     pub chunk: usize,
 }
@@ -131,7 +134,9 @@ pub struct Summary {
 }
 
 struct SampleOutput {
-    records: Vec<QaRecord>,
+    /// Each record's task, its `qa.jsonl` line and (for `--format llava`) its LLaVA item,
+    /// serialised in the worker so that the writer only writes bytes.
+    records: Vec<(TaskId, Vec<u8>, Option<Vec<u8>>)>,
     skips: Vec<(TaskId, Skip)>,
     images: Vec<(String, Vec<u8>)>,
     has_lanes: bool,
@@ -175,8 +180,9 @@ pub fn generate(
 
     let out = &config.out;
     let images_dir = out.join("images");
-    std::fs::create_dir_all(&images_dir).map_err(|source| GenerateError::Io {
-        path: images_dir.clone(),
+    let folder = if config.images { &images_dir } else { out };
+    std::fs::create_dir_all(folder).map_err(|source| GenerateError::Io {
+        path: folder.clone(),
         source,
     })?;
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
@@ -212,17 +218,13 @@ pub fn generate(
                     .entry(skip)
                     .or_default() += 1;
             }
-            for r in o.records {
-                summary.per_task.entry(r.task).or_default().made += 1;
+            for (task, line, item) in o.records {
+                summary.per_task.entry(task).or_default().made += 1;
                 summary.records += 1;
-                let mut line = serde_json::to_vec(&r).map_err(|e| io_err(&qa.path, e.into()))?;
-                line.push(b'\n');
                 qa.write(&line)?;
-                if let Some(l) = &mut llava {
+                if let (Some(l), Some(item)) = (&mut llava, item) {
                     let sep: &[u8] = if first_llava { b"\n" } else { b",\n" };
                     first_llava = false;
-                    let item = serde_json::to_vec(&llava_item(&r))
-                        .map_err(|e| io_err(&l.path, e.into()))?;
                     l.write(sep)?;
                     l.write(&item)?;
                 }
@@ -300,10 +302,10 @@ fn sample_pairs(
                 }
             };
             let record_id = format!("{}-{}-{}", id.code(), scene.sample_token, k);
-            match render_images(&scene, &pair, &input, &record_id, config.jpeg_quality)? {
+            match render_images(&scene, &pair, &input, &record_id, config)? {
                 Ok((images, rendered)) => {
                     out.images.extend(rendered);
-                    out.records.push(QaRecord {
+                    let record = QaRecord {
                         id: record_id,
                         task: id,
                         sample_token: scene.sample_token.clone(),
@@ -313,7 +315,19 @@ fn sample_pairs(
                         question: pair.question,
                         answer: pair.answer,
                         target: pair.target,
-                    });
+                    };
+                    let qa_path = || config.out.join("qa.jsonl");
+                    let mut line =
+                        serde_json::to_vec(&record).map_err(|e| io_err(&qa_path(), e.into()))?;
+                    line.push(b'\n');
+                    let item = match config.format {
+                        Format::Llava => Some(
+                            serde_json::to_vec(&llava_item(&record))
+                                .map_err(|e| io_err(&config.out.join("llava.json"), e.into()))?,
+                        ),
+                        Format::Jsonl => None,
+                    };
+                    out.records.push((id, line, item));
                 }
                 Err(skip) => out.skips.push((id, skip)),
             }
@@ -330,7 +344,7 @@ fn render_images(
     pair: &Pair,
     input: &TaskInput,
     record_id: &str,
-    quality: u8,
+    config: &GenerateConfig,
 ) -> Result<Result<Rendered, Skip>, GenerateError> {
     let mut refs = Vec::new();
     let mut files = Vec::new();
@@ -350,6 +364,20 @@ fn render_images(
             });
             continue;
         }
+        if !config.images {
+            let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
+            let Some(geometry) = layout_prompts(w, h, camera.channel, &prompts, pair.task, input)
+            else {
+                return Ok(Err(Skip::ArrowDoesNotFit));
+            };
+            refs.push(ImageRef {
+                camera: camera.channel.name().into(),
+                path: dataroot_rel,
+                rendered: false,
+                prompts: geometry,
+            });
+            continue;
+        }
         let mut img = image::open(&camera.image_path)
             .map_err(|e| GenerateError::Image {
                 path: camera.image_path.clone(),
@@ -361,10 +389,11 @@ fn render_images(
             return Ok(Err(Skip::ArrowDoesNotFit));
         };
         let name = format!("{record_id}_{}.jpg", camera.channel.name());
-        let bytes = encode_jpeg(&img, quality).map_err(|message| GenerateError::Image {
-            path: PathBuf::from(&name),
-            message,
-        })?;
+        let bytes =
+            encode_jpeg(&img, config.jpeg_quality).map_err(|message| GenerateError::Image {
+                path: PathBuf::from(&name),
+                message,
+            })?;
         files.push((name.clone(), bytes));
         refs.push(ImageRef {
             camera: camera.channel.name().into(),
@@ -386,20 +415,49 @@ pub fn draw_prompts(
     task: TaskId,
     input: &TaskInput,
 ) -> Option<Vec<PromptGeometry>> {
+    let geometry = layout_prompts(img.width(), img.height(), camera, prompts, task, input)?;
+    for g in &geometry {
+        match g {
+            PromptGeometry::Arrow { tail, tip } => draw_arrow(
+                img,
+                &crate::render::Arrow {
+                    tail: *tail,
+                    tip: *tip,
+                    style: crate::render::ArrowStyle::for_width(img.width()),
+                },
+            ),
+            PromptGeometry::Mask { box_2d, .. } => {
+                let [x1, y1, x2, y2] = *box_2d;
+                fill_box(img, &Rect { x1, y1, x2, y2 }, MASK_RGB);
+            }
+        }
+    }
+    Some(geometry)
+}
+
+/// Where a camera's prompts go in a `width_px` x `height_px` image, without
+/// drawing them (what `--no-images` records); `None` when an arrow does not fit.
+pub fn layout_prompts(
+    width_px: u32,
+    height_px: u32,
+    camera: CameraChannel,
+    prompts: &[&Prompt],
+    task: TaskId,
+    input: &TaskInput,
+) -> Option<Vec<PromptGeometry>> {
     let mut geometry = Vec::new();
     for (i, p) in prompts.iter().enumerate() {
         match p {
             Prompt::Arrow { box_2d, .. } => {
                 let mut rng = input.rng(task, &format!("arrow-{}-{i}", camera.name()));
-                let arrow = layout_arrow(box_2d, img.width(), img.height(), &mut rng)?;
-                draw_arrow(img, &arrow);
+                let arrow = layout_arrow(box_2d, width_px, height_px, &mut rng)?;
                 geometry.push(PromptGeometry::Arrow {
                     tail: arrow.tail,
                     tip: arrow.tip,
                 });
             }
             Prompt::Mask { box_2d, .. } => {
-                let px = fill_box(img, box_2d, MASK_RGB);
+                let px = crate::render::pixel_rect(box_2d, width_px, height_px);
                 geometry.push(PromptGeometry::Mask {
                     box_2d: rect_array(box_2d),
                     pixels: [px.x0, px.y0, px.x1, px.y1],

@@ -29,6 +29,8 @@ pub struct ImageRef {
     /// `rendered: false`: the original image, relative to the dataroot.
     /// `rendered: true`: the image with its prompts drawn, relative to the
     /// folder holding `qa.jsonl` (`images/<id>_<CAM>.jpg`).
+    /// `rendered: false` with `prompts` (`--no-images`): the original image,
+    /// on which the prompts are still to be drawn.
     pub path: String,
     pub rendered: bool,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -38,14 +38,11 @@ pub fn convex_hull(points: &[[f64; 2]]) -> Vec<[f64; 2]> {
         (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
     };
     let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
+    let n = pts.len();
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
-        for &p in iter {
+        for k in 0..n {
+            let p = if pass == 0 { pts[k] } else { pts[n - 1 - k] };
             while hull.len() >= start + 2
                 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
             {
@@ -68,6 +65,7 @@ fn clip_to_rect(polygon: &[[f64; 2]], rect: &Rect) -> Vec<[f64; 2]> {
         (1, rect.y2, false),
     ];
     let mut out = polygon.to_vec();
+    let mut input = Vec::with_capacity(2 * polygon.len() + 4);
     for (axis, bound, keep_greater) in edges {
         let inside = |p: &[f64; 2]| {
             if keep_greater {
@@ -76,7 +74,8 @@ fn clip_to_rect(polygon: &[[f64; 2]], rect: &Rect) -> Vec<[f64; 2]> {
                 p[axis] <= bound
             }
         };
-        let input = std::mem::take(&mut out);
+        std::mem::swap(&mut input, &mut out);
+        out.clear();
         for (i, cur) in input.iter().enumerate() {
             let prev = &input[(i + input.len() - 1) % input.len()];
             let (cin, pin) = (inside(cur), inside(prev));
@@ -119,6 +118,16 @@ fn area(polygon: &[[f64; 2]]) -> f64 {
 /// it crashes (shapely returns a line, which has no exterior) when the hull
 /// only touches the image edge or is degenerate. Both give `None` here.
 pub fn image_box_of_points(points: &[[f64; 2]], width: f64, height: f64) -> Option<Rect> {
+    // Points all beyond one edge of the image: the clipped hull would be empty.
+    let beyond = |f: &dyn Fn(&[f64; 2]) -> bool| points.iter().all(f);
+    if points.len() < 3
+        || beyond(&|p| p[0] < 0.0)
+        || beyond(&|p| p[0] > width)
+        || beyond(&|p| p[1] < 0.0)
+        || beyond(&|p| p[1] > height)
+    {
+        return None;
+    }
     let hull = convex_hull(points);
     if hull.len() < 3 {
         return None;

@@ -358,6 +358,10 @@ impl AnnotationTable {
             rotation: pose.rotation,
         }
     }
+    /// Position of the annotation after record `i` on its track.
+    pub fn next_of(&self, i: usize) -> Option<usize> {
+        opt(self.next[i])
+    }
     /// Centre of record `i` in the global frame.
     pub fn center(&self, i: usize) -> [f64; 3] {
         let g = self.geometry[i];

@@ -200,23 +200,28 @@ impl NuScenes {
             .filter_map(|c| c.image_box(&box_in_ego).map(|r| (c.channel, r)))
             .collect();
 
-        let mut future = Vec::new();
+        let mut steps = 0;
+        let mut next = ann.next;
+        while let Some(i) = next.filter(|_| steps <= anns.len()) {
+            steps += 1;
+            next = anns.next_of(i);
+        }
+        let mut future = Vec::with_capacity(steps);
         let mut next = ann.next;
         while let Some(i) = next {
-            let later = anns.get(i);
             future.push(FutureBox {
-                annotation: AnnotationId(later.token.to_string()),
-                dt_us: self.sample_time_us(later.sample) - timestamp_us,
+                annotation: AnnotationId::new(anns.tokens.column.get(i)),
+                dt_us: self.sample_time_us(anns.sample[i] as usize) - timestamp_us,
                 box_in_ego: anns.box_in_global(i).transformed(ego_from_global),
             });
-            next = later.next;
+            next = anns.next_of(i);
             if future.len() > anns.len() {
                 break;
             }
         }
 
         Object {
-            annotation: AnnotationId(ann.token.to_string()),
+            annotation: AnnotationId::new(ann.token),
             instance: InstanceId(instance.token.to_string()),
             class: DetectionClass::from_category(&category),
             category,

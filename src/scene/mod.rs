@@ -17,8 +17,73 @@ use nalgebra::{Isometry3, Point3};
 use crate::geometry::{Box3, Rect};
 
 /// An annotation's identity (the nuScenes sample_annotation token).
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
-pub struct AnnotationId(pub String);
+///
+/// Tokens up to 64 bytes (nuScenes 32, Lyft 64) are stored inline: a scene
+/// model holds one per object and one per future box (hundreds a sample),
+/// and making them must not cost an allocation each. Compares as its text.
+#[derive(Clone)]
+pub struct AnnotationId(TokenRepr);
+
+#[derive(Clone)]
+enum TokenRepr {
+    Inline { len: u8, bytes: [u8; 64] },
+    Heap(Box<str>),
+}
+
+impl AnnotationId {
+    pub fn new(token: &str) -> Self {
+        AnnotationId(if token.len() <= 64 {
+            let mut bytes = [0u8; 64];
+            bytes[..token.len()].copy_from_slice(token.as_bytes());
+            TokenRepr::Inline {
+                len: token.len() as u8,
+                bytes,
+            }
+        } else {
+            TokenRepr::Heap(token.into())
+        })
+    }
+    pub fn as_str(&self) -> &str {
+        match &self.0 {
+            TokenRepr::Inline { len, bytes } => {
+                std::str::from_utf8(&bytes[..*len as usize]).unwrap_or_default()
+            }
+            TokenRepr::Heap(s) => s,
+        }
+    }
+}
+
+impl PartialEq for AnnotationId {
+    fn eq(&self, other: &Self) -> bool {
+        self.as_str() == other.as_str()
+    }
+}
+impl Eq for AnnotationId {}
+impl PartialOrd for AnnotationId {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for AnnotationId {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.as_str().cmp(other.as_str())
+    }
+}
+impl std::hash::Hash for AnnotationId {
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        self.as_str().hash(state)
+    }
+}
+impl std::fmt::Debug for AnnotationId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "AnnotationId({:?})", self.as_str())
+    }
+}
+impl std::fmt::Display for AnnotationId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
 
 /// A tracked object's identity across keyframes (the nuScenes instance token).
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -151,7 +216,7 @@ mod tests {
 
     fn object(visibility: Option<Visibility>, lidar: Option<u32>, rect: Rect) -> Object {
         Object {
-            annotation: AnnotationId("a".into()),
+            annotation: AnnotationId::new("a"),
             instance: InstanceId("i".into()),
             class: Some(DetectionClass::Car),
             category: "vehicle.car".into(),

@@ -10,9 +10,11 @@
 //! the real ones (tab indentation, one field a line), so their sizes on disk
 //! are close to the real ones too (about 2.9 GB).
 //!
-//! Sensor files are not written (the filenames point where nuScenes keeps
-//! them); the map table's PNGs are 16 x 16 placeholders, which is all the
-//! devkit checks for. Geometry: the ego drives a gentle arc at its own speed;
+//! Layout: `nuscenes/` is the dataroot (`v1.0-trainval/`, `maps/`,
+//! `splits.json`), `openlane/` an OpenLane-V2 subset_B root with one frame
+//! per keyframe (three lane centerlines along the ego's path). Sensor files
+//! are not written (the filenames point where nuScenes keeps them); the map
+//! table's PNGs are 16 x 16 placeholders, which is all the devkit checks for. Geometry: the ego drives a gentle arc at its own speed;
 //! each instance is placed around the ego's path, parked or moving along it,
 //! and annotated on a contiguous run of keyframes; lidar counts fall off
 //! with distance. Every number comes from a generator seeded by the scene
@@ -148,6 +150,8 @@ struct SceneBytes {
     instance: Vec<u8>,
     sample_annotation: Vec<u8>,
     counts: [usize; 8],
+    /// OpenLane-V2 frames: (split, segment, file name, compact JSON).
+    openlane: Vec<(&'static str, String, String, Vec<u8>)>,
 }
 
 const TABLES: [&str; 8] = [
@@ -211,10 +215,12 @@ impl TableFile {
 
 /// Write the tables of the trainval-scale world under `root` (a fresh folder).
 pub(super) fn write_trainval(
-    root: &Path,
+    out: &Path,
     counts: &Counts,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary, SynthError> {
+    let root = &out.join("nuscenes");
+    let openlane = out.join("openlane");
     let dir = root.join(VERSION);
     let maps = root.join("maps");
     for d in [&dir, &maps] {
@@ -228,6 +234,15 @@ pub(super) fn write_trainval(
         files.push(TableFile::create(dir.join(format!("{t}.json")))?);
     }
     let mut summary = SynthSummary::default();
+    let mut index: std::collections::BTreeMap<
+        &str,
+        std::collections::BTreeMap<String, Vec<String>>,
+    > = [
+        ("train", Default::default()),
+        ("val", Default::default()),
+        ("test", Default::default()),
+    ]
+    .into();
     let mut done = 0;
     let scene_ids: Vec<usize> = (0..counts.scenes).collect();
     for chunk in scene_ids.chunks(16) {
@@ -245,6 +260,20 @@ pub(super) fn write_trainval(
             ];
             for (f, bytes) in files.iter_mut().zip(parts) {
                 f.records(bytes)?;
+            }
+            for (split, segment, name, bytes) in m.openlane {
+                let folder = openlane.join(split).join(&segment).join("info");
+                std::fs::create_dir_all(&folder).map_err(|source| SynthError::Io {
+                    path: folder.clone(),
+                    source,
+                })?;
+                let path = folder.join(&name);
+                std::fs::write(&path, bytes).map_err(|source| SynthError::Io { path, source })?;
+                summary.openlane_frames += 1;
+                summary.files += 1;
+                if let Some(segments) = index.get_mut(split) {
+                    segments.entry(segment).or_default().push(name);
+                }
             }
             summary.scenes += m.counts[0];
             summary.samples += m.counts[2];
@@ -359,7 +388,17 @@ pub(super) fn write_trainval(
     );
     let path = root.join("splits.json");
     std::fs::write(&path, splits).map_err(|source| SynthError::Io { path, source })?;
-    summary.files += 1;
+    let path = openlane.join("data_dict_subset_B.json");
+    let bytes = serde_json::to_vec(&index).map_err(|e| SynthError::Encode {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    std::fs::create_dir_all(&openlane).map_err(|source| SynthError::Io {
+        path: openlane.clone(),
+        source,
+    })?;
+    std::fs::write(&path, bytes).map_err(|source| SynthError::Io { path, source })?;
+    summary.files += 2;
     Ok(summary)
 }
 
@@ -841,6 +880,18 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         b.counts[7] += len;
     }
 
+    // OpenLane-V2 frames at each keyframe's CAM_FRONT time: three lanes along the ego's arc.
+    let split = if s % 17 < 3 { "val" } else { "train" };
+    let segment = format!("{s:05}");
+    let front = world::cameras()[0];
+    for ts in &key_us {
+        let cts = ts + front.offset_us;
+        let pose = path.pose((cts - start_us) as f64 * 1e-6);
+        let frame = openlane_frame(&path, &scene_token, &segment, split, cts, &pose);
+        b.openlane
+            .push((split, segment.clone(), format!("{cts}.json"), frame));
+    }
+
     Rec::new(&mut b.scene)
         .str("token", &scene_token)
         .str("log_token", &log_token(log))
@@ -852,6 +903,89 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         .end();
     b.counts[0] = 1;
     b
+}
+
+fn rows3(m: &nalgebra::Matrix3<f64>) -> serde_json::Value {
+    serde_json::json!([
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]]
+    ])
+}
+
+/// One OpenLane-V2 frame: lane centerlines 3.5 m apart following the ego's
+/// arc, in 20 m pieces of 11 points from 50 m behind to 50 m ahead.
+fn openlane_frame(
+    path: &EgoPath,
+    scene_token: &str,
+    segment: &str,
+    split: &str,
+    timestamp: i64,
+    global_from_ego: &Isometry3<f64>,
+) -> Vec<u8> {
+    let curvature = if path.speed > 0.1 {
+        path.yaw_rate / path.speed
+    } else {
+        0.0
+    };
+    let at = |u: f64, d: f64| -> [f64; 3] {
+        let (c, n) = if curvature.abs() < 1e-9 {
+            ([u, 0.0], [0.0, 1.0])
+        } else {
+            let a = curvature * u;
+            (
+                [a.sin() / curvature, (1.0 - a.cos()) / curvature],
+                [-a.sin(), a.cos()],
+            )
+        };
+        [round3(c[0] + d * n[0]), round3(c[1] + d * n[1]), 0.0]
+    };
+    let mut lanes = Vec::new();
+    for (li, d) in [-3.5, 0.0, 3.5].into_iter().enumerate() {
+        for piece in 0..5 {
+            let points: Vec<[f64; 3]> = (0..11)
+                .map(|j| at(-50.0 + 20.0 * piece as f64 + 2.0 * j as f64, d))
+                .collect();
+            lanes.push(serde_json::json!({
+                "id": (li + 1) * 100 + piece, "points": points, "is_intersection_or_connector": false,
+            }));
+        }
+    }
+    let n = lanes.len();
+    let lclc: Vec<Vec<i32>> = (0..n)
+        .map(|i| {
+            (0..n)
+                .map(|j| i32::from(j == i + 1 && j % 5 != 0))
+                .collect()
+        })
+        .collect();
+    let mut sensor = serde_json::Map::new();
+    for cam in world::cameras() {
+        let name = cam.channel.name();
+        let pose = cam.ego_from_camera();
+        let t = pose.translation.vector;
+        sensor.insert(
+            name.to_string(),
+            serde_json::json!({
+                "image_path": format!("{split}/{segment}/image/{name}/{timestamp}.jpg"),
+                "extrinsic": {"rotation": rows3(&pose.rotation.to_rotation_matrix().into_inner()), "translation": [t.x, t.y, t.z]},
+                "intrinsic": {"K": rows3(&cam.intrinsic()), "distortion": [0.0, 0.0, 0.0, 0.0, 0.0]},
+            }),
+        );
+    }
+    let t = global_from_ego.translation.vector;
+    let frame = serde_json::json!({
+        "version": "v2.0", "segment_id": segment,
+        "meta_data": {"source": "nuscenes", "source_id": scene_token},
+        "timestamp": timestamp.to_string(),
+        "sensor": sensor,
+        "pose": {"rotation": rows3(&global_from_ego.rotation.to_rotation_matrix().into_inner()), "translation": [t.x, t.y, t.z]},
+        "annotation": {
+            "lane_centerline": lanes, "traffic_element": [],
+            "topology_lclc": lclc, "topology_lcte": vec![Vec::<i32>::new(); n],
+        },
+    });
+    serde_json::to_vec(&frame).unwrap_or_default()
 }
 
 /// Millimetres, as nuScenes writes box centres and sizes.

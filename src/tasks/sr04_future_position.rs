@@ -77,7 +77,7 @@ impl Task for Sr04 {
             target: Target::FuturePosition {
                 object,
                 dt_s,
-                future_annotation_token: future.annotation.0.clone(),
+                future_annotation_token: future.annotation.to_string(),
                 position,
             },
         })

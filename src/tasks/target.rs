@@ -26,7 +26,7 @@ impl ObjectTarget {
     pub fn of(o: &Object) -> Option<ObjectTarget> {
         let b = &o.box_in_ego;
         Some(ObjectTarget {
-            annotation_token: o.annotation.0.clone(),
+            annotation_token: o.annotation.to_string(),
             instance_token: o.instance.0.clone(),
             class: o.class?,
             center: [b.center.x, b.center.y, b.center.z],

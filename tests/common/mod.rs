@@ -69,6 +69,7 @@ pub fn gen_config(
         format: saqa::generate::Format::Jsonl,
         task_config: saqa::tasks::TaskConfig::default(),
         jpeg_quality: 90,
+        images: true,
         chunk: 7,
     }
 }
