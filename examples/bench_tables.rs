@@ -1,10 +1,11 @@
 //! saqa's side of `scripts/bench-devkit` (nuscenes-devkit side by side).
 //!
-//! `bench_tables DATAROOT VERSION cold|warm`: `cold` loads from the JSON
-//! tables with the cache off; `warm` loads through the cache (writing it
-//! first if needed, in an untimed load). Prints one JSON object: seconds,
-//! peak resident memory of this process (VmHWM, MiB), record counts and the
-//! cache status.
+//! `bench_tables DATAROOT VERSION cold|prime|warm`: `cold` loads from the
+//! JSON tables with the cache off (best of two); `prime` writes the cache at
+//! `DATAROOT/.saqa-cache`; `warm` loads through it (run `prime` first, in
+//! its own process, so that this process's peak is the warm load's). Prints
+//! one JSON object: seconds, peak resident memory of this process (VmHWM,
+//! MiB), record counts and the cache status.
 //!
 //! `bench_tables DATAROOT VERSION boxes N DUMP`: the 2D-box path on N train
 //! samples spread over the split (every k-th): builds each sample's scene
@@ -73,7 +74,8 @@ fn main() -> anyhow::Result<()> {
 fn boxes(root: &str, version: &str, n: usize, dump: &str) -> anyhow::Result<()> {
     use saqa::nuscenes::SceneOptions;
     let db = NuScenes::load(root, version)?;
-    let splits = saqa::splits::Splits::load(&saqa::splits::default_path(std::path::Path::new(root)))?;
+    let splits =
+        saqa::splits::Splits::load(&saqa::splits::default_path(std::path::Path::new(root)))?;
     let train: std::collections::BTreeSet<&str> =
         splits.scenes("train")?.iter().map(String::as_str).collect();
     let all: Vec<String> = db

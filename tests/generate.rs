@@ -245,3 +245,43 @@ fn stats_and_show_on_generated_pairs() {
         "{err}"
     );
 }
+
+#[test]
+fn no_images_records_the_same_pairs_and_prompt_geometry() {
+    let with = tempfile::tempdir().unwrap();
+    let without = tempfile::tempdir().unwrap();
+    let a = run_in_pool(2, &gen_config(&ALL, with.path(), 2, 5));
+    let mut config = gen_config(&ALL, without.path(), 2, 5);
+    config.images = false;
+    let b = run_in_pool(2, &config);
+    assert!(a.images_rendered > 0);
+    assert_eq!(b.images_rendered, 0);
+    assert_eq!((a.records, &a.per_task), (b.records, &b.per_task));
+    assert!(!without.path().join("images").exists());
+    let (ra, rb) = (
+        read_records(&with.path().join("qa.jsonl")),
+        read_records(&without.path().join("qa.jsonl")),
+    );
+    let (db, _) = fixture_world();
+    let mut prompted = 0;
+    for (x, y) in ra.iter().zip(&rb) {
+        // Same pair, target and prompt geometry; only where the image is differs.
+        assert_eq!(
+            (&x.id, &x.question, &x.answer, &x.target),
+            (&y.id, &y.question, &y.answer, &y.target)
+        );
+        for (ix, iy) in x.images.iter().zip(&y.images) {
+            assert_eq!((&ix.camera, &ix.prompts), (&iy.camera, &iy.prompts));
+            assert!(!iy.rendered);
+            // The text-only record points at the original camera image.
+            assert!(db.dataroot.join(&iy.path).is_file(), "{}", iy.path);
+            if ix.rendered {
+                prompted += 1;
+                assert!(!iy.prompts.is_empty());
+            } else {
+                assert_eq!(ix.path, iy.path);
+            }
+        }
+    }
+    assert_eq!(prompted, a.images_rendered);
+}

@@ -42,6 +42,10 @@ impl StrColumn {
     pub(crate) fn len(&self) -> usize {
         self.ends.len()
     }
+    pub(crate) fn reserve(&mut self, n: usize, bytes_each: usize) {
+        self.ends.reserve(n);
+        self.text.reserve(n * bytes_each);
+    }
     /// Check that the ends are in order, inside the text, and on char boundaries.
     pub(crate) fn is_consistent(&self) -> bool {
         let mut prev = 0u64;
@@ -375,6 +379,39 @@ impl AnnotationTable {
 /// Resolves a token of another, already loaded table to its position.
 pub(crate) type Resolver<'a> = &'a (dyn Fn(&str) -> Option<usize> + Sync);
 
+/// A resolver that remembers its last answer: consecutive records often
+/// name the same sample or sensor.
+pub(crate) struct Lookup<'a> {
+    resolve: Resolver<'a>,
+    last: Option<(String, usize)>,
+}
+
+impl<'a> Lookup<'a> {
+    pub(crate) fn new(resolve: Resolver<'a>) -> Self {
+        Lookup {
+            resolve,
+            last: None,
+        }
+    }
+    fn get(&mut self, token: &str) -> Option<usize> {
+        if let Some((t, i)) = &self.last
+            && t == token
+        {
+            return Some(*i);
+        }
+        let i = (self.resolve)(token)?;
+        match &mut self.last {
+            Some((t, j)) => {
+                t.clear();
+                t.push_str(token);
+                *j = i;
+            }
+            None => self.last = Some((token.to_string(), i)),
+        }
+        Some(i)
+    }
+}
+
 fn rotation_problem(source: RotationError) -> RecordProblem {
     let field = if matches!(source, RotationError::Translation(_)) {
         "translation"
@@ -401,9 +438,9 @@ fn resolve(
     field: &'static str,
     table: &'static str,
     target: &str,
-    resolver: Resolver,
+    resolver: &mut Lookup,
 ) -> Result<u32, LoadError> {
-    resolver(target).map(|i| i as u32).ok_or_else(|| {
+    resolver.get(target).map(|i| i as u32).ok_or_else(|| {
         record_error(
             path,
             index,
@@ -530,6 +567,12 @@ pub(crate) struct EgoPoseSink {
 
 impl super::stream::RowSink for EgoPoseSink {
     type Rec<'de> = EgoPoseJson<'de>;
+    fn reserve(&mut self, n: usize, token_len: usize) {
+        let t = &mut self.table;
+        t.tokens.column.reserve(n, token_len);
+        t.timestamp.reserve(n);
+        t.pose.reserve(n);
+    }
     fn push(&mut self, index: usize, r: EgoPoseJson<'_>) -> Result<(), LoadError> {
         let t = &mut self.table;
         let (p, q) = (r.translation.as_slice(), r.rotation.as_slice());
@@ -573,13 +616,32 @@ pub(crate) struct SampleDataJson<'a> {
 /// their tables are indexed.
 pub(crate) struct SampleDataSink<'r> {
     pub(crate) table: SampleDataTable,
-    pub(crate) sample: Resolver<'r>,
-    pub(crate) calibrated_sensor: Resolver<'r>,
+    pub(crate) sample: Lookup<'r>,
+    pub(crate) calibrated_sensor: Lookup<'r>,
     pub(crate) pending: [StrColumn; 3],
 }
 
 impl super::stream::RowSink for SampleDataSink<'_> {
     type Rec<'de> = SampleDataJson<'de>;
+    fn reserve(&mut self, n: usize, token_len: usize) {
+        let t = &mut self.table;
+        t.tokens.column.reserve(n, token_len);
+        for v in [
+            &mut t.sample,
+            &mut t.calibrated_sensor,
+            &mut t.width,
+            &mut t.height,
+        ] {
+            v.reserve(n);
+        }
+        t.timestamp.reserve(n);
+        t.is_key_frame.reserve(n);
+        t.fileformat.reserve(n, 4);
+        t.filename.reserve(n, 80);
+        for p in &mut self.pending {
+            p.reserve(n, token_len);
+        }
+    }
     fn push(&mut self, index: usize, r: SampleDataJson<'_>) -> Result<(), LoadError> {
         let t = &mut self.table;
         let path = &t.path;
@@ -590,7 +652,7 @@ impl super::stream::RowSink for SampleDataSink<'_> {
             "sample_token",
             "sample",
             &r.sample_token,
-            self.sample,
+            &mut self.sample,
         )?;
         let cs = resolve(
             path,
@@ -599,7 +661,7 @@ impl super::stream::RowSink for SampleDataSink<'_> {
             "calibrated_sensor_token",
             "calibrated_sensor",
             &r.calibrated_sensor_token,
-            self.calibrated_sensor,
+            &mut self.calibrated_sensor,
         )?;
         t.tokens.column.push(&r.token);
         t.sample.push(sample);
@@ -644,15 +706,34 @@ pub(crate) struct AnnotationJson<'a> {
 /// Reads sample_annotation; prev/next wait in `pending`.
 pub(crate) struct AnnotationSink<'r> {
     pub(crate) table: AnnotationTable,
-    pub(crate) sample: Resolver<'r>,
-    pub(crate) instance: Resolver<'r>,
-    pub(crate) visibility: Resolver<'r>,
-    pub(crate) attribute: Resolver<'r>,
+    pub(crate) sample: Lookup<'r>,
+    pub(crate) instance: Lookup<'r>,
+    pub(crate) visibility: Lookup<'r>,
+    pub(crate) attribute: Lookup<'r>,
     pub(crate) pending: [StrColumn; 2],
 }
 
 impl super::stream::RowSink for AnnotationSink<'_> {
     type Rec<'de> = AnnotationJson<'de>;
+    fn reserve(&mut self, n: usize, token_len: usize) {
+        let t = &mut self.table;
+        t.tokens.column.reserve(n, token_len);
+        for v in [
+            &mut t.sample,
+            &mut t.instance,
+            &mut t.visibility,
+            &mut t.attributes,
+        ] {
+            v.reserve(n);
+        }
+        t.attribute_ends.reserve(n);
+        t.geometry.reserve(n);
+        t.num_lidar_pts.reserve(n);
+        t.num_radar_pts.reserve(n);
+        for p in &mut self.pending {
+            p.reserve(n, token_len);
+        }
+    }
     fn push(&mut self, index: usize, r: AnnotationJson<'_>) -> Result<(), LoadError> {
         let t = &mut self.table;
         let path = &t.path;
@@ -663,7 +744,7 @@ impl super::stream::RowSink for AnnotationSink<'_> {
             "sample_token",
             "sample",
             &r.sample_token,
-            self.sample,
+            &mut self.sample,
         )?;
         let instance = resolve(
             path,
@@ -672,7 +753,7 @@ impl super::stream::RowSink for AnnotationSink<'_> {
             "instance_token",
             "instance",
             &r.instance_token,
-            self.instance,
+            &mut self.instance,
         )?;
         let visibility = if r.visibility_token.is_empty() {
             NONE
@@ -684,7 +765,7 @@ impl super::stream::RowSink for AnnotationSink<'_> {
                 "visibility_token",
                 "visibility",
                 &r.visibility_token,
-                self.visibility,
+                &mut self.visibility,
             )?
         };
         for a in &r.attribute_tokens {
@@ -695,7 +776,7 @@ impl super::stream::RowSink for AnnotationSink<'_> {
                 "attribute_tokens",
                 "attribute",
                 a,
-                self.attribute,
+                &mut self.attribute,
             )?;
             t.attributes.push(a);
         }

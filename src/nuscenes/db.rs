@@ -10,8 +10,9 @@ use serde::de::DeserializeOwned;
 
 use super::cache;
 use super::compact::{
-    AnnotationSink, AnnotationTable, EgoPoseSink, EgoPoseTable, SampleDataRow, SampleDataSink,
-    SampleDataTable, TokenHashBuilder, index_tokens, resolve_links, resolve_required,
+    AnnotationSink, AnnotationTable, EgoPoseSink, EgoPoseTable, Lookup, SampleDataRow,
+    SampleDataSink, SampleDataTable, TokenHashBuilder, index_tokens, resolve_links,
+    resolve_required,
 };
 use super::error::{LoadError, RecordProblem};
 use super::stream::parse_array;
@@ -668,8 +669,8 @@ fn big_tables_from_json(
                     path: dir.join("sample_data.json"),
                     ..Default::default()
                 },
-                sample: &sample,
-                calibrated_sensor: &calibrated_sensor,
+                sample: Lookup::new(&sample),
+                calibrated_sensor: Lookup::new(&calibrated_sensor),
                 pending: Default::default(),
             };
             parse_array(&sink.table.path.clone(), &mut sink)?;
@@ -695,10 +696,10 @@ fn big_tables_from_json(
                             path: dir.join("sample_annotation.json"),
                             ..Default::default()
                         },
-                        sample: &sample,
-                        instance: &instance,
-                        visibility: &visibility,
-                        attribute: &attribute,
+                        sample: Lookup::new(&sample),
+                        instance: Lookup::new(&instance),
+                        visibility: Lookup::new(&visibility),
+                        attribute: Lookup::new(&attribute),
                         pending: Default::default(),
                     };
                     parse_array(&sink.table.path.clone(), &mut sink)?;

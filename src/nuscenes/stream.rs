@@ -21,6 +21,8 @@ pub(crate) trait RowSink {
     type Rec<'de>: Deserialize<'de>;
     /// Take record `index`; an error stops the parse.
     fn push(&mut self, index: usize, rec: Self::Rec<'_>) -> Result<(), LoadError>;
+    /// About `records` more records are coming, each with a token of `token_len` bytes.
+    fn reserve(&mut self, _records: usize, _token_len: usize) {}
 }
 
 /// The block buffer and where its first byte sits in the file.
@@ -132,6 +134,7 @@ pub(crate) fn parse_array<S: RowSink>(path: &Path, sink: &mut S) -> Result<usize
         path: path.to_path_buf(),
         source,
     })?;
+    let file_len = file.metadata().map(|m| m.len()).unwrap_or(0).min(1 << 40);
     let mut buf = Buffer {
         bytes: Vec::with_capacity(BLOCK),
         pos: 0,
@@ -183,6 +186,10 @@ pub(crate) fn parse_array<S: RowSink>(path: &Path, sink: &mut S) -> Result<usize
                 match records.next() {
                     Some(Ok(rec)) => {
                         let used = records.byte_offset();
+                        if index == 0 {
+                            // Size the columns once, from the first record's length.
+                            sink.reserve((file_len as usize / used.max(1)) + 16, 32);
+                        }
                         sink.push(index, rec)?;
                         Step::Parsed(used)
                     }
