@@ -5,7 +5,7 @@
 //! "instance_token", "class", "category", "center", "size_lwh", "yaw_deg", "velocity",
 //! "num_lidar_pts", "visibility", "boxes_2d": {"CAM_X": [x1, y1, x2, y2]}}], "cameras": [{"channel",
 //! "image_path", "width", "height", "timestamp", "intrinsic", "camera_from_ego": {"translation",
-//! "rotation_wxyz"}}], "ego_future": [{"dt_s", "position": [x, y, z], "yaw_deg"}], "lidar_points",
+//! "rotation_wxyz"}}], "ego_future": [{"dt_s", "position": [x, y, z], "yaw_deg"}], "lidar_points" (null when the sweep file is absent),
 //! "lanes" (only with --openlane)}`, all in the sample's ego frame, objects sorted by
 //! annotation token.
 
@@ -61,7 +61,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             first
         }
     };
-    let mut scene = db.build_scene(&token, SceneOptions { load_points: true })?;
+    // Tables-only worlds (`saqa synth --preset trainval`) have no sweep files:
+    // inspect them without points, and say so.
+    let mut scene = db.build_scene(&token, SceneOptions { load_points: false })?;
+    if scene.lidar.path.is_file() {
+        scene = db.build_scene(&token, SceneOptions { load_points: true })?;
+    } else {
+        eprintln!(
+            "note: {} is not there: lidar_points is null",
+            scene.lidar.path.display()
+        );
+    }
     let mut out = scene_json(&scene);
     if let Some(root) = &args.openlane {
         let index = SubsetIndex::load(root)?;
@@ -156,6 +166,6 @@ fn scene_json(scene: &Scene) -> Value {
         "objects": objects,
         "cameras": cameras,
         "ego_future": ego_future,
-        "lidar_points": scene.lidar.points.as_ref().map_or(0, Vec::len),
+        "lidar_points": scene.lidar.points.as_ref().map(Vec::len),
     })
 }
