@@ -35,30 +35,35 @@ fn main() -> anyhow::Result<()> {
         return boxes(root, version, n.parse()?, dump);
     }
     let [_, root, version, mode] = args.as_slice() else {
-        anyhow::bail!("usage: bench_tables DATAROOT VERSION cold|warm | boxes N DUMP");
+        anyhow::bail!("usage: bench_tables DATAROOT VERSION cold|prime|warm | boxes N DUMP");
     };
-    let cache = match mode.as_str() {
-        "cold" => TableCache::Off,
-        "warm" => {
-            let path = std::path::Path::new(root)
-                .join(".saqa-cache")
-                .join(format!("{version}.tables"));
-            if !path.exists() {
-                NuScenes::load_with(
-                    root,
-                    version,
-                    &LoadOptions {
-                        cache: TableCache::At(path.clone()),
-                    },
-                )?;
-            }
-            TableCache::At(path)
-        }
-        other => anyhow::bail!("{other}: expected cold or warm"),
+    let path = std::path::Path::new(root)
+        .join(".saqa-cache")
+        .join(format!("{version}.tables"));
+    let (cache, runs) = match mode.as_str() {
+        "cold" => (TableCache::Off, 2),
+        "prime" | "warm" => (TableCache::At(path), 1),
+        other => anyhow::bail!("{other}: expected cold, prime or warm"),
     };
-    let t = Instant::now();
-    let db = NuScenes::load_with(root, version, &LoadOptions { cache })?;
-    let seconds = t.elapsed().as_secs_f64();
+    let mut seconds = f64::INFINITY;
+    let mut loaded = None;
+    for _ in 0..runs {
+        drop(loaded.take());
+        let t = Instant::now();
+        let options = LoadOptions {
+            cache: cache.clone(),
+        };
+        let db = NuScenes::load_with(root, version, &options)?;
+        seconds = seconds.min(t.elapsed().as_secs_f64());
+        loaded = Some(db);
+    }
+    let db = loaded.ok_or_else(|| anyhow::anyhow!("no run"))?;
+    if mode == "warm" && !matches!(db.report.cache, saqa::nuscenes::CacheStatus::Hit(_)) {
+        anyhow::bail!(
+            "warm: the cache was not used ({:?}); run prime first",
+            db.report.cache
+        );
+    }
     println!(
         "{}",
         serde_json::json!({
