@@ -822,15 +822,31 @@ pub(crate) fn index_tokens(path: &Path, tokens: &Tokens) -> Result<(), LoadError
     })
 }
 
-/// Resolve prev/next links within a table: a link naming no record is
-/// cleared and counted (returns the count). Runs in parallel.
-pub(crate) fn resolve_links(pending: &StrColumn, tokens: &Tokens) -> (Vec<u32>, usize) {
+/// `token`'s position in `tokens`, trying `hint` first: tables often list a
+/// record's `next` right after it, its `prev` right before it, and its
+/// ego_pose at the same position (one string comparison instead of a hash
+/// probe into a 2.6M-slot index).
+fn find_near(tokens: &Tokens, token: &str, hint: Option<usize>) -> Option<usize> {
+    match hint {
+        Some(h) if h < tokens.column.len() && tokens.column.get(h) == token => Some(h),
+        _ => tokens.find(token),
+    }
+}
+
+/// Resolve prev/next links within a table (record i's link is tried at
+/// i + `step` first): a link naming no record is cleared and counted
+/// (returns the count). Runs in parallel.
+pub(crate) fn resolve_links(
+    pending: &StrColumn,
+    tokens: &Tokens,
+    step: isize,
+) -> (Vec<u32>, usize) {
     use rayon::prelude::*;
     let out: Vec<u32> = (0..pending.len())
         .into_par_iter()
         .map(|i| match pending.get(i) {
             "" => NONE,
-            t => tokens.find(t).map_or(NONE - 1, |j| j as u32),
+            t => find_near(tokens, t, i.checked_add_signed(step)).map_or(NONE - 1, |j| j as u32),
         })
         .collect();
     let dangling = out.iter().filter(|&&v| v == NONE - 1).count();
@@ -846,7 +862,7 @@ pub(crate) fn resolve_required(pending: &StrColumn, tokens: &Tokens) -> Result<V
     use rayon::prelude::*;
     let out: Vec<u32> = (0..pending.len())
         .into_par_iter()
-        .map(|i| tokens.find(pending.get(i)).map_or(NONE, |j| j as u32))
+        .map(|i| find_near(tokens, pending.get(i), Some(i)).map_or(NONE, |j| j as u32))
         .collect();
     match out.iter().position(|&v| v == NONE) {
         Some(i) => Err(i),

@@ -704,8 +704,8 @@ fn big_tables_from_json(
                     };
                     parse_array(&sink.table.path.clone(), &mut sink)?;
                     index_tokens(&sink.table.path, &sink.table.tokens)?;
-                    let (prev, a) = resolve_links(&sink.pending[0], &sink.table.tokens);
-                    let (next, b) = resolve_links(&sink.pending[1], &sink.table.tokens);
+                    let (prev, a) = resolve_links(&sink.pending[0], &sink.table.tokens, -1);
+                    let (next, b) = resolve_links(&sink.pending[1], &sink.table.tokens, 1);
                     sink.table.prev = prev;
                     sink.table.next = next;
                     Ok::<_, LoadError>((sink.table, [a as u64, b as u64]))
@@ -728,8 +728,8 @@ fn big_tables_from_json(
         },
     })?;
     sd.table.ego_pose = ego;
-    let (prev, a) = resolve_links(&sd.pending[1], &sd.table.tokens);
-    let (next, b) = resolve_links(&sd.pending[2], &sd.table.tokens);
+    let (prev, a) = resolve_links(&sd.pending[1], &sd.table.tokens, -1);
+    let (next, b) = resolve_links(&sd.pending[2], &sd.table.tokens, 1);
     sd.table.prev = prev;
     sd.table.next = next;
     Ok((
