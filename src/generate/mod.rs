@@ -127,6 +127,8 @@ pub struct Summary {
     /// Split scenes that are not in the tables (e.g. a mini database with the full split lists).
     pub scenes_not_in_tables: usize,
     pub samples: usize,
+    /// Samples without OpenLane-V2 lanes, counted when a task that needs lanes
+    /// (SP-01, SR-01) was asked for (otherwise lanes are not read at all).
     pub samples_without_lanes: usize,
     pub records: usize,
     pub images_rendered: usize,
@@ -279,12 +281,18 @@ fn sample_pairs(
     config: &GenerateConfig,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
+    // Only SP-01 and SR-01 use lanes: skip reading the frame otherwise.
+    let wants_lanes = config
+        .tasks
+        .iter()
+        .any(|t| matches!(t, TaskId::Sp01 | TaskId::Sr01));
+    let openlane = openlane.filter(|_| wants_lanes);
     let scene = scene_with_lanes(db, openlane, token, SceneOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
         skips: Vec::new(),
         images: Vec::new(),
-        has_lanes: !scene.lanes.is_empty(),
+        has_lanes: !wants_lanes || !scene.lanes.is_empty(),
     };
     for &id in &config.tasks {
         for k in 0..config.per_sample {
