@@ -389,7 +389,14 @@ fn render_images(
         let mut img = image::open(&camera.image_path)
             .map_err(|e| GenerateError::Image {
                 path: camera.image_path.clone(),
-                message: e.to_string(),
+                message: if camera.image_path.exists() {
+                    e.to_string()
+                } else {
+                    format!(
+                        "{e} (SP-03, SP-04 and SR-03 draw on the camera images; \
+                         --no-images writes text-only records for a dataroot without them)"
+                    )
+                },
             })?
             .to_rgb8();
         let Some(geometry) = draw_prompts(&mut img, camera.channel, &prompts, pair.task, input)

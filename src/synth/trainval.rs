@@ -31,7 +31,7 @@ use rand_pcg::Pcg64;
 use rayon::prelude::*;
 
 use super::world;
-use super::write::{ATTRIBUTES, CATEGORIES, SynthError, SynthSummary, VISIBILITY, wxyz};
+use super::write::{ATTRIBUTES, CATEGORIES, SynthError, SynthSummary, VISIBILITY, rows3, wxyz};
 use crate::seed::{hash64, token32};
 
 pub const VERSION: &str = "v1.0-trainval";
@@ -903,14 +903,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         .end();
     b.counts[0] = 1;
     b
-}
-
-fn rows3(m: &nalgebra::Matrix3<f64>) -> serde_json::Value {
-    serde_json::json!([
-        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
-        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
-        [m[(2, 0)], m[(2, 1)], m[(2, 2)]]
-    ])
 }
 
 /// One OpenLane-V2 frame: lane centerlines 3.5 m apart following the ego's

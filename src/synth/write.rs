@@ -82,7 +82,7 @@ impl Pose {
     }
 }
 
-fn rows3(m: &nalgebra::Matrix3<f64>) -> Value {
+pub(super) fn rows3(m: &nalgebra::Matrix3<f64>) -> Value {
     json!([
         [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
         [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
