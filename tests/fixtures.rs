@@ -3,10 +3,9 @@
 
 mod common;
 
-use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use common::fixtures;
+use common::{files_under, fixtures};
 use nalgebra::Point3;
 use saqa::nuscenes::map_expansion::MapExpansion;
 use saqa::nuscenes::{NuScenes, SceneOptions, read_pcd_bin};
@@ -30,25 +29,6 @@ fn all_scenes(db: &NuScenes) -> Vec<Scene> {
                 .unwrap()
         })
         .collect()
-}
-
-fn files_under(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                out.insert(
-                    p.strip_prefix(root).unwrap().to_path_buf(),
-                    std::fs::read(&p).unwrap(),
-                );
-            }
-        }
-    }
-    out
 }
 
 #[test]

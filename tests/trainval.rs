@@ -1,31 +1,14 @@
 //! The trainval-scale preset at a reduced scale: the record counts it
 //! promises, byte-identical regeneration, and a world every reader accepts.
 
-use std::path::Path;
+mod common;
 
+use common::files_under;
 use saqa::nuscenes::{NuScenes, SceneOptions};
 use saqa::openlane::SubsetIndex;
 use saqa::splits::{Splits, default_path};
 use saqa::synth::trainval::Counts;
 use saqa::synth::{Preset, generate};
-
-fn files(root: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out = Vec::new();
-    let mut stack = vec![root.to_path_buf()];
-    while let Some(dir) = stack.pop() {
-        for e in std::fs::read_dir(&dir).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                stack.push(p);
-            } else {
-                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
-                out.push((rel, std::fs::read(&p).unwrap()));
-            }
-        }
-    }
-    out.sort();
-    out
-}
 
 #[test]
 fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {
@@ -34,7 +17,7 @@ fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {
     let scale = 0.01;
     let summary = generate(&a, Preset::Trainval { scale }, &|_, _| {}).unwrap();
     generate(&b, Preset::Trainval { scale }, &|_, _| {}).unwrap();
-    assert!(files(&a) == files(&b), "regeneration differs");
+    assert!(files_under(&a) == files_under(&b), "regeneration differs");
 
     let c = Counts::TRAINVAL.scaled(scale);
     let db = NuScenes::load(a.join("nuscenes"), "v1.0-trainval").unwrap();

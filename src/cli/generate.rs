@@ -159,12 +159,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "note: {} samples have no OpenLane-V2 frame",
             summary.samples_without_lanes
         );
-    } else if openlane.is_none()
-        && config
-            .tasks
-            .iter()
-            .any(|t| matches!(t, TaskId::Sp01 | TaskId::Sr01))
-    {
+    } else if openlane.is_none() && config.tasks.iter().any(|t| t.needs_lanes()) {
         println!("note: no --openlane: SP-01 and SR-01 need lanes and are skipped");
     }
     println!(

@@ -65,7 +65,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // inspect them without points, and say so.
     let mut scene = db.build_scene(&token, SceneOptions { load_points: false })?;
     if scene.lidar.path.is_file() {
-        scene = db.build_scene(&token, SceneOptions { load_points: true })?;
+        scene.lidar.points = Some(crate::nuscenes::sweep_points_in_ego(&scene.lidar)?);
     } else {
         eprintln!(
             "note: {} is not there: lidar_points is null",

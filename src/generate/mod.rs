@@ -179,6 +179,9 @@ pub fn generate(
         }
     }
     summary.samples = samples.len();
+    // Only SP-01 and SR-01 use lanes: otherwise no OpenLane-V2 frame is read.
+    let wants_lanes = config.tasks.iter().any(|t| t.needs_lanes());
+    let openlane = openlane.filter(|_| wants_lanes);
 
     let out = &config.out;
     let images_dir = out.join("images");
@@ -208,7 +211,7 @@ pub fn generate(
                 write_atomic(&images_dir.join(name), bytes)?;
             }
             summary.images_rendered += o.images.len();
-            if !o.has_lanes {
+            if wants_lanes && !o.has_lanes {
                 summary.samples_without_lanes += 1;
             }
             for (t, skip) in o.skips {
@@ -281,18 +284,12 @@ fn sample_pairs(
     config: &GenerateConfig,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
-    // Only SP-01 and SR-01 use lanes: skip reading the frame otherwise.
-    let wants_lanes = config
-        .tasks
-        .iter()
-        .any(|t| matches!(t, TaskId::Sp01 | TaskId::Sr01));
-    let openlane = openlane.filter(|_| wants_lanes);
     let scene = scene_with_lanes(db, openlane, token, SceneOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
         skips: Vec::new(),
         images: Vec::new(),
-        has_lanes: !wants_lanes || !scene.lanes.is_empty(),
+        has_lanes: !scene.lanes.is_empty(),
     };
     for &id in &config.tasks {
         for k in 0..config.per_sample {

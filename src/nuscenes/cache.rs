@@ -1,19 +1,19 @@
 //! The on-disk cache of the three big tables' compact columns.
 //!
-//! Layout (little-endian): a magic line and format number; the key (for
-//! each of the 13 table files: name, byte length and modification time);
-//! the load report's counts for the big tables; then every column as a
-//! length and its values; then a 64-bit checksum of all bytes before it. A
-//! cache whose key differs from the tables on disk (a table was edited,
-//! replaced or touched), whose format is older, or that fails its checksum
-//! or a bounds check is ignored and rewritten: it can make loading fast,
-//! never wrong. Written atomically (temp file + rename).
+//! Layout (little-endian, every piece padded to 8 bytes): a magic line; a
+//! header (format number; the key: for each of the 13 table files its name,
+//! byte length and modification time; the big tables' dangling-link
+//! counts); every column's bytes; a directory of (offset, length, checksum)
+//! per piece; a footer pointing at the directory. A cache whose key differs
+//! from the tables on disk (a table was edited, replaced or touched), whose
+//! format is older, or that fails a checksum or a bounds check is ignored
+//! and rewritten: it can make loading fast, never wrong. Written atomically
+//! (temp file + rename).
 //!
-//! Columns are read straight into their vectors in 1 MiB steps, so a warm
-//! load needs no more memory than the tables themselves.
+//! Columns are read in parallel, each whole and then decoded, so a warm load
+//! needs the tables plus one column's bytes at a time per thread.
 
 use std::io::{Read, Write};
-
 use std::path::{Path, PathBuf};
 
 use super::compact::{AnnotationTable, EgoPoseTable, NONE, SampleDataTable, StrColumn, Tokens};
@@ -22,7 +22,8 @@ use super::db::TABLE_NAMES;
 const MAGIC: &[u8; 16] = b"saqa-tables\n\0\0\0\0";
 /// Bump when the layout or the meaning of a column changes.
 const FORMAT: u32 = 1;
-const STEP: usize = 1 << 20;
+/// The writer's buffer.
+const WRITE_BUFFER: usize = 1 << 20;
 
 /// Why a cache was not used.
 #[derive(Debug, thiserror::Error)]
@@ -230,7 +231,7 @@ pub(crate) fn write(
     let result = (|| {
         let file = std::fs::File::create(&tmp)?;
         let mut w = Writer {
-            out: std::io::BufWriter::with_capacity(STEP, file),
+            out: std::io::BufWriter::with_capacity(WRITE_BUFFER, file),
             at: 0,
             extents: Vec::new(),
         };
@@ -298,11 +299,7 @@ fn corrupt(what: impl Into<String>) -> CacheMiss {
 
 /// Read `extent` of the file at `path` and check its checksum.
 fn read_extent(path: &Path, e: Extent) -> Result<Vec<u8>, CacheMiss> {
-    use std::io::Seek;
-    let mut f = std::fs::File::open(path)?;
-    f.seek(std::io::SeekFrom::Start(e.offset))?;
-    let mut bytes = vec![0u8; e.bytes as usize];
-    f.read_exact(&mut bytes)?;
+    let bytes = read_bytes(path, e.offset, e.bytes as usize)?;
     if checksum(&bytes) != e.sum {
         return Err(corrupt("checksum mismatch"));
     }
@@ -432,8 +429,8 @@ pub(crate) fn read(path: &Path, key: &Key, dir: &Path) -> Result<Cached, CacheMi
     if total < MAGIC.len() as u64 + footer_len || !total.is_multiple_of(8) {
         return Err(corrupt("too short"));
     }
-    let head = read_extent_unchecked(path, 0, MAGIC.len())?;
-    let footer = read_extent_unchecked(path, total - footer_len, footer_len as usize)?;
+    let head = read_bytes(path, 0, MAGIC.len())?;
+    let footer = read_bytes(path, total - footer_len, footer_len as usize)?;
     if head != MAGIC || &footer[24..] != MAGIC {
         return Err(corrupt("not a saqa table cache"));
     }
@@ -563,7 +560,8 @@ pub(crate) fn read(path: &Path, key: &Key, dir: &Path) -> Result<Cached, CacheMi
     })
 }
 
-fn read_extent_unchecked(path: &Path, offset: u64, len: usize) -> Result<Vec<u8>, CacheMiss> {
+/// `len` bytes of the file at `offset`.
+fn read_bytes(path: &Path, offset: u64, len: usize) -> Result<Vec<u8>, CacheMiss> {
     use std::io::Seek;
     let mut f = std::fs::File::open(path)?;
     f.seek(std::io::SeekFrom::Start(offset))?;

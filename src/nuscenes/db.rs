@@ -378,23 +378,15 @@ impl NuScenes {
             None => {
                 let (sd, ep, ann, mut dangling) = big_tables_from_json(&dir, &small)?;
                 // instance first/last annotation links.
-                for field in 0..2 {
-                    dangling.push(
-                        small
-                            .instance
-                            .records
-                            .iter()
-                            .filter(|r| {
-                                let t = if field == 0 {
-                                    &r.first_annotation_token
-                                } else {
-                                    &r.last_annotation_token
-                                };
-                                ann.index_of(t.as_str()).is_none()
-                            })
-                            .count() as u64,
-                    );
-                }
+                let instances = &small.instance.records;
+                let missing = |link: fn(&Instance) -> &str| {
+                    instances
+                        .iter()
+                        .filter(|r| ann.index_of(link(r)).is_none())
+                        .count() as u64
+                };
+                dangling.push(missing(|r| r.first_annotation_token.as_str()));
+                dangling.push(missing(|r| r.last_annotation_token.as_str()));
                 if let (Some(path), Some(key)) = (&cache_path, &key) {
                     let wanted = match options.cache {
                         TableCache::Auto => key.total_bytes() >= AUTO_CACHE_MIN_BYTES,

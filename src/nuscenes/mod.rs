@@ -22,5 +22,5 @@ pub use db::{
 };
 pub use error::{LoadError, RecordProblem, SceneError};
 pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
-pub use scene::SceneOptions;
+pub use scene::{SceneOptions, sweep_points_in_ego};
 pub use token::Token;

@@ -126,26 +126,14 @@ impl NuScenes {
             }
         }
 
-        let lidar_path = self.dataroot.join(lidar_sd.filename);
-        let points = if options.load_points {
-            let ego_from_lidar = lidar_from_ego.inverse();
-            let raw = read_pcd_bin(&lidar_path)?;
-            Some(
-                raw.iter()
-                    .map(|p| {
-                        let q = ego_from_lidar
-                            * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
-                        LidarPoint {
-                            xyz_in_ego: [q.x as f32, q.y as f32, q.z as f32],
-                            intensity: p[3],
-                            ring: p[4],
-                        }
-                    })
-                    .collect(),
-            )
-        } else {
-            None
+        let mut lidar = LidarSweep {
+            path: self.dataroot.join(lidar_sd.filename),
+            lidar_from_ego,
+            points: None,
         };
+        if options.load_points {
+            lidar.points = Some(sweep_points_in_ego(&lidar)?);
+        }
 
         Ok(Scene {
             sample_token: sample.token.to_string(),
@@ -156,11 +144,7 @@ impl NuScenes {
             ego_from_global,
             objects,
             cameras,
-            lidar: LidarSweep {
-                path: lidar_path,
-                lidar_from_ego,
-                points,
-            },
+            lidar,
             ego_future,
             lanes: Vec::new(),
         })
@@ -263,6 +247,24 @@ impl NuScenes {
         }
         Some([(x1 - x0) / dt_s, (y1 - y0) / dt_s, (z1 - z0) / dt_s])
     }
+}
+
+/// Read a sweep's `.pcd.bin` and move its points into the ego frame
+/// (what `SceneOptions::load_points` fills `LidarSweep::points` with).
+pub fn sweep_points_in_ego(sweep: &LidarSweep) -> Result<Vec<LidarPoint>, SceneError> {
+    let ego_from_lidar = sweep.lidar_from_ego.inverse();
+    let raw = read_pcd_bin(&sweep.path)?;
+    Ok(raw
+        .iter()
+        .map(|p| {
+            let q = ego_from_lidar * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+            LidarPoint {
+                xyz_in_ego: [q.x as f32, q.y as f32, q.z as f32],
+                intensity: p[3],
+                ring: p[4],
+            }
+        })
+        .collect())
 }
 
 fn unknown(token: &str) -> SceneError {

@@ -31,7 +31,9 @@ use rand_pcg::Pcg64;
 use rayon::prelude::*;
 
 use super::world;
-use super::write::{ATTRIBUTES, CATEGORIES, SynthError, SynthSummary, VISIBILITY, rows3, wxyz};
+use super::write::{
+    ATTRIBUTES, CATEGORIES, SynthError, SynthSummary, VISIBILITY, openlane_frame_json, wxyz,
+};
 use crate::seed::{hash64, token32};
 
 pub const VERSION: &str = "v1.0-trainval";
@@ -149,7 +151,9 @@ struct SceneBytes {
     calibrated_sensor: Vec<u8>,
     instance: Vec<u8>,
     sample_annotation: Vec<u8>,
-    counts: [usize; 8],
+    /// Keyframes and annotations written (for the summary).
+    samples: usize,
+    annotations: usize,
     /// OpenLane-V2 frames: (split, segment, file name, compact JSON).
     openlane: Vec<(&'static str, String, String, Vec<u8>)>,
 }
@@ -275,9 +279,9 @@ pub(super) fn write_trainval(
                     segments.entry(segment).or_default().push(name);
                 }
             }
-            summary.scenes += m.counts[0];
-            summary.samples += m.counts[2];
-            summary.annotations += m.counts[7];
+            summary.scenes += 1;
+            summary.samples += m.samples;
+            summary.annotations += m.annotations;
         }
         done += chunk.len();
         progress(done, counts.scenes);
@@ -573,7 +577,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             .str("date_captured", "2018-07-24")
             .str("location", location)
             .end();
-        b.counts[1] += 1;
     }
 
     let path = EgoPath {
@@ -614,7 +617,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             k[(2, 2)]
         );
         r.end();
-        b.counts[5] += 1;
     }
     let lidar = world::ego_from_lidar();
     let lt = lidar.translation.vector;
@@ -634,7 +636,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             .raw("camera_intrinsic", "[]")
             .end();
     }
-    b.counts[5] += 1 + RADARS.len();
 
     // Keyframes.
     let key_us: Vec<i64> = (0..keyframes as i64)
@@ -651,7 +652,7 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             .str("scene_token", &scene_token)
             .end();
     }
-    b.counts[2] = keyframes;
+    b.samples = keyframes;
 
     // Sample data: per channel a chain of frames; frames of interval k belong to sample k.
     let radar_slots = counts.samples * RADARS.len();
@@ -691,8 +692,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
                     .str("next", &link((j + 1 < frames.len()).then_some(j + 1)))
                     .end();
             }
-            b.counts[3] += frames.len();
-            b.counts[4] += frames.len();
         };
     for cam in world::cameras() {
         let c = cam.channel.name();
@@ -836,7 +835,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             .str("first_annotation_token", &ann_token(a, first))
             .str("last_annotation_token", &ann_token(a, first + len - 1))
             .end();
-        b.counts[6] += 1;
         for k in first..first + len {
             let dt = (key_us[k] - key_us[first]) as f64 * 1e-6;
             let (sy, cy) = heading.sin_cos();
@@ -877,7 +875,7 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
                 .raw("num_radar_pts", radar_pts)
                 .end();
         }
-        b.counts[7] += len;
+        b.annotations += len;
     }
 
     // OpenLane-V2 frames at each keyframe's CAM_FRONT time: three lanes along the ego's arc.
@@ -901,7 +899,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         .str("name", &name)
         .str("description", "synthetic trainval-scale scene")
         .end();
-    b.counts[0] = 1;
     b
 }
 
@@ -951,32 +948,25 @@ fn openlane_frame(
                 .collect()
         })
         .collect();
-    let mut sensor = serde_json::Map::new();
-    for cam in world::cameras() {
-        let name = cam.channel.name();
-        let pose = cam.ego_from_camera();
-        let t = pose.translation.vector;
-        sensor.insert(
-            name.to_string(),
-            serde_json::json!({
-                "image_path": format!("{split}/{segment}/image/{name}/{timestamp}.jpg"),
-                "extrinsic": {"rotation": rows3(&pose.rotation.to_rotation_matrix().into_inner()), "translation": [t.x, t.y, t.z]},
-                "intrinsic": {"K": rows3(&cam.intrinsic()), "distortion": [0.0, 0.0, 0.0, 0.0, 0.0]},
-            }),
-        );
-    }
-    let t = global_from_ego.translation.vector;
-    let frame = serde_json::json!({
-        "version": "v2.0", "segment_id": segment,
-        "meta_data": {"source": "nuscenes", "source_id": scene_token},
-        "timestamp": timestamp.to_string(),
-        "sensor": sensor,
-        "pose": {"rotation": rows3(&global_from_ego.rotation.to_rotation_matrix().into_inner()), "translation": [t.x, t.y, t.z]},
-        "annotation": {
-            "lane_centerline": lanes, "traffic_element": [],
-            "topology_lclc": lclc, "topology_lcte": vec![Vec::<i32>::new(); n],
-        },
-    });
+    let cameras = world::cameras();
+    let mounts: Vec<_> = cameras
+        .iter()
+        .map(|cam| {
+            let pose = cam.ego_from_camera();
+            let t = pose.translation.vector;
+            (cam, [t.x, t.y, t.z], pose.rotation)
+        })
+        .collect();
+    let frame = openlane_frame_json(
+        split,
+        segment,
+        scene_token,
+        timestamp,
+        global_from_ego,
+        &mounts,
+        lanes,
+        lclc,
+    );
     serde_json::to_vec(&frame).unwrap_or_default()
 }
 

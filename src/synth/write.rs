@@ -82,7 +82,7 @@ impl Pose {
     }
 }
 
-pub(super) fn rows3(m: &nalgebra::Matrix3<f64>) -> Value {
+fn rows3(m: &nalgebra::Matrix3<f64>) -> Value {
     json!([
         [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
         [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
@@ -777,7 +777,7 @@ fn openlane_frame(
         }
     }
     let n = lanes.len();
-    let mut lclc = vec![vec![0; n]; n];
+    let mut lclc: Vec<Vec<i32>> = vec![vec![0; n]; n];
     for (i, a) in lanes.iter().enumerate() {
         for (j, b) in lanes.iter().enumerate() {
             let forward = offsets[a.0] < 0.0;
@@ -790,14 +790,45 @@ fn openlane_frame(
         .iter()
         .map(|(li, si, pts)| json!({"id": (li + 1) * 100 + si, "points": pts, "is_intersection_or_connector": false}))
         .collect();
+    let mounts: Vec<_> = cameras
+        .iter()
+        .zip(camera_poses)
+        .map(|(c, pose)| (c, pose.translation, pose.iso.rotation))
+        .collect();
+    openlane_frame_json(
+        spec.split,
+        segment,
+        scene_token,
+        timestamp,
+        global_from_ego,
+        &mounts,
+        centerlines,
+        lclc,
+    )
+}
+
+/// An OpenLane-V2 frame file: the cameras (mount as written, intrinsic),
+/// the ego pose, and the lane centerlines with their lane-lane topology.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn openlane_frame_json(
+    split: &str,
+    segment: &str,
+    scene_token: &str,
+    timestamp: i64,
+    global_from_ego: &Isometry3<f64>,
+    cameras: &[(&world::CameraSpec, [f64; 3], nalgebra::UnitQuaternion<f64>)],
+    centerlines: Vec<Value>,
+    lclc: Vec<Vec<i32>>,
+) -> Value {
+    let n = centerlines.len();
     let mut sensor = serde_json::Map::new();
-    for (c, pose) in cameras.iter().zip(camera_poses) {
+    for (c, translation, rotation) in cameras {
         let name = c.channel.name();
         sensor.insert(
             name.to_string(),
             json!({
-                "image_path": format!("{}/{segment}/image/{name}/{timestamp}.jpg", spec.split),
-                "extrinsic": {"rotation": rows3(&pose.iso.rotation.to_rotation_matrix().into_inner()), "translation": pose.translation},
+                "image_path": format!("{split}/{segment}/image/{name}/{timestamp}.jpg"),
+                "extrinsic": {"rotation": rows3(&rotation.to_rotation_matrix().into_inner()), "translation": translation},
                 "intrinsic": {"K": rows3(&c.intrinsic()), "distortion": [0.0, 0.0, 0.0, 0.0, 0.0]},
             }),
         );

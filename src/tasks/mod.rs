@@ -92,6 +92,11 @@ impl TaskId {
         }
     }
 
+    /// SP-01 and SR-01 are drawn from OpenLane-V2 lane centerlines; the others never read them.
+    pub fn needs_lanes(self) -> bool {
+        matches!(self, TaskId::Sp01 | TaskId::Sr01)
+    }
+
     /// Accepts `SP-01`, `sp01`, `SP01`.
     pub fn from_code(code: &str) -> Option<TaskId> {
         let norm: String = code
