@@ -142,6 +142,7 @@ fn main() -> anyhow::Result<()> {
         jpeg_quality: 80,
         images: true,
         chunk: 64,
+        force: false,
     };
     saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;
     let records = saqa::generate::stats::read_qa(&out.join("qa.jsonl"))?;

@@ -38,6 +38,7 @@ fn main() -> anyhow::Result<()> {
         jpeg_quality: 90,
         images: true,
         chunk: 64,
+        force: false,
     };
     let best = |f: &mut dyn FnMut() -> anyhow::Result<usize>| -> anyhow::Result<(usize, f64)> {
         let mut times = Vec::new();

@@ -44,14 +44,22 @@ impl AtomicFile {
             None => Ok(()),
         }
     }
+    /// Flush, sync and rename into place; on any failure the temp file is removed.
     pub fn commit(mut self) -> Result<(), OutputError> {
-        if let Some(f) = self.file.take() {
-            f.into_inner()
-                .map_err(|e| io_err(&self.tmp, e.into_error()))?
-                .sync_all()
-                .map_err(|source| io_err(&self.tmp, source))?;
+        let file = self.file.take();
+        let done = (|| {
+            if let Some(f) = file {
+                f.into_inner()
+                    .map_err(|e| io_err(&self.tmp, e.into_error()))?
+                    .sync_all()
+                    .map_err(|source| io_err(&self.tmp, source))?;
+            }
+            std::fs::rename(&self.tmp, &self.path).map_err(|source| io_err(&self.path, source))
+        })();
+        if done.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
         }
-        std::fs::rename(&self.tmp, &self.path).map_err(|source| io_err(&self.path, source))
+        done
     }
 }
 
@@ -72,8 +80,304 @@ fn temp_name(path: &Path) -> PathBuf {
 }
 
 /// Write `bytes` to a temp file beside `path`, then rename it into place.
+/// The temp file is removed when writing or renaming fails.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     let tmp = temp_name(path);
-    std::fs::write(&tmp, bytes).map_err(|source| io_err(&tmp, source))?;
-    std::fs::rename(&tmp, path).map_err(|source| io_err(path, source))
+    let written = std::fs::write(&tmp, bytes)
+        .map_err(|source| io_err(&tmp, source))
+        .and_then(|()| std::fs::rename(&tmp, path).map_err(|source| io_err(path, source)));
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
+}
+
+/// Which saqa command owns a folder: the marker file it leaves inside, so a
+/// later run knows the folder is its own to replace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FolderKind {
+    /// `saqa synth`: a world (tables, sensor files, lanes).
+    World,
+    /// `saqa generate`: `qa.jsonl`, `summary.json`, `images/`.
+    Generated,
+}
+
+impl FolderKind {
+    /// The marker's file name.
+    pub fn marker(self) -> &'static str {
+        match self {
+            FolderKind::World => ".saqa-world",
+            FolderKind::Generated => ".saqa-output",
+        }
+    }
+    fn what(self) -> &'static str {
+        match self {
+            FolderKind::World => "saqa world (written by saqa synth)",
+            FolderKind::Generated => "saqa output (written by saqa generate)",
+        }
+    }
+}
+
+/// Why an output folder cannot be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FolderError {
+    /// A file system operation failed.
+    #[error(transparent)]
+    Io(#[from] OutputError),
+    /// The destination is a file, a symbolic link or something else that is not a folder.
+    #[error("{}: is {what}, not a folder; saqa never replaces it", path.display())]
+    NotAFolder {
+        /// The destination.
+        path: PathBuf,
+        /// What it is ("a file", "a symbolic link", ...).
+        what: &'static str,
+    },
+    /// The destination is a non-empty folder without this command's marker.
+    #[error(
+        "{}: is a non-empty folder that is not a {} (it has no {} marker, and holds {first:?}); \
+         saqa replaces only folders it wrote",
+        path.display(), kind.what(), kind.marker()
+    )]
+    Foreign {
+        /// The destination.
+        path: PathBuf,
+        /// The command that wanted it.
+        kind: FolderKind,
+        /// One entry found in it.
+        first: String,
+    },
+    /// Another process holds the folder's lock.
+    #[error("{}: another saqa run is writing this folder (lock {} is held); wait for it or choose another folder", path.display(), lock.display())]
+    Locked {
+        /// The destination.
+        path: PathBuf,
+        /// The lock file.
+        lock: PathBuf,
+    },
+    /// The destination has no usable folder name (`.`, `..`, `/`).
+    #[error("{}: give the output a folder name (not ., .. or /)", path.display())]
+    NoName {
+        /// The destination.
+        path: PathBuf,
+    },
+}
+
+/// An exclusive lock on `<parent>/.<name>.lock`, removed when released.
+struct FolderLock {
+    path: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl FolderLock {
+    fn take(lock: &Path, out: &Path) -> Result<FolderLock, FolderError> {
+        loop {
+            let file = std::fs::OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(lock)
+                .map_err(|source| io_err(lock, source))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => {
+                    return Err(FolderError::Locked {
+                        path: out.to_path_buf(),
+                        lock: lock.to_path_buf(),
+                    });
+                }
+                Err(std::fs::TryLockError::Error(source)) => {
+                    return Err(io_err(lock, source).into());
+                }
+            }
+            // A run that finished removed the file after we opened it: our lock is
+            // on a file nobody else will open again, so take a fresh one.
+            if same_file(&file, lock) {
+                return Ok(FolderLock {
+                    path: lock.to_path_buf(),
+                    file: Some(file),
+                });
+            }
+        }
+    }
+}
+
+#[cfg(unix)]
+fn same_file(file: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn same_file(_file: &std::fs::File, path: &Path) -> bool {
+    path.exists()
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        // Remove while still holding the lock, so no waiter locks a dead file.
+        let _ = std::fs::remove_file(&self.path);
+        drop(self.file.take());
+    }
+}
+
+/// An output folder written as a whole: everything goes into a staging
+/// sibling (`<parent>/.<name>.partial-<pid>`), which replaces the destination
+/// on [`commit`](OutputFolder::commit). A failed, interrupted or killed run
+/// leaves the previous folder exactly as it was; the staging folder is
+/// removed on every error path, and stale ones of dead runs at the next
+/// start. Only an absent or empty destination, or one holding this
+/// command's marker, is replaced, unless `force`; a file or symbolic link
+/// never is. A lock beside the destination makes a second concurrent run fail.
+pub struct OutputFolder {
+    out: PathBuf,
+    staging: PathBuf,
+    parent: PathBuf,
+    name: String,
+    committed: bool,
+    _lock: FolderLock,
+}
+
+impl OutputFolder {
+    /// Check and lock `out`, clean stale staging folders, and create this run's.
+    pub fn begin(out: &Path, kind: FolderKind, force: bool) -> Result<OutputFolder, FolderError> {
+        let name = match out.file_name().map(|n| n.to_string_lossy().into_owned()) {
+            Some(n) if n != "." && n != ".." => n,
+            _ => {
+                return Err(FolderError::NoName {
+                    path: out.to_path_buf(),
+                });
+            }
+        };
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+            .to_path_buf();
+        check_destination(out, kind, force)?;
+        std::fs::create_dir_all(&parent).map_err(|source| io_err(&parent, source))?;
+        let lock = FolderLock::take(&parent.join(format!(".{name}.lock")), out)?;
+        let folder = OutputFolder {
+            out: out.to_path_buf(),
+            staging: parent.join(format!(".{name}.partial-{}", std::process::id())),
+            parent,
+            name,
+            committed: false,
+            _lock: lock,
+        };
+        folder.recover_stale(kind)?;
+        // Checked again under the lock: a concurrent run may have just committed.
+        check_destination(out, kind, force)?;
+        std::fs::create_dir(&folder.staging).map_err(|source| io_err(&folder.staging, source))?;
+        let marker = folder.staging.join(kind.marker());
+        std::fs::write(&marker, b"saqa\n").map_err(|source| io_err(&marker, source))?;
+        Ok(folder)
+    }
+
+    /// The staging folder to write into.
+    pub fn path(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Replace the destination with the staging folder.
+    pub fn commit(mut self) -> Result<(), FolderError> {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| FolderError::Io(io_err(&path, source))
+        };
+        if std::fs::symlink_metadata(&self.out).is_ok() {
+            let old = self
+                .parent
+                .join(format!(".{}.old-{}", self.name, std::process::id()));
+            std::fs::rename(&self.out, &old).map_err(io(&self.out))?;
+            if let Err(e) = std::fs::rename(&self.staging, &self.out) {
+                let _ = std::fs::rename(&old, &self.out);
+                return Err(io(&self.out)(e));
+            }
+            self.committed = true;
+            std::fs::remove_dir_all(&old).map_err(io(&old))?;
+        } else {
+            std::fs::rename(&self.staging, &self.out).map_err(io(&self.out))?;
+            self.committed = true;
+        }
+        Ok(())
+    }
+
+    /// Under the lock, no other run is alive: staging folders are leftovers
+    /// of killed runs, and an `.old` folder with no destination is the
+    /// previous output of a run killed between its two renames.
+    fn recover_stale(&self, kind: FolderKind) -> Result<(), FolderError> {
+        let entries = match std::fs::read_dir(&self.parent) {
+            Ok(e) => e,
+            Err(source) => return Err(io_err(&self.parent, source).into()),
+        };
+        let partial = format!(".{}.partial-", self.name);
+        let old = format!(".{}.old-", self.name);
+        for e in entries.flatten() {
+            let file_name = e.file_name().to_string_lossy().into_owned();
+            let path = e.path();
+            let is_ours = |p: &Path| {
+                p.is_dir()
+                    && !p.is_symlink()
+                    && (p.join(kind.marker()).is_file()
+                        || std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_none()))
+            };
+            if file_name.starts_with(&partial) && is_ours(&path) {
+                std::fs::remove_dir_all(&path).map_err(|source| io_err(&path, source))?;
+            } else if file_name.starts_with(&old) && is_ours(&path) {
+                if std::fs::symlink_metadata(&self.out).is_err() {
+                    std::fs::rename(&path, &self.out)
+                        .map_err(|source| io_err(&self.out, source))?;
+                } else {
+                    std::fs::remove_dir_all(&path).map_err(|source| io_err(&path, source))?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Drop for OutputFolder {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_dir_all(&self.staging);
+        }
+    }
+}
+
+fn check_destination(out: &Path, kind: FolderKind, force: bool) -> Result<(), FolderError> {
+    let meta = match std::fs::symlink_metadata(out) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => return Err(io_err(out, source).into()),
+    };
+    let ft = meta.file_type();
+    if !ft.is_dir() {
+        return Err(FolderError::NotAFolder {
+            path: out.to_path_buf(),
+            what: if ft.is_symlink() {
+                "a symbolic link"
+            } else if ft.is_file() {
+                "a file"
+            } else {
+                "a special file"
+            },
+        });
+    }
+    if force || out.join(kind.marker()).is_file() {
+        return Ok(());
+    }
+    let mut entries = std::fs::read_dir(out).map_err(|source| io_err(out, source))?;
+    match entries.next() {
+        None => Ok(()),
+        Some(e) => Err(FolderError::Foreign {
+            path: out.to_path_buf(),
+            kind,
+            first: e
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .unwrap_or_default(),
+        }),
+    }
 }

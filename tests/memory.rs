@@ -37,6 +37,7 @@ fn generation_memory_does_not_grow_with_samples() {
     saqa::synth::generate(
         &world,
         saqa::synth::Preset::Trainval { scale: 0.05 },
+        false,
         &|_, _| {},
     )
     .unwrap();
@@ -57,6 +58,7 @@ fn generation_memory_does_not_grow_with_samples() {
             jpeg_quality: 90,
             images: false,
             chunk: 64,
+            force: false,
         };
         generate(&db, Some(&openlane), &templates, &config, &|_, _| {}).unwrap()
     };

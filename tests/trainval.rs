@@ -15,8 +15,8 @@ fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {
     let tmp = tempfile::tempdir().unwrap();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let scale = 0.01;
-    let summary = generate(&a, Preset::Trainval { scale }, &|_, _| {}).unwrap();
-    generate(&b, Preset::Trainval { scale }, &|_, _| {}).unwrap();
+    let summary = generate(&a, Preset::Trainval { scale }, false, &|_, _| {}).unwrap();
+    generate(&b, Preset::Trainval { scale }, false, &|_, _| {}).unwrap();
     assert!(files_under(&a) == files_under(&b), "regeneration differs");
 
     let c = Counts::TRAINVAL.scaled(scale);

@@ -37,8 +37,14 @@ pub struct Args {
     /// Keep the split's scenes K, K+N, K+2N, ... (0 <= K < N, by sorted scene name).
     #[arg(long, default_value = "0/1")]
     shard: Shard,
+    /// Output folder, replaced as a whole when the run is complete. It must be
+    /// absent, empty or an earlier saqa generate output (a .saqa-output marker).
     #[arg(long, default_value = "saqa-out")]
     out: PathBuf,
+    /// Replace OUT even when it is a non-empty folder saqa did not write (its
+    /// contents are deleted). A file or symbolic link is never replaced.
+    #[arg(long)]
+    force: bool,
     #[arg(long, value_parser = ["jsonl", "llava"], default_value = "jsonl")]
     format: String,
     /// A folder of <TASK>.json phrasings replacing the bundled templates/.
@@ -77,8 +83,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect::<anyhow::Result<_>>()?
     };
-    if args.per_sample == 0 {
-        bail!("--per-sample must be at least 1");
+    if !(1..=crate::generate::MAX_PER_SAMPLE).contains(&args.per_sample) {
+        bail!(
+            "--per-sample {}: expected 1 to {} (no keyframe offers more distinct draws; \
+             draws past a sample's choices are skipped as exhausted)",
+            args.per_sample,
+            crate::generate::MAX_PER_SAMPLE
+        );
     }
     if !(1..=100).contains(&args.jpeg_quality) {
         bail!("--jpeg-quality must be 1..=100");
@@ -122,6 +133,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         jpeg_quality: args.jpeg_quality,
         images: !args.no_images,
         chunk: 64,
+        force: args.force,
     };
 
     let bar = indicatif::ProgressBar::new(0);
@@ -135,7 +147,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let summary = generate(&db, openlane.as_ref(), &templates, &config, &progress)?;
+    let summary =
+        generate(&db, openlane.as_ref(), &templates, &config, &progress).map_err(|e| match &e {
+            crate::generate::GenerateError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
+            _ => e.into(),
+        })?;
     bar.finish_and_clear();
 
     println!(

@@ -62,3 +62,10 @@ pub fn run() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
     }
 }
+
+/// The CLI's advice for a folder saqa will not replace: `--force` (the
+/// library's message names no flag).
+fn force_advice(e: &crate::output::FolderError) -> Option<anyhow::Error> {
+    matches!(e, crate::output::FolderError::Foreign { .. })
+        .then(|| anyhow::anyhow!("{e}; pass --force to replace it (its contents are deleted)"))
+}

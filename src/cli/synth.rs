@@ -6,9 +6,14 @@ use anyhow::Context;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// Output folder; replaced atomically when complete.
+    /// Output folder; replaced atomically when complete. It must be absent,
+    /// empty or a world saqa wrote before (it holds a .saqa-world marker).
     #[arg(long, default_value = "fixtures")]
     out: PathBuf,
+    /// Replace OUT even when it is a non-empty folder saqa did not write
+    /// (its contents are deleted). A file or symbolic link is never replaced.
+    #[arg(long)]
+    force: bool,
     /// `fixtures`: the bundled example world (images, sweeps, maps, OpenLane-V2).
     /// `trainval`: nuScenes v1.0-trainval-scale tables only (about 2.9 GB at scale 1).
     #[arg(long, default_value = "fixtures", value_parser = ["fixtures", "trainval"])]
@@ -47,7 +52,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let summary = crate::synth::generate(&args.out, preset, &progress)
+    let summary = crate::synth::generate(&args.out, preset, args.force, &progress)
+        .map_err(|e| match &e {
+            crate::synth::SynthError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
+            _ => anyhow::Error::from(e),
+        })
         .with_context(|| format!("writing the example world to {}", args.out.display()))?;
     bar.finish_and_clear();
     eprintln!(

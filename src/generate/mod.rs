@@ -82,9 +82,15 @@ pub struct GenerateConfig {
     /// Render prompted cameras to JPEG (`false`: `--no-images`, records keep
     /// the original image and the prompt geometry to draw on it).
     pub images: bool,
-    /// Samples per parallel chunk (bounds memory).
+    /// Samples per parallel chunk (bounds memory; divided by `per_sample`).
     pub chunk: usize,
+    /// Replace `out` even when it is a non-empty folder saqa did not write.
+    pub force: bool,
 }
+
+/// The largest `per_sample`: more draws than any keyframe has distinct
+/// choices (a nuScenes keyframe has at most a few hundred annotations).
+pub const MAX_PER_SAMPLE: usize = 1000;
 
 #[derive(Debug, thiserror::Error)]
 pub enum GenerateError {
@@ -99,6 +105,11 @@ pub enum GenerateError {
     OpenLane(#[from] OpenLaneError),
     #[error("{}: {message}", path.display())]
     Image { path: PathBuf, message: String },
+    #[error(transparent)]
+    Folder(#[from] crate::output::FolderError),
+    /// The run's settings are not usable (a repeated task, a draw count out of range).
+    #[error("{0}")]
+    Config(String),
 }
 
 impl From<crate::output::OutputError> for GenerateError {
@@ -110,8 +121,8 @@ impl From<crate::output::OutputError> for GenerateError {
     }
 }
 
-use crate::output::AtomicFile;
 pub use crate::output::write_atomic;
+use crate::output::{AtomicFile, FolderKind, OutputFolder};
 
 /// Pairs made and skipped for one task.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
@@ -139,12 +150,18 @@ struct SampleOutput {
     /// Each record's task, its `qa.jsonl` line and (for `--format llava`) its LLaVA item,
     /// serialised in the worker so that the writer only writes bytes.
     records: Vec<(TaskId, Vec<u8>, Option<Vec<u8>>)>,
-    skips: Vec<(TaskId, Skip)>,
+    /// Skipped draws: task, reason, how many.
+    skips: Vec<(TaskId, Skip, usize)>,
     images: Vec<(String, Vec<u8>)>,
     has_lanes: bool,
 }
 
 /// Generate the split into `config.out`.
+///
+/// The run is written into a staging folder beside `out` that replaces it
+/// when everything is written (see [`OutputFolder`]): a failed or killed run
+/// leaves the previous output exactly as it was, and a second run into the
+/// same `out` at the same time fails on its lock.
 pub fn generate(
     db: &NuScenes,
     openlane: Option<&SubsetIndex>,
@@ -152,6 +169,7 @@ pub fn generate(
     config: &GenerateConfig,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<Summary, GenerateError> {
+    check_config(config)?;
     let mut summary = Summary::default();
     for t in &config.tasks {
         summary.per_task.insert(*t, TaskCounts::default());
@@ -183,13 +201,12 @@ pub fn generate(
     let wants_lanes = config.tasks.iter().any(|t| t.needs_lanes());
     let openlane = openlane.filter(|_| wants_lanes);
 
-    let out = &config.out;
+    let folder = OutputFolder::begin(&config.out, FolderKind::Generated, config.force)?;
+    let out = folder.path();
     let images_dir = out.join("images");
-    let folder = if config.images { &images_dir } else { out };
-    std::fs::create_dir_all(folder).map_err(|source| GenerateError::Io {
-        path: folder.clone(),
-        source,
-    })?;
+    if config.images {
+        std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
+    }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
     let mut llava = match config.format {
         Format::Llava => Some(AtomicFile::create(&out.join("llava.json"))?),
@@ -200,28 +217,32 @@ pub fn generate(
     }
     let mut first_llava = true;
 
+    // Records of a chunk are held until written: fewer samples a chunk when
+    // each gives more draws keeps memory flat.
+    let chunk = (config.chunk / config.per_sample).max(1);
     let mut done = 0;
-    for chunk in samples.chunks(config.chunk.max(1)) {
+    for chunk in samples.chunks(chunk) {
         let outputs = chunk
             .par_iter()
             .map(|token| sample_pairs(db, openlane, templates, config, token))
             .collect::<Result<Vec<_>, _>>()?;
         for o in outputs {
             for (name, bytes) in &o.images {
-                write_atomic(&images_dir.join(name), bytes)?;
+                let path = images_dir.join(name);
+                std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
             }
             summary.images_rendered += o.images.len();
             if wants_lanes && !o.has_lanes {
                 summary.samples_without_lanes += 1;
             }
-            for (t, skip) in o.skips {
+            for (t, skip, n) in o.skips {
                 *summary
                     .per_task
                     .entry(t)
                     .or_default()
                     .skipped
                     .entry(skip)
-                    .or_default() += 1;
+                    .or_default() += n;
             }
             for (task, line, item) in o.records {
                 summary.per_task.entry(task).or_default().made += 1;
@@ -247,7 +268,28 @@ pub fn generate(
         .map_err(|e| io_err(&out.join("summary.json"), e.into()))?;
     s.push(b'\n');
     write_atomic(&out.join("summary.json"), &s)?;
+    folder.commit()?;
     Ok(summary)
+}
+
+fn check_config(config: &GenerateConfig) -> Result<(), GenerateError> {
+    if !(1..=MAX_PER_SAMPLE).contains(&config.per_sample) {
+        return Err(GenerateError::Config(format!(
+            "{} pairs per task per sample: expected 1 to {MAX_PER_SAMPLE} \
+             (no keyframe offers more distinct draws)",
+            config.per_sample
+        )));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for t in &config.tasks {
+        if !seen.insert(*t) {
+            return Err(GenerateError::Config(format!(
+                "task {} is listed twice (its records would share ids)",
+                t.code()
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
@@ -301,8 +343,14 @@ fn sample_pairs(
             };
             let pair = match make_pair(task(id), &input, templates) {
                 Ok(p) => p,
+                // Draws past the sample's distinct choices are all exhausted:
+                // count them at once rather than drawing each.
+                Err(Skip::Exhausted) => {
+                    out.skips.push((id, Skip::Exhausted, config.per_sample - k));
+                    break;
+                }
                 Err(skip) => {
-                    out.skips.push((id, skip));
+                    out.skips.push((id, skip, 1));
                     continue;
                 }
             };
@@ -334,7 +382,7 @@ fn sample_pairs(
                     };
                     out.records.push((id, line, item));
                 }
-                Err(skip) => out.skips.push((id, skip)),
+                Err(skip) => out.skips.push((id, skip, 1)),
             }
         }
     }

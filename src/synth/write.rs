@@ -30,6 +30,8 @@ pub enum SynthError {
     },
     #[error("encoding {}: {message}", path.display())]
     Encode { path: PathBuf, message: String },
+    #[error(transparent)]
+    Folder(#[from] crate::output::FolderError),
 }
 
 /// What was written.
@@ -300,59 +302,28 @@ pub enum Preset {
     Trainval { scale: f64 },
 }
 
-/// Write the world under `out`, atomically: everything goes to a
-/// sibling temp folder first, which replaces `out` at the end.
+/// Write the world under `out`, atomically: everything goes to a sibling
+/// staging folder first, which replaces `out` at the end (see
+/// [`OutputFolder`](crate::output::OutputFolder)). `out` must be absent,
+/// empty or a world saqa wrote before (its `.saqa-world` marker), unless
+/// `force`; a file is never replaced.
 pub fn generate(
     out: &Path,
     preset: Preset,
+    force: bool,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary, SynthError> {
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).map_err(|source| SynthError::Io {
-        path: parent.to_path_buf(),
-        source,
-    })?;
-    let name = out
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "out".into());
-    let tmp = parent.join(format!(".{name}.partial-{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).map_err(|source| SynthError::Io {
-            path: tmp.clone(),
-            source,
-        })?;
-    }
-    let written = match preset {
-        Preset::Fixtures => write_world(&tmp, progress),
+    let folder = crate::output::OutputFolder::begin(out, crate::output::FolderKind::World, force)?;
+    let tmp = folder.path();
+    let summary = match preset {
+        Preset::Fixtures => write_world(tmp, progress),
         Preset::Trainval { scale } => super::trainval::write_trainval(
-            &tmp,
+            tmp,
             &super::trainval::Counts::TRAINVAL.scaled(scale),
             progress,
         ),
-    };
-    let summary = match written {
-        Ok(s) => s,
-        Err(e) => {
-            let _ = std::fs::remove_dir_all(&tmp);
-            return Err(e);
-        }
-    };
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| SynthError::Io { path, source }
-    };
-    if out.exists() {
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        std::fs::rename(out, &old).map_err(io(out))?;
-        std::fs::rename(&tmp, out).map_err(io(out))?;
-        std::fs::remove_dir_all(&old).map_err(io(&old))?;
-    } else {
-        std::fs::rename(&tmp, out).map_err(io(out))?;
-    }
+    }?;
+    folder.commit()?;
     Ok(summary)
 }
 

@@ -71,6 +71,7 @@ pub fn gen_config(
         jpeg_quality: 90,
         images: true,
         chunk: 7,
+        force: false,
     }
 }
 
