@@ -192,7 +192,10 @@ fn main() -> anyhow::Result<()> {
             drivable: Some(drivable),
             boundary: None,
         };
-        let (l2, coll, inter) = score_sample(&gt, &pred, &cells);
+        let pred_steps: [[f64; 2]; saqa::eval::planning::STEPS] =
+            pred.as_slice().try_into().expect("six waypoints");
+        let score = score_sample(&gt, &pred_steps, &cells).expect("six GT waypoints");
+        let (l2, coll, inter) = (score.l2, score.collision, score.intersection);
         planning.push(
             json!({"gt": gt, "pred": pred, "l2": l2, "collision": coll, "intersection": inter}),
         );

@@ -8,7 +8,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::input::{InputError, Problem, read_jsonl, str_field, unique_records};
+use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
 use super::parse::parse_object;
 use crate::bench::grounding::{GroundingRecord, GroundingTarget};
 use crate::generate::stats::RANGES;
@@ -75,22 +75,26 @@ pub fn miou_by_range(items: &[(&str, f64)]) -> (f64, BTreeMap<String, RangeScore
 /// Evaluate `predictions` (benchmark records with a `prediction`, or `{id,
 /// prediction}` records when `bench` is given).
 pub fn evaluate(predictions: &Path, bench: Option<&Path>) -> Result<GroundingReport, InputError> {
-    let mut problems = Vec::new();
     let pred_lines = read_jsonl(predictions)?;
-    problems.extend(pred_lines.problems);
-    let mut records: Vec<GroundingRecord> = Vec::new();
-    let mut answers: HashMap<String, String> = HashMap::new();
-    let file = predictions.display().to_string();
-
     let bench_lines = match bench {
         Some(b) => Some(read_jsonl(b)?),
         None => None,
     };
-    let record_source = bench_lines
-        .as_ref()
-        .map_or(&pred_lines.records, |b| &b.records);
-    let record_file = bench.map_or(file.clone(), |b| b.display().to_string());
-    if let Some(b) = &bench_lines {
+    Ok(evaluate_lines(&pred_lines, bench_lines.as_ref()))
+}
+
+/// [`evaluate`] on records already read (from a file or given in memory).
+pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -> GroundingReport {
+    let bench = bench_lines;
+    let mut problems = Vec::new();
+    problems.extend(pred_lines.problems.iter().cloned());
+    let mut records: Vec<GroundingRecord> = Vec::new();
+    let mut answers: HashMap<String, String> = HashMap::new();
+    let file = pred_lines.file.clone();
+
+    let record_source = bench_lines.map_or(&pred_lines.records, |b| &b.records);
+    let record_file = bench_lines.map_or(file.clone(), |b| b.file.clone());
+    if let Some(b) = bench_lines {
         problems.extend(b.problems.iter().cloned());
     }
     let (found, _) = unique_records::<GroundingRecord>(
@@ -187,7 +191,7 @@ pub fn evaluate(predictions: &Path, bench: Option<&Path>) -> Result<GroundingRep
         correct_class as f64 / records.len() as f64
     };
     report.problems = problems;
-    Ok(report)
+    report
 }
 
 #[cfg(test)]

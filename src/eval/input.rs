@@ -32,14 +32,48 @@ pub enum InputError {
     },
     #[error("{}: no records (the file is empty)", path.display())]
     Empty { path: PathBuf },
+    /// Records given in memory: the list is empty.
+    #[error("{name}: no records (the list is empty)")]
+    NoRecords { name: String },
 }
 
 /// The JSON objects of a JSONL file with their line numbers, and the lines
 /// that were not objects.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct JsonLines {
+    /// The source's name in problems: the file's path, or a caller's label
+    /// for records given in memory.
+    pub file: String,
     pub records: Vec<(usize, serde_json::Map<String, Value>)>,
     pub problems: Vec<Problem>,
+}
+
+impl JsonLines {
+    /// Records given in memory, numbered from 1 as the lines of a file would
+    /// be; a value that is not a JSON object is a problem at its position.
+    /// `name` labels the source in problems (e.g. `"predictions"`).
+    pub fn from_values(name: &str, values: Vec<Value>) -> Result<JsonLines, InputError> {
+        if values.is_empty() {
+            return Err(InputError::NoRecords {
+                name: name.to_string(),
+            });
+        }
+        let mut out = JsonLines {
+            file: name.to_string(),
+            ..JsonLines::default()
+        };
+        for (i, v) in values.into_iter().enumerate() {
+            match v {
+                Value::Object(map) => out.records.push((i + 1, map)),
+                other => out.problems.push(Problem {
+                    file: name.to_string(),
+                    line: i + 1,
+                    message: format!("expected a JSON object, found {}", kind(&other)),
+                }),
+            }
+        }
+        Ok(out)
+    }
 }
 
 pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
@@ -49,7 +83,10 @@ pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
     })?;
     let name = path.display().to_string();
     let mut reader = std::io::BufReader::new(file);
-    let mut out = JsonLines::default();
+    let mut out = JsonLines {
+        file: name.clone(),
+        ..JsonLines::default()
+    };
     let mut buf = Vec::new();
     let mut line_no = 0;
     let mut any = false;

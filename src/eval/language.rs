@@ -316,9 +316,14 @@ pub fn evaluate(
     path: &std::path::Path,
     pretokenized: bool,
 ) -> Result<LanguageReport, super::input::InputError> {
-    use super::input::{Problem, kind, read_jsonl, str_field};
-    let lines = read_jsonl(path)?;
-    let file = path.display().to_string();
+    let lines = super::input::read_jsonl(path)?;
+    Ok(evaluate_lines(&lines, pretokenized))
+}
+
+/// [`evaluate`] on records already read (from a file or given in memory).
+pub fn evaluate_lines(lines: &super::input::JsonLines, pretokenized: bool) -> LanguageReport {
+    use super::input::{Problem, kind, str_field};
+    let file = lines.file.clone();
     let mut problems = lines.problems.clone();
     let mut hyps = Vec::new();
     let mut refs = Vec::new();
@@ -384,8 +389,8 @@ pub fn evaluate(
         hyps.push(prep(pred));
         refs.push(r);
     }
-    Ok(LanguageReport {
+    LanguageReport {
         scores: score(&hyps, &refs),
         problems,
-    })
+    }
 }

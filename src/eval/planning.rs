@@ -16,7 +16,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::input::{InputError, Problem, kind, read_jsonl, str_field};
+use super::input::{InputError, JsonLines, Problem, kind, read_jsonl, str_field};
 use super::raster::{GRID, Grid, PixelRule, box_cells, dx, to_cell};
 
 /// The protocol a GT record follows.
@@ -122,7 +122,7 @@ pub fn ego_cells() -> Vec<[f64; 2]> {
 }
 
 /// Per step: whether the ego footprint at waypoint k hits `obstacles[k]`.
-fn hits(traj: &[[f64; 2]], obstacles: &[Grid], cells: &[[f64; 2]]) -> [bool; STEPS] {
+fn hits(traj: &[[f64; 2]; STEPS], obstacles: &[Grid], cells: &[[f64; 2]]) -> [bool; STEPS] {
     let centre = (GRID as f64 - 1.0) / 2.0;
     let mut out = [false; STEPS];
     let mut prev = [0.0, 0.0];
@@ -224,20 +224,50 @@ fn leaves(drivable: &Grid, p: [f64; 2], heading: f64) -> bool {
     false
 }
 
-/// (L2, collision, intersection or None) of one sample at 1 / 2 / 3 s.
-pub type SampleScore = ([f64; 3], [bool; 3], Option<[bool; 3]>);
+/// One sample's scores at 1 / 2 / 3 s.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampleScore {
+    /// Mean L2 error (m) over the first 2 / 4 / 6 waypoints.
+    pub l2: [f64; 3],
+    /// A predicted waypoint hits an obstacle the GT trajectory does not.
+    pub collision: [bool; 3],
+    /// The ego footprint leaves the drivable area (`None` without a map).
+    pub intersection: Option<[bool; 3]>,
+}
 
-pub fn score_sample(gt: &PlanningGt, pred: &[[f64; 2]], cells: &[[f64; 2]]) -> SampleScore {
+/// A GT record whose trajectory is not [`STEPS`] waypoints long.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("sample {sample_token:?}: gt_trajectory has {steps} waypoints, needs {STEPS}")]
+pub struct GtStepsError {
+    /// The GT record's sample.
+    pub sample_token: String,
+    /// Its waypoint count.
+    pub steps: usize,
+}
+
+/// Score one predicted trajectory against its GT record (`cells`: [`ego_cells`]).
+pub fn score_sample(
+    gt: &PlanningGt,
+    pred: &[[f64; 2]; STEPS],
+    cells: &[[f64; 2]],
+) -> Result<SampleScore, GtStepsError> {
+    let gt_traj: &[[f64; 2]; STEPS] =
+        gt.gt_trajectory
+            .as_slice()
+            .try_into()
+            .map_err(|_| GtStepsError {
+                sample_token: gt.sample_token.clone(),
+                steps: gt.gt_trajectory.len(),
+            })?;
     let errors: Vec<f64> = pred
         .iter()
-        .zip(&gt.gt_trajectory)
-        .take(STEPS)
+        .zip(gt_traj)
         .map(|(p, g)| (p[0] - g[0]).hypot(p[1] - g[1]))
         .collect();
     let l2 = [2, 4, 6].map(|n| errors[..n].iter().sum::<f64>() / n as f64);
     let grids = obstacle_grids(gt);
     let pred_hits = hits(pred, &grids, cells);
-    let gt_hits = hits(&gt.gt_trajectory, &grids, cells);
+    let gt_hits = hits(gt_traj, &grids, cells);
     let coll = [2, 4, 6].map(|n| (0..n).any(|k| pred_hits[k] && !gt_hits[k]));
     let inter = gt.drivable.as_ref().map(|polys| {
         let drivable = drivable_grid(polys);
@@ -252,7 +282,11 @@ pub fn score_sample(gt: &PlanningGt, pred: &[[f64; 2]], cells: &[[f64; 2]]) -> S
         }
         [2, 4, 6].map(|n| !rec_out && out_step[..n].iter().any(|o| *o))
     });
-    (l2, coll, inter)
+    Ok(SampleScore {
+        l2,
+        collision: coll,
+        intersection: inter,
+    })
 }
 
 /// Waypoints from an OmniDrive answer: `[PT, (x1, y1), (x2, y2), ...]`, every
@@ -286,9 +320,9 @@ fn trajectory_field(v: &serde_json::Value) -> Result<Vec<[f64; 2]>, String> {
     let arr = v
         .as_array()
         .ok_or_else(|| format!("`trajectory` must be an array of [x, y], found {}", kind(v)))?;
-    if arr.len() < STEPS {
+    if arr.len() != STEPS {
         return Err(format!(
-            "`trajectory` has {} waypoints, needs {STEPS}",
+            "`trajectory` has {} waypoints, needs {STEPS} (exactly)",
             arr.len()
         ));
     }
@@ -313,14 +347,21 @@ fn trajectory_field(v: &serde_json::Value) -> Result<Vec<[f64; 2]>, String> {
 
 /// Evaluate predictions against GT records.
 pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, InputError> {
-    let mut problems = Vec::new();
     let gt_lines = read_jsonl(gt_path)?;
+    let pred_lines = read_jsonl(predictions)?;
+    Ok(evaluate_lines(&pred_lines, &gt_lines))
+}
+
+/// [`evaluate`] on records already read (from a file or given in memory).
+pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningReport {
+    let mut problems = Vec::new();
     problems.extend(gt_lines.problems.iter().cloned());
-    let gt_file = gt_path.display().to_string();
+    let gt_file = gt_lines.file.clone();
     let mut gts: Vec<PlanningGt> = Vec::new();
     let mut seen: HashMap<String, usize> = HashMap::new();
-    for (line, m) in gt_lines.records {
-        match serde_json::from_value::<PlanningGt>(serde_json::Value::Object(m)) {
+    for (line, m) in &gt_lines.records {
+        let line = *line;
+        match serde_json::from_value::<PlanningGt>(serde_json::Value::Object(m.clone())) {
             Ok(g) if g.gt_trajectory.len() == STEPS => {
                 if let Some(first) = seen.insert(g.sample_token.clone(), line) {
                     problems.push(Problem {
@@ -350,10 +391,10 @@ pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, In
             }),
         }
     }
-    let pred_lines = read_jsonl(predictions)?;
     problems.extend(pred_lines.problems.iter().cloned());
-    let file = predictions.display().to_string();
-    let mut preds: HashMap<String, Option<Vec<[f64; 2]>>> = HashMap::new();
+    let file = pred_lines.file.clone();
+    let mut preds: HashMap<String, Option<[[f64; 2]; STEPS]>> = HashMap::new();
+    let mut pred_line: HashMap<String, usize> = HashMap::new();
     for (line, m) in &pred_lines.records {
         let token = match str_field(m, "sample_token") {
             Ok(t) => t.to_string(),
@@ -394,7 +435,11 @@ pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, In
         } else {
             Err("needs `trajectory` or `prediction`".to_string())
         };
-        match traj {
+        pred_line.insert(token.clone(), *line);
+        match traj.and_then(|t| {
+            <[[f64; 2]; STEPS]>::try_from(t)
+                .map_err(|t| format!("{} waypoints, needs {STEPS}", t.len()))
+        }) {
             Ok(t) => {
                 preds.insert(token, Some(t));
             }
@@ -410,25 +455,44 @@ pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, In
     }
 
     let cells = ego_cells();
-    let mut report = PlanningReport {
-        protocol: gts.first().map(|g| g.protocol),
-        problems,
-        ..Default::default()
-    };
-    let scored: Vec<SampleScore> = gts
+    let results: Vec<Option<Result<SampleScore, GtStepsError>>> = gts
         .par_iter()
-        .filter_map(|g| match preds.get(&g.sample_token) {
+        .map(|g| match preds.get(&g.sample_token) {
             Some(Some(p)) => Some(score_sample(g, p, &cells)),
             _ => None,
         })
         .collect();
-    for g in &gts {
-        match preds.get(&g.sample_token) {
-            None => report.n_missing += 1,
-            Some(None) => report.n_unparsed += 1,
-            Some(Some(_)) => {}
+    let mut report = PlanningReport {
+        protocol: gts.first().map(|g| g.protocol),
+        ..Default::default()
+    };
+    let mut scored: Vec<SampleScore> = Vec::with_capacity(results.len());
+    for (g, r) in gts.iter().zip(results) {
+        match (preds.get(&g.sample_token), r) {
+            (None, _) => report.n_missing += 1,
+            (Some(None), _) => report.n_unparsed += 1,
+            // GT records are checked for STEPS waypoints when read.
+            (Some(Some(_)), Some(Err(_)) | None) => report.n_unparsed += 1,
+            (Some(Some(_)), Some(Ok(s))) => {
+                if s.l2.iter().all(|v| v.is_finite()) {
+                    scored.push(s);
+                } else {
+                    // Finite waypoints far enough out overflow the distance.
+                    problems.push(Problem {
+                        file: file.clone(),
+                        line: pred_line.get(&g.sample_token).copied().unwrap_or(0),
+                        message: format!(
+                            "sample {:?}: waypoints so large that the L2 error is not finite; \
+                             counted as unparsed",
+                            g.sample_token
+                        ),
+                    });
+                    report.n_unparsed += 1;
+                }
+            }
         }
     }
+    report.problems = problems;
     let n = scored.len();
     report.n_valid = n;
     if n > 0 {
@@ -441,15 +505,17 @@ pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, In
             }
             acc.map(|a| a / n as f64)
         };
-        report.l2 = Horizons::from(mean(&|s| s.0));
-        report.collision = Horizons::from(mean(&|s| s.1.map(|b| f64::from(u8::from(b)))));
-        if scored.iter().all(|s| s.2.is_some()) {
+        report.l2 = Horizons::from(mean(&|s| s.l2));
+        report.collision = Horizons::from(mean(&|s| s.collision.map(|b| f64::from(u8::from(b)))));
+        if scored.iter().all(|s| s.intersection.is_some()) {
             report.intersection = Some(Horizons::from(mean(&|s| {
-                s.2.unwrap_or_default().map(|b| f64::from(u8::from(b)))
+                s.intersection
+                    .unwrap_or_default()
+                    .map(|b| f64::from(u8::from(b)))
             })));
         }
     }
-    Ok(report)
+    report
 }
 
 #[cfg(test)]
@@ -482,8 +548,13 @@ mod tests {
     #[test]
     fn spec_l2_case() {
         let g = gt(None);
-        let pred: Vec<[f64; 2]> = (1..=6).map(|k| [2.0 * k as f64, 0.1 * k as f64]).collect();
-        let (l2, coll, _) = score_sample(&g, &pred, &ego_cells());
+        let pred: [[f64; 2]; STEPS] =
+            std::array::from_fn(|i| [2.0 * (i + 1) as f64, 0.1 * (i + 1) as f64]);
+        let SampleScore {
+            l2,
+            collision: coll,
+            ..
+        } = score_sample(&g, &pred, &ego_cells()).unwrap();
         for (v, e) in l2.iter().zip([0.15, 0.25, 0.35]) {
             assert!((v - e).abs() < 1e-12, "{l2:?}");
         }
@@ -493,9 +564,18 @@ mod tests {
     #[test]
     fn spec_static_car_collision() {
         let g = gt(Some([20.0, 0.0, 4.0, 2.0, 0.0]));
-        let pred: Vec<[f64; 2]> = (1..=6).map(|k| [3.5 * k as f64, 0.0]).collect();
-        let (_, coll, _) = score_sample(&g, &pred, &ego_cells());
+        let pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [3.5 * (i + 1) as f64, 0.0]);
+        let coll = score_sample(&g, &pred, &ego_cells()).unwrap().collision;
         assert_eq!(coll, [false, false, true]);
+    }
+
+    #[test]
+    fn score_sample_reports_a_short_gt_trajectory_instead_of_panicking() {
+        let mut g = gt(None);
+        g.gt_trajectory.truncate(3);
+        let pred = [[1.0, 0.0]; STEPS];
+        let err = score_sample(&g, &pred, &ego_cells()).unwrap_err();
+        assert_eq!(err.steps, 3);
     }
 
     #[test]

@@ -15,7 +15,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use super::input::{InputError, Problem, read_jsonl, str_field, unique_records};
+use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
 use super::parse::{
     ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
 };
@@ -177,23 +177,27 @@ fn score(r: &QaRecord, pred: &str, acc: &mut Acc, lists: &mut (usize, usize, usi
 /// Evaluate `predictions` (QA records with a `prediction`, or `{id,
 /// prediction}` records when `qa` names the generated file).
 pub fn evaluate(predictions: &Path, qa: Option<&Path>) -> Result<QaReport, InputError> {
-    let mut problems = Vec::new();
     let pred_lines = read_jsonl(predictions)?;
-    problems.extend(pred_lines.problems.iter().cloned());
     let qa_lines = match qa {
         Some(p) => Some(read_jsonl(p)?),
         None => None,
     };
-    if let Some(q) = &qa_lines {
+    Ok(evaluate_lines(&pred_lines, qa_lines.as_ref()))
+}
+
+/// [`evaluate`] on records already read (from a file or given in memory).
+pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> QaReport {
+    let qa = qa_lines;
+    let mut problems = Vec::new();
+    problems.extend(pred_lines.problems.iter().cloned());
+    if let Some(q) = qa_lines {
         problems.extend(q.problems.iter().cloned());
     }
-    let source = qa_lines
-        .as_ref()
-        .map_or(&pred_lines.records, |q| &q.records);
-    let source_file = qa.unwrap_or(predictions).display().to_string();
+    let source = qa_lines.map_or(&pred_lines.records, |q| &q.records);
+    let source_file = qa_lines.map_or(&pred_lines.file, |q| &q.file).clone();
     let (records, seen) =
         unique_records::<QaRecord>(source, &source_file, "QA record", |r| &r.id, &mut problems);
-    let file = predictions.display().to_string();
+    let file = pred_lines.file.clone();
     let mut answers: HashMap<String, String> = HashMap::new();
     for (line, m) in &pred_lines.records {
         let Ok(id) = str_field(m, "id") else {
@@ -265,5 +269,5 @@ pub fn evaluate(predictions: &Path, qa: Option<&Path>) -> Result<QaReport, Input
         report.tasks.insert(task, s);
     }
     report.problems = problems;
-    Ok(report)
+    report
 }
