@@ -317,3 +317,19 @@ fn trimmed_upstream_tables_name_the_missing_table() {
         "{err}"
     );
 }
+
+#[test]
+fn a_missing_shared_data_folder_fails_when_required_and_skips_otherwise() {
+    let tmp = tempfile::tempdir().unwrap();
+    let absent = tmp.path().join("no-such-data");
+    assert_eq!(common::shared_data_in("t", &absent, false), None);
+    let required = std::panic::catch_unwind(|| common::shared_data_in("t", &absent, true));
+    assert!(
+        required.is_err(),
+        "a required, missing folder must fail the test"
+    );
+    assert_eq!(
+        common::shared_data_in("t", tmp.path(), true).as_deref(),
+        Some(tmp.path())
+    );
+}

@@ -407,7 +407,7 @@ fn render_images(
             .iter()
             .filter(|p| p.camera() == camera.channel)
             .collect();
-        let dataroot_rel = relative_to_dataroot(&camera.image_path);
+        let dataroot_rel = camera.image_file.clone();
         if prompts.is_empty() {
             refs.push(ImageRef {
                 camera: camera.channel.name().into(),
@@ -530,20 +530,6 @@ pub fn layout_prompts(
 
 fn rect_array(r: &Rect) -> [f64; 4] {
     r.to_array()
-}
-
-/// `samples/CAM_X/...jpg` from `<dataroot>/samples/CAM_X/...jpg`.
-fn relative_to_dataroot(path: &Path) -> String {
-    let comps: Vec<_> = path.components().collect();
-    let start = comps
-        .iter()
-        .rposition(|c| c.as_os_str() == "samples" || c.as_os_str() == "sweeps")
-        .unwrap_or(0);
-    comps[start..]
-        .iter()
-        .collect::<PathBuf>()
-        .to_string_lossy()
-        .into_owned()
 }
 
 /// The LLaVA conversation layout of a record: one `<image>` line per camera.

@@ -98,6 +98,7 @@ impl NuScenes {
                     height_px: sd.height,
                 },
                 image_path: self.dataroot.join(sd.filename),
+                image_file: sd.filename.to_string(),
                 timestamp_us: sd.timestamp,
                 camera_from_ego,
             });

@@ -57,6 +57,9 @@ pub struct CameraView {
     pub pinhole: Pinhole,
     /// The image file, under the dataroot.
     pub image_path: PathBuf,
+    /// The image file relative to the dataroot, as `sample_data.filename`
+    /// gives it (`samples/CAM_FRONT/...jpg`, Lyft's `images/...jpeg`).
+    pub image_file: String,
     pub timestamp_us: i64,
     /// From the SAMPLE's ego frame to this camera. It includes the ego's motion
     /// between the lidar and camera timestamps (each sample_data has its own pose).

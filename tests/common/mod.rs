@@ -4,11 +4,28 @@
 use std::path::PathBuf;
 
 /// `../shared/data` beside the checkout, or `None` (with a printed notice)
-/// on a fresh clone without it.
+/// on a fresh clone without it. With `SAQA_REQUIRE_SHARED_DATA=1` (CI sets
+/// it) a missing folder fails the test instead of skipping it.
 pub fn shared_data(test: &str) -> Option<PathBuf> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    shared_data_in(test, &dir, required())
+}
+
+/// Whether `SAQA_REQUIRE_SHARED_DATA` asks for the real data (set and not `0` or empty).
+pub fn required() -> bool {
+    std::env::var("SAQA_REQUIRE_SHARED_DATA").is_ok_and(|v| !v.is_empty() && v != "0")
+}
+
+/// [`shared_data`] for a given folder and requirement.
+pub fn shared_data_in(test: &str, dir: &std::path::Path, required: bool) -> Option<PathBuf> {
     if dir.is_dir() {
-        Some(dir)
+        Some(dir.to_path_buf())
+    } else if required {
+        panic!(
+            "{test}: {} is not present, and SAQA_REQUIRE_SHARED_DATA is set: \
+             the real-data tests must run here",
+            dir.display()
+        );
     } else {
         // Written to the stderr handle directly: libtest captures print!/eprint!, not this.
         use std::io::Write;
