@@ -42,9 +42,9 @@ fn main() -> anyhow::Result<()> {
         })
         .collect();
     let ds = Arc::new(SaQaDataset::new(
-        db,
-        Some(index),
-        saqa::tasks::Templates::bundled()?,
+        Arc::new(db),
+        Some(Arc::new(index)),
+        Arc::new(saqa::tasks::Templates::bundled()?),
         &scenes,
         LoaderConfig::default(),
     ));

@@ -15,9 +15,9 @@ fn main() -> anyhow::Result<()> {
             ..LoaderConfig::default()
         };
         let ds = Arc::new(SaQaDataset::new(
-            db,
-            Some(lanes),
-            saqa::tasks::Templates::bundled()?,
+            Arc::new(db),
+            Some(Arc::new(lanes)),
+            Arc::new(saqa::tasks::Templates::bundled()?),
             &scenes,
             config,
         ));

@@ -22,6 +22,7 @@ pub mod output;
 pub mod render;
 pub mod scene;
 pub mod seed;
+pub mod source;
 pub mod splits;
 pub mod synth;
 pub mod tasks;

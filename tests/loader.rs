@@ -14,9 +14,9 @@ fn dataset(config: LoaderConfig) -> Arc<SaQaDataset> {
     let (db, index) = common::fixture_world();
     let scenes = vec!["synth-0001".to_string(), "synth-0003".to_string()];
     Arc::new(SaQaDataset::new(
-        db,
-        Some(index),
-        Templates::bundled().unwrap(),
+        Arc::new(db),
+        Some(Arc::new(index)),
+        Arc::new(Templates::bundled().unwrap()),
         &scenes,
         config,
     ))
@@ -59,7 +59,10 @@ fn items_are_a_function_of_seed_epoch_index() {
     let mut it = a.epoch(3);
     let first: Vec<Item> = it.by_ref().take(12).map(Result::unwrap).collect();
     for item in &first {
-        let again = a.get(3, item.index).unwrap().unwrap();
+        let again = match a.get(3, item.index).unwrap() {
+            saqa::loader::Slot::Item(i) => *i,
+            saqa::loader::Slot::Skipped(s) => panic!("slot {} skipped: {s:?}", item.index),
+        };
         assert_eq!(key(&again), key(item));
         for (x, y) in again.images.iter().zip(&item.images) {
             assert!(x.rgb == y.rgb, "decoded and drawn identically");
@@ -166,4 +169,53 @@ fn images_points_and_prompts_in_memory() {
         }
     }
     assert!(seen > 30, "{seen}");
+}
+
+#[test]
+fn item_serves_every_index_and_ranks_stay_disjoint() {
+    let make = |rank| {
+        dataset(LoaderConfig {
+            seed: 5,
+            shard: (rank, 2),
+            load_points: false,
+            ..LoaderConfig::default()
+        })
+    };
+    let (a, b) = (make(0), make(1));
+    let mut skipped = 0;
+    let mut ids = [
+        std::collections::BTreeSet::new(),
+        std::collections::BTreeSet::new(),
+    ];
+    for (r, ds) in [&a, &b].into_iter().enumerate() {
+        for i in 0..ds.len() {
+            let item = ds.item(1, i).unwrap();
+            if let saqa::loader::Slot::Skipped(_) = ds.get(1, i).unwrap() {
+                skipped += 1;
+                assert_ne!(item.index, i, "a skipped slot is served by another");
+            } else {
+                assert_eq!(item.index, i);
+            }
+            ids[r].insert(item.id);
+        }
+    }
+    assert!(
+        skipped > 0,
+        "the example data has slots that cannot be made"
+    );
+    assert!(ids[0].is_disjoint(&ids[1]));
+    let made: std::collections::BTreeSet<String> = [&a, &b]
+        .into_iter()
+        .flat_map(|ds| ds.epoch(1).map(|i| i.unwrap().id).collect::<Vec<_>>())
+        .collect();
+    let served: std::collections::BTreeSet<String> = ids[0].union(&ids[1]).cloned().collect();
+    assert_eq!(
+        served, made,
+        "the items served are exactly the makeable pairs"
+    );
+    let err = a.item(1, a.len()).unwrap_err();
+    assert!(
+        matches!(err, saqa::loader::LoaderError::OutOfRange { .. }),
+        "{err}"
+    );
 }

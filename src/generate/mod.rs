@@ -112,6 +112,15 @@ pub enum GenerateError {
     Config(String),
 }
 
+impl From<crate::source::SourceError> for GenerateError {
+    fn from(e: crate::source::SourceError) -> Self {
+        match e {
+            crate::source::SourceError::Scene(e) => GenerateError::Scene(e),
+            crate::source::SourceError::OpenLane(e) => GenerateError::OpenLane(e),
+        }
+    }
+}
+
 impl From<crate::output::OutputError> for GenerateError {
     fn from(e: crate::output::OutputError) -> Self {
         GenerateError::Io {
@@ -174,28 +183,14 @@ pub fn generate(
     for t in &config.tasks {
         summary.per_task.insert(*t, TaskCounts::default());
     }
-    let mut names: Vec<&String> = config.split_scenes.iter().collect();
-    names.sort();
-    names.dedup();
-    let by_name: BTreeMap<&str, &crate::nuscenes::tables::Scene> = db
-        .scene
-        .records()
-        .iter()
-        .map(|s| (s.name.as_str(), s))
-        .collect();
-    let mut samples: Vec<String> = Vec::new();
-    for (i, name) in names.iter().enumerate() {
-        if i % config.shard.count != config.shard.index {
-            continue;
-        }
-        match by_name.get(name.as_str()) {
-            Some(scene) => {
-                summary.scenes += 1;
-                samples.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
-            }
-            None => summary.scenes_not_in_tables += 1,
-        }
-    }
+    let split = crate::source::split_samples(
+        db,
+        &config.split_scenes,
+        (config.shard.index, config.shard.count),
+    );
+    summary.scenes = split.scenes;
+    summary.scenes_not_in_tables = split.scenes_not_in_tables;
+    let samples = split.samples;
     summary.samples = samples.len();
     // Only SP-01 and SR-01 use lanes: otherwise no OpenLane-V2 frame is read.
     let wants_lanes = config.tasks.iter().any(|t| t.needs_lanes());
@@ -299,25 +294,7 @@ fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
     }
 }
 
-/// The scene model of a sample with its lanes (when OpenLane-V2 covers it).
-pub fn scene_with_lanes(
-    db: &NuScenes,
-    openlane: Option<&SubsetIndex>,
-    token: &str,
-    options: SceneOptions,
-) -> Result<Scene, GenerateError> {
-    let mut scene = db.build_scene(token, options)?;
-    if let (Some(index), Some(front)) = (openlane, scene.camera(CameraChannel::Front))
-        && let Some(lanes) = index.lanes_for(
-            &scene.scene_token,
-            front.timestamp_us,
-            &scene.ego_from_global,
-        )?
-    {
-        scene.lanes = lanes;
-    }
-    Ok(scene)
-}
+pub use crate::source::scene_with_lanes;
 
 fn sample_pairs(
     db: &NuScenes,

@@ -12,12 +12,20 @@
 //! `prefetch` items at a time on the rayon pool, at most two batches ahead of
 //! the consumer, so memory stays flat however long it runs.
 //!
+//! A slot whose pair cannot be made (no lanes, no candidate, no arrow fits)
+//! is [`Slot::Skipped`] by [`SaQaDataset::get`] and left out by
+//! [`SaQaDataset::epoch`]. [`SaQaDataset::item`], for map-style datasets
+//! where every index must yield an item, serves such an index with the next
+//! makeable slot of the same rank (wrapping): an epoch's items are then the
+//! makeable pairs, each rank's a disjoint subset, a few served twice.
+//!
 //! ```no_run
 //! use saqa::loader::{LoaderConfig, SaQaDataset};
 //! let db = saqa::nuscenes::NuScenes::load("fixtures/nuscenes", "v1.0-mini")?;
 //! let lanes = saqa::openlane::SubsetIndex::load("fixtures/openlane".as_ref())?;
 //! let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
-//! let ds = std::sync::Arc::new(SaQaDataset::new(db, Some(lanes), saqa::tasks::Templates::bundled()?, &scenes, LoaderConfig::default()));
+//! let templates = saqa::tasks::Templates::bundled()?;
+//! let ds = std::sync::Arc::new(SaQaDataset::new(db.into(), Some(lanes.into()), templates.into(), &scenes, LoaderConfig::default()));
 //! for batch in ds.epoch(0).batches(8).take(2) {
 //!     for item in batch? {
 //!         println!("{} {}: {} -> {}", item.task, item.sample_token, item.question, item.answer);
@@ -34,10 +42,11 @@ use nalgebra::{Isometry3, Matrix3};
 use rand::SeedableRng;
 use rayon::prelude::*;
 
-use crate::generate::{GenerateError, PromptGeometry, draw_prompts, scene_with_lanes};
+use crate::generate::{PromptGeometry, draw_prompts};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::scene::{CameraChannel, LidarPoint};
+use crate::source::{SourceError, scene_with_lanes};
 use crate::tasks::{
     ObjectTarget, Skip, Target, TaskConfig, TaskId, TaskInput, Templates, is_observable, make_pair,
     task,
@@ -69,6 +78,47 @@ impl Default for LoaderConfig {
     }
 }
 
+/// Why the loader could not make an item.
+#[derive(Debug, thiserror::Error)]
+pub enum LoaderError {
+    /// The keyframe could not be built (tables, sensor files, lanes).
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// A camera image could not be read or decoded.
+    #[error("{}: {message}", path.display())]
+    Image {
+        /// The image file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// An index past this rank's epoch.
+    #[error("index {index} is out of range: this rank's epoch has {len} items")]
+    OutOfRange {
+        /// The index asked for.
+        index: usize,
+        /// This rank's epoch length.
+        len: usize,
+    },
+    /// No slot of this rank's epoch gives a pair (every one is skipped).
+    #[error("no pair can be made from any of this rank's {len} slots (tasks: {tasks})")]
+    NothingToMake {
+        /// This rank's epoch length.
+        len: usize,
+        /// The tasks asked for.
+        tasks: String,
+    },
+}
+
+/// What one slot of an epoch gives.
+#[derive(Debug, Clone)]
+pub enum Slot {
+    /// The slot's training item.
+    Item(Box<Item>),
+    /// The slot's pair cannot be made, and why.
+    Skipped(Skip),
+}
+
 /// One camera as the model sees it.
 #[derive(Debug, Clone)]
 pub struct CameraImage {
@@ -84,6 +134,8 @@ pub struct CameraImage {
 /// One training item.
 #[derive(Debug, Clone)]
 pub struct Item {
+    /// `<TASK>-<sample_token>`: unique within an epoch (one slot per sample and task).
+    pub id: String,
     pub epoch: u64,
     /// Position in this rank's epoch.
     pub index: usize,
@@ -114,26 +166,20 @@ pub struct SaQaDataset {
 
 impl SaQaDataset {
     /// The samples of `scenes` (by name; names not in the tables are left out), in (scene, time) order.
+    /// The database, lanes and templates are shared (several datasets, e.g.
+    /// train and val, can stand on one loaded database).
     pub fn new(
-        db: NuScenes,
-        openlane: Option<SubsetIndex>,
-        templates: Templates,
+        db: Arc<NuScenes>,
+        openlane: Option<Arc<SubsetIndex>>,
+        templates: Arc<Templates>,
         scenes: &[String],
         config: LoaderConfig,
     ) -> Self {
-        let mut names: Vec<&String> = scenes.iter().collect();
-        names.sort();
-        names.dedup();
-        let mut samples = Vec::new();
-        for name in names {
-            if let Some(scene) = db.scene.records().iter().find(|s| &s.name == name) {
-                samples.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
-            }
-        }
+        let samples = crate::source::split_samples(&db, scenes, (0, 1)).samples;
         SaQaDataset {
-            db: Arc::new(db),
-            openlane: openlane.map(Arc::new),
-            templates: Arc::new(templates),
+            db,
+            openlane,
+            templates,
             samples,
             config,
             order_cache: std::sync::Mutex::new(None),
@@ -152,6 +198,16 @@ impl SaQaDataset {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// The dataset's sample tokens, in (scene name, timestamp) order.
+    pub fn samples(&self) -> &[String] {
+        &self.samples
+    }
+
+    /// How the dataset draws and shards.
+    pub fn config(&self) -> &LoaderConfig {
+        &self.config
     }
 
     /// (rank, world size) with a world of at least 1 and a rank inside it
@@ -192,23 +248,45 @@ impl SaQaDataset {
         order
     }
 
-    /// Item `index` of `epoch` for this rank; `Ok(Err(skip))` when that slot's
-    /// pair cannot be made (no lanes, no candidate, ...).
-    pub fn get(&self, epoch: u64, index: usize) -> Result<Result<Item, Skip>, GenerateError> {
+    /// Slot `index` of `epoch` for this rank: its item, or why its pair
+    /// cannot be made.
+    pub fn get(&self, epoch: u64, index: usize) -> Result<Slot, LoaderError> {
         let (rank, world) = self.shard();
         let order = self.order(epoch);
-        let Some(&slot) = order.get(index * world + rank).filter(|_| rank < world) else {
-            return Ok(Err(Skip::Exhausted));
+        let len = self.len();
+        let Some(&slot) = order.get(index * world + rank).filter(|_| index < len) else {
+            return Err(LoaderError::OutOfRange { index, len });
         };
         self.slot(epoch, index, slot)
     }
 
-    fn slot(
-        &self,
-        epoch: u64,
-        index: usize,
-        slot: usize,
-    ) -> Result<Result<Item, Skip>, GenerateError> {
+    /// Item `index` of `epoch` for this rank, never skipped: a slot whose
+    /// pair cannot be made is served by the next makeable slot of this rank
+    /// (index + 1, + 2, ..., wrapping). The item's `index` is the slot it came
+    /// from.
+    pub fn item(&self, epoch: u64, index: usize) -> Result<Item, LoaderError> {
+        let len = self.len();
+        if index >= len {
+            return Err(LoaderError::OutOfRange { index, len });
+        }
+        for step in 0..len {
+            if let Slot::Item(item) = self.get(epoch, (index + step) % len)? {
+                return Ok(*item);
+            }
+        }
+        Err(LoaderError::NothingToMake {
+            len,
+            tasks: self
+                .config
+                .tasks
+                .iter()
+                .map(|t| t.code())
+                .collect::<Vec<_>>()
+                .join(","),
+        })
+    }
+
+    fn slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Slot, LoaderError> {
         let ntasks = self.config.tasks.len();
         let (sample, id) = (
             &self.samples[slot / ntasks],
@@ -231,12 +309,12 @@ impl SaQaDataset {
         };
         let pair = match make_pair(task(id), &input, &self.templates) {
             Ok(p) => p,
-            Err(skip) => return Ok(Err(skip)),
+            Err(skip) => return Ok(Slot::Skipped(skip)),
         };
         let mut images = Vec::with_capacity(scene.cameras.len());
         for camera in &scene.cameras {
             let mut rgb = image::open(&camera.image_path)
-                .map_err(|e| GenerateError::Image {
+                .map_err(|e| LoaderError::Image {
                     path: camera.image_path.clone(),
                     message: e.to_string(),
                 })?
@@ -248,7 +326,7 @@ impl SaQaDataset {
                 .collect();
             let Some(geometry) = draw_prompts(&mut rgb, camera.channel, &prompts, id, &input)
             else {
-                return Ok(Err(Skip::ArrowDoesNotFit));
+                return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
             };
             images.push(CameraImage {
                 channel: camera.channel,
@@ -265,7 +343,8 @@ impl SaQaDataset {
             .filter(|o| is_observable(o))
             .filter_map(ObjectTarget::of)
             .collect();
-        Ok(Ok(Item {
+        Ok(Slot::Item(Box::new(Item {
+            id: format!("{}-{}", id.code(), scene.sample_token),
             epoch,
             index,
             task: id,
@@ -276,13 +355,13 @@ impl SaQaDataset {
             images,
             points,
             objects,
-        }))
+        })))
     }
 
     /// This rank's items of `epoch`, in index order, skipped slots left out
     /// (see [`EpochIter::skipped`]). Decoding runs one batch ahead.
     pub fn epoch(self: &Arc<Self>, epoch: u64) -> EpochIter {
-        let (tx, rx) = sync_channel::<Vec<Result<Result<Item, Skip>, GenerateError>>>(1);
+        let (tx, rx) = sync_channel::<Vec<Result<Slot, LoaderError>>>(1);
         let ds = Arc::clone(self);
         let order = ds.order(epoch);
         let (rank, world) = ds.shard();
@@ -319,8 +398,8 @@ impl SaQaDataset {
 
 /// Items of one epoch (see [`SaQaDataset::epoch`]).
 pub struct EpochIter {
-    rx: Receiver<Vec<Result<Result<Item, Skip>, GenerateError>>>,
-    buffer: std::collections::VecDeque<Result<Result<Item, Skip>, GenerateError>>,
+    rx: Receiver<Vec<Result<Slot, LoaderError>>>,
+    buffer: std::collections::VecDeque<Result<Slot, LoaderError>>,
     skipped: usize,
 }
 
@@ -340,13 +419,13 @@ impl EpochIter {
 }
 
 impl Iterator for EpochIter {
-    type Item = Result<Item, GenerateError>;
+    type Item = Result<Item, LoaderError>;
     fn next(&mut self) -> Option<Self::Item> {
         loop {
             if let Some(r) = self.buffer.pop_front() {
                 match r {
-                    Ok(Ok(item)) => return Some(Ok(item)),
-                    Ok(Err(_)) => self.skipped += 1,
+                    Ok(Slot::Item(item)) => return Some(Ok(*item)),
+                    Ok(Slot::Skipped(_)) => self.skipped += 1,
                     Err(e) => return Some(Err(e)),
                 }
                 continue;
@@ -363,7 +442,7 @@ pub struct Batches {
 }
 
 impl Iterator for Batches {
-    type Item = Result<Vec<Item>, GenerateError>;
+    type Item = Result<Vec<Item>, LoaderError>;
     fn next(&mut self) -> Option<Self::Item> {
         let mut batch = Vec::with_capacity(self.n);
         for r in self.inner.by_ref() {

@@ -509,7 +509,13 @@ pub fn train(
         ..LoaderConfig::default()
     };
     let all: Vec<String> = train_scenes.iter().chain(heldout_scenes).cloned().collect();
-    let db_heldout = Arc::new(SaQaDataset::new(db, openlane, templates, &all, loader_cfg));
+    let db_heldout = Arc::new(SaQaDataset::new(
+        Arc::new(db),
+        openlane.map(Arc::new),
+        Arc::new(templates),
+        &all,
+        loader_cfg,
+    ));
     // One pass of the loader gives every frame (SP-02 items carry the original images).
     let mut frames: BTreeMap<String, Frame> = BTreeMap::new();
     for item in db_heldout.epoch(0) {
