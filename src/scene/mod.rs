@@ -8,9 +8,11 @@
 
 mod camera;
 mod class;
+mod inspect;
 
 pub use camera::{CameraChannel, CameraView};
 pub use class::{DetectionClass, Visibility};
+pub use inspect::inspect_json;
 
 use nalgebra::{Isometry3, Point3};
 

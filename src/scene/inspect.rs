@@ -1,0 +1,101 @@
+//! The `saqa inspect` JSON of a keyframe: a contract other tools (and the
+//! Python package's `NuScenes.inspect`) read.
+//!
+//! `{"sample_token", "scene", "timestamp", "location", "objects": [{"annotation_token",
+//! "instance_token", "class", "category", "center", "size_lwh", "yaw_deg", "velocity",
+//! "num_lidar_pts", "visibility", "boxes_2d": {"CAM_X": [x1, y1, x2, y2]}}], "cameras": [{"channel",
+//! "image_path", "width", "height", "timestamp", "intrinsic", "camera_from_ego": {"translation",
+//! "rotation_wxyz"}}], "ego_future": [{"dt_s", "position": [x, y, z], "yaw_deg"}], "lidar_points"
+//! (the sweep's point count, null when it was not loaded), "lanes" (only when asked for:
+//! `[{"id", "is_intersection_or_connector", "points": [[x, y, z], ...]}]`)}`, all in the
+//! sample's ego frame, objects sorted by annotation token.
+
+use serde_json::{Value, json};
+
+use super::Scene;
+
+/// The inspect JSON of `scene`; `with_lanes` adds its lane centerlines.
+pub fn inspect_json(scene: &Scene, with_lanes: bool) -> Value {
+    let mut out = scene_json(scene);
+    if with_lanes {
+        out["lanes"] = scene
+            .lanes
+            .iter()
+            .map(|l| {
+                json!({
+                    "id": l.id,
+                    "is_intersection_or_connector": l.is_intersection_or_connector,
+                    "points": l.points_in_ego.iter().map(|p| [p.x, p.y, p.z]).collect::<Vec<_>>(),
+                })
+            })
+            .collect();
+    }
+    out
+}
+
+fn scene_json(scene: &Scene) -> Value {
+    let objects: Vec<Value> = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let b = &o.box_in_ego;
+            let boxes: serde_json::Map<String, Value> = o
+                .boxes_2d
+                .iter()
+                .map(|(c, r)| (c.name().to_string(), json!(r.to_array())))
+                .collect();
+            json!({
+                "annotation_token": o.annotation.as_str(),
+                "instance_token": o.instance.0,
+                "class": o.class.map(|c| c.name()),
+                "category": o.category,
+                "center": [b.center.x, b.center.y, b.center.z],
+                "size_lwh": b.size_lwh,
+                "yaw_deg": b.yaw_rad().to_degrees(),
+                "velocity": o.velocity_in_ego_mps,
+                "num_lidar_pts": o.num_lidar_pts,
+                "visibility": o.visibility.map(|v| v.level()),
+                "boxes_2d": boxes,
+            })
+        })
+        .collect();
+    let cameras: Vec<Value> = scene
+        .cameras
+        .iter()
+        .map(|c| {
+            let k = &c.pinhole.intrinsic;
+            let t = c.camera_from_ego.translation.vector;
+            let q = c.camera_from_ego.rotation.quaternion();
+            json!({
+                "channel": c.channel.name(),
+                "image_path": c.image_path,
+                "width": c.pinhole.width_px,
+                "height": c.pinhole.height_px,
+                "timestamp": c.timestamp_us,
+                "intrinsic": (0..3).map(|r| (0..3).map(|col| k[(r, col)]).collect::<Vec<_>>()).collect::<Vec<_>>(),
+                "camera_from_ego": {"translation": [t.x, t.y, t.z], "rotation_wxyz": [q.w, q.i, q.j, q.k]},
+            })
+        })
+        .collect();
+    let ego_future: Vec<Value> = scene
+        .ego_future
+        .iter()
+        .map(|w| {
+            json!({
+                "dt_s": w.dt_us as f64 * 1e-6,
+                "position": [w.position_m.x, w.position_m.y, w.position_m.z],
+                "yaw_deg": w.yaw_rad.to_degrees(),
+            })
+        })
+        .collect();
+    json!({
+        "sample_token": scene.sample_token,
+        "scene": scene.scene_name,
+        "timestamp": scene.timestamp_us,
+        "location": scene.location,
+        "objects": objects,
+        "cameras": cameras,
+        "ego_future": ego_future,
+        "lidar_points": scene.lidar.points.as_ref().map(Vec::len),
+    })
+}
