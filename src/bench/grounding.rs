@@ -120,3 +120,26 @@ pub fn frame_records(
     }
     out
 }
+/// The grounding benchmark of `samples` (sample tokens, in order): each
+/// frame's [`frame_records`], built in parallel, in sample order.
+pub fn benchmark(
+    db: &crate::nuscenes::NuScenes,
+    samples: &[String],
+    seed: u64,
+    templates: &Templates,
+    config: &TaskConfig,
+) -> Result<Vec<GroundingRecord>, crate::nuscenes::SceneError> {
+    use rayon::prelude::*;
+    let per_frame = samples
+        .par_iter()
+        .map(|t| {
+            Ok(frame_records(
+                &db.build_scene(t, crate::nuscenes::SceneOptions::default())?,
+                seed,
+                templates,
+                config,
+            ))
+        })
+        .collect::<Result<Vec<_>, crate::nuscenes::SceneError>>()?;
+    Ok(per_frame.into_iter().flatten().collect())
+}

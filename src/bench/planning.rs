@@ -158,3 +158,56 @@ fn next_sample(db: &NuScenes, token: &str) -> Option<String> {
     let i = db.sample_index(token)?;
     db.sample.records()[i].next.as_ref().map(|t| t.to_string())
 }
+/// Why the planning benchmark could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A keyframe could not be built.
+    #[error(transparent)]
+    Scene(#[from] SceneError),
+    /// A map expansion file could not be read.
+    #[error(transparent)]
+    Map(#[from] crate::nuscenes::map_expansion::MapError),
+}
+
+/// The planning GT of some samples.
+#[derive(Debug, Clone, Default)]
+pub struct PlanningBench {
+    /// One record per sample with 6 future keyframes, in sample order.
+    pub records: Vec<PlanningGt>,
+    /// Samples without 6 future keyframes.
+    pub skipped: usize,
+}
+
+/// The planning GT of `samples` (sample tokens, in order). With `map_dir`
+/// (a folder holding `expansion/<location>.json`), each record carries the
+/// drivable area of its location.
+pub fn benchmark(
+    db: &NuScenes,
+    samples: &[String],
+    protocol: Protocol,
+    map_dir: Option<&std::path::Path>,
+) -> Result<PlanningBench, BenchError> {
+    let mut maps: std::collections::BTreeMap<String, MapExpansion> = Default::default();
+    let mut out = PlanningBench::default();
+    for t in samples {
+        let scene = db.build_scene(t, SceneOptions::default())?;
+        let map = match map_dir {
+            Some(dir) => {
+                if !maps.contains_key(&scene.location) {
+                    let file = dir
+                        .join("expansion")
+                        .join(format!("{}.json", scene.location));
+                    let m = MapExpansion::load_file(&file, &scene.location)?;
+                    maps.insert(scene.location.clone(), m);
+                }
+                maps.get(&scene.location)
+            }
+            None => None,
+        };
+        match frame_record(db, &scene, protocol, map)? {
+            Some(r) => out.records.push(r),
+            None => out.skipped += 1,
+        }
+    }
+    Ok(out)
+}

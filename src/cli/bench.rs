@@ -3,13 +3,11 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use rayon::prelude::*;
 
 use super::dataset::DatasetArgs;
 use crate::bench::{grounding, planning};
 use crate::eval::planning::Protocol;
-use crate::nuscenes::map_expansion::MapExpansion;
-use crate::nuscenes::{NuScenes, SceneOptions};
+use crate::nuscenes::NuScenes;
 use crate::output::AtomicFile;
 use crate::splits::{Splits, default_path};
 use crate::tasks::{TaskConfig, Templates};
@@ -93,26 +91,14 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             let (db, tokens) = samples(&a.common)?;
             let templates = Templates::bundled()?;
             let config = TaskConfig::default();
+            let records = grounding::benchmark(&db, &tokens, a.seed, &templates, &config)?;
             let mut out = AtomicFile::create(&a.common.out)?;
             let mut counts = std::collections::BTreeMap::new();
-            for chunk in tokens.chunks(256) {
-                let recs = chunk
-                    .par_iter()
-                    .map(|t| {
-                        Ok(grounding::frame_records(
-                            &db.build_scene(t, SceneOptions::default())?,
-                            a.seed,
-                            &templates,
-                            &config,
-                        ))
-                    })
-                    .collect::<anyhow::Result<Vec<_>>>()?;
-                for r in recs.into_iter().flatten() {
-                    *counts.entry(r.range.clone()).or_insert(0usize) += 1;
-                    let mut line = serde_json::to_vec(&r)?;
-                    line.push(b'\n');
-                    out.write(&line)?;
-                }
+            for r in records {
+                *counts.entry(r.range.clone()).or_insert(0usize) += 1;
+                let mut line = serde_json::to_vec(&r)?;
+                line.push(b'\n');
+                out.write(&line)?;
             }
             out.commit()?;
             let total: usize = counts.values().sum();
@@ -137,33 +123,13 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 .map_dir
                 .clone()
                 .or_else(|| a.map.then(|| ds.dataroot.join("maps")));
-            let mut maps: std::collections::BTreeMap<String, MapExpansion> = Default::default();
+            let bench = planning::benchmark(&db, &tokens, protocol, map_dir.as_deref())?;
             let mut out = AtomicFile::create(&a.common.out)?;
-            let (mut written, mut skipped) = (0, 0);
-            for t in &tokens {
-                let scene = db.build_scene(t, SceneOptions::default())?;
-                let map = match &map_dir {
-                    Some(dir) => {
-                        if !maps.contains_key(&scene.location) {
-                            let file = dir
-                                .join("expansion")
-                                .join(format!("{}.json", scene.location));
-                            let m = MapExpansion::load_file(&file, &scene.location)?;
-                            maps.insert(scene.location.clone(), m);
-                        }
-                        maps.get(&scene.location)
-                    }
-                    None => None,
-                };
-                match planning::frame_record(&db, &scene, protocol, map)? {
-                    Some(r) => {
-                        let mut line = serde_json::to_vec(&r)?;
-                        line.push(b'\n');
-                        out.write(&line)?;
-                        written += 1;
-                    }
-                    None => skipped += 1,
-                }
+            let (written, skipped) = (bench.records.len(), bench.skipped);
+            for r in &bench.records {
+                let mut line = serde_json::to_vec(r)?;
+                line.push(b'\n');
+                out.write(&line)?;
             }
             out.commit()?;
             println!(
