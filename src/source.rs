@@ -4,6 +4,8 @@
 //! through here.
 
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
 use crate::openlane::{OpenLaneError, SubsetIndex};
@@ -81,4 +83,168 @@ pub fn split_samples(db: &NuScenes, names: &[String], shard: (usize, usize)) -> 
         }
     }
     out
+}
+
+/// Where a dataset is: every field optional, as the CLI's `--dataroot`,
+/// `--version`, `--openlane` and `--splits`.
+#[derive(Debug, Clone, Default)]
+pub struct OpenOptions {
+    /// nuScenes dataroot. `None`: the bundled example data (with its lanes).
+    pub dataroot: Option<PathBuf>,
+    /// Table folder under the dataroot. `None`: the only folder holding a
+    /// `sample.json`, or, of several, the only one named `v1.0-*`.
+    pub version: Option<String>,
+    /// OpenLane-V2 subset_B root. `None`: the bundled lanes when the
+    /// dataroot is the bundled one, else no lanes.
+    pub openlane: Option<PathBuf>,
+    /// Splits JSON. `None`: `DATAROOT/splits.json`, else the OpenLane-V2
+    /// index's splits when lanes are given.
+    pub splits: Option<PathBuf>,
+}
+
+/// Why a dataset could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The dataroot is not a folder.
+    #[error("dataroot {} is not a folder", path.display())]
+    NoDataroot {
+        /// The dataroot.
+        path: PathBuf,
+    },
+    /// The dataroot holds no, or several, table folders.
+    #[error("{}: {message}", path.display())]
+    Version {
+        /// The dataroot.
+        path: PathBuf,
+        /// What was found.
+        message: String,
+    },
+    /// The tables.
+    #[error("loading {}/{version}: {source}", dataroot.display())]
+    Load {
+        /// The dataroot.
+        dataroot: PathBuf,
+        /// The table folder.
+        version: String,
+        /// Why.
+        source: Box<crate::nuscenes::LoadError>,
+    },
+    /// The OpenLane-V2 index.
+    #[error(transparent)]
+    OpenLane(#[from] OpenLaneError),
+    /// The splits.
+    #[error(transparent)]
+    Splits(#[from] crate::splits::SplitError),
+}
+
+/// The bundled example data: `fixtures/nuscenes` under the current folder,
+/// or under the source checkout saqa was built from.
+pub fn bundled_dataroot() -> PathBuf {
+    let here = PathBuf::from("fixtures/nuscenes");
+    if here.is_dir() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/nuscenes")
+}
+
+/// The table folder of `dataroot`: the only subfolder holding a
+/// `sample.json`, or, of several, the only one named `v1.0-*`.
+pub fn resolve_version(dataroot: &Path) -> Result<String, OpenError> {
+    let err = |message: String| OpenError::Version {
+        path: dataroot.to_path_buf(),
+        message,
+    };
+    let mut found: Vec<String> = std::fs::read_dir(dataroot)
+        .map_err(|e| err(format!("cannot read the folder ({e})")))?
+        .filter_map(Result::ok)
+        .filter(|e| e.path().join("sample.json").is_file())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    found.sort();
+    let nuscenes: Vec<&String> = found.iter().filter(|v| v.starts_with("v1.0-")).collect();
+    match (found.as_slice(), nuscenes.as_slice()) {
+        ([one], _) => Ok(one.clone()),
+        ([], _) => Err(err("no table folder with a sample.json".into())),
+        (_, [one]) => Ok((*one).clone()),
+        (many, _) => Err(err(format!(
+            "several table folders ({}); name the version",
+            many.join(", ")
+        ))),
+    }
+}
+
+/// An opened dataset: the tables, the lanes and the splits.
+#[derive(Clone)]
+pub struct Source {
+    /// The dataroot.
+    pub dataroot: PathBuf,
+    /// The table folder.
+    pub version: String,
+    /// The tables.
+    pub db: Arc<NuScenes>,
+    /// The OpenLane-V2 lanes, when given (or bundled).
+    pub openlane: Option<Arc<SubsetIndex>>,
+    /// The splits, when a source for them was found.
+    pub splits: Option<Arc<crate::splits::Splits>>,
+}
+
+impl Source {
+    /// Open a dataset (see [`OpenOptions`] for the defaults).
+    pub fn open(options: &OpenOptions) -> Result<Source, OpenError> {
+        let bundled = options.dataroot.is_none();
+        let dataroot = options.dataroot.clone().unwrap_or_else(bundled_dataroot);
+        if !dataroot.is_dir() {
+            return Err(OpenError::NoDataroot { path: dataroot });
+        }
+        let version = match &options.version {
+            Some(v) => v.clone(),
+            None => resolve_version(&dataroot)?,
+        };
+        let openlane_root = options.openlane.clone().or_else(|| {
+            let root = dataroot.with_file_name("openlane");
+            (bundled && root.is_dir()).then_some(root)
+        });
+        let db = NuScenes::load(&dataroot, &version).map_err(|source| OpenError::Load {
+            dataroot: dataroot.clone(),
+            version: version.clone(),
+            source: Box::new(source),
+        })?;
+        let openlane = openlane_root
+            .as_deref()
+            .map(SubsetIndex::load)
+            .transpose()?;
+        let default_splits = crate::splits::default_path(&dataroot);
+        let splits = match (&options.splits, &openlane) {
+            (Some(file), _) => Some(crate::splits::Splits::load(file)?),
+            (None, Some(index)) if !default_splits.is_file() => {
+                Some(crate::splits::Splits::from_openlane(index, &db))
+            }
+            (None, _) if default_splits.is_file() => {
+                Some(crate::splits::Splits::load(&default_splits)?)
+            }
+            (None, _) => None,
+        };
+        Ok(Source {
+            dataroot,
+            version,
+            db: Arc::new(db),
+            openlane: openlane.map(Arc::new),
+            splits: splits.map(Arc::new),
+        })
+    }
+
+    /// The scene names of `split`.
+    pub fn split_scenes(&self, split: &str) -> Result<Vec<String>, crate::splits::SplitError> {
+        match &self.splits {
+            Some(s) => Ok(s.scenes(split)?.to_vec()),
+            None => Err(crate::splits::SplitError::Missing {
+                path: crate::splits::default_path(&self.dataroot),
+            }),
+        }
+    }
+
+    /// The scene model of a sample, with its lanes.
+    pub fn scene(&self, token: &str, options: SceneOptions) -> Result<Scene, SourceError> {
+        scene_with_lanes(&self.db, self.openlane.as_deref(), token, options)
+    }
 }

@@ -1,9 +1,9 @@
 //! Dataset options shared by subcommands: where the dataroot is and which
 //! table version to read.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 
 /// `--dataroot` / `--version`.
 #[derive(Debug, Clone, clap::Args)]
@@ -25,15 +25,7 @@ pub struct Dataset {
     pub version: String,
 }
 
-/// The bundled example data: `fixtures/nuscenes` under the current folder, or
-/// under the source checkout this binary was built from.
-pub fn bundled_dataroot() -> PathBuf {
-    let here = PathBuf::from("fixtures/nuscenes");
-    if here.is_dir() {
-        return here;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/nuscenes")
-}
+pub use crate::source::bundled_dataroot;
 
 impl DatasetArgs {
     pub fn resolve(&self) -> anyhow::Result<Dataset> {
@@ -43,28 +35,18 @@ impl DatasetArgs {
         }
         let version = match &self.version {
             Some(v) => v.clone(),
-            None => {
-                let mut found: Vec<String> = std::fs::read_dir(&dataroot)
-                    .with_context(|| format!("reading {}", dataroot.display()))?
-                    .filter_map(Result::ok)
-                    .filter(|e| e.path().join("sample.json").is_file())
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .collect();
-                found.sort();
-                match found.as_slice() {
-                    [one] => one.clone(),
-                    [] => bail!(
-                        "{}: no table folder with a sample.json (pass --version)",
-                        dataroot.display()
-                    ),
-                    many => bail!(
-                        "{}: several table folders ({}); pass --version",
-                        dataroot.display(),
-                        many.join(", ")
-                    ),
-                }
-            }
+            None => crate::source::resolve_version(&dataroot)
+                .map_err(|e| anyhow::anyhow!("{e} (pass --version)"))?,
         };
         Ok(Dataset { dataroot, version })
+    }
+
+    /// The options that open this dataset through [`crate::source::Source`].
+    pub fn open_options(&self) -> crate::source::OpenOptions {
+        crate::source::OpenOptions {
+            dataroot: self.dataroot.clone(),
+            version: self.version.clone(),
+            ..Default::default()
+        }
     }
 }

@@ -4,11 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 
-use super::dataset::{DatasetArgs, bundled_dataroot};
+use super::dataset::DatasetArgs;
 use crate::generate::{Format, GenerateConfig, Shard, generate};
-use crate::nuscenes::NuScenes;
-use crate::openlane::SubsetIndex;
-use crate::splits::{Splits, default_path};
 use crate::tasks::{TaskConfig, TaskId, Templates};
 
 #[derive(Debug, clap::Args)]
@@ -66,7 +63,6 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bundled = args.dataset.dataroot.is_none();
     let ds = args.dataset.resolve()?;
     let templates = match &args.templates {
         Some(dir) => Templates::load_dir(dir)?,
@@ -94,25 +90,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !(1..=100).contains(&args.jpeg_quality) {
         bail!("--jpeg-quality must be 1..=100");
     }
-    let openlane_root = args.openlane.clone().or_else(|| {
-        let root = bundled_dataroot().with_file_name("openlane");
-        (bundled && root.is_dir()).then_some(root)
-    });
-
-    let db = NuScenes::load(&ds.dataroot, &ds.version)
-        .with_context(|| format!("loading {}/{}", ds.dataroot.display(), ds.version))?;
-    let openlane = openlane_root
-        .as_deref()
-        .map(SubsetIndex::load)
-        .transpose()?;
-    let splits = match (&args.splits, &openlane) {
-        (Some(file), _) => Splits::load(file)?,
-        (None, Some(index)) if !default_path(&ds.dataroot).is_file() => {
-            Splits::from_openlane(index, &db)
-        }
-        (None, _) => Splits::load(&default_path(&ds.dataroot))?,
-    };
-    let split_scenes = splits.scenes(&args.split)?.to_vec();
+    let mut options = args.dataset.open_options();
+    options.version = Some(ds.version.clone());
+    options.openlane = args.openlane.clone();
+    options.splits = args.splits.clone();
+    let source = crate::source::Source::open(&options)?;
+    let split_scenes = source.split_scenes(&args.split)?;
     let config = GenerateConfig {
         split_scenes,
         tasks,
@@ -147,16 +130,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let summary =
-        generate(&db, openlane.as_ref(), &templates, &config, &progress).map_err(|e| match &e {
-            crate::generate::GenerateError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
-            _ => e.into(),
-        })?;
+    let summary = generate(
+        &source.db,
+        source.openlane.as_deref(),
+        &templates,
+        &config,
+        &progress,
+    )
+    .map_err(|e| match &e {
+        crate::generate::GenerateError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
+        _ => e.into(),
+    })?;
     bar.finish_and_clear();
 
     println!(
         "{} split {:?}: {} scenes, {} samples -> {} pairs, {} rendered images in {}",
-        ds.dataroot.display(),
+        source.dataroot.display(),
         args.split,
         summary.scenes,
         summary.samples,
@@ -170,12 +159,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summary.scenes_not_in_tables
         );
     }
-    if openlane.is_some() && summary.samples_without_lanes > 0 {
+    if source.openlane.is_some() && summary.samples_without_lanes > 0 {
         println!(
             "note: {} samples have no OpenLane-V2 frame",
             summary.samples_without_lanes
         );
-    } else if openlane.is_none() && config.tasks.iter().any(|t| t.needs_lanes()) {
+    } else if source.openlane.is_none() && config.tasks.iter().any(|t| t.needs_lanes()) {
         println!("note: no --openlane: SP-01 and SR-01 need lanes and are skipped");
     }
     println!(

@@ -63,6 +63,9 @@ pub struct LoaderConfig {
     pub prefetch: usize,
     pub load_points: bool,
     pub task_config: TaskConfig,
+    /// Draws per task per sample in an epoch (draw k takes the k-th distinct
+    /// choice, as `generate --per-sample`); a slot is (sample, task, k).
+    pub per_sample: usize,
 }
 
 impl Default for LoaderConfig {
@@ -74,6 +77,7 @@ impl Default for LoaderConfig {
             prefetch: 16,
             load_points: true,
             task_config: TaskConfig::default(),
+            per_sample: 1,
         }
     }
 }
@@ -134,7 +138,7 @@ pub struct CameraImage {
 /// One training item.
 #[derive(Debug, Clone)]
 pub struct Item {
-    /// `<TASK>-<sample_token>`: unique within an epoch (one slot per sample and task).
+    /// `<TASK>-<sample_token>-<k>` as in `qa.jsonl`: unique within an epoch.
     pub id: String,
     pub epoch: u64,
     /// Position in this rank's epoch.
@@ -188,7 +192,7 @@ impl SaQaDataset {
 
     /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
     pub fn len(&self) -> usize {
-        let total = self.samples.len() * self.config.tasks.len();
+        let total = self.total_slots();
         let (rank, world) = self.shard();
         if rank >= world {
             return 0;
@@ -198,6 +202,11 @@ impl SaQaDataset {
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
+    }
+
+    /// Slots in one epoch over all ranks: samples x tasks x draws per sample.
+    pub fn total_slots(&self) -> usize {
+        self.samples.len() * self.config.tasks.len() * self.config.per_sample.max(1)
     }
 
     /// The dataset's sample tokens, in (scene name, timestamp) order.
@@ -235,7 +244,7 @@ impl SaQaDataset {
     }
 
     fn shuffled(&self, epoch: u64) -> Vec<usize> {
-        let mut order: Vec<usize> = (0..self.samples.len() * self.config.tasks.len()).collect();
+        let mut order: Vec<usize> = (0..self.total_slots()).collect();
         let seed = crate::seed::hash64(&[
             &self.config.seed.to_string(),
             &epoch.to_string(),
@@ -288,9 +297,11 @@ impl SaQaDataset {
 
     fn slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Slot, LoaderError> {
         let ntasks = self.config.tasks.len();
-        let (sample, id) = (
-            &self.samples[slot / ntasks],
-            self.config.tasks[slot % ntasks],
+        let per = self.config.per_sample.max(1);
+        let (sample, id, k) = (
+            &self.samples[slot / (ntasks * per)],
+            self.config.tasks[(slot / per) % ntasks],
+            slot % per,
         );
         let options = crate::nuscenes::SceneOptions {
             load_points: self.config.load_points,
@@ -305,7 +316,7 @@ impl SaQaDataset {
             scene: &scene,
             config: &self.config.task_config,
             seed,
-            k: 0,
+            k,
         };
         let pair = match make_pair(task(id), &input, &self.templates) {
             Ok(p) => p,
@@ -344,7 +355,7 @@ impl SaQaDataset {
             .filter_map(ObjectTarget::of)
             .collect();
         Ok(Slot::Item(Box::new(Item {
-            id: format!("{}-{}", id.code(), scene.sample_token),
+            id: format!("{}-{}-{k}", id.code(), scene.sample_token),
             epoch,
             index,
             task: id,
