@@ -408,19 +408,23 @@ fn render_images(
             });
             continue;
         }
-        let mut img = image::open(&camera.image_path)
-            .map_err(|e| GenerateError::Image {
-                path: camera.image_path.clone(),
-                message: if camera.image_path.exists() {
-                    e.to_string()
-                } else {
-                    format!(
-                        "{e} (SP-03, SP-04 and SR-03 draw on the camera images; \
-                         --no-images writes text-only records for a dataroot without them)"
-                    )
-                },
-            })?
-            .to_rgb8();
+        let mut img = crate::render::read_camera_image(
+            &camera.image_path,
+            camera.pinhole.width_px,
+            camera.pinhole.height_px,
+        )
+        .map_err(|e| GenerateError::Image {
+            path: camera.image_path.clone(),
+            message: if camera.image_path.exists() {
+                e.message
+            } else {
+                format!(
+                    "{} (SP-03, SP-04 and SR-03 draw on the camera images; \
+                     --no-images writes text-only records for a dataroot without them)",
+                    e.message
+                )
+            },
+        })?;
         let Some(geometry) = draw_prompts(&mut img, camera.channel, &prompts, pair.task, input)
         else {
             return Ok(Err(Skip::ArrowDoesNotFit));

@@ -42,7 +42,7 @@ use nalgebra::{Isometry3, Matrix3};
 use rand::SeedableRng;
 use rayon::prelude::*;
 
-use crate::generate::{PromptGeometry, draw_prompts};
+use crate::generate::{PromptGeometry, draw_prompts, layout_prompts};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::scene::{CameraChannel, LidarPoint};
@@ -66,6 +66,12 @@ pub struct LoaderConfig {
     /// Draws per task per sample in an epoch (draw k takes the k-th distinct
     /// choice, as `generate --per-sample`); a slot is (sample, task, k).
     pub per_sample: usize,
+    /// Resize every camera image to (width, height) for a VLM's input:
+    /// JPEGs are decoded at a reduced DCT scale, then resized; prompts are
+    /// laid out at the camera's own size (the same as full size) and drawn
+    /// scaled, never thinner than 3 px. `None`: full size. Intrinsics and
+    /// prompt geometry stay in the camera's own pixels.
+    pub image_size: Option<(u32, u32)>,
 }
 
 impl Default for LoaderConfig {
@@ -78,6 +84,7 @@ impl Default for LoaderConfig {
             load_points: true,
             task_config: TaskConfig::default(),
             per_sample: 1,
+            image_size: None,
         }
     }
 }
@@ -324,20 +331,40 @@ impl SaQaDataset {
         };
         let mut images = Vec::with_capacity(scene.cameras.len());
         for camera in &scene.cameras {
-            let mut rgb = image::open(&camera.image_path)
-                .map_err(|e| LoaderError::Image {
-                    path: camera.image_path.clone(),
-                    message: e.to_string(),
-                })?
-                .to_rgb8();
+            let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
             let prompts: Vec<_> = pair
                 .prompts
                 .iter()
                 .filter(|p| p.camera() == camera.channel)
                 .collect();
-            let Some(geometry) = draw_prompts(&mut rgb, camera.channel, &prompts, id, &input)
-            else {
-                return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
+            let image_err = |e: crate::render::CameraImageError| LoaderError::Image {
+                path: e.path,
+                message: e.message,
+            };
+            let (rgb, geometry) = match self.config.image_size {
+                None => {
+                    let mut rgb = crate::render::read_camera_image(&camera.image_path, w, h)
+                        .map_err(image_err)?;
+                    let Some(geometry) =
+                        draw_prompts(&mut rgb, camera.channel, &prompts, id, &input)
+                    else {
+                        return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
+                    };
+                    (rgb, geometry)
+                }
+                Some(target) => {
+                    // Laid out at the camera's own size (the same prompts as
+                    // full size), drawn scaled into the resized image.
+                    let Some(geometry) = layout_prompts(w, h, camera.channel, &prompts, id, &input)
+                    else {
+                        return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
+                    };
+                    let mut rgb =
+                        crate::render::read_camera_image_resized(&camera.image_path, w, h, target)
+                            .map_err(image_err)?;
+                    draw_scaled(&mut rgb, &geometry, w, h);
+                    (rgb, geometry)
+                }
             };
             images.push(CameraImage {
                 channel: camera.channel,
@@ -403,6 +430,48 @@ impl SaQaDataset {
             rx,
             buffer: std::collections::VecDeque::new(),
             skipped: 0,
+        }
+    }
+}
+
+/// Draw prompts laid out in a `w` x `h` image into `img` (another size).
+fn draw_scaled(img: &mut RgbImage, geometry: &[PromptGeometry], w: u32, h: u32) {
+    let (sx, sy) = (
+        f64::from(img.width()) / f64::from(w),
+        f64::from(img.height()) / f64::from(h),
+    );
+    let full = crate::render::ArrowStyle::for_width(w);
+    let s = sx.min(sy);
+    let style = crate::render::ArrowStyle {
+        shaft_width_px: (full.shaft_width_px * s).max(3.0),
+        head_length_px: (full.head_length_px * s).max(9.0),
+        head_width_px: (full.head_width_px * s).max(9.0),
+        min_length_px: full.min_length_px * s,
+        clearance_px: full.clearance_px * s,
+    };
+    for g in geometry {
+        match g {
+            PromptGeometry::Arrow { tail, tip } => crate::render::draw_arrow(
+                img,
+                &crate::render::Arrow {
+                    tail: [tail[0] * sx, tail[1] * sy],
+                    tip: [tip[0] * sx, tip[1] * sy],
+                    style,
+                },
+            ),
+            PromptGeometry::Mask { box_2d, .. } => {
+                let [x1, y1, x2, y2] = *box_2d;
+                crate::render::fill_box(
+                    img,
+                    &crate::geometry::Rect {
+                        x1: x1 * sx,
+                        y1: y1 * sy,
+                        x2: x2 * sx,
+                        y2: y2 * sy,
+                    },
+                    crate::render::MASK_RGB,
+                );
+            }
         }
     }
 }

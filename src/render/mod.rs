@@ -2,10 +2,14 @@
 //! mask, and JPEG encoding of the result.
 
 mod arrow;
+mod camera_image;
 mod mask;
 mod show;
 
 pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
+pub use camera_image::{
+    CameraImageError, read_camera_image, read_camera_image_resized, read_regular_file, resize,
+};
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
 pub use show::show_picture;
 

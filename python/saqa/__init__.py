@@ -1,0 +1,202 @@
+"""saqa from Python: the same Rust code as the `saqa` CLI.
+
+    import saqa
+    db = saqa.NuScenes()                      # the bundled example data
+    ds = saqa.Dataset(db, split="train", seed=0)
+    item = ds[0]                              # dict: question, answer, images, points, ...
+    saqa.generate("saqa-out", split="train")  # the same files as `saqa generate`
+    saqa.eval.grounding("preds.jsonl", bench="bench.jsonl")
+
+Errors are `saqa.SaqaError` (a `ValueError`) with the CLI's message.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, Iterable, Sequence
+
+from . import _saqa
+from ._saqa import SaqaError
+
+__all__ = ["NuScenes", "Dataset", "SaqaError", "generate", "bench", "eval", "__version__"]
+__version__ = _saqa.__version__
+
+
+def _path(p: Any) -> str | None:
+    return None if p is None else os.fspath(p)
+
+
+class NuScenes:
+    """An opened dataset: nuScenes tables, OpenLane-V2 lanes and splits.
+
+    Every argument None means the bundled example data with its lanes and
+    splits. `version` None: the only table folder (or the one `v1.0-*`).
+    `splits` None: DATAROOT/splits.json, else the OpenLane-V2 index's.
+    Pickles by its arguments (a DataLoader worker reopens it).
+    """
+
+    def __init__(self, dataroot=None, version=None, openlane=None, splits=None):
+        self._args = (_path(dataroot), version, _path(openlane), _path(splits))
+        self._native = _saqa.NuScenes(*self._args)
+
+    def __getstate__(self):
+        return {"args": self._args}
+
+    def __setstate__(self, state):
+        self.__init__(*state["args"])
+
+    def __repr__(self):
+        return f"saqa.NuScenes(dataroot={str(self.dataroot)!r}, version={self.version!r})"
+
+    @property
+    def dataroot(self) -> str:
+        return os.fspath(self._native.dataroot)
+
+    @property
+    def version(self) -> str:
+        return self._native.version
+
+    @property
+    def has_lanes(self) -> bool:
+        return self._native.has_lanes
+
+    def scenes(self, split: str) -> list[str]:
+        """The scene names of a split."""
+        return self._native.scenes(split)
+
+    def splits(self) -> list[str]:
+        """The split names."""
+        return self._native.splits()
+
+    def sample_tokens(self, split: str | None = None) -> list[str]:
+        """Sample tokens by scene name then time (of one split, or all)."""
+        if split is None:
+            return self._native.sample_tokens()
+        return self._native.split_samples(split)
+
+    def inspect(self, sample_token: str) -> dict:
+        """The `saqa inspect` JSON of a sample, as a dict."""
+        return self._native.inspect(sample_token)
+
+    def report(self) -> dict:
+        """What loading found: record counts, dangling links, the cache."""
+        return self._native.report()
+
+
+class Dataset:
+    """The on-the-fly SA-QA loader over a split, map-style.
+
+    Item i of epoch e is a pure function of (seed, e, i, rank, world_size),
+    exactly as the Rust loader's `SaQaDataset::item`. Every index yields an
+    item: a slot whose pair cannot be made (no lanes, no candidate, no arrow
+    fits) is served by the next makeable slot of the same rank, so an epoch's
+    items are the makeable pairs, a few served twice. `image_size=(w, h)`
+    resizes the images for a VLM (reduced-scale JPEG decode, then resize);
+    prompts are laid out at full size and drawn scaled.
+    """
+
+    def __init__(
+        self,
+        db: NuScenes,
+        split: str = "train",
+        seed: int = 0,
+        tasks: Sequence[str] | None = None,
+        per_sample: int = 1,
+        image_size: tuple[int, int] | None = None,
+        rank: int = 0,
+        world_size: int = 1,
+        load_points: bool = True,
+    ):
+        self._db = db
+        self._kwargs = dict(
+            split=split,
+            seed=seed,
+            tasks=None if tasks is None else list(tasks),
+            per_sample=per_sample,
+            image_size=None if image_size is None else (int(image_size[0]), int(image_size[1])),
+            rank=rank,
+            world_size=world_size,
+            load_points=load_points,
+        )
+        self._native = _saqa.Dataset(db._native, **self._kwargs)
+        self.epoch = 0
+
+    def __getstate__(self):
+        return {"db": self._db, "kwargs": self._kwargs, "epoch": self.epoch}
+
+    def __setstate__(self, state):
+        self.__init__(state["db"], **state["kwargs"])
+        self.epoch = state["epoch"]
+
+    def __len__(self) -> int:
+        return len(self._native)
+
+    @property
+    def total_slots(self) -> int:
+        """Slots of one epoch over all ranks (samples x tasks x per_sample)."""
+        return self._native.total_slots()
+
+    def set_epoch(self, epoch: int) -> None:
+        """Items of `ds[i]` come from this epoch from now on."""
+        self.epoch = int(epoch)
+
+    def _index(self, index: int) -> int:
+        n = len(self)
+        i = int(index)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"index {index} out of range for {n} items")
+        return i
+
+    def get(self, epoch: int, index: int) -> dict:
+        """Item `index` of `epoch`."""
+        return self._native.get(int(epoch), self._index(index))
+
+    def __getitem__(self, index: int) -> dict:
+        return self.get(self.epoch, index)
+
+    def __getitems__(self, indices: Iterable[int]) -> list[dict]:
+        """Items of the current epoch in one native call (made in parallel)."""
+        return self._native.get_many(self.epoch, [self._index(i) for i in indices])
+
+    def skip_reason(self, index: int, epoch: int | None = None) -> str | None:
+        """Why slot `index` cannot be made (it is then served by another), or None."""
+        e = self.epoch if epoch is None else int(epoch)
+        return self._native.skip_reason(e, self._index(index))
+
+
+def generate(
+    out,
+    split: str = "train",
+    db: NuScenes | None = None,
+    dataroot=None,
+    version=None,
+    openlane=None,
+    splits=None,
+    tasks: Sequence[str] | None = None,
+    seed: int = 0,
+    shard: tuple[int, int] = (0, 1),
+    format: str = "jsonl",
+    images: bool = True,
+    per_sample: int = 1,
+    force: bool = False,
+) -> dict:
+    """`saqa generate`: writes the same files as the CLI; returns summary.json's dict."""
+    if db is None:
+        db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
+    return _saqa.generate(
+        os.fspath(out),
+        db._native,
+        split,
+        None if tasks is None else list(tasks),
+        seed,
+        (int(shard[0]), int(shard[1])),
+        format,
+        images,
+        per_sample,
+        force,
+    )
+
+
+from . import bench, eval  # noqa: E402  (they use the names above)

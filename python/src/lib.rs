@@ -1,0 +1,700 @@
+//! `saqa._saqa`: the native half of the `saqa` Python package. Everything
+//! here calls the same library code as the CLI; the pure-Python half
+//! (`python/saqa/`) shapes arguments and results.
+//!
+//! Native work releases the GIL and runs on a rayon pool owned by the
+//! current process: a pool started before a `fork` (a DataLoader's workers)
+//! is never used by the child, which starts its own.
+
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use saqa::loader::{Item, LoaderConfig, SaQaDataset};
+use saqa::source::{OpenOptions, Source};
+use saqa::tasks::{TaskId, Templates};
+
+create_exception!(
+    _saqa,
+    SaqaError,
+    PyValueError,
+    "A saqa error: the same message the CLI prints (file, line, token)."
+);
+
+/// The error and its causes joined by ": ", leaving out a cause whose text
+/// the message already ends with (as the CLI prints it).
+fn message(err: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = err.to_string();
+    let mut cause = err.source();
+    while let Some(c) = cause {
+        let part = c.to_string();
+        if !text.ends_with(&part) {
+            text.push_str(": ");
+            text.push_str(&part);
+        }
+        cause = c.source();
+    }
+    text
+}
+
+fn py_err(err: impl std::error::Error + 'static) -> PyErr {
+    SaqaError::new_err(message(&err))
+}
+
+/// This process's rayon pool (a forked child builds its own).
+fn pool() -> PyResult<Arc<rayon::ThreadPool>> {
+    static POOL: Mutex<Option<(u32, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    let pid = std::process::id();
+    let mut guard = POOL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if let Some((owner, pool)) = guard.as_ref()
+        && *owner == pid
+    {
+        return Ok(Arc::clone(pool));
+    }
+    let threads = std::env::var("SAQA_THREADS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0);
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .map_err(|e| SaqaError::new_err(format!("starting worker threads: {e}")))?,
+    );
+    // A parent's pool has no threads in a forked child: never drop it there.
+    if let Some(old) = guard.replace((pid, Arc::clone(&pool))) {
+        std::mem::forget(old);
+    }
+    Ok(pool)
+}
+
+/// Run `f` without the GIL on this process's pool.
+fn native<T: Send>(py: Python<'_>, f: impl FnOnce() -> T + Send) -> PyResult<T> {
+    let pool = pool()?;
+    Ok(py.detach(|| pool.install(f)))
+}
+
+/// serde_json -> Python objects.
+fn to_py<'py>(py: Python<'py>, v: &serde_json::Value) -> PyResult<Bound<'py, PyAny>> {
+    use serde_json::Value;
+    Ok(match v {
+        Value::Null => py.None().into_bound(py),
+        Value::Bool(b) => b.into_pyobject(py)?.to_owned().into_any(),
+        Value::Number(n) => {
+            if let Some(i) = n.as_i64() {
+                i.into_pyobject(py)?.into_any()
+            } else if let Some(u) = n.as_u64() {
+                u.into_pyobject(py)?.into_any()
+            } else {
+                n.as_f64().unwrap_or(f64::NAN).into_pyobject(py)?.into_any()
+            }
+        }
+        Value::String(s) => s.into_pyobject(py)?.into_any(),
+        Value::Array(a) => {
+            let list = PyList::empty(py);
+            for x in a {
+                list.append(to_py(py, x)?)?;
+            }
+            list.into_any()
+        }
+        Value::Object(m) => {
+            let d = PyDict::new(py);
+            for (k, x) in m {
+                d.set_item(k, to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+fn json_to_py<'py>(py: Python<'py>, v: &impl serde::Serialize) -> PyResult<Bound<'py, PyAny>> {
+    let value = serde_json::to_value(v).map_err(py_err)?;
+    to_py(py, &value)
+}
+
+fn tasks_of(tasks: Option<Vec<String>>) -> PyResult<Vec<TaskId>> {
+    match tasks {
+        None => Ok(TaskId::ALL.to_vec()),
+        Some(list) => {
+            let mut out = Vec::new();
+            for t in list {
+                let id = TaskId::from_code(&t).ok_or_else(|| {
+                    SaqaError::new_err(format!("unknown task {t:?} (SP-01..SP-04, SR-01..SR-04)"))
+                })?;
+                if out.contains(&id) {
+                    return Err(SaqaError::new_err(format!("task {t} is listed twice")));
+                }
+                out.push(id);
+            }
+            if out.is_empty() {
+                return Err(SaqaError::new_err("no tasks given"));
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// An opened dataset: nuScenes tables, OpenLane-V2 lanes and splits.
+#[pyclass(frozen, module = "saqa._saqa")]
+struct NuScenes {
+    source: Source,
+}
+
+#[pymethods]
+impl NuScenes {
+    #[new]
+    #[pyo3(signature = (dataroot=None, version=None, openlane=None, splits=None))]
+    fn new(
+        py: Python<'_>,
+        dataroot: Option<PathBuf>,
+        version: Option<String>,
+        openlane: Option<PathBuf>,
+        splits: Option<PathBuf>,
+    ) -> PyResult<Self> {
+        let options = OpenOptions {
+            dataroot,
+            version,
+            openlane,
+            splits,
+        };
+        let source = native(py, || Source::open(&options))?.map_err(py_err)?;
+        Ok(NuScenes { source })
+    }
+
+    /// The dataroot.
+    #[getter]
+    fn dataroot(&self) -> PathBuf {
+        self.source.dataroot.clone()
+    }
+
+    /// The table folder.
+    #[getter]
+    fn version(&self) -> String {
+        self.source.version.clone()
+    }
+
+    /// Whether OpenLane-V2 lanes are attached.
+    #[getter]
+    fn has_lanes(&self) -> bool {
+        self.source.openlane.is_some()
+    }
+
+    /// The scene names of a split.
+    fn scenes(&self, split: &str) -> PyResult<Vec<String>> {
+        self.source.split_scenes(split).map_err(py_err)
+    }
+
+    /// The split names of the split source.
+    fn splits(&self) -> Vec<String> {
+        self.source
+            .splits
+            .as_ref()
+            .map(|s| s.names().into_iter().map(str::to_string).collect())
+            .unwrap_or_default()
+    }
+
+    /// Every sample token, by scene name then time.
+    fn sample_tokens(&self) -> Vec<String> {
+        self.source.db.sample_tokens_sorted()
+    }
+
+    /// The sample tokens of a split, by scene name then time.
+    fn split_samples(&self, split: &str) -> PyResult<Vec<String>> {
+        let names = self.source.split_scenes(split).map_err(py_err)?;
+        Ok(saqa::source::split_samples(&self.source.db, &names, (0, 1)).samples)
+    }
+
+    /// The `saqa inspect` JSON of a sample (lanes included when attached).
+    fn inspect<'py>(&self, py: Python<'py>, sample_token: &str) -> PyResult<Bound<'py, PyAny>> {
+        let source = &self.source;
+        let value = native(py, || -> Result<serde_json::Value, String> {
+            let options = saqa::nuscenes::SceneOptions { load_points: false };
+            let mut scene = source
+                .scene(sample_token, options)
+                .map_err(|e| message(&e))?;
+            if scene.lidar.path.is_file() {
+                scene.lidar.points = Some(
+                    saqa::nuscenes::sweep_points_in_ego(&scene.lidar).map_err(|e| message(&e))?,
+                );
+            }
+            Ok(saqa::scene::inspect_json(&scene, source.openlane.is_some()))
+        })?
+        .map_err(SaqaError::new_err)?;
+        to_py(py, &value)
+    }
+
+    /// What loading found: record counts, dangling links, the cache.
+    fn report<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let db = &self.source.db;
+        let dangling: serde_json::Map<String, serde_json::Value> = db
+            .report
+            .dangling_links
+            .iter()
+            .map(|((t, f), n)| (format!("{t}.{f}"), (*n).into()))
+            .collect();
+        let cache = match &db.report.cache {
+            saqa::nuscenes::CacheStatus::NotUsed => serde_json::json!({"status": "not used"}),
+            saqa::nuscenes::CacheStatus::Hit(p) => {
+                serde_json::json!({"status": "hit", "path": p})
+            }
+            saqa::nuscenes::CacheStatus::Written { path, reason } => {
+                serde_json::json!({"status": "written", "path": path, "reason": reason})
+            }
+            other => serde_json::json!({"status": format!("{other:?}")}),
+        };
+        let v = serde_json::json!({
+            "dataroot": self.source.dataroot,
+            "version": self.source.version,
+            "records": {
+                "scene": db.scene.len(),
+                "sample": db.sample.len(),
+                "instance": db.instance.len(),
+                "sample_annotation": db.sample_annotation.len(),
+                "sample_data": db.sample_data.len(),
+                "ego_pose": db.ego_pose.len(),
+            },
+            "dangling_links": dangling,
+            "cache": cache,
+            "lanes": self.source.openlane.is_some(),
+        });
+        to_py(py, &v)
+    }
+}
+
+/// The on-the-fly loader over a split: item = f(seed, epoch, index).
+#[pyclass(frozen, module = "saqa._saqa")]
+struct Dataset {
+    inner: Arc<SaQaDataset>,
+}
+
+#[pymethods]
+impl Dataset {
+    #[new]
+    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        db: &NuScenes,
+        split: &str,
+        seed: u64,
+        tasks: Option<Vec<String>>,
+        per_sample: usize,
+        image_size: Option<(u32, u32)>,
+        rank: usize,
+        world_size: usize,
+        load_points: bool,
+    ) -> PyResult<Self> {
+        if world_size == 0 || rank >= world_size {
+            return Err(SaqaError::new_err(format!(
+                "rank {rank} of world size {world_size}: need 0 <= rank < world_size"
+            )));
+        }
+        if !(1..=saqa::generate::MAX_PER_SAMPLE).contains(&per_sample) {
+            return Err(SaqaError::new_err(format!(
+                "per_sample {per_sample}: expected 1 to {}",
+                saqa::generate::MAX_PER_SAMPLE
+            )));
+        }
+        if let Some((w, h)) = image_size
+            && (w == 0 || h == 0)
+        {
+            return Err(SaqaError::new_err(format!(
+                "image_size ({w}, {h}): both sides must be positive"
+            )));
+        }
+        let scenes = db.source.split_scenes(split).map_err(py_err)?;
+        let config = LoaderConfig {
+            seed,
+            tasks: tasks_of(tasks)?,
+            shard: (rank, world_size),
+            load_points,
+            per_sample,
+            image_size,
+            ..LoaderConfig::default()
+        };
+        let templates = Templates::bundled().map_err(py_err)?;
+        let inner = SaQaDataset::new(
+            Arc::clone(&db.source.db),
+            db.source.openlane.clone(),
+            Arc::new(templates),
+            &scenes,
+            config,
+        );
+        Ok(Dataset {
+            inner: Arc::new(inner),
+        })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    /// Slots of one epoch over all ranks.
+    fn total_slots(&self) -> usize {
+        self.inner.total_slots()
+    }
+
+    /// Samples of the split.
+    fn num_samples(&self) -> usize {
+        self.inner.samples().len()
+    }
+
+    /// Item `index` of `epoch` (a slot that cannot be made is served by the
+    /// next makeable slot of this rank).
+    fn get<'py>(&self, py: Python<'py>, epoch: u64, index: usize) -> PyResult<Bound<'py, PyAny>> {
+        let ds = &self.inner;
+        let item = native(py, || ds.item(epoch, index))?.map_err(py_err)?;
+        item_dict(py, item)
+    }
+
+    /// Items of `epoch` at `indices`, made in parallel in one native call.
+    fn get_many<'py>(
+        &self,
+        py: Python<'py>,
+        epoch: u64,
+        indices: Vec<usize>,
+    ) -> PyResult<Bound<'py, PyList>> {
+        use rayon::prelude::*;
+        let ds = &self.inner;
+        let items = native(py, || {
+            indices
+                .par_iter()
+                .map(|&i| ds.item(epoch, i))
+                .collect::<Result<Vec<_>, _>>()
+        })?
+        .map_err(py_err)?;
+        let list = PyList::empty(py);
+        for item in items {
+            list.append(item_dict(py, item)?)?;
+        }
+        Ok(list)
+    }
+
+    /// Why slot `index` of `epoch` cannot be made, or None when it can.
+    fn skip_reason(&self, py: Python<'_>, epoch: u64, index: usize) -> PyResult<Option<String>> {
+        let ds = &self.inner;
+        let slot = native(py, || ds.get(epoch, index))?.map_err(py_err)?;
+        Ok(match slot {
+            saqa::loader::Slot::Item(_) => None,
+            saqa::loader::Slot::Skipped(s) => Some(s.reason().to_string()),
+        })
+    }
+}
+
+/// An item as a dict of Python values and numpy arrays (image and point
+/// buffers are handed over, not copied).
+fn item_dict<'py>(py: Python<'py>, item: Item) -> PyResult<Bound<'py, PyAny>> {
+    let d = PyDict::new(py);
+    d.set_item("id", &item.id)?;
+    d.set_item("task", item.task.code())?;
+    d.set_item("sample_token", &item.sample_token)?;
+    d.set_item("epoch", item.epoch)?;
+    d.set_item("index", item.index)?;
+    d.set_item("question", &item.question)?;
+    d.set_item("answer", &item.answer)?;
+    d.set_item("target", json_to_py(py, &item.target)?)?;
+    let n = item.images.len();
+    let mut intrinsics = Vec::with_capacity(n * 9);
+    let mut extrinsics = Vec::with_capacity(n * 16);
+    let images = PyList::empty(py);
+    let cameras = PyList::empty(py);
+    let prompts = PyList::empty(py);
+    for cam in item.images {
+        let k = cam.intrinsic;
+        for r in 0..3 {
+            for c in 0..3 {
+                intrinsics.push(k[(r, c)]);
+            }
+        }
+        let m = cam.camera_from_ego.to_homogeneous();
+        for r in 0..4 {
+            for c in 0..4 {
+                extrinsics.push(m[(r, c)]);
+            }
+        }
+        cameras.append(cam.channel.name())?;
+        prompts.append(json_to_py(py, &cam.prompts)?)?;
+        let (w, h) = (cam.rgb.width() as usize, cam.rgb.height() as usize);
+        let array = PyArray1::from_vec(py, cam.rgb.into_raw()).reshape([h, w, 3])?;
+        images.append(array)?;
+    }
+    d.set_item("images", images)?;
+    d.set_item("cameras", cameras)?;
+    d.set_item("prompts", prompts)?;
+    d.set_item(
+        "intrinsics",
+        PyArray1::from_vec(py, intrinsics).reshape([n, 3, 3])?,
+    )?;
+    d.set_item(
+        "camera_from_ego",
+        PyArray1::from_vec(py, extrinsics).reshape([n, 4, 4])?,
+    )?;
+    match item.points {
+        Some(points) => {
+            let count = points.len();
+            let mut flat = Vec::with_capacity(count * 4);
+            for p in &points {
+                flat.extend_from_slice(&[
+                    p.xyz_in_ego[0],
+                    p.xyz_in_ego[1],
+                    p.xyz_in_ego[2],
+                    p.intensity,
+                ]);
+            }
+            d.set_item("points", PyArray1::from_vec(py, flat).reshape([count, 4])?)?;
+        }
+        None => d.set_item("points", py.None())?,
+    }
+    d.set_item("objects", json_to_py(py, &item.objects)?)?;
+    Ok(d.into_any())
+}
+
+/// Where evaluation input comes from: a JSONL path, or records in memory as
+/// JSON texts (the Python half serialises dicts).
+#[derive(FromPyObject)]
+enum Input {
+    Path(PathBuf),
+    Records(Vec<String>),
+}
+
+impl Input {
+    fn read(self, name: &str) -> Result<saqa::eval::input::JsonLines, String> {
+        match self {
+            Input::Path(p) => saqa::eval::input::read_jsonl(&p).map_err(|e| message(&e)),
+            Input::Records(texts) => {
+                let mut values = Vec::with_capacity(texts.len());
+                for (i, t) in texts.iter().enumerate() {
+                    values.push(
+                        serde_json::from_str(t)
+                            .map_err(|e| format!("{name}[{i}]: not JSON-serialisable ({e})"))?,
+                    );
+                }
+                saqa::eval::input::JsonLines::from_values(name, values).map_err(|e| message(&e))
+            }
+        }
+    }
+}
+
+fn report<'py>(
+    py: Python<'py>,
+    r: Result<impl serde::Serialize, String>,
+) -> PyResult<Bound<'py, PyAny>> {
+    json_to_py(py, &r.map_err(SaqaError::new_err)?)
+}
+
+/// `saqa eval grounding`.
+#[pyfunction]
+#[pyo3(signature = (predictions, bench=None))]
+fn eval_grounding<'py>(
+    py: Python<'py>,
+    predictions: Input,
+    bench: Option<Input>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let r = native(py, || {
+        let p = predictions.read("predictions")?;
+        let b = bench.map(|b| b.read("bench")).transpose()?;
+        Ok(saqa::eval::grounding::evaluate_lines(&p, b.as_ref()))
+    })?;
+    report(py, r)
+}
+
+/// `saqa eval planning`.
+#[pyfunction]
+#[pyo3(signature = (predictions, gt, protocol="omnidrive"))]
+fn eval_planning<'py>(
+    py: Python<'py>,
+    predictions: Input,
+    gt: Input,
+    protocol: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let want = protocol_of(protocol)?;
+    let r = native(py, || {
+        let p = predictions.read("predictions")?;
+        let g = gt.read("gt")?;
+        let r = saqa::eval::planning::evaluate_lines(&p, &g);
+        if let Some(found) = r.protocol
+            && found != want
+        {
+            return Err(format!(
+                "{} holds {found:?} GT records but the protocol asked for is {protocol}",
+                g.file
+            ));
+        }
+        Ok(r)
+    })?;
+    report(py, r)
+}
+
+/// `saqa eval language`.
+#[pyfunction]
+#[pyo3(signature = (predictions, pretokenized=false))]
+fn eval_language<'py>(
+    py: Python<'py>,
+    predictions: Input,
+    pretokenized: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let r = native(py, || {
+        let p = predictions.read("predictions")?;
+        Ok(saqa::eval::language::evaluate_lines(&p, pretokenized))
+    })?;
+    report(py, r)
+}
+
+/// `saqa eval qa`.
+#[pyfunction]
+#[pyo3(signature = (predictions, qa=None))]
+fn eval_qa<'py>(
+    py: Python<'py>,
+    predictions: Input,
+    qa: Option<Input>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let r = native(py, || {
+        let p = predictions.read("predictions")?;
+        let q = qa.map(|q| q.read("qa")).transpose()?;
+        Ok(saqa::eval::qa::evaluate_lines(&p, q.as_ref()))
+    })?;
+    report(py, r)
+}
+
+fn protocol_of(protocol: &str) -> PyResult<saqa::eval::planning::Protocol> {
+    match protocol {
+        "omnidrive" => Ok(saqa::eval::planning::Protocol::Omnidrive),
+        "bevplanner" => Ok(saqa::eval::planning::Protocol::Bevplanner),
+        other => Err(SaqaError::new_err(format!(
+            "protocol {other:?}: expected \"omnidrive\" or \"bevplanner\""
+        ))),
+    }
+}
+
+/// `saqa bench grounding` records of a split, in memory.
+#[pyfunction]
+#[pyo3(signature = (db, split="val", seed=0))]
+fn bench_grounding<'py>(
+    py: Python<'py>,
+    db: &NuScenes,
+    split: &str,
+    seed: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let names = db.source.split_scenes(split).map_err(py_err)?;
+    let source = &db.source;
+    let r = native(py, || {
+        let samples = saqa::source::split_samples(&source.db, &names, (0, 1)).samples;
+        let templates = Templates::bundled().map_err(|e| message(&e))?;
+        saqa::bench::grounding::benchmark(
+            &source.db,
+            &samples,
+            seed,
+            &templates,
+            &saqa::tasks::TaskConfig::default(),
+        )
+        .map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
+/// `saqa bench planning` records of a split, in memory.
+#[pyfunction]
+#[pyo3(signature = (db, split="val", protocol="omnidrive", map=false, map_dir=None))]
+fn bench_planning<'py>(
+    py: Python<'py>,
+    db: &NuScenes,
+    split: &str,
+    protocol: &str,
+    map: bool,
+    map_dir: Option<PathBuf>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let protocol = protocol_of(protocol)?;
+    let names = db.source.split_scenes(split).map_err(py_err)?;
+    let source = &db.source;
+    let map_dir = map_dir.or_else(|| map.then(|| source.dataroot.join("maps")));
+    let r = native(py, || {
+        let samples = saqa::source::split_samples(&source.db, &names, (0, 1)).samples;
+        saqa::bench::planning::benchmark(&source.db, &samples, protocol, map_dir.as_deref())
+            .map(|b| b.records)
+            .map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
+/// `saqa generate`: the same files as the CLI; returns the summary.
+#[pyfunction]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false))]
+#[allow(clippy::too_many_arguments)]
+fn generate<'py>(
+    py: Python<'py>,
+    out: PathBuf,
+    db: &NuScenes,
+    split: &str,
+    tasks: Option<Vec<String>>,
+    seed: u64,
+    shard: (usize, usize),
+    format: &str,
+    images: bool,
+    per_sample: usize,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let format = match format {
+        "jsonl" => saqa::generate::Format::Jsonl,
+        "llava" => saqa::generate::Format::Llava,
+        other => {
+            return Err(SaqaError::new_err(format!(
+                "format {other:?}: expected \"jsonl\" or \"llava\""
+            )));
+        }
+    };
+    let (index, count) = shard;
+    if count == 0 || index >= count {
+        return Err(SaqaError::new_err(format!(
+            "shard ({index}, {count}): need 0 <= index < count"
+        )));
+    }
+    let config = saqa::generate::GenerateConfig {
+        split_scenes: db.source.split_scenes(split).map_err(py_err)?,
+        tasks: tasks_of(tasks)?,
+        per_sample,
+        seed,
+        shard: saqa::generate::Shard { index, count },
+        out,
+        format,
+        task_config: saqa::tasks::TaskConfig::default(),
+        jpeg_quality: 90,
+        images,
+        chunk: 64,
+        force,
+    };
+    let source = &db.source;
+    let r = native(py, || {
+        let templates = Templates::bundled().map_err(|e| message(&e))?;
+        saqa::generate::generate(
+            &source.db,
+            source.openlane.as_deref(),
+            &templates,
+            &config,
+            &|_, _| {},
+        )
+        .map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
+#[pymodule]
+fn _saqa(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("SaqaError", m.py().get_type::<SaqaError>())?;
+    m.add_class::<NuScenes>()?;
+    m.add_class::<Dataset>()?;
+    m.add_function(wrap_pyfunction!(eval_grounding, m)?)?;
+    m.add_function(wrap_pyfunction!(eval_planning, m)?)?;
+    m.add_function(wrap_pyfunction!(eval_language, m)?)?;
+    m.add_function(wrap_pyfunction!(eval_qa, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_grounding, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_planning, m)?)?;
+    m.add_function(wrap_pyfunction!(generate, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
