@@ -1,0 +1,116 @@
+"""saqa.eval.* equal the CLI's --json on the same files; in-memory records
+equal the same records from a file; bad input raises SaqaError with the
+CLI's message; saqa.bench.* equal `saqa bench`'s files; saqa.generate
+writes what `saqa generate` writes."""
+
+import json
+import pathlib
+
+import pytest
+
+import saqa
+from conftest import ROOT, run
+
+
+def read_jsonl(p):
+    return [json.loads(l) for l in pathlib.Path(p).read_text().splitlines() if l.strip()]
+
+
+def write_jsonl(p, records):
+    pathlib.Path(p).write_text("".join(json.dumps(r) + "\n" for r in records))
+    return p
+
+
+def cli_json(saqa_bin, *args):
+    _, out, _ = run([saqa_bin, *args, "--json"], cwd=ROOT)
+    return json.loads(out)
+
+
+def without_files(report):
+    r = dict(report)
+    r["problems"] = [{k: v for k, v in p.items() if k != "file"} for p in r.get("problems", [])]
+    return r
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory, db, saqa_bin):
+    d = tmp_path_factory.mktemp("eval")
+    summary = saqa.generate(d / "out", split="val", db=db, images=False)
+    run([saqa_bin, "generate", "--split", "val", "--no-images", "--out", d / "cli-out"], cwd=ROOT)
+    run([saqa_bin, "bench", "grounding", "--split", "val", "--out", d / "bench.jsonl"], cwd=ROOT)
+    run([saqa_bin, "bench", "planning", "--split", "val", "--map", "--out", d / "gt.jsonl"], cwd=ROOT)
+    return d, summary
+
+
+def test_generate_writes_the_cli_files(work):
+    d, summary = work
+    assert (d / "out/qa.jsonl").read_bytes() == (d / "cli-out/qa.jsonl").read_bytes()
+    assert json.loads((d / "out/summary.json").read_text()) == summary
+    assert summary["records"] == len(read_jsonl(d / "out/qa.jsonl")) > 0
+
+
+def test_bench_equals_the_cli_files(work, db):
+    d, _ = work
+    assert saqa.bench.grounding(db, "val") == read_jsonl(d / "bench.jsonl")
+    assert saqa.bench.planning(db, "val", map=True) == read_jsonl(d / "gt.jsonl")
+
+
+def test_eval_qa(work, saqa_bin):
+    d, _ = work
+    qa = read_jsonl(d / "out/qa.jsonl")
+    preds = [{"id": r["id"], "prediction": r["answer"]} for r in qa[::2]]
+    preds.append({"id": 7, "prediction": "x"})
+    p = write_jsonl(d / "qa_preds.jsonl", preds)
+    cli = cli_json(saqa_bin, "eval", "qa", p, "--qa", d / "out/qa.jsonl")
+    assert saqa.eval.qa(p, qa=d / "out/qa.jsonl") == cli
+    assert without_files(saqa.eval.qa(preds, qa=qa)) == without_files(cli)
+    assert cli["problems"], "the numeric id is reported"
+
+
+def test_eval_grounding(work, saqa_bin):
+    d, _ = work
+    bench = read_jsonl(d / "bench.jsonl")
+    preds = [{"id": r["id"], "prediction": r["answer"]} for r in bench[1:]]
+    p = write_jsonl(d / "g_preds.jsonl", preds)
+    cli = cli_json(saqa_bin, "eval", "grounding", p, "--bench", d / "bench.jsonl")
+    assert saqa.eval.grounding(p, bench=d / "bench.jsonl") == cli
+    assert without_files(saqa.eval.grounding(preds, bench=bench)) == without_files(cli)
+    assert cli["n_missing"] == 1
+
+
+def test_eval_planning(work, saqa_bin):
+    d, _ = work
+    gt = read_jsonl(d / "gt.jsonl")
+    preds = [{"sample_token": g["sample_token"], "trajectory": [[x + 0.3, y - 0.1] for x, y in g["gt_trajectory"]]} for g in gt]
+    p = write_jsonl(d / "p_preds.jsonl", preds)
+    cli = cli_json(saqa_bin, "eval", "planning", p, "--gt", d / "gt.jsonl")
+    assert saqa.eval.planning(p, d / "gt.jsonl") == cli
+    assert without_files(saqa.eval.planning(preds, gt)) == without_files(cli)
+    with pytest.raises(saqa.SaqaError, match="protocol"):
+        saqa.eval.planning(p, d / "gt.jsonl", protocol="bevplanner")
+
+
+def test_eval_language(work, saqa_bin):
+    d, _ = work
+    preds = [
+        {"id": "a", "prediction": "The car is ahead of the ego.", "references": ["A car is ahead of the ego vehicle."]},
+        {"id": "b", "prediction": "Turn left at the junction", "references": ["Turn left at the intersection.", "Go left."]},
+    ]
+    p = write_jsonl(d / "l_preds.jsonl", preds)
+    cli = cli_json(saqa_bin, "eval", "language", p)
+    assert saqa.eval.language(p) == cli
+    assert saqa.eval.language(preds) == cli
+
+
+def test_bad_input_raises_the_cli_message(work, saqa_bin):
+    d, _ = work
+    missing = d / "no-such.jsonl"
+    code, _, err = run([saqa_bin, "eval", "grounding", missing], cwd=ROOT, check=False)
+    assert code != 0
+    with pytest.raises(saqa.SaqaError) as e:
+        saqa.eval.grounding(missing)
+    assert str(e.value) == err.strip().removeprefix("saqa: error: ")
+    with pytest.raises(saqa.SaqaError, match="no records"):
+        saqa.eval.qa([])
+    with pytest.raises(saqa.SaqaError, match="not JSON-serialisable"):
+        saqa.eval.grounding([{"id": "x", "prediction": float("nan")}])

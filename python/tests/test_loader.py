@@ -1,0 +1,119 @@
+"""Python items are the Rust loader's bit for bit; every index yields an
+item; pickling and image_size behave."""
+
+import hashlib
+import json
+import pickle
+
+import numpy as np
+import pytest
+
+import saqa
+from conftest import ROOT, run
+
+
+def sha(a: np.ndarray, dtype: str) -> str:
+    return hashlib.sha256(np.ascontiguousarray(a, dtype=dtype).tobytes()).hexdigest()
+
+
+@pytest.mark.parametrize(
+    "seed,epoch,rank,world,n,size",
+    [(0, 0, 0, 1, 6, None), (3, 2, 1, 2, 4, None), (1, 1, 0, 1, 5, (448, 252))],
+)
+def test_items_equal_the_rust_loader(db, digests_bin, seed, epoch, rank, world, n, size):
+    args = [digests_bin, seed, epoch, rank, world, n] + (list(size) if size else [])
+    _, out, _ = run(args, cwd=ROOT)
+    expected = [json.loads(line) for line in out.splitlines()]
+    assert len(expected) == n
+    ds = saqa.Dataset(db, "train", seed=seed, rank=rank, world_size=world, image_size=size)
+    for i, want in enumerate(expected):
+        got = ds.get(epoch, i)
+        for key in ("id", "index", "task", "question", "answer", "target"):
+            assert got[key] == want[key], (i, key)
+        assert [list(img.shape[:2]) for img in got["images"]] == want["shapes"]
+        assert [sha(img, "u1") for img in got["images"]] == want["images"]
+        assert sha(got["points"], "<f4") == want["points"]
+        assert sha(got["intrinsics"], "<f8") == want["intrinsics"]
+        assert sha(got["camera_from_ego"], "<f8") == want["camera_from_ego"]
+        assert len(got["cameras"]) == 6 and len(set(got["cameras"])) == 6
+
+
+def test_every_index_yields_an_item_and_skips_are_served_by_another(db):
+    ds = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    skipped = [i for i in range(len(ds)) if ds.skip_reason(i) is not None]
+    assert skipped, "the example data has slots that cannot be made"
+    for i in skipped[:5]:
+        item = ds[i]
+        assert item["index"] != i
+        assert ds.skip_reason(item["index"]) is None
+    assert ds[-1]["index"] in range(len(ds))
+    with pytest.raises(IndexError):
+        ds[len(ds)]
+
+
+def test_epochs_redraw_and_set_epoch_selects_one(db):
+    ds = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    a = [ds[i]["id"] for i in range(8)]
+    ds.set_epoch(1)
+    b = [ds[i]["id"] for i in range(8)]
+    assert a != b
+    assert b == [ds.get(1, i)["id"] for i in range(8)]
+    assert [it["id"] for it in ds.__getitems__(range(8))] == b
+
+
+def test_dataset_pickles_and_reopens(db):
+    ds = saqa.Dataset(db, "train", seed=4, image_size=(64, 36))
+    ds.set_epoch(3)
+    again = pickle.loads(pickle.dumps(ds))
+    assert len(again) == len(ds) and again.epoch == 3
+    x, y = ds[5], again[5]
+    assert x["id"] == y["id"] and x["question"] == y["question"]
+    assert all(np.array_equal(p, q) for p, q in zip(x["images"], y["images"]))
+
+
+def test_image_size_gives_the_shape_and_keeps_the_prompt_visible(db):
+    w, h = 448, 252
+    ds = saqa.Dataset(db, "train", seed=0, tasks=["SP-03", "SP-04"], image_size=(w, h), load_points=False)
+    seen = {"SP-03": 0, "SP-04": 0}
+    for i in range(len(ds)):
+        item = ds[i]
+        assert all(img.shape == (h, w, 3) and img.dtype == np.uint8 for img in item["images"])
+        for img, prompts, cam in zip(item["images"], item["prompts"], item["cameras"]):
+            for p in prompts:
+                if "tip" in p:  # an arrow: red pixels around its tip, in the resized image
+                    sx, sy = w / 1600, h / 900
+                    x, y = int(p["tip"][0] * sx), int(p["tip"][1] * sy)
+                    patch = img[max(0, y - 6): y + 7, max(0, x - 6): x + 7].reshape(-1, 3)
+                    assert ((patch[:, 0] > 200) & (patch[:, 1] < 60) & (patch[:, 2] < 60)).any(), (item["id"], cam)
+                    seen["SP-03"] += 1
+                else:  # a mask: the box is filled grey
+                    x1, y1, x2, y2 = p["box_2d"]
+                    sx, sy = w / 1600, h / 900
+                    cx, cy = int((x1 + x2) / 2 * sx), int((y1 + y2) / 2 * sy)
+                    assert tuple(img[cy, cx]) == (127, 127, 127), (item["id"], cam)
+                    seen["SP-04"] += 1
+        if all(v >= 3 for v in seen.values()):
+            break
+    assert all(v >= 1 for v in seen.values()), seen
+
+
+def test_bad_arguments_raise_saqa_error_with_a_one_string_constructor(db):
+    with pytest.raises(saqa.SaqaError, match="no split"):
+        saqa.Dataset(db, "nope")
+    with pytest.raises(saqa.SaqaError, match="unknown task"):
+        saqa.Dataset(db, "train", tasks=["SP-09"])
+    with pytest.raises(saqa.SaqaError, match="rank"):
+        saqa.Dataset(db, "train", rank=2, world_size=2)
+    e = saqa.SaqaError("a message")
+    assert isinstance(e, ValueError) and str(type(e)(str(e))) == "a message"
+    with pytest.raises(saqa.SaqaError, match="not a folder"):
+        saqa.NuScenes(dataroot="/no/such/folder")
+
+
+def test_nuscenes_inspect_is_the_cli_json(db, saqa_bin):
+    token = db.sample_tokens("train")[3]
+    cmd = [saqa_bin, "inspect", "--dataroot", db.dataroot, "--sample", token, "--openlane", ROOT / "fixtures/openlane"]
+    _, out, _ = run(cmd)
+    assert db.inspect(token) == json.loads(out)
+    report = db.report()
+    assert report["records"]["scene"] == 3 and report["lanes"] is True

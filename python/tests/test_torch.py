@@ -1,0 +1,105 @@
+"""DataLoader: the same batches with 0 or 2 workers (fork and spawn),
+set_epoch reaching persistent workers, and torchrun ranks that split an
+epoch disjointly and together cover it."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+import saqa
+import saqa.torch
+
+SIZE = (96, 54)
+FIRST = list(range(24))
+
+
+def make(db, **kw):
+    return saqa.torch.SaqaDataset(db, "train", seed=2, image_size=SIZE, **kw)
+
+
+def run_epochs(db, workers, context):
+    ds = make(db)
+    dl = DataLoader(
+        ds,
+        batch_size=4,
+        sampler=FIRST,
+        num_workers=workers,
+        multiprocessing_context=context,
+        persistent_workers=workers > 0,
+        collate_fn=saqa.torch.collate,
+    )
+    out = []
+    for epoch in (0, 1):
+        ds.set_epoch(epoch)
+        ids, images, points = [], [], []
+        for batch in dl:
+            ids += batch["id"]
+            images.append(batch["images"])
+            points += batch["points"]
+        out.append((ids, torch.cat(images), points))
+    return out
+
+
+@pytest.mark.parametrize("workers,context", [(2, "fork"), (2, "spawn")])
+def test_workers_give_the_same_batches_as_the_main_process(db, workers, context):
+    base = run_epochs(db, 0, None)
+    got = run_epochs(db, workers, context)
+    for (ids0, img0, pts0), (ids1, img1, pts1) in zip(base, got):
+        assert ids0 == ids1
+        assert torch.equal(img0, img1)
+        assert all(torch.equal(a, b) for a, b in zip(pts0, pts1))
+    # Persistent workers saw set_epoch: epoch 1 is epoch 1's items, not epoch 0's again.
+    assert got[0][0] != got[1][0]
+    ds = saqa.Dataset(db, "train", seed=2, image_size=SIZE)
+    assert got[1][0] == [ds.get(1, i)["id"] for i in FIRST]
+
+
+def test_collate_shapes(db):
+    ds = make(db)
+    batch = saqa.torch.collate([ds[i] for i in range(3)])
+    assert batch["images"].shape == (3, 6, SIZE[1], SIZE[0], 3) and batch["images"].dtype == torch.uint8
+    assert batch["intrinsics"].shape == (3, 6, 3, 3)
+    assert batch["camera_from_ego"].shape == (3, 6, 4, 4)
+    assert [p.shape[1] for p in batch["points"]] == [4, 4, 4]
+    assert batch["num_points"].tolist() == [len(p) for p in batch["points"]]
+
+
+def test_even_ranks_have_equal_lengths(db):
+    a = make(db, rank=0, world_size=3, even=True)
+    b = make(db, rank=2, world_size=3, even=True)
+    assert len(a) == len(b) == a.dataset.total_slots // 3
+
+
+SCRIPT = """
+import json, sys
+import torch.distributed as dist
+import saqa, saqa.torch
+dist.init_process_group("gloo")
+ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=0, image_size=(64, 36), load_points=False)
+ids = [ds[i]["id"] for i in range(len(ds))]
+with open(f"{sys.argv[1]}/rank{dist.get_rank()}.json", "w") as f:
+    json.dump({"rank": ds.rank, "world": ds.world_size, "ids": ids}, f)
+dist.barrier()
+dist.destroy_process_group()
+"""
+
+
+def test_torchrun_ranks_are_disjoint_and_together_the_epoch(db, tmp_path):
+    script = tmp_path / "ranks.py"
+    script.write_text(SCRIPT)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(script), str(tmp_path)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
+    assert [r["rank"] for r in ranks] == [0, 1] and all(r["world"] == 2 for r in ranks)
+    a, b = set(ranks[0]["ids"]), set(ranks[1]["ids"])
+    assert a.isdisjoint(b)
+    one = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    makeable = {one[i]["id"] for i in range(len(one)) if one.skip_reason(i) is None}
+    assert a | b == makeable
+    assert len(ranks[0]["ids"]) + len(ranks[1]["ids"]) == one.total_slots
