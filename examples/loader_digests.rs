@@ -73,7 +73,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let points = item.points.as_ref().map(|pts| {
             let mut b = Vec::with_capacity(pts.len() * 16);
             for p in pts {
-                for v in [p.xyz_in_ego[0], p.xyz_in_ego[1], p.xyz_in_ego[2], p.intensity] {
+                for v in [
+                    p.xyz_in_ego[0],
+                    p.xyz_in_ego[1],
+                    p.xyz_in_ego[2],
+                    p.intensity,
+                ] {
                     b.extend_from_slice(&v.to_le_bytes());
                 }
             }
