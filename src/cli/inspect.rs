@@ -56,11 +56,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // Tables-only worlds (`saqa synth --preset trainval`) have no sweep files:
     // inspect them without points, and say so.
     let mut scene = db.build_scene(&token, SceneOptions { load_points: false })?;
-    if scene.lidar.path.is_file() {
+    let lidar = crate::files::regular_file(&scene.lidar.path);
+    if let Err(problem) = lidar
+        && problem != crate::files::FileProblem::Missing
+    {
+        anyhow::bail!("{}: {problem}", scene.lidar.path.display());
+    }
+    if lidar.is_ok() {
         scene.lidar.points = Some(crate::nuscenes::sweep_points_in_ego(&scene.lidar)?);
     } else {
         eprintln!(
-            "note: {} is not there: lidar_points is null",
+            "note: {} does not exist: lidar_points is null",
             scene.lidar.path.display()
         );
     }

@@ -92,11 +92,12 @@ pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
     let mut any = false;
     loop {
         buf.clear();
-        let n = reader
-            .read_until(b'\n', &mut buf)
-            .map_err(|source| InputError::Io {
-                path: path.to_path_buf(),
-                source,
+        let (n, over) =
+            read_line_bounded(&mut reader, &mut buf, MAX_LINE_BYTES).map_err(|source| {
+                InputError::Io {
+                    path: path.to_path_buf(),
+                    source,
+                }
             })?;
         if n == 0 {
             break;
@@ -107,6 +108,13 @@ pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
             line: line_no,
             message,
         };
+        if over {
+            any = true;
+            out.problems.push(problem(format!(
+                "line is {n} bytes, over the {MAX_LINE_BYTES} byte limit for one record; not read"
+            )));
+            continue;
+        }
         let text = match std::str::from_utf8(&buf) {
             Ok(t) => t.trim(),
             Err(e) => {
@@ -149,6 +157,46 @@ pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
         });
     }
     Ok(out)
+}
+
+/// One line into `buf` (with its newline), keeping at most `limit` bytes
+/// of text: a longer line is read to its end but not kept (`buf` empty).
+/// Returns the line's length in bytes and whether it was over the limit.
+fn read_line_bounded(
+    reader: &mut impl BufRead,
+    buf: &mut Vec<u8>,
+    limit: usize,
+) -> std::io::Result<(usize, bool)> {
+    let (mut total, mut over) = (0, false);
+    loop {
+        let available = match reader.fill_buf() {
+            Ok(a) => a,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => return Err(e),
+        };
+        if available.is_empty() {
+            return Ok((total, over));
+        }
+        let (n, done) = match available.iter().position(|&b| b == b'\n') {
+            Some(i) => (i + 1, true),
+            None => (available.len(), false),
+        };
+        // The limit is on the text; its line ending (\r\n) does not count.
+        if !over {
+            if buf.len() + n > limit + 2 {
+                over = true;
+                buf.clear();
+                buf.shrink_to(64 * 1024);
+            } else {
+                buf.extend_from_slice(&available[..n]);
+            }
+        }
+        total += n;
+        reader.consume(n);
+        if done {
+            return Ok((total, over));
+        }
+    }
 }
 
 pub fn kind(v: &Value) -> &'static str {

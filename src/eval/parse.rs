@@ -141,6 +141,9 @@ fn rfind_word(s: &str, word: &str) -> Option<usize> {
     None
 }
 
+/// The largest coordinate or size (metres) an answer may give; more is unparsed.
+pub const MAX_METRES: f64 = 1e5;
+
 /// Every object described in `text`, in order: each starts at a
 /// `location: (x, y)`; its class is the last class named between the previous
 /// location and this one; its sizes and angle are read up to the next location.
@@ -182,7 +185,15 @@ pub fn parse_objects(text: &str) -> Vec<ParsedObject> {
                 "yaw",
             ],
         );
-        if let (Some(length), Some(width), Some(yaw_deg)) = (length, width, yaw) {
+        // Positions and sizes beyond MAX_METRES cannot be a driving scene's,
+        // and overflow areas into inf / NaN IoUs: such an object is unparsed.
+        let sane = |v: f64| v.abs() <= MAX_METRES;
+        if let (Some(length), Some(width), Some(yaw_deg)) = (length, width, yaw)
+            && [xy[0], xy[1], length, width, height.unwrap_or(0.0)]
+                .into_iter()
+                .all(sane)
+            && yaw_deg.abs() <= MAX_METRES
+        {
             out.push(ParsedObject {
                 class,
                 x: xy[0],

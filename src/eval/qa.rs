@@ -17,7 +17,7 @@ use serde::Serialize;
 
 use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
 use super::parse::{
-    ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
+    MAX_METRES, ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
 };
 use crate::generate::QaRecord;
 use crate::geometry::{BevBox, bev_iou};
@@ -157,20 +157,24 @@ fn score(r: &QaRecord, pred: &str, acc: &mut Acc, lists: &mut (usize, usize, usi
                 acc.add("iou", iou(object, &p));
             }
         },
-        Target::Distance { distance_m, .. } => match parse_number(pred) {
-            None => acc.unparsed += 1,
-            Some(d) => {
-                acc.add("abs_error_m", (d - distance_m).abs());
-                acc.add("rel_error", (d - distance_m).abs() / distance_m.max(1e-9));
+        Target::Distance { distance_m, .. } => {
+            match parse_number(pred).filter(|d| d.abs() <= MAX_METRES) {
+                None => acc.unparsed += 1,
+                Some(d) => {
+                    acc.add("abs_error_m", (d - distance_m).abs());
+                    acc.add("rel_error", (d - distance_m).abs() / distance_m.max(1e-9));
+                }
             }
-        },
-        Target::FuturePosition { position, .. } => match parse_point(pred) {
-            None => acc.unparsed += 1,
-            Some(p) => acc.add(
-                "displacement_error_m",
-                (p[0] - position[0]).hypot(p[1] - position[1]),
-            ),
-        },
+        }
+        Target::FuturePosition { position, .. } => {
+            match parse_point(pred).filter(|p| p.iter().all(|v| v.abs() <= MAX_METRES)) {
+                None => acc.unparsed += 1,
+                Some(p) => acc.add(
+                    "displacement_error_m",
+                    (p[0] - position[0]).hypot(p[1] - position[1]),
+                ),
+            }
+        }
     }
 }
 
@@ -200,13 +204,16 @@ pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> Q
     let file = pred_lines.file.clone();
     let mut answers: HashMap<String, String> = HashMap::new();
     for (line, m) in &pred_lines.records {
-        let Ok(id) = str_field(m, "id") else {
-            problems.push(Problem {
-                file: file.clone(),
-                line: *line,
-                message: "missing field `id`".into(),
-            });
-            continue;
+        let id = match str_field(m, "id") {
+            Ok(id) => id,
+            Err(message) => {
+                problems.push(Problem {
+                    file: file.clone(),
+                    line: *line,
+                    message,
+                });
+                continue;
+            }
         };
         match str_field(m, "prediction") {
             Ok(p) => {

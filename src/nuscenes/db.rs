@@ -337,11 +337,16 @@ impl NuScenes {
             });
         }
         for table in TABLE_NAMES {
-            if !dir.join(format!("{table}.json")).is_file() {
-                return Err(LoadError::MissingTable {
-                    dir: dir.clone(),
-                    table,
-                });
+            let path = dir.join(format!("{table}.json"));
+            match crate::files::regular_file(&path) {
+                Ok(()) => {}
+                Err(crate::files::FileProblem::Missing) => {
+                    return Err(LoadError::MissingTable {
+                        dir: dir.clone(),
+                        table,
+                    });
+                }
+                Err(problem) => return Err(LoadError::NotAFile { path, problem }),
             }
         }
         let small = SmallTables::load(&dir)?;

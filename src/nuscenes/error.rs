@@ -16,6 +16,11 @@ pub enum LoadError {
         all = super::db::TABLE_NAMES.join(", ")
     )]
     MissingTable { dir: PathBuf, table: &'static str },
+    #[error("{path}: {problem}")]
+    NotAFile {
+        path: PathBuf,
+        problem: crate::files::FileProblem,
+    },
     #[error("{path}:{line}:{column}: {message}")]
     Json {
         path: PathBuf,

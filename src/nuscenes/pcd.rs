@@ -9,6 +9,10 @@ use super::error::LoadError;
 pub type RawPoint = [f32; 5];
 
 pub fn read_pcd_bin(path: &Path) -> Result<Vec<RawPoint>, LoadError> {
+    crate::files::regular_file(path).map_err(|problem| LoadError::NotAFile {
+        path: path.to_path_buf(),
+        problem,
+    })?;
     let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
         path: path.to_path_buf(),
         source,

@@ -27,17 +27,7 @@ fn fail(path: &Path, message: impl Into<String>) -> CameraImageError {
 
 /// The bytes of a regular file (a FIFO or device would block or never end).
 pub fn read_regular_file(path: &Path) -> Result<Vec<u8>, CameraImageError> {
-    let meta = std::fs::metadata(path).map_err(|e| fail(path, e.to_string()))?;
-    if !meta.is_file() {
-        return Err(fail(
-            path,
-            if meta.is_dir() {
-                "is a folder, not an image file"
-            } else {
-                "is not a regular file (a FIFO, socket or device); refused"
-            },
-        ));
-    }
+    crate::files::regular_file(path).map_err(|p| fail(path, p.to_string()))?;
     std::fs::read(path).map_err(|e| fail(path, e.to_string()))
 }
 

@@ -1,0 +1,274 @@
+//! Bad input found by an adversarial trial: each is an error naming the
+//! file (or a listed problem), never a silent wrong answer or a hang.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{files_under, fixtures, gen_config};
+use saqa::generate::{GenerateError, generate};
+use saqa::nuscenes::{LoadError, NuScenes};
+use saqa::tasks::{TaskId, Templates};
+
+fn saqa() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_saqa"))
+}
+
+/// A copy of the example data's dataroot under `dir`.
+fn copy_fixtures(dir: &Path) -> PathBuf {
+    let root = dir.join("nuscenes");
+    for (rel, bytes) in files_under(&fixtures().join("nuscenes")) {
+        if rel.starts_with(".saqa-cache") {
+            continue;
+        }
+        let p = root.join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, bytes).unwrap();
+    }
+    root
+}
+
+fn camera_images(root: &Path) -> Vec<PathBuf> {
+    files_under(&root.join("samples"))
+        .into_keys()
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .map(|p| root.join("samples").join(p))
+        .collect()
+}
+
+fn generate_sp03(root: &Path, out: &Path) -> Result<saqa::generate::Summary, GenerateError> {
+    let db = NuScenes::load(root, "v1.0-mini").unwrap();
+    let mut config = gen_config(&["synth-0001"], out, 1, 0);
+    config.tasks = vec![TaskId::Sp03];
+    generate(
+        &db,
+        None,
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+}
+
+#[test]
+fn truncated_jpeg_is_an_error_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    }
+    let err = generate_sp03(&root, &tmp.path().join("out")).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("truncated") && text.contains(".jpg"),
+        "{text}"
+    );
+    assert!(!tmp.path().join("out").exists());
+}
+
+#[test]
+fn camera_image_of_another_size_than_sample_data_is_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        image::RgbImage::from_pixel(800, 450, image::Rgb([9, 9, 9]))
+            .save(&p)
+            .unwrap();
+    }
+    let text = generate_sp03(&root, &tmp.path().join("out"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        text.contains("is 800 x 450 pixels, but sample_data gives 1600 x 900"),
+        "{text}"
+    );
+}
+
+#[cfg(unix)]
+fn mkfifo(p: &Path) -> bool {
+    Command::new("mkfifo")
+        .arg(p)
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[cfg(unix)]
+#[test]
+fn fifo_in_place_of_an_image_or_a_table_is_refused_not_waited_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        std::fs::remove_file(&p).unwrap();
+        if !mkfifo(&p) {
+            eprintln!("SKIPPED fifo test: no mkfifo");
+            return;
+        }
+    }
+    let text = generate_sp03(&root, &tmp.path().join("out"))
+        .unwrap_err()
+        .to_string();
+    assert!(text.contains("not a regular file"), "{text}");
+
+    let table = root.join("v1.0-mini/log.json");
+    std::fs::remove_file(&table).unwrap();
+    assert!(mkfifo(&table));
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err();
+    assert!(
+        matches!(err, LoadError::NotAFile { .. }),
+        "{err} should name a FIFO"
+    );
+    assert!(err.to_string().contains("log.json"), "{err}");
+}
+
+#[test]
+fn table_that_is_a_folder_or_a_link_loop_is_not_called_missing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let table = root.join("v1.0-mini/map.json");
+    std::fs::remove_file(&table).unwrap();
+    std::fs::create_dir(&table).unwrap();
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(err.contains("map.json: is a folder"), "{err}");
+    #[cfg(unix)]
+    {
+        std::fs::remove_dir(&table).unwrap();
+        std::os::unix::fs::symlink(&table, &table).unwrap();
+        let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+        assert!(err.contains("symbolic link loop"), "{err}");
+    }
+}
+
+#[test]
+fn lidar_sweep_that_is_a_folder_is_named_by_inspect() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for (rel, _) in files_under(&root.join("samples/LIDAR_TOP")) {
+        let p = root.join("samples/LIDAR_TOP").join(rel);
+        std::fs::remove_file(&p).unwrap();
+        std::fs::create_dir(&p).unwrap();
+    }
+    let o = saqa()
+        .args(["inspect", "--dataroot"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("is a folder"), "{err}");
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn eval_qa_with_a_numeric_id_says_the_id_is_not_a_string() {
+    let tmp = tempfile::tempdir().unwrap();
+    let qa = write(
+        tmp.path(),
+        "qa.jsonl",
+        "{\"id\": 5, \"prediction\": \"x\"}\n",
+    );
+    let r = saqa::eval::qa::evaluate(&qa, None).unwrap();
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.message.contains("`id` must be a string, found a number")),
+        "{:?}",
+        r.problems
+    );
+}
+
+#[test]
+fn absurd_answer_sizes_are_unparsed_and_never_poison_a_mean() {
+    let answer = "The object is a car, location: (1.0, 2.0), length: 4.0, width: 1e308, height: 1.5, angles in degrees: 0.0";
+    assert!(saqa::eval::parse::parse_object(answer).is_none());
+    let ok = "The object is a car, location: (1.0, 2.0), length: 4.0, width: 1.8, height: 1.5, angles in degrees: 0.0";
+    assert!(saqa::eval::parse::parse_object(ok).is_some());
+}
+
+#[test]
+fn planning_needs_exactly_six_waypoints_and_a_finite_l2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gt = serde_json::json!({
+        "sample_token": "s1", "protocol": "omnidrive",
+        "gt_trajectory": [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0], [6.0, 0.0]],
+        "obstacles": [[], [], [], [], [], []], "drivable": null, "boundary": null,
+    });
+    let gt2 = {
+        let mut g = gt.clone();
+        g["sample_token"] = "s2".into();
+        g
+    };
+    let gt_path = write(tmp.path(), "gt.jsonl", &format!("{gt}\n{gt2}\n"));
+    let long: Vec<[f64; 2]> = (0..300).map(|i| [i as f64, 0.0]).collect();
+    let huge = vec![[1e308, 1e308]; 6];
+    let preds = write(
+        tmp.path(),
+        "p.jsonl",
+        &format!(
+            "{}\n{}\n",
+            serde_json::json!({"sample_token": "s1", "trajectory": long}),
+            serde_json::json!({"sample_token": "s2", "trajectory": huge}),
+        ),
+    );
+    let r = saqa::eval::planning::evaluate(&preds, &gt_path).unwrap();
+    assert_eq!(r.n_valid, 0);
+    assert_eq!(r.n_unparsed, 2);
+    assert!(r.l2.avg.is_finite());
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.line == 1 && p.message.contains("300 waypoints")),
+        "{:?}",
+        r.problems
+    );
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.line == 2 && p.message.contains("not finite")),
+        "{:?}",
+        r.problems
+    );
+}
+
+#[test]
+fn overlong_line_is_reported_and_the_next_line_still_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let big = "x".repeat(3 << 20);
+    let p = write(
+        tmp.path(),
+        "p.jsonl",
+        &format!("{{\"id\": \"{big}\"}}\n{{\"id\": \"a\", \"prediction\": \"b\"}}\n"),
+    );
+    let lines = saqa::eval::input::read_jsonl(&p).unwrap();
+    assert_eq!(lines.records.len(), 1);
+    assert_eq!(lines.records[0].0, 2);
+    assert_eq!(lines.problems.len(), 1);
+    assert!(
+        lines.problems[0]
+            .message
+            .contains("over the 1048576 byte limit"),
+        "{:?}",
+        lines.problems
+    );
+}
+
+#[test]
+fn readme_inspect_example_runs_without_a_version() {
+    let Some(data) = common::shared_data("readme_inspect_example_runs_without_a_version") else {
+        return;
+    };
+    let o = saqa()
+        .args(["inspect", "--dataroot"])
+        .arg(data.join("nuscenes-sample"))
+        .args(["--sample", "ca9a282c9e77460f8360f564131a8af5"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sample_token"], "ca9a282c9e77460f8360f564131a8af5");
+}
