@@ -52,11 +52,15 @@ pub struct SplitSamples {
     pub scenes: usize,
     /// Scene names not in the tables (e.g. a mini database with the full split lists).
     pub scenes_not_in_tables: usize,
+    /// Scenes in the tables whose `first_sample_token` is not in sample.json
+    /// (a trimmed database): they give no samples.
+    pub scenes_without_samples: usize,
 }
 
 /// The samples of the scenes named `names` (sorted by name, repeats
-/// dropped), keeping the scenes at positions `shard.0` modulo `shard.1` of
-/// that sorted list (`(0, 1)` keeps all).
+/// dropped), keeping shard `shard.0` of `shard.1`: the contiguous range
+/// `[k * n / N, (k + 1) * n / N)` of that sorted list of n names, so the
+/// shards' samples in shard order are the unsharded samples (`(0, 1)` keeps all).
 pub fn split_samples(db: &NuScenes, names: &[String], shard: (usize, usize)) -> SplitSamples {
     let mut sorted: Vec<&String> = names.iter().collect();
     sorted.sort();
@@ -68,16 +72,19 @@ pub fn split_samples(db: &NuScenes, names: &[String], shard: (usize, usize)) -> 
         .map(|s| (s.name.as_str(), s))
         .collect();
     let (index, count) = (shard.0, shard.1.max(1));
+    let n = sorted.len();
+    let range = index * n / count..((index + 1) * n / count).min(n);
     let mut out = SplitSamples::default();
-    for (i, name) in sorted.iter().enumerate() {
-        if i % count != index {
-            continue;
-        }
+    for name in sorted.get(range).unwrap_or_default() {
         match by_name.get(name.as_str()) {
             Some(scene) => {
                 out.scenes += 1;
+                let samples = db.scene_samples(scene);
+                if samples.is_empty() {
+                    out.scenes_without_samples += 1;
+                }
                 out.samples
-                    .extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
+                    .extend(samples.iter().map(|s| s.token.to_string()));
             }
             None => out.scenes_not_in_tables += 1,
         }

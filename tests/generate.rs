@@ -285,3 +285,31 @@ fn no_images_records_the_same_pairs_and_prompt_geometry() {
     }
     assert_eq!(prompted, a.images_rendered);
 }
+
+#[test]
+fn two_shards_of_three_scenes_concatenate_to_the_unsharded_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let config = |out: &std::path::Path, shard: Shard| {
+        let mut c = gen_config(&ALL, out, 1, 0);
+        c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sr02];
+        c.images = false;
+        c.shard = shard;
+        c
+    };
+    let whole = tmp.path().join("whole");
+    run_in_pool(2, &config(&whole, Shard { index: 0, count: 1 }));
+    let mut joined = Vec::new();
+    let mut scenes = Vec::new();
+    for k in 0..2 {
+        let dir = tmp.path().join(format!("shard{k}"));
+        let s = run_in_pool(2, &config(&dir, Shard { index: k, count: 2 }));
+        scenes.push(s.scenes);
+        joined.extend(std::fs::read(dir.join("qa.jsonl")).unwrap());
+    }
+    assert_eq!(
+        scenes,
+        vec![1, 2],
+        "contiguous ranges of the sorted scene list"
+    );
+    assert!(joined == std::fs::read(whole.join("qa.jsonl")).unwrap());
+}

@@ -272,3 +272,120 @@ fn readme_inspect_example_runs_without_a_version() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["sample_token"], "ca9a282c9e77460f8360f564131a8af5");
 }
+
+fn edit_table(root: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
+    let p = root.join("v1.0-mini").join(format!("{table}.json"));
+    let mut v: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn a_cycle_in_sample_next_is_an_error_naming_its_tokens() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let scene = &db.scene.records()[0];
+    let chain: Vec<String> = db
+        .scene_samples(scene)
+        .iter()
+        .map(|s| s.token.to_string())
+        .collect();
+    let (first, last) = (chain[0].clone(), chain[chain.len() - 1].clone());
+    edit_table(&root, "sample", |v| {
+        for s in v.iter_mut() {
+            if s["token"] == last.as_str() {
+                s["next"] = first.clone().into();
+            }
+            if s["token"] == first.as_str() {
+                s["prev"] = last.clone().into();
+            }
+        }
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err();
+    let LoadError::Cycle { tokens, .. } = &err else {
+        panic!("{err}")
+    };
+    assert_eq!(tokens.len(), chain.len());
+    assert!(err.to_string().contains(&first) && err.to_string().contains("sample.json"));
+}
+
+#[test]
+fn a_singular_intrinsic_and_a_zero_image_size_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    edit_table(&root, "calibrated_sensor", |v| {
+        let cam = v
+            .iter_mut()
+            .find(|c| {
+                c["camera_intrinsic"]
+                    .as_array()
+                    .is_some_and(|a| !a.is_empty())
+            })
+            .unwrap();
+        cam["camera_intrinsic"] =
+            serde_json::json!([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]);
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("calibrated_sensor.json") && err.contains("singular"),
+        "{err}"
+    );
+
+    let root = copy_fixtures(&tmp.path().join("b"));
+    edit_table(&root, "sample_data", |v| {
+        for sd in v.iter_mut() {
+            if sd["filename"]
+                .as_str()
+                .is_some_and(|f| f.contains("CAM_FRONT/"))
+            {
+                sd["width"] = 0.into();
+            }
+        }
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let token = db.sample_tokens_sorted()[0].clone();
+    let err = db
+        .build_scene(&token, Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("CAM_FRONT") && err.contains("0 x 900"),
+        "{err}"
+    );
+}
+
+#[test]
+fn duplicate_scene_names_are_an_error_and_dangling_first_samples_are_counted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    edit_table(&root, "scene", |v| {
+        let name = v[0]["name"].clone();
+        v[1]["name"] = name;
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("scene.json") && err.contains("appears again"),
+        "{err}"
+    );
+
+    let root = copy_fixtures(&tmp.path().join("b"));
+    edit_table(&root, "scene", |v| {
+        v[2]["first_sample_token"] = "f".repeat(32).into();
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let names: Vec<String> = db.scene.records().iter().map(|s| s.name.clone()).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut config = gen_config(&names, &tmp.path().join("out"), 1, 0);
+    config.tasks = vec![TaskId::Sr02];
+    let s = generate(
+        &db,
+        None,
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!((s.scenes, s.scenes_without_samples), (3, 1));
+}

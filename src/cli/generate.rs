@@ -31,7 +31,8 @@ pub struct Args {
     per_sample: usize,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Keep the split's scenes K, K+N, K+2N, ... (0 <= K < N, by sorted scene name).
+    /// Keep the K-th of N contiguous ranges of the split's scenes (0 <= K < N, by
+    /// sorted scene name): shards concatenated in order equal the unsharded run.
     #[arg(long, default_value = "0/1")]
     shard: Shard,
     /// Output folder, replaced as a whole when the run is complete. It must be
@@ -157,6 +158,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!(
             "note: {} scenes of the split are not in the tables",
             summary.scenes_not_in_tables
+        );
+    }
+    if summary.scenes_without_samples > 0 {
+        println!(
+            "note: {} scenes of the split have a first_sample_token that is not in sample.json: \
+             they give no samples",
+            summary.scenes_without_samples
         );
     }
     if source.openlane.is_some() && summary.samples_without_lanes > 0 {

@@ -6,10 +6,10 @@
 //! the split grows. `qa.jsonl` (and `llava.json`) are written to a temp file
 //! and renamed when complete; each rendered image is written the same way.
 //!
-//! Shards: `--shard K/N` (0 <= K < N) keeps the scenes whose position in the
-//! split's name-sorted scene list is K modulo N. Records depend only on
-//! (seed, sample, task, k), so the shards' records together are exactly the
-//! unsharded run's.
+//! Shards: `--shard K/N` (0 <= K < N) keeps the K-th of N contiguous ranges
+//! of the split's name-sorted scene list (`[K*n/N, (K+1)*n/N)`). Records
+//! depend only on (seed, sample, task, k), so the shards' `qa.jsonl` files
+//! concatenated in shard order are exactly the unsharded run's.
 
 mod record;
 pub mod stats;
@@ -146,6 +146,8 @@ pub struct Summary {
     pub scenes: usize,
     /// Split scenes that are not in the tables (e.g. a mini database with the full split lists).
     pub scenes_not_in_tables: usize,
+    /// Split scenes whose `first_sample_token` is not in sample.json: no samples.
+    pub scenes_without_samples: usize,
     pub samples: usize,
     /// Samples without OpenLane-V2 lanes, counted when a task that needs lanes
     /// (SP-01, SR-01) was asked for (otherwise lanes are not read at all).
@@ -190,6 +192,7 @@ pub fn generate(
     );
     summary.scenes = split.scenes;
     summary.scenes_not_in_tables = split.scenes_not_in_tables;
+    summary.scenes_without_samples = split.scenes_without_samples;
     let samples = split.samples;
     summary.samples = samples.len();
     // Only SP-01 and SR-01 use lanes: otherwise no OpenLane-V2 frame is read.

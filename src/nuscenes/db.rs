@@ -456,9 +456,65 @@ impl NuScenes {
             report,
         };
         db.check_small_references()?;
+        db.check_scene_names()?;
         db.convert_values()?;
         db.build_indexes();
+        db.check_chains()?;
         Ok(db)
+    }
+
+    /// Splits name scenes: two scenes of one name would silently share a split entry.
+    fn check_scene_names(&self) -> Result<(), LoadError> {
+        let t = &self.scene;
+        let mut first: HashMap<&str, usize> = HashMap::new();
+        for (i, r) in t.records.iter().enumerate() {
+            if let Some(&f) = first.get(r.name.as_str()) {
+                return Err(t.problem(
+                    i,
+                    RecordProblem::DuplicateSceneName {
+                        name: r.name.clone(),
+                        first: f,
+                    },
+                ));
+            }
+            first.insert(&r.name, i);
+        }
+        Ok(())
+    }
+
+    /// `next` chains (keyframes, annotation tracks) must end: a cycle would
+    /// make every walk along it repeat records.
+    fn check_chains(&self) -> Result<(), LoadError> {
+        let samples = self.sample.records();
+        let next = |i: usize| {
+            samples[i]
+                .next
+                .as_ref()
+                .and_then(|t| self.sample.index_of(t))
+        };
+        if let Some(cycle) = find_cycle(samples.len(), next) {
+            return Err(LoadError::Cycle {
+                path: self.sample.path().to_path_buf(),
+                tokens: cycle
+                    .into_iter()
+                    .map(|i| samples[i].token.to_string())
+                    .collect(),
+            });
+        }
+        let anns = &self.sample_annotation;
+        if let Some(cycle) = find_cycle(anns.len(), |i| anns.next_of(i)) {
+            return Err(LoadError::Cycle {
+                path: self
+                    .dataroot
+                    .join(&self.version)
+                    .join("sample_annotation.json"),
+                tokens: cycle
+                    .into_iter()
+                    .map(|i| anns.tokens.column.get(i).to_string())
+                    .collect(),
+            });
+        }
+        Ok(())
     }
 
     fn check_small_references(&mut self) -> Result<(), LoadError> {
@@ -513,7 +569,13 @@ impl NuScenes {
                         .iter()
                         .all(|row| row.len() == 3 && row.iter().all(|v| v.is_finite())) =>
                 {
-                    Ok(Some(Matrix3::from_fn(|r, c| rows[r][c])))
+                    let m = Matrix3::from_fn(|r, c| rows[r][c]);
+                    let det = m.determinant();
+                    if m[(0, 0)] > 0.0 && m[(1, 1)] > 0.0 && det.is_finite() && det.abs() > 1e-9 {
+                        Ok(Some(m))
+                    } else {
+                        Err(t.problem(i, RecordProblem::SingularIntrinsic(format!("{rows:?}"))))
+                    }
                 }
                 rows => Err(t.problem(i, RecordProblem::Intrinsic(format!("{rows:?}")))),
             })
@@ -593,6 +655,39 @@ impl NuScenes {
         }
         out
     }
+}
+
+/// The records of one cycle of the functional graph `next` over `0..n`, if
+/// there is one (each record is visited once: linear time).
+fn find_cycle(n: usize, next: impl Fn(usize) -> Option<usize>) -> Option<Vec<usize>> {
+    // 0: not seen, 1: on the current walk, 2: known to reach an end.
+    let mut state = vec![0u8; n];
+    let mut walk = Vec::new();
+    for start in 0..n {
+        if state[start] != 0 {
+            continue;
+        }
+        walk.clear();
+        let mut cur = Some(start);
+        while let Some(i) = cur {
+            match state[i] {
+                0 => {
+                    state[i] = 1;
+                    walk.push(i);
+                    cur = next(i).filter(|&j| j < n);
+                }
+                1 => {
+                    let from = walk.iter().position(|&w| w == i).unwrap_or(0);
+                    return Some(walk[from..].to_vec());
+                }
+                _ => break,
+            }
+        }
+        for &w in &walk {
+            state[w] = 2;
+        }
+    }
+    None
 }
 
 /// The ten small tables, typed.

@@ -37,6 +37,13 @@ pub enum LoadError {
     },
     #[error("{path}: {message}")]
     Points { path: PathBuf, message: String },
+    #[error(
+        "{path}: the `next` links of {} records form a cycle ({}{}); a chain must end",
+        tokens.len(),
+        tokens.iter().take(6).map(String::as_str).collect::<Vec<_>>().join(" -> "),
+        if tokens.len() > 6 { " -> ..." } else { "" }
+    )]
+    Cycle { path: PathBuf, tokens: Vec<String> },
 }
 
 /// What is wrong with one record.
@@ -59,6 +66,15 @@ pub enum RecordProblem {
     Size(Vec<f64>),
     #[error("field `camera_intrinsic` must be a 3x3 matrix of finite numbers or [], found {0}")]
     Intrinsic(String),
+    #[error(
+        "field `camera_intrinsic` {0} is singular or has a non-positive focal length \
+         (a camera needs fx > 0, fy > 0 and an invertible matrix)"
+    )]
+    SingularIntrinsic(String),
+    #[error(
+        "scene name {name:?} appears again (first at record {first}); splits name scenes, so names must be unique"
+    )]
+    DuplicateSceneName { name: String, first: usize },
 }
 
 /// Errors building the ego-frame model of one sample.
@@ -78,6 +94,17 @@ pub enum SceneError {
         sample: String,
         channel: &'static str,
         calibrated_sensor: String,
+    },
+    #[error(
+        "sample {sample}: {channel} image {filename} is {width} x {height} pixels in sample_data; \
+         a camera image needs a positive width and height"
+    )]
+    CameraSize {
+        sample: String,
+        channel: &'static str,
+        filename: String,
+        width: u32,
+        height: u32,
     },
     #[error(transparent)]
     Load(#[from] LoadError),

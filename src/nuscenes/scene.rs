@@ -87,6 +87,15 @@ impl NuScenes {
             let Some(intrinsic) = self.intrinsic[cs] else {
                 continue;
             };
+            if sd.width == 0 || sd.height == 0 {
+                return Err(SceneError::CameraSize {
+                    sample: sample_token.to_string(),
+                    channel: channel.name(),
+                    filename: sd.filename.to_string(),
+                    width: sd.width,
+                    height: sd.height,
+                });
+            }
             let camera_from_ego = self.ego_from_sensor[cs].inverse()
                 * self.ego_pose.global_from_ego(sd.ego_pose).inverse()
                 * global_from_ego;
