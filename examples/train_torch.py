@@ -119,7 +119,7 @@ def main():
             opt.zero_grad()
             loss.backward()
             opt.step()
-            total, n = total + float(loss) * len(x), n + len(x)
+            total, n = total + loss.item() * len(x), n + len(x)
         if rank == 0 and (epoch % 10 == 0 or epoch == epochs - 1):
             print(f"epoch {epoch:3d}  loss {total / max(n, 1):.4f}  ({n} items on rank 0, {time.time() - t0:.0f} s)", flush=True)
     if rank == 0:
