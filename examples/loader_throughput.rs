@@ -15,7 +15,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .skip(1)
         .map(|a| a.parse())
         .collect::<Result<_, _>>()?;
-    let epochs = *args.first().ok_or("usage: loader_throughput EPOCHS [W H]")?;
+    let epochs = *args
+        .first()
+        .ok_or("usage: loader_throughput EPOCHS [W H]")?;
     let image_size = (args.len() >= 3).then(|| (args[1] as u32, args[2] as u32));
     let source = Source::open(&OpenOptions::default())?;
     let ds = Arc::new(SaQaDataset::new(

@@ -61,3 +61,66 @@ mod tests {
         }
     }
 }
+
+/// Why a path taken from a data file may not be joined to its root.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum PathProblem {
+    /// Empty.
+    #[error("is empty")]
+    Empty,
+    /// Absolute (or a drive prefix): it would not be under the root.
+    #[error("is absolute; it must be relative to its root")]
+    Absolute,
+    /// Has a `..` component: it could leave the root.
+    #[error("has a `..` component; it must stay inside its root")]
+    ParentComponent,
+}
+
+/// A path from a data file (`sample_data.filename`, an index key, an image
+/// path in `qa.jsonl`) that stays inside the root it is joined to. The check
+/// is lexical: symbolic links inside the root (shared storage) are followed
+/// as the user made them.
+pub fn confined(relative: &str) -> Result<(), PathProblem> {
+    use std::path::Component;
+    if relative.is_empty() {
+        return Err(PathProblem::Empty);
+    }
+    for c in Path::new(relative).components() {
+        match c {
+            Component::Prefix(_) | Component::RootDir => return Err(PathProblem::Absolute),
+            Component::ParentDir => return Err(PathProblem::ParentComponent),
+            Component::CurDir | Component::Normal(_) => {}
+        }
+    }
+    // A Windows-style drive or separator is absolute or a component elsewhere too.
+    if relative.contains('\\') && relative.split('\\').any(|p| p == "..") {
+        return Err(PathProblem::ParentComponent);
+    }
+    Ok(())
+}
+
+/// A name used as one path component (a log's map location, a token in a
+/// record id and an image name): no separators, not `.` or `..`.
+pub fn plain_name(name: &str) -> bool {
+    !name.is_empty() && name != "." && name != ".." && !name.contains(['/', '\\', '\0'])
+}
+
+#[cfg(test)]
+mod confinement_tests {
+    use super::*;
+
+    #[test]
+    fn only_paths_inside_the_root_pass() {
+        assert_eq!(confined("samples/CAM_FRONT/a.jpg"), Ok(()));
+        assert_eq!(confined("./images/a.jpeg"), Ok(()));
+        assert_eq!(confined("/etc/hostname"), Err(PathProblem::Absolute));
+        assert_eq!(confined("../../x.jpg"), Err(PathProblem::ParentComponent));
+        assert_eq!(
+            confined("samples/../../x"),
+            Err(PathProblem::ParentComponent)
+        );
+        assert_eq!(confined("a\\..\\..\\b"), Err(PathProblem::ParentComponent));
+        assert_eq!(confined(""), Err(PathProblem::Empty));
+        assert!(plain_name("boston-seaport") && !plain_name("../x") && !plain_name("a/b"));
+    }
+}

@@ -389,3 +389,97 @@ fn duplicate_scene_names_are_an_error_and_dangling_first_samples_are_counted() {
     .unwrap();
     assert_eq!((s.scenes, s.scenes_without_samples), (3, 1));
 }
+
+#[test]
+fn paths_in_tables_that_leave_the_dataroot_are_errors_naming_record_and_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (i, bad) in [
+        "/etc/hostname",
+        "../../x.jpg",
+        "samples/../../../etc/passwd",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let root = copy_fixtures(&tmp.path().join(i.to_string()));
+        edit_table(&root, "sample_data", |v| {
+            v[3]["filename"] = (*bad).into();
+        });
+        let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+        assert!(
+            err.contains("sample_data.json: record 3")
+                && err.contains("field `filename`")
+                && err.contains(bad),
+            "{err}"
+        );
+    }
+    let root = copy_fixtures(&tmp.path().join("log"));
+    edit_table(&root, "log", |v| v[0]["location"] = "../../etc".into());
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("log.json") && err.contains("`location`"),
+        "{err}"
+    );
+
+    // A sample token with a separator, renamed in every table that names it.
+    let root = copy_fixtures(&tmp.path().join("token"));
+    let old = NuScenes::load(&root, "v1.0-mini")
+        .unwrap()
+        .sample_tokens_sorted()[0]
+        .clone();
+    for e in std::fs::read_dir(root.join("v1.0-mini")).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(&p, text.replace(&old, "ab/../cd")).unwrap();
+    }
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("sample.json") && err.contains("plain name"),
+        "{err}"
+    );
+}
+
+#[test]
+fn openlane_index_keys_that_leave_the_root_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let index = serde_json::json!({"train": {"../../etc": ["315970000000000000.json"]}});
+    std::fs::write(
+        tmp.path().join("data_dict_subset_B.json"),
+        index.to_string(),
+    )
+    .unwrap();
+    let err = saqa::openlane::SubsetIndex::load(tmp.path())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("segment key \"../../etc\""), "{err}");
+}
+
+#[test]
+fn show_refuses_image_paths_that_leave_their_root() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = saqa()
+        .args(["generate", "--tasks", "SR-02", "--no-images", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("qa.jsonl")).unwrap();
+    let mut first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    first["images"][0]["path"] = "/etc/passwd".into();
+    let qa = tmp.path().join("qa.jsonl");
+    std::fs::write(&qa, format!("{first}\n")).unwrap();
+    let o = saqa()
+        .args(["show", first["id"].as_str().unwrap(), "--qa"])
+        .arg(&qa)
+        .arg("--out")
+        .arg(tmp.path().join("p.png"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("/etc/passwd") && err.contains("absolute"),
+        "{err}"
+    );
+}

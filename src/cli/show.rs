@@ -53,6 +53,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Default::default(),
     )?;
     let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
+    // Image paths come from the QA file: they must stay inside the folder of
+    // qa.jsonl (rendered) or the dataroot (originals).
+    for i in &record.images {
+        if let Err(problem) = crate::files::confined(&i.path) {
+            anyhow::bail!(
+                "{}: record {}: image path {:?} of {} {problem}",
+                args.qa.display(),
+                record.id,
+                i.path,
+                i.camera
+            );
+        }
+    }
     let images: Vec<_> = record
         .images
         .iter()
@@ -62,7 +75,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             } else {
                 ds.dataroot.join(&i.path)
             };
-            image::open(&path).ok().map(|img| img.to_rgb8())
+            crate::render::read_regular_file(&path)
+                .ok()
+                .and_then(|bytes| image::load_from_memory(&bytes).ok())
+                .map(|img| img.to_rgb8())
         })
         .collect();
     let missing = images.iter().filter(|i| i.is_none()).count();

@@ -460,7 +460,57 @@ impl NuScenes {
         db.convert_values()?;
         db.build_indexes();
         db.check_chains()?;
+        db.check_names_and_paths()?;
         Ok(db)
+    }
+
+    /// Paths and names that saqa joins to a root or writes into file names:
+    /// `sample_data.filename` stays inside the dataroot, `log.location`
+    /// (a map file name) and sample tokens (record ids, image names) are
+    /// plain names.
+    fn check_names_and_paths(&self) -> Result<(), LoadError> {
+        let sd = &self.sample_data;
+        for i in 0..sd.len() {
+            let f = sd.filename.get(i);
+            if let Err(problem) = crate::files::confined(f) {
+                return Err(LoadError::Record {
+                    path: self.dataroot.join(&self.version).join("sample_data.json"),
+                    index: i,
+                    token: sd.tokens.column.get(i).to_string(),
+                    problem: RecordProblem::UnconfinedPath {
+                        field: "filename",
+                        value: f.to_string(),
+                        problem,
+                    },
+                });
+            }
+        }
+        let t = &self.log;
+        for (i, r) in t.records.iter().enumerate() {
+            if !crate::files::plain_name(&r.location) {
+                return Err(t.problem(
+                    i,
+                    RecordProblem::NotAPlainName {
+                        field: "location",
+                        value: r.location.clone(),
+                    },
+                ));
+            }
+        }
+        let t = &self.sample;
+        for (i, r) in t.records.iter().enumerate() {
+            let token = r.token.to_string();
+            if !crate::files::plain_name(&token) {
+                return Err(t.problem(
+                    i,
+                    RecordProblem::NotAPlainName {
+                        field: "token",
+                        value: token,
+                    },
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// Splits name scenes: two scenes of one name would silently share a split entry.

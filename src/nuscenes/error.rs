@@ -75,6 +75,16 @@ pub enum RecordProblem {
         "scene name {name:?} appears again (first at record {first}); splits name scenes, so names must be unique"
     )]
     DuplicateSceneName { name: String, first: usize },
+    #[error("field `{field}` {value:?} {problem}")]
+    UnconfinedPath {
+        field: &'static str,
+        value: String,
+        problem: crate::files::PathProblem,
+    },
+    #[error(
+        "field `{field}` {value:?} must be a plain name (no `/`, `\\`, `.` or `..`): it becomes part of a file name"
+    )]
+    NotAPlainName { field: &'static str, value: String },
 }
 
 /// Errors building the ego-frame model of one sample.

@@ -87,6 +87,17 @@ impl SubsetIndex {
         for (split, segments) in raw {
             let mut parsed = BTreeMap::new();
             for (segment, files) in segments {
+                // Both become folder names under the root.
+                for (what, name) in [("split", &split), ("segment", &segment)] {
+                    if !crate::files::plain_name(name) {
+                        return Err(OpenLaneError::Format {
+                            path: path.clone(),
+                            message: format!(
+                                "{what} key {name:?} must be a plain folder name (no `/`, `\\`, `.` or `..`)"
+                            ),
+                        });
+                    }
+                }
                 let mut stamps = Vec::with_capacity(files.len());
                 for f in files {
                     let ts = f
