@@ -137,18 +137,53 @@ fn fixture_frame_parses() {
 }
 
 #[test]
-fn unknown_frame_field_is_refused() {
-    let err = load_edited(|v| {
-        v["annotation"]["lane_centerline"][0]["left_laneline"] = serde_json::json!([])
+fn unknown_frame_keys_are_ignored_and_named() {
+    let f = load_edited(|v| {
+        v["annotation"]["lane_centerline"][0]["left_laneline"] = serde_json::json!([]);
+        v["sdmap"] = serde_json::json!([{"points": [[0, 0]]}]);
     })
-    .unwrap_err();
-    assert!(matches!(err, OpenLaneError::Json { .. }));
-    assert!(
-        err.to_string().contains("unknown field `left_laneline`"),
-        "{err}"
+    .unwrap();
+    assert_eq!(
+        f.unknown_keys,
+        vec![
+            "frame.sdmap".to_string(),
+            "lane_centerline.left_laneline".to_string()
+        ]
     );
-    let err = load_edited(|v| v["extra"] = 1.into()).unwrap_err();
-    assert!(err.to_string().contains("unknown field `extra`"), "{err}");
+    assert!(!f.lanes.is_empty());
+}
+
+#[test]
+fn real_release_variants_are_read() {
+    // String ids, integer topology, 201-point centerlines, 3 distortion coefficients.
+    let f = load_edited(|v| {
+        let lanes = v["annotation"]["lane_centerline"].as_array_mut().unwrap();
+        for (i, l) in lanes.iter_mut().enumerate() {
+            l["id"] = format!("{}", 100 + i).into();
+            let pts: Vec<serde_json::Value> = (0..201)
+                .map(|k| serde_json::json!([k as f64 * 0.1, 0.0, 0.0]))
+                .collect();
+            l["points"] = pts.into();
+        }
+        let n = lanes.len();
+        v["annotation"]["topology_lclc"] = serde_json::json!(vec![vec![0; n]; n]);
+        for s in v["sensor"].as_object_mut().unwrap().values_mut() {
+            s["intrinsic"]["distortion"] = serde_json::json!([0.0, 0.0, 0.0]);
+        }
+    })
+    .unwrap();
+    assert!(f.lanes.iter().all(|l| l.points_in_frame_ego.len() == 201));
+    assert_eq!(f.lanes[0].id, "100");
+    assert!(f.has_annotation && f.unknown_keys.is_empty());
+}
+
+#[test]
+fn a_test_split_frame_without_annotation_gives_no_lanes() {
+    let f = load_edited(|v| {
+        v.as_object_mut().unwrap().remove("annotation");
+    })
+    .unwrap();
+    assert!(!f.has_annotation && f.lanes.is_empty());
 }
 
 #[test]

@@ -160,6 +160,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summary.scenes_not_in_tables
         );
     }
+    if let Some(index) = &source.openlane {
+        super::print_openlane_notes(index);
+    }
     if summary.scenes_without_samples > 0 {
         println!(
             "note: {} scenes of the split have a first_sample_token that is not in sample.json: \

@@ -81,6 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             front.timestamp_us,
             &scene.ego_from_global,
         )?;
+        super::print_openlane_notes(&index);
         match lanes {
             Some(l) => scene.lanes = l,
             None => eprintln!("note: OpenLane-V2 index has no frame for this sample"),

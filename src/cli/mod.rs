@@ -69,3 +69,25 @@ fn force_advice(e: &crate::output::FolderError) -> Option<anyhow::Error> {
     matches!(e, crate::output::FolderError::Foreign { .. })
         .then(|| anyhow::anyhow!("{e}; pass --force to replace it (its contents are deleted)"))
 }
+
+/// Notes on what the OpenLane-V2 frames read held that saqa does not use.
+fn print_openlane_notes(index: &crate::openlane::SubsetIndex) {
+    let notes = index.notes();
+    if !notes.unknown_keys.is_empty() {
+        let keys: Vec<String> = notes
+            .unknown_keys
+            .iter()
+            .map(|(k, n)| format!("{k} (in {n} frames)"))
+            .collect();
+        eprintln!(
+            "note: OpenLane-V2 frames hold keys saqa does not read, ignored: {}",
+            keys.join(", ")
+        );
+    }
+    if notes.without_annotation > 0 {
+        eprintln!(
+            "note: {} OpenLane-V2 frames have no annotation (test split): their samples have no lanes",
+            notes.without_annotation
+        );
+    }
+}

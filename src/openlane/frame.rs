@@ -1,4 +1,12 @@
-//! One OpenLane-V2 frame file (`info/<timestamp>.json`), parsed strictly.
+//! One OpenLane-V2 frame file (`info/<timestamp>.json`).
+//!
+//! Real subset_B releases differ from each other: ids are strings or
+//! integers, topology entries integers or floats, centerlines have 201 points
+//! (ground truth) or 11 (preprocessed), distortion any number of
+//! coefficients, test-split frames have no `annotation`, and releases add
+//! keys. Keys saqa does not read are kept aside and reported by name
+//! ([`Frame::unknown_keys`]); a frame without `annotation` has no lanes.
+//! What saqa does read is checked strictly (shapes, finite numbers, rotations).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -11,7 +19,6 @@ use crate::geometry::isometry_from_matrix;
 
 /// The on-disk frame, field for field (also used by the example-data writer).
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawFrame {
     pub version: String,
     pub segment_id: String,
@@ -20,15 +27,22 @@ pub struct RawFrame {
     pub sensor: BTreeMap<String, RawSensor>,
     /// ego -> global.
     pub pose: RawPose,
-    pub annotation: RawAnnotation,
+    /// Absent in test-split frames: no lanes.
+    #[serde(default)]
+    pub annotation: Option<RawAnnotation>,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawMetaData {
     pub source: String,
     /// The nuScenes scene token.
     pub source_id: String,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 /// A number or a string of digits (timestamps and ids appear as both).
@@ -49,56 +63,68 @@ impl RawScalar {
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawSensor {
     pub image_path: String,
     /// camera -> ego.
     pub extrinsic: RawPose,
     pub intrinsic: RawIntrinsic,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawIntrinsic {
     #[serde(rename = "K")]
     pub k: Vec<Vec<f64>>,
     pub distortion: Vec<f64>,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawPose {
     /// 3x3, row-major.
     pub rotation: Vec<Vec<f64>>,
     pub translation: Vec<f64>,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct RawAnnotation {
     pub lane_centerline: Vec<RawLane>,
     pub traffic_element: Vec<RawTrafficElement>,
     pub topology_lclc: Vec<Vec<f64>>,
     pub topology_lcte: Vec<Vec<f64>>,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawLane {
     pub id: RawScalar,
     /// `[x, y, z]` in the frame's ego frame, along the driving direction.
     pub points: Vec<Vec<f64>>,
     pub is_intersection_or_connector: bool,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct RawTrafficElement {
     pub id: RawScalar,
     pub category: i64,
     pub attribute: i64,
     /// `[[x1, y1], [x2, y2]]` in the front image, pixels.
     pub points: Vec<Vec<f64>>,
+    /// Keys saqa does not read (reported, not used).
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub extra: BTreeMap<String, serde_json::Value>,
 }
 
 /// A frame with its transforms checked and converted.
@@ -111,6 +137,11 @@ pub struct Frame {
     /// Per camera name: (ego_from_camera, intrinsic).
     pub cameras: BTreeMap<String, (Isometry3<f64>, Matrix3<f64>)>,
     pub lanes: Vec<FrameLane>,
+    /// Whether the frame has an `annotation` (test-split frames do not).
+    pub has_annotation: bool,
+    /// Keys of the file saqa does not read, as `parent.key` (e.g.
+    /// `lane_centerline.left_laneline`, `frame.sdmap`), each once.
+    pub unknown_keys: Vec<String>,
 }
 
 /// A centerline in the frame's own ego frame.
@@ -135,6 +166,29 @@ impl Frame {
     }
 
     pub fn from_raw(raw: RawFrame) -> Result<Frame, String> {
+        let mut unknown = std::collections::BTreeSet::new();
+        let mut note = |parent: &str, extra: &BTreeMap<String, serde_json::Value>| {
+            for k in extra.keys() {
+                unknown.insert(format!("{parent}.{k}"));
+            }
+        };
+        note("frame", &raw.extra);
+        note("meta_data", &raw.meta_data.extra);
+        note("pose", &raw.pose.extra);
+        for s in raw.sensor.values() {
+            note("sensor", &s.extra);
+            note("extrinsic", &s.extrinsic.extra);
+            note("intrinsic", &s.intrinsic.extra);
+        }
+        if let Some(a) = &raw.annotation {
+            note("annotation", &a.extra);
+            for l in &a.lane_centerline {
+                note("lane_centerline", &l.extra);
+            }
+            for t in &a.traffic_element {
+                note("traffic_element", &t.extra);
+            }
+        }
         let timestamp_us = raw.timestamp.text().parse::<i64>().map_err(|_| {
             format!(
                 "timestamp {:?} is not an integer of microseconds",
@@ -162,7 +216,8 @@ impl Frame {
                 (ego_from_camera, Matrix3::from_fn(|r, c| k[r][c])),
             );
         }
-        let ann = raw.annotation;
+        let has_annotation = raw.annotation.is_some();
+        let ann = raw.annotation.unwrap_or_default();
         let n = ann.lane_centerline.len();
         let k = ann.traffic_element.len();
         if ann.topology_lclc.len() != n || ann.topology_lclc.iter().any(|r| r.len() != n) {
@@ -205,6 +260,8 @@ impl Frame {
             global_from_ego,
             cameras,
             lanes,
+            has_annotation,
+            unknown_keys: unknown.into_iter().collect(),
         })
     }
 }

@@ -62,11 +62,21 @@ pub(crate) fn json_error(path: &Path, e: serde_json::Error) -> OpenLaneError {
     }
 }
 
+/// What the frames read so far held that saqa does not use.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct FrameNotes {
+    /// Unknown keys (`parent.key`) and in how many frames each appeared.
+    pub unknown_keys: BTreeMap<String, usize>,
+    /// Frames without an `annotation` (test split): they give no lanes.
+    pub without_annotation: usize,
+}
+
 /// The subset_B frame index.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct SubsetIndex {
     root: PathBuf,
     path: PathBuf,
+    notes: std::sync::Mutex<FrameNotes>,
     /// split -> segment -> frame timestamps (file order).
     splits: BTreeMap<String, BTreeMap<String, Vec<i64>>>,
     by_timestamp: HashMap<i64, (String, String)>,
@@ -128,6 +138,7 @@ impl SubsetIndex {
         Ok(SubsetIndex {
             root: root.to_path_buf(),
             path,
+            notes: Default::default(),
             splits,
             by_timestamp,
         })
@@ -135,6 +146,14 @@ impl SubsetIndex {
 
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Unknown keys and annotation-less frames seen so far by [`lanes_for`](Self::lanes_for).
+    pub fn notes(&self) -> FrameNotes {
+        self.notes
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
     }
 
     pub fn split_names(&self) -> impl Iterator<Item = &str> {
@@ -179,6 +198,16 @@ impl SubsetIndex {
         };
         let path = self.frame_path(split, segment, cam_front_timestamp_us);
         let frame = Frame::load(&path)?;
+        if !frame.unknown_keys.is_empty() || !frame.has_annotation {
+            let mut notes = self
+                .notes
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
+            for k in &frame.unknown_keys {
+                *notes.unknown_keys.entry(k.clone()).or_default() += 1;
+            }
+            notes.without_annotation += usize::from(!frame.has_annotation);
+        }
         if frame.scene_token != scene_token {
             return Err(OpenLaneError::SceneMismatch {
                 path,
