@@ -90,6 +90,30 @@ class SaqaDataset(torch.utils.data.Dataset):
         return self.dataset._native.get_many(e, [self.dataset._index(i) for i in indices])
 
 
+def _batch_array(items: list[dict]):
+    """The (B, cameras, H, W, 3) array that a native batch's images are
+    consecutive views of (`__getitems__` makes them so), or None."""
+    if not items or not items[0]["images"]:
+        return None
+    first = items[0]["images"][0]
+    owner = first.base
+    if owner is None or owner.ndim != 1:
+        return None
+    n, frame = len(items[0]["images"]), first.nbytes
+    start = owner.__array_interface__["data"][0]
+    if owner.nbytes != len(items) * n * frame:
+        return None
+    for i, it in enumerate(items):
+        if len(it["images"]) != n:
+            return None
+        for c, img in enumerate(it["images"]):
+            if img.base is not owner or img.shape != first.shape or not img.flags["C_CONTIGUOUS"]:
+                return None
+            if img.__array_interface__["data"][0] != start + (i * n + c) * frame:
+                return None
+    return owner.reshape((len(items), n) + first.shape)
+
+
 _LISTS = ("id", "task", "sample_token", "question", "answer", "target", "cameras", "prompts", "objects", "epoch", "index")
 
 
@@ -100,7 +124,10 @@ def collate(items: list[dict]) -> dict:
     differ) with `num_points` (B,), and the other fields as lists."""
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
     shapes = {img.shape for it in items for img in it["images"]}
-    if len(shapes) == 1 and all(len(it["images"]) == len(items[0]["images"]) for it in items):
+    stacked = _batch_array(items)
+    if stacked is not None:
+        batch["images"] = torch.from_numpy(stacked)
+    elif len(shapes) == 1 and all(len(it["images"]) == len(items[0]["images"]) for it in items):
         batch["images"] = torch.from_numpy(np.stack([np.stack(it["images"]) for it in items]))
     else:
         batch["images"] = [[torch.from_numpy(img) for img in it["images"]] for it in items]

@@ -369,9 +369,53 @@ impl Dataset {
                 .collect::<Result<Vec<_>, _>>()
         })?
         .map_err(py_err)?;
+        // When every image of the batch has one size, they are copied once
+        // into a single (B, cameras, H, W, 3) array and each item's images
+        // are views of it, so `saqa.torch.collate` stacks them without a copy.
+        let shape = items.first().and_then(|it| {
+            let first = it.images.first()?;
+            let (w, h, n) = (first.rgb.width(), first.rgb.height(), it.images.len());
+            items
+                .iter()
+                .all(|it| {
+                    it.images.len() == n && it.images.iter().all(|c| c.rgb.dimensions() == (w, h))
+                })
+                .then_some((n, h as usize, w as usize))
+        });
         let list = PyList::empty(py);
-        for item in items {
-            list.append(item_dict(py, item)?)?;
+        match shape {
+            Some((n, h, w)) => {
+                let (buffer, items) = native(py, move || {
+                    let mut items = items;
+                    let frame = h * w * 3;
+                    let mut buffer = Vec::with_capacity(items.len() * n * frame);
+                    for it in &mut items {
+                        for c in &mut it.images {
+                            buffer.extend_from_slice(c.rgb.as_raw());
+                            c.rgb = image::RgbImage::new(0, 0);
+                        }
+                    }
+                    (buffer, items)
+                })?;
+                let b = items.len();
+                let array = PyArray1::from_vec(py, buffer)
+                    .reshape([b, n, h, w, 3])?
+                    .into_any();
+                for (i, item) in items.into_iter().enumerate() {
+                    let d = item_dict(py, item)?;
+                    let views = PyList::empty(py);
+                    for c in 0..n {
+                        views.append(array.get_item((i, c))?)?;
+                    }
+                    d.set_item("images", views)?;
+                    list.append(d)?;
+                }
+            }
+            None => {
+                for item in items {
+                    list.append(item_dict(py, item)?)?;
+                }
+            }
         }
         Ok(list)
     }
@@ -421,8 +465,10 @@ fn item_dict<'py>(py: Python<'py>, item: Item) -> PyResult<Bound<'py, PyAny>> {
         cameras.append(cam.channel.name())?;
         prompts.append(json_to_py(py, &cam.prompts)?)?;
         let (w, h) = (cam.rgb.width() as usize, cam.rgb.height() as usize);
-        let array = PyArray1::from_vec(py, cam.rgb.into_raw()).reshape([h, w, 3])?;
-        images.append(array)?;
+        if w > 0 && h > 0 {
+            let array = PyArray1::from_vec(py, cam.rgb.into_raw()).reshape([h, w, 3])?;
+            images.append(array)?;
+        }
     }
     d.set_item("images", images)?;
     d.set_item("cameras", cameras)?;

@@ -61,7 +61,12 @@ def test_workers_give_the_same_batches_as_the_main_process(db, workers, context)
 
 def test_collate_shapes(db):
     ds = make(db)
-    batch = saqa.torch.collate([ds[i] for i in range(3)])
+    items = ds.__getitems__(range(3))
+    batch = saqa.torch.collate(items)
+    # A native batch's images are views of one array: collate does not copy them.
+    assert batch["images"].data_ptr() == items[0]["images"][0].__array_interface__["data"][0]
+    separate = saqa.torch.collate([ds[i] for i in range(3)])
+    assert torch.equal(separate["images"], batch["images"])
     assert batch["images"].shape == (3, 6, SIZE[1], SIZE[0], 3) and batch["images"].dtype == torch.uint8
     assert batch["intrinsics"].shape == (3, 6, 3, 3)
     assert batch["camera_from_ego"].shape == (3, 6, 4, 4)
