@@ -483,3 +483,31 @@ fn show_refuses_image_paths_that_leave_their_root() {
         "{err}"
     );
 }
+
+#[test]
+fn grounding_records_of_no_group_or_no_box_are_listed_and_left_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = |id: &str, range: &str, w: f64| {
+        serde_json::json!({
+            "id": id, "sample_token": "s", "annotation_token": "a", "camera": "CAM_FRONT",
+            "box_2d": [0.0, 0.0, 10.0, 10.0], "range": range, "question": "q", "answer": "a",
+            "target": {"class": "car", "center": [5.0, 0.0, 0.0], "size_lwh": [4.0, w, 1.5], "yaw_deg": 0.0},
+            "prediction": "The object is a car, location: (5.0, 0.0), length: 4.0, width: 2.0, height: 1.5, angles in degrees: 0.0",
+        })
+    };
+    let p = write(
+        tmp.path(),
+        "b.jsonl",
+        &format!(
+            "{}\n{}\n{}\n",
+            rec("ok", "0-15", 2.0),
+            rec("far", "60-90", 2.0),
+            rec("neg", "0-15", -2.0)
+        ),
+    );
+    let r = saqa::eval::grounding::evaluate(&p, None).unwrap();
+    assert_eq!(r.n, 1);
+    assert!((r.miou - 1.0).abs() < 1e-9, "{}", r.miou);
+    let lines: Vec<usize> = r.problems.iter().map(|p| p.line).collect();
+    assert_eq!(lines, vec![2, 3], "{:?}", r.problems);
+}

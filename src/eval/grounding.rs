@@ -97,14 +97,41 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
     if let Some(b) = bench_lines {
         problems.extend(b.problems.iter().cloned());
     }
-    let (found, _) = unique_records::<GroundingRecord>(
+    let (found, first_line) = unique_records::<GroundingRecord>(
         record_source,
         &record_file,
         "grounding benchmark record",
         |r| &r.id,
         &mut problems,
     );
-    records.extend(found);
+    // A record that belongs to no distance group, or whose GT box is not a
+    // box, cannot be scored: listed and left out (not counted in `n`).
+    for r in found {
+        let t = &r.target;
+        let why = if !RANGES.iter().any(|g| g.0 == r.range) {
+            Some(format!(
+                "range {:?} is not one of 0-15, 15-30, 30-45, 45-inf",
+                r.range
+            ))
+        } else if !t.size_lwh.iter().all(|v| v.is_finite() && *v > 0.0)
+            || !t.center.iter().chain([&t.yaw_deg]).all(|v| v.is_finite())
+        {
+            Some(format!(
+                "target box (centre {:?}, size {:?}, yaw {}) needs finite numbers and positive sizes",
+                t.center, t.size_lwh, t.yaw_deg
+            ))
+        } else {
+            None
+        };
+        match why {
+            Some(message) => problems.push(Problem {
+                file: record_file.clone(),
+                line: first_line.get(&r.id).copied().unwrap_or(0),
+                message: format!("benchmark record {:?}: {message}; left out", r.id),
+            }),
+            None => records.push(r),
+        }
+    }
     let known: HashMap<&str, ()> = records.iter().map(|r| (r.id.as_str(), ())).collect();
     let mut pred_seen: HashMap<String, usize> = HashMap::new();
     for (line, m) in &pred_lines.records {
