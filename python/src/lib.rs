@@ -386,12 +386,22 @@ impl Dataset {
         match shape {
             Some((n, h, w)) => {
                 let (buffer, items) = native(py, move || {
+                    use rayon::prelude::*;
                     let mut items = items;
                     let frame = h * w * 3;
-                    let mut buffer = Vec::with_capacity(items.len() * n * frame);
+                    // Zeroed lazily by the allocator; the pages are first
+                    // touched by the parallel copy below.
+                    let mut buffer = vec![0u8; items.len() * n * frame];
+                    let sources: Vec<&[u8]> = items
+                        .iter()
+                        .flat_map(|it| it.images.iter().map(|c| c.rgb.as_raw().as_slice()))
+                        .collect();
+                    buffer
+                        .par_chunks_mut(frame)
+                        .zip(sources)
+                        .for_each(|(dst, src)| dst.copy_from_slice(src));
                     for it in &mut items {
                         for c in &mut it.images {
-                            buffer.extend_from_slice(c.rgb.as_raw());
                             c.rgb = image::RgbImage::new(0, 0);
                         }
                     }
