@@ -17,7 +17,7 @@ use crate::openlane::SubsetIndex;
 #[derive(Debug, thiserror::Error)]
 pub enum SplitError {
     #[error(
-        "{}: no split file. Pass --splits FILE, a JSON object of scene-name lists \
+        "{}: no split file. Give a splits file, a JSON object of scene-name lists \
          ({{\"train\": [\"scene-0001\", ...], \"val\": [...]}}), or write one with nuscenes-devkit: \
          python3 -c \"import json; from nuscenes.utils.splits import create_splits_scenes as c; \
          json.dump(c(), open('splits.json', 'w'))\"",

@@ -51,8 +51,8 @@ pub struct PlanningArgs {
     /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps.
     #[arg(long)]
     map_dir: Option<PathBuf>,
-    #[arg(long, value_parser = ["omnidrive", "bevplanner"], default_value = "omnidrive")]
-    protocol: String,
+    #[arg(long, value_enum, default_value_t = Protocol::Omnidrive)]
+    protocol: Protocol,
 }
 
 fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
@@ -114,11 +114,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         Which::Planning(a) => {
             let ds = a.common.dataset.resolve()?;
             let (db, tokens) = samples(&a.common)?;
-            let protocol = if a.protocol == "bevplanner" {
-                Protocol::Bevplanner
-            } else {
-                Protocol::Omnidrive
-            };
+            let protocol = a.protocol;
             let map_dir = a
                 .map_dir
                 .clone()

@@ -26,8 +26,8 @@ pub enum Which {
         #[arg(long)]
         gt: PathBuf,
         /// The protocol the GT records must follow.
-        #[arg(long, value_parser = ["omnidrive", "bevplanner"], default_value = "omnidrive")]
-        protocol: String,
+        #[arg(long, value_enum, default_value_t = planning::Protocol::Omnidrive)]
+        protocol: planning::Protocol,
         #[arg(long)]
         json: bool,
     },
@@ -105,14 +105,10 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             json,
         } => {
             let r = planning::evaluate(&predictions, &gt)?;
-            let want = if protocol == "bevplanner" {
-                planning::Protocol::Bevplanner
-            } else {
-                planning::Protocol::Omnidrive
-            };
+            let want = protocol;
             if r.protocol.is_some_and(|p| p != want) {
                 bail!(
-                    "{} holds {:?} GT records but --protocol is {protocol}",
+                    "{} holds {:?} GT records but --protocol is {want:?}",
                     gt.display(),
                     r.protocol.unwrap_or(want)
                 );

@@ -43,8 +43,8 @@ pub struct Args {
     /// contents are deleted). A file or symbolic link is never replaced.
     #[arg(long)]
     force: bool,
-    #[arg(long, value_parser = ["jsonl", "llava"], default_value = "jsonl")]
-    format: String,
+    #[arg(long, value_enum, default_value_t = Format::Jsonl)]
+    format: Format,
     /// A folder of <TASK>.json phrasings replacing the bundled templates/.
     #[arg(long)]
     templates: Option<PathBuf>,
@@ -104,11 +104,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         shard: args.shard,
         out: args.out.clone(),
-        format: if args.format == "llava" {
-            Format::Llava
-        } else {
-            Format::Jsonl
-        },
+        format: args.format,
         task_config: TaskConfig {
             min_box_px: args.min_box_px,
             min_lidar_pts_masked: args.min_lidar_pts,

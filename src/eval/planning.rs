@@ -20,7 +20,7 @@ use super::input::{InputError, JsonLines, Problem, kind, read_jsonl, str_field};
 use super::raster::{GRID, Grid, PixelRule, box_cells, dx, to_cell};
 
 /// The protocol a GT record follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Protocol {
     Omnidrive,

@@ -30,7 +30,7 @@ use crate::scene::{CameraChannel, Scene};
 use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
 
 /// Output layout.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
     /// `qa.jsonl` only.
     Jsonl,
@@ -418,15 +418,7 @@ fn render_images(
         )
         .map_err(|e| GenerateError::Image {
             path: camera.image_path.clone(),
-            message: if camera.image_path.exists() {
-                e.message
-            } else {
-                format!(
-                    "{} (SP-03, SP-04 and SR-03 draw on the camera images; \
-                     --no-images writes text-only records for a dataroot without them)",
-                    e.message
-                )
-            },
+            message: e.message,
         })?;
         let Some(geometry) = draw_prompts(&mut img, camera.channel, &prompts, pair.task, input)
         else {

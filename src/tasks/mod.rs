@@ -181,7 +181,7 @@ impl Skip {
             Skip::NoObject => "no observable object",
             Skip::NoFuture => "no object with a future annotation",
             Skip::NoPair => "fewer than two candidates",
-            Skip::Exhausted => "fewer distinct choices than --per-sample",
+            Skip::Exhausted => "fewer distinct choices than draws asked per sample",
             Skip::ArrowDoesNotFit => "no arrow fits in the image",
         }
     }
