@@ -14,11 +14,44 @@
 
 use nalgebra::Point3;
 
-use crate::eval::planning::{DrivablePolygon, PlanningGt, Protocol, STEPS};
 use crate::nuscenes::map_expansion::{MapExpansion, MapPolygon};
 use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
 use crate::scene::{DetectionClass, Scene};
+use serde::{Deserialize, Serialize};
 
+/// The protocol a GT record follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Protocol {
+    Omnidrive,
+    Bevplanner,
+}
+
+/// A polygon with holes, ego frame, metres.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DrivablePolygon {
+    pub exterior: Vec<[f64; 2]>,
+    #[serde(default)]
+    pub holes: Vec<Vec<[f64; 2]>>,
+}
+
+/// One self-contained GT record (written by `saqa bench planning`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanningGt {
+    pub sample_token: String,
+    pub protocol: Protocol,
+    /// 6 waypoints at 0.5 s, current ego frame, metres.
+    pub gt_trajectory: Vec<[f64; 2]>,
+    /// Per future step: boxes `[x, y, l, w, yaw_rad]`.
+    pub obstacles: Vec<Vec<[f64; 5]>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drivable: Option<Vec<DrivablePolygon>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub boundary: Option<Vec<Vec<[f64; 2]>>>,
+}
+
+/// Waypoints of a trajectory (0.5 s apart, 3 s).
+pub const STEPS: usize = 6;
 /// The GT record of a sample, or `None` when it has fewer than 6 future keyframes.
 pub fn frame_record(
     db: &NuScenes,

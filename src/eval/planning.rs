@@ -14,43 +14,13 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 use super::input::{InputError, JsonLines, Problem, kind, read_jsonl, str_field};
 use super::raster::{GRID, Grid, PixelRule, box_cells, dx, to_cell};
 
-/// The protocol a GT record follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum Protocol {
-    Omnidrive,
-    Bevplanner,
-}
+pub use crate::bench::planning::{DrivablePolygon, PlanningGt, Protocol, STEPS};
 
-/// A polygon with holes, ego frame, metres.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DrivablePolygon {
-    pub exterior: Vec<[f64; 2]>,
-    #[serde(default)]
-    pub holes: Vec<Vec<[f64; 2]>>,
-}
-
-/// One self-contained GT record (written by `saqa bench planning`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct PlanningGt {
-    pub sample_token: String,
-    pub protocol: Protocol,
-    /// 6 waypoints at 0.5 s, current ego frame, metres.
-    pub gt_trajectory: Vec<[f64; 2]>,
-    /// Per future step: boxes `[x, y, l, w, yaw_rad]`.
-    pub obstacles: Vec<Vec<[f64; 5]>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub drivable: Option<Vec<DrivablePolygon>>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub boundary: Option<Vec<Vec<[f64; 2]>>>,
-}
-
-pub const STEPS: usize = 6;
 /// Ego footprint for collisions (and, 4.08 x 1.85, for intersections), and its centre ahead of the origin.
 pub const EGO_LENGTH_M: f64 = 4.084;
 pub const EGO_WIDTH_M: f64 = 1.85;
