@@ -511,3 +511,44 @@ fn grounding_records_of_no_group_or_no_box_are_listed_and_left_out() {
     let lines: Vec<usize> = r.problems.iter().map(|p| p.line).collect();
     assert_eq!(lines, vec![2, 3], "{:?}", r.problems);
 }
+
+fn map_with(
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> Result<saqa::nuscenes::map_expansion::MapExpansion, saqa::nuscenes::map_expansion::MapError> {
+    let src = fixtures().join("nuscenes/maps/expansion/synth-town.json");
+    let mut v = common::read_json(&src);
+    edit(&mut v);
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("synth-town.json");
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+    saqa::nuscenes::map_expansion::MapExpansion::load_file(&p, "synth-town")
+}
+
+#[test]
+fn map_expansion_reads_real_v1_3_quirks_and_refuses_older_versions() {
+    let base = map_with(|_| {}).unwrap();
+    let m = map_with(|v| {
+        v["polygon"].as_array_mut().unwrap().push(serde_json::json!(
+            {"token": null, "exterior_node_tokens": [], "holes": []}
+        ));
+        v["road_block"] =
+            serde_json::json!([{"token": "rb", "polygon_token": null, "from_edge_line_token": ""}]);
+        v["lane"].as_array_mut().unwrap().push(serde_json::json!(
+            {"token": "l-empty", "polygon_token": "", "lane_type": "CAR"}
+        ));
+        v["line"] = serde_json::json!([{"token": "ln", "node_tokens": []}]);
+        v["traffic_light"] =
+            serde_json::json!([{"token": "tl", "line_token": "ln", "items": [{"rel_pos": null}]}]);
+    })
+    .unwrap();
+    assert_eq!(m.drivable_area, base.drivable_area);
+    assert_eq!(m.lanes, base.lanes);
+    assert_eq!(m.without_polygon, 1);
+    let err = map_with(|v| v["version"] = "1.2".into())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("version \"1.2\"") && err.contains("1.3"),
+        "{err}"
+    );
+}

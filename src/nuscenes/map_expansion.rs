@@ -2,7 +2,12 @@
 //! drivable-area, road-segment and lane polygons, in global metres.
 //!
 //! Only the layers saqa uses are read (`node`, `polygon`, `drivable_area`,
-//! `road_segment`, `lane`); the real files' other layers are ignored.
+//! `road_segment`, `lane`); the real files' other layers (`road_block`,
+//! `line`, `traffic_light`, ...) and keys are ignored, in any order. Real v1.3
+//! files have polygons with a `null` token and records whose polygon token
+//! is `null` or `""`: such records name no polygon and are counted in
+//! [`MapExpansion::without_polygon`], not read. Versions below 1.3 are
+//! refused, as nuscenes-devkit does.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -24,6 +29,8 @@ pub enum MapError {
         column: usize,
         message: String,
     },
+    #[error("{}: map expansion version {found:?}; saqa reads 1.3 and later (nuscenes-devkit refuses older files too)", path.display())]
+    Version { path: PathBuf, found: String },
     #[error("{}: {layer} record {index} (token {token}): {message}", path.display())]
     Record {
         path: PathBuf,
@@ -48,7 +55,8 @@ pub struct RawHole {
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawPolygon {
-    pub token: String,
+    /// `null` in some real v1.3 polygons (nothing can name them).
+    pub token: Option<String>,
     pub exterior_node_tokens: Vec<String>,
     #[serde(default)]
     pub holes: Vec<RawHole>,
@@ -57,13 +65,15 @@ pub struct RawPolygon {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawDrivableArea {
     pub token: String,
-    pub polygon_tokens: Vec<String>,
+    pub polygon_tokens: Vec<Option<String>>,
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawPolygonRecord {
     pub token: String,
-    pub polygon_token: String,
+    /// `null` or `""` when the record has no polygon.
+    #[serde(default)]
+    pub polygon_token: Option<String>,
 }
 
 /// The layers of a map-expansion file that saqa reads.
@@ -95,6 +105,23 @@ pub struct MapExpansion {
     pub drivable_area: Vec<MapPolygon>,
     pub road_segments: Vec<MapPolygon>,
     pub lanes: Vec<MapPolygon>,
+    /// Records of the read layers that name no polygon (`null` or `""`).
+    pub without_polygon: usize,
+}
+
+/// Whether a map expansion `version` ("1.3", "v1.3", "1.3.1") is 1.3 or later;
+/// a file without one is taken as current.
+fn version_at_least_1_3(version: &str) -> bool {
+    let v = version.trim().trim_start_matches(['v', 'V']);
+    if v.is_empty() {
+        return true;
+    }
+    let mut parts = v.split('.').map(|p| p.parse::<u32>());
+    match (parts.next(), parts.next()) {
+        (Some(Ok(major)), Some(Ok(minor))) => (major, minor) >= (1, 3),
+        (Some(Ok(major)), None) => major > 1,
+        _ => false,
+    }
 }
 
 /// `DATAROOT/maps/expansion/<location>.json`.
@@ -126,6 +153,12 @@ impl MapExpansion {
                 message: at.message,
             }
         })?;
+        if !version_at_least_1_3(&raw.version) {
+            return Err(MapError::Version {
+                path: path.clone(),
+                found: raw.version.clone(),
+            });
+        }
         let err =
             |layer: &'static str, index: usize, token: &str, message: String| MapError::Record {
                 path: path.clone(),
@@ -141,17 +174,15 @@ impl MapExpansion {
             .collect();
         let mut polygons: HashMap<&str, MapPolygon> = HashMap::new();
         for (i, p) in raw.polygon.iter().enumerate() {
+            let Some(token) = p.token.as_deref() else {
+                continue;
+            };
             let ring = |tokens: &[String]| -> Result<Vec<[f64; 2]>, MapError> {
                 tokens
                     .iter()
                     .map(|t| {
                         nodes.get(t.as_str()).copied().ok_or_else(|| {
-                            err(
-                                "polygon",
-                                i,
-                                &p.token,
-                                format!("node {t:?} is not in `node`"),
-                            )
+                            err("polygon", i, token, format!("node {t:?} is not in `node`"))
                         })
                     })
                     .collect()
@@ -161,7 +192,7 @@ impl MapExpansion {
                 return Err(err(
                     "polygon",
                     i,
-                    &p.token,
+                    token,
                     "exterior needs at least 3 nodes".into(),
                 ));
             }
@@ -170,7 +201,7 @@ impl MapExpansion {
                 .iter()
                 .map(|h| ring(&h.node_tokens))
                 .collect::<Result<_, _>>()?;
-            polygons.insert(p.token.as_str(), MapPolygon { exterior, holes });
+            polygons.insert(token, MapPolygon { exterior, holes });
         }
         let resolve = |layer: &'static str, i: usize, token: &str, polygon: &str| {
             polygons.get(polygon).cloned().ok_or_else(|| {
@@ -182,29 +213,35 @@ impl MapExpansion {
                 )
             })
         };
+        let named = |t: &Option<String>| t.as_deref().filter(|t| !t.is_empty()).map(str::to_string);
+        let mut without_polygon = 0;
         let mut drivable_area = Vec::new();
         for (i, d) in raw.drivable_area.iter().enumerate() {
             for p in &d.polygon_tokens {
-                drivable_area.push(resolve("drivable_area", i, &d.token, p)?);
+                match named(p) {
+                    Some(p) => drivable_area.push(resolve("drivable_area", i, &d.token, &p)?),
+                    None => without_polygon += 1,
+                }
             }
         }
-        let road_segments = raw
-            .road_segment
-            .iter()
-            .enumerate()
-            .map(|(i, r)| resolve("road_segment", i, &r.token, &r.polygon_token))
-            .collect::<Result<_, _>>()?;
-        let lanes = raw
-            .lane
-            .iter()
-            .enumerate()
-            .map(|(i, r)| resolve("lane", i, &r.token, &r.polygon_token))
-            .collect::<Result<_, _>>()?;
+        let mut layer = |name: &'static str, records: &[RawPolygonRecord]| {
+            let mut out = Vec::new();
+            for (i, r) in records.iter().enumerate() {
+                match named(&r.polygon_token) {
+                    Some(p) => out.push(resolve(name, i, &r.token, &p)?),
+                    None => without_polygon += 1,
+                }
+            }
+            Ok::<_, MapError>(out)
+        };
+        let road_segments = layer("road_segment", &raw.road_segment)?;
+        let lanes = layer("lane", &raw.lane)?;
         Ok(MapExpansion {
             location: location.to_string(),
             drivable_area,
             road_segments,
             lanes,
+            without_polygon,
         })
     }
 }
