@@ -69,23 +69,25 @@ pub fn tokenize(text: &str) -> String {
     tokens.join(" ")
 }
 
-type Counts = HashMap<Vec<String>, usize>;
+/// n-gram counts; an n-gram is a slice of its text's words (no copies, so
+/// memory stays near-linear in the input; ordered as the words' text).
+type Counts<'a> = HashMap<&'a [&'a str], usize>;
 
 /// CIDEr's per-order tf-idf vectors, their norms, and the "length".
-type TfIdf = (Vec<HashMap<Vec<String>, f64>>, [f64; 4], usize);
+type TfIdf<'a> = (Vec<HashMap<&'a [&'a str], f64>>, [f64; 4], usize);
 
-fn ngrams(words: &[String], n: usize) -> Counts {
+fn ngrams<'a>(words: &'a [&'a str], n: usize) -> Counts<'a> {
     let mut c = Counts::new();
     for k in 1..=n {
         for w in words.windows(k) {
-            *c.entry(w.to_vec()).or_default() += 1;
+            *c.entry(w).or_default() += 1;
         }
     }
     c
 }
 
-fn split_ws(s: &str) -> Vec<String> {
-    s.split_whitespace().map(String::from).collect()
+fn split_ws(s: &str) -> Vec<&str> {
+    s.split_whitespace().collect()
 }
 
 /// pycocoevalcap BLEU-1..4 over the corpus.
@@ -98,12 +100,12 @@ pub fn bleu(hyps: &[String], refs: &[Vec<String>]) -> [f64; 4] {
     for (hyp, rs) in hyps.iter().zip(refs) {
         let words = split_ws(hyp);
         let testlen = words.len();
+        let ref_words: Vec<Vec<&str>> = rs.iter().map(|r| split_ws(r)).collect();
         let mut maxcounts: Counts = Counts::new();
         let mut reflens = Vec::new();
-        for r in rs {
-            let rw = split_ws(r);
+        for rw in &ref_words {
             reflens.push(rw.len());
-            for (g, c) in ngrams(&rw, N) {
+            for (g, c) in ngrams(rw, N) {
                 let e = maxcounts.entry(g).or_default();
                 *e = (*e).max(c);
             }
@@ -120,7 +122,7 @@ pub fn bleu(hyps: &[String], refs: &[Vec<String>]) -> [f64; 4] {
             *g += (testlen + 1).saturating_sub(k + 1);
         }
         for (g, c) in ngrams(&words, N) {
-            correct[g.len() - 1] += c.min(maxcounts.get(&g).copied().unwrap_or(0));
+            correct[g.len() - 1] += c.min(maxcounts.get(g).copied().unwrap_or(0));
         }
     }
     let mut out = [0.0; N];
@@ -177,14 +179,19 @@ pub fn rouge_l(hyp: &str, refs: &[String]) -> f64 {
 pub fn cider(hyps: &[String], refs: &[Vec<String>]) -> Vec<f64> {
     const N: usize = 4;
     let sigma: f64 = 6.0;
-    let crefs: Vec<Vec<Counts>> = refs
+    let ref_words: Vec<Vec<Vec<&str>>> = refs
         .iter()
-        .map(|rs| rs.iter().map(|r| ngrams(&split_ws(r), N)).collect())
+        .map(|rs| rs.iter().map(|r| split_ws(r)).collect())
         .collect();
-    let ctest: Vec<Counts> = hyps.iter().map(|h| ngrams(&split_ws(h), N)).collect();
-    let mut df: HashMap<&Vec<String>, f64> = HashMap::new();
+    let hyp_words: Vec<Vec<&str>> = hyps.iter().map(|h| split_ws(h)).collect();
+    let crefs: Vec<Vec<Counts>> = ref_words
+        .iter()
+        .map(|rs| rs.iter().map(|w| ngrams(w, N)).collect())
+        .collect();
+    let ctest: Vec<Counts> = hyp_words.iter().map(|w| ngrams(w, N)).collect();
+    let mut df: HashMap<&[&str], f64> = HashMap::new();
     for rs in &crefs {
-        let mut seen: Vec<&Vec<String>> = rs.iter().flat_map(|r| r.keys()).collect();
+        let mut seen: Vec<&[&str]> = rs.iter().flat_map(|r| r.keys().copied()).collect();
         seen.sort();
         seen.dedup();
         for g in seen {
@@ -192,25 +199,27 @@ pub fn cider(hyps: &[String], refs: &[Vec<String>]) -> Vec<f64> {
         }
     }
     let ref_len = (crefs.len() as f64).ln();
-    let vec_of = |cnts: &Counts| -> TfIdf {
-        let mut vec: Vec<HashMap<Vec<String>, f64>> = vec![HashMap::new(); N];
+    fn tf_idf<'a>(cnts: &Counts<'a>, df: &HashMap<&[&str], f64>, ref_len: f64) -> TfIdf<'a> {
+        const N: usize = 4;
+        let mut vec: Vec<HashMap<&'a [&'a str], f64>> = vec![HashMap::new(); N];
         let mut norm = [0.0f64; N];
         let mut length = 0usize;
         // Sorted so the float sums run in one fixed order.
-        let mut items: Vec<(&Vec<String>, &usize)> = cnts.iter().collect();
+        let mut items: Vec<(&'a [&'a str], &usize)> = cnts.iter().map(|(g, c)| (*g, c)).collect();
         items.sort();
         for (g, tf) in items {
             let d = df.get(g).copied().unwrap_or(0.0).max(1.0).ln();
             let n = g.len() - 1;
             let v = *tf as f64 * (ref_len - d);
-            vec[n].insert(g.clone(), v);
+            vec[n].insert(g, v);
             norm[n] += v * v;
             if n == 1 {
                 length += tf;
             }
         }
         (vec, norm.map(f64::sqrt), length)
-    };
+    }
+    let vec_of = |cnts| tf_idf(cnts, &df, ref_len);
     let mut scores = Vec::with_capacity(hyps.len());
     for (test, rs) in ctest.iter().zip(&crefs) {
         let (vh, nh, lh) = vec_of(test);
