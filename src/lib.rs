@@ -3,9 +3,17 @@
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an
 //! ego-frame model of each keyframe ([`scene::Scene`]), turns it into SA-QA
 //! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`](mod@bench))
-//! and evaluates model answers ([`eval`]). With the `model` feature, the
-//! Gradual Fusion Q-Former (`model`). Dependencies point one way: geometry
-//! <- scene <- readers, tasks, render, eval <- loader <- model <- cli.
+//! and evaluates model answers ([`eval`]). [`source`] opens a dataset (tables,
+//! lanes, splits) as the CLI and the Python package do. With the `model`
+//! feature, the Gradual Fusion Q-Former (`model`).
+//!
+//! Layers, lowest first: `geometry`, `files`, `output`, `seed` (no saqa
+//! imports); `scene` with the readers `nuscenes` and `openlane`, then
+//! `splits` and `source`; `tasks`, `render` and `generate`; `bench`, then
+//! `eval` (which imports bench's record types, never the other way);
+//! `loader`; `model`; `cli`. Not yet one-way: `scene` and the readers refer
+//! to each other, `render` uses `generate`'s prompt geometry and QA records
+//! (the `show` picture), and `tasks` uses `render`'s arrow layout.
 
 pub mod bench;
 pub mod cli;
