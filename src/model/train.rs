@@ -424,16 +424,22 @@ fn run(
     let msg = |e: &dyn std::fmt::Display| candle_core::Error::Msg(e.to_string());
     let preds_path = weights.with_extension("grounding.jsonl");
     let mut lines = String::new();
+    let mut values = Vec::new();
     for (frame, recs) in heldout {
         for (rec, cam) in recs {
             let mut v = serde_json::to_value(rec).map_err(|e| msg(&e))?;
             v["prediction"] = answer(&model, frame, with_points, rec, cam)?.into();
             lines.push_str(&v.to_string());
             lines.push('\n');
+            values.push(v);
         }
     }
+    // Written for others to check; evaluated from memory, as the file would be.
     crate::output::write_atomic(&preds_path, lines.as_bytes()).map_err(|e| msg(&e))?;
-    let report = crate::eval::grounding::evaluate(&preds_path, None).map_err(|e| msg(&e))?;
+    let preds =
+        crate::eval::input::JsonLines::from_values(&preds_path.display().to_string(), values)
+            .map_err(|e| msg(&e))?;
+    let report = crate::eval::grounding::evaluate_lines(&preds, None);
     vm.save(weights)?;
     Ok(RunReport {
         heldout_miou: report.miou,
