@@ -35,10 +35,11 @@ fn inside(r: &Rect, p: [f64; 2]) -> bool {
 fn arrows_point_into_their_boxes_from_outside() {
     let mut drawn = 0;
     for scene in scenes() {
-        for (i, (_, camera, rect)) in candidates(&scene, &TaskConfig::default())
+        for (i, c) in candidates(&scene, &TaskConfig::default())
             .into_iter()
             .enumerate()
         {
+            let (camera, rect) = (c.camera, c.box_2d);
             let view = scene.camera(camera).unwrap();
             let source = image::open(&view.image_path).unwrap().to_rgb8();
             let mut rng = rand_pcg::Pcg64::seed_from_u64(i as u64);
@@ -86,7 +87,8 @@ fn arrows_point_into_their_boxes_from_outside() {
 #[test]
 fn masks_fill_their_box_and_nothing_else() {
     let scene = &scenes()[0];
-    for (_, camera, rect) in candidates(scene, &TaskConfig::default()) {
+    for c in candidates(scene, &TaskConfig::default()) {
+        let (camera, rect) = (c.camera, c.box_2d);
         let source = image::open(&scene.camera(camera).unwrap().image_path)
             .unwrap()
             .to_rgb8();

@@ -46,12 +46,9 @@ pub fn frame_records(
     templates: &Templates,
     config: &TaskConfig,
 ) -> Vec<GroundingRecord> {
-    let mut groups: BTreeMap<
-        usize,
-        Vec<(usize, crate::scene::CameraChannel, crate::geometry::Rect)>,
-    > = BTreeMap::new();
+    let mut groups: BTreeMap<usize, Vec<crate::tasks::Candidate>> = BTreeMap::new();
     for c in candidates(scene, config) {
-        let o = &scene.objects[c.0];
+        let o = &scene.objects[c.object];
         let d = o.box_in_ego.center.x.hypot(o.box_in_ego.center.y);
         let range = range_of(d);
         let g = RANGES.iter().position(|r| r.0 == range).unwrap_or(3);
@@ -70,14 +67,19 @@ pub fn frame_records(
         // Uniform over the group's objects (not over object-camera pairs, which
         // would favour objects seen by two cameras); the object's camera is the
         // one where its 2D box is largest.
-        let mut objects: Vec<usize> = members.iter().map(|m| m.0).collect();
+        let mut objects: Vec<usize> = members.iter().map(|m| m.object).collect();
         objects.dedup();
         let pick = objects[rng.random_range(0..objects.len())];
-        let Some(&(i, camera, rect)) = members.iter().filter(|m| m.0 == pick).max_by(|a, b| {
-            (a.2.width() * a.2.height())
-                .total_cmp(&(b.2.width() * b.2.height()))
-                .then(b.1.cmp(&a.1))
-        }) else {
+        let Some(&crate::tasks::Candidate {
+            object: i,
+            camera,
+            box_2d: rect,
+        }) = members.iter().filter(|m| m.object == pick).max_by(|a, b| {
+            (a.box_2d.width() * a.box_2d.height())
+                .total_cmp(&(b.box_2d.width() * b.box_2d.height()))
+                .then(b.camera.cmp(&a.camera))
+        })
+        else {
             continue;
         };
         let o = &scene.objects[i];

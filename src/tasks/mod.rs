@@ -266,9 +266,19 @@ pub trait Task: Sync {
     fn draw(&self, input: &TaskInput) -> Result<Draft, Skip>;
 }
 
-/// Objects that are candidates in some camera: (object index, camera, 2D box),
-/// in (annotation token, camera) order.
-pub fn candidates(scene: &Scene, config: &TaskConfig) -> Vec<(usize, CameraChannel, Rect)> {
+/// An object that is a candidate (SPEC sec. 1) in one camera.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Candidate {
+    /// Index into `scene.objects`.
+    pub object: usize,
+    /// The camera it is a candidate in.
+    pub camera: CameraChannel,
+    /// Its 2D box in that camera, pixels.
+    pub box_2d: Rect,
+}
+
+/// Objects that are candidates in some camera, in (annotation token, camera) order.
+pub fn candidates(scene: &Scene, config: &TaskConfig) -> Vec<Candidate> {
     let mut out = Vec::new();
     for (i, o) in scene.objects.iter().enumerate() {
         if o.class.is_none() {
@@ -276,7 +286,11 @@ pub fn candidates(scene: &Scene, config: &TaskConfig) -> Vec<(usize, CameraChann
         }
         for (camera, rect) in &o.boxes_2d {
             if o.is_candidate(*camera, config.min_box_px) {
-                out.push((i, *camera, *rect));
+                out.push(Candidate {
+                    object: i,
+                    camera: *camera,
+                    box_2d: *rect,
+                });
             }
         }
     }

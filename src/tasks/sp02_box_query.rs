@@ -17,8 +17,8 @@
 use std::collections::BTreeMap;
 
 use super::{
-    Draft, OBJECT_SLOTS, ObjectTarget, Prompt, Skip, Target, Task, TaskId, TaskInput, TemplateSpec,
-    candidates, format, object_slots,
+    Candidate, Draft, OBJECT_SLOTS, ObjectTarget, Prompt, Skip, Target, Task, TaskId, TaskInput,
+    TemplateSpec, candidates, format, object_slots,
 };
 use crate::geometry::Rect;
 use crate::scene::CameraChannel;
@@ -67,9 +67,9 @@ pub(super) fn pick_candidate(
     }
     let eligible: Vec<_> = all
         .into_iter()
-        .filter(|(i, _, _)| {
+        .filter(|c| {
             min_lidar_pts == 0
-                || scene.objects[*i]
+                || scene.objects[c.object]
                     .num_lidar_pts
                     .is_some_and(|n| n >= min_lidar_pts)
         })
@@ -77,7 +77,11 @@ pub(super) fn pick_candidate(
     if eligible.is_empty() {
         return Err(Skip::NoLidarCandidate);
     }
-    let (i, camera, rect) = eligible[input.kth_choice(task, eligible.len())?];
+    let Candidate {
+        object: i,
+        camera,
+        box_2d: rect,
+    } = eligible[input.kth_choice(task, eligible.len())?];
     let mut target = ObjectTarget::of(&scene.objects[i]).ok_or(Skip::NoCandidate)?;
     target.camera = Some(camera.name().to_string());
     target.box_2d = Some(rect.to_array());

@@ -37,7 +37,7 @@ impl Task for Sr03 {
 
     fn draw(&self, input: &TaskInput) -> Result<Draft, Skip> {
         let all = candidates(input.scene, input.config);
-        let mut objects: Vec<usize> = all.iter().map(|c| c.0).collect();
+        let mut objects: Vec<usize> = all.iter().map(|c| c.object).collect();
         objects.dedup();
         if objects.len() < 2 {
             return Err(if all.is_empty() {
@@ -48,8 +48,16 @@ impl Task for Sr03 {
         }
         let mut rng = input.rng(self.id(), "pair");
         let first = all[rng.random_range(0..all.len())];
-        let others: Vec<_> = all.iter().filter(|c| c.0 != first.0).copied().collect();
-        let cross: Vec<_> = others.iter().filter(|c| c.1 != first.1).copied().collect();
+        let others: Vec<_> = all
+            .iter()
+            .filter(|c| c.object != first.object)
+            .copied()
+            .collect();
+        let cross: Vec<_> = others
+            .iter()
+            .filter(|c| c.camera != first.camera)
+            .copied()
+            .collect();
         let pool = if !cross.is_empty() && rng.random_bool(input.config.cross_camera_probability) {
             &cross
         } else {
@@ -57,14 +65,13 @@ impl Task for Sr03 {
         };
         let second = pool[rng.random_range(0..pool.len())];
 
-        let target =
-            |(i, camera, rect): (usize, crate::scene::CameraChannel, crate::geometry::Rect)| {
-                ObjectTarget::of(&input.scene.objects[i]).map(|mut t| {
-                    t.camera = Some(camera.name().to_string());
-                    t.box_2d = Some(rect.to_array());
-                    t
-                })
-            };
+        let target = |c: super::Candidate| {
+            ObjectTarget::of(&input.scene.objects[c.object]).map(|mut t| {
+                t.camera = Some(c.camera.name().to_string());
+                t.box_2d = Some(c.box_2d.to_array());
+                t
+            })
+        };
         let (a, b) = (
             target(first).ok_or(Skip::NoPair)?,
             target(second).ok_or(Skip::NoPair)?,
@@ -79,12 +86,12 @@ impl Task for Sr03 {
             answer: BTreeMap::from([("distance", format::unsigned(d))]),
             prompts: vec![
                 Prompt::Arrow {
-                    camera: first.1,
-                    box_2d: first.2,
+                    camera: first.camera,
+                    box_2d: first.box_2d,
                 },
                 Prompt::Arrow {
-                    camera: second.1,
-                    box_2d: second.2,
+                    camera: second.camera,
+                    box_2d: second.box_2d,
                 },
             ],
             target: Target::Distance {
