@@ -35,3 +35,22 @@ pub mod source;
 pub mod splits;
 pub mod synth;
 pub mod tasks;
+
+/// An error and its causes joined by ": ", leaving out a cause whose text
+/// the message already ends with (library errors often name their source):
+/// what the CLI prints, and the Python package's `SaqaError` message.
+pub fn error_message(err: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = String::new();
+    let mut cause = Some(err);
+    while let Some(c) = cause {
+        let part = c.to_string();
+        if !text.ends_with(&part) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&part);
+        }
+        cause = c.source();
+    }
+    text
+}

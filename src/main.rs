@@ -20,19 +20,6 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// The error and its causes joined by ": ", leaving out a cause whose text
-/// the message already ends with (library errors often name their source).
 fn message(err: &anyhow::Error) -> String {
-    let mut text = String::new();
-    for cause in err.chain() {
-        let part = cause.to_string();
-        if text.ends_with(&part) {
-            continue;
-        }
-        if !text.is_empty() {
-            text.push_str(": ");
-        }
-        text.push_str(&part);
-    }
-    text
+    saqa::error_message(err.as_ref())
 }

@@ -189,6 +189,11 @@ impl FolderLock {
                     return Err(io_err(lock, source).into());
                 }
             }
+            // Mark the file as saqa's, so that only such a file is ever removed.
+            if file.metadata().is_ok_and(|m| m.len() == 0) {
+                use std::io::Write;
+                let _ = (&file).write_all(LOCK_TEXT);
+            }
             // A run that finished removed the file after we opened it: our lock is
             // on a file nobody else will open again, so take a fresh one.
             if same_file(&file, lock) {
@@ -215,10 +220,16 @@ fn same_file(_file: &std::fs::File, path: &Path) -> bool {
     path.exists()
 }
 
+/// What a lock file saqa made holds.
+const LOCK_TEXT: &[u8] = b"saqa lock\n";
+
 impl Drop for FolderLock {
     fn drop(&mut self) {
-        // Remove while still holding the lock, so no waiter locks a dead file.
-        let _ = std::fs::remove_file(&self.path);
+        // Remove while still holding the lock, so no waiter locks a dead
+        // file; and only a file saqa made (a user's file of that name stays).
+        if std::fs::read(&self.path).is_ok_and(|b| b == LOCK_TEXT) {
+            let _ = std::fs::remove_file(&self.path);
+        }
         drop(self.file.take());
     }
 }
@@ -318,15 +329,20 @@ impl OutputFolder {
         for e in entries.flatten() {
             let file_name = e.file_name().to_string_lossy().into_owned();
             let path = e.path();
-            let is_ours = |p: &Path| {
-                p.is_dir()
+            // Ours: named `<prefix><pid>` and holding our marker (or empty,
+            // a run killed before it wrote the marker).
+            let is_ours = |prefix: &str, p: &Path| {
+                file_name
+                    .strip_prefix(prefix)
+                    .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+                    && p.is_dir()
                     && !p.is_symlink()
                     && (p.join(kind.marker()).is_file()
                         || std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_none()))
             };
-            if file_name.starts_with(&partial) && is_ours(&path) {
+            if is_ours(&partial, &path) {
                 std::fs::remove_dir_all(&path).map_err(|source| io_err(&path, source))?;
-            } else if file_name.starts_with(&old) && is_ours(&path) {
+            } else if is_ours(&old, &path) {
                 if std::fs::symlink_metadata(&self.out).is_err() {
                     std::fs::rename(&path, &self.out)
                         .map_err(|source| io_err(&self.out, source))?;

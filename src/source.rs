@@ -250,6 +250,11 @@ impl Source {
         }
     }
 
+    /// The samples of `split`'s scenes, in (scene name, timestamp) order.
+    pub fn split_samples(&self, split: &str) -> Result<SplitSamples, crate::splits::SplitError> {
+        Ok(split_samples(&self.db, &self.split_scenes(split)?, (0, 1)))
+    }
+
     /// The scene model of a sample, with its lanes.
     pub fn scene(&self, token: &str, options: SceneOptions) -> Result<Scene, SourceError> {
         scene_with_lanes(&self.db, self.openlane.as_deref(), token, options)

@@ -18,14 +18,7 @@ fn saqa() -> Command {
 /// A copy of the example data's dataroot under `dir`.
 fn copy_fixtures(dir: &Path) -> PathBuf {
     let root = dir.join("nuscenes");
-    for (rel, bytes) in files_under(&fixtures().join("nuscenes")) {
-        if rel.starts_with(".saqa-cache") {
-            continue;
-        }
-        let p = root.join(rel);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(p, bytes).unwrap();
-    }
+    common::copy_tree(&fixtures().join("nuscenes"), &root);
     root
 }
 

@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use common::{files_under, fixture_world, fixtures, gen_config};
+use common::{copy_tree, files_under, fixture_world, fixtures, gen_config};
 use saqa::generate::{GenerateError, generate};
 use saqa::output::{FolderError, FolderKind, OutputFolder};
 use saqa::synth::{Preset, SynthError};
@@ -26,14 +26,6 @@ fn hidden_entries(dir: &Path) -> Vec<String> {
         .collect();
     v.sort();
     v
-}
-
-fn copy_tree(from: &Path, to: &Path) {
-    for (rel, bytes) in files_under(from) {
-        let p = to.join(rel);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(p, bytes).unwrap();
-    }
 }
 
 fn small_config(out: &Path) -> saqa::generate::GenerateConfig {
@@ -301,4 +293,24 @@ fn per_sample_is_bounded_and_exhausted_draws_are_counted_not_made() {
         .unwrap();
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--per-sample"));
+}
+
+#[test]
+fn a_user_file_named_like_the_lock_is_left_as_it_was() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    std::fs::write(tmp.path().join(".out.lock"), b"mine").unwrap();
+    let (db, index) = fixture_world();
+    generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &small_config(&out),
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!(
+        std::fs::read(tmp.path().join(".out.lock")).unwrap(),
+        b"mine"
+    );
 }

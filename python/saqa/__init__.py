@@ -156,9 +156,12 @@ class Dataset:
     def __getitem__(self, index: int) -> dict:
         return self.get(self.epoch, index)
 
+    def get_many(self, epoch: int, indices: Iterable[int]) -> list[dict]:
+        """Items `indices` of `epoch` in one native call (made in parallel)."""
+        return self._native.get_many(int(epoch), [self._index(i) for i in indices])
+
     def __getitems__(self, indices: Iterable[int]) -> list[dict]:
-        """Items of the current epoch in one native call (made in parallel)."""
-        return self._native.get_many(self.epoch, [self._index(i) for i in indices])
+        return self.get_many(self.epoch, indices)
 
     def skip_reason(self, index: int, epoch: int | None = None) -> str | None:
         """Why slot `index` cannot be made (it is then served by another), or None."""

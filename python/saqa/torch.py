@@ -86,8 +86,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         return self.dataset.get(self.epoch, index)
 
     def __getitems__(self, indices) -> list[dict]:
-        e = self.epoch
-        return self.dataset._native.get_many(e, [self.dataset._index(i) for i in indices])
+        return self.dataset.get_many(self.epoch, indices)
 
 
 def _batch_array(items: list[dict]):
@@ -123,12 +122,15 @@ def collate(items: list[dict]) -> dict:
     (B, 6, 4, 4) float64, `points` a list of (N_i, 4) float32 tensors (counts
     differ) with `num_points` (B,), and the other fields as lists."""
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
-    shapes = {img.shape for it in items for img in it["images"]}
     stacked = _batch_array(items)
     if stacked is not None:
         batch["images"] = torch.from_numpy(stacked)
-    elif len(shapes) == 1 and all(len(it["images"]) == len(items[0]["images"]) for it in items):
-        batch["images"] = torch.from_numpy(np.stack([np.stack(it["images"]) for it in items]))
+    elif len({img.shape for it in items for img in it["images"]}) == 1 and all(
+        len(it["images"]) == len(items[0]["images"]) for it in items
+    ):
+        # One allocation and one copy (stacking per item first would copy twice).
+        flat = np.stack([img for it in items for img in it["images"]])
+        batch["images"] = torch.from_numpy(flat.reshape((len(items), -1) + flat.shape[1:]))
     else:
         batch["images"] = [[torch.from_numpy(img) for img in it["images"]] for it in items]
     batch["intrinsics"] = torch.from_numpy(np.stack([it["intrinsics"] for it in items]))

@@ -26,20 +26,9 @@ create_exception!(
     "A saqa error: the same message the CLI prints (file, line, token)."
 );
 
-/// The error and its causes joined by ": ", leaving out a cause whose text
-/// the message already ends with (as the CLI prints it).
+/// The CLI's message of an error (file, line, token).
 fn message(err: &(dyn std::error::Error + 'static)) -> String {
-    let mut text = err.to_string();
-    let mut cause = err.source();
-    while let Some(c) = cause {
-        let part = c.to_string();
-        if !text.ends_with(&part) {
-            text.push_str(": ");
-            text.push_str(&part);
-        }
-        cause = c.source();
-    }
-    text
+    saqa::error_message(err)
 }
 
 fn py_err(err: impl std::error::Error + 'static) -> PyErr {
@@ -207,8 +196,7 @@ impl NuScenes {
 
     /// The sample tokens of a split, by scene name then time.
     fn split_samples(&self, split: &str) -> PyResult<Vec<String>> {
-        let names = self.source.split_scenes(split).map_err(py_err)?;
-        Ok(saqa::source::split_samples(&self.source.db, &names, (0, 1)).samples)
+        Ok(self.source.split_samples(split).map_err(py_err)?.samples)
     }
 
     /// The `saqa inspect` JSON of a sample (lanes included when attached).
@@ -637,10 +625,9 @@ fn bench_grounding<'py>(
     split: &str,
     seed: u64,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let names = db.source.split_scenes(split).map_err(py_err)?;
+    let samples = db.source.split_samples(split).map_err(py_err)?.samples;
     let source = &db.source;
     let r = native(py, || {
-        let samples = saqa::source::split_samples(&source.db, &names, (0, 1)).samples;
         let templates = Templates::bundled().map_err(|e| message(&e))?;
         saqa::bench::grounding::benchmark(
             &source.db,
@@ -666,11 +653,10 @@ fn bench_planning<'py>(
     map_dir: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let protocol = protocol_of(protocol)?;
-    let names = db.source.split_scenes(split).map_err(py_err)?;
+    let samples = db.source.split_samples(split).map_err(py_err)?.samples;
     let source = &db.source;
     let map_dir = map_dir.or_else(|| map.then(|| source.dataroot.join("maps")));
     let r = native(py, || {
-        let samples = saqa::source::split_samples(&source.db, &names, (0, 1)).samples;
         saqa::bench::planning::benchmark(&source.db, &samples, protocol, map_dir.as_deref())
             .map(|b| b.records)
             .map_err(|e| message(&e))

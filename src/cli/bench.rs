@@ -64,24 +64,14 @@ fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
             .clone()
             .unwrap_or_else(|| default_path(&ds.dataroot)),
     )?;
-    let mut names = splits.scenes(&c.split)?.to_vec();
-    names.sort();
-    let mut tokens = Vec::new();
-    let mut missing = 0;
-    for name in &names {
-        match db.scene.records().iter().find(|s| &s.name == name) {
-            Some(scene) => {
-                tokens.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()))
-            }
-            None => missing += 1,
-        }
-    }
-    if missing > 0 {
+    let split = crate::source::split_samples(&db, splits.scenes(&c.split)?, (0, 1));
+    if split.scenes_not_in_tables > 0 {
         eprintln!(
-            "note: {missing} scenes of split {:?} are not in the tables",
-            c.split
+            "note: {} scenes of split {:?} are not in the tables",
+            split.scenes_not_in_tables, c.split
         );
     }
+    let tokens = split.samples;
     Ok((db, tokens))
 }
 

@@ -452,23 +452,42 @@ pub fn draw_prompts(
     input: &TaskInput,
 ) -> Option<Vec<PromptGeometry>> {
     let geometry = layout_prompts(img.width(), img.height(), camera, prompts, task, input)?;
-    for g in &geometry {
+    let style = crate::render::ArrowStyle::for_width(img.width());
+    draw_geometry(img, &geometry, (1.0, 1.0), &style);
+    Some(geometry)
+}
+
+/// Draw prompts laid out at some image size into `img`, their coordinates
+/// multiplied by `scale` = (x, y) (1, 1 when `img` is that size), arrows in `style`.
+pub fn draw_geometry(
+    img: &mut image::RgbImage,
+    geometry: &[PromptGeometry],
+    scale: (f64, f64),
+    style: &crate::render::ArrowStyle,
+) {
+    let (sx, sy) = scale;
+    for g in geometry {
         match g {
             PromptGeometry::Arrow { tail, tip } => draw_arrow(
                 img,
                 &crate::render::Arrow {
-                    tail: *tail,
-                    tip: *tip,
-                    style: crate::render::ArrowStyle::for_width(img.width()),
+                    tail: [tail[0] * sx, tail[1] * sy],
+                    tip: [tip[0] * sx, tip[1] * sy],
+                    style: *style,
                 },
             ),
             PromptGeometry::Mask { box_2d, .. } => {
                 let [x1, y1, x2, y2] = *box_2d;
-                fill_box(img, &Rect { x1, y1, x2, y2 }, MASK_RGB);
+                let r = Rect {
+                    x1: x1 * sx,
+                    y1: y1 * sy,
+                    x2: x2 * sx,
+                    y2: y2 * sy,
+                };
+                fill_box(img, &r, MASK_RGB);
             }
         }
     }
-    Some(geometry)
 }
 
 /// Where a camera's prompts go in a `width_px` x `height_px` image, without

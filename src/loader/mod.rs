@@ -434,7 +434,8 @@ impl SaQaDataset {
     }
 }
 
-/// Draw prompts laid out in a `w` x `h` image into `img` (another size).
+/// Draw prompts laid out in a `w` x `h` image into `img` (another size),
+/// arrows scaled but never thinner than 3 px.
 fn draw_scaled(img: &mut RgbImage, geometry: &[PromptGeometry], w: u32, h: u32) {
     let (sx, sy) = (
         f64::from(img.width()) / f64::from(w),
@@ -449,31 +450,7 @@ fn draw_scaled(img: &mut RgbImage, geometry: &[PromptGeometry], w: u32, h: u32) 
         min_length_px: full.min_length_px * s,
         clearance_px: full.clearance_px * s,
     };
-    for g in geometry {
-        match g {
-            PromptGeometry::Arrow { tail, tip } => crate::render::draw_arrow(
-                img,
-                &crate::render::Arrow {
-                    tail: [tail[0] * sx, tail[1] * sy],
-                    tip: [tip[0] * sx, tip[1] * sy],
-                    style,
-                },
-            ),
-            PromptGeometry::Mask { box_2d, .. } => {
-                let [x1, y1, x2, y2] = *box_2d;
-                crate::render::fill_box(
-                    img,
-                    &crate::geometry::Rect {
-                        x1: x1 * sx,
-                        y1: y1 * sy,
-                        x2: x2 * sx,
-                        y2: y2 * sy,
-                    },
-                    crate::render::MASK_RGB,
-                );
-            }
-        }
-    }
+    crate::generate::draw_geometry(img, geometry, (sx, sy), &style);
 }
 
 /// Items of one epoch (see [`SaQaDataset::epoch`]).

@@ -484,12 +484,7 @@ pub fn train(
     cfg.n_memory = 0;
     let templates = Templates::bundled()?;
     // Heldout grounding records (before the database moves into the loader).
-    let mut heldout_samples = Vec::new();
-    for name in heldout_scenes {
-        if let Some(scene) = db.scene.records().iter().find(|s| &s.name == name) {
-            heldout_samples.extend(db.scene_samples(scene).iter().map(|s| s.token.to_string()));
-        }
-    }
+    let heldout_samples = crate::source::split_samples(&db, heldout_scenes, (0, 1)).samples;
     let mut heldout_recs = Vec::new();
     for t in &heldout_samples {
         let scene = db.build_scene(t, SceneOptions::default())?;

@@ -121,3 +121,12 @@ pub fn files_under(
     }
     out
 }
+
+/// A copy of every file below `from` at the same place below `to`.
+pub fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    for (rel, bytes) in files_under(from) {
+        let p = to.join(rel);
+        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+        std::fs::write(p, bytes).unwrap();
+    }
+}
