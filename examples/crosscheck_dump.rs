@@ -1,7 +1,8 @@
 //! Writes saqa's answers on deterministic random cases, for
 //! `scripts/crosscheck` to compare against the references (shapely for IoU,
 //! pycocoevalcap for BLEU / ROUGE-L / CIDEr-D, an independent Python + OpenCV
-//! implementation of the planning rules).
+//! implementation of the planning rules, shapely's `unary_union` for the
+//! road-boundary union).
 //!
 //! Usage: `crosscheck_dump OUT.json [N]`.
 
@@ -227,7 +228,61 @@ fn main() -> anyhow::Result<()> {
             .push(json!({"ring": ring, "line": is_line, "count": f.0, "sum": f.1, "sumsq": f.2}));
     }
 
+    // Unions: sets of star-shaped polygons (some with a hole, either winding),
+    // overlapping, touching or apart: BEV-Planner's road_segment + lane union.
+    let mut unions = Vec::new();
+    let star = |rng: &mut Rng, cx: f64, cy: f64, r: f64| -> Vec<[f64; 2]> {
+        // Evenly spread angles with jitter: the centre stays inside (every
+        // gap is under pi) and at least 0.19 r from the outline, so a hole of
+        // radius 0.15 r around it is inside.
+        let k = 4 + rng.n(8);
+        let step = std::f64::consts::TAU / k as f64;
+        let angles: Vec<f64> = (0..k)
+            .map(|j| (j as f64 + rng.f(-0.25, 0.25)) * step)
+            .collect();
+        let mut ring: Vec<[f64; 2]> = angles
+            .iter()
+            .map(|a| {
+                let rr = r * rng.f(0.5, 1.0);
+                [cx + rr * a.cos(), cy + rr * a.sin()]
+            })
+            .collect();
+        if rng.n(2) == 0 {
+            ring.reverse();
+        }
+        ring
+    };
+    for i in 0..n / 2 {
+        let count = 1 + rng.n(8);
+        let spread = if i % 3 == 0 { 5.0 } else { 30.0 };
+        let polygons: Vec<DrivablePolygon> = (0..count)
+            .map(|j| {
+                let (cx, cy) = (rng.f(-spread, spread), rng.f(-spread, spread));
+                if i % 5 == 0 && j % 2 == 0 {
+                    // Axis-aligned rectangles sharing edges and corners.
+                    let (x0, y0) = (cx.round(), cy.round());
+                    let (w, h) = (1.0 + rng.n(10) as f64, 1.0 + rng.n(10) as f64);
+                    return DrivablePolygon {
+                        exterior: vec![[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h]],
+                        holes: vec![],
+                    };
+                }
+                let r = rng.f(2.0, 15.0);
+                let exterior = star(&mut rng, cx, cy, r);
+                let holes = if rng.n(3) == 0 {
+                    vec![star(&mut rng, cx, cy, r * 0.15)]
+                } else {
+                    vec![]
+                };
+                DrivablePolygon { exterior, holes }
+            })
+            .collect();
+        let merged = saqa::geometry::union(&polygons);
+        unions.push(json!({"polygons": polygons, "union": merged}));
+    }
+
     let dump = json!({
+        "unions": unions,
         "rasters": rasters,
         "iou": iou,
         "language": {

@@ -146,8 +146,41 @@ def rasters(cases):
     print(f"rasters: {len(cases)} polygons and lines against OpenCV")
 
 
+def unions(cases):
+    from shapely.geometry import MultiPolygon, Polygon
+    from shapely.ops import unary_union
+
+    for i, c in enumerate(cases):
+        ref = unary_union([Polygon(p["exterior"], p["holes"]) for p in c["polygons"]])
+        ours = MultiPolygon([Polygon(p["exterior"], p["holes"]) for p in c["union"]])
+        if not ours.is_valid:
+            failures.append(f"union[{i}]: saqa's union is not a valid multipolygon")
+            continue
+        parts = list(getattr(ref, "geoms", [ref]))
+        holes = sum(len(p.interiors) for p in parts)
+        if (len(c["union"]), sum(len(p["holes"]) for p in c["union"])) != (len(parts), holes):
+            failures.append(
+                f"union[{i}]: saqa {len(c['union'])} polygons / {sum(len(p['holes']) for p in c['union'])} holes"
+                f" vs shapely {len(parts)} / {holes}"
+            )
+        # Crossing vertices come from geo's integer-grid overlay (~1e-9 of the extent).
+        check(f"union[{i}].area", ours.area, ref.area, 1e-8 * max(1.0, ref.area))
+        kept = {tuple(v) for p in c["polygons"] for r in [p["exterior"], *p["holes"]] for v in r}
+        ref_kept = {v for g in parts for r in [g.exterior, *g.interiors] for v in r.coords if v in kept}
+        our_kept = {tuple(v) for p in c["union"] for r in [p["exterior"], *p["holes"]] for v in r if tuple(v) in kept}
+        # geo drops input vertices where the outline runs straight on; they must lie on saqa's outline.
+        from shapely.geometry import Point
+        extent = max(max(abs(x) for x in b) for b in [ref.bounds])
+        off = [v for v in ref_kept - our_kept if ours.boundary.distance(Point(v)) > 1e-8 * extent]
+        if off:
+            failures.append(f"union[{i}]: input vertices on shapely's outline, off saqa's: {sorted(off)[:3]}")
+        check(f"union[{i}].symmetric_difference", ours.symmetric_difference(ref).area, 0.0, 1e-7 * max(1.0, ref.area))
+    print(f"unions: {len(cases)} polygon sets against shapely unary_union")
+
+
 def main():
     d = json.load(open(sys.argv[1]))
+    unions(d["unions"])
     rasters(d["rasters"])
     iou_cases(d["iou"])
     language(d["language"])

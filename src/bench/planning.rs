@@ -8,9 +8,13 @@
 //! to t) with the current size. BEV-Planner: the boxes of the next six
 //! keyframes themselves (car, truck, construction_vehicle, bus, trailer,
 //! motorcycle, bicycle; boxes with no lidar and no radar point dropped), moved
-//! into the current ego frame; its road boundary is drawn from the rings of
-//! the map's drivable-area polygons (which in nuScenes cover road segments and
-//! lanes; saqa does not union the road_segment and lane layers itself).
+//! into the current ego frame; its road boundary is the rings (exteriors and
+//! holes) of the union of the map's `road_segment` and `lane` polygons near
+//! the ego (`shapely.ops.unary_union` in BEV-Planner, geo's boolean operations
+//! here; `scripts/crosscheck` compares the two). "Near" is a polygon whose
+//! bounding box meets the 120 m square around the ego, for both layers and
+//! for OmniDrive's drivable area: a polygon outside it cannot change the union
+//! inside it, and the evaluation grid (100 m) lies within it.
 
 use nalgebra::Point3;
 
@@ -28,12 +32,7 @@ pub enum Protocol {
 }
 
 /// A polygon with holes, ego frame, metres.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct DrivablePolygon {
-    pub exterior: Vec<[f64; 2]>,
-    #[serde(default)]
-    pub holes: Vec<Vec<[f64; 2]>>,
-}
+pub type DrivablePolygon = crate::geometry::PolygonWithHoles;
 
 /// One self-contained GT record (written by `saqa bench planning`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -155,27 +154,12 @@ pub fn frame_record(
             }
         })
     };
-    let polygons: Option<Vec<DrivablePolygon>> =
-        map.map(|m| m.drivable_area.iter().filter_map(near).collect());
     let (drivable, boundary) = match protocol {
-        Protocol::Omnidrive => (polygons, None),
-        Protocol::Bevplanner => (
+        Protocol::Omnidrive => (
+            map.map(|m| m.drivable_area.iter().filter_map(near).collect()),
             None,
-            polygons.map(|ps| {
-                ps.into_iter()
-                    .flat_map(|p| {
-                        let mut rings = vec![p.exterior];
-                        rings.extend(p.holes);
-                        rings.into_iter().map(|mut r| {
-                            if let Some(first) = r.first().copied() {
-                                r.push(first);
-                            }
-                            r
-                        })
-                    })
-                    .collect()
-            }),
         ),
+        Protocol::Bevplanner => (None, map.map(|m| road_boundary(m, near))),
     };
     Ok(Some(PlanningGt {
         sample_token: scene.sample_token.clone(),
@@ -185,6 +169,30 @@ pub fn frame_record(
         drivable,
         boundary,
     }))
+}
+
+/// BEV-Planner's road boundary: the closed rings of the union of the
+/// `road_segment` and `lane` polygons that `near` keeps (in the ego frame).
+fn road_boundary(
+    map: &MapExpansion,
+    near: impl Fn(&MapPolygon) -> Option<DrivablePolygon>,
+) -> Vec<Vec<[f64; 2]>> {
+    let polygons: Vec<DrivablePolygon> = map
+        .road_segments
+        .iter()
+        .chain(&map.lanes)
+        .filter_map(near)
+        .collect();
+    crate::geometry::union(&polygons)
+        .into_iter()
+        .flat_map(|p| std::iter::once(p.exterior).chain(p.holes))
+        .map(|mut ring| {
+            if let Some(first) = ring.first().copied() {
+                ring.push(first);
+            }
+            ring
+        })
+        .collect()
 }
 
 fn next_sample(db: &NuScenes, token: &str) -> Option<String> {
@@ -243,4 +251,58 @@ pub fn benchmark(
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::ring_area;
+
+    fn rect(x0: f64, y0: f64, x1: f64, y1: f64) -> MapPolygon {
+        MapPolygon {
+            exterior: vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
+            holes: vec![],
+        }
+    }
+
+    #[test]
+    fn bevplanner_boundary_is_the_union_of_road_segments_and_lanes_not_the_drivable_area() {
+        // A road segment, a lane reaching 10 m beyond it (a slip lane) and a
+        // lane around a traffic island: the union is one polygon whose
+        // boundary is its outline plus the island's hole. The drivable area
+        // layer (only the road segment here) is not used.
+        let map = MapExpansion {
+            location: "test".into(),
+            drivable_area: vec![rect(-40.0, -5.0, 40.0, 5.0)],
+            road_segments: vec![rect(-40.0, -5.0, 40.0, 5.0)],
+            lanes: vec![
+                rect(30.0, -2.0, 50.0, 2.0),
+                MapPolygon {
+                    exterior: vec![[-20.0, 5.0], [-20.0, 25.0], [0.0, 25.0], [0.0, 5.0]],
+                    holes: vec![vec![
+                        [-15.0, 10.0],
+                        [-5.0, 10.0],
+                        [-5.0, 20.0],
+                        [-15.0, 20.0],
+                    ]],
+                },
+            ],
+            without_polygon: 0,
+        };
+        let rings = road_boundary(&map, |p| Some(p.clone()));
+        assert_eq!(rings.len(), 2, "{rings:?}");
+        assert!(rings.iter().all(|r| r.first() == r.last()), "closed rings");
+        let open = |r: &Vec<[f64; 2]>| r[..r.len() - 1].to_vec();
+        let areas: Vec<f64> = rings.iter().map(|r| ring_area(&open(r))).collect();
+        // 80x10 road + 10x4 lane beyond it + 20x20 block minus the 10x10 island.
+        assert!(
+            (areas[0] - (800.0 + 40.0 + 400.0)).abs() < 1e-9,
+            "{areas:?}"
+        );
+        assert!((areas[1] + 100.0).abs() < 1e-9, "{areas:?}");
+        assert!(
+            rings[0].contains(&[50.0, 2.0]),
+            "the slip lane's corner is on the boundary"
+        );
+    }
 }

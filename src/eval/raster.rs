@@ -143,11 +143,17 @@ impl Grid {
                 self.line(t0, t1, v);
                 let (mut c0, mut c1) = ((pt0.0 << SHIFT, pt0.1), (pt1.0 << SHIFT, pt1.1));
                 let outside = |p: (i64, i64)| p.0 < 0 || p.0 >= size || p.1 < 0 || p.1 >= size;
-                // An edge reaching off the grid starts from its clipped ends.
-                if (outside(t0) || outside(t1)) && clip_line(size, &mut t0, &mut t1) && t0.1 != t1.1
-                {
-                    c0 = (t0.0 << SHIFT, t0.1);
-                    c1 = (t1.0 << SHIFT, t1.1);
+                // An edge reaching off the grid starts from its clipped ends:
+                // as OpenCV does, the clipped x always, the clipped rows only
+                // when they still differ.
+                if outside(t0) || outside(t1) {
+                    clip_line(size, &mut t0, &mut t1);
+                    if t0.1 != t1.1 {
+                        c0.1 = t0.1;
+                        c1.1 = t1.1;
+                    }
+                    c0.0 = t0.0 << SHIFT;
+                    c1.0 = t1.0 << SHIFT;
                 }
                 if pt0.1 != pt1.1 {
                     let dx = (c1.0 - c0.0) / (c1.1 - c0.1);
@@ -280,5 +286,44 @@ mod tests {
             1,
         );
         assert_eq!(g.count(), GRID * GRID);
+    }
+
+    #[test]
+    fn an_edge_clipped_to_one_row_keeps_its_clipped_x_as_opencv_does() {
+        // Self-intersecting rings reaching off the grid, where clipping leaves
+        // an edge within one row: the fingerprints are cv2.fillPoly's
+        // (OpenCV 4, LINE_8, shift 0), found by `scripts/crosscheck 2000`.
+        type Case<'a> = (&'a [(i64, i64)], (u64, u64, u64));
+        let cases: [Case; 2] = [
+            (
+                &[
+                    (826, 630),
+                    (1241, 712),
+                    (1142, 468),
+                    (922, 259),
+                    (1079, 448),
+                    (999, 314),
+                    (1268, 306),
+                ],
+                (15217, 8871710860, 5259206106511690),
+            ),
+            (
+                &[
+                    (0, 710),
+                    (-121, 417),
+                    (62, 499),
+                    (82, 631),
+                    (-159, 686),
+                    (-76, 526),
+                    (-120, 354),
+                ],
+                (11557, 6539412957, 3727591210501665),
+            ),
+        ];
+        for (ring, opencv) in cases {
+            let mut g = Grid::default();
+            g.fill_polygons(&[ring.to_vec()], 1);
+            assert_eq!(g.fingerprint(), opencv, "{ring:?}");
+        }
     }
 }

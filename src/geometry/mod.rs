@@ -10,6 +10,7 @@ mod oriented_box;
 mod pinhole;
 mod polygon;
 mod polyline;
+mod union;
 
 pub use bev_iou::{BevBox, bev_iou, convex_intersection, polygon_area};
 pub use frames::{RotationError, isometry_from_matrix, isometry_from_wxyz, yaw_of};
@@ -19,3 +20,4 @@ pub use polygon::{Rect, convex_hull, image_box_of_points};
 pub use polyline::{
     arc_position, distance_to_polyline, distance_to_segment, point_at_arc, polyline_length,
 };
+pub use union::{PolygonWithHoles, ring_area, union};

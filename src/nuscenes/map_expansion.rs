@@ -91,11 +91,7 @@ pub struct RawMapExpansion {
 }
 
 /// A polygon with holes, global frame, metres.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MapPolygon {
-    pub exterior: Vec<[f64; 2]>,
-    pub holes: Vec<Vec<[f64; 2]>>,
-}
+pub type MapPolygon = crate::geometry::PolygonWithHoles;
 
 /// The resolved polygons of one location.
 #[derive(Debug, Clone)]
