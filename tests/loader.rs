@@ -219,3 +219,44 @@ fn item_serves_every_index_and_ranks_stay_disjoint() {
         "{err}"
     );
 }
+
+#[test]
+fn render_into_one_buffer_gives_the_same_pixels_as_render() {
+    let mut with_prompts = 0;
+    for image_size in [None, Some((448, 252))] {
+        let ds = dataset(LoaderConfig {
+            image_size,
+            ..LoaderConfig::default()
+        });
+        for index in [0, 3, 7, 12, 19] {
+            let prepared = ds.prepare(1, index).unwrap();
+            let sizes = prepared.image_sizes();
+            assert_eq!(sizes.len(), 6);
+            assert!(
+                sizes
+                    .iter()
+                    .all(|&s| s == image_size.unwrap_or((1600, 900))),
+                "{sizes:?}"
+            );
+            let mut out = vec![0u8; prepared.image_bytes()];
+            let wrong = prepared.clone().render_into(&mut out[1..]);
+            assert!(
+                matches!(&wrong, Err(saqa::loader::LoaderError::Image { message, .. }) if message.contains("output buffer")),
+                "{wrong:?}"
+            );
+            let into = prepared.clone().render_into(&mut out).unwrap();
+            let whole = prepared.render().unwrap();
+            assert_eq!(whole.id, into.id);
+            assert_eq!(key(&whole), key(&ds.item(1, index).unwrap()));
+            assert!(into.images.iter().all(|c| c.rgb.width() == 0));
+            let pixels: Vec<u8> = whole
+                .images
+                .iter()
+                .flat_map(|c| c.rgb.as_raw().clone())
+                .collect();
+            assert!(pixels == out, "{image_size:?} item {index}: pixels differ");
+            with_prompts += usize::from(whole.images.iter().any(|c| !c.prompts.is_empty()));
+        }
+    }
+    assert!(with_prompts > 0, "some item had prompts drawn");
+}

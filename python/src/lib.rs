@@ -350,51 +350,46 @@ impl Dataset {
     ) -> PyResult<Bound<'py, PyList>> {
         use rayon::prelude::*;
         let ds = &self.inner;
-        let items = native(py, || {
+        // First every item is chosen and its prompts laid out (cheap), so the
+        // batch's image sizes are known before any pixel is decoded.
+        let prepared = native(py, || {
             indices
                 .par_iter()
-                .map(|&i| ds.item(epoch, i))
+                .map(|&i| ds.prepare(epoch, i))
                 .collect::<Result<Vec<_>, _>>()
         })?
         .map_err(py_err)?;
-        // When every image of the batch has one size, they are copied once
-        // into a single (B, cameras, H, W, 3) array and each item's images
-        // are views of it, so `saqa.torch.collate` stacks them without a copy.
-        let shape = items.first().and_then(|it| {
-            let first = it.images.first()?;
-            let (w, h, n) = (first.rgb.width(), first.rgb.height(), it.images.len());
-            items
+        // When every image of the batch has one size, the JPEGs are decoded
+        // straight into a single (B, cameras, H, W, 3) array and each item's
+        // images are views of it, so `saqa.torch.collate` stacks them
+        // without a copy. Otherwise each image is its own array.
+        let shape = prepared.first().and_then(|p| {
+            let sizes = p.image_sizes();
+            let &(w, h) = sizes.first()?;
+            prepared
                 .iter()
-                .all(|it| {
-                    it.images.len() == n && it.images.iter().all(|c| c.rgb.dimensions() == (w, h))
+                .all(|q| {
+                    let s = q.image_sizes();
+                    s.len() == sizes.len() && s.iter().all(|&d| d == (w, h))
                 })
-                .then_some((n, h as usize, w as usize))
+                .then_some((sizes.len(), h as usize, w as usize))
         });
         let list = PyList::empty(py);
         match shape {
             Some((n, h, w)) => {
+                let per_item = n * h * w * 3;
                 let (buffer, items) = native(py, move || {
-                    use rayon::prelude::*;
-                    let mut items = items;
-                    let frame = h * w * 3;
                     // Zeroed lazily by the allocator; the pages are first
-                    // touched by the parallel copy below.
-                    let mut buffer = vec![0u8; items.len() * n * frame];
-                    let sources: Vec<&[u8]> = items
-                        .iter()
-                        .flat_map(|it| it.images.iter().map(|c| c.rgb.as_raw().as_slice()))
-                        .collect();
-                    buffer
-                        .par_chunks_mut(frame)
-                        .zip(sources)
-                        .for_each(|(dst, src)| dst.copy_from_slice(src));
-                    for it in &mut items {
-                        for c in &mut it.images {
-                            c.rgb = image::RgbImage::new(0, 0);
-                        }
-                    }
+                    // touched by the decoders.
+                    let mut buffer = vec![0u8; prepared.len() * per_item];
+                    let items = buffer
+                        .par_chunks_mut(per_item.max(1))
+                        .zip(prepared)
+                        .map(|(out, p)| p.render_into(out))
+                        .collect::<Result<Vec<_>, _>>();
                     (buffer, items)
                 })?;
+                let items = items.map_err(py_err)?;
                 let b = items.len();
                 let array = PyArray1::from_vec(py, buffer)
                     .reshape([b, n, h, w, 3])?
@@ -410,6 +405,13 @@ impl Dataset {
                 }
             }
             None => {
+                let items = native(py, move || {
+                    prepared
+                        .into_par_iter()
+                        .map(|p| p.render())
+                        .collect::<Result<Vec<_>, _>>()
+                })?
+                .map_err(py_err)?;
                 for item in items {
                     list.append(item_dict(py, item)?)?;
                 }

@@ -459,12 +459,14 @@ pub fn draw_prompts(
 
 /// Draw prompts laid out at some image size into `img`, their coordinates
 /// multiplied by `scale` = (x, y) (1, 1 when `img` is that size), arrows in `style`.
-pub fn draw_geometry(
-    img: &mut image::RgbImage,
+pub fn draw_geometry<C>(
+    img: &mut image::ImageBuffer<image::Rgb<u8>, C>,
     geometry: &[PromptGeometry],
     scale: (f64, f64),
     style: &crate::render::ArrowStyle,
-) {
+) where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
     let (sx, sy) = scale;
     for g in geometry {
         match g {

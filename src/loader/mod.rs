@@ -42,7 +42,7 @@ use nalgebra::{Isometry3, Matrix3};
 use rand::SeedableRng;
 use rayon::prelude::*;
 
-use crate::generate::{PromptGeometry, draw_prompts, layout_prompts};
+use crate::generate::{PromptGeometry, layout_prompts};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::scene::{CameraChannel, LidarPoint};
@@ -273,7 +273,22 @@ impl SaQaDataset {
         let Some(&slot) = order.get(index * world + rank).filter(|_| index < len) else {
             return Err(LoaderError::OutOfRange { index, len });
         };
-        self.slot(epoch, index, slot)
+        Ok(match self.prepare_slot(epoch, index, slot)? {
+            Planned::Ready(p) => Slot::Item(Box::new(p.render()?)),
+            Planned::Skipped(s) => Slot::Skipped(s),
+        })
+    }
+
+    /// Slot `index` of `epoch` up to its images: the pair made and its
+    /// prompts laid out, nothing decoded yet.
+    fn prepare_at(&self, epoch: u64, index: usize) -> Result<Planned, LoaderError> {
+        let (rank, world) = self.shard();
+        let order = self.order(epoch);
+        let len = self.len();
+        let Some(&slot) = order.get(index * world + rank).filter(|_| index < len) else {
+            return Err(LoaderError::OutOfRange { index, len });
+        };
+        self.prepare_slot(epoch, index, slot)
     }
 
     /// Item `index` of `epoch` for this rank, never skipped: a slot whose
@@ -281,13 +296,22 @@ impl SaQaDataset {
     /// (index + 1, + 2, ..., wrapping). The item's `index` is the slot it came
     /// from.
     pub fn item(&self, epoch: u64, index: usize) -> Result<Item, LoaderError> {
+        self.prepare(epoch, index)?.render()
+    }
+
+    /// [`SaQaDataset::item`] up to its images: the item is chosen, its pair
+    /// made and its prompts laid out; [`Prepared::render`] or
+    /// [`Prepared::render_into`] then decodes and draws the cameras. A
+    /// batch can so learn its image sizes before any pixel is decoded, and
+    /// decode straight into one buffer.
+    pub fn prepare(&self, epoch: u64, index: usize) -> Result<Prepared, LoaderError> {
         let len = self.len();
         if index >= len {
             return Err(LoaderError::OutOfRange { index, len });
         }
         for step in 0..len {
-            if let Slot::Item(item) = self.get(epoch, (index + step) % len)? {
-                return Ok(*item);
+            if let Planned::Ready(p) = self.prepare_at(epoch, (index + step) % len)? {
+                return Ok(*p);
             }
         }
         Err(LoaderError::NothingToMake {
@@ -302,7 +326,7 @@ impl SaQaDataset {
         })
     }
 
-    fn slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Slot, LoaderError> {
+    fn prepare_slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Planned, LoaderError> {
         let ntasks = self.config.tasks.len();
         let per = self.config.per_sample.max(1);
         let (sample, id, k) = (
@@ -327,9 +351,10 @@ impl SaQaDataset {
         };
         let pair = match make_pair(task(id), &input, &self.templates) {
             Ok(p) => p,
-            Err(skip) => return Ok(Slot::Skipped(skip)),
+            Err(skip) => return Ok(Planned::Skipped(skip)),
         };
         let mut images = Vec::with_capacity(scene.cameras.len());
+        let mut sources = Vec::with_capacity(scene.cameras.len());
         for camera in &scene.cameras {
             let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
             let prompts: Vec<_> = pair
@@ -337,41 +362,21 @@ impl SaQaDataset {
                 .iter()
                 .filter(|p| p.camera() == camera.channel)
                 .collect();
-            let image_err = |e: crate::render::CameraImageError| LoaderError::Image {
-                path: e.path,
-                message: e.message,
-            };
-            let (rgb, geometry) = match self.config.image_size {
-                None => {
-                    let mut rgb = crate::render::read_camera_image(&camera.image_path, w, h)
-                        .map_err(image_err)?;
-                    let Some(geometry) =
-                        draw_prompts(&mut rgb, camera.channel, &prompts, id, &input)
-                    else {
-                        return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
-                    };
-                    (rgb, geometry)
-                }
-                Some(target) => {
-                    // Laid out at the camera's own size (the same prompts as
-                    // full size), drawn scaled into the resized image.
-                    let Some(geometry) = layout_prompts(w, h, camera.channel, &prompts, id, &input)
-                    else {
-                        return Ok(Slot::Skipped(Skip::ArrowDoesNotFit));
-                    };
-                    let mut rgb =
-                        crate::render::read_camera_image_resized(&camera.image_path, w, h, target)
-                            .map_err(image_err)?;
-                    draw_scaled(&mut rgb, &geometry, w, h);
-                    (rgb, geometry)
-                }
+            // Laid out at the camera's own size (the same prompts whatever
+            // size the image is decoded at).
+            let Some(geometry) = layout_prompts(w, h, camera.channel, &prompts, id, &input) else {
+                return Ok(Planned::Skipped(Skip::ArrowDoesNotFit));
             };
             images.push(CameraImage {
                 channel: camera.channel,
-                rgb,
+                rgb: RgbImage::new(0, 0),
                 prompts: geometry,
                 intrinsic: camera.pinhole.intrinsic,
                 camera_from_ego: camera.camera_from_ego,
+            });
+            sources.push(Source {
+                path: camera.image_path.clone(),
+                size: (w, h),
             });
         }
         let points = scene.lidar.points.take();
@@ -381,18 +386,22 @@ impl SaQaDataset {
             .filter(|o| is_observable(o))
             .filter_map(ObjectTarget::of)
             .collect();
-        Ok(Slot::Item(Box::new(Item {
-            id: format!("{}-{}-{k}", id.code(), scene.sample_token),
-            epoch,
-            index,
-            task: id,
-            sample_token: scene.sample_token.clone(),
-            question: pair.question,
-            answer: pair.answer,
-            target: pair.target,
-            images,
-            points,
-            objects,
+        Ok(Planned::Ready(Box::new(Prepared {
+            item: Item {
+                id: format!("{}-{}-{k}", id.code(), scene.sample_token),
+                epoch,
+                index,
+                task: id,
+                sample_token: scene.sample_token.clone(),
+                question: pair.question,
+                answer: pair.answer,
+                target: pair.target,
+                images,
+                points,
+                objects,
+            },
+            sources,
+            image_size: self.config.image_size,
         })))
     }
 
@@ -419,7 +428,12 @@ impl SaQaDataset {
             for chunk in mine.chunks(prefetch) {
                 let batch: Vec<_> = chunk
                     .par_iter()
-                    .map(|&(i, slot)| ds.slot(epoch, i, slot))
+                    .map(|&(i, slot)| {
+                        Ok(match ds.prepare_slot(epoch, i, slot)? {
+                            Planned::Ready(p) => Slot::Item(Box::new(p.render()?)),
+                            Planned::Skipped(s) => Slot::Skipped(s),
+                        })
+                    })
                     .collect();
                 if tx.send(batch).is_err() {
                     return; // the consumer stopped
@@ -434,9 +448,150 @@ impl SaQaDataset {
     }
 }
 
+/// A slot up to its images.
+enum Planned {
+    Ready(Box<Prepared>),
+    Skipped(Skip),
+}
+
+/// Where a camera's image comes from.
+#[derive(Debug, Clone)]
+struct Source {
+    path: std::path::PathBuf,
+    /// The size sample_data gives (the file must have it).
+    size: (u32, u32),
+}
+
+/// An item chosen and its prompts laid out, its images not yet decoded
+/// (from [`SaQaDataset::prepare`]).
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    item: Item,
+    sources: Vec<Source>,
+    image_size: Option<(u32, u32)>,
+}
+
+impl Prepared {
+    /// The item's id (`<TASK>-<sample_token>-<k>`).
+    pub fn id(&self) -> &str {
+        &self.item.id
+    }
+
+    /// (width, height) of each camera's image as it will be decoded, in the
+    /// item's camera order.
+    pub fn image_sizes(&self) -> Vec<(u32, u32)> {
+        self.sources
+            .iter()
+            .map(|s| self.image_size.unwrap_or(s.size))
+            .collect()
+    }
+
+    /// Bytes [`Prepared::render_into`] writes: width x height x 3 summed over the cameras.
+    pub fn image_bytes(&self) -> usize {
+        self.image_sizes()
+            .iter()
+            .map(|&(w, h)| w as usize * h as usize * 3)
+            .sum()
+    }
+
+    /// Decode the cameras and draw their prompts: the finished item.
+    pub fn render(mut self) -> Result<Item, LoaderError> {
+        for (camera, source) in self.item.images.iter_mut().zip(&self.sources) {
+            let (w, h) = source.size;
+            camera.rgb = match self.image_size {
+                None => crate::render::read_camera_image(&source.path, w, h),
+                Some(target) => {
+                    crate::render::read_camera_image_resized(&source.path, w, h, target)
+                }
+            }
+            .map_err(image_error)?;
+            draw_camera(&mut camera.rgb, &camera.prompts, source.size);
+        }
+        Ok(self.item)
+    }
+
+    /// [`Prepared::render`] into `out`: the cameras' RGB rows one after the
+    /// other (the sizes of [`Prepared::image_sizes`]), decoded straight into
+    /// it where the image allows (a full-size colour JPEG). The returned
+    /// item's images are empty (0 x 0); its pixels are in `out`.
+    ///
+    /// # Errors
+    /// [`LoaderError::Image`] for an unreadable image, or when `out` is not
+    /// [`Prepared::image_bytes`] long.
+    pub fn render_into(self, out: &mut [u8]) -> Result<Item, LoaderError> {
+        if out.len() != self.image_bytes() {
+            return Err(LoaderError::Image {
+                path: self
+                    .sources
+                    .first()
+                    .map(|s| s.path.clone())
+                    .unwrap_or_default(),
+                message: format!(
+                    "the output buffer has {} bytes, but the item's images take {}",
+                    out.len(),
+                    self.image_bytes()
+                ),
+            });
+        }
+        let sizes = self.image_sizes();
+        let mut rest = out;
+        for ((camera, source), (w, h)) in self.item.images.iter().zip(&self.sources).zip(sizes) {
+            let (chunk, tail) = rest.split_at_mut(w as usize * h as usize * 3);
+            rest = tail;
+            let (sw, sh) = source.size;
+            match self.image_size {
+                None => crate::render::read_camera_image_into(&source.path, sw, sh, chunk),
+                Some(target) => {
+                    crate::render::read_camera_image_resized(&source.path, sw, sh, target)
+                        .map(|img| chunk.copy_from_slice(img.as_raw()))
+                }
+            }
+            .map_err(image_error)?;
+            let mut view = image::ImageBuffer::<image::Rgb<u8>, &mut [u8]>::from_raw(w, h, chunk)
+                .ok_or_else(|| LoaderError::Image {
+                path: source.path.clone(),
+                message: "image buffer of the wrong size".into(),
+            })?;
+            draw_camera(&mut view, &camera.prompts, source.size);
+        }
+        Ok(self.item)
+    }
+}
+
+fn image_error(e: crate::render::CameraImageError) -> LoaderError {
+    LoaderError::Image {
+        path: e.path,
+        message: e.message,
+    }
+}
+
+/// Draw prompts laid out at the camera's `size` into `img`: at that size as
+/// they are, at another (the loader's `image_size`) scaled.
+fn draw_camera<C>(
+    img: &mut image::ImageBuffer<image::Rgb<u8>, C>,
+    geometry: &[PromptGeometry],
+    size: (u32, u32),
+) where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
+    if img.dimensions() == size {
+        let style = crate::render::ArrowStyle::for_width(size.0);
+        crate::generate::draw_geometry(img, geometry, (1.0, 1.0), &style);
+    } else {
+        draw_scaled(img, geometry, size.0, size.1);
+    }
+}
+
 /// Draw prompts laid out in a `w` x `h` image into `img` (another size),
 /// arrows scaled but never thinner than 3 px.
-fn draw_scaled(img: &mut RgbImage, geometry: &[PromptGeometry], w: u32, h: u32) {
+fn draw_scaled<C>(
+    img: &mut image::ImageBuffer<image::Rgb<u8>, C>,
+    geometry: &[PromptGeometry],
+    w: u32,
+    h: u32,
+) where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
     let (sx, sy) = (
         f64::from(img.width()) / f64::from(w),
         f64::from(img.height()) / f64::from(h),

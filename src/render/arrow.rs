@@ -3,7 +3,7 @@
 //! (the object's visible region in the image), its tail outside the box, the
 //! whole arrow inside the image.
 
-use image::{Rgb, RgbImage};
+use image::Rgb;
 use imageproc::drawing::draw_polygon_mut;
 use imageproc::point::Point;
 use rand::seq::SliceRandom;
@@ -140,7 +140,10 @@ fn points(poly: &[[f64; 2]]) -> Vec<Point<i32>> {
 }
 
 /// Draw the arrow (filled, solid red).
-pub fn draw_arrow(img: &mut RgbImage, arrow: &Arrow) {
+pub fn draw_arrow<C>(img: &mut image::ImageBuffer<Rgb<u8>, C>, arrow: &Arrow)
+where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
     let (shaft, head) = arrow.polygons();
     for poly in [&shaft[..], &head[..]] {
         let pts = points(poly);

@@ -58,6 +58,41 @@ pub fn read_camera_image(
     Ok(img.to_rgb8())
 }
 
+/// [`read_camera_image`] into `out` (`width x height x 3` bytes, RGB rows):
+/// a colour JPEG is decoded straight into it, anything else decoded and
+/// copied.
+pub fn read_camera_image_into(
+    path: &Path,
+    width: u32,
+    height: u32,
+    out: &mut [u8],
+) -> Result<(), CameraImageError> {
+    use image::ImageDecoder;
+    let bytes = read_regular_file(path)?;
+    check(path, &bytes, width, height)?;
+    if out.len() != width as usize * height as usize * 3 {
+        return Err(fail(
+            path,
+            format!(
+                "output buffer of {} bytes for a {width} x {height} image",
+                out.len()
+            ),
+        ));
+    }
+    if is_jpeg(&bytes) {
+        let decoder = image::codecs::jpeg::JpegDecoder::new(std::io::Cursor::new(&bytes))
+            .map_err(|e| fail(path, e.to_string()))?;
+        if decoder.color_type() == image::ColorType::Rgb8 {
+            return decoder
+                .read_image(out)
+                .map_err(|e| fail(path, e.to_string()));
+        }
+    }
+    let img = image::load_from_memory(&bytes).map_err(|e| fail(path, e.to_string()))?;
+    out.copy_from_slice(img.to_rgb8().as_raw());
+    Ok(())
+}
+
 fn check(path: &Path, bytes: &[u8], width: u32, height: u32) -> Result<(), CameraImageError> {
     let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()

@@ -1,6 +1,6 @@
 //! The mask prompt: the object's 2D box filled with one colour.
 
-use image::{Rgb, RgbImage};
+use image::Rgb;
 
 use crate::geometry::Rect;
 
@@ -29,7 +29,10 @@ pub fn pixel_rect(r: &Rect, width_px: u32, height_px: u32) -> PixelRect {
 }
 
 /// Fill the box; returns the pixels filled.
-pub fn fill_box(img: &mut RgbImage, r: &Rect, rgb: [u8; 3]) -> PixelRect {
+pub fn fill_box<C>(img: &mut image::ImageBuffer<Rgb<u8>, C>, r: &Rect, rgb: [u8; 3]) -> PixelRect
+where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
     let p = pixel_rect(r, img.width(), img.height());
     for y in p.y0..p.y1 {
         for x in p.x0..p.x1 {

@@ -8,7 +8,8 @@ mod show;
 
 pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
 pub use camera_image::{
-    CameraImageError, read_camera_image, read_camera_image_resized, read_regular_file, resize,
+    CameraImageError, read_camera_image, read_camera_image_into, read_camera_image_resized,
+    read_regular_file, resize,
 };
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
 pub use show::show_picture;
