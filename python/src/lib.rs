@@ -379,9 +379,9 @@ impl Dataset {
             Some((n, h, w)) => {
                 let per_item = n * h * w * 3;
                 let (buffer, items) = native(py, move || {
-                    // Zeroed lazily by the allocator; the pages are first
-                    // touched by the decoders.
-                    let mut buffer = vec![0u8; prepared.len() * per_item];
+                    // Every byte is written by the decoders, so a recycled
+                    // buffer needs no clearing.
+                    let mut buffer = batch_buffer(prepared.len() * per_item);
                     let items = buffer
                         .par_chunks_mut(per_item.max(1))
                         .zip(prepared)
@@ -391,9 +391,7 @@ impl Dataset {
                 })?;
                 let items = items.map_err(py_err)?;
                 let b = items.len();
-                let array = PyArray1::from_vec(py, buffer)
-                    .reshape([b, n, h, w, 3])?
-                    .into_any();
+                let array = batch_array(py, buffer)?.reshape([b, n, h, w, 3])?.into_any();
                 for (i, item) in items.into_iter().enumerate() {
                     let d = item_dict(py, item)?;
                     let views = PyList::empty(py);
@@ -429,6 +427,57 @@ impl Dataset {
             saqa::loader::Slot::Skipped(s) => Some(s.reason().to_string()),
         })
     }
+}
+
+/// Batch image buffers whose arrays Python has freed, kept for the next
+/// batches: a fresh buffer of a few hundred MB is mapped page by page by the
+/// kernel, which costs about a third of the decoding time; a recycled one is
+/// already mapped. At most [`IDLE_BUFFERS`] wait here (the batch a training
+/// loop holds while the next one is made, and one more).
+static IDLE: Mutex<Vec<Vec<u8>>> = Mutex::new(Vec::new());
+const IDLE_BUFFERS: usize = 2;
+
+/// A buffer of `len` bytes, recycled when one of that size is idle (its
+/// contents are then the old batch's, to be overwritten).
+fn batch_buffer(len: usize) -> Vec<u8> {
+    let mut idle = IDLE.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    match idle.iter().position(|b| b.len() == len) {
+        Some(i) => idle.swap_remove(i),
+        None => {
+            drop(idle);
+            vec![0u8; len]
+        }
+    }
+}
+
+/// The owner of a batch's pixels: the numpy array's base object. When Python
+/// frees the array (and every view and tensor of it), the buffer goes back
+/// to [`IDLE`].
+#[pyclass(frozen)]
+struct BatchBuffer {
+    data: Vec<u8>,
+}
+
+impl Drop for BatchBuffer {
+    fn drop(&mut self) {
+        let data = std::mem::take(&mut self.data);
+        let mut idle = IDLE.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if idle.len() >= IDLE_BUFFERS {
+            idle.remove(0);
+        }
+        idle.push(data);
+    }
+}
+
+/// A 1-D uint8 array over `buffer`, owned by a [`BatchBuffer`].
+fn batch_array<'py>(py: Python<'py>, buffer: Vec<u8>) -> PyResult<Bound<'py, PyArray1<u8>>> {
+    let owner = Bound::new(py, BatchBuffer { data: buffer })?;
+    let data = &owner.get().data;
+    // SAFETY: the view's memory is the BatchBuffer's Vec, which is never
+    // touched again until the BatchBuffer is dropped, and the array holds a
+    // reference to the BatchBuffer (its base) for as long as it lives.
+    let view = unsafe { numpy::ndarray::ArrayView1::from_shape_ptr(data.len(), data.as_ptr()) };
+    Ok(unsafe { PyArray1::borrow_from_array(&view, owner.clone().into_any()) })
 }
 
 /// An item as a dict of Python values and numpy arrays (image and point
