@@ -143,6 +143,7 @@ fn main() -> anyhow::Result<()> {
         images: true,
         chunk: 64,
         force: false,
+        image_root: Default::default(),
     };
     saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;
     let records = saqa::generate::stats::read_qa(&out.join("qa.jsonl"))?;

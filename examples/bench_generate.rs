@@ -39,6 +39,7 @@ fn main() -> anyhow::Result<()> {
         images: true,
         chunk: 64,
         force: false,
+        image_root: Default::default(),
     };
     let best = |f: &mut dyn FnMut() -> anyhow::Result<usize>| -> anyhow::Result<(usize, f64)> {
         let mut times = Vec::new();

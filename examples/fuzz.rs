@@ -424,6 +424,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
                 images: false,
                 chunk: 64,
                 force: false,
+                image_root: Default::default(),
             };
             saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;
             let qa = work.join("qa.jsonl");

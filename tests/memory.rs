@@ -59,6 +59,7 @@ fn generation_memory_does_not_grow_with_samples() {
             images: false,
             chunk: 64,
             force: false,
+            image_root: Default::default(),
         };
         generate(&db, Some(&openlane), &templates, &config, &|_, _| {}).unwrap()
     };

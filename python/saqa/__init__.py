@@ -184,8 +184,12 @@ def generate(
     images: bool = True,
     per_sample: int = 1,
     force: bool = False,
+    image_root=None,
 ) -> dict:
-    """`saqa generate`: writes the same files as the CLI; returns summary.json's dict."""
+    """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
+
+    `format`: "jsonl", "llava", "sharegpt" (LLaMA-Factory), "internvl" or "qwen".
+    `image_root`: None (trainer image paths relative to `out`), "absolute", or a folder."""
     if db is None:
         db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
     return _saqa.generate(
@@ -199,6 +203,7 @@ def generate(
         images,
         per_sample,
         force,
+        None if image_root is None else os.fspath(image_root),
     )
 
 

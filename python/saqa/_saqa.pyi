@@ -71,4 +71,5 @@ def generate(
     images: bool = True,
     per_sample: int = 1,
     force: bool = False,
+    image_root: str | None = None,
 ) -> dict[str, Any]: ...

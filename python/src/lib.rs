@@ -391,7 +391,9 @@ impl Dataset {
                 })?;
                 let items = items.map_err(py_err)?;
                 let b = items.len();
-                let array = batch_array(py, buffer)?.reshape([b, n, h, w, 3])?.into_any();
+                let array = batch_array(py, buffer)?
+                    .reshape([b, n, h, w, 3])?
+                    .into_any();
                 for (i, item) in items.into_iter().enumerate() {
                     let d = item_dict(py, item)?;
                     let views = PyList::empty(py);
@@ -440,7 +442,9 @@ const IDLE_BUFFERS: usize = 2;
 /// A buffer of `len` bytes, recycled when one of that size is idle (its
 /// contents are then the old batch's, to be overwritten).
 fn batch_buffer(len: usize) -> Vec<u8> {
-    let mut idle = IDLE.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let mut idle = IDLE
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     match idle.iter().position(|b| b.len() == len) {
         Some(i) => idle.swap_remove(i),
         None => {
@@ -461,7 +465,9 @@ struct BatchBuffer {
 impl Drop for BatchBuffer {
     fn drop(&mut self) {
         let data = std::mem::take(&mut self.data);
-        let mut idle = IDLE.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut idle = IDLE
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if idle.len() >= IDLE_BUFFERS {
             idle.remove(0);
         }
@@ -717,7 +723,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -731,15 +737,21 @@ fn generate<'py>(
     images: bool,
     per_sample: usize,
     force: bool,
+    image_root: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let format = match format {
-        "jsonl" => saqa::generate::Format::Jsonl,
-        "llava" => saqa::generate::Format::Llava,
-        other => {
-            return Err(SaqaError::new_err(format!(
-                "format {other:?}: expected \"jsonl\" or \"llava\""
-            )));
-        }
+    let format = saqa::generate::Format::from_name(format).ok_or_else(|| {
+        let names: Vec<&str> = saqa::generate::Format::ALL
+            .iter()
+            .map(|f| f.name())
+            .collect();
+        SaqaError::new_err(format!(
+            "format {format:?}: expected one of {}",
+            names.join(", ")
+        ))
+    })?;
+    let image_root: saqa::generate::ImageRoot = match image_root {
+        None => saqa::generate::ImageRoot::Out,
+        Some(r) => r.parse().map_err(SaqaError::new_err)?,
     };
     let (index, count) = shard;
     if count == 0 || index >= count {
@@ -760,6 +772,7 @@ fn generate<'py>(
         images,
         chunk: 64,
         force,
+        image_root,
     };
     let source = &db.source;
     let r = native(py, || {

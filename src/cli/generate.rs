@@ -43,8 +43,15 @@ pub struct Args {
     /// contents are deleted). A file or symbolic link is never replaced.
     #[arg(long)]
     force: bool,
+    /// Also write the records in a trainer's layout: llava (llava.json),
+    /// sharegpt (LLaMA-Factory: sharegpt.json + dataset_info.json), internvl
+    /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json).
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     format: Format,
+    /// Where the sharegpt, internvl and qwen image paths are rooted: OUT
+    /// (default), a folder, or `absolute`.
+    #[arg(long, value_name = "DIR|absolute")]
+    image_root: Option<crate::generate::ImageRoot>,
     /// A folder of <TASK>.json phrasings replacing the bundled templates/.
     #[arg(long)]
     templates: Option<PathBuf>,
@@ -114,6 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         images: !args.no_images,
         chunk: 64,
         force: args.force,
+        image_root: args.image_root.clone().unwrap_or_default(),
     };
 
     let bar = indicatif::ProgressBar::new(0);

@@ -4,6 +4,7 @@
 mod bench;
 mod dataset;
 mod eval;
+mod export;
 mod generate;
 mod inspect;
 mod show;
@@ -37,6 +38,8 @@ enum Command {
     Eval(eval::Which),
     /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
     Generate(generate::Args),
+    /// Write a generated qa.jsonl in a trainer's layout (LLaVA, LLaMA-Factory, InternVL, Qwen-VL).
+    Export(export::Args),
     /// Draw one pair (its camera images beside a bird's-eye view of the answer) as a PNG.
     Show(show::Args),
     /// Summarise a generated qa.jsonl: counts per task and class, answer distributions.
@@ -54,6 +57,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Bench(w) => bench::run(w),
         Command::Eval(w) => eval::run(w),
         Command::Generate(args) => generate::run(args),
+        Command::Export(args) => export::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Show(args) => show::run(args),
         Command::Stats(args) => stats::run(args),

@@ -13,8 +13,10 @@
 
 mod record;
 pub mod stats;
+pub mod trainer;
 
 pub use record::{ImageRef, PromptGeometry, QaRecord};
+pub use trainer::ImageRoot;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -29,13 +31,47 @@ use crate::render::{MASK_RGB, draw_arrow, encode_jpeg, fill_box, layout_arrow};
 use crate::scene::{CameraChannel, Scene};
 use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
 
-/// Output layout.
+/// Output layout: `qa.jsonl` always (typed targets, for evaluation), and the
+/// records again in a trainer's layout (see [`trainer`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Format {
     /// `qa.jsonl` only.
     Jsonl,
-    /// `qa.jsonl` (typed targets, for evaluation) and `llava.json`.
+    /// And `llava.json` (LLaVA's conversation list).
     Llava,
+    /// And `sharegpt.json` with `dataset_info.json` (LLaMA-Factory).
+    Sharegpt,
+    /// And `internvl.jsonl` with `internvl_meta.json` (InternVL).
+    Internvl,
+    /// And `qwen.json` (Qwen-VL's fine-tuning annotation list).
+    Qwen,
+}
+
+impl Format {
+    /// Every layout, in `--format` order.
+    pub const ALL: [Format; 5] = [
+        Format::Jsonl,
+        Format::Llava,
+        Format::Sharegpt,
+        Format::Internvl,
+        Format::Qwen,
+    ];
+
+    /// The `--format` name: jsonl, llava, sharegpt, internvl, qwen.
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Jsonl => "jsonl",
+            Format::Llava => "llava",
+            Format::Sharegpt => "sharegpt",
+            Format::Internvl => "internvl",
+            Format::Qwen => "qwen",
+        }
+    }
+
+    /// The layout named `name` (see [`Format::name`]).
+    pub fn from_name(name: &str) -> Option<Format> {
+        Format::ALL.into_iter().find(|f| f.name() == name)
+    }
 }
 
 /// `--shard K/N`.
@@ -86,6 +122,50 @@ pub struct GenerateConfig {
     pub chunk: usize,
     /// Replace `out` even when it is a non-empty folder saqa did not write.
     pub force: bool,
+    /// Where the trainer layouts' image paths are rooted (`--image-root`).
+    pub image_root: ImageRoot,
+}
+
+/// A trainer layout's records file, written as the run goes: a JSON array
+/// (one item a line) or JSON Lines.
+struct TrainerFile {
+    file: AtomicFile,
+    lines: bool,
+    first: bool,
+}
+
+impl TrainerFile {
+    fn create(path: &Path, lines: bool) -> Result<TrainerFile, GenerateError> {
+        let mut file = AtomicFile::create(path)?;
+        if !lines {
+            file.write(b"[")?;
+        }
+        Ok(TrainerFile {
+            file,
+            lines,
+            first: true,
+        })
+    }
+
+    fn write(&mut self, item: &[u8]) -> Result<(), GenerateError> {
+        if self.lines {
+            self.file.write(item)?;
+            self.file.write(b"\n")?;
+        } else {
+            self.file.write(if self.first { b"\n" } else { b",\n" })?;
+            self.file.write(item)?;
+        }
+        self.first = false;
+        Ok(())
+    }
+
+    fn commit(mut self) -> Result<(), GenerateError> {
+        if !self.lines {
+            self.file.write(b"\n]\n")?;
+        }
+        self.file.commit()?;
+        Ok(())
+    }
 }
 
 /// The largest `per_sample`: more draws than any keyframe has distinct
@@ -206,14 +286,12 @@ pub fn generate(
         std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
     }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
-    let mut llava = match config.format {
-        Format::Llava => Some(AtomicFile::create(&out.join("llava.json"))?),
-        Format::Jsonl => None,
+    let paths = trainer::PathMap::new(&config.out, &db.dataroot, &config.image_root)
+        .map_err(|source| io_err(&config.out, source))?;
+    let mut trainer_file = match trainer::records_file(config.format) {
+        Some((name, lines)) => Some(TrainerFile::create(&out.join(name), lines)?),
+        None => None,
     };
-    if let Some(l) = &mut llava {
-        l.write(b"[")?;
-    }
-    let mut first_llava = true;
 
     // Records of a chunk are held until written: fewer samples a chunk when
     // each gives more draws keeps memory flat.
@@ -222,7 +300,7 @@ pub fn generate(
     for chunk in samples.chunks(chunk) {
         let outputs = chunk
             .par_iter()
-            .map(|token| sample_pairs(db, openlane, templates, config, token))
+            .map(|token| sample_pairs(db, openlane, templates, config, &paths, token))
             .collect::<Result<Vec<_>, _>>()?;
         for o in outputs {
             for (name, bytes) in &o.images {
@@ -246,20 +324,25 @@ pub fn generate(
                 summary.per_task.entry(task).or_default().made += 1;
                 summary.records += 1;
                 qa.write(&line)?;
-                if let (Some(l), Some(item)) = (&mut llava, item) {
-                    let sep: &[u8] = if first_llava { b"\n" } else { b",\n" };
-                    first_llava = false;
-                    l.write(sep)?;
-                    l.write(&item)?;
+                if let (Some(f), Some(item)) = (&mut trainer_file, item) {
+                    f.write(&item)?;
                 }
             }
         }
         done += chunk.len();
         progress(done, samples.len());
     }
-    if let Some(mut l) = llava {
-        l.write(b"\n]\n")?;
-        l.commit()?;
+    if let Some(f) = trainer_file {
+        f.commit()?;
+    }
+    if let Some((name, value)) =
+        trainer::registration(config.format, &config.out, &paths, summary.records)
+            .map_err(|source| io_err(&config.out, source))?
+    {
+        let mut bytes =
+            serde_json::to_vec_pretty(&value).map_err(|e| io_err(&out.join(name), e.into()))?;
+        bytes.push(b'\n');
+        write_atomic(&out.join(name), &bytes)?;
     }
     qa.commit()?;
     let mut s = serde_json::to_vec_pretty(&summary)
@@ -304,6 +387,7 @@ fn sample_pairs(
     openlane: Option<&SubsetIndex>,
     templates: &Templates,
     config: &GenerateConfig,
+    paths: &trainer::PathMap,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
     let scene = scene_with_lanes(db, openlane, token, SceneOptions::default())?;
@@ -353,13 +437,15 @@ fn sample_pairs(
                     let mut line =
                         serde_json::to_vec(&record).map_err(|e| io_err(&qa_path(), e.into()))?;
                     line.push(b'\n');
-                    let item = match config.format {
-                        Format::Llava => Some(
-                            serde_json::to_vec(&llava_item(&record))
-                                .map_err(|e| io_err(&config.out.join("llava.json"), e.into()))?,
-                        ),
-                        Format::Jsonl => None,
-                    };
+                    let sizes: Vec<(u32, u32)> = scene
+                        .cameras
+                        .iter()
+                        .map(|c| (c.pinhole.width_px, c.pinhole.height_px))
+                        .collect();
+                    let item = trainer::item(config.format, &record, paths, &sizes)
+                        .map(|v| serde_json::to_vec(&v))
+                        .transpose()
+                        .map_err(|e| io_err(&config.out, e.into()))?;
                     out.records.push((id, line, item));
                 }
                 Err(skip) => out.skips.push((id, skip, 1)),

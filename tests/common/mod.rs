@@ -89,6 +89,7 @@ pub fn gen_config(
         images: true,
         chunk: 7,
         force: false,
+        image_root: Default::default(),
     }
 }
 

@@ -1,0 +1,411 @@
+//! Trainer file layouts: the same records as `qa.jsonl`, shaped the way
+//! LLaVA, LLaMA-Factory (ShareGPT), InternVL and Qwen-VL load them.
+//!
+//! Every layout has one `<image>` tag per image, all of them before the
+//! question (the six cameras in the record's order), and the answer as the
+//! assistant turn with no tag. Image paths:
+//!
+//! - `llava` keeps `qa.jsonl`'s paths as they are (rendered images relative
+//!   to OUT, original ones relative to the dataroot), as it always has.
+//! - `sharegpt`, `internvl` and `qwen` need one root for all images, so each
+//!   path is written relative to the image root: OUT by default (a rendered
+//!   image is `images/<id>_<CAM>.jpg`, an original one the path from OUT to
+//!   the dataroot's file, e.g. `../nuscenes/samples/CAM_FRONT/x.jpg`), another
+//!   folder with `--image-root DIR`, or absolute with `--image-root absolute`.
+//!   Relative paths are computed lexically from the absolute forms of OUT,
+//!   the dataroot and DIR (symbolic links are not followed), so they stay
+//!   valid as long as those folders keep their places relative to each other.
+
+use std::path::{Component, Path, PathBuf};
+
+use serde_json::{Value, json};
+
+use super::record::QaRecord;
+
+/// Where the image paths of the trainer layouts are rooted (`--image-root`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum ImageRoot {
+    /// Relative to the output folder (the trainers' dataset folder).
+    #[default]
+    Out,
+    /// Absolute paths.
+    Absolute,
+    /// Relative to this folder.
+    Dir(PathBuf),
+}
+
+impl std::str::FromStr for ImageRoot {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "" => Err("an empty image root: give a folder, or `absolute`".into()),
+            "absolute" => Ok(ImageRoot::Absolute),
+            dir => Ok(ImageRoot::Dir(PathBuf::from(dir))),
+        }
+    }
+}
+
+/// `path` made absolute (against the current folder) with `.` and `..`
+/// resolved lexically.
+pub fn lexical_absolute(path: &Path) -> std::io::Result<PathBuf> {
+    let abs = std::path::absolute(path)?;
+    let mut out = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::ParentDir => {
+                out.pop();
+            }
+            Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    Ok(out)
+}
+
+/// `path` relative to `base` (both absolute and lexically normal).
+fn relative_to(path: &Path, base: &Path) -> PathBuf {
+    let (p, b): (Vec<_>, Vec<_>) = (path.components().collect(), base.components().collect());
+    let common = p.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let mut out = PathBuf::new();
+    for _ in common..b.len() {
+        out.push("..");
+    }
+    for c in &p[common..] {
+        out.push(c);
+    }
+    out
+}
+
+/// How record image paths become trainer image paths.
+#[derive(Debug, Clone)]
+pub struct PathMap {
+    /// Where rendered paths (`rendered: true`) are relative to: the folder of `qa.jsonl`.
+    pub rendered_base: PathBuf,
+    /// Where original paths are relative to: the dataroot.
+    pub dataroot: PathBuf,
+    /// The root the written paths are relative to; `None` for absolute paths.
+    pub root: Option<PathBuf>,
+}
+
+impl PathMap {
+    /// Paths for a run whose records live in `out` (the final folder, not a
+    /// staging one) and whose originals are under `dataroot`.
+    pub fn new(out: &Path, dataroot: &Path, image_root: &ImageRoot) -> std::io::Result<PathMap> {
+        let out = lexical_absolute(out)?;
+        Ok(PathMap {
+            rendered_base: out.clone(),
+            dataroot: lexical_absolute(dataroot)?,
+            root: match image_root {
+                ImageRoot::Out => Some(out),
+                ImageRoot::Absolute => None,
+                ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
+            },
+        })
+    }
+
+    /// The trainer path of one of a record's images.
+    pub fn image(&self, rendered: bool, path: &str) -> String {
+        let base = if rendered {
+            &self.rendered_base
+        } else {
+            &self.dataroot
+        };
+        let abs = base.join(path);
+        let written = match &self.root {
+            Some(root) => relative_to(&abs, root),
+            None => abs,
+        };
+        // Trainers run on POSIX paths; a Windows separator would be a name character there.
+        written.to_string_lossy().replace('\\', "/")
+    }
+
+    /// The image root itself, absolute (what a meta file's `root` names).
+    pub fn root_absolute(&self) -> PathBuf {
+        self.root.clone().unwrap_or_else(|| PathBuf::from("/"))
+    }
+}
+
+/// A trainer's layout of one record. `sizes` are the images' (width, height).
+pub fn item(
+    format: super::Format,
+    r: &QaRecord,
+    paths: &PathMap,
+    sizes: &[(u32, u32)],
+) -> Option<Value> {
+    use super::Format;
+    let images = || -> Vec<String> {
+        r.images
+            .iter()
+            .map(|i| paths.image(i.rendered, &i.path))
+            .collect()
+    };
+    let tags = |sep: &str| format!("<image>{sep}").repeat(r.images.len());
+    Some(match format {
+        Format::Jsonl => return None,
+        Format::Llava => super::llava_item(r),
+        Format::Sharegpt => json!({
+            "messages": [
+                {"role": "user", "content": format!("{}{}", tags(""), r.question)},
+                {"role": "assistant", "content": r.answer},
+            ],
+            "images": images(),
+        }),
+        Format::Internvl => json!({
+            "id": r.id,
+            "image": images(),
+            "width_list": sizes.iter().map(|s| s.0).collect::<Vec<_>>(),
+            "height_list": sizes.iter().map(|s| s.1).collect::<Vec<_>>(),
+            "conversations": [
+                {"from": "human", "value": format!("{}{}", tags("\n"), r.question)},
+                {"from": "gpt", "value": r.answer},
+            ],
+        }),
+        Format::Qwen => json!({
+            "image": images(),
+            "conversations": [
+                {"from": "human", "value": format!("{}{}", tags("\n"), r.question)},
+                {"from": "gpt", "value": r.answer},
+            ],
+        }),
+    })
+}
+
+/// The file a layout's records go to (in OUT), and whether it is JSON Lines
+/// (else one JSON array).
+pub fn records_file(format: super::Format) -> Option<(&'static str, bool)> {
+    use super::Format;
+    match format {
+        Format::Jsonl => None,
+        Format::Llava => Some(("llava.json", false)),
+        Format::Sharegpt => Some(("sharegpt.json", false)),
+        Format::Internvl => Some(("internvl.jsonl", true)),
+        Format::Qwen => Some(("qwen.json", false)),
+    }
+}
+
+/// The name the trainer registrations use for the dataset.
+pub const DATASET_NAME: &str = "saqa";
+
+/// The registration file a layout needs beside its records, as (file name,
+/// contents): LLaMA-Factory's `dataset_info.json`, InternVL's meta JSON.
+/// `out` is the final output folder, `records` the number of records.
+pub fn registration(
+    format: super::Format,
+    out: &Path,
+    paths: &PathMap,
+    records: usize,
+) -> std::io::Result<Option<(&'static str, Value)>> {
+    use super::Format;
+    Ok(match format {
+        Format::Sharegpt => Some((
+            "dataset_info.json",
+            json!({ DATASET_NAME: {
+                "file_name": "sharegpt.json",
+                "formatting": "sharegpt",
+                "columns": {"messages": "messages", "images": "images"},
+                "tags": {
+                    "role_tag": "role", "content_tag": "content",
+                    "user_tag": "user", "assistant_tag": "assistant",
+                },
+            }}),
+        )),
+        Format::Internvl => Some((
+            "internvl_meta.json",
+            json!({ DATASET_NAME: {
+                "root": format!("{}/", paths.root_absolute().to_string_lossy().trim_end_matches('/')),
+                "annotation": lexical_absolute(out)?.join("internvl.jsonl").to_string_lossy(),
+                "data_augment": false,
+                "repeat_time": 1,
+                "length": records,
+            }}),
+        )),
+        Format::Jsonl | Format::Llava | Format::Qwen => None,
+    })
+}
+
+/// Why `export` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ExportError {
+    /// `qa.jsonl` could not be read or holds a bad record.
+    #[error(transparent)]
+    Records(#[from] super::stats::StatsError),
+    /// An image path of a record leaves its root.
+    #[error("{}:{line}: image {path:?} {problem}", file.display())]
+    Path {
+        file: PathBuf,
+        line: usize,
+        path: String,
+        problem: crate::files::PathProblem,
+    },
+    /// An image's size could not be read (InternVL needs it).
+    #[error("{}: {message} (record {id})", path.display())]
+    Image {
+        path: PathBuf,
+        id: String,
+        message: String,
+    },
+    /// `jsonl` is not a trainer layout.
+    #[error("format jsonl is qa.jsonl itself: pick llava, sharegpt, internvl or qwen")]
+    NotATrainerFormat,
+    /// The output folder.
+    #[error(transparent)]
+    Output(#[from] crate::output::FolderError),
+    /// Writing a file into it.
+    #[error(transparent)]
+    Write(#[from] crate::output::OutputError),
+    /// Writing the output.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// What `export` wrote.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct ExportSummary {
+    /// Records converted.
+    pub records: usize,
+    /// The records file and the registration file (if any) in `out`.
+    pub files: Vec<String>,
+}
+
+/// `saqa export`: the records of `qa` (a `qa.jsonl`) in a trainer's layout,
+/// written into the folder `out` (replaced as a whole, as `generate` does;
+/// `force` as there). Rendered images stay where they are (relative to the
+/// folder holding `qa`), originals under `dataroot`; the written paths
+/// follow `image_root`, where [`ImageRoot::Out`] is `out`. Image sizes (for
+/// InternVL) are read from the images' headers.
+pub fn export(
+    qa: &Path,
+    dataroot: &Path,
+    format: super::Format,
+    out: &Path,
+    image_root: &ImageRoot,
+    force: bool,
+) -> Result<ExportSummary, ExportError> {
+    let Some((name, lines)) = records_file(format) else {
+        return Err(ExportError::NotATrainerFormat);
+    };
+    let records = super::stats::read_qa(qa)?;
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ExportError::Io { path, source }
+    };
+    let mut paths = PathMap::new(out, dataroot, image_root).map_err(io(out))?;
+    paths.rendered_base =
+        lexical_absolute(qa.parent().unwrap_or(Path::new("."))).map_err(io(qa))?;
+    let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
+    let mut items = Vec::with_capacity(records.len());
+    for (i, r) in records.iter().enumerate() {
+        let mut sizes = Vec::with_capacity(r.images.len());
+        for img in &r.images {
+            crate::files::confined(&img.path).map_err(|problem| ExportError::Path {
+                file: qa.to_path_buf(),
+                line: i + 1,
+                path: img.path.clone(),
+                problem,
+            })?;
+            if format == super::Format::Internvl {
+                let base = if img.rendered {
+                    &paths.rendered_base
+                } else {
+                    &paths.dataroot
+                };
+                let file = base.join(&img.path);
+                let size = match sizes_of.get(&file) {
+                    Some(s) => *s,
+                    None => {
+                        let s = image_size(&file).map_err(|message| ExportError::Image {
+                            path: file.clone(),
+                            id: r.id.clone(),
+                            message,
+                        })?;
+                        sizes_of.insert(file, s);
+                        s
+                    }
+                };
+                sizes.push(size);
+            }
+        }
+        items.push(item(format, r, &paths, &sizes));
+    }
+    let folder =
+        crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
+    let staging = folder.path().to_path_buf();
+    let mut text = Vec::new();
+    if !lines {
+        text.extend(b"[");
+    }
+    for (k, v) in items.iter().flatten().enumerate() {
+        if !lines {
+            text.extend(if k == 0 { &b"\n"[..] } else { &b",\n"[..] });
+        }
+        serde_json::to_writer(&mut text, v).map_err(|e| ExportError::Io {
+            path: out.join(name),
+            source: e.into(),
+        })?;
+        if lines {
+            text.push(b'\n');
+        }
+    }
+    if !lines {
+        text.extend(b"\n]\n");
+    }
+    crate::output::write_atomic(&staging.join(name), &text)?;
+    let mut files = vec![name.to_string()];
+    if let Some((reg, value)) = registration(format, out, &paths, records.len()).map_err(io(out))? {
+        let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| ExportError::Io {
+            path: out.join(reg),
+            source: e.into(),
+        })?;
+        bytes.push(b'\n');
+        crate::output::write_atomic(&staging.join(reg), &bytes)?;
+        files.push(reg.to_string());
+    }
+    folder.commit()?;
+    Ok(ExportSummary {
+        records: records.len(),
+        files,
+    })
+}
+
+/// (width, height) from an image file's header.
+fn image_size(path: &Path) -> Result<(u32, u32), String> {
+    crate::files::regular_file(path).map_err(|p| p.to_string())?;
+    image::ImageReader::open(path)
+        .and_then(|r| r.with_guessed_format())
+        .map_err(|e| e.to_string())?
+        .into_dimensions()
+        .map_err(|e| format!("unreadable image header ({e})"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paths_are_relative_to_the_image_root_lexically() {
+        let map = PathMap {
+            rendered_base: "/w/out".into(),
+            dataroot: "/data/nuscenes".into(),
+            root: Some("/w/out".into()),
+        };
+        assert_eq!(map.image(true, "images/a.jpg"), "images/a.jpg");
+        assert_eq!(
+            map.image(false, "samples/CAM_FRONT/x.jpg"),
+            "../../data/nuscenes/samples/CAM_FRONT/x.jpg"
+        );
+        let abs = PathMap { root: None, ..map };
+        assert_eq!(abs.image(true, "images/a.jpg"), "/w/out/images/a.jpg");
+        assert_eq!(
+            lexical_absolute(Path::new("/a/./b/../c")).unwrap(),
+            PathBuf::from("/a/c")
+        );
+        assert_eq!(
+            "absolute".parse::<ImageRoot>().unwrap(),
+            ImageRoot::Absolute
+        );
+        assert!("".parse::<ImageRoot>().is_err());
+    }
+}

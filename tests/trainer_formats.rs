@@ -1,0 +1,295 @@
+//! The trainer layouts (`--format sharegpt|internvl|qwen`) read back the way
+//! each trainer reads them, record by record against `qa.jsonl`, and
+//! `saqa export` agreeing with `generate`.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+
+use saqa::generate::trainer::{ExportError, export};
+use saqa::generate::{Format, ImageRoot, QaRecord, generate};
+use saqa::tasks::{TaskId, Templates};
+use serde_json::Value;
+
+/// A run over one scene with prompted (rendered) and unprompted cameras.
+fn run(out: &Path, format: Format, image_root: ImageRoot) -> Vec<QaRecord> {
+    let (db, index) = common::fixture_world();
+    let mut config = common::gen_config(&["synth-0002"], out, 1, 3);
+    config.format = format;
+    config.tasks = vec![TaskId::Sp01, TaskId::Sp02, TaskId::Sp03, TaskId::Sp04];
+    config.image_root = image_root;
+    generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
+    common::read_records(&out.join("qa.jsonl"))
+}
+
+/// The image files a record names, resolved as generate means them.
+fn record_files(r: &QaRecord, out: &Path) -> Vec<PathBuf> {
+    let dataroot = common::fixtures().join("nuscenes");
+    r.images
+        .iter()
+        .map(|i| {
+            let base = if i.rendered { out } else { &dataroot };
+            std::fs::canonicalize(base.join(&i.path)).unwrap()
+        })
+        .collect()
+}
+
+fn resolve(root: &Path, paths: &Value) -> Vec<PathBuf> {
+    paths
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let p = Path::new(p.as_str().unwrap());
+            std::fs::canonicalize(root.join(p))
+                .unwrap_or_else(|e| panic!("{} under {}: {e}", p.display(), root.display()))
+        })
+        .collect()
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap()
+}
+
+fn tags_then_question(text: &str, sep: &str, n: usize) -> String {
+    let prefix = format!("<image>{sep}").repeat(n);
+    assert_eq!(text.matches("<image>").count(), n, "{text}");
+    text.strip_prefix(&prefix)
+        .unwrap_or_else(|| panic!("tags first: {text}"))
+        .to_string()
+}
+
+#[test]
+fn sharegpt_reads_back_as_llama_factory_loads_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let records = run(&out, Format::Sharegpt, ImageRoot::Out);
+    assert!(records.iter().any(|r| r.images.iter().any(|i| i.rendered)));
+    // LLaMA-Factory: dataset_dir = OUT, `--dataset saqa` looks the entry up in
+    // dataset_info.json; relative image paths are joined to media_dir
+    // (dataset_dir by default).
+    let info = read_json(&out.join("dataset_info.json"));
+    let entry = &info["saqa"];
+    assert_eq!(entry["formatting"], "sharegpt");
+    assert_eq!(entry["columns"]["messages"], "messages");
+    assert_eq!(entry["columns"]["images"], "images");
+    assert_eq!(entry["tags"]["role_tag"], "role");
+    assert_eq!(entry["tags"]["user_tag"], "user");
+    let data = read_json(&out.join(entry["file_name"].as_str().unwrap()));
+    let items = data.as_array().unwrap();
+    assert_eq!(items.len(), records.len());
+    for (item, r) in items.iter().zip(&records) {
+        let m = item["messages"].as_array().unwrap();
+        assert_eq!(m.len(), 2);
+        assert_eq!(
+            (m[0]["role"].as_str(), m[1]["role"].as_str()),
+            (Some("user"), Some("assistant"))
+        );
+        let n = item["images"].as_array().unwrap().len();
+        assert_eq!(n, 6, "one <image> tag per image, as LLaMA-Factory checks");
+        assert_eq!(
+            tags_then_question(m[0]["content"].as_str().unwrap(), "", n),
+            r.question
+        );
+        assert_eq!(m[1]["content"], r.answer.as_str());
+        assert!(!r.answer.contains("<image>"));
+        assert_eq!(
+            resolve(&out, &item["images"]),
+            record_files(r, &out),
+            "{}",
+            r.id
+        );
+    }
+}
+
+#[test]
+fn internvl_reads_back_with_its_meta_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let records = run(&out, Format::Internvl, ImageRoot::Out);
+    // InternVL: the meta JSON names the annotation file and the root that
+    // image paths are joined to.
+    let meta = read_json(&out.join("internvl_meta.json"));
+    let entry = &meta["saqa"];
+    assert_eq!(entry["length"], records.len());
+    assert_eq!(entry["repeat_time"], 1);
+    assert_eq!(entry["data_augment"], false);
+    let root = PathBuf::from(entry["root"].as_str().unwrap());
+    assert!(root.is_absolute());
+    let text = std::fs::read_to_string(entry["annotation"].as_str().unwrap()).unwrap();
+    let lines: Vec<Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), records.len());
+    for (item, r) in lines.iter().zip(&records) {
+        assert_eq!(item["id"], r.id.as_str());
+        let files = resolve(&root, &item["image"]);
+        assert_eq!(files, record_files(r, &out));
+        for (k, f) in files.iter().enumerate() {
+            let (w, h) = image::image_dimensions(f).unwrap();
+            assert_eq!(
+                (
+                    item["width_list"][k].as_u64(),
+                    item["height_list"][k].as_u64()
+                ),
+                (Some(u64::from(w)), Some(u64::from(h)))
+            );
+        }
+        let c = item["conversations"].as_array().unwrap();
+        assert_eq!(
+            (c[0]["from"].as_str(), c[1]["from"].as_str()),
+            (Some("human"), Some("gpt"))
+        );
+        assert_eq!(
+            tags_then_question(c[0]["value"].as_str().unwrap(), "\n", 6),
+            r.question
+        );
+        assert_eq!(c[1]["value"], r.answer.as_str());
+    }
+}
+
+#[test]
+fn qwen_reads_back_against_its_data_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let records = run(&out, Format::Qwen, ImageRoot::Out);
+    // Qwen-VL's fine-tuning code: annotation_path = OUT/qwen.json, data_path = OUT.
+    let data = read_json(&out.join("qwen.json"));
+    let items = data.as_array().unwrap();
+    assert_eq!(items.len(), records.len());
+    for (item, r) in items.iter().zip(&records) {
+        assert_eq!(resolve(&out, &item["image"]), record_files(r, &out));
+        let c = item["conversations"].as_array().unwrap();
+        assert_eq!(
+            tags_then_question(c[0]["value"].as_str().unwrap(), "\n", 6),
+            r.question
+        );
+        assert_eq!(c[1]["value"], r.answer.as_str());
+    }
+}
+
+#[test]
+fn image_root_absolute_and_elsewhere() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let records = run(&out, Format::Qwen, ImageRoot::Absolute);
+    let items = read_json(&out.join("qwen.json"));
+    for (item, r) in items.as_array().unwrap().iter().zip(&records) {
+        for p in item["image"].as_array().unwrap() {
+            assert!(Path::new(p.as_str().unwrap()).is_absolute(), "{p}");
+        }
+        assert_eq!(
+            resolve(Path::new("/"), &item["image"]),
+            record_files(r, &out)
+        );
+    }
+    let elsewhere = tmp.path().join("cluster/mount");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let out2 = tmp.path().join("out2");
+    let records = run(&out2, Format::Qwen, ImageRoot::Dir(elsewhere.clone()));
+    let items = read_json(&out2.join("qwen.json"));
+    for (item, r) in items.as_array().unwrap().iter().zip(&records) {
+        assert!(item["image"][0].as_str().unwrap().starts_with("../../"));
+        assert_eq!(resolve(&elsewhere, &item["image"]), record_files(r, &out2));
+    }
+}
+
+#[test]
+fn export_of_a_run_names_the_same_images_and_text_as_generate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    let records = run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    let dataroot = common::fixtures().join("nuscenes");
+    for format in [
+        Format::Llava,
+        Format::Sharegpt,
+        Format::Internvl,
+        Format::Qwen,
+    ] {
+        let gen_dir = tmp.path().join(format!("gen-{}", format.name()));
+        run(&gen_dir, format, ImageRoot::Absolute);
+        let exp_dir = tmp.path().join(format!("exp-{}", format.name()));
+        let summary = export(
+            &run_dir.join("qa.jsonl"),
+            &dataroot,
+            format,
+            &exp_dir,
+            &ImageRoot::Absolute,
+            false,
+        )
+        .unwrap();
+        assert_eq!(summary.records, records.len());
+        let file = &summary.files[0];
+        let read = |dir: &Path| -> Vec<Value> {
+            let text = std::fs::read_to_string(dir.join(file)).unwrap();
+            if file.ends_with(".jsonl") {
+                text.lines()
+                    .map(|l| serde_json::from_str(l).unwrap())
+                    .collect()
+            } else {
+                serde_json::from_str::<Value>(&text)
+                    .unwrap()
+                    .as_array()
+                    .unwrap()
+                    .clone()
+            }
+        };
+        let (generated, exported) = (read(&gen_dir), read(&exp_dir));
+        assert_eq!(generated.len(), exported.len());
+        // Identical but for where the rendered images live (each run's own).
+        let strip = |v: &Value, dir: &Path| {
+            let s = v.to_string();
+            let s = s.replace(&dir.display().to_string(), "RUN");
+            serde_json::from_str::<Value>(&s).unwrap()
+        };
+        for (g, e) in generated.iter().zip(&exported) {
+            assert_eq!(strip(g, &gen_dir), strip(e, &run_dir), "{}", format.name());
+        }
+    }
+}
+
+#[test]
+fn export_refuses_jsonl_and_paths_leaving_their_root() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    let dataroot = common::fixtures().join("nuscenes");
+    let qa = run_dir.join("qa.jsonl");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Jsonl,
+        &tmp.path().join("x"),
+        &ImageRoot::Out,
+        false,
+    );
+    assert!(matches!(e, Err(ExportError::NotATrainerFormat)), "{e:?}");
+    let text = std::fs::read_to_string(&qa).unwrap();
+    let bad = text.replacen("\"path\":\"samples/", "\"path\":\"../../etc/", 1);
+    let bad_qa = tmp.path().join("bad.jsonl");
+    std::fs::write(&bad_qa, bad).unwrap();
+    let out = tmp.path().join("y");
+    let e = export(
+        &bad_qa,
+        &dataroot,
+        Format::Qwen,
+        &out,
+        &ImageRoot::Out,
+        false,
+    )
+    .unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        msg.contains("bad.jsonl:1") && msg.contains("../../etc/"),
+        "{msg}"
+    );
+    assert!(!out.exists(), "nothing written on error");
+}
