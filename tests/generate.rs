@@ -226,9 +226,53 @@ fn stats_and_show_on_generated_pairs() {
             "{}",
             String::from_utf8_lossy(&out.stderr)
         );
-        let img = image::open(&png).unwrap();
+        let img = image::open(&png).unwrap().to_rgb8();
         assert_eq!((img.width(), img.height()), (1800, 600));
+        // The view is fitted to the answer: the named objects (red) are in
+        // the bird's-eye view (x >= 1200) whatever their distance.
+        let names_objects = match &r.target {
+            saqa::tasks::Target::DrivablePoint { .. } => false,
+            saqa::tasks::Target::LaneObjects { objects, .. } => !objects.is_empty(),
+            _ => true,
+        };
+        let red = (1200..1800)
+            .flat_map(|x| (0..600).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
+            .count();
+        assert_eq!(red > 0, names_objects, "{} ({red} target pixels)", r.id);
     }
+    // The farthest SP-02 target of the run is in view too.
+    let far = records
+        .iter()
+        .filter(|r| r.task == saqa::tasks::TaskId::Sp02)
+        .max_by(|a, b| {
+            let d = |r: &saqa::generate::QaRecord| match &r.target {
+                saqa::tasks::Target::Object { object } => object.center[0].hypot(object.center[1]),
+                _ => 0.0,
+            };
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    let png = tmp.path().join("far.png");
+    let status = std::process::Command::new(bin)
+        .args([
+            "show",
+            &far.id,
+            "--qa",
+            qa.to_str().unwrap(),
+            "--out",
+            png.to_str().unwrap(),
+        ])
+        .args(["--dataroot", fixtures.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let img = image::open(&png).unwrap().to_rgb8();
+    let red = (1200..1800)
+        .flat_map(|x| (0..600).map(move |y| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
+        .count();
+    assert!(red > 20, "{}: {red} target pixels", far.id);
     // A bad line in qa.jsonl is an error naming its line.
     let bad = tmp.path().join("bad.jsonl");
     let mut text = std::fs::read_to_string(&qa).unwrap();

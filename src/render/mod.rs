@@ -3,6 +3,7 @@
 
 mod arrow;
 mod camera_image;
+mod font;
 mod mask;
 mod show;
 

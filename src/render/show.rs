@@ -1,13 +1,19 @@
 //! The picture `saqa show` makes of one pair, for a person to check it: the
 //! six camera images as the model sees them (3 x 2, quarter size) beside a
-//! bird's-eye view of the scene (x forward is up, y left is left, 100 x 100 m
-//! around the ego) with the answer's geometry drawn in.
+//! bird's-eye view of the scene (x forward is up, y left is left) with the
+//! answer's geometry drawn in.
 //!
-//! BEV colours: grey grid every 10 m, white ego box, blue lane centerlines,
-//! grey object boxes, red for what the answer names; SP-01's point green for
-//! Yes and magenta for No; SR-01's lane yellow with its three points; SR-02's
-//! sector tinted; SR-03 a line between the two objects; SR-04 a cyan line to
-//! the future position.
+//! The view is fitted to the ego and everything the answer names (its
+//! objects, points and future positions), so a target 80 m away is in view:
+//! at least 30 m across, square, with a margin. A grid (5, 10, 20 or 50 m, so
+//! that about six lines cross the view), a scale bar of one grid step, and
+//! the ego's heading (an arrowhead at its front) make distances readable.
+//!
+//! BEV colours: white ego box, blue lane centerlines, grey object boxes, red
+//! and labelled (class, numbered when several) for the objects the answer
+//! names; SP-01's point green for Yes and magenta for No; SR-01's lane yellow
+//! with its three points; SR-02's sector tinted; SR-03 a line between the two
+//! objects; SR-04 a cyan line to the future position.
 
 use image::{Rgb, RgbImage, imageops};
 use imageproc::drawing::{
@@ -19,8 +25,9 @@ use crate::generate::QaRecord;
 use crate::scene::Scene;
 use crate::tasks::{ObjectTarget, Sector, Target};
 
+use super::font::{draw_text, text_width};
+
 const BEV_PX: u32 = 600;
-const PX_PER_M: f32 = 6.0;
 const TILE_W: u32 = 400;
 const TILE_H: u32 = 225;
 
@@ -62,25 +69,79 @@ pub fn show_picture(record: &QaRecord, scene: &Scene, images: &[Option<RgbImage>
     canvas
 }
 
-fn to_px(x: f64, y: f64) -> (f32, f32) {
-    let c = BEV_PX as f32 / 2.0;
-    (c - y as f32 * PX_PER_M, c - x as f32 * PX_PER_M)
+/// The fitted view: ego-frame metres to BEV pixels.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    /// The ego-frame point at the image centre.
+    centre: [f64; 2],
+    px_per_m: f64,
 }
 
-fn box_points(center: [f64; 3], size_lwh: [f64; 3], yaw_deg: f64) -> Vec<Point<f32>> {
+impl View {
+    /// The smallest square view (at least 30 m across, a 12% margin) holding
+    /// every point of `points`.
+    fn fit(points: &[[f64; 2]]) -> View {
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for p in points
+            .iter()
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+        {
+            for k in 0..2 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+        }
+        if lo[0] > hi[0] {
+            (lo, hi) = ([-15.0; 2], [15.0; 2]);
+        }
+        let span = (hi[0] - lo[0]).max(hi[1] - lo[1]).max(30.0) * 1.24;
+        View {
+            centre: [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0],
+            px_per_m: f64::from(BEV_PX) / span,
+        }
+    }
+
+    /// Metres across the view.
+    fn span_m(&self) -> f64 {
+        f64::from(BEV_PX) / self.px_per_m
+    }
+
+    fn px(&self, x: f64, y: f64) -> (f32, f32) {
+        let c = f64::from(BEV_PX) / 2.0;
+        (
+            (c - (y - self.centre[1]) * self.px_per_m) as f32,
+            (c - (x - self.centre[0]) * self.px_per_m) as f32,
+        )
+    }
+
+    /// The grid step: 5, 10, 20 or 50 m, the smallest giving at most eight lines across.
+    fn grid_m(&self) -> f64 {
+        [5.0, 10.0, 20.0, 50.0]
+            .into_iter()
+            .find(|g| self.span_m() / g <= 8.0)
+            .unwrap_or(100.0)
+    }
+}
+
+fn corners(center: [f64; 3], size_lwh: [f64; 3], yaw_deg: f64) -> [[f64; 2]; 4] {
     let (s, c) = yaw_deg.to_radians().sin_cos();
     let (hl, hw) = (size_lwh[0] / 2.0, size_lwh[1] / 2.0);
     [(hl, hw), (hl, -hw), (-hl, -hw), (-hl, hw)]
+        .map(|(dx, dy)| [center[0] + c * dx - s * dy, center[1] + s * dx + c * dy])
+}
+
+fn box_points(view: &View, center: [f64; 3], size_lwh: [f64; 3], yaw_deg: f64) -> Vec<Point<f32>> {
+    corners(center, size_lwh, yaw_deg)
         .iter()
-        .map(|(dx, dy)| {
-            let (u, v) = to_px(center[0] + c * dx - s * dy, center[1] + s * dx + c * dy);
+        .map(|p| {
+            let (u, v) = view.px(p[0], p[1]);
             Point::new(u, v)
         })
         .collect()
 }
 
-fn fill_box(img: &mut RgbImage, o: &ObjectTarget, rgb: [u8; 3]) {
-    let pts: Vec<Point<i32>> = box_points(o.center, o.size_lwh, o.yaw_deg)
+fn fill_box(img: &mut RgbImage, view: &View, o: &ObjectTarget, rgb: [u8; 3]) {
+    let pts: Vec<Point<i32>> = box_points(view, o.center, o.size_lwh, o.yaw_deg)
         .iter()
         .map(|p| Point::new(p.x.round() as i32, p.y.round() as i32))
         .collect();
@@ -88,11 +149,59 @@ fn fill_box(img: &mut RgbImage, o: &ObjectTarget, rgb: [u8; 3]) {
     dedup.dedup();
     if dedup.len() >= 3 && dedup.first() != dedup.last() {
         draw_polygon_mut(img, &dedup, Rgb(rgb));
+    } else if let Some(p) = dedup.first() {
+        // Too small at this scale to be a polygon: a dot, so it still shows.
+        draw_filled_circle_mut(img, (p.x, p.y), 2, Rgb(rgb));
+    }
+}
+
+/// The ego box (nuScenes' ego: rear axle at the origin).
+fn ego_box() -> ObjectTarget {
+    ObjectTarget {
+        annotation_token: String::new(),
+        instance_token: String::new(),
+        class: crate::scene::DetectionClass::Car,
+        center: [1.485793, 0.0, 0.0],
+        size_lwh: [4.084, 1.85, 1.5],
+        yaw_deg: 0.0,
+        camera: None,
+        box_2d: None,
+    }
+}
+
+/// The objects the answer names, and the other points it is about.
+fn answer_geometry(target: &Target) -> (Vec<&ObjectTarget>, Vec<[f64; 2]>) {
+    match target {
+        Target::DrivablePoint { point, .. } => (Vec::new(), vec![*point]),
+        Target::Object { object } | Target::NearestInSector { object, .. } => {
+            (vec![object], Vec::new())
+        }
+        Target::LaneObjects {
+            query_points,
+            objects,
+            ..
+        } => (objects.iter().collect(), query_points.to_vec()),
+        Target::Distance { objects, .. } => (objects.iter().collect(), Vec::new()),
+        Target::FuturePosition {
+            object, position, ..
+        } => (vec![object], vec![*position]),
     }
 }
 
 fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
     let mut img = RgbImage::from_pixel(BEV_PX, BEV_PX, Rgb([15, 18, 24]));
+    let (targets, points) = answer_geometry(&record.target);
+    let ego = ego_box();
+    let mut extent: Vec<[f64; 2]> = corners(ego.center, ego.size_lwh, 0.0).to_vec();
+    for o in &targets {
+        extent.extend(corners(o.center, o.size_lwh, o.yaw_deg));
+    }
+    extent.extend(points.iter().copied());
+    let view = View::fit(&extent);
+    let half = view.span_m() / 2.0;
+    let (x0, x1) = (view.centre[0] - half, view.centre[0] + half);
+    let (y0, y1) = (view.centre[1] - half, view.centre[1] + half);
+
     if let Target::NearestInSector { sector, .. } = &record.target {
         let (sx, sy) = match sector {
             Sector::FrontLeft => (1.0, 1.0),
@@ -100,24 +209,30 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
             Sector::BackLeft => (-1.0, 1.0),
             Sector::BackRight => (-1.0, -1.0),
         };
-        let corners = [
+        let far = 2.0 * view.span_m();
+        let pts: Vec<Point<i32>> = [
             (0.0, 0.0),
-            (50.0 * sx, 0.0),
-            (50.0 * sx, 50.0 * sy),
-            (0.0, 50.0 * sy),
-        ];
-        let pts: Vec<Point<i32>> = corners
-            .iter()
-            .map(|(x, y)| to_px(*x, *y))
-            .map(|(u, v)| Point::new(u as i32, v as i32))
-            .collect();
+            (far * sx, 0.0),
+            (far * sx, far * sy),
+            (0.0, far * sy),
+        ]
+        .iter()
+        .map(|(x, y)| view.px(*x, *y))
+        .map(|(u, v)| Point::new(u as i32, v as i32))
+        .collect();
         draw_polygon_mut(&mut img, &pts, Rgb([40, 40, 70]));
     }
-    for m in (-50..=50).step_by(10) {
-        let (a, b) = (to_px(f64::from(m), -50.0), to_px(f64::from(m), 50.0));
-        draw_line_segment_mut(&mut img, a, b, Rgb([45, 45, 50]));
-        let (a, b) = (to_px(-50.0, f64::from(m)), to_px(50.0, f64::from(m)));
-        draw_line_segment_mut(&mut img, a, b, Rgb([45, 45, 50]));
+    let step = view.grid_m();
+    let grey = Rgb([45, 45, 50]);
+    let mut m = (x0 / step).ceil() * step;
+    while m <= x1 {
+        draw_line_segment_mut(&mut img, view.px(m, y0), view.px(m, y1), grey);
+        m += step;
+    }
+    let mut m = (y0 / step).ceil() * step;
+    while m <= y1 {
+        draw_line_segment_mut(&mut img, view.px(x0, m), view.px(x1, m), grey);
+        m += step;
     }
     let highlight_lane = match &record.target {
         Target::LaneObjects { lane_id, .. } => Some(lane_id.as_str()),
@@ -132,8 +247,8 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
         for w in lane.points_in_ego.windows(2) {
             draw_line_segment_mut(
                 &mut img,
-                to_px(w[0].x, w[0].y),
-                to_px(w[1].x, w[1].y),
+                view.px(w[0].x, w[0].y),
+                view.px(w[1].x, w[1].y),
                 Rgb(rgb),
             );
         }
@@ -141,6 +256,7 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
     for o in &scene.objects {
         let b = &o.box_in_ego;
         let pts = box_points(
+            &view,
             [b.center.x, b.center.y, b.center.z],
             b.size_lwh,
             b.yaw_rad().to_degrees(),
@@ -152,23 +268,23 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
         };
         draw_hollow_polygon_mut(&mut img, &pts, Rgb(rgb));
     }
-    let ego = ObjectTarget {
-        annotation_token: String::new(),
-        instance_token: String::new(),
-        class: crate::scene::DetectionClass::Car,
-        center: [1.485793, 0.0, 0.0],
-        size_lwh: [4.084, 1.85, 1.5],
-        yaw_deg: 0.0,
-        camera: None,
-        box_2d: None,
-    };
-    fill_box(&mut img, &ego, [235, 235, 235]);
+    fill_box(&mut img, &view, &ego, [235, 235, 235]);
+    // The ego's heading: an arrowhead ahead of its front bumper, pointing +x.
+    let front = ego.center[0] + ego.size_lwh[0] / 2.0;
+    let len = (12.0 / view.px_per_m).max(1.0);
+    let head: Vec<Point<i32>> = [(front + len, 0.0), (front, len / 2.0), (front, -len / 2.0)]
+        .iter()
+        .map(|(x, y)| view.px(*x, *y))
+        .map(|(u, v)| Point::new(u.round() as i32, v.round() as i32))
+        .collect();
+    draw_polygon_mut(&mut img, &head, Rgb([235, 235, 235]));
+
     const RED: [u8; 3] = [230, 40, 40];
     match &record.target {
         Target::DrivablePoint {
             point, drivable, ..
         } => {
-            let (u, v) = to_px(point[0], point[1]);
+            let (u, v) = view.px(point[0], point[1]);
             let rgb = if *drivable {
                 [40, 220, 90]
             } else {
@@ -176,41 +292,84 @@ fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
             };
             draw_filled_circle_mut(&mut img, (u as i32, v as i32), 5, Rgb(rgb));
         }
-        Target::Object { object } | Target::NearestInSector { object, .. } => {
-            fill_box(&mut img, object, RED)
-        }
-        Target::LaneObjects {
-            query_points,
-            objects,
-            ..
-        } => {
-            for o in objects {
-                fill_box(&mut img, o, RED);
-            }
+        Target::LaneObjects { query_points, .. } => {
             for p in query_points {
-                let (u, v) = to_px(p[0], p[1]);
+                let (u, v) = view.px(p[0], p[1]);
                 draw_filled_circle_mut(&mut img, (u as i32, v as i32), 4, Rgb([240, 210, 40]));
             }
         }
         Target::Distance { objects, .. } => {
-            for o in objects {
-                fill_box(&mut img, o, RED);
-            }
             let (a, b) = (
-                to_px(objects[0].center[0], objects[0].center[1]),
-                to_px(objects[1].center[0], objects[1].center[1]),
+                view.px(objects[0].center[0], objects[0].center[1]),
+                view.px(objects[1].center[0], objects[1].center[1]),
             );
             draw_line_segment_mut(&mut img, a, b, Rgb([255, 255, 0]));
         }
         Target::FuturePosition {
             object, position, ..
         } => {
-            fill_box(&mut img, object, RED);
-            let a = to_px(object.center[0], object.center[1]);
-            let b = to_px(position[0], position[1]);
+            let a = view.px(object.center[0], object.center[1]);
+            let b = view.px(position[0], position[1]);
             draw_line_segment_mut(&mut img, a, b, Rgb([40, 220, 230]));
             draw_filled_circle_mut(&mut img, (b.0 as i32, b.1 as i32), 4, Rgb([40, 220, 230]));
         }
+        Target::Object { .. } | Target::NearestInSector { .. } => {}
     }
+    for (k, o) in targets.iter().enumerate() {
+        fill_box(&mut img, &view, o, RED);
+        let label = if targets.len() > 1 {
+            format!("{} {}", k + 1, o.class.name())
+        } else {
+            o.class.name().to_string()
+        };
+        // Right of the box's rightmost corner, clamped into the image.
+        let pts = box_points(&view, o.center, o.size_lwh, o.yaw_deg);
+        let right = pts.iter().map(|p| p.x).fold(f32::MIN, f32::max) as i64 + 6;
+        let top = pts.iter().map(|p| p.y).fold(f32::MAX, f32::min) as i64;
+        let w = i64::from(text_width(&label, 2));
+        let x = right.min(i64::from(BEV_PX) - w - 4).max(4);
+        let y = top.clamp(4, i64::from(BEV_PX) - 20);
+        draw_text(&mut img, x, y, &label, 2, [255, 120, 120]);
+    }
+    // Scale bar: one grid step, bottom left.
+    let bar_px = (step * view.px_per_m).round() as i64;
+    let (bx, by) = (16_i64, i64::from(BEV_PX) - 18);
+    for t in 0..3 {
+        draw_line_segment_mut(
+            &mut img,
+            (bx as f32, (by + t) as f32),
+            ((bx + bar_px) as f32, (by + t) as f32),
+            Rgb([235, 235, 235]),
+        );
+    }
+    draw_text(
+        &mut img,
+        bx,
+        by - 20,
+        &format!("{step} m"),
+        2,
+        [235, 235, 235],
+    );
     img
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_view_fits_a_far_target_and_the_ego() {
+        let far = View::fit(&[[-1.0, -1.0], [3.0, 1.0], [82.0, -10.0], [86.0, -8.0]]);
+        for p in [[0.0, 0.0], [86.0, -10.0], [-1.0, 1.0]] {
+            let (u, v) = far.px(p[0], p[1]);
+            assert!(
+                (0.0..BEV_PX as f32).contains(&u) && (0.0..BEV_PX as f32).contains(&v),
+                "{p:?} -> {u}, {v}"
+            );
+        }
+        assert_eq!(far.grid_m(), 20.0);
+        let near = View::fit(&[[-1.0, -1.0], [3.0, 1.0]]);
+        assert!((near.span_m() - 30.0 * 1.24).abs() < 1e-9);
+        assert_eq!(near.grid_m(), 5.0);
+    }
 }
