@@ -19,6 +19,7 @@ pub mod bench;
 pub mod cli;
 pub mod eval;
 pub mod files;
+pub mod gallery;
 pub mod generate;
 pub mod geometry;
 pub mod json_location;

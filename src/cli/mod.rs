@@ -5,6 +5,7 @@ mod bench;
 mod dataset;
 mod eval;
 mod export;
+mod gallery;
 mod generate;
 mod inspect;
 mod show;
@@ -40,6 +41,8 @@ enum Command {
     Generate(generate::Args),
     /// Write a generated qa.jsonl in a trainer's layout (LLaVA, LLaMA-Factory, InternVL, Qwen-VL).
     Export(export::Args),
+    /// A static HTML page to browse a run: stats, and per task pairs with their pictures.
+    Gallery(gallery::Args),
     /// Draw one pair (its camera images beside a bird's-eye view of the answer) as a PNG.
     Show(show::Args),
     /// Summarise a generated qa.jsonl: counts per task and class, answer distributions.
@@ -58,6 +61,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Eval(w) => eval::run(w),
         Command::Generate(args) => generate::run(args),
         Command::Export(args) => export::run(args),
+        Command::Gallery(args) => gallery::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Show(args) => show::run(args),
         Command::Stats(args) => stats::run(args),

@@ -64,7 +64,7 @@ pub fn show_picture(record: &QaRecord, scene: &Scene, images: &[Option<RgbImage>
             row * i64::from(TILE_H) + 75,
         );
     }
-    let bev = bev(record, scene);
+    let bev = bird_eye_view(record, scene);
     imageops::overlay(&mut canvas, &bev, i64::from(3 * TILE_W), 0);
     canvas
 }
@@ -188,7 +188,8 @@ fn answer_geometry(target: &Target) -> (Vec<&ObjectTarget>, Vec<[f64; 2]>) {
     }
 }
 
-fn bev(record: &QaRecord, scene: &Scene) -> RgbImage {
+/// The bird's-eye view of a pair's answer (600 x 600), as `saqa show` draws it.
+pub fn bird_eye_view(record: &QaRecord, scene: &Scene) -> RgbImage {
     let mut img = RgbImage::from_pixel(BEV_PX, BEV_PX, Rgb([15, 18, 24]));
     let (targets, points) = answer_geometry(&record.target);
     let ego = ego_box();

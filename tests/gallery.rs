@@ -1,0 +1,98 @@
+//! `saqa gallery`: the page's structure, its pictures, and the prompts drawn
+//! for a text-only run. (`scripts/check-gallery` opens it in Chromium.)
+
+mod common;
+
+use saqa::generate::generate;
+use saqa::tasks::{TaskId, Templates};
+
+fn run(out: &std::path::Path, images: bool) -> Vec<saqa::generate::QaRecord> {
+    let (db, index) = common::fixture_world();
+    let mut config = common::gen_config(&["synth-0001", "synth-0002"], out, 1, 0);
+    config.images = images;
+    generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
+    common::read_records(&out.join("qa.jsonl"))
+}
+
+#[test]
+fn gallery_shows_per_task_pairs_with_their_pictures_and_escaped_text() {
+    let tmp = tempfile::tempdir().unwrap();
+    let records = run(&tmp.path().join("run"), false);
+    let (db, index) = common::fixture_world();
+    let qa = tmp.path().join("run/qa.jsonl");
+    let out = tmp.path().join("gallery");
+    let s = saqa::gallery::gallery(&qa, &db, Some(&index), &out, 3, 7, false).unwrap();
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    for task in TaskId::ALL {
+        let n = records.iter().filter(|r| r.task == task).count();
+        assert_eq!(
+            s.per_task.get(&task).copied().unwrap_or(0),
+            n.min(3),
+            "{task}"
+        );
+    }
+    assert_eq!(html.matches("<article class=\"pair\"").count(), s.pairs);
+    assert_eq!(s.pictures, 7 * s.pairs);
+    let srcs: Vec<&str> = html
+        .split("src=\"")
+        .skip(1)
+        .map(|t| t.split('"').next().unwrap())
+        .collect();
+    assert_eq!(srcs.len(), s.pictures);
+    for src in &srcs {
+        assert!(out.join(src).is_file(), "{src}");
+    }
+    // SP-02 questions name a box as <CAM, ...>: escaped, never markup.
+    assert!(html.contains("&lt;CAM_"), "escaped box prompts");
+    assert!(!html.contains("<CAM_"));
+    // The same seed chooses the same pairs; the page is byte-identical.
+    let again = tmp.path().join("again");
+    saqa::gallery::gallery(&qa, &db, Some(&index), &again, 3, 7, false).unwrap();
+    assert_eq!(
+        html,
+        std::fs::read_to_string(again.join("index.html")).unwrap()
+    );
+    // A text-only run: the prompts are drawn into the thumbnails here (the
+    // arrow of an SP-03 pair is red in its camera's picture).
+    let sp03 = records
+        .iter()
+        .find(|r| r.task == TaskId::Sp03 && html.contains(&r.id))
+        .unwrap();
+    let cam = sp03.images.iter().find(|i| !i.prompts.is_empty()).unwrap();
+    let thumb = image::open(out.join(format!("img/{}_{}.jpg", sp03.id, cam.camera)))
+        .unwrap()
+        .to_rgb8();
+    let red = thumb
+        .pixels()
+        .filter(|p| p.0[0] > 180 && p.0[1] < 70 && p.0[2] < 70)
+        .count();
+    assert!(red > 5, "{} {}: {red} arrow pixels", sp03.id, cam.camera);
+}
+
+#[test]
+fn a_bad_record_leaves_the_previous_gallery_as_it_was() {
+    let tmp = tempfile::tempdir().unwrap();
+    run(&tmp.path().join("run"), true);
+    let (db, index) = common::fixture_world();
+    let qa = tmp.path().join("run/qa.jsonl");
+    let out = tmp.path().join("gallery");
+    saqa::gallery::gallery(&qa, &db, Some(&index), &out, 2, 0, false).unwrap();
+    let before = common::files_under(&out);
+    let text = std::fs::read_to_string(&qa).unwrap();
+    let bad = tmp.path().join("run/bad.jsonl");
+    std::fs::write(
+        &bad,
+        text.replacen("\"path\":\"samples/", "\"path\":\"/etc/", 1),
+    )
+    .unwrap();
+    let e = saqa::gallery::gallery(&bad, &db, Some(&index), &out, 1000, 0, false).unwrap_err();
+    assert!(e.to_string().contains("/etc/"), "{e}");
+    assert_eq!(common::files_under(&out), before);
+}
