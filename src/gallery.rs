@@ -51,7 +51,7 @@ pub enum GalleryError {
     #[error("record {id}: {source}")]
     Scene {
         id: String,
-        source: crate::source::SourceError,
+        source: Box<crate::source::SourceError>,
     },
     /// A record's image path leaves its root, or its image cannot be read.
     #[error("record {id}: image {path:?}: {message}")]
