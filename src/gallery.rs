@@ -179,7 +179,7 @@ fn pair_pictures(
         scene_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(|source| {
             GalleryError::Scene {
                 id: r.id.clone(),
-                source,
+                source: Box::new(source),
             }
         })?;
     let bev = crate::render::bird_eye_view(r, &scene);
