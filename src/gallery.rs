@@ -309,9 +309,9 @@ fn page(
     bar_table(&mut html, "target objects by class", &class_rows);
     html.push_str("</section>\n");
     for (task, rs) in chosen {
-        let _ = write!(
+        let _ = writeln!(
             html,
-            "<section class=\"task\" id=\"{0}\" data-task=\"{0}\"><h2>{0}: {1} of {2} pairs</h2>\n",
+            "<section class=\"task\" id=\"{0}\" data-task=\"{0}\"><h2>{0}: {1} of {2} pairs</h2>",
             task.code(),
             rs.len(),
             stats.per_task.get(task).copied().unwrap_or(0)
@@ -331,10 +331,10 @@ fn page(
                     );
                 }
             }
-            let _ = write!(
+            let _ = writeln!(
                 html,
                 "</div><img class=\"bev\" loading=\"lazy\" src=\"img/{}\" alt=\"bird's-eye view\">\
-                 <div class=\"text\"><p class=\"q\">Q: {}</p><p class=\"a\">A: {}</p><p class=\"id\">{}</p></div></article>\n",
+                 <div class=\"text\"><p class=\"q\">Q: {}</p><p class=\"a\">A: {}</p><p class=\"id\">{}</p></div></article>",
                 escape(&picture_name(&r.id, "bev", "png")),
                 escape(&r.question),
                 escape(&r.answer),
