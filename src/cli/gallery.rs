@@ -2,10 +2,8 @@
 
 use std::path::PathBuf;
 
-use super::dataset::{DatasetArgs, bundled_dataroot};
+use super::dataset::DatasetArgs;
 use crate::gallery::{GalleryError, gallery};
-use crate::nuscenes::NuScenes;
-use crate::openlane::SubsetIndex;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -32,21 +30,13 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bundled = args.dataset.dataroot.is_none();
-    let ds = args.dataset.resolve()?;
-    let db = NuScenes::load(&ds.dataroot, &ds.version)?;
-    let openlane_root = args.openlane.clone().or_else(|| {
-        let root = bundled_dataroot().with_file_name("openlane");
-        (bundled && root.is_dir()).then_some(root)
-    });
-    let index = openlane_root
-        .as_deref()
-        .map(SubsetIndex::load)
-        .transpose()?;
+    let mut options = args.dataset.open_options();
+    options.openlane = args.openlane.clone();
+    let source = crate::source::Source::open(&options)?;
     let summary = gallery(
         &args.qa,
-        &db,
-        index.as_ref(),
+        &source.db,
+        source.openlane.as_deref(),
         &args.out,
         args.per_task,
         args.seed,

@@ -4,11 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use super::dataset::{DatasetArgs, bundled_dataroot};
+use super::dataset::DatasetArgs;
 use crate::generate::stats::read_qa;
 use crate::generate::{scene_with_lanes, write_atomic};
-use crate::nuscenes::NuScenes;
-use crate::openlane::SubsetIndex;
 use crate::render::show_picture;
 
 #[derive(Debug, clap::Args)]
@@ -30,25 +28,17 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bundled = args.dataset.dataroot.is_none();
     let records = read_qa(&args.qa)?;
     let record = records
         .iter()
         .find(|r| r.id == args.id)
         .with_context(|| format!("no record {:?} in {}", args.id, args.qa.display()))?;
-    let ds = args.dataset.resolve()?;
-    let db = NuScenes::load(&ds.dataroot, &ds.version)?;
-    let openlane_root = args.openlane.clone().or_else(|| {
-        let root = bundled_dataroot().with_file_name("openlane");
-        (bundled && root.is_dir()).then_some(root)
-    });
-    let index = openlane_root
-        .as_deref()
-        .map(SubsetIndex::load)
-        .transpose()?;
+    let mut options = args.dataset.open_options();
+    options.openlane = args.openlane.clone();
+    let source = crate::source::Source::open(&options)?;
     let scene = scene_with_lanes(
-        &db,
-        index.as_ref(),
+        &source.db,
+        source.openlane.as_deref(),
         &record.sample_token,
         Default::default(),
     )?;
@@ -73,7 +63,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let path = if i.rendered {
                 qa_dir.join(&i.path)
             } else {
-                ds.dataroot.join(&i.path)
+                source.dataroot.join(&i.path)
             };
             crate::render::read_regular_file(&path)
                 .ok()
