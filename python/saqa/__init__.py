@@ -18,7 +18,7 @@ from typing import Any, Iterable, Sequence
 from . import _saqa
 from ._saqa import SaqaError
 
-__all__ = ["NuScenes", "Dataset", "SaqaError", "generate", "bench", "eval", "__version__"]
+__all__ = ["NuScenes", "Dataset", "SaqaError", "generate", "export", "gallery", "bench", "eval", "__version__"]
 __version__ = _saqa.__version__
 
 
@@ -208,3 +208,27 @@ def generate(
 
 
 from . import bench, eval  # noqa: E402  (they use the names above)
+
+
+def export(qa, format: str, out, dataroot=None, image_root=None, force: bool = False) -> dict:
+    """`saqa export`: the run `qa` (a qa.jsonl) in a trainer's layout ("llava",
+    "sharegpt", "internvl" or "qwen") in the folder `out`; `dataroot` is the
+    dataroot the run read (None: the bundled example data). Returns
+    {"records": n, "files": [...]}."""
+    return _saqa.export(
+        os.fspath(qa),
+        format,
+        os.fspath(out),
+        _path(dataroot),
+        None if image_root is None else os.fspath(image_root),
+        force,
+    )
+
+
+def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int = 0, force: bool = False) -> dict:
+    """`saqa gallery`: a static HTML page of the run `qa` in the folder `out`
+    (`db`: the dataset the run read; None: the bundled example data). Returns
+    {"pairs", "per_task", "pictures"}."""
+    if db is None:
+        db = NuScenes()
+    return _saqa.gallery(os.fspath(qa), os.fspath(out), db._native, per_task, seed, force)

@@ -73,3 +73,15 @@ def generate(
     force: bool = False,
     image_root: str | None = None,
 ) -> dict[str, Any]: ...
+
+def export(
+    qa: str,
+    format: str,
+    out: str,
+    dataroot: str | None = None,
+    image_root: str | None = None,
+    force: bool = False,
+) -> dict[str, Any]: ...
+def gallery(
+    qa: str, out: str, db: NuScenes, per_task: int = 12, seed: int = 0, force: bool = False
+) -> dict[str, Any]: ...

@@ -789,6 +789,70 @@ fn generate<'py>(
     report(py, r)
 }
 
+fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
+    saqa::generate::Format::from_name(format).ok_or_else(|| {
+        let names: Vec<&str> = saqa::generate::Format::ALL.iter().map(|f| f.name()).collect();
+        SaqaError::new_err(format!("format {format:?}: expected one of {}", names.join(", ")))
+    })
+}
+
+fn parse_image_root(image_root: Option<String>) -> PyResult<saqa::generate::ImageRoot> {
+    match image_root {
+        None => Ok(saqa::generate::ImageRoot::Out),
+        Some(r) => r.parse().map_err(SaqaError::new_err),
+    }
+}
+
+/// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
+#[pyfunction]
+#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false))]
+fn export<'py>(
+    py: Python<'py>,
+    qa: PathBuf,
+    format: &str,
+    out: PathBuf,
+    dataroot: Option<PathBuf>,
+    image_root: Option<String>,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let format = parse_format(format)?;
+    let image_root = parse_image_root(image_root)?;
+    let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
+    let r = native(py, || {
+        saqa::generate::trainer::export(&qa, &dataroot, format, &out, &image_root, force)
+            .map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
+/// `saqa gallery`: a static HTML page of a run; returns what it holds.
+#[pyfunction]
+#[pyo3(signature = (qa, out, db, per_task=12, seed=0, force=false))]
+fn gallery<'py>(
+    py: Python<'py>,
+    qa: PathBuf,
+    out: PathBuf,
+    db: &NuScenes,
+    per_task: usize,
+    seed: u64,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let source = &db.source;
+    let r = native(py, || {
+        saqa::gallery::gallery(
+            &qa,
+            &source.db,
+            source.openlane.as_deref(),
+            &out,
+            per_task,
+            seed,
+            force,
+        )
+        .map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
 #[pymodule]
 fn _saqa(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("SaqaError", m.py().get_type::<SaqaError>())?;
@@ -801,6 +865,8 @@ fn _saqa(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_grounding, m)?)?;
     m.add_function(wrap_pyfunction!(bench_planning, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
+    m.add_function(wrap_pyfunction!(export, m)?)?;
+    m.add_function(wrap_pyfunction!(gallery, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -114,3 +114,25 @@ def test_bad_input_raises_the_cli_message(work, saqa_bin):
         saqa.eval.qa([])
     with pytest.raises(saqa.SaqaError, match="not JSON-serialisable"):
         saqa.eval.grounding([{"id": "x", "prediction": float("nan")}])
+
+
+def test_export_and_generate_format_write_the_cli_files(work, db, saqa_bin):
+    d, _ = work
+    summary = saqa.export(d / "out/qa.jsonl", "sharegpt", d / "exp", image_root="absolute")
+    run([saqa_bin, "export", d / "out/qa.jsonl", "--format", "sharegpt", "--out", d / "cli-exp",
+         "--image-root", "absolute"], cwd=ROOT)
+    assert summary == {"records": len(read_jsonl(d / "out/qa.jsonl")), "files": ["sharegpt.json", "dataset_info.json"]}
+    for f in summary["files"]:
+        assert (d / "exp" / f).read_bytes() == (d / "cli-exp" / f).read_bytes()
+    saqa.generate(d / "gen-qwen", split="val", db=db, images=False, format="qwen")
+    assert json.loads((d / "gen-qwen/qwen.json").read_text())
+    with pytest.raises(saqa.SaqaError, match="expected one of jsonl, llava, sharegpt, internvl, qwen"):
+        saqa.generate(d / "x", split="val", db=db, format="alpaca")
+
+
+def test_gallery_writes_the_page(work, db):
+    d, _ = work
+    g = saqa.gallery(d / "out/qa.jsonl", d / "gallery", db=db, per_task=2)
+    assert g["pairs"] == sum(g["per_task"].values()) > 0
+    assert g["pictures"] == 7 * g["pairs"]
+    assert (d / "gallery/index.html").read_text().count('<article class="pair"') == g["pairs"]
