@@ -156,9 +156,14 @@ class Dataset:
     def __getitem__(self, index: int) -> dict:
         return self.get(self.epoch, index)
 
-    def get_many(self, epoch: int, indices: Iterable[int]) -> list[dict]:
-        """Items `indices` of `epoch` in one native call (made in parallel)."""
-        return self._native.get_many(int(epoch), [self._index(i) for i in indices])
+    def get_many(self, epoch: int, indices: Iterable[int], alloc=None) -> list[dict]:
+        """Items `indices` of `epoch` in one native call (made in parallel).
+
+        When every image has one size, the batch is decoded into one
+        (B, cameras, H, W, 3) uint8 array and each item's images are views of
+        it: a recycled native buffer, or `alloc(shape)`'s writable array when
+        given (saqa.torch passes a shared-memory tensor's in DataLoader workers)."""
+        return self._native.get_many(int(epoch), [self._index(i) for i in indices], alloc)
 
     def __getitems__(self, indices: Iterable[int]) -> list[dict]:
         return self.get_many(self.epoch, indices)

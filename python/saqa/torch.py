@@ -20,6 +20,8 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import math
+
 import numpy as np
 import torch
 import torch.utils.data
@@ -86,17 +88,40 @@ class SaqaDataset(torch.utils.data.Dataset):
         return self.dataset.get(self.epoch, index)
 
     def __getitems__(self, indices) -> list[dict]:
-        return self.dataset.get_many(self.epoch, indices)
+        # In a DataLoader worker the batch is decoded straight into shared
+        # memory, so sending it to the main process copies nothing (torch
+        # would otherwise copy every batch into a fresh shared segment).
+        in_worker = torch.utils.data.get_worker_info() is not None
+        return self.dataset.get_many(self.epoch, indices, alloc=_shared_array if in_worker else None)
+
+
+def _shared_array(shape):
+    """A writable numpy view of a new shared-memory uint8 tensor of `shape`."""
+    storage = torch.UntypedStorage._new_shared(math.prod(shape))
+    return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
 
 
 def _batch_array(items: list[dict]):
-    """The (B, cameras, H, W, 3) array that a native batch's images are
-    consecutive views of (`__getitems__` makes them so), or None."""
+    """The (B, cameras, H, W, 3) array (or shared-memory tensor) that a native
+    batch's images are consecutive views of (`__getitems__` makes them so),
+    or None."""
     if not items or not items[0]["images"]:
         return None
     first = items[0]["images"][0]
     owner = first.base
-    if owner is None or owner.ndim != 1:
+    if owner is None:
+        return None
+    if owner.ndim == 5 and isinstance(owner.base, torch.Tensor) and owner.base.is_shared():
+        # Decoded into _shared_array's tensor: hand the tensor itself on.
+        shape = (len(items), len(items[0]["images"])) + first.shape
+        for i, it in enumerate(items):
+            for c, img in enumerate(it["images"]):
+                if img.base is not owner:
+                    return None
+        if owner.shape == shape and owner.base.data_ptr() == owner.__array_interface__["data"][0]:
+            return owner.base
+        return None
+    if owner.ndim != 1:
         return None
     n, frame = len(items[0]["images"]), first.nbytes
     start = owner.__array_interface__["data"][0]
@@ -123,7 +148,9 @@ def collate(items: list[dict]) -> dict:
     differ) with `num_points` (B,), and the other fields as lists."""
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
     stacked = _batch_array(items)
-    if stacked is not None:
+    if isinstance(stacked, torch.Tensor):
+        batch["images"] = stacked
+    elif stacked is not None:
         batch["images"] = torch.from_numpy(stacked)
     elif len({img.shape for it in items for img in it["images"]}) == 1 and all(
         len(it["images"]) == len(items[0]["images"]) for it in items

@@ -9,7 +9,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
-use numpy::{PyArray1, PyArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -342,11 +342,16 @@ impl Dataset {
     }
 
     /// Items of `epoch` at `indices`, made in parallel in one native call.
+    /// `alloc(shape)`, when given, returns the writable C-contiguous uint8
+    /// array of that shape, (B, cameras, H, W, 3), to decode the batch into
+    /// (e.g. a view of a shared-memory tensor in a DataLoader worker).
+    #[pyo3(signature = (epoch, indices, alloc=None))]
     fn get_many<'py>(
         &self,
         py: Python<'py>,
         epoch: u64,
         indices: Vec<usize>,
+        alloc: Option<Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyList>> {
         use rayon::prelude::*;
         let ds = &self.inner;
@@ -378,22 +383,52 @@ impl Dataset {
         match shape {
             Some((n, h, w)) => {
                 let per_item = n * h * w * 3;
-                let (buffer, items) = native(py, move || {
-                    // Every byte is written by the decoders, so a recycled
-                    // buffer needs no clearing.
-                    let mut buffer = batch_buffer(prepared.len() * per_item);
-                    let items = buffer
-                        .par_chunks_mut(per_item.max(1))
-                        .zip(prepared)
-                        .map(|(out, p)| p.render_into(out))
-                        .collect::<Result<Vec<_>, _>>();
-                    (buffer, items)
-                })?;
+                let b = prepared.len();
+                let (array, items) = match alloc {
+                    Some(alloc) => {
+                        let array = alloc.call1(((b, n, h, w, 3),))?;
+                        let target = array.cast::<numpy::PyArrayDyn<u8>>().map_err(|_| {
+                            SaqaError::new_err("alloc must return a numpy uint8 array")
+                        })?;
+                        if target.shape() != [b, n, h, w, 3] {
+                            return Err(SaqaError::new_err(format!(
+                                "alloc returned shape {:?}, expected {:?}",
+                                target.shape(),
+                                [b, n, h, w, 3]
+                            )));
+                        }
+                        let mut rw = target.try_readwrite().map_err(|e| {
+                            SaqaError::new_err(format!("alloc's array is not writable: {e}"))
+                        })?;
+                        let out = rw.as_slice_mut().map_err(|_| {
+                            SaqaError::new_err("alloc's array must be C-contiguous")
+                        })?;
+                        let items = native(py, move || {
+                            out.par_chunks_mut(per_item.max(1))
+                                .zip(prepared)
+                                .map(|(out, p)| p.render_into(out))
+                                .collect::<Result<Vec<_>, _>>()
+                        })?;
+                        drop(rw);
+                        (array, items)
+                    }
+                    None => {
+                        let (buffer, items) = native(py, move || {
+                            // Every byte is written by the decoders, so a recycled
+                            // buffer needs no clearing.
+                            let mut buffer = batch_buffer(prepared.len() * per_item);
+                            let items = buffer
+                                .par_chunks_mut(per_item.max(1))
+                                .zip(prepared)
+                                .map(|(out, p)| p.render_into(out))
+                                .collect::<Result<Vec<_>, _>>();
+                            (buffer, items)
+                        })?;
+                        let array = batch_array(py, buffer)?.reshape([b, n, h, w, 3])?.into_any();
+                        (array, items)
+                    }
+                };
                 let items = items.map_err(py_err)?;
-                let b = items.len();
-                let array = batch_array(py, buffer)?
-                    .reshape([b, n, h, w, 3])?
-                    .into_any();
                 for (i, item) in items.into_iter().enumerate() {
                     let d = item_dict(py, item)?;
                     let views = PyList::empty(py);

@@ -59,6 +59,22 @@ def test_workers_give_the_same_batches_as_the_main_process(db, workers, context)
     assert got[1][0] == [ds.get(1, i)["id"] for i in FIRST]
 
 
+def _decoded_into_shared_memory(items):
+    return isinstance(saqa.torch._batch_array(items), torch.Tensor)
+
+
+def test_workers_decode_batches_straight_into_shared_memory(db):
+    """In a worker the batch tensor is the shared-memory one the images were
+    decoded into (nothing is copied to send it); in the main process it is
+    the recycled native buffer."""
+    flags = {}
+    for workers in (0, 1):
+        dl = DataLoader(make(db), batch_size=4, sampler=FIRST[:8], num_workers=workers,
+                        collate_fn=_decoded_into_shared_memory)
+        flags[workers] = list(dl)
+    assert flags == {0: [False, False], 1: [True, True]}
+
+
 def test_collate_shapes(db):
     ds = make(db)
     items = ds.__getitems__(range(3))
