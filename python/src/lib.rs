@@ -424,7 +424,9 @@ impl Dataset {
                                 .collect::<Result<Vec<_>, _>>();
                             (buffer, items)
                         })?;
-                        let array = batch_array(py, buffer)?.reshape([b, n, h, w, 3])?.into_any();
+                        let array = batch_array(py, buffer)?
+                            .reshape([b, n, h, w, 3])?
+                            .into_any();
                         (array, items)
                     }
                 };
@@ -826,8 +828,14 @@ fn generate<'py>(
 
 fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
     saqa::generate::Format::from_name(format).ok_or_else(|| {
-        let names: Vec<&str> = saqa::generate::Format::ALL.iter().map(|f| f.name()).collect();
-        SaqaError::new_err(format!("format {format:?}: expected one of {}", names.join(", ")))
+        let names: Vec<&str> = saqa::generate::Format::ALL
+            .iter()
+            .map(|f| f.name())
+            .collect();
+        SaqaError::new_err(format!(
+            "format {format:?}: expected one of {}",
+            names.join(", ")
+        ))
     })
 }
 

@@ -98,16 +98,6 @@ pub fn frame_records(
             ("x2", format::pixel(rect.x2)),
             ("y2", format::pixel(rect.y2)),
         ]);
-        let a = BTreeMap::from([
-            ("camera", camera.name().to_string()),
-            ("class", class.name().to_string()),
-            ("x", format::signed(target.center[0])),
-            ("y", format::signed(target.center[1])),
-            ("length", format::unsigned(target.size_lwh[0])),
-            ("width", format::unsigned(target.size_lwh[1])),
-            ("height", format::unsigned(target.size_lwh[2])),
-            ("yaw", format::signed(target.yaw_deg)),
-        ]);
         out.push(GroundingRecord {
             id: format!("GR-{}-{range}", scene.sample_token),
             sample_token: scene.sample_token.clone(),
@@ -116,7 +106,14 @@ pub fn frame_records(
             box_2d: rect.to_array(),
             range: range.to_string(),
             question: t.questions[0].fill(&q),
-            answer: t.answers["answer"][0].fill(&a),
+            answer: crate::tasks::sp02_answer(
+                templates,
+                camera.name(),
+                class,
+                target.center,
+                target.size_lwh,
+                target.yaw_deg,
+            ),
             target,
         });
     }

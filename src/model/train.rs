@@ -28,7 +28,7 @@ use crate::eval::grounding::RangeScore;
 use crate::loader::{Item, LoaderConfig, SaQaDataset};
 use crate::nuscenes::{NuScenes, SceneOptions};
 use crate::scene::DetectionClass;
-use crate::tasks::{TaskConfig, TaskId, Templates, format};
+use crate::tasks::{TaskConfig, TaskId, Templates};
 
 const GRID_W: usize = 22;
 const GRID_H: usize = 8;
@@ -285,6 +285,16 @@ fn loss_of(model: &DemoModel, f: &Frame, with_points: bool) -> CResult<Tensor> {
     Ok(loss)
 }
 
+/// The bundled templates, which wrote the held-out benchmark's sentences.
+fn bundled_templates() -> CResult<&'static Templates> {
+    static TEMPLATES: std::sync::OnceLock<Templates> = std::sync::OnceLock::new();
+    if let Some(t) = TEMPLATES.get() {
+        return Ok(t);
+    }
+    let t = Templates::bundled().map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+    Ok(TEMPLATES.get_or_init(|| t))
+}
+
 /// The model's answer for a grounding record: the most confident non-background
 /// prediction whose centre projects into the record's 2D box (else the one
 /// projecting nearest its centre), written as the SP-02 sentence.
@@ -334,16 +344,14 @@ fn answer(
     let yaw_deg = f64::from(yaw[q][0])
         .atan2(f64::from(yaw[q][1]))
         .to_degrees();
-    Ok(format!(
-        "The object is a {} in the {}, location: ({}, {}), length: {}, width: {}, height: {}, angles in degree: {}.",
-        class.name(),
-        rec.camera,
-        format::signed(ego[0]),
-        format::signed(ego[1]),
-        format::unsigned(f64::from(sizes[q][0])),
-        format::unsigned(f64::from(sizes[q][1])),
-        format::unsigned(f64::from(sizes[q][2])),
-        format::signed(yaw_deg)
+    let size = |k: usize| f64::from(sizes[q][k]);
+    Ok(crate::tasks::sp02_answer(
+        bundled_templates()?,
+        &rec.camera,
+        class,
+        ego,
+        [size(0), size(1), size(2)],
+        yaw_deg,
     ))
 }
 

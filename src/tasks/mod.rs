@@ -304,13 +304,48 @@ pub fn is_observable(o: &Object) -> bool {
 
 /// The slots of an object description: class, x, y, length, width, height, yaw.
 pub fn object_slots(o: &ObjectTarget, slots: &mut BTreeMap<&'static str, String>) {
-    slots.insert("class", o.class.name().to_string());
-    slots.insert("x", format::signed(o.center[0]));
-    slots.insert("y", format::signed(o.center[1]));
-    slots.insert("length", format::unsigned(o.size_lwh[0]));
-    slots.insert("width", format::unsigned(o.size_lwh[1]));
-    slots.insert("height", format::unsigned(o.size_lwh[2]));
-    slots.insert("yaw", format::signed(o.yaw_deg));
+    box_slots(o.class, o.center, o.size_lwh, o.yaw_deg, slots);
+}
+
+/// The slots of an object's class and 3D box, as the answers write them.
+pub fn box_slots(
+    class: crate::scene::DetectionClass,
+    center: [f64; 3],
+    size_lwh: [f64; 3],
+    yaw_deg: f64,
+    slots: &mut BTreeMap<&'static str, String>,
+) {
+    slots.insert("class", class.name().to_string());
+    slots.insert("x", format::signed(center[0]));
+    slots.insert("y", format::signed(center[1]));
+    slots.insert("length", format::unsigned(size_lwh[0]));
+    slots.insert("width", format::unsigned(size_lwh[1]));
+    slots.insert("height", format::unsigned(size_lwh[2]));
+    slots.insert("yaw", format::signed(yaw_deg));
+}
+
+/// The SP-02 answer sentence for an object (class and 3D box) seen in `camera`: the templates'
+/// first (the paper's) phrasing, as `saqa bench grounding` writes it and as a
+/// model's grounding predictions are written for `saqa eval grounding`.
+pub fn sp02_answer(
+    templates: &Templates,
+    camera: &str,
+    class: crate::scene::DetectionClass,
+    center: [f64; 3],
+    size_lwh: [f64; 3],
+    yaw_deg: f64,
+) -> String {
+    let mut slots = BTreeMap::new();
+    box_slots(class, center, size_lwh, yaw_deg, &mut slots);
+    slots.insert("camera", camera.to_string());
+    // Templates are checked at load: SP-02 has its "answer" form.
+    templates
+        .of(TaskId::Sp02)
+        .answers
+        .get("answer")
+        .and_then(|t| t.first())
+        .map(|t| t.fill(&slots))
+        .unwrap_or_default()
 }
 
 /// The slots of an SP-02 style answer.
