@@ -101,6 +101,7 @@ pub fn gallery(
     seed: u64,
     force: bool,
 ) -> Result<GallerySummary, GalleryError> {
+    crate::output::refuse_holding_inputs(out, &[qa, &db.dataroot])?;
     let records = crate::generate::stats::read_qa(qa)?;
     let qa_dir = qa.parent().map(PathBuf::from).unwrap_or_default();
     let chosen = choose(&records, per_task, seed);

@@ -160,6 +160,39 @@ pub enum FolderError {
         /// The destination.
         path: PathBuf,
     },
+    /// The destination holds an input of the run: replacing it would delete it.
+    #[error(
+        "{}: holds {}, which this run reads; replacing the folder would delete it, so write to another folder",
+        path.display(), input.display()
+    )]
+    HoldsInput {
+        /// The destination.
+        path: PathBuf,
+        /// The input inside it.
+        input: PathBuf,
+    },
+}
+
+/// Refuse an output folder `out` that is, or contains, one of `inputs`
+/// (e.g. `saqa export RUN/qa.jsonl --out RUN`, which would delete the run it
+/// converts). Paths are compared after resolving symbolic links where they
+/// exist, else lexically.
+pub fn refuse_holding_inputs(out: &Path, inputs: &[&Path]) -> Result<(), FolderError> {
+    let resolve = |p: &Path| {
+        std::fs::canonicalize(p).or_else(|_| crate::generate::trainer::lexical_absolute(p))
+    };
+    let Ok(o) = resolve(out) else { return Ok(()) };
+    for input in inputs {
+        if let Ok(i) = resolve(input)
+            && i.starts_with(&o)
+        {
+            return Err(FolderError::HoldsInput {
+                path: out.to_path_buf(),
+                input: input.to_path_buf(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// An exclusive lock on `<parent>/.<name>.lock`, removed when released.

@@ -293,3 +293,43 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
     );
     assert!(!out.exists(), "nothing written on error");
 }
+
+#[test]
+fn export_or_gallery_into_the_run_folder_is_refused_and_the_run_kept() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    let before = common::files_under(&run_dir);
+    let dataroot = common::fixtures().join("nuscenes");
+    let qa = run_dir.join("qa.jsonl");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Qwen,
+        &run_dir,
+        &ImageRoot::Out,
+        true,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("which this run reads"), "{e}");
+    let (db, index) = common::fixture_world();
+    let e = saqa::gallery::gallery(&qa, &db, Some(&index), &run_dir, 2, 0, true).unwrap_err();
+    assert!(e.to_string().contains("which this run reads"), "{e}");
+    // Nor may generate's OUT hold the dataroot it reads.
+    let mut config = common::gen_config(&["synth-0002"], &common::fixtures(), 1, 0);
+    config.force = true;
+    let e = generate(
+        &db,
+        Some(&index),
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("which this run reads"), "{e}");
+    assert_eq!(
+        common::files_under(&run_dir),
+        before,
+        "the run is untouched"
+    );
+}

@@ -14,8 +14,7 @@ pub struct Args {
     #[arg(long, value_enum)]
     format: Format,
     /// Output folder for the layout's files, replaced as a whole (as
-    /// `generate --out`). It may be the run's own folder only with --force
-    /// (which would delete the run); pick another.
+    /// `generate --out`); it must not hold the run or the dataroot.
     #[arg(long)]
     out: PathBuf,
     /// The dataroot the run read (original image paths are relative to it).

@@ -279,6 +279,7 @@ pub fn generate(
     let wants_lanes = config.tasks.iter().any(|t| t.needs_lanes());
     let openlane = openlane.filter(|_| wants_lanes);
 
+    crate::output::refuse_holding_inputs(&config.out, &[&db.dataroot])?;
     let folder = OutputFolder::begin(&config.out, FolderKind::Generated, config.force)?;
     let out = folder.path();
     let images_dir = out.join("images");

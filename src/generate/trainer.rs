@@ -287,6 +287,7 @@ pub fn export(
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);
     };
+    crate::output::refuse_holding_inputs(out, &[qa, dataroot])?;
     let records = super::stats::read_qa(qa)?;
     let io = |path: &Path| {
         let path = path.to_path_buf();
