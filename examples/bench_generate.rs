@@ -88,7 +88,7 @@ fn main() -> anyhow::Result<()> {
     for r in &records {
         let scene = db.build_scene(&r.sample_token, Default::default())?;
         for i in r.images.iter().filter(|i| i.rendered) {
-            if let Some(c) = scene.cameras.iter().find(|c| c.channel.name() == i.camera) {
+            if let Some(c) = scene.cameras.iter().find(|c| c.channel == i.camera) {
                 sources.push(c.image_path.clone());
             }
         }

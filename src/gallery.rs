@@ -174,7 +174,7 @@ fn pair_pictures(
             .max(1) as u32;
         let thumb = crate::render::resize(&img, (THUMB_W, h)).map_err(|m| image_err(&i.path, m))?;
         let jpeg = crate::render::encode_jpeg(&thumb, 80).map_err(|m| image_err(&i.path, m))?;
-        out.push((picture_name(&r.id, &i.camera, "jpg"), jpeg));
+        out.push((picture_name(&r.id, i.camera.name(), "jpg"), jpeg));
     }
     let scene =
         scene_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(|source| {
@@ -324,7 +324,7 @@ fn page(
                 escape(&r.id)
             );
             for cam in GRID {
-                if r.images.iter().any(|i| i.camera == cam) {
+                if r.images.iter().any(|i| i.camera.name() == cam) {
                     let _ = write!(
                         html,
                         "<figure><img loading=\"lazy\" src=\"img/{}\" alt=\"{cam}\"><figcaption>{cam}</figcaption></figure>",

@@ -477,7 +477,7 @@ fn render_images(
         let dataroot_rel = camera.image_file.clone();
         if prompts.is_empty() {
             refs.push(ImageRef {
-                camera: camera.channel.name().into(),
+                camera: camera.channel,
                 path: dataroot_rel,
                 rendered: false,
                 prompts: Vec::new(),
@@ -491,7 +491,7 @@ fn render_images(
                 return Ok(Err(Skip::ArrowDoesNotFit));
             };
             refs.push(ImageRef {
-                camera: camera.channel.name().into(),
+                camera: camera.channel,
                 path: dataroot_rel,
                 rendered: false,
                 prompts: geometry,
@@ -519,7 +519,7 @@ fn render_images(
             })?;
         files.push((name.clone(), bytes));
         refs.push(ImageRef {
-            camera: camera.channel.name().into(),
+            camera: camera.channel,
             path: format!("images/{name}"),
             rendered: true,
             prompts: geometry,

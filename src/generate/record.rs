@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::scene::CameraChannel;
 use crate::tasks::{Target, TaskId};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -25,7 +26,7 @@ pub struct QaRecord {
 /// One camera image of a record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImageRef {
-    pub camera: String,
+    pub camera: CameraChannel,
     /// `rendered: false`: the original image, relative to the dataroot.
     /// `rendered: true`: the image with its prompts drawn, relative to the
     /// folder holding `qa.jsonl` (`images/<id>_<CAM>.jpg`).

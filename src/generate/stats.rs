@@ -101,7 +101,9 @@ impl DatasetStats {
         for r in records {
             *s.per_task.entry(r.task).or_default() += 1;
             for img in r.images.iter().filter(|i| i.rendered) {
-                *s.rendered_cameras.entry(img.camera.clone()).or_default() += 1;
+                *s.rendered_cameras
+                    .entry(img.camera.name().to_string())
+                    .or_default() += 1;
             }
             let mut objects: Vec<&ObjectTarget> = Vec::new();
             match &r.target {

@@ -49,7 +49,7 @@ pub fn show_picture(record: &QaRecord, scene: &Scene, images: &[Option<RgbImage>
         Rgb([30, 30, 30]),
     );
     for (img_ref, img) in record.images.iter().zip(images) {
-        let Some(i) = LAYOUT.iter().position(|c| *c == img_ref.camera) else {
+        let Some(i) = LAYOUT.iter().position(|c| *c == img_ref.camera.name()) else {
             continue;
         };
         let tile = match img {

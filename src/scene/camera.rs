@@ -44,6 +44,26 @@ impl CameraChannel {
     }
 }
 
+/// Serialized as its channel name (`CAM_FRONT`, ...).
+impl serde::Serialize for CameraChannel {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for CameraChannel {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let name = <std::borrow::Cow<'de, str>>::deserialize(d)?;
+        CameraChannel::from_name(&name).ok_or_else(|| {
+            let names: Vec<&str> = CameraChannel::ALL.iter().map(|c| c.name()).collect();
+            serde::de::Error::custom(format!(
+                "unknown camera {name:?}, expected one of {}",
+                names.join(", ")
+            ))
+        })
+    }
+}
+
 impl std::fmt::Display for CameraChannel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
@@ -89,5 +109,21 @@ impl CameraView {
     pub fn project(&self, p_in_ego: &Point3<f64>) -> Option<[f64; 2]> {
         let p = self.camera_from_ego * p_in_ego;
         (p.z > 0.0).then(|| self.pinhole.project(&p))
+    }
+}
+
+#[cfg(test)]
+mod serde_tests {
+    use super::CameraChannel;
+
+    #[test]
+    fn camera_channels_serialize_as_their_names_and_unknown_names_are_errors() {
+        for c in CameraChannel::ALL {
+            let json = serde_json::to_string(&c).unwrap();
+            assert_eq!(json, format!("\"{}\"", c.name()));
+            assert_eq!(serde_json::from_str::<CameraChannel>(&json).unwrap(), c);
+        }
+        let e = serde_json::from_str::<CameraChannel>("\"CAM_TOP\"").unwrap_err();
+        assert!(e.to_string().contains("unknown camera \"CAM_TOP\""), "{e}");
     }
 }
