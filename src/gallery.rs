@@ -239,17 +239,6 @@ table.bars td:last-child{width:160px}.bar{display:inline-block;height:10px;backg
 .cams figcaption{font-size:11px;color:#999}.bev{width:300px;height:300px}\
 .text{max-width:520px}.q{margin:0 0 6px}.a{margin:0;color:#9fd39f}.id{font-size:11px;color:#888}";
 
-/// Where each camera goes in a pair's grid: front row left to right, back row
-/// as seen from behind (as `saqa show` lays them out).
-const GRID: [&str; 6] = [
-    "CAM_FRONT_LEFT",
-    "CAM_FRONT",
-    "CAM_FRONT_RIGHT",
-    "CAM_BACK_LEFT",
-    "CAM_BACK",
-    "CAM_BACK_RIGHT",
-];
-
 fn page(
     qa: &Path,
     records: &[QaRecord],
@@ -323,7 +312,7 @@ fn page(
                 "<article class=\"pair\" data-id=\"{}\"><div class=\"cams\">",
                 escape(&r.id)
             );
-            for cam in GRID {
+            for cam in crate::render::CAMERA_GRID {
                 if r.images.iter().any(|i| i.camera.name() == cam) {
                     let _ = write!(
                         html,

@@ -776,20 +776,8 @@ fn generate<'py>(
     force: bool,
     image_root: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let format = saqa::generate::Format::from_name(format).ok_or_else(|| {
-        let names: Vec<&str> = saqa::generate::Format::ALL
-            .iter()
-            .map(|f| f.name())
-            .collect();
-        SaqaError::new_err(format!(
-            "format {format:?}: expected one of {}",
-            names.join(", ")
-        ))
-    })?;
-    let image_root: saqa::generate::ImageRoot = match image_root {
-        None => saqa::generate::ImageRoot::Out,
-        Some(r) => r.parse().map_err(SaqaError::new_err)?,
-    };
+    let format = parse_format(format)?;
+    let image_root = parse_image_root(image_root)?;
     let (index, count) = shard;
     if count == 0 || index >= count {
         return Err(SaqaError::new_err(format!(

@@ -13,7 +13,7 @@ pub use camera_image::{
     read_regular_file, resize,
 };
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
-pub use show::{bird_eye_view, show_picture};
+pub use show::{LAYOUT as CAMERA_GRID, bird_eye_view, show_picture};
 
 use image::RgbImage;
 

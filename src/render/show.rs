@@ -31,8 +31,9 @@ const BEV_PX: u32 = 600;
 const TILE_W: u32 = 400;
 const TILE_H: u32 = 225;
 
-/// Where each camera goes: front row left to right, back row as seen from behind.
-const LAYOUT: [&str; 6] = [
+/// Where each camera goes in a 3 x 2 grid of a pair (`saqa show`, `saqa
+/// gallery`): front row left to right, back row as seen from behind.
+pub const LAYOUT: [&str; 6] = [
     "CAM_FRONT_LEFT",
     "CAM_FRONT",
     "CAM_FRONT_RIGHT",
