@@ -406,10 +406,8 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
             }
         }
         "eval-qa" => {
+            // generate replaces its own earlier output.
             let out = work.join("generated");
-            if out.exists() {
-                std::fs::remove_dir_all(&out)?;
-            }
             let index = saqa::openlane::SubsetIndex::load(&fixtures.join("openlane"))?;
             let config = saqa::generate::GenerateConfig {
                 split_scenes: db.scene.records().iter().map(|s| s.name.clone()).collect(),

@@ -2,7 +2,7 @@
 //! end, a folder or a symbolic-link loop is not data. Each case gets its own
 //! message instead of "missing" or "is not there".
 
-use std::path::Path;
+use std::path::{Component, Path, PathBuf};
 
 /// Why a path is not a readable regular file.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -37,9 +37,34 @@ pub fn regular_file(path: &Path) -> Result<(), FileProblem> {
     }
 }
 
+/// `path` made absolute (against the current folder) with `.` and `..`
+/// resolved lexically.
+pub fn lexical_absolute(path: &Path) -> std::io::Result<PathBuf> {
+    let abs = std::path::absolute(path)?;
+    let mut out = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            Component::ParentDir => {
+                out.pop();
+            }
+            Component::CurDir => {}
+            other => out.push(other),
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lexical_absolute_resolves_dots_without_the_file_system() {
+        assert_eq!(
+            lexical_absolute(Path::new("/a/./b/../c")).unwrap(),
+            PathBuf::from("/a/c")
+        );
+    }
 
     #[test]
     fn each_kind_of_non_file_is_named() {

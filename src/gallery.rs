@@ -152,6 +152,13 @@ fn pair_pictures(
         path: path.to_string(),
         message,
     };
+    let scene =
+        scene_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(|source| {
+            GalleryError::Scene {
+                id: r.id.clone(),
+                source: Box::new(source),
+            }
+        })?;
     let mut out = Vec::with_capacity(r.images.len() + 1);
     for i in &r.images {
         crate::files::confined(&i.path).map_err(|p| image_err(&i.path, p.to_string()))?;
@@ -160,29 +167,22 @@ fn pair_pictures(
         } else {
             db.dataroot.join(&i.path)
         };
-        let bytes =
-            crate::render::read_regular_file(&file).map_err(|e| image_err(&i.path, e.message))?;
-        let mut img = image::load_from_memory(&bytes)
-            .map_err(|e| image_err(&i.path, e.to_string()))?
-            .to_rgb8();
-        if !i.rendered && !i.prompts.is_empty() {
+        let camera = scene
+            .camera(i.camera)
+            .ok_or_else(|| image_err(&i.path, format!("the keyframe has no {}", i.camera)))?;
+        let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
+        let mut img = crate::render::read_camera_image(&file, w, h)
+            .map_err(|e| image_err(&i.path, e.message))?;
+        if !i.rendered {
             // A --no-images run: the prompts are drawn here, as the loader would.
-            let style = crate::render::ArrowStyle::for_width(img.width());
-            crate::generate::draw_geometry(&mut img, &i.prompts, (1.0, 1.0), &style);
+            crate::generate::draw_at_own_size(&mut img, &i.prompts);
         }
-        let h = (u64::from(img.height()) * u64::from(THUMB_W) / u64::from(img.width().max(1)))
-            .max(1) as u32;
-        let thumb = crate::render::resize(&img, (THUMB_W, h)).map_err(|m| image_err(&i.path, m))?;
+        let th = (u64::from(h) * u64::from(THUMB_W) / u64::from(w.max(1))).max(1) as u32;
+        let thumb =
+            crate::render::resize(&img, (THUMB_W, th)).map_err(|m| image_err(&i.path, m))?;
         let jpeg = crate::render::encode_jpeg(&thumb, 80).map_err(|m| image_err(&i.path, m))?;
         out.push((picture_name(&r.id, i.camera.name(), "jpg"), jpeg));
     }
-    let scene =
-        scene_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(|source| {
-            GalleryError::Scene {
-                id: r.id.clone(),
-                source: Box::new(source),
-            }
-        })?;
     let bev = crate::render::bird_eye_view(r, &scene);
     let bev = image::imageops::resize(&bev, BEV_W, BEV_W, image::imageops::FilterType::Triangle);
     let mut png = Vec::new();

@@ -178,9 +178,8 @@ pub enum FolderError {
 /// converts). Paths are compared after resolving symbolic links where they
 /// exist, else lexically.
 pub fn refuse_holding_inputs(out: &Path, inputs: &[&Path]) -> Result<(), FolderError> {
-    let resolve = |p: &Path| {
-        std::fs::canonicalize(p).or_else(|_| crate::generate::trainer::lexical_absolute(p))
-    };
+    let resolve =
+        |p: &Path| std::fs::canonicalize(p).or_else(|_| crate::files::lexical_absolute(p));
     let Ok(o) = resolve(out) else { return Ok(()) };
     for input in inputs {
         if let Ok(i) = resolve(input)

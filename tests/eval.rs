@@ -386,16 +386,8 @@ fn bad_prediction_files_are_reported_by_line() {
 #[test]
 fn qa_scores_perfect_and_wrong_answers() {
     let tmp = tempfile::tempdir().unwrap();
-    let (db, index) = common::fixture_world();
     let config = common::gen_config(&["synth-0001", "synth-0003"], tmp.path(), 2, 9);
-    saqa::generate::generate(
-        &db,
-        Some(&index),
-        &Templates::bundled().unwrap(),
-        &config,
-        &|_, _| {},
-    )
-    .unwrap();
+    common::generate_on_fixtures(&config);
     let qa = tmp.path().join("qa.jsonl");
     let records = common::read_records(&qa);
     // Every answer graded against its own target is perfect up to the 0.1 rounding.

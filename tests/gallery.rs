@@ -3,21 +3,12 @@
 
 mod common;
 
-use saqa::generate::generate;
-use saqa::tasks::{TaskId, Templates};
+use saqa::tasks::TaskId;
 
 fn run(out: &std::path::Path, images: bool) -> Vec<saqa::generate::QaRecord> {
-    let (db, index) = common::fixture_world();
     let mut config = common::gen_config(&["synth-0001", "synth-0002"], out, 1, 0);
     config.images = images;
-    generate(
-        &db,
-        Some(&index),
-        &Templates::bundled().unwrap(),
-        &config,
-        &|_, _| {},
-    )
-    .unwrap();
+    common::generate_on_fixtures(&config);
     common::read_records(&out.join("qa.jsonl"))
 }
 

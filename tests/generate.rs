@@ -180,6 +180,15 @@ fn summary_counts_every_pair_made_or_skipped() {
     }
 }
 
+/// Pixels of a `saqa show` picture's bird's-eye view (x >= 1200) in the
+/// colour of the objects the answer names.
+fn target_pixels(img: &image::RgbImage) -> usize {
+    (1200..img.width())
+        .flat_map(|x| (0..img.height()).map(move |y| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
+        .count()
+}
+
 #[test]
 fn stats_and_show_on_generated_pairs() {
     let tmp = tempfile::tempdir().unwrap();
@@ -235,10 +244,7 @@ fn stats_and_show_on_generated_pairs() {
             saqa::tasks::Target::LaneObjects { objects, .. } => !objects.is_empty(),
             _ => true,
         };
-        let red = (1200..1800)
-            .flat_map(|x| (0..600).map(move |y| (x, y)))
-            .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
-            .count();
+        let red = target_pixels(&img);
         assert_eq!(red > 0, names_objects, "{} ({red} target pixels)", r.id);
     }
     // The farthest SP-02 target of the run is in view too.
@@ -268,10 +274,7 @@ fn stats_and_show_on_generated_pairs() {
         .unwrap();
     assert!(status.success());
     let img = image::open(&png).unwrap().to_rgb8();
-    let red = (1200..1800)
-        .flat_map(|x| (0..600).map(move |y| (x, y)))
-        .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
-        .count();
+    let red = target_pixels(&img);
     assert!(red > 20, "{}: {red} target pixels", far.id);
     // A bad line in qa.jsonl is an error naming its line.
     let bad = tmp.path().join("bad.jsonl");

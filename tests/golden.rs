@@ -96,17 +96,9 @@ fn golden_dir(which: &str) -> std::path::PathBuf {
 
 #[test]
 fn golden_example_data() {
-    let (db, index) = common::fixture_world();
     let tmp = tempfile::tempdir().unwrap();
     let config = common::gen_config(&["synth-0003"], tmp.path(), 1, 42);
-    let summary = generate(
-        &db,
-        Some(&index),
-        &Templates::bundled().unwrap(),
-        &config,
-        &|_, _| {},
-    )
-    .unwrap();
+    let summary = common::generate_on_fixtures(&config);
     let records = common::read_records(&tmp.path().join("qa.jsonl"));
     let mut files = BTreeMap::new();
     for t in TaskId::ALL {

@@ -13,19 +13,11 @@ use serde_json::Value;
 
 /// A run over one scene with prompted (rendered) and unprompted cameras.
 fn run(out: &Path, format: Format, image_root: ImageRoot) -> Vec<QaRecord> {
-    let (db, index) = common::fixture_world();
     let mut config = common::gen_config(&["synth-0002"], out, 1, 3);
     config.format = format;
     config.tasks = vec![TaskId::Sp01, TaskId::Sp02, TaskId::Sp03, TaskId::Sp04];
     config.image_root = image_root;
-    generate(
-        &db,
-        Some(&index),
-        &Templates::bundled().unwrap(),
-        &config,
-        &|_, _| {},
-    )
-    .unwrap();
+    common::generate_on_fixtures(&config);
     common::read_records(&out.join("qa.jsonl"))
 }
 

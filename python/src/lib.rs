@@ -403,12 +403,7 @@ impl Dataset {
                         let out = rw.as_slice_mut().map_err(|_| {
                             SaqaError::new_err("alloc's array must be C-contiguous")
                         })?;
-                        let items = native(py, move || {
-                            out.par_chunks_mut(per_item.max(1))
-                                .zip(prepared)
-                                .map(|(out, p)| p.render_into(out))
-                                .collect::<Result<Vec<_>, _>>()
-                        })?;
+                        let items = native(py, move || render_batch(out, per_item, prepared))?;
                         drop(rw);
                         (array, items)
                     }
@@ -417,11 +412,7 @@ impl Dataset {
                             // Every byte is written by the decoders, so a recycled
                             // buffer needs no clearing.
                             let mut buffer = batch_buffer(prepared.len() * per_item);
-                            let items = buffer
-                                .par_chunks_mut(per_item.max(1))
-                                .zip(prepared)
-                                .map(|(out, p)| p.render_into(out))
-                                .collect::<Result<Vec<_>, _>>();
+                            let items = render_batch(&mut buffer, per_item, prepared);
                             (buffer, items)
                         })?;
                         let array = batch_array(py, buffer)?
@@ -466,6 +457,20 @@ impl Dataset {
             saqa::loader::Slot::Skipped(s) => Some(s.reason().to_string()),
         })
     }
+}
+
+/// Decode the `prepared` items into consecutive `per_item`-byte chunks of
+/// `out`, in parallel.
+fn render_batch(
+    out: &mut [u8],
+    per_item: usize,
+    prepared: Vec<saqa::loader::Prepared>,
+) -> Result<Vec<Item>, saqa::loader::LoaderError> {
+    use rayon::prelude::*;
+    out.par_chunks_mut(per_item.max(1))
+        .zip(prepared)
+        .map(|(out, p)| p.render_into(out))
+        .collect()
 }
 
 /// Batch image buffers whose arrays Python has freed, kept for the next

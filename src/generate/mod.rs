@@ -126,48 +126,6 @@ pub struct GenerateConfig {
     pub image_root: ImageRoot,
 }
 
-/// A trainer layout's records file, written as the run goes: a JSON array
-/// (one item a line) or JSON Lines.
-struct TrainerFile {
-    file: AtomicFile,
-    lines: bool,
-    first: bool,
-}
-
-impl TrainerFile {
-    fn create(path: &Path, lines: bool) -> Result<TrainerFile, GenerateError> {
-        let mut file = AtomicFile::create(path)?;
-        if !lines {
-            file.write(b"[")?;
-        }
-        Ok(TrainerFile {
-            file,
-            lines,
-            first: true,
-        })
-    }
-
-    fn write(&mut self, item: &[u8]) -> Result<(), GenerateError> {
-        if self.lines {
-            self.file.write(item)?;
-            self.file.write(b"\n")?;
-        } else {
-            self.file.write(if self.first { b"\n" } else { b",\n" })?;
-            self.file.write(item)?;
-        }
-        self.first = false;
-        Ok(())
-    }
-
-    fn commit(mut self) -> Result<(), GenerateError> {
-        if !self.lines {
-            self.file.write(b"\n]\n")?;
-        }
-        self.file.commit()?;
-        Ok(())
-    }
-}
-
 /// The largest `per_sample`: more draws than any keyframe has distinct
 /// choices (a nuScenes keyframe has at most a few hundred annotations).
 pub const MAX_PER_SAMPLE: usize = 1000;
@@ -287,10 +245,10 @@ pub fn generate(
         std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
     }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
-    let paths = trainer::PathMap::new(&config.out, &db.dataroot, &config.image_root)
+    let paths = trainer::PathMap::new(&config.out, &config.out, &db.dataroot, &config.image_root)
         .map_err(|source| io_err(&config.out, source))?;
     let mut trainer_file = match trainer::records_file(config.format) {
-        Some((name, lines)) => Some(TrainerFile::create(&out.join(name), lines)?),
+        Some((name, lines)) => Some(trainer::TrainerFile::create(&out.join(name), lines)?),
         None => None,
     };
 
@@ -539,9 +497,20 @@ pub fn draw_prompts(
     input: &TaskInput,
 ) -> Option<Vec<PromptGeometry>> {
     let geometry = layout_prompts(img.width(), img.height(), camera, prompts, task, input)?;
-    let style = crate::render::ArrowStyle::for_width(img.width());
-    draw_geometry(img, &geometry, (1.0, 1.0), &style);
+    draw_at_own_size(img, &geometry);
     Some(geometry)
+}
+
+/// Draw prompts laid out at `img`'s own size into it (arrows in the style
+/// of its width).
+pub fn draw_at_own_size<C>(
+    img: &mut image::ImageBuffer<image::Rgb<u8>, C>,
+    geometry: &[PromptGeometry],
+) where
+    C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
+{
+    let style = crate::render::ArrowStyle::for_width(img.width());
+    draw_geometry(img, geometry, (1.0, 1.0), &style);
 }
 
 /// Draw prompts laid out at some image size into `img`, their coordinates

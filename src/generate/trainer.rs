@@ -16,7 +16,10 @@
 //!   the dataroot and DIR (symbolic links are not followed), so they stay
 //!   valid as long as those folders keep their places relative to each other.
 
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
+
+use crate::files::lexical_absolute;
+use crate::output::{AtomicFile, OutputError};
 
 use serde_json::{Value, json};
 
@@ -45,23 +48,6 @@ impl std::str::FromStr for ImageRoot {
     }
 }
 
-/// `path` made absolute (against the current folder) with `.` and `..`
-/// resolved lexically.
-pub fn lexical_absolute(path: &Path) -> std::io::Result<PathBuf> {
-    let abs = std::path::absolute(path)?;
-    let mut out = PathBuf::new();
-    for c in abs.components() {
-        match c {
-            Component::ParentDir => {
-                out.pop();
-            }
-            Component::CurDir => {}
-            other => out.push(other),
-        }
-    }
-    Ok(out)
-}
-
 /// `path` relative to `base` (both absolute and lexically normal).
 fn relative_to(path: &Path, base: &Path) -> PathBuf {
     let (p, b): (Vec<_>, Vec<_>) = (path.components().collect(), base.components().collect());
@@ -88,15 +74,21 @@ pub struct PathMap {
 }
 
 impl PathMap {
-    /// Paths for a run whose records live in `out` (the final folder, not a
-    /// staging one) and whose originals are under `dataroot`.
-    pub fn new(out: &Path, dataroot: &Path, image_root: &ImageRoot) -> std::io::Result<PathMap> {
-        let out = lexical_absolute(out)?;
+    /// Paths for trainer files written into `out` (the final folder, not a
+    /// staging one), for records whose rendered images are relative to
+    /// `rendered_base` (the folder of their `qa.jsonl`) and whose originals
+    /// are under `dataroot`.
+    pub fn new(
+        out: &Path,
+        rendered_base: &Path,
+        dataroot: &Path,
+        image_root: &ImageRoot,
+    ) -> std::io::Result<PathMap> {
         Ok(PathMap {
-            rendered_base: out.clone(),
+            rendered_base: lexical_absolute(rendered_base)?,
             dataroot: lexical_absolute(dataroot)?,
             root: match image_root {
-                ImageRoot::Out => Some(out),
+                ImageRoot::Out => Some(lexical_absolute(out)?),
                 ImageRoot::Absolute => None,
                 ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
             },
@@ -180,6 +172,48 @@ pub fn records_file(format: super::Format) -> Option<(&'static str, bool)> {
         Format::Sharegpt => Some(("sharegpt.json", false)),
         Format::Internvl => Some(("internvl.jsonl", true)),
         Format::Qwen => Some(("qwen.json", false)),
+    }
+}
+
+/// A trainer layout's records file, written item by item: a JSON array
+/// (one item a line) or JSON Lines, atomically (see [`AtomicFile`]).
+pub(crate) struct TrainerFile {
+    file: AtomicFile,
+    lines: bool,
+    first: bool,
+}
+
+impl TrainerFile {
+    pub(crate) fn create(path: &Path, lines: bool) -> Result<TrainerFile, OutputError> {
+        let mut file = AtomicFile::create(path)?;
+        if !lines {
+            file.write(b"[")?;
+        }
+        Ok(TrainerFile {
+            file,
+            lines,
+            first: true,
+        })
+    }
+
+    /// One item (its JSON, without a newline).
+    pub(crate) fn write(&mut self, item: &[u8]) -> Result<(), OutputError> {
+        if self.lines {
+            self.file.write(item)?;
+            self.file.write(b"\n")?;
+        } else {
+            self.file.write(if self.first { b"\n" } else { b",\n" })?;
+            self.file.write(item)?;
+        }
+        self.first = false;
+        Ok(())
+    }
+
+    pub(crate) fn commit(mut self) -> Result<(), OutputError> {
+        if !self.lines {
+            self.file.write(b"\n]\n")?;
+        }
+        self.file.commit()
     }
 }
 
@@ -293,9 +327,8 @@ pub fn export(
         let path = path.to_path_buf();
         move |source| ExportError::Io { path, source }
     };
-    let mut paths = PathMap::new(out, dataroot, image_root).map_err(io(out))?;
-    paths.rendered_base =
-        lexical_absolute(qa.parent().unwrap_or(Path::new("."))).map_err(io(qa))?;
+    let qa_dir = qa.parent().unwrap_or(Path::new("."));
+    let paths = PathMap::new(out, qa_dir, dataroot, image_root).map_err(io(out))?;
     let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
     let mut items = Vec::with_capacity(records.len());
     for (i, r) in records.iter().enumerate() {
@@ -334,26 +367,15 @@ pub fn export(
     let folder =
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
     let staging = folder.path().to_path_buf();
-    let mut text = Vec::new();
-    if !lines {
-        text.extend(b"[");
-    }
-    for (k, v) in items.iter().flatten().enumerate() {
-        if !lines {
-            text.extend(if k == 0 { &b"\n"[..] } else { &b",\n"[..] });
-        }
-        serde_json::to_writer(&mut text, v).map_err(|e| ExportError::Io {
+    let mut file = TrainerFile::create(&staging.join(name), lines)?;
+    for v in items.iter().flatten() {
+        let bytes = serde_json::to_vec(v).map_err(|e| ExportError::Io {
             path: out.join(name),
             source: e.into(),
         })?;
-        if lines {
-            text.push(b'\n');
-        }
+        file.write(&bytes)?;
     }
-    if !lines {
-        text.extend(b"\n]\n");
-    }
-    crate::output::write_atomic(&staging.join(name), &text)?;
+    file.commit()?;
     let mut files = vec![name.to_string()];
     if let Some((reg, value)) = registration(format, out, &paths, records.len()).map_err(io(out))? {
         let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| ExportError::Io {
@@ -399,10 +421,6 @@ mod tests {
         );
         let abs = PathMap { root: None, ..map };
         assert_eq!(abs.image(true, "images/a.jpg"), "/w/out/images/a.jpg");
-        assert_eq!(
-            lexical_absolute(Path::new("/a/./b/../c")).unwrap(),
-            PathBuf::from("/a/c")
-        );
         assert_eq!(
             "absolute".parse::<ImageRoot>().unwrap(),
             ImageRoot::Absolute

@@ -267,16 +267,7 @@ impl SaQaDataset {
     /// Slot `index` of `epoch` for this rank: its item, or why its pair
     /// cannot be made.
     pub fn get(&self, epoch: u64, index: usize) -> Result<Slot, LoaderError> {
-        let (rank, world) = self.shard();
-        let order = self.order(epoch);
-        let len = self.len();
-        let Some(&slot) = order.get(index * world + rank).filter(|_| index < len) else {
-            return Err(LoaderError::OutOfRange { index, len });
-        };
-        Ok(match self.prepare_slot(epoch, index, slot)? {
-            Planned::Ready(p) => Slot::Item(Box::new(p.render()?)),
-            Planned::Skipped(s) => Slot::Skipped(s),
-        })
+        self.prepare_at(epoch, index)?.render()
     }
 
     /// Slot `index` of `epoch` up to its images: the pair made and its
@@ -428,12 +419,7 @@ impl SaQaDataset {
             for chunk in mine.chunks(prefetch) {
                 let batch: Vec<_> = chunk
                     .par_iter()
-                    .map(|&(i, slot)| {
-                        Ok(match ds.prepare_slot(epoch, i, slot)? {
-                            Planned::Ready(p) => Slot::Item(Box::new(p.render()?)),
-                            Planned::Skipped(s) => Slot::Skipped(s),
-                        })
-                    })
+                    .map(|&(i, slot)| ds.prepare_slot(epoch, i, slot)?.render())
                     .collect();
                 if tx.send(batch).is_err() {
                     return; // the consumer stopped
@@ -452,6 +438,16 @@ impl SaQaDataset {
 enum Planned {
     Ready(Box<Prepared>),
     Skipped(Skip),
+}
+
+impl Planned {
+    /// The slot with its images decoded.
+    fn render(self) -> Result<Slot, LoaderError> {
+        Ok(match self {
+            Planned::Ready(p) => Slot::Item(Box::new(p.render()?)),
+            Planned::Skipped(s) => Slot::Skipped(s),
+        })
+    }
 }
 
 /// Where a camera's image comes from.
@@ -575,8 +571,7 @@ fn draw_camera<C>(
     C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
 {
     if img.dimensions() == size {
-        let style = crate::render::ArrowStyle::for_width(size.0);
-        crate::generate::draw_geometry(img, geometry, (1.0, 1.0), &style);
+        crate::generate::draw_at_own_size(img, geometry);
     } else {
         draw_scaled(img, geometry, size.0, size.1);
     }

@@ -93,6 +93,13 @@ pub fn gen_config(
     }
 }
 
+/// `generate` on the example world with the bundled templates.
+pub fn generate_on_fixtures(config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
+    let (db, index) = fixture_world();
+    let templates = saqa::tasks::Templates::bundled().expect("bundled templates");
+    saqa::generate::generate(&db, Some(&index), &templates, config, &|_, _| {}).expect("generate")
+}
+
 pub fn read_records(path: &std::path::Path) -> Vec<saqa::generate::QaRecord> {
     std::fs::read_to_string(path)
         .unwrap()
