@@ -515,46 +515,209 @@ fn safetensors_round_trip_gives_identical_outputs() {
     assert_eq!(bits(&before.llm_tokens), bits(&after.llm_tokens));
 }
 
+fn fixtures_db() -> saqa::nuscenes::NuScenes {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
+    saqa::nuscenes::NuScenes::load(root.join("nuscenes"), "v1.0-mini").unwrap()
+}
+
+/// A demo world of one train and one val scene, written once for these tests.
+fn demo_world() -> &'static saqa::nuscenes::NuScenes {
+    static WORLD: std::sync::OnceLock<(tempfile::TempDir, saqa::nuscenes::NuScenes)> =
+        std::sync::OnceLock::new();
+    &WORLD
+        .get_or_init(|| {
+            let tmp = tempfile::tempdir().unwrap();
+            let out = tmp.path().join("world");
+            saqa::synth::generate(
+                &out,
+                saqa::synth::Preset::Demo {
+                    train_scenes: 1,
+                    val_scenes: 1,
+                },
+                false,
+                &|_, _| {},
+            )
+            .unwrap();
+            let db = saqa::nuscenes::NuScenes::load(out.join("nuscenes"), "v1.0-mini").unwrap();
+            (tmp, db)
+        })
+        .1
+}
+
+fn samples_of(db: &saqa::nuscenes::NuScenes, scene: &str) -> Vec<String> {
+    saqa::source::split_samples(db, &[scene.to_string()], (0, 1)).samples
+}
+
+#[test]
+fn prompt_reference_points_project_into_their_box() {
+    use saqa::model::grounding::{DEPTHS_M, ray_reference_points};
+    let db = fixtures_db();
+    let token = &samples_of(&db, "synth-0001")[3];
+    let scene = db
+        .build_scene(token, saqa::nuscenes::SceneOptions::default())
+        .unwrap();
+    let candidates = saqa::tasks::candidates(&scene, &saqa::tasks::TaskConfig::default());
+    assert!(candidates.len() > 5);
+    for c in candidates {
+        let cam = scene.camera(c.camera).unwrap();
+        let b = c.box_2d.to_array();
+        let refs = ray_reference_points(cam, b);
+        assert_eq!(refs.len(), DEPTHS_M.len());
+        for (r, depth) in refs.iter().zip(DEPTHS_M) {
+            let p = nalgebra::Point3::new(r[0], r[1], r[2]);
+            assert!(((cam.camera_from_ego * p).z - depth).abs() < 1e-9);
+            let [u, v] = cam.project(&p).unwrap();
+            assert!(
+                u >= b[0] && u <= b[2] && v >= b[1] && v <= b[3],
+                "{u},{v} outside {b:?}"
+            );
+            assert!(
+                (u - (b[0] + b[2]) / 2.0).abs() < 1e-6 && (v - (b[1] + b[3]) / 2.0).abs() < 1e-6
+            );
+        }
+    }
+}
+
+fn base_config(epochs: usize) -> saqa::model::train::RunConfig {
+    saqa::model::train::RunConfig {
+        seed: 5,
+        epochs,
+        lr: 1e-3,
+        qformer: saqa::model::grounding::config(),
+        gate: saqa::model::GateMode::PerHead,
+        lidar_from_epoch: None,
+    }
+}
+
+#[test]
+fn one_training_step_on_the_demo_world_decreases_the_loss() {
+    use saqa::model::grounding::loss;
+    let db = demo_world();
+    let frames =
+        saqa::model::train::training_frames(db, &samples_of(db, "demo-0001")[..2], 4).unwrap();
+    assert!(frames[0].len() >= 3, "a demo frame has several prompts");
+    let (_vm, net, mut opt) = saqa::model::train::model(&base_config(1)).unwrap();
+    let before = loss(&net, &frames[0], false).unwrap();
+    candle_nn::Optimizer::backward_step(&mut opt, &before).unwrap();
+    let after = loss(&net, &frames[0], false).unwrap();
+    let (b, a) = (
+        before.to_scalar::<f32>().unwrap(),
+        after.to_scalar::<f32>().unwrap(),
+    );
+    assert!(a < b, "loss {b} -> {a}");
+}
+
+#[test]
+fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
+    use saqa::model::train::{Row, train_run};
+    let db = demo_world();
+    let frames =
+        saqa::model::train::training_frames(db, &samples_of(db, "demo-0001")[..3], 4).unwrap();
+    let base = base_config(2);
+    let run = |row: Row| train_run(&row.run_config(&base), &frames, &|_| {}).unwrap();
+    let image_only = run(Row::ImageOnly);
+    assert_eq!(image_only.loss_before_injection, None);
+    for row in [Row::MultiHeadGate, Row::SingleGate] {
+        let t = run(row);
+        let (b, a) = (
+            t.loss_before_injection.unwrap(),
+            t.loss_after_injection.unwrap(),
+        );
+        assert_eq!(
+            b.to_bits(),
+            a.to_bits(),
+            "{row:?}: zero gates change nothing at injection"
+        );
+        assert_eq!(
+            t.loss_curve[0].to_bits(),
+            image_only.loss_curve[0].to_bits(),
+            "{row:?}: the image-only half is the image-only run"
+        );
+        assert!(t.gates[0].iter().flatten().all(|g| *g == 0.0));
+        assert!(
+            t.gates[1].iter().flatten().any(|g| *g != 0.0),
+            "{row:?}: gates open with LiDAR"
+        );
+    }
+    let open = run(Row::NoGate);
+    assert_ne!(
+        open.loss_before_injection.unwrap(),
+        open.loss_after_injection.unwrap(),
+        "without a gate the points change the loss at once"
+    );
+    assert!(open.gates[1].iter().flatten().all(|g| *g == 1.0));
+}
+
+#[test]
+fn ablation_rows_differ_only_in_what_the_row_names() {
+    use saqa::model::GateMode;
+    use saqa::model::train::Row;
+    let base = base_config(10);
+    let expect = |row: Row| match row {
+        Row::ImageOnly => (GateMode::PerHead, None),
+        Row::NoGate => (GateMode::Open, Some(5)),
+        Row::SingleGate => (GateMode::Single, Some(5)),
+        Row::MultiHeadGate => (GateMode::PerHead, Some(5)),
+    };
+    for row in Row::ALL {
+        let rc = row.run_config(&base);
+        assert_eq!((rc.gate, rc.lidar_from_epoch), expect(row), "{row:?}");
+        // Everything else is the shared configuration.
+        let shared = saqa::model::train::RunConfig {
+            gate: base.gate,
+            lidar_from_epoch: base.lidar_from_epoch,
+            ..rc.clone()
+        };
+        assert_eq!(shared, base, "{row:?}");
+    }
+    let names: Vec<&str> = Row::ALL.iter().map(|r| r.name()).collect();
+    assert_eq!(
+        names,
+        ["image_only", "no_gate", "single_gate", "multi_head_gate"]
+    );
+}
+
 #[test]
 fn training_demo_runs_and_reports() {
     // Two epochs on the example data: the report has both runs, their curves
-    // and the gates, and the first epoch (image only in both runs) is identical.
-    let (db, index) = {
-        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-        (
-            saqa::nuscenes::NuScenes::load(root.join("nuscenes"), "v1.0-mini").unwrap(),
-            saqa::openlane::SubsetIndex::load(&root.join("openlane")).unwrap(),
-        )
-    };
+    // and the gates, the first epoch (image only in both runs) is identical,
+    // and the grounding evaluator reading the written files agrees with it.
+    use saqa::model::train::{Row, TrainConfig, train};
+    let db = fixtures_db();
     let tmp = tempfile::tempdir().unwrap();
-    let cfg = saqa::model::train::TrainConfig {
-        seed: 3,
+    let cfg = TrainConfig {
+        seeds: vec![3],
         epochs: 2,
-        lr: 2e-3,
+        lr: 1e-3,
+        rows: vec![Row::ImageOnly, Row::MultiHeadGate],
         out: tmp.path().to_path_buf(),
     };
-    let r = saqa::model::train::train(
-        db,
-        Some(index),
+    let r = train(
+        &db,
         &["synth-0001".into()],
         &["synth-0003".into()],
         &cfg,
         &|_| {},
     )
     .unwrap();
-    assert_eq!(r.image_only.loss_curve.len(), 2);
+    let (image_only, gated) = (&r.rows[0], &r.rows[1]);
     assert_eq!(
-        r.image_only.loss_curve[0], r.lidar_injected.loss_curve[0],
+        (image_only.row, gated.row),
+        (Row::ImageOnly, Row::MultiHeadGate)
+    );
+    assert_eq!(image_only.loss_curve.len(), 2);
+    assert_eq!(
+        image_only.loss_curve[0], gated.loss_curve[0],
         "same seed, same first epoch"
     );
     assert!(
-        r.image_only.loss_curve[1] < r.image_only.loss_curve[0],
+        image_only.loss_curve[1] < image_only.loss_curve[0],
         "{:?}",
-        r.image_only.loss_curve
+        image_only.loss_curve
     );
-    assert_eq!(r.lidar_injected.lidar_from_epoch, Some(1));
+    assert_eq!(gated.lidar_from_epoch, Some(1));
     assert!(
-        r.image_only
+        image_only
             .gates
             .iter()
             .flatten()
@@ -563,17 +726,22 @@ fn training_demo_runs_and_reports() {
         "image-only training never moves the gates"
     );
     assert!(
-        r.lidar_injected.gates[1]
-            .iter()
-            .flatten()
-            .any(|g| *g != 0.0),
+        gated.gates[1].iter().flatten().any(|g| *g != 0.0),
         "with LiDAR the gates open"
     );
-    assert!(r.image_only.heldout_records > 0);
+    assert!(image_only.heldout_records > 0);
+    let bench = tmp.path().join("heldout_bench.jsonl");
+    for row in &r.rows {
+        let preds = tmp.path().join(&row.predictions);
+        let again = saqa::eval::grounding::evaluate(&preds, Some(&bench)).unwrap();
+        assert_eq!(again.miou.to_bits(), row.heldout_miou.to_bits());
+        assert_eq!(again.n, row.heldout_records);
+    }
     for f in [
         "report.json",
-        "image_only.safetensors",
-        "lidar_injected.safetensors",
+        "image_only-seed3.safetensors",
+        "multi_head_gate-seed3.safetensors",
+        "image_only-seed3.grounding.jsonl",
     ] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }

@@ -12,7 +12,7 @@ use saqa::tasks::{TaskId, Templates};
 use serde_json::Value;
 
 /// A run over one scene with prompted (rendered) and unprompted cameras.
-fn run(out: &Path, format: Format, image_root: ImageRoot) -> Vec<QaRecord> {
+fn run(out: &Path, format: Format, image_root: Option<ImageRoot>) -> Vec<QaRecord> {
     let mut config = common::gen_config(&["synth-0002"], out, 1, 3);
     config.format = format;
     config.tasks = vec![TaskId::Sp01, TaskId::Sp02, TaskId::Sp03, TaskId::Sp04];
@@ -62,7 +62,7 @@ fn tags_then_question(text: &str, sep: &str, n: usize) -> String {
 fn sharegpt_reads_back_as_llama_factory_loads_it() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let records = run(&out, Format::Sharegpt, ImageRoot::Out);
+    let records = run(&out, Format::Sharegpt, None);
     assert!(records.iter().any(|r| r.images.iter().any(|i| i.rendered)));
     // LLaMA-Factory: dataset_dir = OUT, `--dataset saqa` looks the entry up in
     // dataset_info.json; relative image paths are joined to media_dir
@@ -105,7 +105,7 @@ fn sharegpt_reads_back_as_llama_factory_loads_it() {
 fn internvl_reads_back_with_its_meta_file() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let records = run(&out, Format::Internvl, ImageRoot::Out);
+    let records = run(&out, Format::Internvl, None);
     // InternVL: the meta JSON names the annotation file and the root that
     // image paths are joined to.
     let meta = read_json(&out.join("internvl_meta.json"));
@@ -152,7 +152,7 @@ fn internvl_reads_back_with_its_meta_file() {
 fn qwen_reads_back_against_its_data_path() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let records = run(&out, Format::Qwen, ImageRoot::Out);
+    let records = run(&out, Format::Qwen, None);
     // Qwen-VL's fine-tuning code: annotation_path = OUT/qwen.json, data_path = OUT.
     let data = read_json(&out.join("qwen.json"));
     let items = data.as_array().unwrap();
@@ -172,7 +172,7 @@ fn qwen_reads_back_against_its_data_path() {
 fn image_root_absolute_and_elsewhere() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("out");
-    let records = run(&out, Format::Qwen, ImageRoot::Absolute);
+    let records = run(&out, Format::Qwen, Some(ImageRoot::Absolute));
     let items = read_json(&out.join("qwen.json"));
     for (item, r) in items.as_array().unwrap().iter().zip(&records) {
         for p in item["image"].as_array().unwrap() {
@@ -186,7 +186,7 @@ fn image_root_absolute_and_elsewhere() {
     let elsewhere = tmp.path().join("cluster/mount");
     std::fs::create_dir_all(&elsewhere).unwrap();
     let out2 = tmp.path().join("out2");
-    let records = run(&out2, Format::Qwen, ImageRoot::Dir(elsewhere.clone()));
+    let records = run(&out2, Format::Qwen, Some(ImageRoot::Dir(elsewhere.clone())));
     let items = read_json(&out2.join("qwen.json"));
     for (item, r) in items.as_array().unwrap().iter().zip(&records) {
         assert!(item["image"][0].as_str().unwrap().starts_with("../../"));
@@ -194,11 +194,50 @@ fn image_root_absolute_and_elsewhere() {
     }
 }
 
+/// LLaVA(-NeXT) joins every `image` entry to its one `--image_folder`
+/// (`os.path.join(image_folder, f)`): with `--image-root` each path resolves
+/// from that folder; without it llava.json keeps qa.jsonl's own paths.
+#[test]
+fn llava_with_an_image_root_finds_every_image_under_one_image_folder() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let records = run(&out, Format::Llava, Some(ImageRoot::Absolute));
+    let items = read_json(&out.join("llava.json"));
+    let items = items.as_array().unwrap();
+    assert_eq!(items.len(), records.len());
+    assert!(records.iter().any(|r| r.images.iter().any(|i| i.rendered)));
+    assert!(records.iter().any(|r| r.images.iter().any(|i| !i.rendered)));
+    for (item, r) in items.iter().zip(&records) {
+        assert_eq!(item["id"], r.id.as_str());
+        assert_eq!(
+            resolve(Path::new("/"), &item["image"]),
+            record_files(r, &out)
+        );
+        let human = item["conversations"][0]["value"].as_str().unwrap();
+        assert_eq!(tags_then_question(human, "\n", r.images.len()), r.question);
+        assert_eq!(item["conversations"][1]["value"], r.answer.as_str());
+    }
+    let out2 = tmp.path().join("out2");
+    let records = run(&out2, Format::Llava, Some(ImageRoot::Out));
+    let items = read_json(&out2.join("llava.json"));
+    for (item, r) in items.as_array().unwrap().iter().zip(&records) {
+        assert_eq!(resolve(&out2, &item["image"]), record_files(r, &out2));
+    }
+    // No image root: the record's own (mixed) paths, as llava.json always had.
+    let out3 = tmp.path().join("out3");
+    let records = run(&out3, Format::Llava, None);
+    let items = read_json(&out3.join("llava.json"));
+    for (item, r) in items.as_array().unwrap().iter().zip(&records) {
+        let own: Vec<&str> = r.images.iter().map(|i| i.path.as_str()).collect();
+        assert_eq!(item["image"], serde_json::json!(own));
+    }
+}
+
 #[test]
 fn export_of_a_run_names_the_same_images_and_text_as_generate() {
     let tmp = tempfile::tempdir().unwrap();
     let run_dir = tmp.path().join("run");
-    let records = run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    let records = run(&run_dir, Format::Jsonl, None);
     let dataroot = common::fixtures().join("nuscenes");
     for format in [
         Format::Llava,
@@ -207,14 +246,14 @@ fn export_of_a_run_names_the_same_images_and_text_as_generate() {
         Format::Qwen,
     ] {
         let gen_dir = tmp.path().join(format!("gen-{}", format.name()));
-        run(&gen_dir, format, ImageRoot::Absolute);
+        run(&gen_dir, format, Some(ImageRoot::Absolute));
         let exp_dir = tmp.path().join(format!("exp-{}", format.name()));
         let summary = export(
             &run_dir.join("qa.jsonl"),
             &dataroot,
             format,
             &exp_dir,
-            &ImageRoot::Absolute,
+            Some(&ImageRoot::Absolute),
             false,
         )
         .unwrap();
@@ -252,7 +291,7 @@ fn export_of_a_run_names_the_same_images_and_text_as_generate() {
 fn export_refuses_jsonl_and_paths_leaving_their_root() {
     let tmp = tempfile::tempdir().unwrap();
     let run_dir = tmp.path().join("run");
-    run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    run(&run_dir, Format::Jsonl, None);
     let dataroot = common::fixtures().join("nuscenes");
     let qa = run_dir.join("qa.jsonl");
     let e = export(
@@ -260,7 +299,7 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
         &dataroot,
         Format::Jsonl,
         &tmp.path().join("x"),
-        &ImageRoot::Out,
+        None,
         false,
     );
     assert!(matches!(e, Err(ExportError::NotATrainerFormat)), "{e:?}");
@@ -269,15 +308,7 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
     let bad_qa = tmp.path().join("bad.jsonl");
     std::fs::write(&bad_qa, bad).unwrap();
     let out = tmp.path().join("y");
-    let e = export(
-        &bad_qa,
-        &dataroot,
-        Format::Qwen,
-        &out,
-        &ImageRoot::Out,
-        false,
-    )
-    .unwrap_err();
+    let e = export(&bad_qa, &dataroot, Format::Qwen, &out, None, false).unwrap_err();
     let msg = e.to_string();
     assert!(
         msg.contains("bad.jsonl:1") && msg.contains("../../etc/"),
@@ -290,19 +321,11 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
 fn export_or_gallery_into_the_run_folder_is_refused_and_the_run_kept() {
     let tmp = tempfile::tempdir().unwrap();
     let run_dir = tmp.path().join("run");
-    run(&run_dir, Format::Jsonl, ImageRoot::Out);
+    run(&run_dir, Format::Jsonl, None);
     let before = common::files_under(&run_dir);
     let dataroot = common::fixtures().join("nuscenes");
     let qa = run_dir.join("qa.jsonl");
-    let e = export(
-        &qa,
-        &dataroot,
-        Format::Qwen,
-        &run_dir,
-        &ImageRoot::Out,
-        true,
-    )
-    .unwrap_err();
+    let e = export(&qa, &dataroot, Format::Qwen, &run_dir, None, true).unwrap_err();
     assert!(e.to_string().contains("which this run reads"), "{e}");
     let (db, index) = common::fixture_world();
     let e = saqa::gallery::gallery(&qa, &db, Some(&index), &run_dir, 2, 0, true).unwrap_err();

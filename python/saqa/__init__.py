@@ -194,7 +194,8 @@ def generate(
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
     `format`: "jsonl", "llava", "sharegpt" (LLaMA-Factory), "internvl" or "qwen".
-    `image_root`: None (trainer image paths relative to `out`), "absolute", or a folder."""
+    `image_root`: None (trainer image paths relative to `out`; llava keeps qa.jsonl's own
+    paths), "absolute", or a folder."""
     if db is None:
         db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
     return _saqa.generate(

@@ -832,11 +832,10 @@ fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
     })
 }
 
-fn parse_image_root(image_root: Option<String>) -> PyResult<saqa::generate::ImageRoot> {
-    match image_root {
-        None => Ok(saqa::generate::ImageRoot::Out),
-        Some(r) => r.parse().map_err(SaqaError::new_err),
-    }
+fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generate::ImageRoot>> {
+    image_root
+        .map(|r| r.parse().map_err(SaqaError::new_err))
+        .transpose()
 }
 
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
@@ -855,7 +854,7 @@ fn export<'py>(
     let image_root = parse_image_root(image_root)?;
     let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
     let r = native(py, || {
-        saqa::generate::trainer::export(&qa, &dataroot, format, &out, &image_root, force)
+        saqa::generate::trainer::export(&qa, &dataroot, format, &out, image_root.as_ref(), force)
             .map_err(|e| message(&e))
     })?;
     report(py, r)

@@ -40,7 +40,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &dataroot,
         args.format,
         &args.out,
-        &args.image_root.clone().unwrap_or_default(),
+        args.image_root.as_ref(),
         args.force,
     )
     .map_err(|e| match &e {

@@ -48,8 +48,8 @@ pub struct Args {
     /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json).
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     format: Format,
-    /// Where the sharegpt, internvl and qwen image paths are rooted: OUT
-    /// (default), a folder, or `absolute`.
+    /// Where the trainer layouts' image paths are rooted: OUT (the default;
+    /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
     image_root: Option<crate::generate::ImageRoot>,
     /// A folder of <TASK>.json phrasings replacing the bundled templates/.
@@ -121,7 +121,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         images: !args.no_images,
         chunk: 64,
         force: args.force,
-        image_root: args.image_root.clone().unwrap_or_default(),
+        image_root: args.image_root.clone(),
     };
 
     let bar = indicatif::ProgressBar::new(0);

@@ -16,8 +16,14 @@ pub struct Args {
     force: bool,
     /// `fixtures`: the bundled example world (images, sweeps, maps, OpenLane-V2).
     /// `trainval`: nuScenes v1.0-trainval-scale tables only (about 2.9 GB at scale 1).
-    #[arg(long, default_value = "fixtures", value_parser = ["fixtures", "trainval"])]
+    /// `demo`: the fusion model's training world (`saqa train`), 800 x 450 cameras.
+    #[arg(long, default_value = "fixtures", value_parser = ["fixtures", "trainval", "demo"])]
     preset: String,
+    /// For `--preset demo`: training and held-out (val) scenes of 10 keyframes.
+    #[arg(long, default_value_t = 24)]
+    train_scenes: usize,
+    #[arg(long, default_value_t = 6)]
+    val_scenes: usize,
     /// For `--preset trainval`: multiply every record count by this (0 < F <= 1).
     #[arg(long, default_value_t = 1.0)]
     scale: f64,
@@ -33,9 +39,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
             crate::synth::Preset::Trainval { scale: args.scale }
         }
+        "demo" => {
+            anyhow::ensure!(
+                args.train_scenes > 0
+                    && args.val_scenes > 0
+                    && args.train_scenes + args.val_scenes <= 120,
+                "--train-scenes {} --val-scenes {}: expected at least one of each and at most 120 in all",
+                args.train_scenes,
+                args.val_scenes
+            );
+            crate::synth::Preset::Demo {
+                train_scenes: args.train_scenes,
+                val_scenes: args.val_scenes,
+            }
+        }
         _ => crate::synth::Preset::Fixtures,
     };
-    let unit = if matches!(preset, crate::synth::Preset::Fixtures) {
+    let unit = if !matches!(preset, crate::synth::Preset::Trainval { .. }) {
         "keyframes"
     } else {
         "scenes"

@@ -1,68 +1,119 @@
-//! `saqa train --out DIR`: the fusion-model training demo (feature `model`).
+//! `saqa train --out DIR`: the fusion model learns to ground (feature `model`).
 
 use std::path::PathBuf;
 
-use super::dataset::{DatasetArgs, bundled_dataroot};
-use crate::model::train::{TrainConfig, train};
+use anyhow::Context;
+
+use crate::model::train::{Row, TrainConfig, train};
 use crate::nuscenes::NuScenes;
-use crate::openlane::SubsetIndex;
 use crate::splits::{Splits, default_path};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    #[command(flatten)]
-    dataset: DatasetArgs,
+    /// Output folder: report.json, heldout_bench.jsonl, and per run its
+    /// predictions (<row>-seed<k>.grounding.jsonl) and weights.
     #[arg(long)]
     out: PathBuf,
-    #[arg(long, default_value_t = 150)]
+    /// The training world: written there by `saqa synth --preset demo` when
+    /// it holds none yet, and reused after. Any saqa world with `train` and
+    /// `val` splits works (its `nuscenes/` folder is the dataroot).
+    #[arg(long, default_value = "target/saqa-demo-world")]
+    world: PathBuf,
+    /// Scenes of a world written by this command.
+    #[arg(long, default_value_t = 24)]
+    train_scenes: usize,
+    #[arg(long, default_value_t = 6)]
+    val_scenes: usize,
+    #[arg(long, default_value_t = 24)]
     epochs: usize,
+    /// The headline run's seed (image only vs the multi-head gate).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    #[arg(long, default_value_t = 2e-3)]
+    /// All rows of the gate ablation (image only, no gate, one gate, one per
+    /// head), each over `--seeds`.
+    #[arg(long)]
+    ablation: bool,
+    #[arg(long, value_delimiter = ',', default_value = "0,1")]
+    seeds: Vec<u64>,
+    #[arg(long, default_value_t = 1e-3)]
     lr: f64,
-    /// Split to train on; the held-out split is scored.
-    #[arg(long, default_value = "train")]
-    split: String,
-    #[arg(long, default_value = "val")]
-    heldout: String,
+    /// Tune without the held-out scenes: hold out the last 4 training scenes
+    /// instead and train on the rest.
+    #[arg(long)]
+    dev: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let bundled = args.dataset.dataroot.is_none();
-    let ds = args.dataset.resolve()?;
-    let db = NuScenes::load(&ds.dataroot, &ds.version)?;
-    let splits = Splits::load(&default_path(&ds.dataroot))?;
-    let openlane = if bundled {
-        Some(SubsetIndex::load(
-            &bundled_dataroot().with_file_name("openlane"),
-        )?)
-    } else {
-        None
-    };
-    let (tr, ho) = (
-        splits.scenes(&args.split)?.to_vec(),
-        splits.scenes(&args.heldout)?.to_vec(),
+    let dataroot = args.world.join("nuscenes");
+    if !dataroot.join("v1.0-mini").is_dir() {
+        eprintln!(
+            "writing the training world ({} + {} scenes) to {}",
+            args.train_scenes,
+            args.val_scenes,
+            args.world.display()
+        );
+        let summary = crate::synth::generate(
+            &args.world,
+            crate::synth::Preset::Demo {
+                train_scenes: args.train_scenes,
+                val_scenes: args.val_scenes,
+            },
+            false,
+            &|_, _| {},
+        )
+        .with_context(|| format!("writing the training world to {}", args.world.display()))?;
+        eprintln!(
+            "wrote {}: {} keyframes, {} annotations",
+            args.world.display(),
+            summary.samples,
+            summary.annotations
+        );
+    }
+    let db = NuScenes::load(&dataroot, "v1.0-mini")
+        .with_context(|| format!("loading the training world {}", dataroot.display()))?;
+    let splits = Splits::load(&default_path(&dataroot))?;
+    let (mut train_scenes, mut heldout) = (
+        splits.scenes("train")?.to_vec(),
+        splits.scenes("val")?.to_vec(),
     );
-    let cfg = TrainConfig {
-        seed: args.seed,
+    if args.dev {
+        anyhow::ensure!(
+            train_scenes.len() > 4,
+            "--dev needs more than 4 training scenes"
+        );
+        heldout = train_scenes.split_off(train_scenes.len() - 4);
+    }
+    let (rows, seeds) = if args.ablation {
+        (Row::ALL.to_vec(), args.seeds.clone())
+    } else {
+        (vec![Row::ImageOnly, Row::MultiHeadGate], vec![args.seed])
+    };
+    let tc = TrainConfig {
+        seeds,
         epochs: args.epochs,
         lr: args.lr,
+        rows,
         out: args.out.clone(),
     };
-    let report = train(db, openlane, &tr, &ho, &cfg, &|m| eprintln!("{m}"))?;
+    let report = train(&db, &train_scenes, &heldout, &tc, &|m| eprintln!("{m}"))?;
     println!(
-        "held-out grounding mIoU: image only {:.4}, LiDAR injected {:.4} ({} records); final tanh(g) {:?}; {:.0} s; report in {}",
-        report.image_only.heldout_miou,
-        report.lidar_injected.heldout_miou,
-        report.image_only.heldout_records,
-        report
-            .lidar_injected
-            .gates
-            .last()
-            .cloned()
-            .unwrap_or_default(),
+        "{} training frames ({} prompts), {} held-out records; {:.0} s; report in {}",
+        report.train_frames,
+        report.train_prompts,
+        report.heldout_records,
         report.seconds,
         args.out.join("report.json").display()
     );
+    println!("row               seed  held-out mIoU  class acc  final loss");
+    for r in &report.rows {
+        println!(
+            "{:<17} {:>4}  {:>13.4}  {:>9.3}  {:>10.4}",
+            r.row.name(),
+            r.seed,
+            r.heldout_miou,
+            r.class_accuracy,
+            r.final_train_loss
+        );
+    }
     Ok(())
 }

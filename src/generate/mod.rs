@@ -122,8 +122,9 @@ pub struct GenerateConfig {
     pub chunk: usize,
     /// Replace `out` even when it is a non-empty folder saqa did not write.
     pub force: bool,
-    /// Where the trainer layouts' image paths are rooted (`--image-root`).
-    pub image_root: ImageRoot,
+    /// Where the trainer layouts' image paths are rooted (`--image-root`);
+    /// `None`: OUT, and `llava` keeps the records' own paths.
+    pub image_root: Option<ImageRoot>,
 }
 
 /// The largest `per_sample`: more draws than any keyframe has distinct
@@ -245,8 +246,13 @@ pub fn generate(
         std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
     }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
-    let paths = trainer::PathMap::new(&config.out, &config.out, &db.dataroot, &config.image_root)
-        .map_err(|source| io_err(&config.out, source))?;
+    let paths = trainer::PathMap::new(
+        &config.out,
+        &config.out,
+        &db.dataroot,
+        config.image_root.as_ref(),
+    )
+    .map_err(|source| io_err(&config.out, source))?;
     let mut trainer_file = match trainer::records_file(config.format) {
         Some((name, lines)) => Some(trainer::TrainerFile::create(&out.join(name), lines)?),
         None => None,
@@ -587,7 +593,12 @@ fn rect_array(r: &Rect) -> [f64; 4] {
 
 /// The LLaVA conversation layout of a record: one `<image>` line per camera.
 pub fn llava_item(r: &QaRecord) -> serde_json::Value {
-    let images: Vec<&str> = r.images.iter().map(|i| i.path.as_str()).collect();
+    let images: Vec<String> = r.images.iter().map(|i| i.path.clone()).collect();
+    llava_item_with(r, &images)
+}
+
+/// The LLaVA layout of a record with these image paths (one per image).
+pub fn llava_item_with(r: &QaRecord, images: &[String]) -> serde_json::Value {
     let prefix = "<image>\n".repeat(images.len());
     serde_json::json!({
         "id": r.id,

@@ -6,7 +6,10 @@
 //! assistant turn with no tag. Image paths:
 //!
 //! - `llava` keeps `qa.jsonl`'s paths as they are (rendered images relative
-//!   to OUT, original ones relative to the dataroot), as it always has.
+//!   to OUT, original ones relative to the dataroot), as it always has,
+//!   unless `--image-root` is given: then its paths follow it as below, so
+//!   that LLaVA's one `--image_folder` finds every image (`--image-root
+//!   absolute` with `--image_folder /`, or `--image-root DIR` with DIR).
 //! - `sharegpt`, `internvl` and `qwen` need one root for all images, so each
 //!   path is written relative to the image root: OUT by default (a rendered
 //!   image is `images/<id>_<CAM>.jpg`, an original one the path from OUT to
@@ -71,27 +74,31 @@ pub struct PathMap {
     pub dataroot: PathBuf,
     /// The root the written paths are relative to; `None` for absolute paths.
     pub root: Option<PathBuf>,
+    /// No image root was given: `llava` keeps the records' own paths.
+    pub keep_llava_paths: bool,
 }
 
 impl PathMap {
     /// Paths for trainer files written into `out` (the final folder, not a
     /// staging one), for records whose rendered images are relative to
     /// `rendered_base` (the folder of their `qa.jsonl`) and whose originals
-    /// are under `dataroot`.
+    /// are under `dataroot`. `image_root` `None` is [`ImageRoot::Out`] for
+    /// every layout but `llava`, which then keeps the records' own paths.
     pub fn new(
         out: &Path,
         rendered_base: &Path,
         dataroot: &Path,
-        image_root: &ImageRoot,
+        image_root: Option<&ImageRoot>,
     ) -> std::io::Result<PathMap> {
         Ok(PathMap {
             rendered_base: lexical_absolute(rendered_base)?,
             dataroot: lexical_absolute(dataroot)?,
-            root: match image_root {
+            root: match image_root.unwrap_or(&ImageRoot::Out) {
                 ImageRoot::Out => Some(lexical_absolute(out)?),
                 ImageRoot::Absolute => None,
                 ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
             },
+            keep_llava_paths: image_root.is_none(),
         })
     }
 
@@ -134,7 +141,8 @@ pub fn item(
     let tags = |sep: &str| format!("<image>{sep}").repeat(r.images.len());
     Some(match format {
         Format::Jsonl => return None,
-        Format::Llava => super::llava_item(r),
+        Format::Llava if paths.keep_llava_paths => super::llava_item(r),
+        Format::Llava => super::llava_item_with(r, &images()),
         Format::Sharegpt => json!({
             "messages": [
                 {"role": "user", "content": format!("{}{}", tags(""), r.question)},
@@ -308,14 +316,15 @@ pub struct ExportSummary {
 /// written into the folder `out` (replaced as a whole, as `generate` does;
 /// `force` as there). Rendered images stay where they are (relative to the
 /// folder holding `qa`), originals under `dataroot`; the written paths
-/// follow `image_root`, where [`ImageRoot::Out`] is `out`. Image sizes (for
+/// follow `image_root`, where [`ImageRoot::Out`] is `out` (see [`PathMap::new`]
+/// for `None`). Image sizes (for
 /// InternVL) are read from the images' headers.
 pub fn export(
     qa: &Path,
     dataroot: &Path,
     format: super::Format,
     out: &Path,
-    image_root: &ImageRoot,
+    image_root: Option<&ImageRoot>,
     force: bool,
 ) -> Result<ExportSummary, ExportError> {
     let Some((name, lines)) = records_file(format) else {
@@ -413,6 +422,7 @@ mod tests {
             rendered_base: "/w/out".into(),
             dataroot: "/data/nuscenes".into(),
             root: Some("/w/out".into()),
+            keep_llava_paths: false,
         };
         assert_eq!(map.image(true, "images/a.jpg"), "images/a.jpg");
         assert_eq!(

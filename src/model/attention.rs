@@ -95,25 +95,52 @@ pub fn separate_softmax_heads(
     };
     let point = attend(q, k_p, v_p, None)?;
     let h = gate.dim(0)?;
+    // One gate (`[1]`) scales every head alike.
     let g = gate.tanh()?.reshape((1, h, 1, 1))?;
     image + point.broadcast_mul(&g)?
 }
+
+/// How the point branch of the cross-attention is scaled: the paper's
+/// per-head gate, and the two ablations of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GateMode {
+    /// One zero-initialised learned gate per head (the paper's).
+    #[default]
+    PerHead,
+    /// One zero-initialised learned gate shared by all heads.
+    Single,
+    /// No gate: the points are added at full strength (`tanh(g) = 1`, not learned).
+    Open,
+}
+
+/// The constant gate logit of [`GateMode::Open`]: `tanh` of it is exactly 1 in f32 and f64.
+const OPEN_GATE: f64 = 40.0;
 
 /// The gated dual cross-attention: shared projections over image and point
 /// features, one zero-initialised gate per head.
 #[derive(Debug, Clone)]
 pub struct GatedCrossAttention {
     p: Projections,
-    /// `[H]`, zero at initialisation.
+    /// `[H]` (`[1]` for [`GateMode::Single`]), zero at initialisation; a
+    /// constant (not a variable) for [`GateMode::Open`].
     pub gate: Tensor,
     heads: usize,
 }
 
 impl GatedCrossAttention {
     pub fn new(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Self::with_gate(d, heads, GateMode::PerHead, vb)
+    }
+
+    pub fn with_gate(d: usize, heads: usize, mode: GateMode, vb: VarBuilder) -> Result<Self> {
+        let gate = match mode {
+            GateMode::PerHead => vb.get_with_hints(heads, "gate", candle_nn::Init::Const(0.0))?,
+            GateMode::Single => vb.get_with_hints(1, "gate", candle_nn::Init::Const(0.0))?,
+            GateMode::Open => Tensor::full(OPEN_GATE, heads, vb.device())?.to_dtype(vb.dtype())?,
+        };
         Ok(GatedCrossAttention {
             p: Projections::new(d, &vb)?,
-            gate: vb.get_with_hints(heads, "gate", candle_nn::Init::Const(0.0))?,
+            gate,
             heads,
         })
     }

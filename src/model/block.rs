@@ -3,7 +3,7 @@
 use candle_core::{Result, Tensor};
 use candle_nn::{Linear, Module, VarBuilder, linear};
 
-use super::attention::{GatedCrossAttention, SelfAttention};
+use super::attention::{GateMode, GatedCrossAttention, SelfAttention};
 use super::norm::LayerNorm;
 
 #[derive(Debug, Clone)]
@@ -31,9 +31,19 @@ pub struct BlockContext<'a> {
 
 impl GatedFusionBlock {
     pub fn new(d: usize, heads: usize, ffn_dim: usize, vb: VarBuilder) -> Result<Self> {
+        Self::with_gate(d, heads, ffn_dim, GateMode::PerHead, vb)
+    }
+
+    pub fn with_gate(
+        d: usize,
+        heads: usize,
+        ffn_dim: usize,
+        gate: GateMode,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         Ok(GatedFusionBlock {
             self_attn: SelfAttention::new(d, heads, vb.pp("self_attn"))?,
-            cross_attn: GatedCrossAttention::new(d, heads, vb.pp("cross_attn"))?,
+            cross_attn: GatedCrossAttention::with_gate(d, heads, gate, vb.pp("cross_attn"))?,
             ffn1: linear(d, ffn_dim, vb.pp("ffn1"))?,
             ffn2: linear(ffn_dim, d, vb.pp("ffn2"))?,
             norm1: LayerNorm::new(d, vb.pp("norm1"))?,

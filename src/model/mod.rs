@@ -18,13 +18,14 @@
 mod attention;
 mod block;
 mod config;
+pub mod grounding;
 mod memory;
 mod norm;
 mod pe;
 mod qformer;
 pub mod train;
 
-pub use attention::{GatedCrossAttention, SelfAttention, separate_softmax_heads};
+pub use attention::{GateMode, GatedCrossAttention, SelfAttention, separate_softmax_heads};
 pub use block::{BlockContext, GatedFusionBlock};
 pub use config::QFormerConfig;
 pub use memory::{MemoryBank, MemoryEntry};

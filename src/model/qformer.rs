@@ -5,6 +5,7 @@
 use candle_core::{DType, Device, Result, Tensor};
 use candle_nn::{Linear, Module, VarBuilder, linear};
 
+use super::attention::GateMode;
 use super::block::{BlockContext, GatedFusionBlock};
 use super::config::QFormerConfig;
 use super::pe::PositionEmbedding;
@@ -66,6 +67,11 @@ pub struct QFormer {
 
 impl QFormer {
     pub fn new(cfg: QFormerConfig, vb: VarBuilder) -> Result<Self> {
+        Self::with_gate(cfg, GateMode::PerHead, vb)
+    }
+
+    /// The Q-Former with its cross-attention gates of `gate`'s kind.
+    pub fn with_gate(cfg: QFormerConfig, gate: GateMode, vb: VarBuilder) -> Result<Self> {
         let d = cfg.d_model;
         let init = candle_nn::Init::Randn {
             mean: 0.0,
@@ -85,7 +91,13 @@ impl QFormer {
             image_pe2: linear(d, d, vb.pp("image_pe2"))?,
             blocks: (0..cfg.n_layers)
                 .map(|i| {
-                    GatedFusionBlock::new(d, cfg.n_heads, cfg.ffn_dim, vb.pp(format!("block{i}")))
+                    GatedFusionBlock::with_gate(
+                        d,
+                        cfg.n_heads,
+                        cfg.ffn_dim,
+                        gate,
+                        vb.pp(format!("block{i}")),
+                    )
                 })
                 .collect::<Result<_>>()?,
             cls: linear(d, cfg.n_classes, vb.pp("cls"))?,
@@ -194,7 +206,7 @@ impl QFormer {
         })
     }
 
-    /// The per-layer per-head `tanh(g)`.
+    /// The per-layer per-head `tanh(g)` (one value a layer for a single gate).
     pub fn gates(&self) -> Result<Vec<Vec<f32>>> {
         self.blocks
             .iter()

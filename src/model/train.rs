@@ -1,178 +1,254 @@
-//! `saqa train`: the training demo. The CPU-demo Q-Former learns to detect the
-//! example world's objects from the loader's items (image features from the
-//! camera images, point features from the LiDAR sweep, instance queries
-//! supervised with every observable object's ego-frame box), twice from one
-//! seed: image only, and image pre-trained then LiDAR injected through the
-//! zero-initialised gates. Its boxes are then written as SP-02 answers for the
-//! held-out grounding benchmark (`DIR/<run>.grounding.jsonl`, a predictions
-//! file `saqa eval grounding` reads) and scored by that evaluator.
+//! `saqa train`: the fusion model learns to ground, and the paper's gate
+//! ablation measured on saqa's own world.
 //!
-//! Deliberately small so it runs on 2 CPU cores: no image backbone (each
-//! camera is pooled to a 22 x 8 grid of colour and gradient cells, projected by
-//! a learned linear layer), 512 lidar points a frame, a static greedy matching
-//! of GT objects to the nearest instance reference points, and no memory bank
-//! (the frames are trained independently).
+//! The [`grounding`](super::grounding) model answers the SP-02 question of
+//! every observable object of every training frame (each object-camera
+//! candidate is one training prompt), one frame's prompts a step. Each row of
+//! the ablation ([`Row`]) is trained from the same seed: `image_only` never
+//! sees the points; `no_gate`, `single_gate` and `multi_head_gate` train
+//! image only for the first half of the epochs and get the LiDAR points from
+//! the middle on (the paper's schedule), through no gate (full strength), one
+//! zero-initialised gate shared by the heads, or one per head. The rows
+//! differ in nothing else ([`Row::run_config`]).
+//!
+//! Held out: the grounding benchmark of the held-out scenes, exactly as
+//! `saqa bench grounding` builds it (`DIR/heldout_bench.jsonl`). Each run's
+//! answers are written as SP-02 sentences through the bundled templates
+//! (`DIR/<row>-seed<k>.grounding.jsonl`) and scored by the grounding
+//! evaluator reading those two files, so `saqa eval grounding` on them prints
+//! the report's mIoU. Everything is a function of the seed: parameters are
+//! initialised from a seeded generator, the frame order of each epoch is a
+//! seeded shuffle, and candle's CPU kernels are deterministic.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
+use std::path::PathBuf;
 
-use candle_core::{D, DType, Device, Result as CResult, Tensor};
-use candle_nn::{Linear, Module, Optimizer, VarBuilder, VarMap, linear};
+use candle_core::{DType, Device, Result as CResult, Tensor};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
+use rayon::prelude::*;
 use serde::Serialize;
 
-use super::pe::{PC_RANGE, frustum_points, normalise};
-use super::{QFormer, QFormerConfig, QFormerInputs};
+use super::GateMode;
+use super::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
 use crate::bench::grounding::{GroundingRecord, frame_records};
 use crate::eval::grounding::RangeScore;
-use crate::loader::{Item, LoaderConfig, SaQaDataset};
 use crate::nuscenes::{NuScenes, SceneOptions};
-use crate::scene::DetectionClass;
-use crate::tasks::{TaskConfig, TaskId, Templates};
+use crate::scene::Scene;
+use crate::tasks::{TaskConfig, Templates};
 
-const GRID_W: usize = 22;
-const GRID_H: usize = 8;
-const IMAGE_FEATS: usize = 11;
-const POINTS: usize = 512;
-const BACKGROUND: u32 = 10;
+/// A row of the ablation table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Row {
+    ImageOnly,
+    NoGate,
+    SingleGate,
+    MultiHeadGate,
+}
 
-#[derive(Debug, Clone)]
-pub struct TrainConfig {
+impl Row {
+    pub const ALL: [Row; 4] = [
+        Row::ImageOnly,
+        Row::NoGate,
+        Row::SingleGate,
+        Row::MultiHeadGate,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Row::ImageOnly => "image_only",
+            Row::NoGate => "no_gate",
+            Row::SingleGate => "single_gate",
+            Row::MultiHeadGate => "multi_head_gate",
+        }
+    }
+
+    /// What this row trains: the shared settings, with the gate and the
+    /// LiDAR schedule of the row (points from the middle epoch on).
+    pub fn run_config(self, base: &RunConfig) -> RunConfig {
+        let mid = base.epochs / 2;
+        let (gate, lidar_from_epoch) = match self {
+            Row::ImageOnly => (GateMode::PerHead, None),
+            Row::NoGate => (GateMode::Open, Some(mid)),
+            Row::SingleGate => (GateMode::Single, Some(mid)),
+            Row::MultiHeadGate => (GateMode::PerHead, Some(mid)),
+        };
+        RunConfig {
+            gate,
+            lidar_from_epoch,
+            ..base.clone()
+        }
+    }
+}
+
+/// Everything one training run depends on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
     pub seed: u64,
     pub epochs: usize,
     pub lr: f64,
+    pub qformer: super::QFormerConfig,
+    pub gate: GateMode,
+    /// The first epoch fed the LiDAR points (`None`: never).
+    pub lidar_from_epoch: Option<usize>,
+}
+
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
+    pub seeds: Vec<u64>,
+    pub epochs: usize,
+    pub lr: f64,
+    pub rows: Vec<Row>,
     pub out: PathBuf,
 }
 
-/// Per-frame model inputs, computed once.
-struct Frame {
-    image: Tensor,
-    frustum: Tensor,
-    points: Tensor,
-    xyz: Tensor,
-    objects: Vec<crate::tasks::ObjectTarget>,
+/// One run's line of `report.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct RowReport {
+    pub row: Row,
+    pub seed: u64,
+    pub heldout_miou: f64,
+    pub heldout_ranges: BTreeMap<String, RangeScore>,
+    pub class_accuracy: f64,
+    pub heldout_records: usize,
+    /// Mean training loss of the last epoch.
+    pub final_train_loss: f64,
+    /// Mean training loss per epoch.
+    pub loss_curve: Vec<f64>,
+    /// The first step with points, its batch scored without and then with
+    /// the points by the same parameters (`None` for `image_only`). With a
+    /// zero-initialised gate the two are bitwise equal.
+    pub loss_before_injection: Option<f64>,
+    pub loss_after_injection: Option<f64>,
+    pub lidar_from_epoch: Option<usize>,
+    /// Per epoch (after it), per layer, per head `tanh(g)`.
+    pub gates: Vec<Vec<Vec<f32>>>,
+    pub seconds: f64,
+    /// The predictions file, relative to the output folder.
+    pub predictions: String,
 }
 
-struct DemoModel {
-    img: Linear,
-    pts: Linear,
-    qf: QFormer,
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainReport {
+    pub epochs: usize,
+    pub lr: f64,
+    pub train_scenes: Vec<String>,
+    pub heldout_scenes: Vec<String>,
+    pub train_frames: usize,
+    pub train_prompts: usize,
+    pub heldout_records: usize,
+    pub rows: Vec<RowReport>,
+    pub seconds: f64,
 }
 
-impl DemoModel {
-    fn new(cfg: QFormerConfig, vb: VarBuilder) -> CResult<Self> {
-        Ok(DemoModel {
-            img: linear(IMAGE_FEATS, cfg.d_model, vb.pp("image_proj"))?,
-            pts: linear(4, cfg.d_model, vb.pp("point_proj"))?,
-            qf: QFormer::new(cfg, vb.pp("qformer"))?,
-        })
-    }
-
-    fn forward(&self, f: &Frame, with_points: bool) -> CResult<super::QFormerOutputs> {
-        let image = self.img.forward(&f.image)?;
-        let points = self.pts.forward(&f.points)?;
-        self.qf.forward(&QFormerInputs {
-            image_feats: &image,
-            image_frustum: &f.frustum,
-            points: with_points.then_some((&points, &f.xyz)),
-            memory: None,
-            propagated: None,
-        })
-    }
-}
-
-fn frame_of(item: &Item, depth_bins: usize) -> CResult<Frame> {
-    let dev = Device::Cpu;
-    let mut image = Vec::new();
-    let mut frustum = Vec::new();
-    for (ci, cam) in item.images.iter().enumerate() {
-        let small = image::imageops::resize(
-            &cam.rgb,
-            GRID_W as u32,
-            GRID_H as u32,
-            image::imageops::FilterType::Triangle,
-        );
-        let lum = |x: u32, y: u32| {
-            let p = small
-                .get_pixel(x.min(GRID_W as u32 - 1), y.min(GRID_H as u32 - 1))
-                .0;
-            (0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32) / 255.0
-        };
-        for y in 0..GRID_H as u32 {
-            for x in 0..GRID_W as u32 {
-                let p = small.get_pixel(x, y).0;
-                image.extend([
-                    p[0] as f32 / 255.0,
-                    p[1] as f32 / 255.0,
-                    p[2] as f32 / 255.0,
-                ]);
-                image.extend([
-                    lum(x + 1, y) - lum(x.saturating_sub(1), y),
-                    lum(x, y + 1) - lum(x, y.saturating_sub(1)),
-                ]);
-                image.extend((0..6).map(|k| if k == ci { 1.0 } else { 0.0 }));
-            }
-        }
-        let ego_from_camera = cam.camera_from_ego.inverse();
-        for cell in frustum_points(
-            &cam.intrinsic,
-            &ego_from_camera,
-            (cam.rgb.width(), cam.rgb.height()),
-            (GRID_W, GRID_H),
-            depth_bins,
-        ) {
-            frustum.extend(cell);
-        }
-    }
-    let ni = item.images.len() * GRID_W * GRID_H;
-    let inside: Vec<&crate::scene::LidarPoint> = item
-        .points
+/// A frame's cameras decoded, in `scene.cameras` order.
+fn camera_images(scene: &Scene) -> anyhow::Result<Vec<image::RgbImage>> {
+    scene
+        .cameras
         .iter()
-        .flatten()
-        .filter(|p| {
-            (0..3).all(|k| {
-                f64::from(p.xyz_in_ego[k]) > PC_RANGE[k]
-                    && f64::from(p.xyz_in_ego[k]) < PC_RANGE[k + 3]
-            })
+        .map(|c| {
+            Ok(crate::render::read_camera_image(
+                &c.image_path,
+                c.pinhole.width_px,
+                c.pinhole.height_px,
+            )?)
         })
-        .collect();
-    let (mut feats, mut xyz) = (
-        Vec::with_capacity(POINTS * 4),
-        Vec::with_capacity(POINTS * 3),
-    );
-    for i in 0..POINTS {
-        // A fixed stride over the sweep (repeating when it has fewer points).
-        let p = if inside.is_empty() {
-            None
-        } else {
-            Some(inside[i * inside.len() / POINTS % inside.len()])
-        };
-        let (n, intensity) = p.map_or(([0.5f32; 3], 0.0), |p| {
-            (
-                normalise([
-                    f64::from(p.xyz_in_ego[0]),
-                    f64::from(p.xyz_in_ego[1]),
-                    f64::from(p.xyz_in_ego[2]),
-                ]),
-                p.intensity / 255.0,
-            )
-        });
-        feats.extend([n[0], n[1], n[2], intensity]);
-        xyz.extend(n);
-    }
-    Ok(Frame {
-        image: Tensor::from_vec(image, (1, ni, IMAGE_FEATS), &dev)?,
-        frustum: Tensor::from_vec(frustum, (1, ni, depth_bins * 3), &dev)?,
-        points: Tensor::from_vec(feats, (1, POINTS, 4), &dev)?,
-        xyz: Tensor::from_vec(xyz, (1, POINTS, 3), &dev)?,
-        objects: item.objects.clone(),
-    })
+        .collect()
+}
+
+/// Training batches: every candidate (object, camera) of each frame, with its truth.
+pub fn training_frames(
+    db: &NuScenes,
+    samples: &[String],
+    depth_bins: usize,
+) -> anyhow::Result<Vec<FrameBatch>> {
+    let frames = samples
+        .par_iter()
+        .map(|t| -> anyhow::Result<Option<FrameBatch>> {
+            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let mut prompts = Vec::new();
+            let mut truths = Vec::new();
+            for c in crate::tasks::candidates(&scene, &TaskConfig::default()) {
+                let (Some(camera), Some(class)) = (
+                    scene.cameras.iter().position(|v| v.channel == c.camera),
+                    scene.objects[c.object].class,
+                ) else {
+                    continue;
+                };
+                let b = &scene.objects[c.object].box_in_ego;
+                let depth_m = (scene.cameras[camera].camera_from_ego * b.center).z;
+                prompts.push(Prompt {
+                    camera,
+                    box_2d: c.box_2d.to_array(),
+                });
+                truths.push(Truth {
+                    class,
+                    center: [b.center.x, b.center.y, b.center.z],
+                    size_lwh: b.size_lwh,
+                    yaw_rad: b.yaw_rad(),
+                    depth_m,
+                });
+            }
+            if prompts.is_empty() {
+                return Ok(None);
+            }
+            let images = camera_images(&scene)?;
+            Ok(Some(grounding::frame_batch(
+                &scene, &images, prompts, truths, depth_bins,
+            )?))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(frames.into_iter().flatten().collect())
+}
+
+/// The held-out benchmark (as `saqa bench grounding` builds it, seed `seed`)
+/// and each frame's batch of its records' prompts.
+pub fn heldout_frames(
+    db: &NuScenes,
+    samples: &[String],
+    seed: u64,
+    templates: &Templates,
+    depth_bins: usize,
+) -> anyhow::Result<Vec<(FrameBatch, Vec<GroundingRecord>)>> {
+    let frames = samples
+        .par_iter()
+        .map(
+            |t| -> anyhow::Result<Option<(FrameBatch, Vec<GroundingRecord>)>> {
+                let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+                let records = frame_records(&scene, seed, templates, &TaskConfig::default());
+                let prompts = records
+                    .iter()
+                    .map(|r| {
+                        scene
+                            .cameras
+                            .iter()
+                            .position(|c| c.channel.name() == r.camera)
+                            .map(|camera| Prompt {
+                                camera,
+                                box_2d: r.box_2d,
+                            })
+                            .ok_or_else(|| anyhow::anyhow!("{}: no camera {}", r.id, r.camera))
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?;
+                if prompts.is_empty() {
+                    return Ok(None);
+                }
+                let images = camera_images(&scene)?;
+                let batch =
+                    grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins)?;
+                Ok(Some((batch, records)))
+            },
+        )
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok(frames.into_iter().flatten().collect())
 }
 
 /// Overwrite every parameter from a seeded generator (candle's CPU RNG cannot
 /// be seeded): linear weights uniform in +-1/sqrt(fan_in), biases 0, norms 1/0,
-/// gates 0, queries N(0, 0.02), reference points uniform in logit space.
-fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
+/// gates 0, queries and embeddings uniform with std 0.02, reference points
+/// uniform in logit space. The values depend on the seed and the parameter's
+/// name only, so rows with the same parameters start from the same point.
+pub fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
     let data = vm
         .data()
         .lock()
@@ -197,7 +273,10 @@ fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
                 vec![if name.ends_with("weight") { 1.0 } else { 0.0 }; n]
             } else if name.ends_with("instance_ref") {
                 (0..n).map(|_| (2.0 * uniform()) as f32).collect()
-            } else if name.ends_with("carrier") || name.ends_with("instance") {
+            } else if name.ends_with("carrier")
+                || name.ends_with("instance")
+                || name.ends_with("depth_embed")
+            {
                 (0..n)
                     .map(|_| (0.02 * 1.7320508 * uniform()) as f32)
                     .collect()
@@ -210,367 +289,230 @@ fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
     Ok(())
 }
 
-/// Greedy matching of GT objects to instance queries by BEV distance of the reference points.
-fn assign(refs: &[Vec<f32>], objects: &[crate::tasks::ObjectTarget]) -> Vec<(usize, usize)> {
-    let mut pairs: Vec<(f32, usize, usize)> = Vec::new();
-    for (oi, o) in objects.iter().enumerate() {
-        let n = normalise(o.center);
-        for (qi, r) in refs.iter().enumerate() {
-            pairs.push(((r[0] - n[0]).powi(2) + (r[1] - n[1]).powi(2), qi, oi));
-        }
-    }
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
-    let (mut used_q, mut used_o) = (vec![false; refs.len()], vec![false; objects.len()]);
-    let mut out = Vec::new();
-    for (_, q, o) in pairs {
-        if !used_q[q] && !used_o[o] {
-            used_q[q] = true;
-            used_o[o] = true;
-            out.push((q, o));
-        }
-    }
-    out
-}
-
-fn loss_of(model: &DemoModel, f: &Frame, with_points: bool) -> CResult<Tensor> {
-    let out = model.forward(f, with_points)?;
-    let nq = out.class_logits.dim(1)?;
-    let refs: Vec<Vec<f32>> = out.reference_points.squeeze(0)?.to_vec2()?;
-    let objects: Vec<_> = f
-        .objects
-        .iter()
-        .filter(|o| (0..3).all(|k| o.center[k] > PC_RANGE[k] && o.center[k] < PC_RANGE[k + 3]))
-        .cloned()
-        .collect();
-    let matches = assign(&refs, &objects);
-    let mut cls = vec![BACKGROUND; nq];
-    for (q, o) in &matches {
-        cls[*q] = DetectionClass::ALL
-            .iter()
-            .position(|c| *c == objects[*o].class)
-            .unwrap_or(0) as u32;
-    }
-    let logits = out.class_logits.squeeze(0)?;
-    let mut loss =
-        candle_nn::loss::cross_entropy(&logits, &Tensor::new(cls.as_slice(), &Device::Cpu)?)?;
-    if !matches.is_empty() {
-        let idx = Tensor::new(
-            matches
-                .iter()
-                .map(|m| m.0 as u32)
-                .collect::<Vec<_>>()
-                .as_slice(),
-            &Device::Cpu,
-        )?;
-        let pick = |t: &Tensor| t.squeeze(0)?.contiguous()?.index_select(&idx, 0);
-        let mut c = Vec::new();
-        let mut s = Vec::new();
-        let mut y = Vec::new();
-        for (_, o) in &matches {
-            let o = &objects[*o];
-            c.extend(normalise(o.center));
-            s.extend(o.size_lwh.map(|v| v.max(0.05).ln() as f32));
-            let yaw = o.yaw_deg.to_radians();
-            y.extend([yaw.sin() as f32, yaw.cos() as f32]);
-        }
-        let m = matches.len();
-        let c = Tensor::from_vec(c, (m, 3), &Device::Cpu)?;
-        let s = Tensor::from_vec(s, (m, 3), &Device::Cpu)?;
-        let y = Tensor::from_vec(y, (m, 2), &Device::Cpu)?;
-        let l_center = (pick(&out.centers)? - c)?.abs()?.mean_all()?;
-        let l_size = (pick(&out.sizes)?.log()? - s)?.abs()?.mean_all()?;
-        let l_yaw = (pick(&out.yaw_sin_cos)? - y)?.abs()?.mean_all()?;
-        loss = (loss + (l_center * 10.0)? + l_size + (l_yaw * 0.5)?)?;
-    }
-    Ok(loss)
-}
-
-/// The bundled templates, which wrote the held-out benchmark's sentences.
-fn bundled_templates() -> CResult<&'static Templates> {
-    static TEMPLATES: std::sync::OnceLock<Templates> = std::sync::OnceLock::new();
-    if let Some(t) = TEMPLATES.get() {
-        return Ok(t);
-    }
-    let t = Templates::bundled().map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-    Ok(TEMPLATES.get_or_init(|| t))
-}
-
-/// The model's answer for a grounding record: the most confident non-background
-/// prediction whose centre projects into the record's 2D box (else the one
-/// projecting nearest its centre), written as the SP-02 sentence.
-fn answer(
-    model: &DemoModel,
-    f: &Frame,
-    with_points: bool,
-    rec: &GroundingRecord,
-    camera: &crate::scene::CameraView,
-) -> CResult<String> {
-    let out = model.forward(f, with_points)?;
-    let probs =
-        candle_nn::ops::softmax(&out.class_logits.squeeze(0)?, D::Minus1)?.to_vec2::<f32>()?;
-    let centers: Vec<Vec<f32>> = out.centers.squeeze(0)?.to_vec2()?;
-    let sizes: Vec<Vec<f32>> = out.sizes.squeeze(0)?.to_vec2()?;
-    let yaw: Vec<Vec<f32>> = out.yaw_sin_cos.squeeze(0)?.to_vec2()?;
-    let [x1, y1, x2, y2] = rec.box_2d;
-    let (cx, cy) = ((x1 + x2) / 2.0, (y1 + y2) / 2.0);
-    let mut best: Option<(bool, f64, usize)> = None;
-    for q in 0..centers.len() {
-        let ego: [f64; 3] = std::array::from_fn(|k| {
-            PC_RANGE[k] + f64::from(centers[q][k]) * (PC_RANGE[k + 3] - PC_RANGE[k])
-        });
-        let Some(px) = camera.project(&nalgebra::Point3::from(ego)) else {
-            continue;
-        };
-        let inside = px[0] >= x1 && px[0] <= x2 && px[1] >= y1 && px[1] <= y2;
-        let score = probs[q][..10].iter().cloned().fold(0.0f32, f32::max) as f64;
-        let key = if inside {
-            score
-        } else {
-            -((px[0] - cx).hypot(px[1] - cy))
-        };
-        if best.is_none_or(|(bi, bk, _)| (inside, key) > (bi, bk)) {
-            best = Some((inside, key, q));
-        }
-    }
-    let Some((_, _, q)) = best else {
-        return Ok("I cannot find the object.".into());
-    };
-    let ego: [f64; 3] = std::array::from_fn(|k| {
-        PC_RANGE[k] + f64::from(centers[q][k]) * (PC_RANGE[k + 3] - PC_RANGE[k])
+/// Vars in name order, so the optimizer's updates run in a fixed order.
+pub fn sorted_vars(vm: &VarMap) -> Vec<candle_core::Var> {
+    let data = vm.data().lock().map(|d| {
+        let mut v: Vec<(String, candle_core::Var)> =
+            d.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.into_iter().map(|(_, v)| v).collect()
     });
-    let class = (0..10)
-        .max_by(|a, b| probs[q][*a].total_cmp(&probs[q][*b]))
-        .map_or(DetectionClass::Car, |i| DetectionClass::ALL[i]);
-    let yaw_deg = f64::from(yaw[q][0])
-        .atan2(f64::from(yaw[q][1]))
-        .to_degrees();
-    let size = |k: usize| f64::from(sizes[q][k]);
-    Ok(crate::tasks::sp02_answer(
-        bundled_templates()?,
-        &rec.camera,
-        class,
-        ego,
-        [size(0), size(1), size(2)],
-        yaw_deg,
-    ))
+    data.unwrap_or_default()
 }
 
-#[derive(Debug, Serialize)]
-pub struct RunReport {
-    pub heldout_miou: f64,
-    pub heldout_ranges: BTreeMap<String, RangeScore>,
-    pub heldout_records: usize,
-    /// Mean training loss per epoch.
-    pub loss_curve: Vec<f64>,
-    /// Per epoch, per layer, per head `tanh(g)`.
-    pub gates: Vec<Vec<Vec<f32>>>,
-    /// Epoch from which the LiDAR points were fed (None: never).
-    pub lidar_from_epoch: Option<usize>,
-}
-
-#[derive(Debug, Serialize)]
-pub struct TrainReport {
-    pub seed: u64,
-    pub epochs: usize,
-    pub train_scenes: Vec<String>,
-    pub heldout_scenes: Vec<String>,
-    pub train_frames: usize,
-    pub image_only: RunReport,
-    pub lidar_injected: RunReport,
-    pub seconds: f64,
-}
-
-fn run(
-    cfg: QFormerConfig,
-    train: &[Frame],
-    heldout: &[(Frame, Vec<(GroundingRecord, crate::scene::CameraView)>)],
-    tc: &TrainConfig,
-    lidar_from: Option<usize>,
-    weights: &Path,
-    progress: &dyn Fn(&str),
-) -> CResult<RunReport> {
+/// A model of `rc`'s configuration, initialised from its seed, and its optimizer.
+pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, candle_nn::AdamW)> {
     let vm = VarMap::new();
-    let model = DemoModel::new(cfg, VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu))?;
-    reinit(&vm, tc.seed)?;
-    let mut opt = candle_nn::AdamW::new(
-        vm.all_vars_sorted(),
+    let net = GroundingNet::new(
+        rc.qformer,
+        rc.gate,
+        VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
+    )?;
+    reinit(&vm, rc.seed)?;
+    let opt = candle_nn::AdamW::new(
+        sorted_vars(&vm),
         candle_nn::ParamsAdamW {
-            lr: tc.lr,
+            lr: rc.lr,
             weight_decay: 1e-4,
             ..Default::default()
         },
     )?;
-    let mut curve = Vec::new();
-    let mut gates = Vec::new();
-    for epoch in 0..tc.epochs {
-        let with_points = lidar_from.is_some_and(|e| epoch >= e);
-        let mut total = 0.0;
-        // A seeded order per epoch.
+    Ok((vm, net, opt))
+}
+
+/// What one run gives before it is scored.
+pub struct Trained {
+    pub vm: VarMap,
+    pub net: GroundingNet,
+    pub loss_curve: Vec<f64>,
+    pub gates: Vec<Vec<Vec<f32>>>,
+    pub loss_before_injection: Option<f64>,
+    pub loss_after_injection: Option<f64>,
+}
+
+/// Train one run on `train`.
+pub fn train_run(
+    rc: &RunConfig,
+    train: &[FrameBatch],
+    progress: &dyn Fn(&str),
+) -> CResult<Trained> {
+    let (vm, net, mut opt) = model(rc)?;
+    let mut loss_curve = Vec::with_capacity(rc.epochs);
+    let mut gates = Vec::with_capacity(rc.epochs);
+    let (mut before, mut after) = (None, None);
+    for epoch in 0..rc.epochs {
+        let with_points = rc.lidar_from_epoch.is_some_and(|e| epoch >= e);
         let mut order: Vec<usize> = (0..train.len()).collect();
         rand::seq::SliceRandom::shuffle(
             order.as_mut_slice(),
             &mut <rand_pcg::Pcg64 as rand::SeedableRng>::seed_from_u64(crate::seed::hash64(&[
-                &tc.seed.to_string(),
+                &rc.seed.to_string(),
                 &epoch.to_string(),
             ])),
         );
+        let mut total = 0.0;
         for i in order {
-            let loss = loss_of(&model, &train[i], with_points)?;
+            let loss = grounding::loss(&net, &train[i], with_points)?;
+            if with_points && after.is_none() {
+                let without = grounding::loss(&net, &train[i], false)?;
+                before = Some(f64::from(without.to_scalar::<f32>()?));
+                after = Some(f64::from(loss.to_scalar::<f32>()?));
+            }
             total += f64::from(loss.to_scalar::<f32>()?);
             opt.backward_step(&loss)?;
         }
-        curve.push(total / train.len() as f64);
-        gates.push(model.qf.gates()?);
+        loss_curve.push(total / train.len().max(1) as f64);
+        gates.push(net.qf.gates()?);
         progress(&format!(
             "epoch {epoch}: loss {:.4}{}",
-            curve[epoch],
+            loss_curve[epoch],
             if with_points { " (with LiDAR)" } else { "" }
         ));
     }
-    // The held-out answers, as a predictions file for the grounding evaluator.
-    let with_points = lidar_from.is_some();
-    let msg = |e: &dyn std::fmt::Display| candle_core::Error::Msg(e.to_string());
-    let preds_path = weights.with_extension("grounding.jsonl");
-    let mut lines = String::new();
-    let mut values = Vec::new();
-    for (frame, recs) in heldout {
-        for (rec, cam) in recs {
-            let mut v = serde_json::to_value(rec).map_err(|e| msg(&e))?;
-            v["prediction"] = answer(&model, frame, with_points, rec, cam)?.into();
-            lines.push_str(&v.to_string());
-            lines.push('\n');
-            values.push(v);
-        }
-    }
-    // Written for others to check; evaluated from memory, as the file would be.
-    crate::output::write_atomic(&preds_path, lines.as_bytes()).map_err(|e| msg(&e))?;
-    let preds =
-        crate::eval::input::JsonLines::from_values(&preds_path.display().to_string(), values)
-            .map_err(|e| msg(&e))?;
-    let report = crate::eval::grounding::evaluate_lines(&preds, None);
-    vm.save(weights)?;
-    Ok(RunReport {
-        heldout_miou: report.miou,
-        heldout_ranges: report.ranges,
-        heldout_records: report.n,
-        loss_curve: curve,
+    Ok(Trained {
+        vm,
+        net,
+        loss_curve,
         gates,
-        lidar_from_epoch: lidar_from,
+        loss_before_injection: before,
+        loss_after_injection: after,
     })
 }
 
-trait SortedVars {
-    fn all_vars_sorted(&self) -> Vec<candle_core::Var>;
-}
-
-impl SortedVars for VarMap {
-    /// Vars in name order, so the optimizer's updates run in a fixed order.
-    fn all_vars_sorted(&self) -> Vec<candle_core::Var> {
-        let data = self.data().lock().map(|d| {
-            let mut v: Vec<(String, candle_core::Var)> =
-                d.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-            v.sort_by(|a, b| a.0.cmp(&b.0));
-            v.into_iter().map(|(_, v)| v).collect()
-        });
-        data.unwrap_or_default()
+/// The held-out predictions of a trained run: each benchmark record with its
+/// `prediction`, the SP-02 sentence of the model's box, as JSON lines.
+pub fn predictions(
+    t: &Trained,
+    with_points: bool,
+    heldout: &[(FrameBatch, Vec<GroundingRecord>)],
+    templates: &Templates,
+) -> anyhow::Result<String> {
+    let mut lines = String::new();
+    for (batch, records) in heldout {
+        for (a, r) in grounding::answers(&t.net, batch, with_points)?
+            .iter()
+            .zip(records)
+        {
+            let mut v = serde_json::to_value(r)?;
+            v["prediction"] = crate::tasks::sp02_answer(
+                templates, &r.camera, a.class, a.center, a.size_lwh, a.yaw_deg,
+            )
+            .into();
+            lines.push_str(&v.to_string());
+            lines.push('\n');
+        }
     }
+    Ok(lines)
 }
 
-/// Train both runs on `train_scenes`, score on `heldout_scenes`, write `out/`.
+/// Train the rows of `tc` on `train_scenes`, score them on the grounding
+/// benchmark of `heldout_scenes`, write `tc.out/`.
 pub fn train(
-    db: NuScenes,
-    openlane: Option<crate::openlane::SubsetIndex>,
+    db: &NuScenes,
     train_scenes: &[String],
     heldout_scenes: &[String],
     tc: &TrainConfig,
     progress: &dyn Fn(&str),
 ) -> anyhow::Result<TrainReport> {
     let t0 = std::time::Instant::now();
-    let mut cfg = QFormerConfig::demo();
-    cfg.n_classes = 11; // the 10 classes and background
-    cfg.n_propagated = 0;
-    cfg.n_memory = 0;
     let templates = Templates::bundled()?;
-    // Heldout grounding records (before the database moves into the loader).
-    let heldout_samples = crate::source::split_samples(&db, heldout_scenes, (0, 1)).samples;
-    let mut heldout_recs = Vec::new();
-    for t in &heldout_samples {
-        let scene = db.build_scene(t, SceneOptions::default())?;
-        let recs: Vec<(GroundingRecord, crate::scene::CameraView)> =
-            frame_records(&scene, tc.seed, &templates, &TaskConfig::default())
-                .into_iter()
-                .filter_map(|r| {
-                    scene
-                        .cameras
-                        .iter()
-                        .find(|c| c.channel.name() == r.camera)
-                        .cloned()
-                        .map(|c| (r, c))
-                })
-                .collect();
-        heldout_recs.push(recs);
-    }
-    let loader_cfg = LoaderConfig {
-        seed: tc.seed,
-        tasks: vec![TaskId::Sp02],
-        prefetch: 8,
-        load_points: true,
-        ..LoaderConfig::default()
-    };
-    let all: Vec<String> = train_scenes.iter().chain(heldout_scenes).cloned().collect();
-    let db_heldout = Arc::new(SaQaDataset::new(
-        Arc::new(db),
-        openlane.map(Arc::new),
-        Arc::new(templates),
-        &all,
-        loader_cfg,
-    ));
-    // One pass of the loader gives every frame (SP-02 items carry the original images).
-    let mut frames: BTreeMap<String, Frame> = BTreeMap::new();
-    for item in db_heldout.epoch(0) {
-        let item = item?;
-        frames.insert(item.sample_token.clone(), frame_of(&item, cfg.depth_bins)?);
-    }
-    let heldout: Vec<(Frame, Vec<_>)> = heldout_samples
-        .iter()
-        .zip(heldout_recs)
-        .filter_map(|(t, recs)| frames.remove(t).map(|f| (f, recs)))
-        .collect();
-    let train: Vec<Frame> = frames.into_values().collect();
+    let qformer = grounding::config();
+    let train_samples = crate::source::split_samples(db, train_scenes, (0, 1)).samples;
+    let heldout_samples = crate::source::split_samples(db, heldout_scenes, (0, 1)).samples;
+    // The benchmark's seed: the first run seed (its records do not depend on the model).
+    let bench_seed = tc.seeds.first().copied().unwrap_or(0);
+    let train = training_frames(db, &train_samples, qformer.depth_bins)?;
+    let heldout = heldout_frames(
+        db,
+        &heldout_samples,
+        bench_seed,
+        &templates,
+        qformer.depth_bins,
+    )?;
+    anyhow::ensure!(
+        !train.is_empty(),
+        "no training prompts in scenes {train_scenes:?}"
+    );
     std::fs::create_dir_all(&tc.out)?;
+    let bench_path = tc.out.join("heldout_bench.jsonl");
+    let mut bench = Vec::new();
+    for (_, records) in &heldout {
+        for r in records {
+            bench.extend(serde_json::to_vec(r)?);
+            bench.push(b'\n');
+        }
+    }
+    crate::output::write_atomic(&bench_path, &bench)?;
+    let heldout_records: usize = heldout.iter().map(|(_, r)| r.len()).sum();
+    let train_prompts: usize = train.iter().map(FrameBatch::len).sum();
     progress(&format!(
-        "{} training frames, {} held-out frames",
+        "{} training frames ({train_prompts} prompts), {} held-out frames ({heldout_records} benchmark records)",
         train.len(),
         heldout.len()
     ));
-    progress("run 1: image only");
-    let image_only = run(
-        cfg,
-        &train,
-        &heldout,
-        tc,
-        None,
-        &tc.out.join("image_only.safetensors"),
-        progress,
-    )?;
-    progress("run 2: image pre-trained, LiDAR injected through the gates");
-    let lidar_injected = run(
-        cfg,
-        &train,
-        &heldout,
-        tc,
-        Some(tc.epochs / 2),
-        &tc.out.join("lidar_injected.safetensors"),
-        progress,
-    )?;
+    let mut rows = Vec::new();
+    for &seed in &tc.seeds {
+        let base = RunConfig {
+            seed,
+            epochs: tc.epochs,
+            lr: tc.lr,
+            qformer,
+            gate: GateMode::PerHead,
+            lidar_from_epoch: None,
+        };
+        for &row in &tc.rows {
+            let rc = row.run_config(&base);
+            let t_run = std::time::Instant::now();
+            progress(&format!("{} seed {seed}", row.name()));
+            let trained = train_run(&rc, &train, progress)?;
+            let stem = format!("{}-seed{seed}", row.name());
+            let preds_name = format!("{stem}.grounding.jsonl");
+            let preds_path = tc.out.join(&preds_name);
+            let lines = predictions(
+                &trained,
+                rc.lidar_from_epoch.is_some(),
+                &heldout,
+                &templates,
+            )?;
+            crate::output::write_atomic(&preds_path, lines.as_bytes())?;
+            trained
+                .vm
+                .save(tc.out.join(format!("{stem}.safetensors")))?;
+            // Scored from the two files, as `saqa eval grounding` scores them.
+            let report = crate::eval::grounding::evaluate(&preds_path, Some(&bench_path))?;
+            progress(&format!(
+                "{} seed {seed}: held-out mIoU {:.4}, class accuracy {:.3}",
+                row.name(),
+                report.miou,
+                report.class_accuracy
+            ));
+            rows.push(RowReport {
+                row,
+                seed,
+                heldout_miou: report.miou,
+                heldout_ranges: report.ranges,
+                class_accuracy: report.class_accuracy,
+                heldout_records: report.n,
+                final_train_loss: trained.loss_curve.last().copied().unwrap_or(f64::NAN),
+                loss_curve: trained.loss_curve,
+                loss_before_injection: trained.loss_before_injection,
+                loss_after_injection: trained.loss_after_injection,
+                lidar_from_epoch: rc.lidar_from_epoch,
+                gates: trained.gates,
+                seconds: t_run.elapsed().as_secs_f64(),
+                predictions: preds_name,
+            });
+        }
+    }
     let report = TrainReport {
-        seed: tc.seed,
         epochs: tc.epochs,
+        lr: tc.lr,
         train_scenes: train_scenes.to_vec(),
         heldout_scenes: heldout_scenes.to_vec(),
         train_frames: train.len(),
-        image_only,
-        lidar_injected,
+        train_prompts,
+        heldout_records,
+        rows,
         seconds: t0.elapsed().as_secs_f64(),
     };
     let mut bytes = serde_json::to_vec_pretty(&report)?;

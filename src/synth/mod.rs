@@ -16,6 +16,7 @@
 //! box's pixels that are in front in the six rendered images. The world has
 //! no radar: `num_radar_pts` is 0.
 
+pub mod demo;
 mod lidar;
 mod raycast;
 mod render;

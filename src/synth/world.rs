@@ -241,9 +241,9 @@ pub fn wrap(a: f64) -> f64 {
 /// One scene of the example world.
 #[derive(Debug, Clone)]
 pub struct SceneSpec {
-    pub name: &'static str,
-    pub description: &'static str,
-    pub split: &'static str,
+    pub name: String,
+    pub description: String,
+    pub split: String,
     pub road: Road,
     pub ego_s0_m: f64,
     pub ego_speed_mps: f64,
@@ -280,6 +280,9 @@ pub struct CameraSpec {
     pub focal_px: f64,
     /// Offset from the lidar timestamp at which this camera fires, microseconds.
     pub offset_us: i64,
+    /// Image size in pixels (the principal point is its centre).
+    pub width: u32,
+    pub height: u32,
 }
 
 pub const IMAGE_W: u32 = 1600;
@@ -294,6 +297,8 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: 0.0,
             focal_px: 1260.0,
             offset_us: -35_500,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
         CameraSpec {
             channel: CameraChannel::FrontRight,
@@ -301,6 +306,8 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: deg(-55.0),
             focal_px: 1260.0,
             offset_us: -27_600,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
         CameraSpec {
             channel: CameraChannel::FrontLeft,
@@ -308,6 +315,8 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: deg(55.0),
             focal_px: 1260.0,
             offset_us: -43_100,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
         CameraSpec {
             channel: CameraChannel::Back,
@@ -315,6 +324,8 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: PI,
             focal_px: 800.0,
             offset_us: -10_400,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
         CameraSpec {
             channel: CameraChannel::BackLeft,
@@ -322,6 +333,8 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: deg(110.0),
             focal_px: 1260.0,
             offset_us: -500,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
         CameraSpec {
             channel: CameraChannel::BackRight,
@@ -329,11 +342,23 @@ pub fn cameras() -> [CameraSpec; 6] {
             yaw_rad: deg(-110.0),
             focal_px: 1260.0,
             offset_us: -20_100,
+            width: IMAGE_W,
+            height: IMAGE_H,
         },
     ]
 }
 
 impl CameraSpec {
+    /// The same camera with its image (and focal length) scaled by `f`.
+    pub fn scaled(self, f: f64) -> CameraSpec {
+        CameraSpec {
+            focal_px: self.focal_px * f,
+            width: (f64::from(self.width) * f).round() as u32,
+            height: (f64::from(self.height) * f).round() as u32,
+            ..self
+        }
+    }
+
     /// `ego_from_camera`: camera z forward along the mounting yaw, x right, y
     /// down, tilted 0.5 degrees towards the road.
     pub fn ego_from_camera(&self) -> Isometry3<f64> {
@@ -354,10 +379,10 @@ impl CameraSpec {
         Matrix3::new(
             self.focal_px,
             0.0,
-            800.0,
+            f64::from(self.width) / 2.0,
             0.0,
             self.focal_px,
-            450.0,
+            f64::from(self.height) / 2.0,
             0.0,
             0.0,
             1.0,
@@ -391,9 +416,9 @@ pub fn scenes() -> Vec<SceneSpec> {
     let base_us = 1_767_225_600_000_000; // 2026-01-01
     vec![
         SceneSpec {
-            name: "synth-0001",
-            description: "Straight road, truck ahead, parked cars, construction zone with cones",
-            split: "train",
+            name: "synth-0001".into(),
+            description: "Straight road, truck ahead, parked cars, construction zone with cones".into(),
+            split: "train".into(),
             road: Road {
                 origin: [600.0, 1200.0],
                 heading0_rad: 30f64.to_radians(),
@@ -430,9 +455,9 @@ pub fn scenes() -> Vec<SceneSpec> {
             ],
         },
         SceneSpec {
-            name: "synth-0002",
-            description: "Left curve, oncoming bus and cars, pedestrians, cyclist on the shoulder",
-            split: "train",
+            name: "synth-0002".into(),
+            description: "Left curve, oncoming bus and cars, pedestrians, cyclist on the shoulder".into(),
+            split: "train".into(),
             road: Road {
                 origin: [900.0, 1500.0],
                 heading0_rad: (-60f64).to_radians(),
@@ -465,9 +490,9 @@ pub fn scenes() -> Vec<SceneSpec> {
             ],
         },
         SceneSpec {
-            name: "synth-0003",
-            description: "Right curve on a two-lane road, traffic ahead and behind, roadworks on the far shoulder",
-            split: "val",
+            name: "synth-0003".into(),
+            description: "Right curve on a two-lane road, traffic ahead and behind, roadworks on the far shoulder".into(),
+            split: "val".into(),
             road: Road {
                 origin: [1300.0, 900.0],
                 heading0_rad: 120f64.to_radians(),

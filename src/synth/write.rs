@@ -9,7 +9,7 @@ use serde_json::{Value, json};
 
 use super::lidar::sweep;
 use super::render::render;
-use super::world::{self, Actor, IMAGE_H, IMAGE_W, LANE_WIDTH_M, SceneSpec};
+use super::world::{self, Actor, CameraSpec, LANE_WIDTH_M, SceneSpec};
 use crate::geometry::{Box3, isometry_from_wxyz};
 use crate::nuscenes::encode_pcd_bin;
 
@@ -298,6 +298,13 @@ struct SampleOut {
 pub enum Preset {
     /// The bundled example data (`fixtures/`): images, sweeps, maps, OpenLane-V2.
     Fixtures,
+    /// The fusion model's training world (`saqa train`): `train_scenes` +
+    /// `val_scenes` procedurally laid out scenes of 10 keyframes, cameras at
+    /// 800 x 450, in the same formats as the fixtures (see [`super::demo`]).
+    Demo {
+        train_scenes: usize,
+        val_scenes: usize,
+    },
     /// Tables at nuScenes v1.0-trainval's record counts times `scale` (no sensor files).
     Trainval { scale: f64 },
 }
@@ -316,7 +323,27 @@ pub fn generate(
     let folder = crate::output::OutputFolder::begin(out, crate::output::FolderKind::World, force)?;
     let tmp = folder.path();
     let summary = match preset {
-        Preset::Fixtures => write_world(tmp, progress),
+        Preset::Fixtures => write_world(
+            tmp,
+            &WorldPlan {
+                scenes: world::scenes(),
+                cameras: world::cameras(),
+                readme: README,
+            },
+            progress,
+        ),
+        Preset::Demo {
+            train_scenes,
+            val_scenes,
+        } => write_world(
+            tmp,
+            &WorldPlan {
+                scenes: super::demo::scenes(train_scenes, val_scenes),
+                cameras: world::cameras().map(|c| c.scaled(0.5)),
+                readme: super::demo::README,
+            },
+            progress,
+        ),
         Preset::Trainval { scale } => super::trainval::write_trainval(
             tmp,
             &super::trainval::Counts::TRAINVAL.scaled(scale),
@@ -327,16 +354,24 @@ pub fn generate(
     Ok(summary)
 }
 
+/// What [`write_world`] writes.
+struct WorldPlan {
+    scenes: Vec<SceneSpec>,
+    cameras: [CameraSpec; 6],
+    readme: &'static str,
+}
+
 fn write_world(
     root: &Path,
+    plan: &WorldPlan,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SynthSummary, SynthError> {
     let mut w = Writer {
         root: root.to_path_buf(),
         files: 0,
     };
-    let scenes = world::scenes();
-    let cameras = world::cameras();
+    let scenes = &plan.scenes;
+    let cameras = plan.cameras;
     let mut summary = SynthSummary {
         scenes: scenes.len(),
         ..Default::default()
@@ -365,9 +400,9 @@ fn write_world(
     let mut done = 0;
 
     for (scene_i, spec) in scenes.iter().enumerate() {
-        let scene_token = token(&["scene", spec.name]);
-        let log_token = token(&["log", spec.name]);
-        let logfile = format!("{}-log", spec.name);
+        let scene_token = token(&["scene", spec.name.as_str()]);
+        let log_token = token(&["log", spec.name.as_str()]);
+        let logfile = format!("{}-log", spec.name.as_str());
         t_log.push(json!({
             "token": log_token, "logfile": logfile, "vehicle": "synth-ego",
             "date_captured": "2026-01-01", "location": LOCATION,
@@ -379,7 +414,7 @@ fn write_world(
             .iter()
             .map(|c| Pose::new(&c.ego_from_camera()))
             .collect();
-        let cs_token = |channel: &str| token(&["calibrated_sensor", spec.name, channel]);
+        let cs_token = |channel: &str| token(&["calibrated_sensor", spec.name.as_str(), channel]);
         for (c, pose) in cameras.iter().zip(&camera_poses) {
             let k = c.intrinsic();
             t_calibrated.push(json!({
@@ -397,10 +432,11 @@ fn write_world(
             .collect();
         let sample_tokens: Vec<String> = timestamps
             .iter()
-            .map(|ts| token(&["sample", spec.name, &ts.to_string()]))
+            .map(|ts| token(&["sample", spec.name.as_str(), &ts.to_string()]))
             .collect();
-        let sd_token =
-            |channel: &str, k: usize| token(&["sample_data", spec.name, channel, &k.to_string()]);
+        let sd_token = |channel: &str, k: usize| {
+            token(&["sample_data", spec.name.as_str(), channel, &k.to_string()])
+        };
 
         // Instances: which keyframes annotate each actor.
         let annotated: Vec<Vec<usize>> = spec
@@ -420,12 +456,12 @@ fn write_world(
         let ann_token = |a: usize, k: usize| {
             token(&[
                 "sample_annotation",
-                spec.name,
+                spec.name.as_str(),
                 &a.to_string(),
                 &k.to_string(),
             ])
         };
-        let inst_token = |a: usize| token(&["instance", spec.name, &a.to_string()]);
+        let inst_token = |a: usize| token(&["instance", spec.name.as_str(), &a.to_string()]);
         for (a, frames) in annotated.iter().enumerate() {
             if let (Some(&first), Some(&last)) = (frames.first(), frames.last()) {
                 t_instance.push(json!({
@@ -438,7 +474,11 @@ fn write_world(
 
         let segment = format!(
             "{}{:03}",
-            if spec.split == "val" { "91" } else { "90" },
+            if spec.split.as_str() == "val" {
+                "91"
+            } else {
+                "90"
+            },
             scene_i + 1
         );
         let mut outs = Vec::with_capacity(KEYFRAMES);
@@ -474,7 +514,7 @@ fn write_world(
                 sample_data.push(json!({
                     "token": tok, "sample_token": sample_tokens[k], "ego_pose_token": tok,
                     "calibrated_sensor_token": cs_token(name), "timestamp": cts, "fileformat": "jpg",
-                    "is_key_frame": true, "height": IMAGE_H, "width": IMAGE_W, "filename": file,
+                    "is_key_frame": true, "height": c.height, "width": c.width, "filename": file,
                     "prev": link(prev, &|j| sd_token(name, j)), "next": link(next, &|j| sd_token(name, j)),
                 }));
                 camera_frames.push((c, file, cts, pose.iso * mount.iso, pose.iso));
@@ -515,8 +555,8 @@ fn write_world(
                         &spec.road,
                         global_from_camera,
                         &c.intrinsic(),
-                        IMAGE_W,
-                        IMAGE_H,
+                        c.width,
+                        c.height,
                         &render_boxes,
                     );
                     let mut jpeg = Vec::new();
@@ -524,8 +564,8 @@ fn write_world(
                     enc.set_sampling_factor(jpeg_encoder::SamplingFactor::F_2_2);
                     enc.encode(
                         &img.rgb,
-                        IMAGE_W as u16,
-                        IMAGE_H as u16,
+                        c.width as u16,
+                        c.height as u16,
                         jpeg_encoder::ColorType::Rgb,
                     )
                     .map_err(|e| SynthError::Encode {
@@ -626,9 +666,9 @@ fn write_world(
         t_scene.push(json!({
             "token": scene_token, "log_token": log_token, "nbr_samples": KEYFRAMES,
             "first_sample_token": sample_tokens[0], "last_sample_token": sample_tokens[KEYFRAMES - 1],
-            "name": spec.name, "description": spec.description,
+            "name": spec.name.as_str(), "description": spec.description.as_str(),
         }));
-        let split_dir = spec.split;
+        let split_dir = spec.split.as_str();
         let mut frame_names = Vec::new();
         for o in outs {
             t_sample.push(o.sample);
@@ -701,13 +741,16 @@ fn write_world(
     w.json(&format!("{db}/visibility.json"), &Value::Array(visibility))?;
 
     let mut splits: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
-    for s in &scenes {
-        splits.entry(s.split).or_default().push(s.name);
+    for s in scenes {
+        splits
+            .entry(s.split.as_str())
+            .or_default()
+            .push(s.name.as_str());
     }
     w.json("nuscenes/splits.json", &json!(splits))?;
     w.json("openlane/data_dict_subset_B.json", &json!(openlane_index))?;
-    write_map(&mut w, &scenes, &map_token)?;
-    w.write("README.md", README.as_bytes())?;
+    write_map(&mut w, scenes, &map_token)?;
+    w.write("README.md", plan.readme.as_bytes())?;
     summary.files = w.files;
     Ok(summary)
 }
@@ -767,7 +810,7 @@ fn openlane_frame(
         .map(|(c, pose)| (c, pose.translation, pose.iso.rotation))
         .collect();
     openlane_frame_json(
-        spec.split,
+        spec.split.as_str(),
         segment,
         scene_token,
         timestamp,
@@ -848,22 +891,23 @@ fn write_map(w: &mut Writer, scenes: &[SceneSpec], map_token: &str) -> Result<()
     };
     for spec in scenes {
         let p = band(
-            format!("{}/road", spec.name),
+            format!("{}/road", spec.name.as_str()),
             &spec.road,
             -spec.road.road_half_width(),
             spec.road.road_half_width(),
         );
-        drivable
-            .push(json!({"token": token(&["drivable_area", spec.name]), "polygon_tokens": [p]}));
-        road_segments.push(json!({"token": token(&["road_segment", spec.name]), "polygon_token": p, "is_intersection": false}));
+        drivable.push(
+            json!({"token": token(&["drivable_area", spec.name.as_str()]), "polygon_tokens": [p]}),
+        );
+        road_segments.push(json!({"token": token(&["road_segment", spec.name.as_str()]), "polygon_token": p, "is_intersection": false}));
         for (li, d) in spec.road.lane_offsets().iter().enumerate() {
             let p = band(
-                format!("{}/lane{li}", spec.name),
+                format!("{}/lane{li}", spec.name.as_str()),
                 &spec.road,
                 d - LANE_WIDTH_M / 2.0,
                 d + LANE_WIDTH_M / 2.0,
             );
-            lanes.push(json!({"token": token(&["lane", spec.name, &li.to_string()]), "polygon_token": p, "lane_type": "CAR"}));
+            lanes.push(json!({"token": token(&["lane", spec.name.as_str(), &li.to_string()]), "polygon_token": p, "lane_type": "CAR"}));
         }
     }
     // Raster bounds: all nodes, 1 px per metre.
@@ -878,17 +922,42 @@ fn write_map(w: &mut Writer, scenes: &[SceneSpec], map_token: &str) -> Result<()
     let (x0, y0) = (x0.floor() - 10.0, y0.floor() - 10.0);
     let (width, height) = ((x1 - x0) as u32 + 20, (y1 - y0) as u32 + 20);
     let mut raster = vec![0u8; (width * height) as usize];
-    for row in 0..height {
-        for col in 0..width {
-            // Row 0 is the top (largest y), as in an image of the map.
-            let (x, y) = (x0 + col as f64 + 0.5, y0 + (height - 1 - row) as f64 + 0.5);
-            let on_road = scenes.iter().any(|s| {
-                let (sa, d) = s.road.to_sd(x, y);
-                d.abs() <= s.road.road_half_width()
-                    && (-30.0..=s.road.length_m + 30.0).contains(&sa)
-            });
-            if on_road {
-                raster[(row * width + col) as usize] = 255;
+    // Each road's pixels, searched within its own bounding box (sampled every
+    // metre along both edges, padded): a pixel is on the map where any road
+    // covers it, as if every pixel were tested against every road.
+    for s in scenes {
+        let (half, road) = (s.road.road_half_width(), &s.road);
+        let edge = (0..=(road.length_m as usize + 60))
+            .flat_map(|i| [-half, half].map(|d| road.point(i as f64 - 30.0, d)));
+        let (mut bx0, mut by0, mut bx1, mut by1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for [x, y] in edge {
+            (bx0, by0, bx1, by1) = (bx0.min(x), by0.min(y), bx1.max(x), by1.max(y));
+        }
+        let col = |x: f64| {
+            (
+                (x - 2.0 - x0).floor().max(0.0) as u32,
+                ((x + 2.0 - x0).ceil().max(0.0) as u32).min(width),
+            )
+        };
+        let (c0, c1) = (col(bx0).0, col(bx1).1);
+        let (r0, r1) = (
+            ((by0 - 2.0 - y0).floor().max(0.0) as u32).min(height),
+            ((by1 + 2.0 - y0).ceil().max(0.0) as u32).min(height),
+        );
+        // Rows counted from the bottom (y0) here; row 0 of the image is the top.
+        for yi in r0..r1 {
+            let row = height - 1 - yi;
+            for c in c0..c1 {
+                let (x, y) = (x0 + c as f64 + 0.5, y0 + yi as f64 + 0.5);
+                let (sa, d) = road.to_sd(x, y);
+                if d.abs() <= half && (-30.0..=road.length_m + 30.0).contains(&sa) {
+                    raster[(row * width + c) as usize] = 255;
+                }
             }
         }
     }
