@@ -24,7 +24,8 @@ pub struct Args {
     train_scenes: usize,
     #[arg(long, default_value_t = 6)]
     val_scenes: usize,
-    #[arg(long, default_value_t = 24)]
+    /// Epochs of every run; the LiDAR rows get the points from the middle one on.
+    #[arg(long, default_value_t = 16)]
     epochs: usize,
     /// The headline run's seed (image only vs the multi-head gate).
     #[arg(long, default_value_t = 0)]

@@ -134,10 +134,22 @@ fn scene(i: usize, split: &str, base_us: i64) -> SceneSpec {
         }
     }
 
-    // Each side: parked vehicles on the shoulder, then cones and barriers.
+    // A cyclist on the right shoulder half the time: the stretch it rides
+    // over the scene's 4.5 s is kept clear of everything parked there.
+    let cyclist = rng.random_bool(0.5).then(|| {
+        let s = rng.random_range(ego_s0_m - 20.0..ego_s0_m + 40.0);
+        let v = rng.random_range(3.0..5.0);
+        actor(world::BICYCLE, s, -(road.lanes_half_width() + 0.3), v, 0.0)
+    });
+    // Each side: parked vehicles on the shoulder, cones and barriers, then
+    // pedestrians on the sidewalk.
     for side in [-1.0, 1.0] {
         let mut band = Band(Vec::new());
-        let shoulder = side * (road.lanes_half_width() + 1.0);
+        if let (Some(c), true) = (&cyclist, side < 0.0) {
+            let (a, b) = (c.s0_m - 1.0, c.s0_m + c.speed_mps * 4.5 + 1.0);
+            band.0.push(((a + b) / 2.0, (b - a) / 2.0));
+        }
+        let shoulder = side * (road.lanes_half_width() + 1.1);
         for _ in 0..rng.random_range(1..=4) {
             let kind = pick(&mut rng, &PARKED);
             let half = kind.size_wlh[1] / 2.0;
@@ -160,47 +172,37 @@ fn scene(i: usize, split: &str, base_us: i64) -> SceneSpec {
                     band.0.push((s, half));
                     let d = side * (road.lanes_half_width() + 0.4);
                     for k in 0..n {
-                        actors.push(actor(
-                            world::CONE,
-                            s - half + 4.0 * k as f64 + 2.0,
-                            d,
-                            0.0,
-                            0.0,
-                        ));
+                        let sk = s - half + 4.0 * k as f64 + 2.0;
+                        actors.push(actor(world::CONE, sk, d, 0.0, 0.0));
                     }
                     break;
                 }
             }
         }
+        // Barriers lie along the road (2.2 m along it, 0.5 m across).
         for _ in 0..rng.random_range(0..=2) {
-            let turned = rng.random_bool(0.5);
-            let half = if turned { 0.5 } else { 1.2 };
+            let half = 1.2;
             for _ in 0..20 {
                 let s = rng.random_range(ego_s0_m - 20.0..ego_s0_m + 55.0);
                 if band.free(s, half, 1.0) {
                     band.0.push((s, half));
-                    let heading = if turned { PI / 2.0 } else { 0.0 };
-                    actors.push(actor(
-                        world::BARRIER,
-                        s,
-                        side * (road.lanes_half_width() + 0.8),
-                        0.0,
-                        heading,
-                    ));
+                    let d = side * (road.lanes_half_width() + 0.8);
+                    actors.push(actor(world::BARRIER, s, d, 0.0, PI / 2.0));
                     break;
                 }
             }
         }
-        // Sidewalk: up to three walking lines, one pedestrian (or cart) each.
-        for line in 0..3 {
-            if !rng.random_bool(0.6) {
+        // Two walking lines 1.5 m apart, one pedestrian (or cart) each.
+        for line in 0..2 {
+            if !rng.random_bool(0.7) {
                 continue;
             }
-            let d = side * (road.road_half_width() + 0.6 + 0.9 * line as f64);
+            let d = side * (road.road_half_width() + 0.7 + 1.5 * line as f64);
             let s = rng.random_range(ego_s0_m - 30.0..ego_s0_m + 60.0);
             let r: f64 = rng.random();
             let a = if r < 0.08 {
-                actor(world::CART, s, d, 0.0, rng.random_range(-PI..PI))
+                let heading = if rng.random_bool(0.5) { PI / 2.0 } else { 0.0 };
+                actor(world::CART, s, d, 0.0, heading)
             } else {
                 let kind = if r < 0.3 { world::CHILD } else { world::ADULT };
                 if rng.random_bool(0.6) {
@@ -212,12 +214,7 @@ fn scene(i: usize, split: &str, base_us: i64) -> SceneSpec {
             actors.push(a);
         }
     }
-    if rng.random_bool(0.5) {
-        // A cyclist just inside the right shoulder, clear of the parked cars.
-        let d = -(road.lanes_half_width() + 0.3);
-        let s = rng.random_range(ego_s0_m - 20.0..ego_s0_m + 40.0);
-        actors.push(actor(world::BICYCLE, s, d, rng.random_range(3.0..5.0), 0.0));
-    }
+    actors.extend(cyclist);
     let name = format!("demo-{:04}", i + 1);
     SceneSpec {
         description: format!(
@@ -275,11 +272,21 @@ mod tests {
                         }
                     })
                     .collect();
-                let ego = spec.global_from_ego(t).translation.vector;
+                let pose = spec.global_from_ego(t);
+                let ego = crate::geometry::BevBox {
+                    x: pose.translation.vector.x,
+                    y: pose.translation.vector.y,
+                    length: 4.6,
+                    width: 1.9,
+                    yaw_rad: crate::geometry::yaw_of(&pose.rotation),
+                };
                 for (i, a) in boxes.iter().enumerate() {
-                    // Not inside the ego's own footprint.
-                    let de = (a.x - ego.x).hypot(a.y - ego.y);
-                    assert!(de > 3.0, "{}: actor {i} at the ego ({de:.2} m)", spec.name);
+                    let at_ego = crate::geometry::bev_iou(a, &ego);
+                    assert!(
+                        at_ego < 1e-9,
+                        "{}: actor {i} at the ego at t={t}",
+                        spec.name
+                    );
                     for (j, b) in boxes.iter().enumerate().skip(i + 1) {
                         let iou = crate::geometry::bev_iou(a, b);
                         assert!(
