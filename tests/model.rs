@@ -745,4 +745,10 @@ fn training_demo_runs_and_reports() {
     ] {
         assert!(tmp.path().join(f).is_file(), "{f}");
     }
+    for f in ["loss.png", "gates.png", "miou_by_range.png"] {
+        let img = image::open(tmp.path().join(f)).unwrap().to_rgb8();
+        assert_eq!(img.width(), 900, "{f}");
+        let colours: std::collections::HashSet<[u8; 3]> = img.pixels().map(|p| p.0).collect();
+        assert!(colours.len() > 5, "{f} has lines, bars and text");
+    }
 }

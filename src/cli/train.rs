@@ -42,9 +42,23 @@ pub struct Args {
     /// instead and train on the rest.
     #[arg(long)]
     dev: bool,
+    /// Only redraw the pictures (loss.png, gates.png, miou_by_range.png) of
+    /// OUT/report.json, training nothing.
+    #[arg(long)]
+    plots_only: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.plots_only {
+        let path = args.out.join("report.json");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let report: crate::model::train::TrainReport = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a saqa train report", path.display()))?;
+        let written = crate::model::plots::write_all(&report, &args.out)?;
+        println!("wrote {} in {}", written.join(", "), args.out.display());
+        return Ok(());
+    }
     let dataroot = args.world.join("nuscenes");
     if !dataroot.join("v1.0-mini").is_dir() {
         eprintln!(

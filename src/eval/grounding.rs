@@ -6,7 +6,7 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
 use super::parse::parse_object;
@@ -14,7 +14,7 @@ use crate::bench::grounding::{GroundingRecord, GroundingTarget};
 use crate::generate::stats::RANGES;
 use crate::geometry::{BevBox, bev_iou};
 
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RangeScore {
     pub count: usize,
     pub miou: f64,

@@ -22,6 +22,7 @@ pub mod grounding;
 mod memory;
 mod norm;
 mod pe;
+pub mod plots;
 mod qformer;
 pub mod train;
 

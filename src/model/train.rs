@@ -16,7 +16,8 @@
 //! answers are written as SP-02 sentences through the bundled templates
 //! (`DIR/<row>-seed<k>.grounding.jsonl`) and scored by the grounding
 //! evaluator reading those two files, so `saqa eval grounding` on them prints
-//! the report's mIoU. Everything is a function of the seed: parameters are
+//! the report's mIoU. `DIR/loss.png`, `DIR/gates.png` and
+//! `DIR/miou_by_range.png` picture the report ([`super::plots`]). Everything is a function of the seed: parameters are
 //! initialised from a seeded generator, the frame order of each epoch is a
 //! seeded shuffle, and candle's CPU kernels are deterministic.
 
@@ -26,7 +27,7 @@ use std::path::PathBuf;
 use candle_core::{DType, Device, Result as CResult, Tensor};
 use candle_nn::{Optimizer, VarBuilder, VarMap};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::GateMode;
 use super::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
@@ -37,7 +38,7 @@ use crate::scene::Scene;
 use crate::tasks::{TaskConfig, Templates};
 
 /// A row of the ablation table.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Row {
     ImageOnly,
@@ -103,7 +104,7 @@ pub struct TrainConfig {
 }
 
 /// One run's line of `report.json`.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RowReport {
     pub row: Row,
     pub seed: u64,
@@ -128,7 +129,7 @@ pub struct RowReport {
     pub predictions: String,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainReport {
     pub epochs: usize,
     pub lr: f64,
@@ -518,5 +519,6 @@ pub fn train(
     let mut bytes = serde_json::to_vec_pretty(&report)?;
     bytes.push(b'\n');
     crate::output::write_atomic(&tc.out.join("report.json"), &bytes)?;
+    super::plots::write_all(&report, &tc.out)?;
     Ok(report)
 }

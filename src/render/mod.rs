@@ -3,7 +3,7 @@
 
 mod arrow;
 mod camera_image;
-mod font;
+pub(crate) mod font;
 mod mask;
 mod show;
 
