@@ -13,11 +13,12 @@
 //! an uncounted one), since a model cannot be asked about what no sensor saw.
 //!
 //! # Adding a task
-//! 1. Add a variant to [`TaskId`] (with its stable code) and a file `src/tasks/<id>.rs`
-//!    that opens with what it asks, how the answer is derived, and an example.
+//! 1. Add a file `src/tasks/<id>.rs` that opens with what it asks, how the answer is
+//!    derived, and an example, and declare it below.
 //! 2. Implement [`Task`]: its template slots and `draw`.
-//! 3. Register it in `registry.rs`, add `templates/<CODE>.json` (the paper's phrasing first)
-//!    and its entry in `templates.rs`'s bundled list.
+//! 3. Add its line to the task table in `registry.rs` (code, variant, type): that makes
+//!    the [`TaskId`] variant, its code, its registry entry and its bundled templates; and
+//!    add `templates/<CODE>.json` (the paper's phrasing first).
 //! 4. Add its golden snapshot and a property test re-deriving its answer.
 
 pub mod format;
@@ -37,61 +38,16 @@ use std::collections::BTreeMap;
 
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-pub use registry::{registry, task};
+pub use registry::{TaskId, registry, task};
 pub use target::{ObjectTarget, Sector, Target};
 pub use templates::{Template, TemplateError, Templates};
 
 use crate::geometry::Rect;
 use crate::scene::{CameraChannel, Object, Scene};
 
-/// The stable task ids.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub enum TaskId {
-    #[serde(rename = "SP-01")]
-    Sp01,
-    #[serde(rename = "SP-02")]
-    Sp02,
-    #[serde(rename = "SP-03")]
-    Sp03,
-    #[serde(rename = "SP-04")]
-    Sp04,
-    #[serde(rename = "SR-01")]
-    Sr01,
-    #[serde(rename = "SR-02")]
-    Sr02,
-    #[serde(rename = "SR-03")]
-    Sr03,
-    #[serde(rename = "SR-04")]
-    Sr04,
-}
-
 impl TaskId {
-    pub const ALL: [TaskId; 8] = [
-        TaskId::Sp01,
-        TaskId::Sp02,
-        TaskId::Sp03,
-        TaskId::Sp04,
-        TaskId::Sr01,
-        TaskId::Sr02,
-        TaskId::Sr03,
-        TaskId::Sr04,
-    ];
-
-    pub fn code(self) -> &'static str {
-        match self {
-            TaskId::Sp01 => "SP-01",
-            TaskId::Sp02 => "SP-02",
-            TaskId::Sp03 => "SP-03",
-            TaskId::Sp04 => "SP-04",
-            TaskId::Sr01 => "SR-01",
-            TaskId::Sr02 => "SR-02",
-            TaskId::Sr03 => "SR-03",
-            TaskId::Sr04 => "SR-04",
-        }
-    }
-
     /// SP-01 and SR-01 are drawn from OpenLane-V2 lane centerlines; the others never read them.
     pub fn needs_lanes(self) -> bool {
         matches!(self, TaskId::Sp01 | TaskId::Sr01)

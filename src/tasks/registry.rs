@@ -1,30 +1,59 @@
-//! The one map from stable task ids to implementations.
+//! The one list of the tasks: each line gives a task's stable code, its
+//! [`TaskId`] variant and its implementation, and drives the enum (with its
+//! serde name), [`TaskId::ALL`], [`TaskId::code`], the registry, [`task`] and
+//! the bundled `templates/<CODE>.json` list. Adding a task is its file and
+//! one line here.
 
-use super::{Task, TaskId};
+use super::Task;
 
-static SP01: super::sp01_drivable::Sp01 = super::sp01_drivable::Sp01;
-static SP02: super::sp02_box_query::Sp02 = super::sp02_box_query::Sp02;
-static SP03: super::sp03_arrow::Sp03 = super::sp03_arrow::Sp03;
-static SP04: super::sp04_mask::Sp04 = super::sp04_mask::Sp04;
-static SR01: super::sr01_lane_objects::Sr01 = super::sr01_lane_objects::Sr01;
-static SR02: super::sr02_nearest_in_sector::Sr02 = super::sr02_nearest_in_sector::Sr02;
-static SR03: super::sr03_distance::Sr03 = super::sr03_distance::Sr03;
-static SR04: super::sr04_future_position::Sr04 = super::sr04_future_position::Sr04;
+macro_rules! tasks {
+    ($($code:literal => $variant:ident, $module:ident :: $ty:ident;)*) => {
+        /// The stable task ids.
+        #[derive(
+            Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash,
+            serde::Serialize, serde::Deserialize,
+        )]
+        pub enum TaskId {
+            $(#[serde(rename = $code)] $variant,)*
+        }
 
-/// All tasks, in id order.
-pub fn registry() -> [&'static dyn Task; 8] {
-    [&SP01, &SP02, &SP03, &SP04, &SR01, &SR02, &SR03, &SR04]
+        impl TaskId {
+            /// Every task, in id order.
+            pub const ALL: [TaskId; [$($code),*].len()] = [$(TaskId::$variant),*];
+
+            /// The stable code, e.g. `SP-01`.
+            pub fn code(self) -> &'static str {
+                match self {
+                    $(TaskId::$variant => $code,)*
+                }
+            }
+        }
+
+        /// All tasks, in id order.
+        pub fn registry() -> [&'static dyn Task; TaskId::ALL.len()] {
+            [$(&super::$module::$ty),*]
+        }
+
+        pub fn task(id: TaskId) -> &'static dyn Task {
+            match id {
+                $(TaskId::$variant => &super::$module::$ty,)*
+            }
+        }
+
+        /// The templates shipped in `templates/`, compiled in: (file name, text).
+        pub(super) const BUNDLED: [(&str, &str); TaskId::ALL.len()] = [
+            $((concat!($code, ".json"), include_str!(concat!("../../templates/", $code, ".json"))),)*
+        ];
+    };
 }
 
-pub fn task(id: TaskId) -> &'static dyn Task {
-    match id {
-        TaskId::Sp01 => &SP01,
-        TaskId::Sp02 => &SP02,
-        TaskId::Sp03 => &SP03,
-        TaskId::Sp04 => &SP04,
-        TaskId::Sr01 => &SR01,
-        TaskId::Sr02 => &SR02,
-        TaskId::Sr03 => &SR03,
-        TaskId::Sr04 => &SR04,
-    }
+tasks! {
+    "SP-01" => Sp01, sp01_drivable::Sp01;
+    "SP-02" => Sp02, sp02_box_query::Sp02;
+    "SP-03" => Sp03, sp03_arrow::Sp03;
+    "SP-04" => Sp04, sp04_mask::Sp04;
+    "SR-01" => Sr01, sr01_lane_objects::Sr01;
+    "SR-02" => Sr02, sr02_nearest_in_sector::Sr02;
+    "SR-03" => Sr03, sr03_distance::Sr03;
+    "SR-04" => Sr04, sr04_future_position::Sr04;
 }

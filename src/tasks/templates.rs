@@ -13,19 +13,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use super::registry::BUNDLED;
 use super::{TaskId, TemplateSpec, registry};
-
-/// The templates shipped in `templates/`, compiled in.
-const BUNDLED: [(&str, &str); 8] = [
-    ("SP-01.json", include_str!("../../templates/SP-01.json")),
-    ("SP-02.json", include_str!("../../templates/SP-02.json")),
-    ("SP-03.json", include_str!("../../templates/SP-03.json")),
-    ("SP-04.json", include_str!("../../templates/SP-04.json")),
-    ("SR-01.json", include_str!("../../templates/SR-01.json")),
-    ("SR-02.json", include_str!("../../templates/SR-02.json")),
-    ("SR-03.json", include_str!("../../templates/SR-03.json")),
-    ("SR-04.json", include_str!("../../templates/SR-04.json")),
-];
 
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {message}", file.display())]
