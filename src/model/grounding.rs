@@ -42,8 +42,9 @@ use candle_nn::{Linear, Module, VarBuilder, linear};
 use image::RgbImage;
 use nalgebra::{Point3, Vector3};
 
-use super::pe::{PC_RANGE, frustum_points, normalise};
+use super::pe::{PC_RANGE, denormalise, frustum_points, normalise};
 use super::{GateMode, QFormer, QFormerConfig, QFormerInputs};
+use crate::bench::grounding::GroundingTarget;
 use crate::scene::{CameraChannel, CameraView, DetectionClass, Scene};
 
 /// Depths (along the camera's optical axis, metres) of a prompt's queries.
@@ -207,6 +208,9 @@ impl FrameBatch {
     }
 }
 
+/// A sweep point as a camera sees it: pixel (u, v), depth, ego position, intensity.
+type SeenPoint = (f64, f64, f64, Point3<f64>, f32);
+
 /// The frame's inputs for `prompts` (with `truths`, empty at inference).
 /// `images` are the scene's cameras' images in `scene.cameras` order.
 pub fn frame_batch(
@@ -219,6 +223,8 @@ pub fn frame_batch(
     let dev = Device::Cpu;
     let cells = WINDOW.0 * WINDOW.1;
     let mut per_camera: Vec<Option<(Vec<f32>, Vec<f32>)>> = vec![None; scene.cameras.len()];
+    // Each camera's view of the sweep, made once: the points at least 0.5 m in front of it.
+    let mut sweep_in: Vec<Option<Vec<SeenPoint>>> = vec![None; scene.cameras.len()];
     let (mut image, mut frustum) = (Vec::new(), Vec::new());
     let points: &[crate::scene::LidarPoint] = scene.lidar.points.as_deref().unwrap_or(&[]);
     let (mut prompt, mut refs, mut pts, mut xyz) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
@@ -291,36 +297,41 @@ pub fn frame_batch(
         }
         // The sweep's points in the box frustum.
         let (cx, cy) = ((x1 + x2) / 2.0, (y1 + y2) / 2.0);
-        let inside: Vec<([f32; POINT_FEATS], [f32; 3])> = points
+        let seen = sweep_in[p.camera].get_or_insert_with(|| {
+            points
+                .iter()
+                .filter_map(|q| {
+                    let e = Point3::new(
+                        f64::from(q.xyz_in_ego[0]),
+                        f64::from(q.xyz_in_ego[1]),
+                        f64::from(q.xyz_in_ego[2]),
+                    );
+                    let c = cam.camera_from_ego * e;
+                    (c.z >= 0.5).then(|| {
+                        let [u, v] = cam.pinhole.project(&c);
+                        (u, v, c.z, e, q.intensity)
+                    })
+                })
+                .collect()
+        });
+        let inside: Vec<([f32; POINT_FEATS], [f32; 3])> = seen
             .iter()
-            .filter_map(|q| {
-                let e = Point3::new(
-                    f64::from(q.xyz_in_ego[0]),
-                    f64::from(q.xyz_in_ego[1]),
-                    f64::from(q.xyz_in_ego[2]),
-                );
-                let c = cam.camera_from_ego * e;
-                if c.z < 0.5 {
-                    return None;
-                }
-                let [u, v] = cam.pinhole.project(&c);
-                if !(u >= x1 && u <= x2 && v >= y1 && v <= y2) {
-                    return None;
-                }
+            .filter(|(u, v, ..)| *u >= x1 && *u <= x2 && *v >= y1 && *v <= y2)
+            .map(|&(u, v, depth, e, intensity)| {
                 let n = normalise([e.x, e.y, e.z]);
-                Some((
+                (
                     [
                         n[0],
                         n[1],
                         n[2],
-                        q.intensity / 255.0,
-                        (c.z / 60.0) as f32,
+                        intensity / 255.0,
+                        (depth / 60.0) as f32,
                         ((u - cx) / bw) as f32,
                         ((v - cy) / bh) as f32,
                         (e.z / 3.0) as f32,
                     ],
                     n,
-                ))
+                )
             })
             .collect();
         for i in 0..POINTS_PER_PROMPT {
@@ -519,16 +530,12 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Te
     (total + l_size)? + (l_yaw * 0.5)?
 }
 
-/// The model's box for each prompt of the batch.
-#[derive(Debug, Clone, Copy)]
-pub struct Answer {
-    pub class: DetectionClass,
-    pub center: [f64; 3],
-    pub size_lwh: [f64; 3],
-    pub yaw_deg: f64,
-}
-
-pub fn answers(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Vec<Answer>> {
+/// The model's box for each prompt of the batch (the best-scored query's).
+pub fn answers(
+    net: &GroundingNet,
+    f: &FrameBatch,
+    with_points: bool,
+) -> CResult<Vec<GroundingTarget>> {
     let out = net.forward(f, with_points)?;
     let scores: Vec<Vec<f32>> = out.scores.to_vec2()?;
     let logits: Vec<Vec<Vec<f32>>> = out.class_logits.to_dtype(DType::F32)?.to_vec3()?;
@@ -543,13 +550,10 @@ pub fn answers(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult
         let class = (0..DetectionClass::ALL.len())
             .max_by(|a, b| logits[i][q][*a].total_cmp(&logits[i][q][*b]).then(b.cmp(a)))
             .map_or(DetectionClass::Car, |c| DetectionClass::ALL[c]);
-        let center: [f64; 3] = std::array::from_fn(|k| {
-            PC_RANGE[k] + f64::from(centers[i][q][k]) * (PC_RANGE[k + 3] - PC_RANGE[k])
-        });
         let yaw = f64::from(yaw2[i][q][0]).atan2(f64::from(yaw2[i][q][1])) / 2.0;
-        answers.push(Answer {
+        answers.push(GroundingTarget {
             class,
-            center,
+            center: denormalise([centers[i][q][0], centers[i][q][1], centers[i][q][2]]),
             size_lwh: std::array::from_fn(|k| f64::from(sizes[i][q][k])),
             yaw_deg: yaw.to_degrees(),
         });

@@ -16,6 +16,11 @@ pub fn normalise(p: [f64; 3]) -> [f32; 3] {
     std::array::from_fn(|k| ((p[k] - PC_RANGE[k]) / (PC_RANGE[k + 3] - PC_RANGE[k])) as f32)
 }
 
+/// The ego-frame point of a normalised one (the inverse of [`normalise`]).
+pub fn denormalise(n: [f32; 3]) -> [f64; 3] {
+    std::array::from_fn(|k| PC_RANGE[k] + f64::from(n[k]) * (PC_RANGE[k + 3] - PC_RANGE[k]))
+}
+
 /// `[.., 3]` in [0, 1] -> `[.., 3 * 2 * freqs]`: per coordinate sin and cos at
 /// `2 pi x / 10000^(i / freqs)`, i < freqs (PETR's `pos2posemb3d`, grouped by function).
 pub fn sine_encode(points: &Tensor, freqs: usize) -> Result<Tensor> {
