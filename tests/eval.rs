@@ -529,3 +529,130 @@ fn eval_cli_json_keys() {
         assert!(v.get(k).is_some(), "{k}");
     }
 }
+
+/// One predictions join serves all four evaluators: an unreadable answer on
+/// a known id is unparsed (not missing), and an unknown id, a second
+/// prediction and a line without its key read the same in every report.
+#[test]
+fn every_evaluator_joins_predictions_the_same_way() {
+    use saqa::eval::input::JsonLines;
+    use serde_json::json;
+    let lines = |name: &str, v: Vec<serde_json::Value>| JsonLines::from_values(name, v).unwrap();
+    let messages = |problems: &[saqa::eval::input::Problem]| -> Vec<(usize, String)> {
+        problems
+            .iter()
+            .map(|p| (p.line, p.message.clone()))
+            .collect()
+    };
+    let expect = |key: &str, id: &str, reference: &str, bad: &str| {
+        vec![
+            (1, format!("{bad}; scored as unparsed")),
+            (
+                2,
+                format!("duplicate prediction for {id:?} (first at line 1); ignored"),
+            ),
+            (3, format!("{key} \"nope\" is not in {reference}; ignored")),
+            (4, format!("missing field `{key}`")),
+        ]
+    };
+
+    let bench = grounding_bench();
+    let id = bench[0].id.clone();
+    let preds = vec![
+        json!({"id": id, "prediction": 3}),
+        json!({"id": id, "prediction": "x"}),
+        json!({"id": "nope", "prediction": "x"}),
+        json!({"prediction": "x"}),
+    ];
+    let bench_lines = lines(
+        "bench",
+        bench
+            .iter()
+            .map(|r| serde_json::to_value(r).unwrap())
+            .collect(),
+    );
+    let g = saqa::eval::grounding::evaluate_lines(&lines("p", preds.clone()), Some(&bench_lines));
+    assert_eq!((g.n_missing, g.n_unparsed), (bench.len() - 1, bench.len()));
+    let bad = "field `prediction` must be a string, found a number";
+    assert_eq!(
+        messages(&g.problems),
+        expect("id", &id, "the benchmark", bad)
+    );
+
+    let tmp = tempfile::tempdir().unwrap();
+    let config = common::gen_config(&["synth-0001"], tmp.path(), 1, 9);
+    common::generate_on_fixtures(&config);
+    let records = common::read_records(&tmp.path().join("qa.jsonl"));
+    let qa_lines = lines(
+        "qa",
+        records
+            .iter()
+            .map(|r| serde_json::to_value(r).unwrap())
+            .collect(),
+    );
+    let preds: Vec<_> = preds
+        .into_iter()
+        .map(|mut p| {
+            if p["id"] == json!(id) {
+                p["id"] = json!(records[0].id);
+            }
+            p
+        })
+        .collect();
+    let q = saqa::eval::qa::evaluate_lines(&lines("p", preds), Some(&qa_lines));
+    assert_eq!(q.n_missing, records.len() - 1);
+    assert_eq!(
+        messages(&q.problems),
+        expect("id", &records[0].id, "the QA file", bad)
+    );
+
+    let gt = planning_gt(Protocol::Omnidrive);
+    let token = gt[0].sample_token.clone();
+    let gt_lines = lines(
+        "gt",
+        gt.iter()
+            .map(|r| serde_json::to_value(r).unwrap())
+            .collect(),
+    );
+    let preds = vec![
+        json!({"sample_token": token, "trajectory": "fast"}),
+        json!({"sample_token": token, "trajectory": gt[0].gt_trajectory}),
+        json!({"sample_token": "nope", "trajectory": gt[0].gt_trajectory}),
+        json!({"trajectory": gt[0].gt_trajectory}),
+    ];
+    let p = saqa::eval::planning::evaluate_lines(&lines("p", preds), &gt_lines);
+    assert_eq!((p.n_valid, p.n_unparsed, p.n_missing), (0, 1, gt.len() - 1));
+    assert_eq!(
+        messages(&p.problems),
+        expect(
+            "sample_token",
+            &token,
+            "the GT",
+            "`trajectory` must be an array of [x, y], found a string"
+        )
+    );
+
+    let l = saqa::eval::language::evaluate_lines(
+        &lines(
+            "p",
+            vec![
+                json!({"id": "a", "prediction": 3, "references": ["go"]}),
+                json!({"id": "a", "prediction": "go", "references": ["go"]}),
+                json!({"id": "b", "prediction": "go", "references": ["go"]}),
+                json!({"prediction": "go", "references": ["go"]}),
+            ],
+        ),
+        false,
+    );
+    assert_eq!(
+        messages(&l.problems),
+        vec![
+            (1, format!("{bad}; left out")),
+            (
+                2,
+                "duplicate prediction for \"a\" (first at line 1); ignored".to_string()
+            ),
+            (4, "missing field `id`".to_string()),
+        ]
+    );
+}

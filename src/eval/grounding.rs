@@ -8,7 +8,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
+use super::input::{
+    InputError, JsonLines, Prediction, Problem, Reference, join_predictions, read_jsonl, str_field,
+    unique_records,
+};
 use super::parse::parse_object;
 use crate::bench::grounding::{GroundingRecord, GroundingTarget};
 use crate::generate::stats::RANGES;
@@ -89,11 +92,9 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
     let mut problems = Vec::new();
     problems.extend(pred_lines.problems.iter().cloned());
     let mut records: Vec<GroundingRecord> = Vec::new();
-    let mut answers: HashMap<String, String> = HashMap::new();
-    let file = pred_lines.file.clone();
 
     let record_source = bench_lines.map_or(&pred_lines.records, |b| &b.records);
-    let record_file = bench_lines.map_or(file.clone(), |b| b.file.clone());
+    let record_file = bench_lines.map_or(&pred_lines.file, |b| &b.file).clone();
     if let Some(b) = bench_lines {
         problems.extend(b.problems.iter().cloned());
     }
@@ -132,55 +133,21 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
             None => records.push(r),
         }
     }
-    let known: HashMap<&str, ()> = records.iter().map(|r| (r.id.as_str(), ())).collect();
-    let mut pred_seen: HashMap<String, usize> = HashMap::new();
-    for (line, m) in &pred_lines.records {
-        let id = match str_field(m, "id") {
-            Ok(id) => id.to_string(),
-            Err(message) => {
-                if bench.is_some() {
-                    problems.push(Problem {
-                        file: file.clone(),
-                        line: *line,
-                        message,
-                    });
-                }
-                continue;
-            }
-        };
-        let prediction = match str_field(m, "prediction") {
-            Ok(p) => p.to_string(),
-            Err(message) => {
-                problems.push(Problem {
-                    file: file.clone(),
-                    line: *line,
-                    message: format!("{message}; scored as unparsed"),
-                });
-                continue;
-            }
-        };
-        if bench.is_some() && !known.contains_key(id.as_str()) {
-            problems.push(Problem {
-                file: file.clone(),
-                line: *line,
-                message: format!("id {id:?} is not in the benchmark; ignored"),
-            });
-            continue;
-        }
-        if let Some(first) = pred_seen.insert(id.clone(), *line) {
-            if bench.is_some() {
-                problems.push(Problem {
-                    file: file.clone(),
-                    line: *line,
-                    message: format!(
-                        "duplicate prediction for {id:?} (first at line {first}); ignored"
-                    ),
-                });
-            }
-            continue;
-        }
-        answers.insert(id, prediction);
-    }
+    let kept: HashMap<String, usize> = records.iter().map(|r| (r.id.clone(), 0)).collect();
+    let reference = match bench {
+        Some(_) => Reference::Records {
+            ids: &kept,
+            name: "the benchmark",
+        },
+        None => Reference::Embedded,
+    };
+    let answers = join_predictions(
+        pred_lines,
+        "id",
+        reference,
+        |m| str_field(m, "prediction").map(str::to_string),
+        &mut problems,
+    );
 
     let mut report = GroundingReport {
         n: records.len(),
@@ -190,7 +157,8 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
     let mut correct_class = 0;
     for r in &records {
         let (iou, parsed) = match answers.get(&r.id) {
-            Some(p) => score_answer(&r.target, p),
+            Some(Prediction { value: Some(p), .. }) => score_answer(&r.target, p),
+            Some(Prediction { value: None, .. }) => (0.0, None),
             None => {
                 report.n_missing += 1;
                 (0.0, None)

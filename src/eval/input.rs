@@ -257,3 +257,113 @@ pub fn unique_records<T: serde::de::DeserializeOwned>(
     }
     (out, seen)
 }
+
+/// What predictions are matched against, for [`join_predictions`].
+#[derive(Debug, Clone, Copy)]
+pub enum Reference<'a> {
+    /// The predictions are written on the reference records themselves (a
+    /// `prediction` field on each benchmark or QA record): duplicates were
+    /// reported when the records were read and are not reported again.
+    Embedded,
+    /// A separate set of reference records with these ids (where each was
+    /// first seen); `name` says what it is in messages, e.g. `"the benchmark"`.
+    Records {
+        ids: &'a std::collections::HashMap<String, usize>,
+        name: &'a str,
+    },
+    /// Each record carries its own reference (the language metrics): any id
+    /// is welcome, once.
+    Own,
+}
+
+/// The prediction for one id: where it was read, and its value, or `None`
+/// when the line had the id but its answer could not be read (scored as
+/// unparsed; the reason is in the problems).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Prediction<V> {
+    pub line: usize,
+    pub value: Option<V>,
+}
+
+/// Predictions by id, in the order they were read.
+#[derive(Debug, Clone)]
+pub struct Joined<V> {
+    /// `(id, prediction)` in file order.
+    pub predictions: Vec<(String, Prediction<V>)>,
+    index: std::collections::HashMap<String, usize>,
+}
+
+impl<V> Joined<V> {
+    /// The prediction for `id`, if one was read.
+    pub fn get(&self, id: &str) -> Option<&Prediction<V>> {
+        self.index.get(id).map(|&i| &self.predictions[i].1)
+    }
+}
+
+/// The one predictions join of every evaluator: each record's `key` field
+/// names its reference; a missing key, an id not in the reference and a
+/// second prediction for an id are problems (the first prediction wins), and
+/// a prediction whose answer `parse` rejects is kept as unparsed with the
+/// reason as a problem. With [`Reference::Own`] the records are their own
+/// references, so an unreadable one is left out instead (its id is still
+/// taken: a later line with it is a duplicate).
+pub fn join_predictions<V>(
+    lines: &JsonLines,
+    key: &str,
+    reference: Reference<'_>,
+    parse: impl Fn(&serde_json::Map<String, Value>) -> Result<V, String>,
+    problems: &mut Vec<Problem>,
+) -> Joined<V> {
+    let embedded = matches!(reference, Reference::Embedded);
+    let mut out = Joined {
+        predictions: Vec::new(),
+        index: std::collections::HashMap::new(),
+    };
+    for (line, m) in &lines.records {
+        let line = *line;
+        let mut problem = |message: String| {
+            problems.push(Problem {
+                file: lines.file.clone(),
+                line,
+                message,
+            })
+        };
+        let id = match str_field(m, key) {
+            Ok(id) => id,
+            Err(message) => {
+                problem(message);
+                continue;
+            }
+        };
+        if let Reference::Records { ids, name } = reference {
+            if !ids.contains_key(id) {
+                problem(format!("{key} {id:?} is not in {name}; ignored"));
+                continue;
+            }
+        }
+        if let Some(first) = out.get(id) {
+            if !embedded {
+                problem(format!(
+                    "duplicate prediction for {id:?} (first at line {}); ignored",
+                    first.line
+                ));
+            }
+            continue;
+        }
+        let value = match parse(m) {
+            Ok(v) => Some(v),
+            Err(message) => {
+                let fate = match reference {
+                    Reference::Own => "left out",
+                    _ => "scored as unparsed",
+                };
+                problem(format!("{message}; {fate}"));
+                None
+            }
+        };
+        out.index.insert(id.to_string(), out.predictions.len());
+        out.predictions
+            .push((id.to_string(), Prediction { line, value }));
+    }
+    out
+}

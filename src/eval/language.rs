@@ -331,12 +331,8 @@ pub fn evaluate(
 
 /// [`evaluate`] on records already read (from a file or given in memory).
 pub fn evaluate_lines(lines: &super::input::JsonLines, pretokenized: bool) -> LanguageReport {
-    use super::input::{Problem, kind, str_field};
-    let file = lines.file.clone();
+    use super::input::{Reference, join_predictions, kind, str_field};
     let mut problems = lines.problems.clone();
-    let mut hyps = Vec::new();
-    let mut refs = Vec::new();
-    let mut seen: HashMap<String, usize> = HashMap::new();
     let prep = |s: &str| {
         if pretokenized {
             s.to_string()
@@ -344,60 +340,38 @@ pub fn evaluate_lines(lines: &super::input::JsonLines, pretokenized: bool) -> La
             tokenize(s)
         }
     };
-    for (line, m) in &lines.records {
-        let problem = |message: String| Problem {
-            file: file.clone(),
-            line: *line,
-            message,
-        };
-        let id = match str_field(m, "id") {
-            Ok(id) => id.to_string(),
-            Err(e) => {
-                problems.push(problem(e));
-                continue;
-            }
-        };
-        if let Some(first) = seen.insert(id.clone(), *line) {
-            problems.push(problem(format!(
-                "duplicate id {id:?} (first at line {first}); ignored"
-            )));
-            continue;
-        }
-        let pred = match str_field(m, "prediction") {
-            Ok(p) => p,
-            Err(e) => {
-                problems.push(problem(e));
-                continue;
-            }
-        };
-        let r = match m.get("references") {
-            Some(serde_json::Value::Array(a))
-                if !a.is_empty() && a.iter().all(serde_json::Value::is_string) =>
-            {
-                a.iter()
-                    .filter_map(|v| v.as_str())
-                    .map(prep)
-                    .collect::<Vec<_>>()
-            }
-            Some(serde_json::Value::Array(a)) if a.is_empty() => {
-                problems.push(problem("`references` is empty".into()));
-                continue;
-            }
-            Some(other) => {
-                problems.push(problem(format!(
-                    "`references` must be a list of strings, found {}",
-                    kind(other)
-                )));
-                continue;
-            }
-            None => {
-                problems.push(problem("missing field `references`".into()));
-                continue;
-            }
-        };
-        hyps.push(prep(pred));
-        refs.push(r);
-    }
+    let joined = join_predictions(
+        lines,
+        "id",
+        Reference::Own,
+        |m| {
+            let pred = str_field(m, "prediction")?;
+            let refs = match m.get("references") {
+                Some(serde_json::Value::Array(a))
+                    if !a.is_empty() && a.iter().all(serde_json::Value::is_string) =>
+                {
+                    a.iter().filter_map(|v| v.as_str()).map(prep).collect()
+                }
+                Some(serde_json::Value::Array(a)) if a.is_empty() => {
+                    return Err("`references` is empty".into());
+                }
+                Some(other) => {
+                    return Err(format!(
+                        "`references` must be a list of strings, found {}",
+                        kind(other)
+                    ));
+                }
+                None => return Err("missing field `references`".into()),
+            };
+            Ok((prep(pred), refs))
+        },
+        &mut problems,
+    );
+    let (hyps, refs): (Vec<String>, Vec<Vec<String>>) = joined
+        .predictions
+        .into_iter()
+        .filter_map(|(_, p)| p.value)
+        .unzip();
     LanguageReport {
         scores: score(&hyps, &refs),
         problems,

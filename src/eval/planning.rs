@@ -16,7 +16,9 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use super::input::{InputError, JsonLines, Problem, kind, read_jsonl, str_field};
+use super::input::{
+    InputError, JsonLines, Prediction, Problem, Reference, join_predictions, kind, read_jsonl,
+};
 use super::raster::{GRID, Grid, PixelRule, box_cells, dx, to_cell};
 
 pub use crate::bench::planning::{DrivablePolygon, PlanningGt, Protocol, STEPS};
@@ -363,72 +365,39 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
     }
     problems.extend(pred_lines.problems.iter().cloned());
     let file = pred_lines.file.clone();
-    let mut preds: HashMap<String, Option<[[f64; 2]; STEPS]>> = HashMap::new();
-    let mut pred_line: HashMap<String, usize> = HashMap::new();
-    for (line, m) in &pred_lines.records {
-        let token = match str_field(m, "sample_token") {
-            Ok(t) => t.to_string(),
-            Err(message) => {
-                problems.push(Problem {
-                    file: file.clone(),
-                    line: *line,
-                    message,
-                });
-                continue;
-            }
-        };
-        if !seen.contains_key(&token) {
-            problems.push(Problem {
-                file: file.clone(),
-                line: *line,
-                message: format!("sample {token:?} has no GT record; ignored"),
-            });
-            continue;
-        }
-        if preds.contains_key(&token) {
-            problems.push(Problem {
-                file: file.clone(),
-                line: *line,
-                message: format!("second prediction for {token:?}; ignored"),
-            });
-            continue;
-        }
-        let traj = if let Some(t) = m.get("trajectory") {
-            trajectory_field(t)
-        } else if let Some(p) = m.get("prediction") {
-            match p.as_str() {
-                Some(text) => parse_waypoints(text).ok_or_else(|| {
-                    "`prediction` has no `[PT, (x, y) x 6]` with decimal points".to_string()
-                }),
-                None => Err(format!("`prediction` must be a string, found {}", kind(p))),
-            }
-        } else {
-            Err("needs `trajectory` or `prediction`".to_string())
-        };
-        pred_line.insert(token.clone(), *line);
-        match traj.and_then(|t| {
-            <[[f64; 2]; STEPS]>::try_from(t)
-                .map_err(|t| format!("{} waypoints, needs {STEPS}", t.len()))
-        }) {
-            Ok(t) => {
-                preds.insert(token, Some(t));
-            }
-            Err(message) => {
-                problems.push(Problem {
-                    file: file.clone(),
-                    line: *line,
-                    message: format!("{message}; counted as unparsed"),
-                });
-                preds.insert(token, None);
-            }
-        }
-    }
+    let preds = join_predictions(
+        pred_lines,
+        "sample_token",
+        Reference::Records {
+            ids: &seen,
+            name: "the GT",
+        },
+        |m| {
+            let traj = if let Some(t) = m.get("trajectory") {
+                trajectory_field(t)
+            } else if let Some(p) = m.get("prediction") {
+                match p.as_str() {
+                    Some(text) => parse_waypoints(text).ok_or_else(|| {
+                        "`prediction` has no `[PT, (x, y) x 6]` with decimal points".to_string()
+                    }),
+                    None => Err(format!("`prediction` must be a string, found {}", kind(p))),
+                }
+            } else {
+                Err("needs `trajectory` or `prediction`".to_string())
+            };
+            traj.and_then(|t| {
+                <[[f64; 2]; STEPS]>::try_from(t)
+                    .map_err(|t| format!("{} waypoints, needs {STEPS}", t.len()))
+            })
+        },
+        &mut problems,
+    );
 
     let cells = ego_cells();
     let results: Vec<Option<Result<SampleScore, GtStepsError>>> = gts
         .par_iter()
         .map(|g| match preds.get(&g.sample_token) {
-            Some(Some(p)) => Some(score_sample(g, p, &cells)),
+            Some(Prediction { value: Some(p), .. }) => Some(score_sample(g, p, &cells)),
             _ => None,
         })
         .collect();
@@ -438,19 +407,20 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
     };
     let mut scored: Vec<SampleScore> = Vec::with_capacity(results.len());
     for (g, r) in gts.iter().zip(results) {
-        match (preds.get(&g.sample_token), r) {
+        let pred = preds.get(&g.sample_token);
+        match (pred.map(|p| p.value.is_some()), r) {
             (None, _) => report.n_missing += 1,
-            (Some(None), _) => report.n_unparsed += 1,
+            (Some(false), _) => report.n_unparsed += 1,
             // GT records are checked for STEPS waypoints when read.
-            (Some(Some(_)), Some(Err(_)) | None) => report.n_unparsed += 1,
-            (Some(Some(_)), Some(Ok(s))) => {
+            (Some(true), Some(Err(_)) | None) => report.n_unparsed += 1,
+            (Some(true), Some(Ok(s))) => {
                 if s.l2.iter().all(|v| v.is_finite()) {
                     scored.push(s);
                 } else {
                     // Finite waypoints far enough out overflow the distance.
                     problems.push(Problem {
                         file: file.clone(),
-                        line: pred_line.get(&g.sample_token).copied().unwrap_or(0),
+                        line: pred.map_or(0, |p| p.line),
                         message: format!(
                             "sample {:?}: waypoints so large that the L2 error is not finite; \
                              counted as unparsed",

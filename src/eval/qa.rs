@@ -10,12 +10,15 @@
 //! | SR-03 | absolute and relative distance error over parsed answers |
 //! | SR-04 | displacement error (m) over parsed answers |
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Serialize;
 
-use super::input::{InputError, JsonLines, Problem, read_jsonl, str_field, unique_records};
+use super::input::{
+    InputError, JsonLines, Prediction, Problem, Reference, join_predictions, read_jsonl, str_field,
+    unique_records,
+};
 use super::parse::{
     MAX_METRES, ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
 };
@@ -201,47 +204,20 @@ pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> Q
     let source_file = qa_lines.map_or(&pred_lines.file, |q| &q.file).clone();
     let (records, seen) =
         unique_records::<QaRecord>(source, &source_file, "QA record", |r| &r.id, &mut problems);
-    let file = pred_lines.file.clone();
-    let mut answers: HashMap<String, String> = HashMap::new();
-    for (line, m) in &pred_lines.records {
-        let id = match str_field(m, "id") {
-            Ok(id) => id,
-            Err(message) => {
-                problems.push(Problem {
-                    file: file.clone(),
-                    line: *line,
-                    message,
-                });
-                continue;
-            }
-        };
-        match str_field(m, "prediction") {
-            Ok(p) => {
-                if qa.is_some() && answers.contains_key(id) {
-                    problems.push(Problem {
-                        file: file.clone(),
-                        line: *line,
-                        message: format!("second prediction for {id:?}; ignored"),
-                    });
-                } else if qa.is_some() && !seen.contains_key(id) {
-                    problems.push(Problem {
-                        file: file.clone(),
-                        line: *line,
-                        message: format!("id {id:?} is not in the QA file; ignored"),
-                    });
-                } else {
-                    answers
-                        .entry(id.to_string())
-                        .or_insert_with(|| p.to_string());
-                }
-            }
-            Err(message) => problems.push(Problem {
-                file: file.clone(),
-                line: *line,
-                message: format!("{message}; scored as unparsed"),
-            }),
-        }
-    }
+    let reference = match qa {
+        Some(_) => Reference::Records {
+            ids: &seen,
+            name: "the QA file",
+        },
+        None => Reference::Embedded,
+    };
+    let answers = join_predictions(
+        pred_lines,
+        "id",
+        reference,
+        |m| str_field(m, "prediction").map(str::to_string),
+        &mut problems,
+    );
     let mut accs: BTreeMap<TaskId, Acc> = BTreeMap::new();
     let mut lists = (0usize, 0usize, 0usize);
     let mut report = QaReport {
@@ -251,7 +227,8 @@ pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> Q
     for r in &records {
         let acc = accs.entry(r.task).or_default();
         match answers.get(&r.id) {
-            Some(p) => score(r, p, acc, &mut lists),
+            Some(Prediction { value: Some(p), .. }) => score(r, p, acc, &mut lists),
+            Some(Prediction { value: None, .. }) => score(r, "", acc, &mut lists),
             None => {
                 report.n_missing += 1;
                 score(r, "", acc, &mut lists);
