@@ -335,11 +335,11 @@ pub fn join_predictions<V>(
                 continue;
             }
         };
-        if let Reference::Records { ids, name } = reference {
-            if !ids.contains_key(id) {
-                problem(format!("{key} {id:?} is not in {name}; ignored"));
-                continue;
-            }
+        if let Reference::Records { ids, name } = reference
+            && !ids.contains_key(id)
+        {
+            problem(format!("{key} {id:?} is not in {name}; ignored"));
+            continue;
         }
         if let Some(first) = out.get(id) {
             if !embedded {
