@@ -578,8 +578,8 @@ fn prompt_reference_points_project_into_their_box() {
     }
 }
 
-fn base_config(epochs: usize) -> saqa::model::train::RunConfig {
-    saqa::model::train::RunConfig {
+fn base_config(epochs: usize) -> saqa::cli::train::ablation::RunConfig {
+    saqa::cli::train::ablation::RunConfig {
         seed: 5,
         epochs,
         lr: 1e-3,
@@ -594,9 +594,10 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
     use saqa::model::grounding::loss;
     let db = demo_world();
     let frames =
-        saqa::model::train::training_frames(db, &samples_of(db, "demo-0001")[..2], 4).unwrap();
+        saqa::cli::train::ablation::training_frames(db, &samples_of(db, "demo-0001")[..2], 4)
+            .unwrap();
     assert!(frames[0].len() >= 3, "a demo frame has several prompts");
-    let (_vm, net, mut opt) = saqa::model::train::model(&base_config(1)).unwrap();
+    let (_vm, net, mut opt) = saqa::cli::train::ablation::model(&base_config(1)).unwrap();
     let before = loss(&net, &frames[0], false).unwrap();
     candle_nn::Optimizer::backward_step(&mut opt, &before).unwrap();
     let after = loss(&net, &frames[0], false).unwrap();
@@ -609,10 +610,11 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
 
 #[test]
 fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
-    use saqa::model::train::{Row, train_run};
+    use saqa::cli::train::ablation::{Row, train_run};
     let db = demo_world();
     let frames =
-        saqa::model::train::training_frames(db, &samples_of(db, "demo-0001")[..3], 4).unwrap();
+        saqa::cli::train::ablation::training_frames(db, &samples_of(db, "demo-0001")[..3], 4)
+            .unwrap();
     let base = base_config(2);
     let run = |row: Row| train_run(&row.run_config(&base), &frames, &|_| {}).unwrap();
     let image_only = run(Row::ImageOnly);
@@ -650,8 +652,8 @@ fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
 
 #[test]
 fn ablation_rows_differ_only_in_what_the_row_names() {
+    use saqa::cli::train::ablation::Row;
     use saqa::model::GateMode;
-    use saqa::model::train::Row;
     let base = base_config(10);
     let expect = |row: Row| match row {
         Row::ImageOnly => (GateMode::PerHead, None),
@@ -663,7 +665,7 @@ fn ablation_rows_differ_only_in_what_the_row_names() {
         let rc = row.run_config(&base);
         assert_eq!((rc.gate, rc.lidar_from_epoch), expect(row), "{row:?}");
         // Everything else is the shared configuration.
-        let shared = saqa::model::train::RunConfig {
+        let shared = saqa::cli::train::ablation::RunConfig {
             gate: base.gate,
             lidar_from_epoch: base.lidar_from_epoch,
             ..rc.clone()
@@ -682,7 +684,7 @@ fn training_demo_runs_and_reports() {
     // Two epochs on the example data: the report has both runs, their curves
     // and the gates, the first epoch (image only in both runs) is identical,
     // and the grounding evaluator reading the written files agrees with it.
-    use saqa::model::train::{Row, TrainConfig, train};
+    use saqa::cli::train::ablation::{Row, TrainConfig, train};
     let db = fixtures_db();
     let tmp = tempfile::tempdir().unwrap();
     let cfg = TrainConfig {

@@ -12,7 +12,7 @@ mod show;
 mod stats;
 mod synth;
 #[cfg(feature = "model")]
-mod train;
+pub mod train;
 
 use clap::{Parser, Subcommand};
 

@@ -22,9 +22,7 @@ pub mod grounding;
 mod memory;
 mod norm;
 mod pe;
-pub mod plots;
 mod qformer;
-pub mod train;
 
 pub use attention::{GateMode, GatedCrossAttention, SelfAttention, separate_softmax_heads};
 pub use block::{BlockContext, GatedFusionBlock};

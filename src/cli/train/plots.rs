@@ -15,7 +15,7 @@ use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_rect_mut, draw_line_segment_mut};
 use imageproc::rect::Rect;
 
-use super::train::{Row, TrainReport};
+use super::ablation::{Row, TrainError, TrainReport};
 use crate::render::font::{draw_text, text_width};
 
 const BG: [u8; 3] = [22, 24, 30];
@@ -228,7 +228,7 @@ fn loss_differences(report: &TrainReport) -> RgbImage {
             .iter()
             .find(|r| r.row == Row::ImageOnly && r.seed == seed)
     };
-    let diffs: Vec<(&super::train::RowReport, Vec<(f64, f64)>)> = report
+    let diffs: Vec<(&super::ablation::RowReport, Vec<(f64, f64)>)> = report
         .rows
         .iter()
         .filter(|r| r.row != Row::ImageOnly)
@@ -416,7 +416,7 @@ pub fn miou_by_range(report: &TrainReport) -> RgbImage {
 }
 
 /// Write the three pictures into `dir`: loss.png, gates.png, miou_by_range.png.
-pub fn write_all(report: &TrainReport, dir: &Path) -> anyhow::Result<Vec<String>> {
+pub fn write_all(report: &TrainReport, dir: &Path) -> Result<Vec<String>, TrainError> {
     let mut written = Vec::new();
     for (name, img) in [
         ("loss.png", loss_curves(report)),

@@ -4,9 +4,12 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use crate::model::train::{Row, TrainConfig, train};
+pub mod ablation;
+pub mod plots;
+
 use crate::nuscenes::NuScenes;
 use crate::splits::{Splits, default_path};
+use ablation::{Row, TrainConfig, train};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -53,9 +56,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let path = args.out.join("report.json");
         let text = std::fs::read_to_string(&path)
             .with_context(|| format!("reading {}", path.display()))?;
-        let report: crate::model::train::TrainReport = serde_json::from_str(&text)
+        let report: ablation::TrainReport = serde_json::from_str(&text)
             .with_context(|| format!("{}: not a saqa train report", path.display()))?;
-        let written = crate::model::plots::write_all(&report, &args.out)?;
+        let written = plots::write_all(&report, &args.out)?;
         println!("wrote {} in {}", written.join(", "), args.out.display());
         return Ok(());
     }

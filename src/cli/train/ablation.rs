@@ -1,7 +1,8 @@
 //! `saqa train`: the fusion model learns to ground, and the paper's gate
-//! ablation measured on saqa's own world.
+//! ablation measured on saqa's own world. An application of the `model`
+//! layer (as candle keeps its training loops in examples), beside the CLI.
 //!
-//! The [`grounding`](super::grounding) model answers the SP-02 question of
+//! The [`grounding`](crate::model::grounding) model answers the SP-02 question of
 //! every observable object of every training frame (each object-camera
 //! candidate is one training prompt), one frame's prompts a step. Each row of
 //! the ablation ([`Row`]) is trained from the same seed: `image_only` never
@@ -14,9 +15,9 @@
 //! Held out: the grounding benchmark of the held-out scenes, exactly as
 //! `saqa bench grounding` builds it (`DIR/heldout_bench.jsonl`). Each run's
 //! answers are written as SP-02 sentences through the bundled templates
-//! (`DIR/<row>-seed<k>.grounding.jsonl`) and scored by the grounding
-//! evaluator reading those two files, so `saqa eval grounding` on them prints
-//! the report's mIoU. `DIR/loss.png`, `DIR/gates.png` and
+//! (`DIR/<row>-seed<k>.grounding.jsonl`) and scored in memory by the
+//! grounding evaluator on exactly those records, so `saqa eval grounding` on
+//! the two files prints the report's mIoU. `DIR/loss.png`, `DIR/gates.png` and
 //! `DIR/miou_by_range.png` picture the report ([`super::plots`]). Everything is a function of the seed: parameters are
 //! initialised from a seeded generator, the frame order of each epoch is a
 //! seeded shuffle, and candle's CPU kernels are deterministic.
@@ -29,13 +30,63 @@ use candle_nn::{Optimizer, VarBuilder, VarMap};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::GateMode;
-use super::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
 use crate::bench::grounding::{GroundingRecord, frame_records};
 use crate::eval::grounding::RangeScore;
+use crate::eval::input::JsonLines;
+use crate::model::GateMode;
+use crate::model::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
+
+type Result<T, E = TrainError> = std::result::Result<T, E>;
 use crate::nuscenes::{NuScenes, SceneOptions};
 use crate::scene::Scene;
 use crate::tasks::{TaskConfig, Templates};
+
+/// Why a training run could not be made or written.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Templates(#[from] crate::tasks::TemplateError),
+    #[error(transparent)]
+    Scene(#[from] crate::nuscenes::SceneError),
+    #[error(transparent)]
+    Image(#[from] crate::render::CameraImageError),
+    #[error("the model: {0}")]
+    Model(#[from] candle_core::Error),
+    #[error("{}: {source}", path.display())]
+    Folder {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Write(#[from] crate::output::OutputError),
+    #[error("encoding a record or picture: {0}")]
+    Encode(String),
+    #[error("{id}: the frame has no camera {camera}")]
+    NoCamera { id: String, camera: String },
+    #[error("no prompts in scenes {scenes:?} (no observable object of a known class)")]
+    NoPrompts { scenes: Vec<String> },
+}
+
+impl From<serde_json::Error> for TrainError {
+    fn from(e: serde_json::Error) -> Self {
+        TrainError::Encode(e.to_string())
+    }
+}
+
+impl From<image::ImageError> for TrainError {
+    fn from(e: image::ImageError) -> Self {
+        TrainError::Encode(e.to_string())
+    }
+}
+
+/// The predictions text of one run as records for the evaluator.
+fn lines_of(name: &str, text: &str) -> Result<JsonLines, TrainError> {
+    let values = text
+        .lines()
+        .map(serde_json::from_str)
+        .collect::<Result<Vec<serde_json::Value>, _>>()?;
+    Ok(JsonLines::from_values(name, values).unwrap_or_default())
+}
 
 /// A row of the ablation table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -88,7 +139,7 @@ pub struct RunConfig {
     pub seed: u64,
     pub epochs: usize,
     pub lr: f64,
-    pub qformer: super::QFormerConfig,
+    pub qformer: crate::model::QFormerConfig,
     pub gate: GateMode,
     /// The first epoch fed the LiDAR points (`None`: never).
     pub lidar_from_epoch: Option<usize>,
@@ -143,16 +194,13 @@ pub struct TrainReport {
 }
 
 /// A frame's cameras decoded, in `scene.cameras` order.
-fn camera_images(scene: &Scene) -> anyhow::Result<Vec<image::RgbImage>> {
+fn camera_images(scene: &Scene) -> Result<Vec<image::RgbImage>> {
     scene
         .cameras
         .iter()
         .map(|c| {
-            Ok(crate::render::read_camera_image(
-                &c.image_path,
-                c.pinhole.width_px,
-                c.pinhole.height_px,
-            )?)
+            crate::render::read_camera_image(&c.image_path, c.pinhole.width_px, c.pinhole.height_px)
+                .map_err(TrainError::from)
         })
         .collect()
 }
@@ -162,10 +210,10 @@ pub fn training_frames(
     db: &NuScenes,
     samples: &[String],
     depth_bins: usize,
-) -> anyhow::Result<Vec<FrameBatch>> {
+) -> Result<Vec<FrameBatch>> {
     let frames = samples
         .par_iter()
-        .map(|t| -> anyhow::Result<Option<FrameBatch>> {
+        .map(|t| -> Result<Option<FrameBatch>> {
             let scene = db.build_scene(t, SceneOptions { load_points: true })?;
             let mut prompts = Vec::new();
             let mut truths = Vec::new();
@@ -198,7 +246,7 @@ pub fn training_frames(
                 &scene, &images, prompts, truths, depth_bins,
             )?))
         })
-        .collect::<anyhow::Result<Vec<_>>>()?;
+        .collect::<Result<Vec<_>>>()?;
     Ok(frames.into_iter().flatten().collect())
 }
 
@@ -210,37 +258,37 @@ pub fn heldout_frames(
     seed: u64,
     templates: &Templates,
     depth_bins: usize,
-) -> anyhow::Result<Vec<(FrameBatch, Vec<GroundingRecord>)>> {
+) -> Result<Vec<(FrameBatch, Vec<GroundingRecord>)>> {
     let frames = samples
         .par_iter()
-        .map(
-            |t| -> anyhow::Result<Option<(FrameBatch, Vec<GroundingRecord>)>> {
-                let scene = db.build_scene(t, SceneOptions { load_points: true })?;
-                let records = frame_records(&scene, seed, templates, &TaskConfig::default());
-                let prompts = records
-                    .iter()
-                    .map(|r| {
-                        scene
-                            .cameras
-                            .iter()
-                            .position(|c| c.channel.name() == r.camera)
-                            .map(|camera| Prompt {
-                                camera,
-                                box_2d: r.box_2d,
-                            })
-                            .ok_or_else(|| anyhow::anyhow!("{}: no camera {}", r.id, r.camera))
-                    })
-                    .collect::<anyhow::Result<Vec<_>>>()?;
-                if prompts.is_empty() {
-                    return Ok(None);
-                }
-                let images = camera_images(&scene)?;
-                let batch =
-                    grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins)?;
-                Ok(Some((batch, records)))
-            },
-        )
-        .collect::<anyhow::Result<Vec<_>>>()?;
+        .map(|t| -> Result<Option<(FrameBatch, Vec<GroundingRecord>)>> {
+            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let records = frame_records(&scene, seed, templates, &TaskConfig::default());
+            let prompts = records
+                .iter()
+                .map(|r| {
+                    scene
+                        .cameras
+                        .iter()
+                        .position(|c| c.channel.name() == r.camera)
+                        .map(|camera| Prompt {
+                            camera,
+                            box_2d: r.box_2d,
+                        })
+                        .ok_or_else(|| TrainError::NoCamera {
+                            id: r.id.clone(),
+                            camera: r.camera.clone(),
+                        })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            if prompts.is_empty() {
+                return Ok(None);
+            }
+            let images = camera_images(&scene)?;
+            let batch = grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins)?;
+            Ok(Some((batch, records)))
+        })
+        .collect::<Result<Vec<_>>>()?;
     Ok(frames.into_iter().flatten().collect())
 }
 
@@ -387,7 +435,7 @@ pub fn predictions(
     with_points: bool,
     heldout: &[(FrameBatch, Vec<GroundingRecord>)],
     templates: &Templates,
-) -> anyhow::Result<String> {
+) -> Result<String> {
     let mut lines = String::new();
     for (batch, records) in heldout {
         for (a, r) in grounding::answers(&t.net, batch, with_points)?
@@ -414,7 +462,7 @@ pub fn train(
     heldout_scenes: &[String],
     tc: &TrainConfig,
     progress: &dyn Fn(&str),
-) -> anyhow::Result<TrainReport> {
+) -> Result<TrainReport> {
     let t0 = std::time::Instant::now();
     let templates = Templates::bundled()?;
     let qformer = grounding::config();
@@ -430,11 +478,15 @@ pub fn train(
         &templates,
         qformer.depth_bins,
     )?;
-    anyhow::ensure!(
-        !train.is_empty(),
-        "no training prompts in scenes {train_scenes:?}"
-    );
-    std::fs::create_dir_all(&tc.out)?;
+    if train.is_empty() {
+        return Err(TrainError::NoPrompts {
+            scenes: train_scenes.to_vec(),
+        });
+    }
+    std::fs::create_dir_all(&tc.out).map_err(|source| TrainError::Folder {
+        path: tc.out.clone(),
+        source,
+    })?;
     let bench_path = tc.out.join("heldout_bench.jsonl");
     let mut bench = Vec::new();
     for (_, records) in &heldout {
@@ -444,6 +496,17 @@ pub fn train(
         }
     }
     crate::output::write_atomic(&bench_path, &bench)?;
+    let bench_lines = JsonLines::from_values(
+        &bench_path.display().to_string(),
+        heldout
+            .iter()
+            .flat_map(|(_, records)| records)
+            .map(serde_json::to_value)
+            .collect::<Result<_, _>>()?,
+    )
+    .map_err(|_| TrainError::NoPrompts {
+        scenes: heldout_scenes.to_vec(),
+    })?;
     let heldout_records: usize = heldout.iter().map(|(_, r)| r.len()).sum();
     let train_prompts: usize = train.iter().map(FrameBatch::len).sum();
     progress(&format!(
@@ -479,8 +542,12 @@ pub fn train(
             trained
                 .vm
                 .save(tc.out.join(format!("{stem}.safetensors")))?;
-            // Scored from the two files, as `saqa eval grounding` scores them.
-            let report = crate::eval::grounding::evaluate(&preds_path, Some(&bench_path))?;
+            // Scored in memory on the records just written, as `saqa eval
+            // grounding` scores the two files.
+            let report = crate::eval::grounding::evaluate_lines(
+                &lines_of(&preds_name, &lines)?,
+                Some(&bench_lines),
+            );
             progress(&format!(
                 "{} seed {seed}: held-out mIoU {:.4}, class accuracy {:.3}",
                 row.name(),
