@@ -175,7 +175,7 @@ fn pair_pictures(
             .map_err(|e| image_err(&i.path, e.message))?;
         if !i.rendered {
             // A --no-images run: the prompts are drawn here, as the loader would.
-            crate::generate::draw_at_own_size(&mut img, &i.prompts);
+            crate::render::draw_at_own_size(&mut img, &i.prompts);
         }
         let th = (u64::from(h) * u64::from(THUMB_W) / u64::from(w.max(1))).max(1) as u32;
         let thumb =
@@ -183,7 +183,7 @@ fn pair_pictures(
         let jpeg = crate::render::encode_jpeg(&thumb, 80).map_err(|m| image_err(&i.path, m))?;
         out.push((picture_name(&r.id, i.camera.name(), "jpg"), jpeg));
     }
-    let bev = crate::render::bird_eye_view(r, &scene);
+    let bev = crate::show::bird_eye_view(r, &scene);
     let bev = image::imageops::resize(&bev, BEV_W, BEV_W, image::imageops::FilterType::Triangle);
     let mut png = Vec::new();
     bev.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
@@ -312,7 +312,7 @@ fn page(
                 "<article class=\"pair\" data-id=\"{}\"><div class=\"cams\">",
                 escape(&r.id)
             );
-            for cam in crate::render::CAMERA_GRID {
+            for cam in crate::show::LAYOUT {
                 if r.images.iter().any(|i| i.camera.name() == cam) {
                     let _ = write!(
                         html,

@@ -7,13 +7,21 @@
 //! lanes, splits) as the CLI and the Python package do. With the `model`
 //! feature, the Gradual Fusion Q-Former (`model`).
 //!
-//! Layers, lowest first: `geometry`, `files`, `output`, `seed` (no saqa
-//! imports); `scene` with the readers `nuscenes` and `openlane`, then
-//! `splits` and `source`; `tasks`, `render` and `generate`; `bench`, then
-//! `eval` (which imports bench's record types, never the other way);
-//! `loader`; `model`; `cli`. Not yet one-way: `scene` and the readers refer
-//! to each other, `render` uses `generate`'s prompt geometry and QA records
-//! (the `show` picture), and `tasks` uses `render`'s arrow layout.
+//! Layers, lowest first; a module imports only modules of lower layers
+//! (`tests/module_graph.rs` checks it):
+//!
+//! 1. `geometry`, `files`, `seed`, `json_location`; `output` (on `files`).
+//! 2. `scene`, the ego-frame keyframe model (on `geometry` only).
+//! 3. The readers `nuscenes` and `openlane`, which build it; then `splits`
+//!    and `source` (a dataset opened: tables, lanes, splits).
+//! 4. `tasks` (the eight SA-QA tasks, on `scene`), then `render` (prompts
+//!    laid out and drawn into camera images, on `tasks`).
+//! 5. `generate` (QA records and files), then `bench` (benchmark records),
+//!    then `eval` (which imports `bench`'s record types, never the other way).
+//! 6. `loader` (items in memory), `show` and `gallery` (pictures of records),
+//!    `synth` (worlds written in the nuScenes schema).
+//! 7. `model` (feature `model`), then `cli` (the only part that prints; the
+//!    training demo lives there as an application of `model`).
 
 pub mod bench;
 pub mod cli;
@@ -32,6 +40,7 @@ pub mod output;
 pub mod render;
 pub mod scene;
 pub mod seed;
+pub mod show;
 pub mod source;
 pub mod splits;
 pub mod synth;

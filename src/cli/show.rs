@@ -7,7 +7,7 @@ use anyhow::Context;
 use super::dataset::DatasetArgs;
 use crate::generate::stats::read_qa;
 use crate::generate::{scene_with_lanes, write_atomic};
-use crate::render::show_picture;
+use crate::show::show_picture;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

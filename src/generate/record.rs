@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::render::PromptGeometry;
 use crate::scene::CameraChannel;
 use crate::tasks::{Target, TaskId};
 
@@ -36,12 +37,4 @@ pub struct ImageRef {
     pub rendered: bool,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub prompts: Vec<PromptGeometry>,
-}
-
-/// What was drawn, in pixels.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
-pub enum PromptGeometry {
-    Arrow { tail: [f64; 2], tip: [f64; 2] },
-    Mask { box_2d: [f64; 4], pixels: [u32; 4] },
 }

@@ -42,9 +42,9 @@ use nalgebra::{Isometry3, Matrix3};
 use rand::SeedableRng;
 use rayon::prelude::*;
 
-use crate::generate::{PromptGeometry, layout_prompts};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
+use crate::render::{PromptGeometry, layout_prompts};
 use crate::scene::{CameraChannel, LidarPoint};
 use crate::source::{SourceError, scene_with_lanes};
 use crate::tasks::{
@@ -571,7 +571,7 @@ fn draw_camera<C>(
     C: std::ops::Deref<Target = [u8]> + std::ops::DerefMut,
 {
     if img.dimensions() == size {
-        crate::generate::draw_at_own_size(img, geometry);
+        crate::render::draw_at_own_size(img, geometry);
     } else {
         draw_scaled(img, geometry, size.0, size.1);
     }
@@ -600,7 +600,7 @@ fn draw_scaled<C>(
         min_length_px: full.min_length_px * s,
         clearance_px: full.clearance_px * s,
     };
-    crate::generate::draw_geometry(img, geometry, (sx, sy), &style);
+    crate::render::draw_geometry(img, geometry, (sx, sy), &style);
 }
 
 /// Items of one epoch (see [`SaQaDataset::epoch`]).

@@ -1,11 +1,13 @@
 //! Drawing prompts into camera images: the SP-03 / SR-03 arrow and the SP-04
-//! mask, and JPEG encoding of the result.
+//! mask laid out for a task's prompts ([`layout_prompts`]) and drawn
+//! ([`draw_prompts`]), reading camera images, and JPEG encoding of the
+//! result. Above `tasks` and `scene`, below everything that writes records.
 
 mod arrow;
 mod camera_image;
 pub(crate) mod font;
 mod mask;
-mod show;
+mod prompts;
 
 pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
 pub use camera_image::{
@@ -13,7 +15,7 @@ pub use camera_image::{
     read_regular_file, resize,
 };
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
-pub use show::{LAYOUT as CAMERA_GRID, bird_eye_view, show_picture};
+pub use prompts::{PromptGeometry, draw_at_own_size, draw_geometry, draw_prompts, layout_prompts};
 
 use image::RgbImage;
 

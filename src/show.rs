@@ -1,4 +1,4 @@
-//! The picture `saqa show` makes of one pair, for a person to check it: the
+//! The picture `saqa show` makes of one pair (and `saqa gallery` of each), for a person to check it: the
 //! six camera images as the model sees them (3 x 2, quarter size) beside a
 //! bird's-eye view of the scene (x forward is up, y left is left) with the
 //! answer's geometry drawn in.
@@ -25,7 +25,7 @@ use crate::generate::QaRecord;
 use crate::scene::Scene;
 use crate::tasks::{ObjectTarget, Sector, Target};
 
-use super::font::{draw_text, text_width};
+use crate::render::font::{draw_text, text_width};
 
 const BEV_PX: u32 = 600;
 const TILE_W: u32 = 400;
