@@ -50,14 +50,19 @@ pub enum GalleryError {
     /// A record's keyframe could not be built.
     #[error("record {id}: {source}")]
     Scene {
+        /// The record's id.
         id: String,
+        /// Why the keyframe could not be built.
         source: Box<crate::source::SourceError>,
     },
     /// A record's image path leaves its root, or its image cannot be read.
     #[error("record {id}: image {path:?}: {message}")]
     Image {
+        /// The record's id.
         id: String,
+        /// The image path as the record gives it.
         path: String,
+        /// What is wrong with it.
         message: String,
     },
     /// The output folder.

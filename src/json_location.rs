@@ -5,8 +5,11 @@
 /// The position and reason of a serde_json error.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct JsonLocation {
+    /// 1-based line of the error.
     pub line: usize,
+    /// 1-based column of the error.
     pub column: usize,
+    /// serde_json's reason, without its position suffix.
     pub message: String,
 }
 

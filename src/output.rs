@@ -5,10 +5,13 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// A file or folder of an output that could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {source}", path.display())]
 pub struct OutputError {
+    /// The path that failed.
     pub path: PathBuf,
+    /// The underlying I/O error.
     pub source: std::io::Error,
 }
 
@@ -21,12 +24,14 @@ fn io_err(path: &Path, source: std::io::Error) -> OutputError {
 
 /// A file written under a temp name and renamed into place on commit; dropped uncommitted, it is removed.
 pub struct AtomicFile {
+    /// Where the file lands on commit.
     pub path: PathBuf,
     tmp: PathBuf,
     file: Option<std::io::BufWriter<std::fs::File>>,
 }
 
 impl AtomicFile {
+    /// Start writing `path` (under a temp name beside it).
     pub fn create(path: &Path) -> Result<AtomicFile, OutputError> {
         let tmp = temp_name(path);
         let file = std::fs::File::create(&tmp).map_err(|source| io_err(&tmp, source))?;
@@ -36,6 +41,7 @@ impl AtomicFile {
             file: Some(std::io::BufWriter::new(file)),
         })
     }
+    /// Append `bytes`.
     pub fn write(&mut self, bytes: &[u8]) -> Result<(), OutputError> {
         match &mut self.file {
             Some(f) => f

@@ -54,6 +54,7 @@ enum Command {
     Synth(synth::Args),
 }
 
+/// Parse the command line and run the subcommand (the `saqa` binary's `main`).
 pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {

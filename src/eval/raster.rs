@@ -14,6 +14,7 @@ pub const GRID: usize = 1000;
 pub fn dx() -> f64 {
     0.1f32 as f64
 }
+/// The metric position of the first cell's centre, -49.95 m (float32, as the reference).
 pub fn bx() -> f64 {
     -49.95f32 as f64
 }
@@ -27,6 +28,7 @@ pub enum PixelRule {
     Trunc,
 }
 
+/// The cell index of metric coordinate `v` (metres) under `rule`.
 pub fn to_cell(v: f64, rule: PixelRule) -> i64 {
     match rule {
         PixelRule::Round => ((v - bx() + dx() / 2.0) / dx()).round_ties_even() as i64,
@@ -49,6 +51,7 @@ impl Default for Grid {
 }
 
 impl Grid {
+    /// Whether the cell is set; cells outside the grid are not.
     pub fn get(&self, row: i64, col: i64) -> bool {
         (0..GRID as i64).contains(&row)
             && (0..GRID as i64).contains(&col)
@@ -61,6 +64,7 @@ impl Grid {
         }
     }
 
+    /// The number of set cells.
     pub fn count(&self) -> usize {
         self.cells.iter().filter(|c| **c != 0).count()
     }

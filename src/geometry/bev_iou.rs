@@ -6,10 +6,15 @@
 /// Metres and radians (counter-clockwise from +x).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BevBox {
+    /// Centre x.
     pub x: f64,
+    /// Centre y.
     pub y: f64,
+    /// Extent along the box's heading.
     pub length: f64,
+    /// Extent across the heading.
     pub width: f64,
+    /// Heading, counter-clockwise from +x.
     pub yaw_rad: f64,
 }
 

@@ -6,16 +6,27 @@ use nalgebra::{Isometry3, Matrix3, Quaternion, Translation3, UnitQuaternion};
 /// Why a stored rotation is not one.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RotationError {
+    /// A quaternion that is not 4 numbers (how many there were).
     #[error("expected 4 numbers [w, x, y, z], found {0}")]
     QuaternionLength(usize),
+    /// A quaternion with a NaN or infinite component.
     #[error("quaternion has a non-finite component")]
     QuaternionNotFinite,
+    /// A quaternion too short to normalise (its norm).
     #[error("quaternion has norm {0:e}, too close to 0 to be a rotation")]
     QuaternionZero(f64),
+    /// A rotation matrix that is not 3x3 (the shape found).
     #[error("expected a 3x3 matrix, found {0}")]
     MatrixShape(String),
+    /// A 3x3 matrix that is not orthonormal with determinant 1.
     #[error("matrix is not a rotation (|R^T R - I| = {orthogonality:e}, det = {det})")]
-    MatrixNotRotation { orthogonality: f64, det: f64 },
+    MatrixNotRotation {
+        /// |R^T R - I|.
+        orthogonality: f64,
+        /// The determinant.
+        det: f64,
+    },
+    /// A translation that is not 3 finite numbers (the numbers found).
     #[error("translation must be 3 finite numbers, found {0:?}")]
     Translation(Vec<f64>),
 }

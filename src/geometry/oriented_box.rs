@@ -10,8 +10,11 @@ use nalgebra::{Isometry3, Point3, UnitQuaternion};
 /// note that nuScenes tables store `[w, l, h]`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Box3 {
+    /// The box centre.
     pub center: Point3<f64>,
+    /// Length, width, height.
     pub size_lwh: [f64; 3],
+    /// From the box's own axes to the frame's.
     pub rotation: UnitQuaternion<f64>,
 }
 

@@ -8,8 +8,11 @@ use nalgebra::{Matrix3, Point3};
 /// Pixels; `(0, 0)` is the top-left corner of the top-left pixel.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Pinhole {
+    /// The camera matrix K: `[fx 0 cx; 0 fy cy; 0 0 1]`.
     pub intrinsic: Matrix3<f64>,
+    /// Image width.
     pub width_px: u32,
+    /// Image height.
     pub height_px: u32,
 }
 

@@ -7,19 +7,26 @@
 /// Pixels for image boxes.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rect {
+    /// Left edge.
     pub x1: f64,
+    /// Top edge.
     pub y1: f64,
+    /// Right edge.
     pub x2: f64,
+    /// Bottom edge.
     pub y2: f64,
 }
 
 impl Rect {
+    /// `x2 - x1`.
     pub fn width(&self) -> f64 {
         self.x2 - self.x1
     }
+    /// `y2 - y1`.
     pub fn height(&self) -> f64 {
         self.y2 - self.y1
     }
+    /// `[x1, y1, x2, y2]`, the records' `box_2d`.
     pub fn to_array(self) -> [f64; 4] {
         [self.x1, self.y1, self.x2, self.y2]
     }

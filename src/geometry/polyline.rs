@@ -17,6 +17,7 @@ pub fn distance_to_polyline(p: [f64; 2], line: &[[f64; 2]]) -> f64 {
     }
 }
 
+/// The distance from `p` to the segment `a`-`b` (to `a` when the segment has no length).
 pub fn distance_to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
     let (abx, aby) = (b[0] - a[0], b[1] - a[1]);
     let len2 = abx * abx + aby * aby;
@@ -69,6 +70,7 @@ pub fn point_at_arc(line: &[[f64; 2]], s: f64) -> Option<[f64; 2]> {
     Some(if s <= 0.0 { first } else { *line.last()? })
 }
 
+/// The sum of the segment lengths (0 for fewer than two points).
 pub fn polyline_length(line: &[[f64; 2]]) -> f64 {
     line.windows(2)
         .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))

@@ -55,13 +55,17 @@ use crate::tasks::{
 /// How the loader draws and shards.
 #[derive(Debug, Clone)]
 pub struct LoaderConfig {
+    /// The run's seed: with the epoch and index it fixes every item.
     pub seed: u64,
+    /// The tasks drawn, in this order within a sample.
     pub tasks: Vec<TaskId>,
     /// (rank, world size).
     pub shard: (usize, usize),
     /// Items decoded ahead of the consumer (one batch).
     pub prefetch: usize,
+    /// Read each keyframe's LIDAR_TOP sweep into `Item::points`.
     pub load_points: bool,
+    /// The tasks' thresholds (visibility, distances), as for `generate`.
     pub task_config: TaskConfig,
     /// Draws per task per sample in an epoch (draw k takes the k-th distinct
     /// choice, as `generate --per-sample`); a slot is (sample, task, k).
@@ -133,10 +137,13 @@ pub enum Slot {
 /// One camera as the model sees it.
 #[derive(Debug, Clone)]
 pub struct CameraImage {
+    /// Which camera.
     pub channel: CameraChannel,
+    /// The image at its stored size (or the loader's `image_size`), prompts drawn.
     pub rgb: RgbImage,
     /// Prompts drawn into this image (empty when it is the original).
     pub prompts: Vec<PromptGeometry>,
+    /// The camera matrix K for `rgb`'s size.
     pub intrinsic: Matrix3<f64>,
     /// From the sample's ego frame to this camera.
     pub camera_from_ego: Isometry3<f64>,
@@ -147,13 +154,19 @@ pub struct CameraImage {
 pub struct Item {
     /// `<TASK>-<sample_token>-<k>` as in `qa.jsonl`: unique within an epoch.
     pub id: String,
+    /// The epoch the item was drawn for.
     pub epoch: u64,
     /// Position in this rank's epoch.
     pub index: usize,
+    /// The SA-QA task.
     pub task: TaskId,
+    /// The keyframe's `sample` token.
     pub sample_token: String,
+    /// The question, as in `qa.jsonl`.
     pub question: String,
+    /// The answer, as in `qa.jsonl`.
     pub answer: String,
+    /// The answer's structured form, as in `qa.jsonl`.
     pub target: Target,
     /// The six cameras in `CameraChannel::ALL` order.
     pub images: Vec<CameraImage>,
@@ -207,6 +220,7 @@ impl SaQaDataset {
         total / world + usize::from(rank < total % world)
     }
 
+    /// Whether this rank's epoch has no items.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }

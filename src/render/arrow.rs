@@ -15,15 +15,20 @@ pub const ARROW_RGB: [u8; 3] = [255, 0, 0];
 /// Sizes in pixels for a 1600-pixel-wide image; scaled with the width.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ArrowStyle {
+    /// Shaft thickness.
     pub shaft_width_px: f64,
+    /// Arrowhead length, from its base to the tip.
     pub head_length_px: f64,
+    /// Arrowhead width at its base.
     pub head_width_px: f64,
+    /// The shortest arrow laid out (tail to tip).
     pub min_length_px: f64,
     /// How far outside the box the tail must be.
     pub clearance_px: f64,
 }
 
 impl ArrowStyle {
+    /// The style for an image `width_px` wide: the 1600-pixel sizes scaled.
     pub fn for_width(width_px: u32) -> ArrowStyle {
         let s = f64::from(width_px) / 1600.0;
         ArrowStyle {
@@ -39,8 +44,11 @@ impl ArrowStyle {
 /// An arrow from `tail` to `tip`, pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Arrow {
+    /// Tail point, pixels (x, y).
     pub tail: [f64; 2],
+    /// Tip point, inside the target's 2D box.
     pub tip: [f64; 2],
+    /// Its sizes.
     pub style: ArrowStyle,
 }
 

@@ -10,9 +10,13 @@ pub const MASK_RGB: [u8; 3] = [127, 127, 127];
 /// Pixel columns `x0..x1` and rows `y0..y1` (half-open).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PixelRect {
+    /// First column.
     pub x0: u32,
+    /// First row.
     pub y0: u32,
+    /// One past the last column.
     pub x1: u32,
+    /// One past the last row.
     pub y1: u32,
 }
 

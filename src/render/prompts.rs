@@ -15,8 +15,21 @@ use crate::tasks::{Prompt, TaskId, TaskInput};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PromptGeometry {
-    Arrow { tail: [f64; 2], tip: [f64; 2] },
-    Mask { box_2d: [f64; 4], pixels: [u32; 4] },
+    /// An arrow from `tail` to `tip` (pixels, x right, y down), the tip in the
+    /// target's box.
+    Arrow {
+        /// Tail point `[x, y]`.
+        tail: [f64; 2],
+        /// Tip point `[x, y]`.
+        tip: [f64; 2],
+    },
+    /// The target's 2D box filled grey.
+    Mask {
+        /// The box `[x1, y1, x2, y2]` in pixels.
+        box_2d: [f64; 4],
+        /// The pixels filled: columns `x0..x1`, rows `y0..y1` as `[x0, y0, x1, y1]`.
+        pixels: [u32; 4],
+    },
 }
 
 /// Draw a camera's prompts into its decoded image; `None` when an arrow does
