@@ -1,3 +1,4 @@
+#![warn(missing_docs)]
 //! saqa: spatial-aware question answering for driving VLMs.
 //!
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an

@@ -14,8 +14,10 @@ use std::path::{Path, PathBuf};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 
+/// Why a splits file could not be read, or a split is not in it.
 #[derive(Debug, thiserror::Error)]
 pub enum SplitError {
+    /// The splits file does not exist.
     #[error(
         "{}: no split file. Give a splits file, a JSON object of scene-name lists \
          ({{\"train\": [\"scene-0001\", ...], \"val\": [...]}}), or write one with nuscenes-devkit: \
@@ -23,25 +25,46 @@ pub enum SplitError {
          json.dump(c(), open('splits.json', 'w'))\"",
         path.display()
     )]
-    Missing { path: PathBuf },
+    Missing {
+        /// Where the file was looked for.
+        path: PathBuf,
+    },
+    /// The splits file could not be read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The splits file is not valid JSON.
     #[error("{}:{line}:{column}: {message}", path.display())]
     Json {
+        /// The file.
         path: PathBuf,
+        /// Line of the error, 1-based.
         line: usize,
+        /// Column of the error, 1-based.
         column: usize,
+        /// serde_json's message, without its location.
         message: String,
     },
+    /// The JSON is not an object of scene-name lists (or holds no list).
     #[error("{}: {message}", path.display())]
-    Shape { path: PathBuf, message: String },
+    Shape {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The split asked for is not one of the lists.
     #[error("no split {split:?} in {source_name} (it has: {})", available.join(", "))]
     UnknownSplit {
+        /// The split name asked for.
         split: String,
+        /// Where the lists came from ([`Splits::source_name`]).
         source_name: String,
+        /// The split names there are, sorted.
         available: Vec<String>,
     },
 }
@@ -60,6 +83,7 @@ pub fn default_path(dataroot: &Path) -> PathBuf {
 }
 
 impl Splits {
+    /// Splits from lists in hand; `source_name` says where they came from.
     pub fn new(source_name: impl Into<String>, lists: BTreeMap<String, Vec<String>>) -> Self {
         Splits {
             source_name: source_name.into(),
@@ -67,6 +91,8 @@ impl Splits {
         }
     }
 
+    /// Read a splits JSON, flat or wrapped in `"splits"`; string values beside the
+    /// lists (metadata) are skipped. A missing file is [`SplitError::Missing`].
     pub fn load(path: &Path) -> Result<Self, SplitError> {
         let text = std::fs::read_to_string(path).map_err(|source| {
             if source.kind() == std::io::ErrorKind::NotFound {

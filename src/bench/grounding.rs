@@ -18,24 +18,37 @@ use crate::tasks::{TaskConfig, TaskId, Templates, candidates, format};
 /// The GT box of a benchmark record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroundingTarget {
+    /// The object's detection class.
     pub class: DetectionClass,
+    /// Box centre in the sample's ego frame (x forward, y left, z up), metres.
     pub center: [f64; 3],
+    /// Box length, width and height, metres.
     pub size_lwh: [f64; 3],
+    /// Heading in degrees, counter-clockwise from the ego's +x axis, in (-180, 180].
     pub yaw_deg: f64,
 }
 
 /// One benchmark record (other tools read these fields).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GroundingRecord {
+    /// `GR-<sample_token>-<range>`: one record per frame and distance group.
     pub id: String,
+    /// The nuScenes sample (keyframe) the question is about.
     pub sample_token: String,
+    /// The nuScenes `sample_annotation` token of the target object.
     pub annotation_token: String,
+    /// The camera the question points into (e.g. `CAM_FRONT`): of the cameras where the object is
+    /// a candidate, the one where its 2D box is largest.
     pub camera: String,
+    /// The object's 2D box in `camera`, `[x1, y1, x2, y2]` in pixels (the question rounds them).
     pub box_2d: [f64; 4],
     /// "0-15", "15-30", "30-45" or "45-inf".
     pub range: String,
+    /// The SP-02 question (the paper's phrasing) for `box_2d` in `camera`.
     pub question: String,
+    /// The reference answer: the SP-02 sentence for the GT box, in the paper's phrasing.
     pub answer: String,
+    /// The GT box that `saqa eval grounding` scores predictions against.
     pub target: GroundingTarget,
 }
 

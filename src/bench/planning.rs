@@ -27,7 +27,10 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Protocol {
+    /// OmniDrive's evaluator (the default): the current vehicle boxes moved along their GT motion,
+    /// and the map's drivable area.
     Omnidrive,
+    /// BEV-Planner's variant: the next six keyframes' boxes, and the map's road boundary.
     Bevplanner,
 }
 
@@ -37,14 +40,21 @@ pub type DrivablePolygon = crate::geometry::PolygonWithHoles;
 /// One self-contained GT record (written by `saqa bench planning`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanningGt {
+    /// The nuScenes sample (keyframe) the trajectory starts from.
     pub sample_token: String,
+    /// The protocol that built `obstacles` and the drivable area or road boundary.
     pub protocol: Protocol,
     /// 6 waypoints at 0.5 s, current ego frame, metres.
     pub gt_trajectory: Vec<[f64; 2]>,
     /// Per future step: boxes `[x, y, l, w, yaw_rad]`.
     pub obstacles: Vec<Vec<[f64; 5]>>,
+    /// OmniDrive with a map: the map-expansion `drivable_area` polygons near the ego, ego frame,
+    /// metres; `None` for BEV-Planner or without a map (then no intersection rate).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub drivable: Option<Vec<DrivablePolygon>>,
+    /// BEV-Planner with a map: the road boundary, closed rings (first point repeated) of the
+    /// union of the `road_segment` and `lane` polygons near the ego, ego frame, metres; `None`
+    /// otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub boundary: Option<Vec<Vec<[f64; 2]>>>,
 }

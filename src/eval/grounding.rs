@@ -17,23 +17,34 @@ use crate::bench::grounding::{GroundingRecord, GroundingTarget};
 use crate::generate::stats::RANGES;
 use crate::geometry::{BevBox, bev_iou};
 
+/// The score of one BEV distance group.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RangeScore {
+    /// Benchmark records scored in the group.
     pub count: usize,
+    /// Mean BEV IoU over the group's records (unparsed and missing predictions count 0); 0 when
+    /// the group is empty.
     pub miou: f64,
 }
 
+/// What `saqa eval grounding` reports.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct GroundingReport {
+    /// Plain mean of the group means, over the groups that have records (SPEC sec. 4).
     pub miou: f64,
+    /// Benchmark records scored: those in a known distance group with a valid GT box.
     pub n: usize,
+    /// Scored records with no box read from their prediction (missing ones included): IoU 0.
     pub n_unparsed: usize,
     /// Parsed without class or height (the partial fallback).
     pub n_partial: usize,
     /// Benchmark records with no prediction.
     pub n_missing: usize,
+    /// Fraction of the `n` records whose parsed class is the GT class (unparsed count as wrong).
     pub class_accuracy: f64,
+    /// Each distance group ("0-15", "15-30", "30-45", "45-inf"), all four always present.
     pub ranges: BTreeMap<String, RangeScore>,
+    /// Lines and records of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
 

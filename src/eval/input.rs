@@ -12,8 +12,11 @@ pub const MAX_LINE_BYTES: usize = 1 << 20;
 /// A line that could not be used, and why.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct Problem {
+    /// The file's path, or the label of records given in memory.
     pub file: String,
+    /// 1-based line number (position, for records given in memory); 0 when not known.
     pub line: usize,
+    /// What is wrong with it, often with what was done ("ignored", "left out").
     pub message: String,
 }
 
@@ -23,18 +26,29 @@ impl std::fmt::Display for Problem {
     }
 }
 
+/// Why an input could not be read at all (a bad line is a [`Problem`], not an error).
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
+    /// The file could not be opened or read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The file has no lines, or only blank ones.
     #[error("{}: no records (the file is empty)", path.display())]
-    Empty { path: PathBuf },
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
     /// Records given in memory: the list is empty.
     #[error("{name}: no records (the list is empty)")]
-    NoRecords { name: String },
+    NoRecords {
+        /// The label the records were given under.
+        name: String,
+    },
 }
 
 /// The JSON objects of a JSONL file with their line numbers, and the lines
@@ -44,7 +58,9 @@ pub struct JsonLines {
     /// The source's name in problems: the file's path, or a caller's label
     /// for records given in memory.
     pub file: String,
+    /// `(line number, object)` for each line that is a JSON object, in file order.
     pub records: Vec<(usize, serde_json::Map<String, Value>)>,
+    /// The lines that are not JSON objects (invalid JSON, not UTF-8, too long, another value).
     pub problems: Vec<Problem>,
 }
 
@@ -76,6 +92,9 @@ impl JsonLines {
     }
 }
 
+/// Read a JSONL file: every non-blank line that is a JSON object is a record, any other
+/// non-blank line a [`Problem`] with its line number. Fails only when the file cannot be
+/// read or has no non-blank line.
 pub fn read_jsonl(path: &Path) -> Result<JsonLines, InputError> {
     let file = std::fs::File::open(path).map_err(|source| InputError::Io {
         path: path.to_path_buf(),
@@ -199,6 +218,7 @@ fn read_line_bounded(
     }
 }
 
+/// How a JSON value's type is named in messages: "null", "a string", "an array", ...
 pub fn kind(v: &Value) -> &'static str {
     match v {
         Value::Null => "null",
@@ -268,7 +288,9 @@ pub enum Reference<'a> {
     /// A separate set of reference records with these ids (where each was
     /// first seen); `name` says what it is in messages, e.g. `"the benchmark"`.
     Records {
+        /// Each reference id, with the line where it was first seen.
         ids: &'a std::collections::HashMap<String, usize>,
+        /// What the reference is, in messages (e.g. `"the benchmark"`).
         name: &'a str,
     },
     /// Each record carries its own reference (the language metrics): any id
@@ -281,7 +303,9 @@ pub enum Reference<'a> {
 /// unparsed; the reason is in the problems).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction<V> {
+    /// The 1-based line the prediction was read from.
     pub line: usize,
+    /// The answer as read, or `None` when it could not be read (scored as unparsed).
     pub value: Option<V>,
 }
 

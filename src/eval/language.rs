@@ -19,12 +19,19 @@ use serde::Serialize;
 /// Language scores (raw fractions; CIDEr on its usual x10 scale).
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct LanguageScores {
+    /// Items scored (records with a readable prediction and references).
     pub n: usize,
+    /// Corpus BLEU-1 (unigram precision with the brevity penalty).
     pub bleu_1: f64,
+    /// Corpus BLEU-2 (geometric mean of 1- and 2-gram precisions, with the brevity penalty).
     pub bleu_2: f64,
+    /// Corpus BLEU-3 (geometric mean of 1- to 3-gram precisions, with the brevity penalty).
     pub bleu_3: f64,
+    /// Corpus BLEU-4 (geometric mean of 1- to 4-gram precisions, with the brevity penalty).
     pub bleu_4: f64,
+    /// Mean over items of ROUGE-L (beta 1.2, max precision and max recall over the references).
     pub rouge_l: f64,
+    /// Mean over items of CIDEr-D (n 4, sigma 6, idf from the references), on the x10 scale.
     pub cider: f64,
     /// Per-item CIDEr-D, in input order.
     #[serde(skip)]
@@ -314,8 +321,10 @@ mod tests {
 /// A language evaluation of a predictions file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct LanguageReport {
+    /// The scores over the records that could be read.
     #[serde(flatten)]
     pub scores: LanguageScores,
+    /// Lines and records that could not be scored, and why.
     pub problems: Vec<super::input::Problem>,
 }
 

@@ -13,16 +13,24 @@ use crate::scene::DetectionClass;
 /// One object read from an answer.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ParsedObject {
+    /// The last detection class named before the location; `None` when none is recognised.
     pub class: Option<DetectionClass>,
+    /// Location x (forward, ego frame), metres, as written.
     pub x: f64,
+    /// Location y (left, ego frame), metres, as written.
     pub y: f64,
+    /// Length, metres.
     pub length: f64,
+    /// Width, metres.
     pub width: f64,
+    /// Height, metres; `None` when the answer gives none (a partial parse).
     pub height: Option<f64>,
+    /// Heading in degrees, counter-clockwise from the ego's +x axis, as written.
     pub yaw_deg: f64,
 }
 
 impl ParsedObject {
+    /// Whether this is a full parse: both the class and the height were read.
     pub fn is_full(&self) -> bool {
         self.class.is_some() && self.height.is_some()
     }

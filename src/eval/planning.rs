@@ -25,18 +25,24 @@ pub use crate::bench::planning::{DrivablePolygon, PlanningGt, Protocol, STEPS};
 
 /// Ego footprint for collisions (and, 4.08 x 1.85, for intersections), and its centre ahead of the origin.
 pub const EGO_LENGTH_M: f64 = 4.084;
+/// Width of the ego footprint, metres.
 pub const EGO_WIDTH_M: f64 = 1.85;
+/// How far the footprint's centre is ahead of the ego origin, metres (0.5 + 0.985793).
 pub const EGO_CENTER_AHEAD_M: f64 = 1.485793;
 
 /// Metric values at 1 / 2 / 3 s and their mean.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct Horizons {
+    /// At 1 s (waypoints 1 and 2).
     #[serde(rename = "1s")]
     pub s1: f64,
+    /// At 2 s (waypoints 1 to 4).
     #[serde(rename = "2s")]
     pub s2: f64,
+    /// At 3 s (all six waypoints).
     #[serde(rename = "3s")]
     pub s3: f64,
+    /// Mean of the three horizons.
     pub avg: f64,
 }
 
@@ -51,8 +57,10 @@ impl Horizons {
     }
 }
 
+/// What `saqa eval planning` reports.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct PlanningReport {
+    /// The protocol of the first usable GT record; `None` when there is none.
     pub protocol: Option<Protocol>,
     /// GT samples scored (a usable prediction).
     pub n_valid: usize,
@@ -60,11 +68,13 @@ pub struct PlanningReport {
     pub n_unparsed: usize,
     /// GT samples with no prediction at all.
     pub n_missing: usize,
+    /// Mean L2 error over the scored samples, metres (at t: the mean over waypoints 1..2t).
     pub l2: Horizons,
     /// Fractions (the table prints percent).
     pub collision: Horizons,
     /// `None` when the GT records carry no drivable area.
     pub intersection: Option<Horizons>,
+    /// Lines and predictions of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
 

@@ -29,18 +29,28 @@ use crate::tasks::{ObjectTarget, Target, TaskId};
 /// Matching radius for listed / nearest objects, metres.
 pub const MATCH_RADIUS_M: f64 = 2.0;
 
+/// The scores of one task.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct TaskScore {
+    /// Records of the task (those without a prediction included).
     pub n: usize,
+    /// Records whose answer could not be read (those without a prediction included).
     pub n_unparsed: usize,
+    /// Metric name (e.g. "accuracy", "iou", "center_error_m") -> its mean over the records it
+    /// applies to; error metrics are over parsed answers only (see the table above).
     pub metrics: BTreeMap<&'static str, f64>,
 }
 
+/// What `saqa eval qa` reports.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct QaReport {
+    /// QA records scored (distinct ids).
     pub n: usize,
+    /// Records with no prediction (scored as an empty answer).
     pub n_missing: usize,
+    /// Scores per task, for each task that has records.
     pub tasks: BTreeMap<TaskId, TaskScore>,
+    /// Lines and records of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
 

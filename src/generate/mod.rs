@@ -76,7 +76,9 @@ impl Format {
 /// `--shard K/N`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
+    /// K: the range kept, from 0 (`index < count`).
     pub index: usize,
+    /// N: how many contiguous ranges the sorted scene list is cut into.
     pub count: usize,
 }
 
@@ -106,13 +108,21 @@ impl std::str::FromStr for Shard {
 pub struct GenerateConfig {
     /// Scene names of the split (from the split source), before sharding.
     pub split_scenes: Vec<String>,
+    /// Tasks to draw, each sample's records written in this order; no task twice.
     pub tasks: Vec<TaskId>,
+    /// Draws (k = 0 .. per_sample) per task per sample, 1 to [`MAX_PER_SAMPLE`].
     pub per_sample: usize,
+    /// Seed of every draw, with the sample, task and k.
     pub seed: u64,
+    /// Which part of the split's scenes to generate (`0/1`: all of them).
     pub shard: Shard,
+    /// Output folder, replaced as a whole when the run is complete.
     pub out: PathBuf,
+    /// Trainer layout written beside `qa.jsonl`, if any.
     pub format: Format,
+    /// Rule parameters of the tasks.
     pub task_config: TaskConfig,
+    /// JPEG quality (1 to 100) of rendered images.
     pub jpeg_quality: u8,
     /// Render prompted cameras to JPEG (`false`: `--no-images`, records keep
     /// the original image and the prompt geometry to draw on it).
@@ -130,19 +140,33 @@ pub struct GenerateConfig {
 /// choices (a nuScenes keyframe has at most a few hundred annotations).
 pub const MAX_PER_SAMPLE: usize = 1000;
 
+/// Why a generation run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum GenerateError {
+    /// A file or folder could not be written (or a record could not be serialised into it).
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
+    /// A sample's scene could not be built from the nuScenes tables.
     #[error(transparent)]
     Scene(#[from] SceneError),
+    /// An OpenLane-V2 frame could not be read.
     #[error(transparent)]
     OpenLane(#[from] OpenLaneError),
+    /// A camera image could not be read or decoded (`path`: the image), or a rendered one not
+    /// encoded as JPEG (`path`: its file name).
     #[error("{}: {message}", path.display())]
-    Image { path: PathBuf, message: String },
+    Image {
+        /// The camera image read, or the rendered image's file name.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+    /// The output folder cannot be used, locked or replaced.
     #[error(transparent)]
     Folder(#[from] crate::output::FolderError),
     /// The run's settings are not usable (a repeated task, a draw count out of range).
@@ -174,24 +198,31 @@ use crate::output::{AtomicFile, FolderKind, OutputFolder};
 /// Pairs made and skipped for one task.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
 pub struct TaskCounts {
+    /// Pairs made (records written).
     pub made: usize,
+    /// Draws that made no pair, by reason.
     pub skipped: BTreeMap<Skip, usize>,
 }
 
 /// What a run made.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
 pub struct Summary {
+    /// Scenes of the (sharded) split found in the tables.
     pub scenes: usize,
     /// Split scenes that are not in the tables (e.g. a mini database with the full split lists).
     pub scenes_not_in_tables: usize,
     /// Split scenes whose `first_sample_token` is not in sample.json: no samples.
     pub scenes_without_samples: usize,
+    /// Keyframes of those scenes.
     pub samples: usize,
     /// Samples without OpenLane-V2 lanes, counted when a task that needs lanes
     /// (SP-01, SR-01) was asked for (otherwise lanes are not read at all).
     pub samples_without_lanes: usize,
+    /// Records written to `qa.jsonl`.
     pub records: usize,
+    /// Images rendered (JPEGs written under `images/`).
     pub images_rendered: usize,
+    /// Made and skipped counts of each task asked for.
     pub per_task: BTreeMap<TaskId, TaskCounts>,
 }
 

@@ -7,26 +7,34 @@ pub use crate::render::PromptGeometry;
 use crate::scene::CameraChannel;
 use crate::tasks::{Target, TaskId};
 
+/// One SA-QA pair as written to `qa.jsonl`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct QaRecord {
     /// `<TASK>-<sample_token>-<k>`: stable across runs with the same seed.
     pub id: String,
+    /// The task that made it.
     pub task: TaskId,
+    /// The nuScenes sample (keyframe) it was drawn from.
     pub sample_token: String,
+    /// The scene's name (e.g. `scene-0061`).
     pub scene: String,
     /// Keyframe timestamp, microseconds.
     pub timestamp: i64,
     /// The six cameras as the model sees them, in CAM_FRONT, CAM_FRONT_RIGHT,
     /// CAM_FRONT_LEFT, CAM_BACK, CAM_BACK_LEFT, CAM_BACK_RIGHT order.
     pub images: Vec<ImageRef>,
+    /// The question, in one of the task's phrasings (chosen by seed).
     pub question: String,
+    /// The reference answer, in one of its answer form's phrasings (chosen by seed).
     pub answer: String,
+    /// The numbers behind the answer, which evaluation grades.
     pub target: Target,
 }
 
 /// One camera image of a record.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ImageRef {
+    /// Which of the six cameras this is.
     pub camera: CameraChannel,
     /// `rendered: false`: the original image, relative to the dataroot.
     /// `rendered: true`: the image with its prompts drawn, relative to the
@@ -34,7 +42,10 @@ pub struct ImageRef {
     /// `rendered: false` with `prompts` (`--no-images`): the original image,
     /// on which the prompts are still to be drawn.
     pub path: String,
+    /// Whether `path` is an image with the prompts drawn, written by saqa.
     pub rendered: bool,
+    /// The prompts drawn on this image (or, with `--no-images`, to draw), in pixels; empty when
+    /// none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub prompts: Vec<PromptGeometry>,
 }

@@ -18,6 +18,8 @@ pub const RANGES: [(&str, f64, f64); 4] = [
     ("45-inf", 45.0, f64::INFINITY),
 ];
 
+/// The [`RANGES`] group of a BEV distance in metres: `"45-inf"` for anything not in a finite
+/// group (NaN included).
 pub fn range_of(distance_m: f64) -> &'static str {
     RANGES
         .iter()
@@ -25,15 +27,20 @@ pub fn range_of(distance_m: f64) -> &'static str {
         .map_or("45-inf", |r| r.0)
 }
 
+/// What `saqa stats` reports about a set of QA records.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct DatasetStats {
+    /// Records read.
     pub records: usize,
+    /// Distinct samples among them.
     pub samples: usize,
+    /// Records per task.
     pub per_task: BTreeMap<TaskId, usize>,
     /// Target objects by class (every object an answer names).
     pub per_class: BTreeMap<String, usize>,
     /// SP-01 answers.
     pub sp01_yes: usize,
+    /// SP-01 answers that are "No" (the point is not drivable).
     pub sp01_no: usize,
     /// Target objects by BEV distance group, per task.
     pub object_ranges: BTreeMap<TaskId, BTreeMap<&'static str, usize>>,
@@ -45,20 +52,29 @@ pub struct DatasetStats {
     pub sr04_horizons: BTreeMap<String, usize>,
     /// Cameras the questions point into, and cameras with rendered prompts.
     pub question_cameras: BTreeMap<String, usize>,
+    /// Rendered images per camera (one per record and prompted camera).
     pub rendered_cameras: BTreeMap<String, usize>,
 }
 
+/// Why a `qa.jsonl` file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum StatsError {
+    /// The file could not be opened or read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// A non-blank line is not a QA record.
     #[error("{}:{line}: {message}", path.display())]
     Record {
+        /// The file.
         path: PathBuf,
+        /// 1-based line number.
         line: usize,
+        /// Why the line is not a record.
         message: String,
     },
 }
@@ -89,6 +105,7 @@ pub fn read_qa(path: &Path) -> Result<Vec<QaRecord>, StatsError> {
 }
 
 impl DatasetStats {
+    /// Count what `records` hold.
     pub fn of(records: &[QaRecord]) -> DatasetStats {
         let mut s = DatasetStats {
             records: records.len(),

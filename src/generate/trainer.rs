@@ -274,16 +274,23 @@ pub enum ExportError {
     /// An image path of a record leaves its root.
     #[error("{}:{line}: image {path:?} {problem}", file.display())]
     Path {
+        /// The `qa.jsonl` read.
         file: PathBuf,
+        /// 1-based line of the record.
         line: usize,
+        /// The image path as the record gives it.
         path: String,
+        /// What is wrong with it.
         problem: crate::files::PathProblem,
     },
     /// An image's size could not be read (InternVL needs it).
     #[error("{}: {message} (record {id})", path.display())]
     Image {
+        /// The image file.
         path: PathBuf,
+        /// The record's id.
         id: String,
+        /// Why its size could not be read.
         message: String,
     },
     /// `jsonl` is not a trainer layout.
@@ -298,7 +305,9 @@ pub enum ExportError {
     /// Writing the output.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The underlying error.
         source: std::io::Error,
     },
 }

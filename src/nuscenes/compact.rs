@@ -173,34 +173,52 @@ pub struct SampleDataTable {
 /// One sample_data record, references as positions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampleDataRow<'a> {
+    /// Token of the record.
     pub token: &'a str,
+    /// Position in the `sample` table of the sample this record belongs to.
     pub sample: usize,
+    /// Position in the ego_pose table of the vehicle pose at this record's timestamp.
     pub ego_pose: usize,
+    /// Position in the calibrated_sensor table of the sensor that captured it.
     pub calibrated_sensor: usize,
+    /// Capture time, microseconds since the epoch.
     pub timestamp: i64,
+    /// Whether this is its sample's key frame (the capture the sample is annotated on).
     pub is_key_frame: bool,
+    /// Image width in pixels; 0 for lidar and radar.
     pub width: u32,
+    /// Image height in pixels; 0 for lidar and radar.
     pub height: u32,
+    /// File format, e.g. `jpg` or `pcd` (empty when absent).
     pub fileformat: &'a str,
     /// Relative to the dataroot.
     pub filename: &'a str,
+    /// Position of the previous record of the same sensor; `None` at the start of its chain
+    /// or where the link names no record of the table.
     pub prev: Option<usize>,
+    /// Position of the next record of the same sensor; `None` at the end of its chain or
+    /// where the link names no record of the table.
     pub next: Option<usize>,
 }
 
 impl SampleDataTable {
+    /// Number of records.
     pub fn len(&self) -> usize {
         self.sample.len()
     }
+    /// Whether the table has no records.
     pub fn is_empty(&self) -> bool {
         self.sample.is_empty()
     }
+    /// The `sample_data.json` the table was read from (also when it came from the cache).
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// Position of the record with `token`.
     pub fn index_of(&self, token: &str) -> Option<usize> {
         self.tokens.find(token)
     }
+    /// Record `i` (a position); panics if `i` is out of range.
     pub fn get(&self, i: usize) -> SampleDataRow<'_> {
         SampleDataRow {
             token: self.tokens.column.get(i),
@@ -217,6 +235,7 @@ impl SampleDataTable {
             next: opt(self.next[i]),
         }
     }
+    /// All records in file order.
     pub fn iter(&self) -> impl Iterator<Item = SampleDataRow<'_>> {
         (0..self.len()).map(|i| self.get(i))
     }
@@ -235,7 +254,9 @@ pub struct EgoPoseTable {
 /// One ego_pose record.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EgoPoseRow<'a> {
+    /// Token of the pose (what sample_data names as `ego_pose_token`).
     pub token: &'a str,
+    /// Time of the pose, microseconds since the epoch.
     pub timestamp: i64,
     /// Ego position in the global frame, metres.
     pub translation: [f64; 3],
@@ -244,18 +265,23 @@ pub struct EgoPoseRow<'a> {
 }
 
 impl EgoPoseTable {
+    /// Number of records.
     pub fn len(&self) -> usize {
         self.timestamp.len()
     }
+    /// Whether the table has no records.
     pub fn is_empty(&self) -> bool {
         self.timestamp.is_empty()
     }
+    /// The `ego_pose.json` the table was read from (also when it came from the cache).
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// Position of the record with `token`.
     pub fn index_of(&self, token: &str) -> Option<usize> {
         self.tokens.find(token)
     }
+    /// Record `i` (a position); panics if `i` is out of range.
     pub fn get(&self, i: usize) -> EgoPoseRow<'_> {
         let p = self.pose[i];
         EgoPoseRow {
@@ -294,9 +320,13 @@ pub struct AnnotationTable {
 /// One sample_annotation record, references as positions.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AnnotationRow<'a> {
+    /// Token of the annotation.
     pub token: &'a str,
+    /// Position in the `sample` table of the sample the box is annotated at.
     pub sample: usize,
+    /// Position in the `instance` table of the object the box belongs to.
     pub instance: usize,
+    /// Position in visibility.json; `None` where the token is empty (Lyft).
     pub visibility: Option<usize>,
     /// Positions in attribute.json.
     pub attributes: &'a [u32],
@@ -306,26 +336,37 @@ pub struct AnnotationRow<'a> {
     pub size: [f64; 3],
     /// Box orientation in the global frame, `[w, x, y, z]`.
     pub rotation: [f64; 4],
+    /// Position of the same object's previous annotation; `None` at the start of its track
+    /// or where the link names no record of the table.
     pub prev: Option<usize>,
+    /// Position of the same object's next annotation; `None` at the end of its track or
+    /// where the link names no record of the table.
     pub next: Option<usize>,
     /// Lidar points inside the box; Lyft writes -1 for "not counted".
     pub num_lidar_pts: i64,
+    /// Radar points inside the box (0 when the field is absent).
     pub num_radar_pts: i64,
 }
 
 impl AnnotationTable {
+    /// Number of records.
     pub fn len(&self) -> usize {
         self.sample.len()
     }
+    /// Whether the table has no records.
     pub fn is_empty(&self) -> bool {
         self.sample.is_empty()
     }
+    /// The `sample_annotation.json` the table was read from (also when it came from the
+    /// cache).
     pub fn path(&self) -> &Path {
         &self.path
     }
+    /// Position of the record with `token`.
     pub fn index_of(&self, token: &str) -> Option<usize> {
         self.tokens.find(token)
     }
+    /// Record `i` (a position); panics if `i` is out of range.
     pub fn get(&self, i: usize) -> AnnotationRow<'_> {
         let g = self.geometry[i];
         let start = if i == 0 {
@@ -349,6 +390,7 @@ impl AnnotationTable {
             num_radar_pts: self.num_radar_pts[i],
         }
     }
+    /// All records in file order.
     pub fn iter(&self) -> impl Iterator<Item = AnnotationRow<'_>> {
         (0..self.len()).map(|i| self.get(i))
     }

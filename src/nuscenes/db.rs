@@ -20,6 +20,7 @@ use super::tables::*;
 use super::token::Token;
 use crate::geometry::isometry_from_wxyz;
 
+/// The 13 tables of a nuScenes version folder, by file stem (`sample` is `sample.json`).
 pub const TABLE_NAMES: [&str; 13] = [
     "attribute",
     "calibrated_sensor",
@@ -38,7 +39,9 @@ pub const TABLE_NAMES: [&str; 13] = [
 
 /// A table record: knows its table name and its own token.
 pub trait Record: DeserializeOwned + Send {
+    /// The table's name, its file stem (`sample` for `sample.json`).
     const TABLE: &'static str;
+    /// The record's own token.
     fn token(&self) -> &Token<Self>
     where
         Self: Sized;
@@ -110,18 +113,23 @@ impl<T: Record> Table<T> {
         })
     }
 
+    /// The records in file order; a position is an index into this slice.
     pub fn records(&self) -> &[T] {
         &self.records
     }
+    /// Number of records.
     pub fn len(&self) -> usize {
         self.records.len()
     }
+    /// Whether the table has no records.
     pub fn is_empty(&self) -> bool {
         self.records.is_empty()
     }
+    /// Position in [`Table::records`] of the record with `token`.
     pub fn index_of(&self, token: &Token<T>) -> Option<usize> {
         self.index.get(token).copied()
     }
+    /// The record with `token`, if there is one.
     pub fn get(&self, token: &Token<T>) -> Option<&T> {
         self.index_of(token).map(|i| &self.records[i])
     }
@@ -129,6 +137,7 @@ impl<T: Record> Table<T> {
     pub fn index_of_str(&self, token: &str) -> Option<usize> {
         self.index.get(token).copied()
     }
+    /// The JSON file the table was read from.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -185,6 +194,7 @@ pub const AUTO_CACHE_MIN_BYTES: u64 = 64 << 20;
 /// How to load.
 #[derive(Debug, Clone, Default)]
 pub struct LoadOptions {
+    /// Whether and where to keep the cache of the big tables (default [`TableCache::Auto`]).
     pub cache: TableCache,
 }
 
@@ -197,9 +207,19 @@ pub enum CacheStatus {
     /// The big tables came from this cache.
     Hit(PathBuf),
     /// Loaded from JSON and wrote this cache (`reason`: why the old one, if any, was not used).
-    Written { path: PathBuf, reason: String },
+    Written {
+        /// The cache file written.
+        path: PathBuf,
+        /// Why the cache there was not read, e.g. `no cache yet`.
+        reason: String,
+    },
     /// Loaded from JSON; the cache could not be written (`reason`).
-    Unwritable { path: PathBuf, reason: String },
+    Unwritable {
+        /// The cache file that could not be written.
+        path: PathBuf,
+        /// The error that stopped the write.
+        reason: String,
+    },
 }
 
 /// The links of the big tables whose dangling counts the cache keeps, in order.
@@ -220,20 +240,36 @@ pub(crate) const BIG_TABLE_LINKS: [(&str, &str); 6] = [
 /// [`AnnotationTable`]).
 #[derive(Debug)]
 pub struct NuScenes {
+    /// The dataset root: it holds the version folder, and sample_data filenames are
+    /// relative to it.
     pub dataroot: PathBuf,
+    /// The version folder under the dataroot, e.g. `v1.0-mini`.
     pub version: String,
+    /// `attribute.json`: object properties such as `vehicle.moving`.
     pub attribute: Table<Attribute>,
+    /// `calibrated_sensor.json`: sensor poses in the ego frame and camera intrinsics.
     pub calibrated_sensor: Table<CalibratedSensor>,
+    /// `category.json`: object classes.
     pub category: Table<Category>,
+    /// `ego_pose.json`: vehicle poses in the global frame.
     pub ego_pose: EgoPoseTable,
+    /// `instance.json`: the annotated objects, each with its track of annotations.
     pub instance: Table<Instance>,
+    /// `log.json`: the recorded drives and their locations.
     pub log: Table<Log>,
+    /// `map.json`: map masks and the logs recorded on them.
     pub map: Table<Map>,
+    /// `sample.json`: the annotated key frames.
     pub sample: Table<Sample>,
+    /// `sample_annotation.json`: the 3D boxes in the global frame, one per object and sample.
     pub sample_annotation: AnnotationTable,
+    /// `sample_data.json`: every camera image and lidar or radar sweep.
     pub sample_data: SampleDataTable,
+    /// `scene.json`: the scenes, each a chain of samples.
     pub scene: Table<Scene>,
+    /// `sensor.json`: the sensor channels.
     pub sensor: Table<Sensor>,
+    /// `visibility.json`: the visibility bins of annotations.
     pub visibility: Table<Visibility>,
     /// `ego_from_sensor` of each calibrated_sensor record, by position.
     pub(crate) ego_from_sensor: Vec<Isometry3<f64>>,
@@ -258,6 +294,8 @@ pub struct NuScenes {
 /// (sample_token, instance_token, ego_pose_token, ...) must resolve.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct LoadReport {
+    /// How many links dangle, per (table, field), e.g. `("sample_data", "prev")`; only
+    /// fields with at least one are listed.
     pub dangling_links: std::collections::BTreeMap<(&'static str, &'static str), usize>,
     /// Whether the big tables came from the cache.
     pub cache: CacheStatus,
@@ -267,6 +305,7 @@ impl LoadReport {
     fn count_link(&mut self, table: &'static str, field: &'static str) {
         *self.dangling_links.entry((table, field)).or_default() += 1;
     }
+    /// Dangling links of all tables and fields together.
     pub fn total_dangling_links(&self) -> usize {
         self.dangling_links.values().sum()
     }

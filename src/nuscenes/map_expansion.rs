@@ -15,61 +15,97 @@ use std::path::{Path, PathBuf};
 use crate::json_location::JsonLocation;
 use serde::{Deserialize, Serialize};
 
+/// Errors reading a map-expansion file ([`MapExpansion::load`]).
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
+    /// The file could not be read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The map-expansion file.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// The file is not valid JSON, or a layer saqa reads is missing or malformed.
     #[error("{}:{line}:{column}: {message}", path.display())]
     Json {
+        /// The map-expansion file.
         path: PathBuf,
+        /// Line of the error in the file, counted from 1.
         line: usize,
+        /// Column of the error in its line, counted from 1.
         column: usize,
+        /// The parser's message, without the location.
         message: String,
     },
+    /// The file's `version` is below 1.3 (`path` is the file, `found` its version).
     #[error("{}: map expansion version {found:?}; saqa reads 1.3 and later (nuscenes-devkit refuses older files too)", path.display())]
-    Version { path: PathBuf, found: String },
+    Version {
+        /// The map-expansion file.
+        path: PathBuf,
+        /// The version the file states.
+        found: String,
+    },
+    /// A record names a node or polygon that is not in the file, or a polygon has fewer than
+    /// 3 exterior nodes.
     #[error("{}: {layer} record {index} (token {token}): {message}", path.display())]
     Record {
+        /// The map-expansion file.
         path: PathBuf,
+        /// The layer of the record: `polygon`, `drivable_area`, `road_segment` or `lane`.
         layer: &'static str,
+        /// Position of the record in its layer, counted from 0.
         index: usize,
+        /// Token of the record.
         token: String,
+        /// What is wrong with the record.
         message: String,
     },
 }
 
+/// A `node` record: one point of the map that polygons are made of.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawNode {
+    /// Token that polygons name the node by.
     pub token: String,
+    /// Global x, metres.
     pub x: f64,
+    /// Global y, metres.
     pub y: f64,
 }
 
+/// A hole of a polygon: a ring of nodes.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawHole {
+    /// Tokens of the hole's nodes, in ring order.
     pub node_tokens: Vec<String>,
 }
 
+/// A `polygon` record: an exterior ring of nodes and its holes.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawPolygon {
     /// `null` in some real v1.3 polygons (nothing can name them).
     pub token: Option<String>,
+    /// Tokens of the exterior's nodes, in ring order (at least 3 in a polygon with a token).
     pub exterior_node_tokens: Vec<String>,
+    /// Rings cut out of the exterior (none when the key is absent).
     #[serde(default)]
     pub holes: Vec<RawHole>,
 }
 
+/// A `drivable_area` record: the polygons of one drivable area.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawDrivableArea {
+    /// Token of the record.
     pub token: String,
+    /// Tokens of its polygons; a `null` or `""` entry names none.
     pub polygon_tokens: Vec<Option<String>>,
 }
 
+/// A `road_segment` or `lane` record: a token and its one polygon.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawPolygonRecord {
+    /// Token of the record.
     pub token: String,
     /// `null` or `""` when the record has no polygon.
     #[serde(default)]
@@ -79,13 +115,19 @@ pub struct RawPolygonRecord {
 /// The layers of a map-expansion file that saqa reads.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawMapExpansion {
+    /// The file's `version`, e.g. `1.3` (empty when absent; such a file is taken as current).
     #[serde(default)]
     pub version: String,
+    /// The `node` layer: the points the polygons are made of.
     pub node: Vec<RawNode>,
+    /// The `polygon` layer.
     pub polygon: Vec<RawPolygon>,
+    /// The `drivable_area` layer.
     pub drivable_area: Vec<RawDrivableArea>,
+    /// The `road_segment` layer (empty when absent).
     #[serde(default)]
     pub road_segment: Vec<RawPolygonRecord>,
+    /// The `lane` layer (empty when absent).
     #[serde(default)]
     pub lane: Vec<RawPolygonRecord>,
 }
@@ -96,10 +138,13 @@ pub type MapPolygon = crate::geometry::PolygonWithHoles;
 /// The resolved polygons of one location.
 #[derive(Debug, Clone)]
 pub struct MapExpansion {
+    /// The location the map was loaded for, e.g. `singapore-onenorth`.
     pub location: String,
     /// All polygons of all `drivable_area` records, in file order.
     pub drivable_area: Vec<MapPolygon>,
+    /// The polygons of all `road_segment` records that name one, in file order.
     pub road_segments: Vec<MapPolygon>,
+    /// The polygons of all `lane` records that name one, in file order.
     pub lanes: Vec<MapPolygon>,
     /// Records of the read layers that name no polygon (`null` or `""`).
     pub without_polygon: usize,
@@ -129,6 +174,7 @@ pub fn path_for(dataroot: &Path, location: &str) -> PathBuf {
 }
 
 impl MapExpansion {
+    /// Read the map expansion of `location`: `DATAROOT/maps/expansion/<location>.json`.
     pub fn load(dataroot: &Path, location: &str) -> Result<Self, MapError> {
         Self::load_file(&path_for(dataroot, location), location)
     }

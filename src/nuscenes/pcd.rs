@@ -8,6 +8,7 @@ use super::error::LoadError;
 /// A raw point in the LIDAR_TOP frame: `[x, y, z, intensity, ring]`.
 pub type RawPoint = [f32; 5];
 
+/// Read a `.pcd.bin` lidar sweep as raw points in the sensor frame.
 pub fn read_pcd_bin(path: &Path) -> Result<Vec<RawPoint>, LoadError> {
     crate::files::regular_file(path).map_err(|problem| LoadError::NotAFile {
         path: path.to_path_buf(),

@@ -25,17 +25,25 @@ pub fn timestamp_us<'de, D: Deserializer<'de>>(d: D) -> Result<i64, D::Error> {
     }
 }
 
+/// An `attribute.json` record: a property of an object that can change while its
+/// category stays, e.g. `vehicle.moving`.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Attribute {
+    /// Token that annotations name in `attribute_tokens`.
     pub token: Token<Attribute>,
+    /// Attribute name, e.g. `vehicle.parked`.
     pub name: String,
+    /// Free-text description (empty when absent).
     #[serde(default)]
     pub description: String,
 }
 
+/// A `calibrated_sensor.json` record: the calibration of one sensor on one vehicle.
 #[derive(Debug, Clone, Deserialize)]
 pub struct CalibratedSensor {
+    /// Token that sample_data records name as `calibrated_sensor_token`.
     pub token: Token<CalibratedSensor>,
+    /// Token of the sensor this calibrates.
     pub sensor_token: Token<Sensor>,
     /// Sensor position in the ego frame, metres.
     pub translation: Vec<f64>,
@@ -46,79 +54,125 @@ pub struct CalibratedSensor {
     pub camera_intrinsic: Vec<Vec<f64>>,
 }
 
+/// A `category.json` record: an object class, e.g. `vehicle.car`.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Category {
+    /// Token that instances name as `category_token`.
     pub token: Token<Category>,
+    /// Category name, subcategories after dots, e.g. `human.pedestrian.adult`.
     pub name: String,
+    /// Free-text description (empty when absent).
     #[serde(default)]
     pub description: String,
 }
 
+/// An `instance.json` record: one object (e.g. a particular vehicle), with its track of
+/// annotations across a scene.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Instance {
+    /// Token that annotations name as `instance_token`.
     pub token: Token<Instance>,
+    /// Token of the object's category.
     pub category_token: Token<Category>,
+    /// Number of annotations of the object.
     pub nbr_annotations: i64,
+    /// Token of the object's first annotation (may be absent from a trimmed database).
     pub first_annotation_token: Token<super::compact::AnnotationTable>,
+    /// Token of the object's last annotation (may be absent from a trimmed database).
     pub last_annotation_token: Token<super::compact::AnnotationTable>,
 }
 
+/// A `log.json` record: one recorded drive, which scenes are cut from.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Log {
+    /// Token that scenes and maps name the log by.
     pub token: Token<Log>,
+    /// Name of the recorded log file (empty when absent).
     #[serde(default)]
     pub logfile: String,
+    /// Name of the vehicle that recorded the log (empty when absent).
     #[serde(default)]
     pub vehicle: String,
+    /// Date of the recording, `YYYY-MM-DD` (empty when absent).
     #[serde(default)]
     pub date_captured: String,
+    /// Where the log was recorded, e.g. `singapore-onenorth`; names the map-expansion file.
     pub location: String,
 }
 
+/// A `map.json` record: a map mask and the logs recorded on it.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Map {
+    /// Token of the map.
     pub token: Token<Map>,
+    /// Tokens of the logs recorded on this map.
     pub log_tokens: Vec<Token<Log>>,
+    /// Map category, e.g. `semantic_prior` (empty when absent).
     #[serde(default)]
     pub category: String,
+    /// The map mask image, relative to the dataroot.
     pub filename: String,
 }
 
+/// A `sample.json` record: an annotated key frame of a scene (2 Hz in nuScenes).
 #[derive(Debug, Clone, Deserialize)]
 pub struct Sample {
+    /// Token that sample_data records and annotations name as `sample_token`.
     pub token: Token<Sample>,
+    /// Time of the key frame, microseconds since the epoch.
     #[serde(deserialize_with = "timestamp_us")]
     pub timestamp: i64,
+    /// Token of the scene the sample belongs to.
     pub scene_token: Token<Scene>,
+    /// The previous sample of the scene; `None` for the first (and, in a loaded database,
+    /// where the link named no sample of the table).
     #[serde(deserialize_with = "optional_token")]
     pub prev: Option<Token<Sample>>,
+    /// The next sample of the scene; `None` for the last (and, in a loaded database, where
+    /// the link named no sample of the table).
     #[serde(deserialize_with = "optional_token")]
     pub next: Option<Token<Sample>>,
 }
 
+/// A `scene.json` record: a stretch of one log (20 s in nuScenes), a chain of samples.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Scene {
+    /// Token that samples name as `scene_token`.
     pub token: Token<Scene>,
+    /// Token of the log the scene was cut from.
     pub log_token: Token<Log>,
+    /// Number of samples in the scene.
     pub nbr_samples: i64,
+    /// Token of the scene's first sample (may be absent from a trimmed database).
     pub first_sample_token: Token<Sample>,
+    /// Token of the scene's last sample (may be absent from a trimmed database).
     pub last_sample_token: Token<Sample>,
+    /// Scene name, e.g. `scene-0061`; unique within a database, as splits list scenes by name.
     pub name: String,
+    /// Free-text description (empty when absent).
     #[serde(default)]
     pub description: String,
 }
 
+/// A `sensor.json` record: one sensor channel of the vehicle.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Sensor {
+    /// Token that calibrated_sensor records name as `sensor_token`.
     pub token: Token<Sensor>,
+    /// Sensor channel, e.g. `CAM_FRONT` or `LIDAR_TOP`.
     pub channel: String,
+    /// Sensor modality: `camera`, `lidar` or `radar`.
     pub modality: String,
 }
 
+/// A `visibility.json` record: a bin of how much of an object the cameras see.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Visibility {
+    /// Token that annotations name as `visibility_token`.
     pub token: Token<Visibility>,
+    /// The visibility bin, e.g. `v0-40` (0 to 40 % visible).
     pub level: String,
+    /// Free-text description (empty when absent).
     #[serde(default)]
     pub description: String,
 }

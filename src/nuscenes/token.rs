@@ -14,12 +14,14 @@ pub struct Token<T> {
 }
 
 impl<T> Token<T> {
+    /// A token of table `T` with this text (not checked: any string is taken).
     pub fn new(value: impl Into<Box<str>>) -> Self {
         Token {
             value: value.into(),
             table: PhantomData,
         }
     }
+    /// The token's text.
     pub fn as_str(&self) -> &str {
         &self.value
     }

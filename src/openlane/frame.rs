@@ -20,10 +20,15 @@ use crate::geometry::isometry_from_matrix;
 /// The on-disk frame, field for field (also used by the example-data writer).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawFrame {
+    /// The release's format version string, e.g. `v2.0` (not checked).
     pub version: String,
+    /// The segment (driving sequence) this frame belongs to.
     pub segment_id: String,
+    /// Where the frame came from (its source dataset and scene).
     pub meta_data: RawMetaData,
+    /// The frame's timestamp in microseconds: its CAM_FRONT keyframe's.
     pub timestamp: RawScalar,
+    /// The cameras, by name (`CAM_FRONT`, ...).
     pub sensor: BTreeMap<String, RawSensor>,
     /// ego -> global.
     pub pose: RawPose,
@@ -35,8 +40,10 @@ pub struct RawFrame {
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// The frame's `meta_data`: which dataset and scene it was made from.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawMetaData {
+    /// The source dataset's name, e.g. `nuscenes` (not checked).
     pub source: String,
     /// The nuScenes scene token.
     pub source_id: String,
@@ -49,7 +56,9 @@ pub struct RawMetaData {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum RawScalar {
+    /// A JSON integer.
     Int(i64),
+    /// A JSON string (of digits, for timestamps).
     Text(String),
 }
 
@@ -62,63 +71,84 @@ impl RawScalar {
     }
 }
 
+/// One camera of the frame (`sensor.<name>`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawSensor {
+    /// The camera image, relative to the OpenLane-V2 root (not read by saqa).
     pub image_path: String,
     /// camera -> ego.
     pub extrinsic: RawPose,
+    /// The camera's intrinsics.
     pub intrinsic: RawIntrinsic,
     /// Keys saqa does not read (reported, not used).
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// A camera's intrinsics (`sensor.<name>.intrinsic`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawIntrinsic {
+    /// The 3x3 camera matrix, row-major, in pixels.
     #[serde(rename = "K")]
     pub k: Vec<Vec<f64>>,
+    /// Lens distortion coefficients, any number of them (not used).
     pub distortion: Vec<f64>,
     /// Keys saqa does not read (reported, not used).
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// A rigid transform as the file stores it (`pose`, `extrinsic`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawPose {
     /// 3x3, row-major.
     pub rotation: Vec<Vec<f64>>,
+    /// `[x, y, z]`, metres.
     pub translation: Vec<f64>,
     /// Keys saqa does not read (reported, not used).
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// The frame's `annotation`: lanes, traffic elements and their topology.
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]
 pub struct RawAnnotation {
+    /// The lane centerlines.
     pub lane_centerline: Vec<RawLane>,
+    /// The traffic lights and signs in the front image.
     pub traffic_element: Vec<RawTrafficElement>,
+    /// Lane-to-lane topology, one row and one column per centerline (shape checked).
     pub topology_lclc: Vec<Vec<f64>>,
+    /// Lane-to-traffic-element topology: a row per centerline, a column per
+    /// traffic element (shape checked).
     pub topology_lcte: Vec<Vec<f64>>,
     /// Keys saqa does not read (reported, not used).
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// One `lane_centerline` entry.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawLane {
+    /// The lane's id within the frame (an integer or a string).
     pub id: RawScalar,
     /// `[x, y, z]` in the frame's ego frame, along the driving direction.
     pub points: Vec<Vec<f64>>,
+    /// Whether the lane is part of an intersection or a connector through one.
     pub is_intersection_or_connector: bool,
     /// Keys saqa does not read (reported, not used).
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub extra: BTreeMap<String, serde_json::Value>,
 }
 
+/// One `traffic_element` entry: a traffic light or sign in the front image.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RawTrafficElement {
+    /// The element's id within the frame (an integer or a string).
     pub id: RawScalar,
+    /// The OpenLane-V2 category code (not used by saqa).
     pub category: i64,
+    /// The OpenLane-V2 attribute code (not used by saqa).
     pub attribute: i64,
     /// `[[x1, y1], [x2, y2]]` in the front image, pixels.
     pub points: Vec<Vec<f64>>,
@@ -130,12 +160,17 @@ pub struct RawTrafficElement {
 /// A frame with its transforms checked and converted.
 #[derive(Debug, Clone)]
 pub struct Frame {
+    /// The segment (driving sequence) this frame belongs to.
     pub segment_id: String,
+    /// The nuScenes scene token (`meta_data.source_id`).
     pub scene_token: String,
+    /// The frame's timestamp, microseconds: its CAM_FRONT keyframe's.
     pub timestamp_us: i64,
+    /// The frame's ego pose: from its own ego frame to the global frame.
     pub global_from_ego: Isometry3<f64>,
     /// Per camera name: (ego_from_camera, intrinsic).
     pub cameras: BTreeMap<String, (Isometry3<f64>, Matrix3<f64>)>,
+    /// The lane centerlines, in file order (none without an `annotation`).
     pub lanes: Vec<FrameLane>,
     /// Whether the frame has an `annotation` (test-split frames do not).
     pub has_annotation: bool,
@@ -147,12 +182,17 @@ pub struct Frame {
 /// A centerline in the frame's own ego frame.
 #[derive(Debug, Clone)]
 pub struct FrameLane {
+    /// The lane's id as text (integer ids in decimal).
     pub id: String,
+    /// At least two points, metres, in the frame's own ego frame, along the
+    /// driving direction.
     pub points_in_frame_ego: Vec<Point3<f64>>,
+    /// Whether the lane is part of an intersection or a connector through one.
     pub is_intersection_or_connector: bool,
 }
 
 impl Frame {
+    /// Read one frame file and check it ([`Frame::from_raw`]); errors name the file.
     pub fn load(path: &Path) -> Result<Frame, OpenLaneError> {
         let bytes = std::fs::read(path).map_err(|source| OpenLaneError::Io {
             path: path.to_path_buf(),
@@ -165,6 +205,9 @@ impl Frame {
         })
     }
 
+    /// Check and convert a parsed frame, noting its unknown keys. The error
+    /// names the offending field (timestamp, a pose, a `K`, a topology shape, a
+    /// lane's points).
     pub fn from_raw(raw: RawFrame) -> Result<Frame, String> {
         let mut unknown = std::collections::BTreeSet::new();
         let mut note = |parent: &str, extra: &BTreeMap<String, serde_json::Value>| {

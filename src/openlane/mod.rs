@@ -26,28 +26,50 @@ use nalgebra::{Isometry3, Point3};
 
 use crate::scene::Lane;
 
+/// The index file's name under the OpenLane-V2 root.
 pub const INDEX_FILE: &str = "data_dict_subset_B.json";
 
+/// Why an OpenLane-V2 index or frame file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenLaneError {
+    /// A file could not be read.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// A file is not JSON of the expected structure.
     #[error("{}:{line}:{column}: {message}", path.display())]
     Json {
+        /// The file.
         path: PathBuf,
+        /// Line of the error, 1-based.
         line: usize,
+        /// Column of the error, 1-based.
         column: usize,
+        /// serde_json's message, without its location.
         message: String,
     },
+    /// A file parsed but its content is invalid (a split or segment key that is
+    /// not a plain folder name, a frame name that is not `<timestamp>.json`, a
+    /// timestamp listed twice, a bad pose, matrix, topology or lane).
     #[error("{}: {message}", path.display())]
-    Format { path: PathBuf, message: String },
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// The frame at a sample's CAM_FRONT timestamp belongs to another scene.
     #[error("{}: frame belongs to scene {found:?}, expected {expected:?} (same CAM_FRONT timestamp, other scene)", path.display())]
     SceneMismatch {
+        /// The frame file.
         path: PathBuf,
+        /// The sample's scene token.
         expected: String,
+        /// The frame's scene token (`meta_data.source_id`).
         found: String,
     },
 }
@@ -144,6 +166,7 @@ impl SubsetIndex {
         })
     }
 
+    /// The index file this was read from.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -156,6 +179,7 @@ impl SubsetIndex {
             .clone()
     }
 
+    /// The split names of the index (e.g. `train`, `val`, `test`), sorted.
     pub fn split_names(&self) -> impl Iterator<Item = &str> {
         self.splits.keys().map(String::as_str)
     }
@@ -172,6 +196,8 @@ impl SubsetIndex {
             .map(|(s, g)| (s.as_str(), g.as_str()))
     }
 
+    /// Where a frame's file is: `root/<split>/<segment>/info/<timestamp>.json`
+    /// (whether or not it exists).
     pub fn frame_path(&self, split: &str, segment: &str, timestamp_us: i64) -> PathBuf {
         self.root
             .join(split)

@@ -9,15 +9,22 @@ use crate::geometry::{Box3, Pinhole, Rect, image_box_of_points};
 /// The six surround cameras, in the order saqa lists them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum CameraChannel {
+    /// `CAM_FRONT`.
     Front,
+    /// `CAM_FRONT_RIGHT`.
     FrontRight,
+    /// `CAM_FRONT_LEFT`.
     FrontLeft,
+    /// `CAM_BACK`.
     Back,
+    /// `CAM_BACK_LEFT`.
     BackLeft,
+    /// `CAM_BACK_RIGHT`.
     BackRight,
 }
 
 impl CameraChannel {
+    /// All six, in the order saqa lists them.
     pub const ALL: [CameraChannel; 6] = [
         CameraChannel::Front,
         CameraChannel::FrontRight,
@@ -39,6 +46,7 @@ impl CameraChannel {
         }
     }
 
+    /// The camera with this nuScenes channel name, or `None`.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|c| c.name() == name)
     }
@@ -73,13 +81,16 @@ impl std::fmt::Display for CameraChannel {
 /// One camera of the keyframe.
 #[derive(Debug, Clone)]
 pub struct CameraView {
+    /// Which camera this is.
     pub channel: CameraChannel,
+    /// The intrinsics and the image size in pixels.
     pub pinhole: Pinhole,
     /// The image file, under the dataroot.
     pub image_path: PathBuf,
     /// The image file relative to the dataroot, as `sample_data.filename`
     /// gives it (`samples/CAM_FRONT/...jpg`, Lyft's `images/...jpeg`).
     pub image_file: String,
+    /// The image's own timestamp (its sample_data), microseconds.
     pub timestamp_us: i64,
     /// From the SAMPLE's ego frame to this camera. It includes the ego's motion
     /// between the lidar and camera timestamps (each sample_data has its own pose).

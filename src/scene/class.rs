@@ -6,19 +6,30 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum DetectionClass {
+    /// `car` (nuScenes `vehicle.car`).
     Car,
+    /// `truck` (nuScenes `vehicle.truck`).
     Truck,
+    /// `bus` (nuScenes `vehicle.bus.bendy` and `vehicle.bus.rigid`).
     Bus,
+    /// `trailer` (nuScenes `vehicle.trailer`).
     Trailer,
+    /// `construction_vehicle` (nuScenes `vehicle.construction`).
     ConstructionVehicle,
+    /// `pedestrian`: adults, children, construction workers, police officers.
     Pedestrian,
+    /// `motorcycle` (nuScenes `vehicle.motorcycle`).
     Motorcycle,
+    /// `bicycle` (nuScenes `vehicle.bicycle`).
     Bicycle,
+    /// `traffic_cone` (nuScenes `movable_object.trafficcone`).
     TrafficCone,
+    /// `barrier` (nuScenes `movable_object.barrier`).
     Barrier,
 }
 
 impl DetectionClass {
+    /// All ten, in nuScenes' detection order.
     pub const ALL: [DetectionClass; 10] = [
         DetectionClass::Car,
         DetectionClass::Truck,
@@ -32,6 +43,7 @@ impl DetectionClass {
         DetectionClass::Barrier,
     ];
 
+    /// The detection name, e.g. `traffic_cone` (also its serialized form).
     pub fn name(self) -> &'static str {
         match self {
             DetectionClass::Car => "car",
@@ -47,6 +59,7 @@ impl DetectionClass {
         }
     }
 
+    /// The class with this detection name, or `None`.
     pub fn from_name(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|c| c.name() == name)
     }
@@ -90,6 +103,7 @@ pub enum Visibility {
 }
 
 impl Visibility {
+    /// The visibility of a level 1 to 4 (the nuScenes visibility token), or `None`.
     pub fn from_level(level: u8) -> Option<Self> {
         Some(match level {
             1 => Visibility::V0To40,
@@ -99,6 +113,7 @@ impl Visibility {
             _ => return None,
         })
     }
+    /// The level, 1 to 4 (the nuScenes visibility token).
     pub fn level(self) -> u8 {
         self as u8
     }

@@ -33,6 +33,7 @@ enum TokenRepr {
 }
 
 impl AnnotationId {
+    /// The id of a token (no allocation up to 64 bytes).
     pub fn new(token: &str) -> Self {
         AnnotationId(if token.len() <= 64 {
             let mut bytes = [0u8; 64];
@@ -45,6 +46,7 @@ impl AnnotationId {
             TokenRepr::Heap(token.into())
         })
     }
+    /// The token as text.
     pub fn as_str(&self) -> &str {
         match &self.0 {
             TokenRepr::Inline { len, bytes } => {
@@ -94,12 +96,15 @@ pub struct InstanceId(pub String);
 /// One annotated object of the keyframe.
 #[derive(Debug, Clone)]
 pub struct Object {
+    /// This annotation's token.
     pub annotation: AnnotationId,
+    /// The tracked object it is an annotation of.
     pub instance: InstanceId,
     /// The detection class, or `None` for categories that are not targets.
     pub class: Option<DetectionClass>,
     /// The general category name, e.g. `vehicle.car`.
     pub category: String,
+    /// The 3D box in the ego frame, metres.
     pub box_in_ego: Box3,
     /// Ground-plane velocity in the ego frame, m/s: the instance's centre
     /// difference over its neighbours (nuscenes-devkit `box_velocity`);
@@ -107,7 +112,9 @@ pub struct Object {
     pub velocity_in_ego_mps: Option<[f64; 2]>,
     /// Lidar points in the box; `None` where the dataset did not count (Lyft's -1).
     pub num_lidar_pts: Option<u32>,
+    /// Radar points in the box; `None` where the dataset gives a negative count.
     pub num_radar_pts: Option<u32>,
+    /// The visibility level; `None` where the annotation gives none.
     pub visibility: Option<Visibility>,
     /// The 2D box in each camera where it is non-empty, sorted by camera.
     pub boxes_2d: Vec<(CameraChannel, Rect)>,
@@ -117,10 +124,12 @@ pub struct Object {
 }
 
 impl Object {
+    /// Heading of the box in the ego frame, radians in (-pi, pi].
     pub fn yaw_rad(&self) -> f64 {
         self.box_in_ego.yaw_rad()
     }
 
+    /// The 2D box in one camera's image, pixels, or `None` where it has none there.
     pub fn box_2d(&self, camera: CameraChannel) -> Option<Rect> {
         self.boxes_2d
             .iter()
@@ -145,6 +154,7 @@ impl Object {
 /// An instance's annotation at a later keyframe.
 #[derive(Debug, Clone)]
 pub struct FutureBox {
+    /// The later annotation's token.
     pub annotation: AnnotationId,
     /// Time after the current keyframe, microseconds.
     pub dt_us: i64,
@@ -155,23 +165,31 @@ pub struct FutureBox {
 /// The ego pose at a later keyframe of the same scene, in the current ego frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EgoWaypoint {
+    /// Time after the current keyframe, microseconds.
     pub dt_us: i64,
+    /// Ego position in the current ego frame, metres.
     pub position_m: Point3<f64>,
+    /// Ego heading in the current ego frame, radians counter-clockwise from +x.
     pub yaw_rad: f64,
 }
 
 /// A lidar point in the ego frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LidarPoint {
+    /// Position in the ego frame, metres.
     pub xyz_in_ego: [f32; 3],
+    /// Return intensity, as the sweep file stores it.
     pub intensity: f32,
+    /// Index of the laser ring that measured the point, as the sweep stores it.
     pub ring: f32,
 }
 
 /// The LIDAR_TOP sweep of the keyframe.
 #[derive(Debug, Clone)]
 pub struct LidarSweep {
+    /// The `.pcd.bin` file, under the dataroot.
     pub path: std::path::PathBuf,
+    /// From the ego frame to the LIDAR_TOP sensor frame.
     pub lidar_from_ego: Isometry3<f64>,
     /// `None` until loaded (building a scene may skip the points).
     pub points: Option<Vec<LidarPoint>>,
@@ -180,24 +198,35 @@ pub struct LidarSweep {
 /// A lane centerline in the ego frame, ordered along the driving direction.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Lane {
+    /// The OpenLane-V2 lane id, as text.
     pub id: String,
+    /// At least two centerline points in the ego frame, metres.
     pub points_in_ego: Vec<Point3<f64>>,
+    /// Whether the lane is part of an intersection or a connector through one.
     pub is_intersection_or_connector: bool,
 }
 
 /// One keyframe in its ego frame.
 #[derive(Debug, Clone)]
 pub struct Scene {
+    /// The nuScenes sample token of this keyframe.
     pub sample_token: String,
+    /// The token of the scene it belongs to.
     pub scene_token: String,
+    /// The scene's name, e.g. `scene-0061`.
     pub scene_name: String,
+    /// The keyframe's timestamp, microseconds.
     pub timestamp_us: i64,
+    /// The location of the scene's log, e.g. `singapore-onenorth`.
     pub location: String,
+    /// From the global frame to this ego frame (the inverse of the LIDAR_TOP
+    /// sample_data's ego pose).
     pub ego_from_global: Isometry3<f64>,
     /// Sorted by annotation token.
     pub objects: Vec<Object>,
     /// In [`CameraChannel::ALL`] order; a dataset may lack some.
     pub cameras: Vec<CameraView>,
+    /// The keyframe's LIDAR_TOP sweep.
     pub lidar: LidarSweep,
     /// The following keyframes of the scene, in time order.
     pub ego_future: Vec<EgoWaypoint>,
@@ -206,6 +235,7 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The view of one camera, or `None` where the dataset lacks it.
     pub fn camera(&self, channel: CameraChannel) -> Option<&CameraView> {
         self.cameras.iter().find(|c| c.channel == channel)
     }

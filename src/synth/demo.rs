@@ -19,6 +19,7 @@ use rand::{Rng, RngExt, SeedableRng};
 
 use super::world::{self, Actor, Kind, Road, SceneSpec};
 
+/// The `README.md` written at the root of the demo world.
 pub const README: &str = "# Fusion-model training world (generated)\n\n\
 Written by `saqa synth --preset demo` for `saqa train`: procedurally laid out scenes of 10 \
 keyframes (the first ones `train`, the rest `val` in `nuscenes/splits.json`), in the same \

@@ -36,20 +36,28 @@ use super::write::{
 };
 use crate::seed::{hash64, token32};
 
+/// The version folder of the tables under the dataroot.
 pub const VERSION: &str = "v1.0-trainval";
 
 /// Record counts of nuScenes v1.0-trainval.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Counts {
+    /// `scene` records.
     pub scenes: usize,
+    /// `log` records, which the scenes are spread over.
     pub logs: usize,
+    /// `sample` records (keyframes).
     pub samples: usize,
+    /// `instance` records (tracked objects).
     pub instances: usize,
+    /// `sample_annotation` records.
     pub annotations: usize,
+    /// `sample_data` records (cameras, LIDAR_TOP and radars; keyframes and sweeps).
     pub sample_data: usize,
 }
 
 impl Counts {
+    /// The record counts of nuScenes v1.0-trainval.
     pub const TRAINVAL: Counts = Counts {
         scenes: 850,
         logs: 68,
@@ -433,6 +441,7 @@ fn sensor_token(channel: &str) -> String {
 fn log_token(l: usize) -> String {
     token32(&["trainval-log", &l.to_string()])
 }
+/// The name of scene `s`, counting from 0: `scene-0001` for 0.
 pub fn scene_name(s: usize) -> String {
     format!("scene-{:04}", s + 1)
 }

@@ -8,18 +8,23 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 use crate::geometry::Box3;
 use crate::scene::CameraChannel;
 
+/// Width of one travel lane, metres.
 pub const LANE_WIDTH_M: f64 = 3.5;
 /// Shoulder beyond the outer lane edge (drivable), then the sidewalk.
 pub const SHOULDER_M: f64 = 2.0;
+/// Width of the sidewalk beyond the shoulder, metres.
 pub const SIDEWALK_M: f64 = 3.0;
 
 /// A road of constant curvature: s along it, d to its left.
 #[derive(Debug, Clone, Copy)]
 pub struct Road {
+    /// Global (x, y) of the centreline at s = 0, metres.
     pub origin: [f64; 2],
+    /// Heading of the centreline at s = 0, radians counter-clockwise from global +x.
     pub heading0_rad: f64,
     /// 1/m, positive turns left; 0 is straight.
     pub curvature: f64,
+    /// Length of the road along s, metres.
     pub length_m: f64,
     /// Travel lanes in each direction.
     pub lanes_per_direction: u32,
@@ -50,6 +55,7 @@ impl Road {
         self.road_half_width() + SIDEWALK_M
     }
 
+    /// Heading of the centreline at arc length `s` (metres), radians, not wrapped.
     pub fn heading(&self, s: f64) -> f64 {
         self.heading0_rad + self.curvature * s
     }
@@ -107,92 +113,108 @@ impl Road {
 /// What kind of thing an actor is: its category, size and colour.
 #[derive(Debug, Clone, Copy)]
 pub struct Kind {
+    /// The nuScenes category name, e.g. `vehicle.car`.
     pub category: &'static str,
     /// Width, length, height, metres (nuScenes order).
     pub size_wlh: [f64; 3],
+    /// Colour in the rendered camera images.
     pub rgb: [u8; 3],
     /// Lidar return intensity.
     pub intensity: f32,
 }
 
+/// A red car.
 pub const CAR: Kind = Kind {
     category: "vehicle.car",
     size_wlh: [1.9, 4.6, 1.6],
     rgb: [170, 40, 45],
     intensity: 35.0,
 };
+/// A blue car.
 pub const CAR_BLUE: Kind = Kind {
     category: "vehicle.car",
     size_wlh: [1.8, 4.3, 1.5],
     rgb: [40, 70, 160],
     intensity: 30.0,
 };
+/// A white car.
 pub const CAR_WHITE: Kind = Kind {
     category: "vehicle.car",
     size_wlh: [1.95, 4.8, 1.7],
     rgb: [215, 215, 210],
     intensity: 60.0,
 };
+/// A yellow truck.
 pub const TRUCK: Kind = Kind {
     category: "vehicle.truck",
     size_wlh: [2.5, 7.5, 3.2],
     rgb: [230, 200, 60],
     intensity: 45.0,
 };
+/// A green rigid bus.
 pub const BUS: Kind = Kind {
     category: "vehicle.bus.rigid",
     size_wlh: [2.9, 11.5, 3.4],
     rgb: [60, 150, 90],
     intensity: 50.0,
 };
+/// A grey trailer.
 pub const TRAILER: Kind = Kind {
     category: "vehicle.trailer",
     size_wlh: [2.5, 9.0, 3.6],
     rgb: [140, 140, 150],
     intensity: 40.0,
 };
+/// An orange construction vehicle.
 pub const CONSTRUCTION: Kind = Kind {
     category: "vehicle.construction",
     size_wlh: [2.6, 6.0, 3.0],
     rgb: [240, 150, 20],
     intensity: 45.0,
 };
+/// A black motorcycle.
 pub const MOTORCYCLE: Kind = Kind {
     category: "vehicle.motorcycle",
     size_wlh: [0.8, 2.1, 1.5],
     rgb: [30, 30, 30],
     intensity: 20.0,
 };
+/// A blue bicycle.
 pub const BICYCLE: Kind = Kind {
     category: "vehicle.bicycle",
     size_wlh: [0.6, 1.8, 1.4],
     rgb: [20, 120, 200],
     intensity: 20.0,
 };
+/// An adult pedestrian, in purple.
 pub const ADULT: Kind = Kind {
     category: "human.pedestrian.adult",
     size_wlh: [0.7, 0.75, 1.75],
     rgb: [120, 60, 140],
     intensity: 15.0,
 };
+/// A child pedestrian, in pink.
 pub const CHILD: Kind = Kind {
     category: "human.pedestrian.child",
     size_wlh: [0.5, 0.5, 1.2],
     rgb: [200, 90, 160],
     intensity: 15.0,
 };
+/// An orange traffic cone.
 pub const CONE: Kind = Kind {
     category: "movable_object.trafficcone",
     size_wlh: [0.4, 0.4, 0.75],
     rgb: [250, 110, 20],
     intensity: 80.0,
 };
+/// A white barrier, 2.2 m wide.
 pub const BARRIER: Kind = Kind {
     category: "movable_object.barrier",
     size_wlh: [2.2, 0.5, 1.0],
     rgb: [235, 235, 235],
     intensity: 90.0,
 };
+/// A cart (`movable_object.pushable_pullable`): not a detection class.
 pub const CART: Kind = Kind {
     category: "movable_object.pushable_pullable",
     size_wlh: [0.8, 1.1, 1.1],
@@ -203,9 +225,11 @@ pub const CART: Kind = Kind {
 /// One thing in the world, moving along its road at constant speed.
 #[derive(Debug, Clone, Copy)]
 pub struct Actor {
+    /// What the actor is.
     pub kind: Kind,
     /// Position along the road at t = 0 (the scene's first keyframe), metres.
     pub s0_m: f64,
+    /// Offset to the left of the road centreline, metres (constant).
     pub d_m: f64,
     /// Speed along +s, m/s (negative for oncoming traffic).
     pub speed_mps: f64,
@@ -214,6 +238,7 @@ pub struct Actor {
 }
 
 impl Actor {
+    /// Whether it moves (speed above 0.05 m/s), which sets its nuScenes attribute.
     pub fn moving(&self) -> bool {
         self.speed_mps.abs() > 0.05
     }
@@ -233,6 +258,7 @@ impl Actor {
     }
 }
 
+/// An angle wrapped into (-pi, pi], radians.
 pub fn wrap(a: f64) -> f64 {
     let w = (a + PI).rem_euclid(2.0 * PI) - PI;
     if w <= -PI { w + 2.0 * PI } else { w }
@@ -241,12 +267,19 @@ pub fn wrap(a: f64) -> f64 {
 /// One scene of the example world.
 #[derive(Debug, Clone)]
 pub struct SceneSpec {
+    /// The nuScenes scene name, e.g. `synth-0001`.
     pub name: String,
+    /// The scene's description (nuScenes `scene.description`).
     pub description: String,
+    /// The split it belongs to: `train` or `val`.
     pub split: String,
+    /// The road the ego and every actor move along.
     pub road: Road,
+    /// The ego's position along the road at t = 0, metres.
     pub ego_s0_m: f64,
+    /// The ego's speed along +s, m/s.
     pub ego_speed_mps: f64,
+    /// The scene's objects, the ego not among them.
     pub actors: Vec<Actor>,
     /// Microseconds, first keyframe.
     pub start_us: i64,
@@ -274,20 +307,28 @@ impl SceneSpec {
 /// A camera of the rig: mounting in the ego frame and intrinsics.
 #[derive(Debug, Clone, Copy)]
 pub struct CameraSpec {
+    /// Which camera this is.
     pub channel: CameraChannel,
+    /// Mounting position in the ego frame, metres.
     pub position_m: [f64; 3],
+    /// Mounting yaw in the ego frame, radians counter-clockwise from +x (0 looks forward).
     pub yaw_rad: f64,
+    /// Focal length in pixels, the same along x and y.
     pub focal_px: f64,
     /// Offset from the lidar timestamp at which this camera fires, microseconds.
     pub offset_us: i64,
     /// Image size in pixels (the principal point is its centre).
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
 }
 
+/// Full-size image width in pixels.
 pub const IMAGE_W: u32 = 1600;
+/// Full-size image height in pixels.
 pub const IMAGE_H: u32 = 900;
 
+/// The six cameras of the rig at full size, in [`CameraChannel::ALL`] order.
 pub fn cameras() -> [CameraSpec; 6] {
     let deg = |d: f64| d.to_radians();
     [
@@ -375,6 +416,7 @@ impl CameraSpec {
         )
     }
 
+    /// The camera matrix `K`: focal length `focal_px`, principal point at the image centre.
     pub fn intrinsic(&self) -> Matrix3<f64> {
         Matrix3::new(
             self.focal_px,

@@ -21,15 +21,26 @@ const KEYFRAME_US: i64 = 500_000;
 const ANNOTATION_RANGE_M: f64 = 60.0;
 const JPEG_QUALITY: u8 = 65;
 
+/// Why writing a synthetic world failed.
 #[derive(Debug, thiserror::Error)]
 pub enum SynthError {
+    /// A file or folder could not be created or written.
     #[error("{}: {source}", path.display())]
     Io {
+        /// The file or folder.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// A table, image or map could not be encoded.
     #[error("encoding {}: {message}", path.display())]
-    Encode { path: PathBuf, message: String },
+    Encode {
+        /// The file being written.
+        path: PathBuf,
+        /// The encoder's message.
+        message: String,
+    },
+    /// The output folder could not be prepared or put in place.
     #[error(transparent)]
     Folder(#[from] crate::output::FolderError),
 }
@@ -37,13 +48,21 @@ pub enum SynthError {
 /// What was written.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct SynthSummary {
+    /// Scenes written.
     pub scenes: usize,
+    /// Keyframes (`sample` records) written.
     pub samples: usize,
+    /// `sample_annotation` records written.
     pub annotations: usize,
+    /// Camera JPEGs written (none for the trainval preset).
     pub images: usize,
+    /// LIDAR_TOP `.pcd.bin` sweeps written (none for the trainval preset).
     pub sweeps: usize,
+    /// Points in all the sweeps written.
     pub lidar_points: usize,
+    /// OpenLane-V2 frame files written.
     pub openlane_frames: usize,
+    /// Files written in all.
     pub files: usize,
 }
 
@@ -302,11 +321,16 @@ pub enum Preset {
     /// `val_scenes` procedurally laid out scenes of 10 keyframes, cameras at
     /// 800 x 450, in the same formats as the fixtures (see [`super::demo`]).
     Demo {
+        /// Scenes in the `train` split.
         train_scenes: usize,
+        /// Scenes in the `val` split.
         val_scenes: usize,
     },
     /// Tables at nuScenes v1.0-trainval's record counts times `scale` (no sensor files).
-    Trainval { scale: f64 },
+    Trainval {
+        /// Factor on every record count (1 gives v1.0-trainval's; at least one scene).
+        scale: f64,
+    },
 }
 
 /// Write the world under `out`, atomically: everything goes to a sibling

@@ -102,7 +102,9 @@ impl Default for TaskConfig {
 /// What a task's templates may use: the question's slots, and each answer form with its slots.
 #[derive(Debug, Clone, Copy)]
 pub struct TemplateSpec {
+    /// Slots that every question phrasing must use, exactly.
     pub question_slots: &'static [&'static str],
+    /// Each answer form (e.g. "answer", "none") with the slots its phrasings must use.
     pub answer_forms: &'static [(&'static str, &'static [&'static str])],
 }
 
@@ -129,6 +131,7 @@ pub enum Skip {
 }
 
 impl Skip {
+    /// The reason in words, as the run summary prints it.
     pub fn reason(self) -> &'static str {
         match self {
             Skip::NoLanes => "no lane centerlines",
@@ -147,12 +150,23 @@ impl Skip {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Prompt {
     /// A red arrow pointing at the centre of `box_2d`.
-    Arrow { camera: CameraChannel, box_2d: Rect },
+    Arrow {
+        /// The camera whose image gets the arrow.
+        camera: CameraChannel,
+        /// The object's 2D box in that camera, pixels.
+        box_2d: Rect,
+    },
     /// `box_2d` filled.
-    Mask { camera: CameraChannel, box_2d: Rect },
+    Mask {
+        /// The camera whose image gets the mask.
+        camera: CameraChannel,
+        /// The object's 2D box in that camera, pixels: the region filled.
+        box_2d: Rect,
+    },
 }
 
 impl Prompt {
+    /// The camera whose image the prompt is drawn into.
     pub fn camera(&self) -> CameraChannel {
         match self {
             Prompt::Arrow { camera, .. } | Prompt::Mask { camera, .. } => *camera,
@@ -163,18 +177,27 @@ impl Prompt {
 /// What a task draws: slot values, the answer form, image prompts, the target.
 #[derive(Debug, Clone)]
 pub struct Draft {
+    /// Values of the question's slots, by slot name.
     pub question: BTreeMap<&'static str, String>,
+    /// The answer form that phrases the answer (e.g. "answer", "none").
     pub answer_form: &'static str,
+    /// Values of that answer form's slots, by slot name.
     pub answer: BTreeMap<&'static str, String>,
+    /// What to draw into camera images (empty for text-only tasks).
     pub prompts: Vec<Prompt>,
+    /// The numbers behind the answer.
     pub target: Target,
 }
 
 /// The inputs of one draw.
 pub struct TaskInput<'a> {
+    /// The keyframe's scene model (ego frame).
     pub scene: &'a Scene,
+    /// The rule parameters.
     pub config: &'a TaskConfig,
+    /// The run's seed.
     pub seed: u64,
+    /// Index of this draw within (seed, sample, task), from 0 (see [`TaskInput::kth_choice`]).
     pub k: usize,
 }
 
@@ -217,8 +240,11 @@ impl TaskInput<'_> {
 
 /// One SA-QA task.
 pub trait Task: Sync {
+    /// The task's stable id.
     fn id(&self) -> TaskId;
+    /// The slots its question and each answer form must use (checked when templates load).
     fn templates(&self) -> TemplateSpec;
+    /// Draw k on the input's scene: slot values, prompts and target, or why no pair can be made.
     fn draw(&self, input: &TaskInput) -> Result<Draft, Skip>;
 }
 
@@ -310,10 +336,15 @@ pub const OBJECT_SLOTS: [&str; 7] = ["class", "x", "y", "length", "width", "heig
 /// A made pair: question and answer text, prompts, target.
 #[derive(Debug, Clone)]
 pub struct Pair {
+    /// The task that made it.
     pub task: TaskId,
+    /// The question, in one of the task's phrasings (chosen by seed).
     pub question: String,
+    /// The answer, in one of its answer form's phrasings (chosen by seed).
     pub answer: String,
+    /// What to draw into camera images (empty for text-only tasks).
     pub prompts: Vec<Prompt>,
+    /// The numbers behind the answer.
     pub target: Target,
 }
 

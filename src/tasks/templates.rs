@@ -16,10 +16,13 @@ use serde::Deserialize;
 use super::registry::BUNDLED;
 use super::{TaskId, TemplateSpec, registry};
 
+/// A templates file that cannot be read or does not fit its task.
 #[derive(Debug, thiserror::Error)]
 #[error("{}: {message}", file.display())]
 pub struct TemplateError {
+    /// The file (`templates/<TASK>.json` for the bundled ones).
     pub file: PathBuf,
+    /// What is wrong with it.
     pub message: String,
 }
 
@@ -36,6 +39,8 @@ pub struct Template {
 }
 
 impl Template {
+    /// One phrasing: `{name}` is a slot (ASCII letters, digits, `_`), `{{` and `}}` are literal
+    /// braces; the error says what is malformed.
     pub fn parse(text: &str) -> Result<Template, String> {
         let mut parts = Vec::new();
         let mut lit = String::new();
@@ -189,6 +194,7 @@ impl Templates {
         Ok(Templates { by_task })
     }
 
+    /// The phrasings of task `id` (every task has them).
     pub fn of(&self, id: TaskId) -> &TaskTemplates {
         // Construction guarantees all eight.
         &self.by_task[&id]
