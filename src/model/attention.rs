@@ -57,6 +57,7 @@ pub struct SelfAttention {
 }
 
 impl SelfAttention {
+    /// Width `d`, `heads` heads, weights under `vb`.
     pub fn new(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(SelfAttention {
             p: Projections::new(d, &vb)?,
@@ -128,10 +129,12 @@ pub struct GatedCrossAttention {
 }
 
 impl GatedCrossAttention {
+    /// With one gate per head.
     pub fn new(d: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Self::with_gate(d, heads, GateMode::PerHead, vb)
     }
 
+    /// Width `d`, `heads` heads, the gate of `mode`, weights under `vb`.
     pub fn with_gate(d: usize, heads: usize, mode: GateMode, vb: VarBuilder) -> Result<Self> {
         let gate = match mode {
             GateMode::PerHead => vb.get_with_hints(heads, "gate", candle_nn::Init::Const(0.0))?,

@@ -6,9 +6,14 @@ use candle_nn::{Linear, Module, VarBuilder, linear};
 use super::attention::{GateMode, GatedCrossAttention, SelfAttention};
 use super::norm::LayerNorm;
 
+/// One Q-Former layer: self-attention over the queries (and memory), gated
+/// cross-attention to the image and points, and a feed-forward network, each
+/// with a residual and a layer norm.
 #[derive(Debug, Clone)]
 pub struct GatedFusionBlock {
+    /// Self-attention over the queries and memory tokens.
     pub self_attn: SelfAttention,
+    /// Cross-attention to the image, plus the gated LiDAR branch.
     pub cross_attn: GatedCrossAttention,
     ffn1: Linear,
     ffn2: Linear,
@@ -30,10 +35,12 @@ pub struct BlockContext<'a> {
 }
 
 impl GatedFusionBlock {
+    /// A block with one gate per head.
     pub fn new(d: usize, heads: usize, ffn_dim: usize, vb: VarBuilder) -> Result<Self> {
         Self::with_gate(d, heads, ffn_dim, GateMode::PerHead, vb)
     }
 
+    /// A block of width `d`, `heads` heads, a feed-forward of `ffn_dim`, gated by `gate`.
     pub fn with_gate(
         d: usize,
         heads: usize,

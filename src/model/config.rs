@@ -4,8 +4,11 @@
 /// `demo()` a CPU-sized one for the training demo and tests.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QFormerConfig {
+    /// Token width.
     pub d_model: usize,
+    /// Attention heads.
     pub n_heads: usize,
+    /// Gated fusion blocks.
     pub n_layers: usize,
     /// Learnable carrier queries (projected to the language model).
     pub n_carrier: usize,
@@ -15,6 +18,7 @@ pub struct QFormerConfig {
     pub n_propagated: usize,
     /// Memory tokens appended to the self-attention keys and values.
     pub n_memory: usize,
+    /// Hidden width of each block's feed-forward network.
     pub ffn_dim: usize,
     /// Detection classes (the 10 nuScenes classes).
     pub n_classes: usize,
@@ -27,6 +31,7 @@ pub struct QFormerConfig {
 }
 
 impl QFormerConfig {
+    /// The published configuration.
     pub fn paper() -> Self {
         QFormerConfig {
             d_model: 256,
@@ -44,6 +49,7 @@ impl QFormerConfig {
         }
     }
 
+    /// A CPU-sized configuration for the training demo and tests.
     pub fn demo() -> Self {
         QFormerConfig {
             d_model: 32,
@@ -61,6 +67,7 @@ impl QFormerConfig {
         }
     }
 
+    /// `d_model / n_heads`.
     pub fn head_dim(&self) -> usize {
         self.d_model / self.n_heads
     }

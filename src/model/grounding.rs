@@ -53,9 +53,16 @@ pub const DEPTHS_M: [f64; 8] = [4.0, 7.0, 11.0, 16.0, 22.0, 30.0, 40.0, 54.0];
 pub const GRID: (usize, usize) = (32, 18);
 /// The cells of the grid a prompt attends to, around its box centre.
 pub const WINDOW: (usize, usize) = (12, 8);
+/// Features per image grid cell: its six statistics (mean colour, contrast,
+/// mean gradients) and four of the coarser cell around it.
 pub const IMAGE_FEATS: usize = 10;
+/// Features of a prompt: its box (corners, log size), colour and contrast
+/// inside it, and its camera one-hot.
 pub const PROMPT_FEATS: usize = 16;
+/// LiDAR points sampled in each prompt's box frustum.
 pub const POINTS_PER_PROMPT: usize = 32;
+/// Features per LiDAR point: normalised position, intensity, depth, offset
+/// from the box centre in box sizes, height.
 pub const POINT_FEATS: usize = 8;
 
 /// Mean colour (3), luminance contrast, mean |dx|, |dy| of each cell of a
@@ -157,15 +164,20 @@ pub fn ray_reference_points(cam: &CameraView, box_2d: [f64; 4]) -> Vec<[f64; 3]>
 pub struct Prompt {
     /// Index of the camera in the frame's camera list.
     pub camera: usize,
+    /// Its 2D box `[x1, y1, x2, y2]` in that camera's pixels.
     pub box_2d: [f64; 4],
 }
 
 /// The truth of a training prompt.
 #[derive(Debug, Clone, Copy)]
 pub struct Truth {
+    /// The object's class.
     pub class: DetectionClass,
+    /// Box centre in the ego frame, metres.
     pub center: [f64; 3],
+    /// Length, width, height, metres.
     pub size_lwh: [f64; 3],
+    /// Heading in the ego frame, radians counter-clockwise from +x.
     pub yaw_rad: f64,
     /// Depth of the centre along the prompt camera's optical axis.
     pub depth_m: f64,
@@ -194,15 +206,19 @@ pub struct FrameBatch {
     refs: Tensor,
     points: Tensor,
     xyz: Tensor,
+    /// The prompts, one per batch row.
     pub prompts: Vec<Prompt>,
+    /// Their truths (empty for held-out frames).
     pub truths: Vec<Truth>,
 }
 
 impl FrameBatch {
+    /// Prompts in the batch.
     pub fn len(&self) -> usize {
         self.prompts.len()
     }
 
+    /// Whether the batch has no prompt.
     pub fn is_empty(&self) -> bool {
         self.prompts.is_empty()
     }
@@ -362,10 +378,15 @@ pub fn frame_batch(
 /// Per prompt and query: `[B, K]` scores, `[B, K, 10]` class logits,
 /// `[B, K, 3]` normalised centres, `[B, K, 3]` sizes, `[B, K, 2]` (sin 2y, cos 2y).
 pub struct GroundingOutputs {
+    /// Which query holds the object (logits).
     pub scores: Tensor,
+    /// Class logits per query.
     pub class_logits: Tensor,
+    /// Box centres, normalised.
     pub centers: Tensor,
+    /// Box sizes, metres (l, w, h).
     pub sizes: Tensor,
+    /// (sin 2 yaw, cos 2 yaw).
     pub yaw2: Tensor,
 }
 
@@ -378,6 +399,7 @@ pub struct GroundingNet {
     prompt2: Linear,
     depth_embed: Tensor,
     score: Linear,
+    /// The Gradual Fusion Q-Former.
     pub qf: QFormer,
 }
 
@@ -400,6 +422,7 @@ pub fn config() -> QFormerConfig {
 }
 
 impl GroundingNet {
+    /// The model with Q-Former `cfg` gated by `gate`, weights under `vb`.
     pub fn new(cfg: QFormerConfig, gate: GateMode, vb: VarBuilder) -> CResult<Self> {
         let d = cfg.d_model;
         Ok(GroundingNet {
@@ -420,6 +443,7 @@ impl GroundingNet {
         })
     }
 
+    /// Answer every prompt of `f`, with the frustum's LiDAR points when `with_points`.
     pub fn forward(&self, f: &FrameBatch, with_points: bool) -> CResult<GroundingOutputs> {
         let k = DEPTHS_M.len();
         let b = f.len();

@@ -8,13 +8,18 @@ use nalgebra::{Isometry3, Point3};
 /// One remembered instance.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MemoryEntry {
+    /// Its instance token.
     pub embedding: Vec<f32>,
     /// Its reference point in the CURRENT ego frame, metres.
     pub point_in_ego: [f64; 3],
+    /// Its detection confidence.
     pub score: f32,
+    /// When it was seen, microseconds.
     pub timestamp_us: i64,
 }
 
+/// The instances remembered from earlier frames of one scene, newest first,
+/// moved into each new ego frame.
 #[derive(Debug, Clone)]
 pub struct MemoryBank {
     capacity: usize,
@@ -24,6 +29,7 @@ pub struct MemoryBank {
 }
 
 impl MemoryBank {
+    /// An empty bank keeping at most `capacity` entries.
     pub fn new(capacity: usize) -> Self {
         MemoryBank {
             capacity,
@@ -61,10 +67,12 @@ impl MemoryBank {
         &self.entries
     }
 
+    /// Entries held.
     pub fn len(&self) -> usize {
         self.entries.len()
     }
 
+    /// Whether the bank holds nothing.
     pub fn is_empty(&self) -> bool {
         self.entries.is_empty()
     }

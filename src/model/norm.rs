@@ -12,6 +12,7 @@ pub struct LayerNorm {
 }
 
 impl LayerNorm {
+    /// A layer norm over `dim` (weight 1, bias 0).
     pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
         let weight = vb.get_with_hints(dim, "weight", candle_nn::Init::Const(1.0))?;
         let bias = vb.get_with_hints(dim, "bias", candle_nn::Init::Const(0.0))?;

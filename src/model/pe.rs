@@ -46,6 +46,7 @@ pub struct PositionEmbedding {
 }
 
 impl PositionEmbedding {
+    /// `freqs` sine frequencies per coordinate, projected to width `d`.
     pub fn new(freqs: usize, d: usize, vb: VarBuilder) -> Result<Self> {
         Ok(PositionEmbedding {
             l1: linear(6 * freqs, d, vb.pp("l1"))?,

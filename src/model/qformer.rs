@@ -17,6 +17,7 @@ const MASKED: f64 = -1e9;
 pub struct QFormerInputs<'a> {
     /// Image features `[B, Ni, d]` and each cell's frustum coordinates `[B, Ni, depth_bins * 3]`.
     pub image_feats: &'a Tensor,
+    /// Each image cell's frustum coordinates (see above).
     pub image_frustum: &'a Tensor,
     /// Point features `[B, Np, d]` and normalised positions `[B, Np, 3]`; `None` runs image only.
     pub points: Option<(&'a Tensor, &'a Tensor)>,
@@ -26,6 +27,7 @@ pub struct QFormerInputs<'a> {
     pub propagated: Option<(&'a Tensor, &'a Tensor)>,
 }
 
+/// What the Q-Former gives. `B` is the batch.
 pub struct QFormerOutputs {
     /// Instance (and propagated) tokens, `[B, Ni + Npq, d]`.
     pub instances: Tensor,
@@ -49,7 +51,10 @@ fn sigmoid(x: &Tensor) -> Result<Tensor> {
     (x.neg()?.exp()? + 1.0)?.recip()
 }
 
+/// The Gradual Fusion Q-Former: carrier and instance queries through gated
+/// fusion blocks, with class, box and language-model heads.
 pub struct QFormer {
+    /// Its sizes.
     pub cfg: QFormerConfig,
     carrier: Tensor,
     instance: Tensor,
@@ -59,6 +64,7 @@ pub struct QFormer {
     point_pe: PositionEmbedding,
     image_pe1: Linear,
     image_pe2: Linear,
+    /// The layers, first to last.
     pub blocks: Vec<GatedFusionBlock>,
     cls: Linear,
     boxes: Linear,
@@ -66,6 +72,7 @@ pub struct QFormer {
 }
 
 impl QFormer {
+    /// A Q-Former of `cfg` with one gate per head.
     pub fn new(cfg: QFormerConfig, vb: VarBuilder) -> Result<Self> {
         Self::with_gate(cfg, GateMode::PerHead, vb)
     }
@@ -126,6 +133,7 @@ impl QFormer {
         Tensor::from_vec(m, (n_queries, nk), device)?.to_dtype(dtype)
     }
 
+    /// Run every block on `x`.
     pub fn forward(&self, x: &QFormerInputs) -> Result<QFormerOutputs> {
         let (b, _, d) = x.image_feats.dims3()?;
         let (dtype, dev) = (x.image_feats.dtype(), x.image_feats.device());

@@ -44,27 +44,46 @@ use crate::tasks::{TaskConfig, Templates};
 /// Why a training run could not be made or written.
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {
+    /// The bundled templates.
     #[error(transparent)]
     Templates(#[from] crate::tasks::TemplateError),
+    /// A keyframe could not be built.
     #[error(transparent)]
     Scene(#[from] crate::nuscenes::SceneError),
+    /// A camera image could not be read.
     #[error(transparent)]
     Image(#[from] crate::render::CameraImageError),
+    /// A candle operation failed.
     #[error("the model: {0}")]
     Model(#[from] candle_core::Error),
+    /// The output folder could not be made.
     #[error("{}: {source}", path.display())]
     Folder {
+        /// The folder.
         path: PathBuf,
+        /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// An output file could not be written.
     #[error(transparent)]
     Write(#[from] crate::output::OutputError),
+    /// A record or picture could not be encoded.
     #[error("encoding a record or picture: {0}")]
     Encode(String),
+    /// A benchmark record names a camera its frame does not have.
     #[error("{id}: the frame has no camera {camera}")]
-    NoCamera { id: String, camera: String },
+    NoCamera {
+        /// The record's id.
+        id: String,
+        /// The camera it names.
+        camera: String,
+    },
+    /// The training (or held-out) scenes give nothing to train (or score) on.
     #[error("no prompts in scenes {scenes:?} (no observable object of a known class)")]
-    NoPrompts { scenes: Vec<String> },
+    NoPrompts {
+        /// The scenes.
+        scenes: Vec<String>,
+    },
 }
 
 impl From<serde_json::Error> for TrainError {
@@ -92,13 +111,18 @@ fn lines_of(name: &str, text: &str) -> Result<JsonLines, TrainError> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Row {
+    /// Never sees the points.
     ImageOnly,
+    /// The points from the middle epoch on, at full strength (no gate).
     NoGate,
+    /// The points from the middle epoch on, through one zero-initialised gate per layer.
     SingleGate,
+    /// The points from the middle epoch on, through one zero-initialised gate per head.
     MultiHeadGate,
 }
 
 impl Row {
+    /// Every row, in the table's order.
     pub const ALL: [Row; 4] = [
         Row::ImageOnly,
         Row::NoGate,
@@ -106,6 +130,7 @@ impl Row {
         Row::MultiHeadGate,
     ];
 
+    /// The row's name in `report.json` and file names.
     pub fn name(self) -> &'static str {
         match self {
             Row::ImageOnly => "image_only",
@@ -136,32 +161,49 @@ impl Row {
 /// Everything one training run depends on.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
+    /// Initialisation and frame-order seed.
     pub seed: u64,
+    /// Passes over the training frames.
     pub epochs: usize,
+    /// AdamW learning rate.
     pub lr: f64,
+    /// The Q-Former's sizes.
     pub qformer: crate::model::QFormerConfig,
+    /// How the LiDAR cross-attention is gated.
     pub gate: GateMode,
     /// The first epoch fed the LiDAR points (`None`: never).
     pub lidar_from_epoch: Option<usize>,
 }
 
+/// What [`train`] runs: every row over every seed.
 #[derive(Debug, Clone)]
 pub struct TrainConfig {
+    /// Run seeds.
     pub seeds: Vec<u64>,
+    /// Epochs of every run.
     pub epochs: usize,
+    /// AdamW learning rate.
     pub lr: f64,
+    /// The ablation rows to train.
     pub rows: Vec<Row>,
+    /// The output folder.
     pub out: PathBuf,
 }
 
 /// One run's line of `report.json`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RowReport {
+    /// The ablation row.
     pub row: Row,
+    /// The run's seed.
     pub seed: u64,
+    /// Grounding BEV mIoU on the held-out benchmark.
     pub heldout_miou: f64,
+    /// mIoU per distance range.
     pub heldout_ranges: BTreeMap<String, RangeScore>,
+    /// Share of held-out records whose class was answered right.
     pub class_accuracy: f64,
+    /// Held-out benchmark records scored.
     pub heldout_records: usize,
     /// Mean training loss of the last epoch.
     pub final_train_loss: f64,
@@ -171,25 +213,38 @@ pub struct RowReport {
     /// the points by the same parameters (`None` for `image_only`). With a
     /// zero-initialised gate the two are bitwise equal.
     pub loss_before_injection: Option<f64>,
+    /// That batch's loss with the points.
     pub loss_after_injection: Option<f64>,
+    /// The first epoch fed the points (`None` for `image_only`).
     pub lidar_from_epoch: Option<usize>,
     /// Per epoch (after it), per layer, per head `tanh(g)`.
     pub gates: Vec<Vec<Vec<f32>>>,
+    /// Wall-clock seconds of the run (training and scoring).
     pub seconds: f64,
     /// The predictions file, relative to the output folder.
     pub predictions: String,
 }
 
+/// `report.json`: the settings and every run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainReport {
+    /// Epochs of every run.
     pub epochs: usize,
+    /// AdamW learning rate.
     pub lr: f64,
+    /// Scene names trained on.
     pub train_scenes: Vec<String>,
+    /// Scene names of the held-out benchmark.
     pub heldout_scenes: Vec<String>,
+    /// Training frames with at least one prompt.
     pub train_frames: usize,
+    /// Training prompts (object-camera candidates) over those frames.
     pub train_prompts: usize,
+    /// Held-out benchmark records.
     pub heldout_records: usize,
+    /// One line per (seed, row), seeds outer.
     pub rows: Vec<RowReport>,
+    /// Wall-clock seconds of the whole command.
     pub seconds: f64,
 }
 
@@ -371,11 +426,17 @@ pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, candle_nn::AdamW)
 
 /// What one run gives before it is scored.
 pub struct Trained {
+    /// The parameters (saved as safetensors).
     pub vm: VarMap,
+    /// The trained model.
     pub net: GroundingNet,
+    /// Mean training loss per epoch.
     pub loss_curve: Vec<f64>,
+    /// Per epoch, per layer, per head `tanh(g)`.
     pub gates: Vec<Vec<Vec<f32>>>,
+    /// See [`RowReport::loss_before_injection`].
     pub loss_before_injection: Option<f64>,
+    /// See [`RowReport::loss_after_injection`].
     pub loss_after_injection: Option<f64>,
 }
 

@@ -11,6 +11,7 @@ use crate::nuscenes::NuScenes;
 use crate::splits::{Splits, default_path};
 use ablation::{Row, TrainConfig, train};
 
+/// `saqa train`'s arguments.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Output folder: report.json, heldout_bench.jsonl, and per run its
@@ -51,6 +52,7 @@ pub struct Args {
     plots_only: bool,
 }
 
+/// Run `saqa train`: write the world if needed, train, print the table.
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.plots_only {
         let path = args.out.join("report.json");
