@@ -2,7 +2,7 @@
 //! ablation measured on saqa's own world. An application of the `model`
 //! layer (as candle keeps its training loops in examples), beside the CLI.
 //!
-//! The [`grounding`](crate::model::grounding) model answers the SP-02 question of
+//! The [`grounding`] model answers the SP-02 question of
 //! every observable object of every training frame (each object-camera
 //! candidate is one training prompt), one frame's prompts a step. Each row of
 //! the ablation ([`Row`]) is trained from the same seed: `image_only` never

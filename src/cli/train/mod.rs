@@ -11,7 +11,8 @@ use crate::nuscenes::NuScenes;
 use crate::splits::{Splits, default_path};
 use ablation::{Row, TrainConfig, train};
 
-/// `saqa train`'s arguments.
+/// `saqa train`'s arguments (their docs are the `--help` text).
+#[allow(rustdoc::invalid_html_tags)]
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Output folder: report.json, heldout_bench.jsonl, and per run its
