@@ -17,7 +17,7 @@ use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use super::compact::{AnnotationTable, EgoPoseTable, NONE, SampleDataTable, StrColumn, Tokens};
-use super::db::TABLE_NAMES;
+use super::tables::{DanglingLinks, TABLE_NAMES};
 
 const MAGIC: &[u8; 16] = b"saqa-tables\n\0\0\0\0";
 /// Bump when the layout or the meaning of a column changes.
@@ -77,8 +77,8 @@ pub(crate) struct Cached {
     pub(crate) sample_data: SampleDataTable,
     pub(crate) ego_pose: EgoPoseTable,
     pub(crate) sample_annotation: AnnotationTable,
-    /// Dangling-link counts of [`super::db::BIG_TABLE_LINKS`], in order.
-    pub(crate) dangling: Vec<u64>,
+    /// Dangling-link counts.
+    pub(crate) dangling: DanglingLinks,
 }
 
 /// A little-endian value of a column.
@@ -197,7 +197,7 @@ impl Writer {
     }
 }
 
-fn header(key: &Key, dangling: &[u64]) -> Vec<u8> {
+fn header(key: &Key, dangling: &DanglingLinks) -> Vec<u8> {
     let mut h = Vec::new();
     FORMAT.put(&mut h);
     (key.files.len() as u32).put(&mut h);
@@ -208,8 +208,9 @@ fn header(key: &Key, dangling: &[u64]) -> Vec<u8> {
         (*modified as u64).put(&mut h);
         ((*modified >> 64) as u64).put(&mut h);
     }
-    (dangling.len() as u64).put(&mut h);
-    for d in dangling {
+    let counts = dangling.counts();
+    (counts.len() as u64).put(&mut h);
+    for d in counts {
         d.put(&mut h);
     }
     h
@@ -222,7 +223,7 @@ pub(crate) fn write(
     sample_data: &SampleDataTable,
     ego_pose: &EgoPoseTable,
     sample_annotation: &AnnotationTable,
-    dangling: &[u64],
+    dangling: &DanglingLinks,
 ) -> std::io::Result<()> {
     if let Some(parent) = path.parent() {
         std::fs::create_dir_all(parent)?;
@@ -506,9 +507,10 @@ pub(crate) fn read(path: &Path, key: &Key, dir: &Path) -> Result<Cached, CacheMi
     for _ in 0..links.min(64) {
         dangling.push(u64::take(take(8)?));
     }
-    if dangling.len() != super::db::BIG_TABLE_LINKS.len() {
+    let Ok(counts) = <[u64; 6]>::try_from(dangling) else {
         return Err(corrupt("link counts"));
-    }
+    };
+    let dangling = DanglingLinks::from_counts(counts);
 
     // The columns, in parallel.
     let cols = extents[1..]

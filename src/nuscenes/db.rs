@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use crate::json_location::JsonLocation;
 use nalgebra::{Isometry3, Matrix3};
-use serde::de::DeserializeOwned;
 
 use super::cache;
 use super::compact::{
@@ -19,47 +18,6 @@ use super::stream::parse_array;
 use super::tables::*;
 use super::token::Token;
 use crate::geometry::isometry_from_wxyz;
-
-/// The 13 tables of a nuScenes version folder, by file stem (`sample` is `sample.json`).
-pub const TABLE_NAMES: [&str; 13] = [
-    "attribute",
-    "calibrated_sensor",
-    "category",
-    "ego_pose",
-    "instance",
-    "log",
-    "map",
-    "sample",
-    "sample_annotation",
-    "sample_data",
-    "scene",
-    "sensor",
-    "visibility",
-];
-
-/// A table record: knows its table name and its own token.
-pub trait Record: DeserializeOwned + Send {
-    /// The table's name, its file stem (`sample` for `sample.json`).
-    const TABLE: &'static str;
-    /// The record's own token.
-    fn token(&self) -> &Token<Self>
-    where
-        Self: Sized;
-}
-
-macro_rules! record {
-    ($($ty:ident => $name:literal),* $(,)?) => {$(
-        impl Record for $ty {
-            const TABLE: &'static str = $name;
-            fn token(&self) -> &Token<Self> { &self.token }
-        }
-    )*};
-}
-record!(
-    Attribute => "attribute", CalibratedSensor => "calibrated_sensor", Category => "category",
-    Instance => "instance", Log => "log", Map => "map", Sample => "sample", Scene => "scene",
-    Sensor => "sensor", Visibility => "visibility",
-);
 
 /// One table: its records in file order and an index from token to position.
 #[derive(Debug)]
@@ -221,16 +179,6 @@ pub enum CacheStatus {
         reason: String,
     },
 }
-
-/// The links of the big tables whose dangling counts the cache keeps, in order.
-pub(crate) const BIG_TABLE_LINKS: [(&str, &str); 6] = [
-    ("sample_annotation", "prev"),
-    ("sample_annotation", "next"),
-    ("sample_data", "prev"),
-    ("sample_data", "next"),
-    ("instance", "first_annotation_token"),
-    ("instance", "last_annotation_token"),
-];
 
 /// A nuScenes-schema database (nuScenes v1.0-trainval / -mini / -test, or Lyft).
 ///
@@ -429,8 +377,8 @@ impl NuScenes {
                         .filter(|r| ann.index_of(link(r)).is_none())
                         .count() as u64
                 };
-                dangling.push(missing(|r| r.first_annotation_token.as_str()));
-                dangling.push(missing(|r| r.last_annotation_token.as_str()));
+                dangling.instance_first = missing(|r| r.first_annotation_token.as_str());
+                dangling.instance_last = missing(|r| r.last_annotation_token.as_str());
                 if let (Some(path), Some(key)) = (&cache_path, &key) {
                     let wanted = match options.cache {
                         TableCache::Auto => key.total_bytes() >= AUTO_CACHE_MIN_BYTES,
@@ -453,9 +401,9 @@ impl NuScenes {
                 (sd, ep, ann, dangling)
             }
         };
-        for ((table, field), n) in BIG_TABLE_LINKS.iter().zip(&dangling) {
-            if *n > 0 {
-                report.dangling_links.insert((table, field), *n as usize);
+        for ((table, field), n) in BIG_TABLE_LINKS.iter().zip(dangling.counts()) {
+            if n > 0 {
+                report.dangling_links.insert((table, field), n as usize);
             }
         }
         let SmallTables {
@@ -832,12 +780,20 @@ impl SmallTables {
 }
 
 /// Read the three big tables from JSON, resolve their references, and
-/// count their dangling prev/next links (in [`BIG_TABLE_LINKS`] order, the
-/// first four).
+/// count their dangling prev/next links (the instance links are counted by
+/// the caller).
 fn big_tables_from_json(
     dir: &Path,
     small: &SmallTables,
-) -> Result<(SampleDataTable, EgoPoseTable, AnnotationTable, Vec<u64>), LoadError> {
+) -> Result<
+    (
+        SampleDataTable,
+        EgoPoseTable,
+        AnnotationTable,
+        DanglingLinks,
+    ),
+    LoadError,
+> {
     let sample = |t: &str| small.sample.index_of_str(t);
     let calibrated_sensor = |t: &str| small.calibrated_sensor.index_of_str(t);
     let instance = |t: &str| small.instance.index_of_str(t);
@@ -917,6 +873,12 @@ fn big_tables_from_json(
         sd.table,
         ep,
         ann,
-        vec![ann_dangling[0], ann_dangling[1], a as u64, b as u64],
+        DanglingLinks {
+            annotation_prev: ann_dangling[0],
+            annotation_next: ann_dangling[1],
+            sample_data_prev: a as u64,
+            sample_data_next: b as u64,
+            ..DanglingLinks::default()
+        },
     ))
 }

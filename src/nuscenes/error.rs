@@ -21,7 +21,7 @@ pub enum LoadError {
     /// missing table's name).
     #[error(
         "{dir}: missing table {table}.json (a nuScenes version folder holds all 13 tables: {all})",
-        all = super::db::TABLE_NAMES.join(", ")
+        all = super::tables::TABLE_NAMES.join(", ")
     )]
     MissingTable {
         /// The version folder, `DATAROOT/VERSION`.

@@ -17,10 +17,10 @@ pub use compact::{
     AnnotationRow, AnnotationTable, EgoPoseRow, EgoPoseTable, SampleDataRow, SampleDataTable,
 };
 pub use db::{
-    AUTO_CACHE_MIN_BYTES, CacheStatus, LoadOptions, LoadReport, NuScenes, Record, TABLE_NAMES,
-    Table, TableCache,
+    AUTO_CACHE_MIN_BYTES, CacheStatus, LoadOptions, LoadReport, NuScenes, Table, TableCache,
 };
 pub use error::{LoadError, RecordProblem, SceneError};
 pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
 pub use scene::{SceneOptions, sweep_points_in_ego};
+pub use tables::{Record, TABLE_NAMES};
 pub use token::Token;

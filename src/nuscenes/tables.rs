@@ -1,6 +1,10 @@
 //! The ten small nuScenes tables as typed records, one struct a table (the
 //! three big ones are compact columns, see `compact`).
 //!
+//! The schema itself is declared here: the table names ([`TABLE_NAMES`]),
+//! the [`Record`] trait of a small table, and the big tables' optional links
+//! whose dangling counts the cache keeps ([`BIG_TABLE_LINKS`]).
+//!
 //! Field names follow the nuScenes schema; unknown fields are ignored (newer
 //! devkit versions add some). Lyft Level 5 writes the same schema with float
 //! timestamps, 64-character tokens and empty visibility tokens.
@@ -8,6 +12,104 @@
 use serde::{Deserialize, Deserializer};
 
 use super::token::{Token, optional_token};
+use serde::de::DeserializeOwned;
+
+/// The 13 tables of a nuScenes version folder, by file stem (`sample` is `sample.json`).
+pub const TABLE_NAMES: [&str; 13] = [
+    "attribute",
+    "calibrated_sensor",
+    "category",
+    "ego_pose",
+    "instance",
+    "log",
+    "map",
+    "sample",
+    "sample_annotation",
+    "sample_data",
+    "scene",
+    "sensor",
+    "visibility",
+];
+
+/// A table record: knows its table name and its own token.
+pub trait Record: DeserializeOwned + Send {
+    /// The table's name, its file stem (`sample` for `sample.json`).
+    const TABLE: &'static str;
+    /// The record's own token.
+    fn token(&self) -> &Token<Self>
+    where
+        Self: Sized;
+}
+
+macro_rules! record {
+    ($($ty:ident => $name:literal),* $(,)?) => {$(
+        impl Record for $ty {
+            const TABLE: &'static str = $name;
+            fn token(&self) -> &Token<Self> { &self.token }
+        }
+    )*};
+}
+record!(
+    Attribute => "attribute", CalibratedSensor => "calibrated_sensor", Category => "category",
+    Instance => "instance", Log => "log", Map => "map", Sample => "sample", Scene => "scene",
+    Sensor => "sensor", Visibility => "visibility",
+);
+
+/// The links of the big tables whose dangling counts the cache keeps, in
+/// [`DanglingLinks::counts`] order.
+pub(crate) const BIG_TABLE_LINKS: [(&str, &str); 6] = [
+    ("sample_annotation", "prev"),
+    ("sample_annotation", "next"),
+    ("sample_data", "prev"),
+    ("sample_data", "next"),
+    ("instance", "first_annotation_token"),
+    ("instance", "last_annotation_token"),
+];
+
+/// How many links of the big tables point outside the tables (and were
+/// treated as absent), link by link: found while resolving the JSON, kept
+/// by the cache beside its columns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) struct DanglingLinks {
+    /// `sample_annotation.prev`.
+    pub(crate) annotation_prev: u64,
+    /// `sample_annotation.next`.
+    pub(crate) annotation_next: u64,
+    /// `sample_data.prev`.
+    pub(crate) sample_data_prev: u64,
+    /// `sample_data.next`.
+    pub(crate) sample_data_next: u64,
+    /// `instance.first_annotation_token`.
+    pub(crate) instance_first: u64,
+    /// `instance.last_annotation_token`.
+    pub(crate) instance_last: u64,
+}
+
+impl DanglingLinks {
+    /// The counts in [`BIG_TABLE_LINKS`] order (the cache's layout).
+    pub(crate) fn counts(&self) -> [u64; 6] {
+        [
+            self.annotation_prev,
+            self.annotation_next,
+            self.sample_data_prev,
+            self.sample_data_next,
+            self.instance_first,
+            self.instance_last,
+        ]
+    }
+
+    /// The counts read back in [`BIG_TABLE_LINKS`] order.
+    pub(crate) fn from_counts(c: [u64; 6]) -> DanglingLinks {
+        DanglingLinks {
+            annotation_prev: c[0],
+            annotation_next: c[1],
+            sample_data_prev: c[2],
+            sample_data_next: c[3],
+            instance_first: c[4],
+            instance_last: c[5],
+        }
+    }
+}
 
 /// Microseconds since the epoch. Lyft stores floats with sub-microsecond
 /// noise (`1556675185903083.2`); they are rounded to the nearest microsecond.
