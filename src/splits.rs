@@ -171,7 +171,7 @@ impl Splits {
             let located = db.scene_samples(scene).into_iter().find_map(|s| {
                 let i = db.sample.index_of(&s.token)?;
                 let cam = db.keyframe(i, "CAM_FRONT")?;
-                index.locate(cam.timestamp)
+                index.locate(cam.timestamp_us)
             });
             if let Some((split, _segment)) = located {
                 lists

@@ -422,7 +422,7 @@ fn sample_pairs(
                         task: id,
                         sample_token: scene.sample_token.clone(),
                         scene: scene.scene_name.clone(),
-                        timestamp: scene.timestamp_us,
+                        timestamp_us: scene.timestamp_us,
                         images,
                         question: pair.question,
                         answer: pair.answer,

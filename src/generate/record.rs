@@ -19,7 +19,8 @@ pub struct QaRecord {
     /// The scene's name (e.g. `scene-0061`).
     pub scene: String,
     /// Keyframe timestamp, microseconds.
-    pub timestamp: i64,
+    #[serde(rename = "timestamp")]
+    pub timestamp_us: i64,
     /// The six cameras as the model sees them, in CAM_FRONT, CAM_FRONT_RIGHT,
     /// CAM_FRONT_LEFT, CAM_BACK, CAM_BACK_LEFT, CAM_BACK_RIGHT order.
     pub images: Vec<ImageRef>,

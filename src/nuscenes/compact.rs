@@ -182,7 +182,7 @@ pub struct SampleDataRow<'a> {
     /// Position in the calibrated_sensor table of the sensor that captured it.
     pub calibrated_sensor: usize,
     /// Capture time, microseconds since the epoch.
-    pub timestamp: i64,
+    pub timestamp_us: i64,
     /// Whether this is its sample's key frame (the capture the sample is annotated on).
     pub is_key_frame: bool,
     /// Image width in pixels; 0 for lidar and radar.
@@ -225,7 +225,7 @@ impl SampleDataTable {
             sample: self.sample[i] as usize,
             ego_pose: self.ego_pose[i] as usize,
             calibrated_sensor: self.calibrated_sensor[i] as usize,
-            timestamp: self.timestamp[i],
+            timestamp_us: self.timestamp[i],
             is_key_frame: self.is_key_frame[i],
             width: self.width[i],
             height: self.height[i],
@@ -257,7 +257,7 @@ pub struct EgoPoseRow<'a> {
     /// Token of the pose (what sample_data names as `ego_pose_token`).
     pub token: &'a str,
     /// Time of the pose, microseconds since the epoch.
-    pub timestamp: i64,
+    pub timestamp_us: i64,
     /// Ego position in the global frame, metres.
     pub translation: [f64; 3],
     /// Ego orientation in the global frame, `[w, x, y, z]`.
@@ -286,7 +286,7 @@ impl EgoPoseTable {
         let p = self.pose[i];
         EgoPoseRow {
             token: self.tokens.column.get(i),
-            timestamp: self.timestamp[i],
+            timestamp_us: self.timestamp[i],
             translation: [p[0], p[1], p[2]],
             rotation: [p[3], p[4], p[5], p[6]],
         }
@@ -333,7 +333,7 @@ pub struct AnnotationRow<'a> {
     /// Box centre in the global frame, metres.
     pub translation: [f64; 3],
     /// `[w, l, h]`, metres (width first, as nuScenes stores it).
-    pub size: [f64; 3],
+    pub size_wlh: [f64; 3],
     /// Box orientation in the global frame, `[w, x, y, z]`.
     pub rotation: [f64; 4],
     /// Position of the same object's previous annotation; `None` at the start of its track
@@ -382,7 +382,7 @@ impl AnnotationTable {
             visibility: opt(self.visibility[i]),
             attributes: self.attributes.get(start..end).unwrap_or_default(),
             translation: [g[0], g[1], g[2]],
-            size: [g[3], g[4], g[5]],
+            size_wlh: [g[3], g[4], g[5]],
             rotation: [g[6], g[7], g[8], g[9]],
             prev: opt(self.prev[i]),
             next: opt(self.next[i]),

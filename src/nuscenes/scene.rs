@@ -108,7 +108,7 @@ impl NuScenes {
                 },
                 image_path: self.dataroot.join(sd.filename),
                 image_file: sd.filename.to_string(),
-                timestamp_us: sd.timestamp,
+                timestamp_us: sd.timestamp_us,
                 camera_from_ego,
             });
         }
