@@ -2,7 +2,7 @@
 //! saqa: spatial-aware question answering for driving VLMs.
 //!
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an
-//! ego-frame model of each keyframe ([`scene::Scene`]), turns it into SA-QA
+//! ego-frame model of each keyframe ([`scene::Keyframe`]), turns it into SA-QA
 //! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`](mod@bench))
 //! and evaluates model answers ([`eval`]). [`source`] opens a dataset (tables,
 //! lanes, splits) as the CLI and the Python package do. With the `model`

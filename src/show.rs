@@ -22,7 +22,7 @@ use imageproc::drawing::{
 use imageproc::point::Point;
 
 use crate::generate::QaRecord;
-use crate::scene::Scene;
+use crate::scene::Keyframe;
 use crate::tasks::{ObjectTarget, Sector, Target};
 
 use crate::render::font::{draw_text, text_width};
@@ -43,7 +43,7 @@ pub const LAYOUT: [&str; 6] = [
 ];
 
 /// `images`: the record's camera images, in its `images` order (missing ones grey).
-pub fn show_picture(record: &QaRecord, scene: &Scene, images: &[Option<RgbImage>]) -> RgbImage {
+pub fn show_picture(record: &QaRecord, scene: &Keyframe, images: &[Option<RgbImage>]) -> RgbImage {
     let mut canvas = RgbImage::from_pixel(
         3 * TILE_W + BEV_PX,
         BEV_PX.max(2 * TILE_H),
@@ -190,7 +190,7 @@ fn answer_geometry(target: &Target) -> (Vec<&ObjectTarget>, Vec<[f64; 2]>) {
 }
 
 /// The bird's-eye view of a pair's answer (600 x 600), as `saqa show` draws it.
-pub fn bird_eye_view(record: &QaRecord, scene: &Scene) -> RgbImage {
+pub fn bird_eye_view(record: &QaRecord, scene: &Keyframe) -> RgbImage {
     let mut img = RgbImage::from_pixel(BEV_PX, BEV_PX, Rgb([15, 18, 24]));
     let (targets, points) = answer_geometry(&record.target);
     let ego = ego_box();

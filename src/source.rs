@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
 use crate::openlane::{OpenLaneError, SubsetIndex};
-use crate::scene::{CameraChannel, Scene};
+use crate::scene::{CameraChannel, Keyframe};
 
 /// Why a keyframe could not be built.
 #[derive(Debug, thiserror::Error)]
@@ -29,7 +29,7 @@ pub fn scene_with_lanes(
     openlane: Option<&SubsetIndex>,
     token: &str,
     options: SceneOptions,
-) -> Result<Scene, SourceError> {
+) -> Result<Keyframe, SourceError> {
     let mut scene = db.build_scene(token, options)?;
     if let (Some(index), Some(front)) = (openlane, scene.camera(CameraChannel::Front))
         && let Some(lanes) = index.lanes_for(
@@ -256,7 +256,7 @@ impl Source {
     }
 
     /// The scene model of a sample, with its lanes.
-    pub fn scene(&self, token: &str, options: SceneOptions) -> Result<Scene, SourceError> {
+    pub fn scene(&self, token: &str, options: SceneOptions) -> Result<Keyframe, SourceError> {
         scene_with_lanes(&self.db, self.openlane.as_deref(), token, options)
     }
 }

@@ -10,7 +10,7 @@ use nalgebra::Point3;
 use saqa::nuscenes::map_expansion::MapExpansion;
 use saqa::nuscenes::{NuScenes, SceneOptions, read_pcd_bin};
 use saqa::openlane::SubsetIndex;
-use saqa::scene::{CameraChannel, DetectionClass, Scene};
+use saqa::scene::{CameraChannel, DetectionClass, Keyframe};
 use saqa::splits::{Splits, default_path};
 
 fn dataroot() -> PathBuf {
@@ -21,7 +21,7 @@ fn load() -> NuScenes {
     NuScenes::load(dataroot(), "v1.0-mini").expect("fixtures load")
 }
 
-fn all_scenes(db: &NuScenes) -> Vec<Scene> {
+fn all_scenes(db: &NuScenes) -> Vec<Keyframe> {
     db.sample_tokens_sorted()
         .iter()
         .map(|t| {

@@ -6,11 +6,11 @@ mod common;
 use common::{angle_diff, f64s, read_json, shared_data};
 use nalgebra::Point3;
 use saqa::nuscenes::{NuScenes, SceneOptions, read_pcd_bin};
-use saqa::scene::{CameraChannel, Scene};
+use saqa::scene::{CameraChannel, Keyframe};
 
 const SAMPLE: &str = "ca9a282c9e77460f8360f564131a8af5";
 
-fn load(test: &str) -> Option<(NuScenes, Scene, serde_json::Value)> {
+fn load(test: &str) -> Option<(NuScenes, Keyframe, serde_json::Value)> {
     let data = shared_data(test)?;
     let root = data.join("nuscenes-sample");
     let db = NuScenes::load(&root, "v1.0-mini").expect("real sample loads");

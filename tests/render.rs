@@ -8,10 +8,10 @@ use rand::SeedableRng;
 use saqa::geometry::Rect;
 use saqa::nuscenes::{NuScenes, SceneOptions};
 use saqa::render::{MASK_RGB, draw_arrow, fill_box, layout_arrow, pixel_rect};
-use saqa::scene::Scene;
+use saqa::scene::Keyframe;
 use saqa::tasks::{TaskConfig, candidates};
 
-fn scenes() -> Vec<Scene> {
+fn scenes() -> Vec<Keyframe> {
     let mut out = Vec::new();
     let (db, _) = common::fixture_world();
     for t in db.sample_tokens_sorted().iter().step_by(3) {

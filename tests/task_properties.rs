@@ -7,13 +7,13 @@ use common::fixture_world;
 use nalgebra::Point3;
 use saqa::generate::scene_with_lanes;
 use saqa::nuscenes::NuScenes;
-use saqa::scene::{CameraChannel, Object, Scene, Visibility};
+use saqa::scene::{CameraChannel, Keyframe, Object, Visibility};
 use saqa::tasks::{
     ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, format, make_pair, task,
 };
 
 /// Every pair of every fixture sample for seeds 0..3 and k 0..3.
-fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
+fn all_pairs() -> Vec<(Keyframe, TaskId, saqa::tasks::Pair)> {
     let (db, index) = fixture_world();
     let templates = Templates::bundled().unwrap();
     let config = TaskConfig::default();
@@ -39,7 +39,7 @@ fn all_pairs() -> Vec<(Scene, TaskId, saqa::tasks::Pair)> {
     out
 }
 
-fn find<'a>(scene: &'a Scene, t: &ObjectTarget) -> &'a Object {
+fn find<'a>(scene: &'a Keyframe, t: &ObjectTarget) -> &'a Object {
     scene
         .objects
         .iter()
@@ -47,7 +47,7 @@ fn find<'a>(scene: &'a Scene, t: &ObjectTarget) -> &'a Object {
         .expect("target is a scene object")
 }
 
-fn assert_same_object(scene: &Scene, t: &ObjectTarget) {
+fn assert_same_object(scene: &Keyframe, t: &ObjectTarget) {
     let o = find(scene, t);
     let c = o.box_in_ego.center;
     assert_eq!(t.center, [c.x, c.y, c.z]);
@@ -154,7 +154,7 @@ fn sp01_agrees_with_a_point_to_polyline_check() {
     let templates = Templates::bundled().unwrap();
     let config = TaskConfig::default();
     let mut pairs = all_pairs();
-    let one_lane: Vec<Scene> = pairs
+    let one_lane: Vec<Keyframe> = pairs
         .iter()
         .filter(|(_, id, _)| *id == TaskId::Sp01)
         .map(|(s, _, _)| {

@@ -12,7 +12,7 @@ use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 use crate::generate::stats::{RANGES, range_of};
-use crate::scene::{DetectionClass, Scene};
+use crate::scene::{DetectionClass, Keyframe};
 use crate::tasks::{TaskConfig, TaskId, Templates, candidates, format};
 
 /// The GT box of a benchmark record.
@@ -54,7 +54,7 @@ pub struct GroundingRecord {
 
 /// The benchmark records of one frame, in range order.
 pub fn frame_records(
-    scene: &Scene,
+    scene: &Keyframe,
     seed: u64,
     templates: &Templates,
     config: &TaskConfig,

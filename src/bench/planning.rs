@@ -20,7 +20,7 @@ use nalgebra::Point3;
 
 use crate::nuscenes::map_expansion::{MapExpansion, MapPolygon};
 use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
-use crate::scene::{DetectionClass, Scene};
+use crate::scene::{DetectionClass, Keyframe};
 use serde::{Deserialize, Serialize};
 
 /// The protocol a GT record follows.
@@ -64,7 +64,7 @@ pub const STEPS: usize = 6;
 /// The GT record of a sample, or `None` when it has fewer than 6 future keyframes.
 pub fn frame_record(
     db: &NuScenes,
-    scene: &Scene,
+    scene: &Keyframe,
     protocol: Protocol,
     map: Option<&MapExpansion>,
 ) -> Result<Option<PlanningGt>, SceneError> {

@@ -27,7 +27,7 @@ use serde::Serialize;
 use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
 use crate::openlane::{OpenLaneError, SubsetIndex};
 use crate::render::{draw_prompts, encode_jpeg, layout_prompts};
-use crate::scene::Scene;
+use crate::scene::Keyframe;
 use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
 
 /// Output layout: `qa.jsonl` always (typed targets, for evaluation), and the
@@ -454,7 +454,7 @@ type Rendered = (Vec<ImageRef>, Vec<(String, Vec<u8>)>);
 
 /// The six image references of a pair, rendering the prompted cameras.
 fn render_images(
-    scene: &Scene,
+    scene: &Keyframe,
     pair: &Pair,
     input: &TaskInput,
     record_id: &str,

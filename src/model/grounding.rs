@@ -45,7 +45,7 @@ use nalgebra::{Point3, Vector3};
 use super::pe::{PC_RANGE, denormalise, frustum_points, normalise};
 use super::{GateMode, QFormer, QFormerConfig, QFormerInputs};
 use crate::bench::grounding::GroundingTarget;
-use crate::scene::{CameraChannel, CameraView, DetectionClass, Scene};
+use crate::scene::{CameraChannel, CameraView, DetectionClass, Keyframe};
 
 /// Depths (along the camera's optical axis, metres) of a prompt's queries.
 pub const DEPTHS_M: [f64; 8] = [4.0, 7.0, 11.0, 16.0, 22.0, 30.0, 40.0, 54.0];
@@ -230,7 +230,7 @@ type SeenPoint = (f64, f64, f64, Point3<f64>, f32);
 /// The frame's inputs for `prompts` (with `truths`, empty at inference).
 /// `images` are the scene's cameras' images in `scene.cameras` order.
 pub fn frame_batch(
-    scene: &Scene,
+    scene: &Keyframe,
     images: &[RgbImage],
     prompts: Vec<Prompt>,
     truths: Vec<Truth>,

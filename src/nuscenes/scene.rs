@@ -1,4 +1,4 @@
-//! Building the ego-frame [`Scene`] of one sample: the ONE place where
+//! Building the ego-frame [`Keyframe`] of one sample: the ONE place where
 //! nuScenes poses are chained global -> ego -> sensor.
 
 use nalgebra::{Isometry3, Point3};
@@ -9,7 +9,7 @@ use super::pcd::read_pcd_bin;
 use crate::geometry::{Pinhole, yaw_of};
 use crate::scene::{
     AnnotationId, CameraChannel, CameraView, DetectionClass, EgoWaypoint, FutureBox, InstanceId,
-    LidarPoint, LidarSweep, Object, Scene, Visibility,
+    Keyframe, LidarPoint, LidarSweep, Object, Visibility,
 };
 
 /// What to load besides the annotations.
@@ -52,7 +52,7 @@ impl NuScenes {
         &self,
         sample_token: &str,
         options: SceneOptions,
-    ) -> Result<Scene, SceneError> {
+    ) -> Result<Keyframe, SceneError> {
         let s = self
             .sample_index(sample_token)
             .ok_or_else(|| SceneError::UnknownSample(sample_token.to_string()))?;
@@ -145,7 +145,7 @@ impl NuScenes {
             lidar.points = Some(sweep_points_in_ego(&lidar)?);
         }
 
-        Ok(Scene {
+        Ok(Keyframe {
             sample_token: sample.token.to_string(),
             scene_token: scene.token.to_string(),
             scene_name: scene.name.clone(),

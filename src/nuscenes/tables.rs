@@ -3,7 +3,7 @@
 //!
 //! The schema itself is declared here: the table names ([`TABLE_NAMES`]),
 //! the [`Record`] trait of a small table, and the big tables' optional links
-//! whose dangling counts the cache keeps ([`BIG_TABLE_LINKS`]).
+//! whose dangling counts the cache keeps (`BIG_TABLE_LINKS`).
 //!
 //! Field names follow the nuScenes schema; unknown fields are ignored (newer
 //! devkit versions add some). Lyft Level 5 writes the same schema with float

@@ -12,10 +12,10 @@
 
 use serde_json::{Value, json};
 
-use super::Scene;
+use super::Keyframe;
 
 /// The inspect JSON of `scene`; `with_lanes` adds its lane centerlines.
-pub fn inspect_json(scene: &Scene, with_lanes: bool) -> Value {
+pub fn inspect_json(scene: &Keyframe, with_lanes: bool) -> Value {
     let mut out = scene_json(scene);
     if with_lanes {
         out["lanes"] = scene
@@ -33,7 +33,7 @@ pub fn inspect_json(scene: &Scene, with_lanes: bool) -> Value {
     out
 }
 
-fn scene_json(scene: &Scene) -> Value {
+fn scene_json(scene: &Keyframe) -> Value {
     let objects: Vec<Value> = scene
         .objects
         .iter()

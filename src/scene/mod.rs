@@ -206,9 +206,10 @@ pub struct Lane {
     pub is_intersection_or_connector: bool,
 }
 
-/// One keyframe in its ego frame.
+/// One keyframe in its ego frame: the scene model every task, benchmark and
+/// picture reads (named apart from the nuScenes `scene` table, [`crate::nuscenes::tables::Scene`]).
 #[derive(Debug, Clone)]
-pub struct Scene {
+pub struct Keyframe {
     /// The nuScenes sample token of this keyframe.
     pub sample_token: String,
     /// The token of the scene it belongs to.
@@ -234,7 +235,7 @@ pub struct Scene {
     pub lanes: Vec<Lane>,
 }
 
-impl Scene {
+impl Keyframe {
     /// The view of one camera, or `None` where the dataset lacks it.
     pub fn camera(&self, channel: CameraChannel) -> Option<&CameraView> {
         self.cameras.iter().find(|c| c.channel == channel)

@@ -3,7 +3,7 @@
 //!
 //! Every pair is made from one keyframe's ground truth by rule, and every
 //! draw is seeded: the same (seed, sample, task, k) gives the same pair on
-//! any machine and thread count. Tasks read only the [`Scene`]; they never
+//! any machine and thread count. Tasks read only the [`Keyframe`]; they never
 //! learn which dataset it came from.
 //!
 //! Which objects a task may name: objects of the 10 detection classes. Tasks
@@ -45,7 +45,7 @@ pub use target::{ObjectTarget, Sector, Target};
 pub use templates::{Template, TemplateError, Templates};
 
 use crate::geometry::Rect;
-use crate::scene::{CameraChannel, Object, Scene};
+use crate::scene::{CameraChannel, Keyframe, Object};
 
 impl TaskId {
     /// SP-01 and SR-01 are drawn from OpenLane-V2 lane centerlines; the others never read them.
@@ -192,7 +192,7 @@ pub struct Draft {
 /// The inputs of one draw.
 pub struct TaskInput<'a> {
     /// The keyframe's scene model (ego frame).
-    pub scene: &'a Scene,
+    pub scene: &'a Keyframe,
     /// The rule parameters.
     pub config: &'a TaskConfig,
     /// The run's seed.
@@ -260,7 +260,7 @@ pub struct Candidate {
 }
 
 /// Objects that are candidates in some camera, in (annotation token, camera) order.
-pub fn candidates(scene: &Scene, config: &TaskConfig) -> Vec<Candidate> {
+pub fn candidates(scene: &Keyframe, config: &TaskConfig) -> Vec<Candidate> {
     let mut out = Vec::new();
     for (i, o) in scene.objects.iter().enumerate() {
         if o.class.is_none() {

@@ -38,7 +38,7 @@ use crate::model::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
 
 type Result<T, E = TrainError> = std::result::Result<T, E>;
 use crate::nuscenes::{NuScenes, SceneOptions};
-use crate::scene::Scene;
+use crate::scene::Keyframe;
 use crate::tasks::{TaskConfig, Templates};
 
 /// Why a training run could not be made or written.
@@ -249,7 +249,7 @@ pub struct TrainReport {
 }
 
 /// A frame's cameras decoded, in `scene.cameras` order.
-fn camera_images(scene: &Scene) -> Result<Vec<image::RgbImage>> {
+fn camera_images(scene: &Keyframe) -> Result<Vec<image::RgbImage>> {
     scene
         .cameras
         .iter()
