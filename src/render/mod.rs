@@ -22,15 +22,24 @@ use image::RgbImage;
 /// Encode an RGB image as a baseline JPEG (4:2:0). `jpeg-encoder` is ~3x
 /// faster than the `image` crate's encoder and gives smaller files.
 pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Result<Vec<u8>, String> {
-    let (w, h) = img.dimensions();
+    encode_jpeg_rgb(img.as_raw(), img.width(), img.height(), quality)
+}
+
+/// [`encode_jpeg`] of `width x height` RGB bytes, row-major.
+pub fn encode_jpeg_rgb(
+    rgb: &[u8],
+    width: u32,
+    height: u32,
+    quality: u8,
+) -> Result<Vec<u8>, String> {
     let (w16, h16) = (
-        u16::try_from(w).map_err(|_| "image too wide")?,
-        u16::try_from(h).map_err(|_| "image too tall")?,
+        u16::try_from(width).map_err(|_| "image too wide")?,
+        u16::try_from(height).map_err(|_| "image too tall")?,
     );
-    let mut out = Vec::with_capacity((w * h / 8) as usize);
+    let mut out = Vec::with_capacity((width * height / 8) as usize);
     let mut enc = jpeg_encoder::Encoder::new(&mut out, quality);
     enc.set_sampling_factor(jpeg_encoder::SamplingFactor::F_2_2);
-    enc.encode(img.as_raw(), w16, h16, jpeg_encoder::ColorType::Rgb)
+    enc.encode(rgb, w16, h16, jpeg_encoder::ColorType::Rgb)
         .map_err(|e| e.to_string())?;
     Ok(out)
 }

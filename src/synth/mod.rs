@@ -17,11 +17,125 @@
 //! no radar: `num_radar_pts` is 0.
 
 pub mod demo;
+mod example;
 mod lidar;
+mod map;
+mod openlane;
 mod raycast;
 mod render;
+mod schema;
 pub mod trainval;
 pub mod world;
-mod write;
 
-pub use write::{Preset, SynthError, SynthSummary, generate};
+use std::path::{Path, PathBuf};
+
+use example::{README, WorldPlan, write_world};
+
+/// Why writing a synthetic world failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SynthError {
+    /// A file or folder could not be created or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+    /// A table, image or map could not be encoded.
+    #[error("encoding {}: {message}", path.display())]
+    Encode {
+        /// The file being written.
+        path: PathBuf,
+        /// The encoder's message.
+        message: String,
+    },
+    /// The output folder could not be prepared or put in place.
+    #[error(transparent)]
+    Folder(#[from] crate::output::FolderError),
+}
+
+/// What was written.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct SynthSummary {
+    /// Scenes written.
+    pub scenes: usize,
+    /// Keyframes (`sample` records) written.
+    pub samples: usize,
+    /// `sample_annotation` records written.
+    pub annotations: usize,
+    /// Camera JPEGs written (none for the trainval preset).
+    pub images: usize,
+    /// LIDAR_TOP `.pcd.bin` sweeps written (none for the trainval preset).
+    pub sweeps: usize,
+    /// Points in all the sweeps written.
+    pub lidar_points: usize,
+    /// OpenLane-V2 frame files written.
+    pub openlane_frames: usize,
+    /// Files written in all.
+    pub files: usize,
+}
+
+/// Which world to write.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Preset {
+    /// The bundled example data (`fixtures/`): images, sweeps, maps, OpenLane-V2.
+    Fixtures,
+    /// The fusion model's training world (`saqa train`): `train_scenes` +
+    /// `val_scenes` procedurally laid out scenes of 10 keyframes, cameras at
+    /// 800 x 450, in the same formats as the fixtures (see [`super::demo`]).
+    Demo {
+        /// Scenes in the `train` split.
+        train_scenes: usize,
+        /// Scenes in the `val` split.
+        val_scenes: usize,
+    },
+    /// Tables at nuScenes v1.0-trainval's record counts times `scale` (no sensor files).
+    Trainval {
+        /// Factor on every record count (1 gives v1.0-trainval's; at least one scene).
+        scale: f64,
+    },
+}
+
+/// Write the world under `out`, atomically: everything goes to a sibling
+/// staging folder first, which replaces `out` at the end (see
+/// [`OutputFolder`](crate::output::OutputFolder)). `out` must be absent,
+/// empty or a world saqa wrote before (its `.saqa-world` marker), unless
+/// `force`; a file is never replaced.
+pub fn generate(
+    out: &Path,
+    preset: Preset,
+    force: bool,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SynthSummary, SynthError> {
+    let folder = crate::output::OutputFolder::begin(out, crate::output::FolderKind::World, force)?;
+    let tmp = folder.path();
+    let summary = match preset {
+        Preset::Fixtures => write_world(
+            tmp,
+            &WorldPlan {
+                scenes: world::scenes(),
+                cameras: world::cameras(),
+                readme: README,
+            },
+            progress,
+        ),
+        Preset::Demo {
+            train_scenes,
+            val_scenes,
+        } => write_world(
+            tmp,
+            &WorldPlan {
+                scenes: demo::scenes(train_scenes, val_scenes),
+                cameras: world::cameras().map(|c| c.scaled(0.5)),
+                readme: demo::README,
+            },
+            progress,
+        ),
+        Preset::Trainval { scale } => {
+            trainval::write_trainval(tmp, &trainval::Counts::TRAINVAL.scaled(scale), progress)
+        }
+    }?;
+    folder.commit()?;
+    Ok(summary)
+}

@@ -30,10 +30,10 @@ use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 use rayon::prelude::*;
 
+use super::openlane::openlane_frame_json;
+use super::schema::{ATTRIBUTES, CATEGORIES, VISIBILITY, wxyz};
 use super::world;
-use super::write::{
-    ATTRIBUTES, CATEGORIES, SynthError, SynthSummary, VISIBILITY, openlane_frame_json, wxyz,
-};
+use super::{SynthError, SynthSummary};
 use crate::seed::{hash64, token32};
 
 /// The version folder of the tables under the dataroot.
