@@ -291,9 +291,9 @@ fn page(
             *ranges.entry(g).or_default() += n;
         }
     }
-    let range_rows: Vec<(String, usize)> = crate::generate::stats::RANGES
+    let range_rows: Vec<(String, usize)> = crate::scene::DistanceRange::ALL
         .iter()
-        .map(|(g, ..)| (format!("{g} m"), ranges.get(g).copied().unwrap_or(0)))
+        .map(|g| (format!("{g} m"), ranges.get(g.name()).copied().unwrap_or(0)))
         .collect();
     bar_table(&mut html, "target objects by distance", &range_rows);
     let class_rows: Vec<(String, usize)> = stats

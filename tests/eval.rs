@@ -102,7 +102,7 @@ fn independent_iou(a: [f64; 5], b: [f64; 5]) -> f64 {
 fn grounding_with_its_own_answers() {
     let bench = grounding_bench();
     assert!(bench.len() > 60);
-    let ranges: std::collections::BTreeSet<&str> = bench.iter().map(|r| r.range.as_str()).collect();
+    let ranges: std::collections::BTreeSet<&str> = bench.iter().map(|r| r.range.name()).collect();
     assert_eq!(ranges.len(), 4, "every distance group is populated");
     let r1 = |v: f64| (v * 10.0).round() / 10.0;
     let mut per_record = Vec::new();
@@ -132,7 +132,7 @@ fn grounding_with_its_own_answers() {
             "{}: {iou} vs {expected}",
             r.id
         );
-        per_record.push((r.range.clone(), iou));
+        per_record.push((r.range, iou));
     }
     // Through the evaluator and the file format.
     let tmp = tempfile::tempdir().unwrap();

@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
-use crate::generate::stats::{RANGES, range_of};
+pub use crate::scene::DistanceRange;
 use crate::scene::{DetectionClass, Keyframe};
 use crate::tasks::{TaskConfig, TaskId, Templates, candidates, format};
 
@@ -43,7 +43,7 @@ pub struct GroundingRecord {
     /// The object's 2D box in `camera`, `[x1, y1, x2, y2]` in pixels (the question rounds them).
     pub box_2d: [f64; 4],
     /// "0-15", "15-30", "30-45" or "45-inf".
-    pub range: String,
+    pub range: DistanceRange,
     /// The SP-02 question (the paper's phrasing) for `box_2d` in `camera`.
     pub question: String,
     /// The reference answer: the SP-02 sentence for the GT box, in the paper's phrasing.
@@ -59,23 +59,20 @@ pub fn frame_records(
     templates: &Templates,
     config: &TaskConfig,
 ) -> Vec<GroundingRecord> {
-    let mut groups: BTreeMap<usize, Vec<crate::tasks::Candidate>> = BTreeMap::new();
+    let mut groups: BTreeMap<DistanceRange, Vec<crate::tasks::Candidate>> = BTreeMap::new();
     for c in candidates(scene, config) {
         let o = &scene.objects[c.object];
         let d = o.box_in_ego.center.x.hypot(o.box_in_ego.center.y);
-        let range = range_of(d);
-        let g = RANGES.iter().position(|r| r.0 == range).unwrap_or(3);
-        groups.entry(g).or_default().push(c);
+        groups.entry(DistanceRange::of(d)).or_default().push(c);
     }
     let t = templates.of(TaskId::Sp02);
     let mut out = Vec::new();
-    for (g, members) in groups {
-        let range = RANGES[g].0;
+    for (range, members) in groups {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(crate::seed::hash64(&[
             &seed.to_string(),
             &scene.sample_token,
             "grounding",
-            range,
+            range.name(),
         ]));
         // Uniform over the group's objects (not over object-camera pairs, which
         // would favour objects seen by two cameras); the object's camera is the
@@ -117,7 +114,7 @@ pub fn frame_records(
             annotation_token: o.annotation.to_string(),
             camera: camera.name().to_string(),
             box_2d: rect.to_array(),
-            range: range.to_string(),
+            range,
             question: t.questions[0].fill(&q),
             answer: crate::tasks::sp02_answer(
                 templates,

@@ -85,7 +85,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             let mut out = AtomicFile::create(&a.common.out)?;
             let mut counts = std::collections::BTreeMap::new();
             for r in records {
-                *counts.entry(r.range.clone()).or_insert(0usize) += 1;
+                *counts.entry(r.range).or_insert(0usize) += 1;
                 let mut line = serde_json::to_vec(&r)?;
                 line.push(b'\n');
                 out.write(&line)?;

@@ -13,8 +13,8 @@ use super::input::{
     unique_records,
 };
 use super::parse::parse_object;
+use crate::bench::grounding::DistanceRange;
 use crate::bench::grounding::{GroundingRecord, GroundingTarget};
-use crate::generate::stats::RANGES;
 use crate::geometry::{BevBox, bev_iou};
 
 /// The score of one BEV distance group.
@@ -43,7 +43,7 @@ pub struct GroundingReport {
     /// Fraction of the `n` records whose parsed class is the GT class (unparsed count as wrong).
     pub class_accuracy: f64,
     /// Each distance group ("0-15", "15-30", "30-45", "45-inf"), all four always present.
-    pub ranges: BTreeMap<String, RangeScore>,
+    pub ranges: BTreeMap<DistanceRange, RangeScore>,
     /// Lines and records of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
@@ -61,22 +61,22 @@ pub fn score_answer(
 }
 
 /// mIoU from (BEV distance, IoU) pairs: per-group means, then their plain mean.
-pub fn miou_by_range(items: &[(&str, f64)]) -> (f64, BTreeMap<String, RangeScore>) {
-    let mut ranges: BTreeMap<String, RangeScore> = BTreeMap::new();
-    let mut sums: BTreeMap<&str, (usize, f64)> = BTreeMap::new();
+pub fn miou_by_range(items: &[(DistanceRange, f64)]) -> (f64, BTreeMap<DistanceRange, RangeScore>) {
+    let mut ranges: BTreeMap<DistanceRange, RangeScore> = BTreeMap::new();
+    let mut sums: BTreeMap<DistanceRange, (usize, f64)> = BTreeMap::new();
     for (range, iou) in items {
-        let e = sums.entry(range).or_default();
+        let e = sums.entry(*range).or_default();
         e.0 += 1;
         e.1 += iou;
     }
     let mut means = Vec::new();
-    for (name, _, _) in RANGES {
-        let (count, sum) = sums.get(name).copied().unwrap_or_default();
+    for name in DistanceRange::ALL {
+        let (count, sum) = sums.get(&name).copied().unwrap_or_default();
         let miou = if count > 0 { sum / count as f64 } else { 0.0 };
         if count > 0 {
             means.push(miou);
         }
-        ranges.insert(name.to_string(), RangeScore { count, miou });
+        ranges.insert(name, RangeScore { count, miou });
     }
     let miou = if means.is_empty() {
         0.0
@@ -116,16 +116,12 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
         |r| &r.id,
         &mut problems,
     );
-    // A record that belongs to no distance group, or whose GT box is not a
-    // box, cannot be scored: listed and left out (not counted in `n`).
+    // A record that belongs to no distance group (it does not read as a
+    // record), or whose GT box is not a box, cannot be scored: listed and
+    // left out (not counted in `n`).
     for r in found {
         let t = &r.target;
-        let why = if !RANGES.iter().any(|g| g.0 == r.range) {
-            Some(format!(
-                "range {:?} is not one of 0-15, 15-30, 30-45, 45-inf",
-                r.range
-            ))
-        } else if !t.size_lwh.iter().all(|v| v.is_finite() && *v > 0.0)
+        let why = if !t.size_lwh.iter().all(|v| v.is_finite() && *v > 0.0)
             || !t.center.iter().chain([&t.yaw_deg]).all(|v| v.is_finite())
         {
             Some(format!(
@@ -186,7 +182,7 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
                 }
             }
         }
-        items.push((r.range.as_str(), iou));
+        items.push((r.range, iou));
     }
     let (miou, ranges) = miou_by_range(&items);
     report.miou = miou;
@@ -203,18 +199,18 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::generate::stats::range_of;
 
     #[test]
     fn spec_miou_example() {
         let d = [3.0, 14.99, 15.0, 29.0, 31.0, 44.0, 60.0];
         let iou = [0.8, 0.6, 0.5, 0.3, 0.2, 0.0, 0.1];
-        let items: Vec<(&str, f64)> = d.iter().zip(iou).map(|(d, i)| (range_of(*d), i)).collect();
-        let (miou, ranges) = miou_by_range(&items);
-        let means: Vec<f64> = ["0-15", "15-30", "30-45", "45-inf"]
+        let items: Vec<(DistanceRange, f64)> = d
             .iter()
-            .map(|r| ranges[*r].miou)
+            .zip(iou)
+            .map(|(d, i)| (DistanceRange::of(*d), i))
             .collect();
+        let (miou, ranges) = miou_by_range(&items);
+        let means: Vec<f64> = DistanceRange::ALL.iter().map(|r| ranges[r].miou).collect();
         for (m, e) in means.iter().zip([0.7, 0.4, 0.1, 0.1]) {
             assert!((m - e).abs() < 1e-12, "{means:?}");
         }

@@ -10,23 +10,6 @@ use serde::Serialize;
 use super::QaRecord;
 use crate::tasks::{ObjectTarget, Target, TaskId};
 
-/// BEV distance groups from the ego, metres (those of the grounding benchmark).
-pub const RANGES: [(&str, f64, f64); 4] = [
-    ("0-15", 0.0, 15.0),
-    ("15-30", 15.0, 30.0),
-    ("30-45", 30.0, 45.0),
-    ("45-inf", 45.0, f64::INFINITY),
-];
-
-/// The [`RANGES`] group of a BEV distance in metres: `"45-inf"` for anything not in a finite
-/// group (NaN included).
-pub fn range_of(distance_m: f64) -> &'static str {
-    RANGES
-        .iter()
-        .find(|(_, lo, hi)| distance_m >= *lo && distance_m < *hi)
-        .map_or("45-inf", |r| r.0)
-}
-
 /// What `saqa stats` reports about a set of QA records.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct DatasetStats {
@@ -165,7 +148,7 @@ impl DatasetStats {
                 *s.object_ranges
                     .entry(r.task)
                     .or_default()
-                    .entry(range_of(d))
+                    .entry(crate::scene::DistanceRange::of(d).name())
                     .or_default() += 1;
                 if let Some(c) = &o.camera {
                     *s.question_cameras.entry(c.clone()).or_default() += 1;

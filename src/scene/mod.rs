@@ -9,10 +9,12 @@
 mod camera;
 mod class;
 mod inspect;
+mod range;
 
 pub use camera::{CameraChannel, CameraView};
 pub use class::{DetectionClass, Visibility};
 pub use inspect::inspect_json;
+pub use range::DistanceRange;
 
 use nalgebra::{Isometry3, Point3};
 

@@ -200,7 +200,7 @@ pub struct RowReport {
     /// Grounding BEV mIoU on the held-out benchmark.
     pub heldout_miou: f64,
     /// mIoU per distance range.
-    pub heldout_ranges: BTreeMap<String, RangeScore>,
+    pub heldout_ranges: BTreeMap<crate::bench::grounding::DistanceRange, RangeScore>,
     /// Share of held-out records whose class was answered right.
     pub class_accuracy: f64,
     /// Held-out benchmark records scored.

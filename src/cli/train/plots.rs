@@ -373,7 +373,10 @@ pub fn miou_by_range(report: &TrainReport) -> RgbImage {
                 if g == "all" {
                     r.heldout_miou
                 } else {
-                    r.heldout_ranges.get(g).map_or(0.0, |s| s.miou)
+                    crate::bench::grounding::DistanceRange::try_from(g.to_string())
+                        .ok()
+                        .and_then(|range| r.heldout_ranges.get(&range))
+                        .map_or(0.0, |s| s.miou)
                 }
             })
             .sum();
