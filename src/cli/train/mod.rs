@@ -7,8 +7,6 @@ use anyhow::Context;
 pub mod ablation;
 pub mod plots;
 
-use crate::nuscenes::NuScenes;
-use crate::splits::{Splits, default_path};
 use ablation::{Row, TrainConfig, train};
 
 /// `saqa train`'s arguments (their docs are the `--help` text).
@@ -90,13 +88,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             summary.annotations
         );
     }
-    let db = NuScenes::load(&dataroot, "v1.0-mini")
-        .with_context(|| format!("loading the training world {}", dataroot.display()))?;
-    let splits = Splits::load(&default_path(&dataroot))?;
-    let (mut train_scenes, mut heldout) = (
-        splits.scenes("train")?.to_vec(),
-        splits.scenes("val")?.to_vec(),
-    );
+    // Opened as every other command opens a dataset (tables and splits).
+    let source = crate::source::Source::open(&crate::source::OpenOptions {
+        dataroot: Some(dataroot.clone()),
+        version: Some("v1.0-mini".into()),
+        ..Default::default()
+    })
+    .with_context(|| format!("loading the training world {}", dataroot.display()))?;
+    let (mut train_scenes, mut heldout) =
+        (source.split_scenes("train")?, source.split_scenes("val")?);
     if args.dev {
         anyhow::ensure!(
             train_scenes.len() > 4,
@@ -116,7 +116,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rows,
         out: args.out.clone(),
     };
-    let report = train(&db, &train_scenes, &heldout, &tc, &|m| eprintln!("{m}"))?;
+    let report = train(&source.db, &train_scenes, &heldout, &tc, &|m| {
+        eprintln!("{m}")
+    })?;
     println!(
         "{} training frames ({} prompts), {} held-out records; {:.0} s; report in {}",
         report.train_frames,
