@@ -239,35 +239,9 @@ pub(crate) fn write(
         w.raw(MAGIC)?;
         let h = header(key, dangling);
         w.blob(&h)?;
-        let t = sample_data;
-        w.strings(&t.tokens.column)?;
-        w.column(&t.sample)?;
-        w.column(&t.ego_pose)?;
-        w.column(&t.calibrated_sensor)?;
-        w.column(&t.timestamp)?;
-        w.column(&t.is_key_frame)?;
-        w.column(&t.width)?;
-        w.column(&t.height)?;
-        w.column(&t.prev)?;
-        w.column(&t.next)?;
-        w.strings(&t.fileformat)?;
-        w.strings(&t.filename)?;
-        let t = ego_pose;
-        w.strings(&t.tokens.column)?;
-        w.column(&t.timestamp)?;
-        w.column(&t.pose)?;
-        let t = sample_annotation;
-        w.strings(&t.tokens.column)?;
-        w.column(&t.sample)?;
-        w.column(&t.instance)?;
-        w.column(&t.visibility)?;
-        w.column(&t.attributes)?;
-        w.column(&t.attribute_ends)?;
-        w.column(&t.geometry)?;
-        w.column(&t.prev)?;
-        w.column(&t.next)?;
-        w.column(&t.num_lidar_pts)?;
-        w.column(&t.num_radar_pts)?;
+        sample_data.write_columns(&mut w)?;
+        ego_pose.write_columns(&mut w)?;
+        sample_annotation.write_columns(&mut w)?;
         // Directory, then the footer: directory offset, column count, its checksum.
         let mut dir = Vec::new();
         for e in &w.extents {
@@ -327,6 +301,8 @@ enum Col {
 
 #[derive(Clone, Copy)]
 enum Kind {
+    /// A string column: its text, then its end offsets (two pieces).
+    Strings,
     Text,
     U32,
     U64,
@@ -336,16 +312,101 @@ enum Kind {
     F10,
 }
 
-/// The columns after the header, in write order.
-const COLUMNS: [Kind; 31] = {
-    use Kind::*;
-    [
-        Text, U64, U32, U32, U32, I64, Bool, U32, U32, U32, U32, Text, U64, Text,
-        U64, // sample_data
-        Text, U64, I64, F7, // ego_pose
-        Text, U64, U32, U32, U32, U32, U64, F10, U32, U32, I64, I64, // sample_annotation
-    ]
-};
+/// The cache's column layout, declared once: for each big table, its
+/// columns after its tokens in file order, with their kinds; a column marked
+/// `[flat]` does not hold one value per record. The declaration drives the
+/// writer, the reader, the list of column kinds the reader expects, and the
+/// check that every per-record column has one value per record.
+macro_rules! cached_tables {
+    ($($ty:ident $file:literal { $($field:ident: $kind:ident $([$flat:ident])?),* $(,)? })*) => {
+        $(impl CachedTable for $ty {
+            const KINDS: &'static [Kind] = &[Kind::Strings, $(cached_tables!(@kind $kind)),*];
+            fn write_columns(&self, w: &mut Writer) -> std::io::Result<()> {
+                w.strings(&self.tokens.column)?;
+                $(cached_tables!(@write w, self.$field, $kind);)*
+                Ok(())
+            }
+            fn read_columns(c: &mut Columns, dir: &Path) -> Result<Self, CacheMiss> {
+                Ok($ty {
+                    path: dir.join($file),
+                    tokens: Tokens::new(c.strings()?),
+                    $($field: cached_tables!(@read c, $kind),)*
+                })
+            }
+            fn rows_agree(&self) -> bool {
+                let n = self.tokens.column.len();
+                true $(&& cached_tables!(@rows self.$field, n $(, $flat)?))*
+            }
+        })*
+        /// The pieces after the header, in file order (a string column is two).
+        fn pieces() -> Vec<Kind> {
+            [$(<$ty as CachedTable>::KINDS),*]
+                .concat()
+                .into_iter()
+                .flat_map(|k| match k {
+                    Kind::Strings => vec![Kind::Text, Kind::U64],
+                    k => vec![k],
+                })
+                .collect()
+        }
+    };
+    (@kind strings) => { Kind::Strings };
+    (@kind u32) => { Kind::U32 };
+    (@kind u64) => { Kind::U64 };
+    (@kind i64) => { Kind::I64 };
+    (@kind bool) => { Kind::Bool };
+    (@kind f7) => { Kind::F7 };
+    (@kind f10) => { Kind::F10 };
+    (@write $w:ident, $v:expr, strings) => { $w.strings(&$v)? };
+    (@write $w:ident, $v:expr, $other:ident) => { $w.column(&$v)? };
+    (@read $c:ident, $kind:ident) => { $c.$kind()? };
+    (@rows $v:expr, $n:ident) => { $v.len() == $n };
+    (@rows $v:expr, $n:ident, flat) => { true };
+}
+
+/// A big table as the cache stores it (see [`cached_tables!`]).
+trait CachedTable: Sized {
+    /// Its columns' kinds, tokens first.
+    const KINDS: &'static [Kind];
+    /// Write its columns in order.
+    fn write_columns(&self, w: &mut Writer) -> std::io::Result<()>;
+    /// Read its columns in order.
+    fn read_columns(c: &mut Columns, dir: &Path) -> Result<Self, CacheMiss>;
+    /// Every per-record column has one value per record.
+    fn rows_agree(&self) -> bool;
+}
+
+cached_tables! {
+    SampleDataTable "sample_data.json" {
+        sample: u32,
+        ego_pose: u32,
+        calibrated_sensor: u32,
+        timestamp: i64,
+        is_key_frame: bool,
+        width: u32,
+        height: u32,
+        prev: u32,
+        next: u32,
+        fileformat: strings,
+        filename: strings,
+    }
+    EgoPoseTable "ego_pose.json" {
+        timestamp: i64,
+        pose: f7,
+    }
+    AnnotationTable "sample_annotation.json" {
+        sample: u32,
+        instance: u32,
+        visibility: u32,
+        attributes: u32 [flat],
+        attribute_ends: u64,
+        geometry: f10,
+        prev: u32,
+        next: u32,
+        num_lidar_pts: i64,
+        num_radar_pts: i64,
+    }
+}
 
 fn decode(kind: Kind, bytes: Vec<u8>) -> Result<Col, CacheMiss> {
     Ok(match kind {
@@ -358,6 +419,8 @@ fn decode(kind: Kind, bytes: Vec<u8>) -> Result<Col, CacheMiss> {
         Kind::Bool => Col::Bool(values(&bytes)?),
         Kind::F7 => Col::F7(values(&bytes)?),
         Kind::F10 => Col::F10(values(&bytes)?),
+        // Split into its two pieces by `pieces()`.
+        Kind::Strings => return Err(corrupt("column kind")),
     })
 }
 
@@ -440,7 +503,8 @@ pub(crate) fn read(path: &Path, key: &Key, dir: &Path) -> Result<Cached, CacheMi
         u64::take(&footer[8..16]),
         u64::take(&footer[16..24]),
     );
-    if n != 1 + COLUMNS.len() as u64 || dir_at.checked_add(24 * n) != Some(total - footer_len) {
+    let pieces = pieces();
+    if n != 1 + pieces.len() as u64 || dir_at.checked_add(24 * n) != Some(total - footer_len) {
         return Err(corrupt("directory"));
     }
     let directory = read_extent(
@@ -515,45 +579,13 @@ pub(crate) fn read(path: &Path, key: &Key, dir: &Path) -> Result<Cached, CacheMi
     // The columns, in parallel.
     let cols = extents[1..]
         .par_iter()
-        .zip(&COLUMNS)
+        .zip(&pieces)
         .map(|(e, kind)| decode(*kind, read_extent(path, *e)?))
         .collect::<Result<Vec<Col>, CacheMiss>>()?;
     let mut c = Columns(cols.into_iter());
-    let sample_data = SampleDataTable {
-        path: dir.join("sample_data.json"),
-        tokens: Tokens::new(c.strings()?),
-        sample: c.u32()?,
-        ego_pose: c.u32()?,
-        calibrated_sensor: c.u32()?,
-        timestamp: c.i64()?,
-        is_key_frame: c.bool()?,
-        width: c.u32()?,
-        height: c.u32()?,
-        prev: c.u32()?,
-        next: c.u32()?,
-        fileformat: c.strings()?,
-        filename: c.strings()?,
-    };
-    let ego_pose = EgoPoseTable {
-        path: dir.join("ego_pose.json"),
-        tokens: Tokens::new(c.strings()?),
-        timestamp: c.i64()?,
-        pose: c.f7()?,
-    };
-    let sample_annotation = AnnotationTable {
-        path: dir.join("sample_annotation.json"),
-        tokens: Tokens::new(c.strings()?),
-        sample: c.u32()?,
-        instance: c.u32()?,
-        visibility: c.u32()?,
-        attributes: c.u32()?,
-        attribute_ends: c.u64()?,
-        geometry: c.f10()?,
-        prev: c.u32()?,
-        next: c.u32()?,
-        num_lidar_pts: c.i64()?,
-        num_radar_pts: c.i64()?,
-    };
+    let sample_data = SampleDataTable::read_columns(&mut c, dir)?;
+    let ego_pose = EgoPoseTable::read_columns(&mut c, dir)?;
+    let sample_annotation = AnnotationTable::read_columns(&mut c, dir)?;
     Ok(Cached {
         sample_data,
         ego_pose,
@@ -587,45 +619,17 @@ pub(crate) fn check_bounds(
     };
     let sd = &c.sample_data;
     let n = sd.tokens.column.len();
-    let ok_sd = [
-        sd.sample.len(),
-        sd.ego_pose.len(),
-        sd.calibrated_sensor.len(),
-        sd.timestamp.len(),
-        sd.is_key_frame.len(),
-        sd.width.len(),
-        sd.height.len(),
-        sd.prev.len(),
-        sd.next.len(),
-        sd.fileformat.len(),
-        sd.filename.len(),
-    ]
-    .iter()
-    .all(|&l| l == n)
+    let ok_sd = sd.rows_agree()
         && within(&sd.sample, samples, false)
         && within(&sd.ego_pose, c.ego_pose.tokens.column.len(), false)
         && within(&sd.calibrated_sensor, calibrated_sensors, false)
         && within(&sd.prev, n, true)
         && within(&sd.next, n, true);
-    let ep = &c.ego_pose;
-    let ok_ep =
-        ep.timestamp.len() == ep.tokens.column.len() && ep.pose.len() == ep.tokens.column.len();
+    let ok_ep = c.ego_pose.rows_agree();
     let a = &c.sample_annotation;
     let n = a.tokens.column.len();
     let mut prev_end = 0u64;
-    let ok_a = [
-        a.sample.len(),
-        a.instance.len(),
-        a.visibility.len(),
-        a.attribute_ends.len(),
-        a.geometry.len(),
-        a.prev.len(),
-        a.next.len(),
-        a.num_lidar_pts.len(),
-        a.num_radar_pts.len(),
-    ]
-    .iter()
-    .all(|&l| l == n)
+    let ok_a = a.rows_agree()
         && within(&a.sample, samples, false)
         && within(&a.instance, instances, false)
         && within(&a.visibility, visibilities, true)

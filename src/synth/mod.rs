@@ -83,7 +83,7 @@ pub enum Preset {
     Fixtures,
     /// The fusion model's training world (`saqa train`): `train_scenes` +
     /// `val_scenes` procedurally laid out scenes of 10 keyframes, cameras at
-    /// 800 x 450, in the same formats as the fixtures (see [`super::demo`]).
+    /// 800 x 450, in the same formats as the fixtures (see [`demo`]).
     Demo {
         /// Scenes in the `train` split.
         train_scenes: usize,
