@@ -556,58 +556,102 @@ fn pose_rec(out: &mut Vec<u8>, token: &str, ts: i64, pose: &Isometry3<f64>) {
         .end();
 }
 
-/// Everything of scene `s`.
-fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
-    let name = scene_name(s);
-    let mut rng = Pcg64::seed_from_u64(hash64(&["trainval", &name]));
-    let mut b = SceneBytes::default();
-    let keyframes = share(counts.samples, counts.scenes, s);
-    let n_instances = share(counts.instances, counts.scenes, s);
-    let n_annotations = share(counts.annotations, counts.scenes, s).min(n_instances * keyframes);
-    let log = s * counts.logs / counts.scenes;
-    let location = LOCATIONS[log % LOCATIONS.len()];
-    let scene_token = token32(&["trainval-scene", &name]);
-    let logfile = format!(
-        "n{:03}-2018-{:02}-{:02}-{:02}-{:02}-00+0800",
-        log % 1000,
-        1 + log % 12,
-        1 + log % 28,
-        8 + log % 10,
-        log % 60
-    );
-    let start_us: i64 = 1_531_000_000_000_000 + s as i64 * 3_600_000_000;
+/// What every table of scene `s` is made from: its names, its log, its
+/// keyframe times and the ego's path (drawn from the scene's generator, path
+/// first, then the keyframe jitter).
+struct ScenePlan<'c> {
+    s: usize,
+    counts: &'c Counts,
+    name: String,
+    log: usize,
+    logfile: String,
+    scene_token: String,
+    start_us: i64,
+    keyframes: usize,
+    path: EgoPath,
+    /// Keyframe timestamps, microseconds.
+    key_us: Vec<i64>,
+}
 
-    // One log record per log, written by the log's first scene.
-    if s == 0 || (s - 1) * counts.logs / counts.scenes != log {
+impl<'c> ScenePlan<'c> {
+    fn new(s: usize, counts: &'c Counts, rng: &mut Pcg64) -> Self {
+        let name = scene_name(s);
+        let keyframes = share(counts.samples, counts.scenes, s);
+        let log = s * counts.logs / counts.scenes;
+        let logfile = format!(
+            "n{:03}-2018-{:02}-{:02}-{:02}-{:02}-00+0800",
+            log % 1000,
+            1 + log % 12,
+            1 + log % 28,
+            8 + log % 10,
+            log % 60
+        );
+        let start_us: i64 = 1_531_000_000_000_000 + s as i64 * 3_600_000_000;
+        let path = EgoPath {
+            x0: rng.random_range(300.0..2000.0),
+            y0: rng.random_range(300.0..2000.0),
+            yaw0: rng.random_range(-PI..PI),
+            speed: if rng.random_bool(0.1) {
+                0.0
+            } else {
+                rng.random_range(2.0..12.0)
+            },
+            yaw_rate: rng.random_range(-0.04..0.04),
+        };
+        let key_us: Vec<i64> = (0..keyframes as i64)
+            .map(|k| start_us + k * 500_000 + rng.random_range(-3000..3000))
+            .collect();
+        ScenePlan {
+            s,
+            counts,
+            scene_token: token32(&["trainval-scene", &name]),
+            name,
+            log,
+            logfile,
+            start_us,
+            keyframes,
+            path,
+            key_us,
+        }
+    }
+    fn calibrated_sensor(&self, channel: &str) -> String {
+        token32(&["trainval-calibrated_sensor", &self.name, channel])
+    }
+    fn sample(&self, k: usize) -> String {
+        token32(&["trainval-sample", &self.name, &k.to_string()])
+    }
+    fn annotation(&self, a: usize, k: usize) -> String {
+        token32(&[
+            "trainval-sample_annotation",
+            &self.name,
+            &a.to_string(),
+            &k.to_string(),
+        ])
+    }
+}
+
+/// One log record per log, written by the log's first scene.
+fn log_record(b: &mut SceneBytes, p: &ScenePlan) {
+    let (s, counts) = (p.s, p.counts);
+    if s == 0 || (s - 1) * counts.logs / counts.scenes != p.log {
         Rec::new(&mut b.log)
-            .str("token", &log_token(log))
-            .str("logfile", &logfile)
+            .str("token", &log_token(p.log))
+            .str("logfile", &p.logfile)
             .str("vehicle", "n015")
             .str("date_captured", "2018-07-24")
-            .str("location", location)
+            .str("location", LOCATIONS[p.log % LOCATIONS.len()])
             .end();
     }
+}
 
-    let path = EgoPath {
-        x0: rng.random_range(300.0..2000.0),
-        y0: rng.random_range(300.0..2000.0),
-        yaw0: rng.random_range(-PI..PI),
-        speed: if rng.random_bool(0.1) {
-            0.0
-        } else {
-            rng.random_range(2.0..12.0)
-        },
-        yaw_rate: rng.random_range(-0.04..0.04),
-    };
-
-    // Calibration: one record per channel.
-    let cs_token = |c: &str| token32(&["trainval-calibrated_sensor", &name, c]);
+/// Calibration: one record per channel.
+fn calibration_records(b: &mut SceneBytes, p: &ScenePlan) {
     for cam in world::cameras() {
         let pose = cam.ego_from_camera();
         let t = pose.translation.vector;
         let k = cam.intrinsic();
         let mut r = Rec::new(&mut b.calibrated_sensor);
-        r.str("token", &cs_token(cam.channel.name()))
+        r.str("token", &p.calibrated_sensor(cam.channel.name()))
             .str("sensor_token", &sensor_token(cam.channel.name()))
             .floats("translation", &[t.x, t.y, t.z])
             .floats("rotation", &wxyz(&pose.rotation));
@@ -630,7 +674,7 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
     let lidar = world::ego_from_lidar();
     let lt = lidar.translation.vector;
     Rec::new(&mut b.calibrated_sensor)
-        .str("token", &cs_token("LIDAR_TOP"))
+        .str("token", &p.calibrated_sensor("LIDAR_TOP"))
         .str("sensor_token", &sensor_token("LIDAR_TOP"))
         .floats("translation", &[lt.x, lt.y, lt.z])
         .floats("rotation", &wxyz(&lidar.rotation))
@@ -638,32 +682,68 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         .end();
     for (c, t, yaw) in RADARS {
         Rec::new(&mut b.calibrated_sensor)
-            .str("token", &cs_token(c))
+            .str("token", &p.calibrated_sensor(c))
             .str("sensor_token", &sensor_token(c))
             .floats("translation", &t)
             .floats("rotation", &rotation_of(yaw))
             .raw("camera_intrinsic", "[]")
             .end();
     }
+}
 
-    // Keyframes.
-    let key_us: Vec<i64> = (0..keyframes as i64)
-        .map(|k| start_us + k * 500_000 + rng.random_range(-3000..3000))
-        .collect();
-    let sample_token = |k: usize| token32(&["trainval-sample", &name, &k.to_string()]);
-    for (k, ts) in key_us.iter().enumerate() {
-        let link = |j: Option<usize>| j.map(sample_token).unwrap_or_default();
+/// The keyframes, chained.
+fn sample_records(b: &mut SceneBytes, p: &ScenePlan) {
+    for (k, ts) in p.key_us.iter().enumerate() {
+        let link = |j: Option<usize>| j.map(|j| p.sample(j)).unwrap_or_default();
         Rec::new(&mut b.sample)
-            .str("token", &sample_token(k))
+            .str("token", &p.sample(k))
             .raw("timestamp", ts)
             .str("prev", &link(k.checked_sub(1)))
-            .str("next", &link((k + 1 < keyframes).then_some(k + 1)))
-            .str("scene_token", &scene_token)
+            .str("next", &link((k + 1 < p.keyframes).then_some(k + 1)))
+            .str("scene_token", &p.scene_token)
             .end();
     }
-    b.samples = keyframes;
+    b.samples = p.keyframes;
+}
 
-    // Sample data: per channel a chain of frames; frames of interval k belong to sample k.
+/// A channel's chain of sample_data records and their ego poses: `frames`
+/// are (keyframe, timestamp, is key frame); `file` gives a frame's
+/// (filename, format, width, height).
+fn channel_records(
+    b: &mut SceneBytes,
+    p: &ScenePlan,
+    channel: &str,
+    frames: &[(usize, i64, bool)],
+    file: &dyn Fn(i64, bool) -> (String, &'static str, u32, u32),
+) {
+    let tok = |j: usize| token32(&["trainval-sample_data", &p.name, channel, &j.to_string()]);
+    for (j, &(k, ts, key)) in frames.iter().enumerate() {
+        let t = tok(j);
+        let (filename, format, w, h) = file(ts, key);
+        let pose = p.path.pose((ts - p.start_us) as f64 * 1e-6);
+        pose_rec(&mut b.ego_pose, &t, ts, &pose);
+        let link = |i: Option<usize>| i.map(tok).unwrap_or_default();
+        Rec::new(&mut b.sample_data)
+            .str("token", &t)
+            .str("sample_token", &p.sample(k))
+            .str("ego_pose_token", &t)
+            .str("calibrated_sensor_token", &p.calibrated_sensor(channel))
+            .raw("timestamp", ts)
+            .str("fileformat", format)
+            .raw("is_key_frame", key)
+            .raw("height", h)
+            .raw("width", w)
+            .str("filename", &filename)
+            .str("prev", &link(j.checked_sub(1)))
+            .str("next", &link((j + 1 < frames.len()).then_some(j + 1)))
+            .end();
+    }
+}
+
+/// Sample data: per channel a chain of frames; frames of interval k belong to sample k.
+fn sample_data_records(b: &mut SceneBytes, p: &ScenePlan) {
+    let (s, counts, keyframes, key_us, logfile) =
+        (p.s, p.counts, p.keyframes, &p.key_us, &p.logfile);
     let radar_slots = counts.samples * RADARS.len();
     let radar_base = counts.samples * RADARS.len() * BASE_RADAR_FRAMES;
     let radar_total = counts
@@ -674,34 +754,6 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
     let first_sample = (0..s)
         .map(|i| share(counts.samples, counts.scenes, i))
         .sum::<usize>();
-    let emit_channel =
-        |b: &mut SceneBytes,
-         channel: &str,
-         frames: &[(usize, i64, bool)],
-         file: &dyn Fn(i64, bool) -> (String, &'static str, u32, u32)| {
-            let tok = |j: usize| token32(&["trainval-sample_data", &name, channel, &j.to_string()]);
-            for (j, &(k, ts, key)) in frames.iter().enumerate() {
-                let t = tok(j);
-                let (filename, format, w, h) = file(ts, key);
-                let pose = path.pose((ts - start_us) as f64 * 1e-6);
-                pose_rec(&mut b.ego_pose, &t, ts, &pose);
-                let link = |i: Option<usize>| i.map(tok).unwrap_or_default();
-                Rec::new(&mut b.sample_data)
-                    .str("token", &t)
-                    .str("sample_token", &sample_token(k))
-                    .str("ego_pose_token", &t)
-                    .str("calibrated_sensor_token", &cs_token(channel))
-                    .raw("timestamp", ts)
-                    .str("fileformat", format)
-                    .raw("is_key_frame", key)
-                    .raw("height", h)
-                    .raw("width", w)
-                    .str("filename", &filename)
-                    .str("prev", &link(j.checked_sub(1)))
-                    .str("next", &link((j + 1 < frames.len()).then_some(j + 1)))
-                    .end();
-            }
-        };
     for cam in world::cameras() {
         let c = cam.channel.name();
         let frames: Vec<(usize, i64, bool)> = (0..keyframes)
@@ -719,7 +771,7 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
                 world::IMAGE_H,
             )
         };
-        emit_channel(&mut b, c, &frames, &file);
+        channel_records(b, p, c, &frames, &file);
     }
     let frames: Vec<(usize, i64, bool)> = (0..keyframes)
         .flat_map(|k| {
@@ -736,7 +788,7 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             0,
         )
     };
-    emit_channel(&mut b, "LIDAR_TOP", &frames, &lidar_file);
+    channel_records(b, p, "LIDAR_TOP", &frames, &lidar_file);
     for (r, (c, _, _)) in RADARS.iter().enumerate() {
         let frames: Vec<(usize, i64, bool)> = (0..keyframes)
             .flat_map(|k| {
@@ -750,10 +802,16 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             let dir = if key { "samples" } else { "sweeps" };
             (format!("{dir}/{c}/{logfile}__{c}__{ts}.pcd"), "pcd", 0, 0)
         };
-        emit_channel(&mut b, c, &frames, &file);
+        channel_records(b, p, c, &frames, &file);
     }
+}
 
-    // Instances: contiguous runs of keyframes whose lengths add up to the scene's annotations.
+/// Instance lengths: contiguous runs of keyframes whose lengths add up to
+/// the scene's annotations.
+fn instance_lengths(p: &ScenePlan, rng: &mut Pcg64) -> Vec<usize> {
+    let (counts, s, keyframes) = (p.counts, p.s, p.keyframes);
+    let n_instances = share(counts.instances, counts.scenes, s);
+    let n_annotations = share(counts.annotations, counts.scenes, s).min(n_instances * keyframes);
     let mut lengths: Vec<usize> = (0..n_instances)
         .map(|_| rng.random_range(1..=keyframes))
         .collect();
@@ -770,14 +828,15 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         }
         i += 1;
     }
-    let ann_token = |a: usize, k: usize| {
-        token32(&[
-            "trainval-sample_annotation",
-            &name,
-            &a.to_string(),
-            &k.to_string(),
-        ])
-    };
+    lengths
+}
+
+/// Each instance and its annotations: a kind, a size, a place relative to
+/// the ego when first seen, a heading and speed, and per keyframe the counts
+/// of lidar and radar points and a visibility level.
+fn instance_records(b: &mut SceneBytes, p: &ScenePlan, lengths: &[usize], rng: &mut Pcg64) {
+    let (keyframes, key_us, start_us, path, name) =
+        (p.keyframes, &p.key_us, p.start_us, &p.path, &p.name);
     let weights: f64 = KINDS.iter().map(|k| k.1).sum();
     for (a, &len) in lengths.iter().enumerate() {
         let first = rng.random_range(0..=keyframes - len);
@@ -836,13 +895,13 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
             .map(|n| token32(&["attribute", n]))
             .into_iter()
             .collect();
-        let inst = token32(&["trainval-instance", &name, &a.to_string()]);
+        let inst = token32(&["trainval-instance", name, &a.to_string()]);
         Rec::new(&mut b.instance)
             .str("token", &inst)
             .str("category_token", &token32(&["category", category]))
             .raw("nbr_annotations", len)
-            .str("first_annotation_token", &ann_token(a, first))
-            .str("last_annotation_token", &ann_token(a, first + len - 1))
+            .str("first_annotation_token", &p.annotation(a, first))
+            .str("last_annotation_token", &p.annotation(a, first + len - 1))
             .end();
         for k in first..first + len {
             let dt = (key_us[k] - key_us[first]) as f64 * 1e-6;
@@ -868,10 +927,10 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
                 3 => "3",
                 _ => "4",
             };
-            let link = |j: Option<usize>| j.map(|j| ann_token(a, j)).unwrap_or_default();
+            let link = |j: Option<usize>| j.map(|j| p.annotation(a, j)).unwrap_or_default();
             Rec::new(&mut b.sample_annotation)
-                .str("token", &ann_token(a, k))
-                .str("sample_token", &sample_token(k))
+                .str("token", &p.annotation(a, k))
+                .str("sample_token", &p.sample(k))
                 .str("instance_token", &inst)
                 .str("visibility_token", visibility)
                 .strs("attribute_tokens", &attrs)
@@ -886,26 +945,41 @@ fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
         }
         b.annotations += len;
     }
+}
 
-    // OpenLane-V2 frames at each keyframe's CAM_FRONT time: three lanes along the ego's arc.
-    let split = if s % 17 < 3 { "val" } else { "train" };
-    let segment = format!("{s:05}");
+/// OpenLane-V2 frames at each keyframe's CAM_FRONT time: three lanes along the ego's arc.
+fn openlane_frames(b: &mut SceneBytes, p: &ScenePlan) {
+    let split = if p.s % 17 < 3 { "val" } else { "train" };
+    let segment = format!("{:05}", p.s);
     let front = world::cameras()[0];
-    for ts in &key_us {
+    for ts in &p.key_us {
         let cts = ts + front.offset_us;
-        let pose = path.pose((cts - start_us) as f64 * 1e-6);
-        let frame = openlane_frame(&path, &scene_token, &segment, split, cts, &pose);
+        let pose = p.path.pose((cts - p.start_us) as f64 * 1e-6);
+        let frame = openlane_frame(&p.path, &p.scene_token, &segment, split, cts, &pose);
         b.openlane
             .push((split, segment.clone(), format!("{cts}.json"), frame));
     }
+}
 
+/// Everything of scene `s`.
+fn scene_bytes(s: usize, counts: &Counts) -> SceneBytes {
+    let mut rng = Pcg64::seed_from_u64(hash64(&["trainval", &scene_name(s)]));
+    let mut b = SceneBytes::default();
+    let p = ScenePlan::new(s, counts, &mut rng);
+    log_record(&mut b, &p);
+    calibration_records(&mut b, &p);
+    sample_records(&mut b, &p);
+    sample_data_records(&mut b, &p);
+    let lengths = instance_lengths(&p, &mut rng);
+    instance_records(&mut b, &p, &lengths, &mut rng);
+    openlane_frames(&mut b, &p);
     Rec::new(&mut b.scene)
-        .str("token", &scene_token)
-        .str("log_token", &log_token(log))
-        .raw("nbr_samples", keyframes)
-        .str("first_sample_token", &sample_token(0))
-        .str("last_sample_token", &sample_token(keyframes - 1))
-        .str("name", &name)
+        .str("token", &p.scene_token)
+        .str("log_token", &log_token(p.log))
+        .raw("nbr_samples", p.keyframes)
+        .str("first_sample_token", &p.sample(0))
+        .str("last_sample_token", &p.sample(p.keyframes - 1))
+        .str("name", &p.name)
         .str("description", "synthetic trainval-scale scene")
         .end();
     b
