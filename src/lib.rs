@@ -3,10 +3,32 @@
 //!
 //! Reads nuScenes-schema tables and OpenLane-V2 lane centerlines, builds an
 //! ego-frame model of each keyframe ([`scene::Keyframe`]), turns it into SA-QA
-//! pairs ([`tasks`], [`generate`], [`loader`]), builds benchmarks ([`bench`](mod@bench))
+//! pairs ([`tasks`], [`generate`](mod@generate), [`loader`]), builds benchmarks ([`bench`](mod@bench))
 //! and evaluates model answers ([`eval`]). [`source`] opens a dataset (tables,
 //! lanes, splits) as the CLI and the Python package do. With the `model`
 //! feature, the Gradual Fusion Q-Former (`model`).
+//!
+//! The types most programs need are at the root:
+//!
+//! ```no_run
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! use std::sync::Arc;
+//! // The bundled example data, with its lanes and splits.
+//! let source = saqa::Source::open(&saqa::OpenOptions::default())?;
+//! let scenes = source.split_scenes("train")?;
+//! let dataset = saqa::SaQaDataset::new(
+//!     source.db.clone(),
+//!     source.openlane.clone(),
+//!     Arc::new(saqa::Templates::bundled()?),
+//!     &scenes,
+//!     saqa::LoaderConfig::default(),
+//! );
+//! if let saqa::Slot::Item(item) = dataset.get(0, 0)? {
+//!     println!("{}: {} -> {}", item.id, item.question, item.answer);
+//! }
+//! # Ok(())
+//! # }
+//! ```
 //!
 //! Layers, lowest first; a module imports only modules of lower layers
 //! (`tests/module_graph.rs` checks it):
@@ -25,6 +47,8 @@
 //!    training demo lives there as an application of `model`).
 
 pub mod bench;
+/// The command line (the `saqa` binary); not a library surface.
+#[doc(hidden)]
 pub mod cli;
 pub mod eval;
 pub mod files;
@@ -46,6 +70,14 @@ pub mod source;
 pub mod splits;
 pub mod synth;
 pub mod tasks;
+
+// The surface most programs need, at the root.
+pub use generate::{GenerateConfig, QaRecord, Summary, generate};
+pub use loader::{Item, LoaderConfig, LoaderError, SaQaDataset, Slot};
+pub use nuscenes::NuScenes;
+pub use scene::{CameraChannel, DetectionClass, DistanceRange, Keyframe};
+pub use source::{OpenOptions, Source};
+pub use tasks::{TaskConfig, TaskId, Templates};
 
 /// An error and its causes joined by ": ", leaving out a cause whose text
 /// the message already ends with (library errors often name their source):

@@ -113,7 +113,7 @@ fn identification_answers_agree_with_the_scene() {
         };
         assert_same_object(&scene, object);
         let o = find(&scene, object);
-        let camera = object.camera.as_deref().unwrap();
+        let camera = object.camera.unwrap().name();
         assert!(candidate_in(o, camera), "{id}: not a candidate");
         let b = o.box_2d(CameraChannel::from_name(camera).unwrap()).unwrap();
         assert_eq!(object.box_2d, Some(b.to_array()));
@@ -321,7 +321,7 @@ fn sr03_distances_and_cameras() {
         assert_ne!(a.annotation_token, b.annotation_token);
         for o in [a, b] {
             assert_same_object(&scene, o);
-            assert!(candidate_in(find(&scene, o), o.camera.as_deref().unwrap()));
+            assert!(candidate_in(find(&scene, o), o.camera.unwrap().name()));
         }
         let d = Point3::from(a.center)
             .coords

@@ -12,7 +12,7 @@ use rand::{RngExt, SeedableRng};
 use serde::{Deserialize, Serialize};
 
 pub use crate::scene::DistanceRange;
-use crate::scene::{DetectionClass, Keyframe};
+use crate::scene::{CameraChannel, DetectionClass, Keyframe};
 use crate::tasks::{TaskConfig, TaskId, Templates, candidates, format};
 
 /// The GT box of a benchmark record.
@@ -39,7 +39,7 @@ pub struct GroundingRecord {
     pub annotation_token: String,
     /// The camera the question points into (e.g. `CAM_FRONT`): of the cameras where the object is
     /// a candidate, the one where its 2D box is largest.
-    pub camera: String,
+    pub camera: CameraChannel,
     /// The object's 2D box in `camera`, `[x1, y1, x2, y2]` in pixels (the question rounds them).
     pub box_2d: [f64; 4],
     /// "0-15", "15-30", "30-45" or "45-inf".
@@ -112,7 +112,7 @@ pub fn frame_records(
             id: format!("GR-{}-{range}", scene.sample_token),
             sample_token: scene.sample_token.clone(),
             annotation_token: o.annotation.to_string(),
-            camera: camera.name().to_string(),
+            camera,
             box_2d: rect.to_array(),
             range,
             question: t.questions[0].fill(&q),

@@ -1,5 +1,8 @@
 //! The command line: clap arguments, validated into typed configs, one file
 //! per subcommand. The only place in the crate that prints.
+//!
+//! Doc comments here are the `--help` text, where `<PLACEHOLDERS>` are meant.
+#![allow(rustdoc::invalid_html_tags)]
 
 mod bench;
 mod dataset;

@@ -219,7 +219,7 @@ fn read_line_bounded(
 }
 
 /// How a JSON value's type is named in messages: "null", "a string", "an array", ...
-pub fn kind(v: &Value) -> &'static str {
+pub(crate) fn kind(v: &Value) -> &'static str {
     match v {
         Value::Null => "null",
         Value::Bool(_) => "a boolean",
@@ -231,7 +231,10 @@ pub fn kind(v: &Value) -> &'static str {
 }
 
 /// A required string field.
-pub fn str_field<'a>(m: &'a serde_json::Map<String, Value>, key: &str) -> Result<&'a str, String> {
+pub(crate) fn str_field<'a>(
+    m: &'a serde_json::Map<String, Value>,
+    key: &str,
+) -> Result<&'a str, String> {
     match m.get(key) {
         Some(Value::String(s)) => Ok(s),
         Some(other) => Err(format!(
@@ -245,7 +248,7 @@ pub fn str_field<'a>(m: &'a serde_json::Map<String, Value>, key: &str) -> Result
 /// Typed records with unique ids from JSON lines: a record that does not
 /// deserialise, or repeats an id, becomes a problem (the first one wins).
 /// Returns the records in file order and where each id was first seen.
-pub fn unique_records<T: serde::de::DeserializeOwned>(
+pub(crate) fn unique_records<T: serde::de::DeserializeOwned>(
     lines: &[(usize, serde_json::Map<String, Value>)],
     file: &str,
     what: &str,

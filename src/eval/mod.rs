@@ -8,4 +8,6 @@ pub mod language;
 pub mod parse;
 pub mod planning;
 pub mod qa;
+/// The BEV rasters of the planning metrics (public for the cross-checks).
+#[doc(hidden)]
 pub mod raster;

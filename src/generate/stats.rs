@@ -151,7 +151,7 @@ impl DatasetStats {
                     .entry(crate::scene::DistanceRange::of(d).name())
                     .or_default() += 1;
                 if let Some(c) = &o.camera {
-                    *s.question_cameras.entry(c.clone()).or_default() += 1;
+                    *s.question_cameras.entry(c.name().to_string()).or_default() += 1;
                 }
             }
         }

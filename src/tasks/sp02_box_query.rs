@@ -83,7 +83,7 @@ pub(super) fn pick_candidate(
         box_2d: rect,
     } = eligible[input.kth_choice(task, eligible.len())?];
     let mut target = ObjectTarget::of(&scene.objects[i]).ok_or(Skip::NoCandidate)?;
-    target.camera = Some(camera.name().to_string());
+    target.camera = Some(camera);
     target.box_2d = Some(rect.to_array());
     Ok((target, camera, rect))
 }

@@ -67,7 +67,7 @@ impl Task for Sr03 {
 
         let target = |c: super::Candidate| {
             ObjectTarget::of(&input.scene.objects[c.object]).map(|mut t| {
-                t.camera = Some(c.camera.name().to_string());
+                t.camera = Some(c.camera);
                 t.box_2d = Some(c.box_2d.to_array());
                 t
             })

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::scene::{DetectionClass, Object};
+use crate::scene::{CameraChannel, DetectionClass, Object};
 
 /// An object as a target: identity and its box in the ego frame.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,7 +22,7 @@ pub struct ObjectTarget {
     pub yaw_deg: f64,
     /// The camera the question points into, and the object's 2D box there.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub camera: Option<String>,
+    pub camera: Option<CameraChannel>,
     /// The object's 2D box in `camera`, `[x1, y1, x2, y2]` in pixels (set together with `camera`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub box_2d: Option<[f64; 4]>,

@@ -325,14 +325,14 @@ pub fn heldout_frames(
                     scene
                         .cameras
                         .iter()
-                        .position(|c| c.channel.name() == r.camera)
+                        .position(|c| c.channel == r.camera)
                         .map(|camera| Prompt {
                             camera,
                             box_2d: r.box_2d,
                         })
                         .ok_or_else(|| TrainError::NoCamera {
                             id: r.id.clone(),
-                            camera: r.camera.clone(),
+                            camera: r.camera.name().to_string(),
                         })
                 })
                 .collect::<Result<Vec<_>>>()?;
@@ -505,7 +505,12 @@ pub fn predictions(
         {
             let mut v = serde_json::to_value(r)?;
             v["prediction"] = crate::tasks::sp02_answer(
-                templates, &r.camera, a.class, a.center, a.size_lwh, a.yaw_deg,
+                templates,
+                r.camera.name(),
+                a.class,
+                a.center,
+                a.size_lwh,
+                a.yaw_deg,
             )
             .into();
             lines.push_str(&v.to_string());

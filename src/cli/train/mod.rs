@@ -10,7 +10,6 @@ pub mod plots;
 use ablation::{Row, TrainConfig, train};
 
 /// `saqa train`'s arguments (their docs are the `--help` text).
-#[allow(rustdoc::invalid_html_tags)]
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Output folder: report.json, heldout_bench.jsonl, and per run its
