@@ -22,8 +22,26 @@ pub enum SourceError {
     OpenLane(#[from] OpenLaneError),
 }
 
+/// The nuScenes + OpenLane-V2 join: the lanes of a keyframe, in its ego
+/// frame, from the OpenLane-V2 frame of its scene at its CAM_FRONT
+/// timestamp; `None` when the index has no such frame or the keyframe no
+/// CAM_FRONT.
+pub fn lanes_of(
+    index: &SubsetIndex,
+    scene: &Keyframe,
+) -> Result<Option<Vec<crate::scene::Lane>>, OpenLaneError> {
+    let Some(front) = scene.camera(CameraChannel::Front) else {
+        return Ok(None);
+    };
+    index.lanes_for(
+        &scene.scene_token,
+        front.timestamp_us,
+        &scene.ego_from_global,
+    )
+}
+
 /// The scene model of a sample with its lanes (when OpenLane-V2 covers it,
-/// matched by scene token and CAM_FRONT timestamp).
+/// see [`lanes_of`]).
 pub fn scene_with_lanes(
     db: &NuScenes,
     openlane: Option<&SubsetIndex>,
@@ -31,12 +49,8 @@ pub fn scene_with_lanes(
     options: SceneOptions,
 ) -> Result<Keyframe, SourceError> {
     let mut scene = db.build_scene(token, options)?;
-    if let (Some(index), Some(front)) = (openlane, scene.camera(CameraChannel::Front))
-        && let Some(lanes) = index.lanes_for(
-            &scene.scene_token,
-            front.timestamp_us,
-            &scene.ego_from_global,
-        )?
+    if let Some(index) = openlane
+        && let Some(lanes) = lanes_of(index, &scene)?
     {
         scene.lanes = lanes;
     }

@@ -73,14 +73,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut out = crate::scene::inspect_json(&scene, false);
     if let Some(root) = &args.openlane {
         let index = SubsetIndex::load(root)?;
-        let front = scene
+        scene
             .camera(crate::scene::CameraChannel::Front)
             .context("the sample has no CAM_FRONT, which OpenLane-V2 frames are matched by")?;
-        let lanes = index.lanes_for(
-            &scene.scene_token,
-            front.timestamp_us,
-            &scene.ego_from_global,
-        )?;
+        let lanes = crate::source::lanes_of(&index, &scene)?;
         super::print_openlane_notes(&index);
         match lanes {
             Some(l) => scene.lanes = l,
