@@ -7,10 +7,10 @@
 //! nuScenes sample by (scene token = `meta_data.source_id`, CAM_FRONT
 //! keyframe timestamp = `timestamp`); there is no sample token.
 //!
-//! No real frame file was available when this reader was written: it follows
-//! the dataset's documented format and rejects any field it does not know
-//! (`deny_unknown_fields`), so a format surprise is a loud error naming the
-//! file, never a silent misreading.
+//! What the reader uses is checked strictly (shapes, finite numbers,
+//! rotations) and a violation is an error naming the file; keys it does not
+//! read are kept aside and reported by name (releases add some), never
+//! silently misread (see `frame`).
 
 mod frame;
 
