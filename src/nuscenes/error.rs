@@ -179,7 +179,9 @@ pub enum SceneError {
         /// The missing channel.
         channel: &'static str,
     },
-    /// A camera channel's calibrated_sensor has no `camera_intrinsic`.
+    /// A camera channel's calibrated_sensor has no `camera_intrinsic`. Not
+    /// raised today: `build_scene` leaves such a channel out of the
+    /// keyframe's cameras instead.
     #[error(
         "sample {sample}: {channel} uses calibrated_sensor {calibrated_sensor}, which has no camera_intrinsic"
     )]

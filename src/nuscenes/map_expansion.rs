@@ -38,7 +38,8 @@ pub enum MapError {
         /// The parser's message, without the location.
         message: String,
     },
-    /// The file's `version` is below 1.3 (`path` is the file, `found` its version).
+    /// The file's `version` is below 1.3, or not a version number (`path` is
+    /// the file, `found` its version).
     #[error("{}: map expansion version {found:?}; saqa reads 1.3 and later (nuscenes-devkit refuses older files too)", path.display())]
     Version {
         /// The map-expansion file.

@@ -74,7 +74,7 @@ impl<'de> serde::Deserialize<'de> for CameraChannel {
 
 impl std::fmt::Display for CameraChannel {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        f.pad(self.name())
     }
 }
 

@@ -63,7 +63,8 @@ impl DistanceRange {
 
 impl std::fmt::Display for DistanceRange {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
+        // `pad`, so a width in the format string lines tables up.
+        f.pad(self.name())
     }
 }
 
@@ -101,6 +102,7 @@ mod tests {
             assert_eq!(text, format!("\"{}\"", r.name()));
             assert_eq!(serde_json::from_str::<DistanceRange>(&text).unwrap(), r);
         }
+        assert_eq!(format!("[{:<7}]", DistanceRange::To15), "[0-15   ]");
         let err = serde_json::from_str::<DistanceRange>("\"60-90\"").unwrap_err();
         assert!(
             err.to_string()
