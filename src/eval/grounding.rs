@@ -9,8 +9,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::input::{
-    InputError, JsonLines, Prediction, Problem, Reference, join_predictions, read_jsonl, str_field,
-    unique_records,
+    InputError, JsonLines, Prediction, Problem, join_answers, read_jsonl, unique_records,
 };
 use super::parse::parse_object;
 use crate::bench::grounding::DistanceRange;
@@ -140,19 +139,14 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
             None => records.push(r),
         }
     }
-    let kept: HashMap<String, usize> = records.iter().map(|r| (r.id.clone(), 0)).collect();
-    let reference = match bench {
-        Some(_) => Reference::Records {
-            ids: &kept,
-            name: "the benchmark",
-        },
-        None => Reference::Embedded,
-    };
-    let answers = join_predictions(
+    // The records kept (a left-out record's id is not in the benchmark).
+    let kept: HashMap<String, usize> = records
+        .iter()
+        .map(|r| (r.id.clone(), first_line.get(&r.id).copied().unwrap_or(0)))
+        .collect();
+    let answers = join_answers(
         pred_lines,
-        "id",
-        reference,
-        |m| str_field(m, "prediction").map(str::to_string),
+        bench.map(|_| (&kept, "the benchmark")),
         &mut problems,
     );
 

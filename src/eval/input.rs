@@ -327,6 +327,28 @@ impl<V> Joined<V> {
     }
 }
 
+/// The `{id, prediction}` text answers of grounding and QA: matched against
+/// `records` (their ids, where each was first seen, and what they are in
+/// messages) when those came from their own file, else written on the
+/// records themselves ([`Reference::Embedded`]).
+pub fn join_answers(
+    lines: &JsonLines,
+    records: Option<(&std::collections::HashMap<String, usize>, &str)>,
+    problems: &mut Vec<Problem>,
+) -> Joined<String> {
+    let reference = match records {
+        Some((ids, name)) => Reference::Records { ids, name },
+        None => Reference::Embedded,
+    };
+    join_predictions(
+        lines,
+        "id",
+        reference,
+        |m| str_field(m, "prediction").map(str::to_string),
+        problems,
+    )
+}
+
 /// The one predictions join of every evaluator: each record's `key` field
 /// names its reference; a missing key, an id not in the reference and a
 /// second prediction for an id are problems (the first prediction wins), and

@@ -16,8 +16,7 @@ use std::path::Path;
 use serde::Serialize;
 
 use super::input::{
-    InputError, JsonLines, Prediction, Problem, Reference, join_predictions, read_jsonl, str_field,
-    unique_records,
+    InputError, JsonLines, Prediction, Problem, join_answers, read_jsonl, unique_records,
 };
 use super::parse::{
     MAX_METRES, ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
@@ -214,18 +213,9 @@ pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> Q
     let source_file = qa_lines.map_or(&pred_lines.file, |q| &q.file).clone();
     let (records, seen) =
         unique_records::<QaRecord>(source, &source_file, "QA record", |r| &r.id, &mut problems);
-    let reference = match qa {
-        Some(_) => Reference::Records {
-            ids: &seen,
-            name: "the QA file",
-        },
-        None => Reference::Embedded,
-    };
-    let answers = join_predictions(
+    let answers = join_answers(
         pred_lines,
-        "id",
-        reference,
-        |m| str_field(m, "prediction").map(str::to_string),
+        qa.map(|_| (&seen, "the QA file")),
         &mut problems,
     );
     let mut accs: BTreeMap<TaskId, Acc> = BTreeMap::new();

@@ -98,15 +98,6 @@ impl From<image::ImageError> for TrainError {
     }
 }
 
-/// The predictions text of one run as records for the evaluator.
-fn lines_of(name: &str, text: &str) -> Result<JsonLines, TrainError> {
-    let values = text
-        .lines()
-        .map(serde_json::from_str)
-        .collect::<Result<Vec<serde_json::Value>, _>>()?;
-    Ok(JsonLines::from_values(name, values).unwrap_or_default())
-}
-
 /// A row of the ablation table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -490,14 +481,14 @@ pub fn train_run(
 }
 
 /// The held-out predictions of a trained run: each benchmark record with its
-/// `prediction`, the SP-02 sentence of the model's box, as JSON lines.
+/// `prediction`, the SP-02 sentence of the model's box (a line each of the predictions file).
 pub fn predictions(
     t: &Trained,
     with_points: bool,
     heldout: &[(FrameBatch, Vec<GroundingRecord>)],
     templates: &Templates,
-) -> Result<String> {
-    let mut lines = String::new();
+) -> Result<Vec<serde_json::Value>> {
+    let mut lines = Vec::new();
     for (batch, records) in heldout {
         for (a, r) in grounding::answers(&t.net, batch, with_points)?
             .iter()
@@ -513,8 +504,7 @@ pub fn predictions(
                 a.yaw_deg,
             )
             .into();
-            lines.push_str(&v.to_string());
-            lines.push('\n');
+            lines.push(v);
         }
     }
     Ok(lines)
@@ -604,14 +594,15 @@ pub fn train(
                 &heldout,
                 &templates,
             )?;
-            crate::output::write_atomic(&preds_path, lines.as_bytes())?;
+            let text: String = lines.iter().map(|v| format!("{v}\n")).collect();
+            crate::output::write_atomic(&preds_path, text.as_bytes())?;
             trained
                 .vm
                 .save(tc.out.join(format!("{stem}.safetensors")))?;
             // Scored in memory on the records just written, as `saqa eval
             // grounding` scores the two files.
             let report = crate::eval::grounding::evaluate_lines(
-                &lines_of(&preds_name, &lines)?,
+                &JsonLines::from_values(&preds_name, lines).unwrap_or_default(),
                 Some(&bench_lines),
             );
             progress(&format!(
