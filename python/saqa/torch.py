@@ -14,6 +14,11 @@ together serve the whole epoch. Each epoch's order is shuffled by saqa from
 `even=True` gives every rank the same length (floor of slots / world size),
 which DDP needs to keep its ranks in step; it leaves out at most
 world_size - 1 slots of an epoch (different ones each epoch).
+
+In a DataLoader worker each batch is decoded straight into a shared-memory
+segment that the worker reuses once the main process has freed every tensor
+on it (see `_Segments`): keep a batch as long as you like, but hand its
+images on to a third process as a copy (`.clone()`).
 """
 
 from __future__ import annotations
@@ -21,10 +26,13 @@ from __future__ import annotations
 from typing import Sequence
 
 import math
+import weakref
 
 import numpy as np
 import torch
 import torch.utils.data
+from multiprocessing.reduction import ForkingPickler
+from torch.multiprocessing import reductions
 
 from . import Dataset, NuScenes
 
@@ -88,17 +96,109 @@ class SaqaDataset(torch.utils.data.Dataset):
         return self.dataset.get(self.epoch, index)
 
     def __getitems__(self, indices) -> list[dict]:
-        # In a DataLoader worker the batch is decoded straight into shared
-        # memory, so sending it to the main process copies nothing (torch
-        # would otherwise copy every batch into a fresh shared segment).
+        # In a DataLoader worker the batch is decoded straight into a
+        # recycled shared segment, so sending it to the main process copies
+        # nothing (torch would otherwise copy every batch into a fresh one).
         in_worker = torch.utils.data.get_worker_info() is not None
-        return self.dataset.get_many(self.epoch, indices, alloc=_shared_array if in_worker else None)
+        return self.dataset.get_many(self.epoch, indices, alloc=_segments().acquire if in_worker else None)
 
 
-def _shared_array(shape):
-    """A writable numpy view of a new shared-memory uint8 tensor of `shape`."""
-    storage = torch.UntypedStorage._new_shared(math.prod(shape))
-    return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
+class _Segments:
+    """A DataLoader worker's shared-memory batch buffers, recycled.
+
+    A fresh shared segment costs the kernel more than decoding into it (its
+    pages are allocated, zeroed and mapped one by one: at full size a 415 MB
+    batch), so a worker decodes into one of at most `CAPACITY` segments that
+    it keeps. A segment is reused only when no tensor on it is alive anywhere:
+
+    - in this worker: the segment's storage has no user but this pool;
+    - in the main process: every tensor on a segment that leaves the worker
+      (through the DataLoader's queue, in whatever structure a collate_fn
+      builds) is pickled by `_reduce_tensor`, which marks the segment's flag,
+      and unpickles through `_rebuild_leased`, which clears the flag once the
+      main process has freed that storage (the batch dropped, with every
+      view, copy-free numpy array or pinned source of it).
+
+    When no segment is free (the main process holds many batches) the batch
+    goes into a fresh segment that is not kept, as torch's own workers do.
+    Without torch's storage use count (a private API) nothing is recycled."""
+
+    CAPACITY = 4
+
+    def __init__(self):
+        self.recycle = hasattr(torch._C, "_storage_Use_Count")
+        self.flags = torch.zeros(self.CAPACITY, dtype=torch.int32).share_memory_()
+        self.storages: list = [None] * self.CAPACITY
+        if self.recycle:
+            ForkingPickler.register(torch.Tensor, _reduce_tensor)
+
+    def _free(self, k: int) -> bool:
+        # The use count first: a batch being pickled is still alive here, and
+        # pickling marks the flag before the batch is dropped.
+        storage = self.storages[k]
+        if storage is not None and torch._C._storage_Use_Count(storage._cdata) > 1:
+            return False
+        return int(self.flags[k]) == 0
+
+    def acquire(self, shape):
+        """A writable numpy view, of `shape` (uint8), of a free segment."""
+        size = math.prod(shape)
+        free = [k for k in range(self.CAPACITY) if self.recycle and self._free(k)]
+        fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
+        if fits or free:
+            k = (fits or free)[0]
+            if not fits:
+                self.storages[k] = None  # unmapped before the new one is made
+                self.storages[k] = torch.UntypedStorage._new_shared(size)
+            storage = self.storages[k]
+        else:
+            storage = torch.UntypedStorage._new_shared(size)
+        return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
+
+    def slot_of(self, tensor) -> int | None:
+        """The kept segment `tensor` lies on, or None."""
+        try:
+            ptr = tensor.untyped_storage().data_ptr()
+        except (RuntimeError, NotImplementedError):  # sparse, nested, ...: no storage
+            return None
+        for k, storage in enumerate(self.storages):
+            if storage is not None and storage.data_ptr() == ptr:
+                return k
+        return None
+
+
+_SEGMENTS: _Segments | None = None
+
+
+def _segments() -> _Segments:
+    """This process's `_Segments`, made in a DataLoader worker (never pickled)."""
+    global _SEGMENTS
+    if _SEGMENTS is None:
+        _SEGMENTS = _Segments()
+    return _SEGMENTS
+
+
+def _reduce_tensor(tensor):
+    """torch's pickling of a tensor for another process, which for a tensor on
+    a kept segment also marks the segment as held by the receiver."""
+    rebuild, args = reductions.reduce_tensor(tensor)
+    slot = _SEGMENTS.slot_of(tensor) if _SEGMENTS is not None else None
+    if slot is None:
+        return rebuild, args
+    _SEGMENTS.flags[slot] = 1
+    return _rebuild_leased, (rebuild, args, _SEGMENTS.flags, slot)
+
+
+def _rebuild_leased(rebuild, args, flags, slot: int):
+    """The receiver's side of `_reduce_tensor`: the tensor, and a finalizer on
+    its storage that frees the segment for the worker."""
+    tensor = rebuild(*args)
+    weakref.finalize(tensor.untyped_storage(), _release, flags, slot).atexit = False
+    return tensor
+
+
+def _release(flags, slot: int) -> None:
+    flags[slot] = 0
 
 
 def _batch_array(items: list[dict]):
@@ -112,7 +212,7 @@ def _batch_array(items: list[dict]):
     if owner is None:
         return None
     if owner.ndim == 5 and isinstance(owner.base, torch.Tensor) and owner.base.is_shared():
-        # Decoded into _shared_array's tensor: hand the tensor itself on.
+        # Decoded into a worker's shared segment: hand the tensor itself on.
         shape = (len(items), len(items[0]["images"])) + first.shape
         for i, it in enumerate(items):
             for c, img in enumerate(it["images"]):

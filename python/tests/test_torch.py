@@ -3,6 +3,7 @@ set_epoch reaching persistent workers, and torchrun ranks that split an
 epoch disjointly and together cover it."""
 
 import json
+import os
 import pathlib
 import subprocess
 import sys
@@ -73,6 +74,49 @@ def test_workers_decode_batches_straight_into_shared_memory(db):
                         collate_fn=_decoded_into_shared_memory)
         flags[workers] = list(dl)
     assert flags == {0: [False, False], 1: [True, True]}
+
+
+def _segment(tensor):
+    """The shared-memory file (its inode) a tensor received from a worker maps."""
+    fd, _ = tensor.untyped_storage()._share_fd_cpu_()
+    return os.fstat(fd).st_ino
+
+
+def test_workers_recycle_the_segments_of_batches_the_main_process_freed(db):
+    """A worker decodes into the shared segment of a batch the main process
+    has dropped instead of a fresh one (whose pages cost more than decoding)."""
+    dl = DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1, collate_fn=saqa.torch.collate)
+    segments = [_segment(batch["images"]) for batch in dl]
+    assert len(segments) == 12
+    assert len(set(segments)) <= 4  # the segments a worker keeps
+
+
+def _collate_then_add(items):
+    # A user's collate_fn that builds its own dict around saqa's.
+    return {**saqa.torch.collate(items), "extra": 1}
+
+
+def _collate_then_split(items):
+    # A user's collate_fn that hands on per-item views of saqa's batch.
+    batch = saqa.torch.collate(items)
+    return {"id": batch["id"], "images": list(batch["images"].unbind(0))}
+
+
+@pytest.mark.parametrize("collate", [saqa.torch.collate, _collate_then_add, _collate_then_split])
+def test_a_batch_the_main_process_holds_is_never_overwritten(db, collate):
+    """Recycling waits until the main process has freed every tensor on a
+    segment: views of 12 batches kept past their batch (more than a worker
+    keeps segments) still hold their own pixels, whatever the collate_fn."""
+    reference = {}
+    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, collate_fn=saqa.torch.collate):
+        for id, images in zip(batch["id"], batch["images"]):
+            reference[id] = images.clone()
+    kept = []
+    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1, collate_fn=collate):
+        kept.append((batch["id"][1], batch["images"][1][2:4]))  # the batch itself is dropped
+    assert len(kept) == 12
+    for id, view in kept:
+        assert torch.equal(view, reference[id][2:4])
 
 
 def test_collate_shapes(db):
