@@ -8,7 +8,7 @@ use std::process::Command;
 
 use common::{files_under, fixtures, gen_config};
 use saqa::generate::{GenerateError, generate};
-use saqa::nuscenes::{LoadError, NuScenes};
+use saqa::nuscenes::{LoadError, NuScenes, SceneError};
 use saqa::tasks::{TaskId, Templates};
 
 fn saqa() -> Command {
@@ -302,6 +302,42 @@ fn a_cycle_in_sample_next_is_an_error_naming_its_tokens() {
     };
     assert_eq!(tokens.len(), chain.len());
     assert!(err.to_string().contains(&first) && err.to_string().contains("sample.json"));
+}
+
+#[test]
+fn a_camera_without_an_intrinsic_is_an_error_not_a_camera_left_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let token = NuScenes::load(&root, "v1.0-mini")
+        .unwrap()
+        .sample_tokens_sorted()[0]
+        .clone();
+    let mut cs = String::new();
+    edit_table(&root, "sample_data", |v| {
+        let sd = v
+            .iter()
+            .find(|sd| {
+                sd["sample_token"] == token.as_str()
+                    && sd["is_key_frame"] == true
+                    && sd["filename"]
+                        .as_str()
+                        .is_some_and(|f| f.contains("CAM_FRONT/"))
+            })
+            .unwrap();
+        cs = sd["calibrated_sensor_token"].as_str().unwrap().to_string();
+    });
+    edit_table(&root, "calibrated_sensor", |v| {
+        let c = v.iter_mut().find(|c| c["token"] == cs.as_str()).unwrap();
+        c["camera_intrinsic"] = serde_json::json!([]);
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let err = db.build_scene(&token, Default::default()).unwrap_err();
+    assert!(matches!(err, SceneError::NotACamera { .. }), "{err}");
+    let err = err.to_string();
+    assert!(
+        err.contains("CAM_FRONT") && err.contains(&cs) && err.contains(&token),
+        "{err}"
+    );
 }
 
 #[test]

@@ -179,9 +179,8 @@ pub enum SceneError {
         /// The missing channel.
         channel: &'static str,
     },
-    /// A camera channel's calibrated_sensor has no `camera_intrinsic`. Not
-    /// raised today: `build_scene` leaves such a channel out of the
-    /// keyframe's cameras instead.
+    /// A camera channel's key frame uses a calibrated_sensor with an empty
+    /// `camera_intrinsic` (a record for a lidar or radar).
     #[error(
         "sample {sample}: {channel} uses calibrated_sensor {calibrated_sensor}, which has no camera_intrinsic"
     )]

@@ -85,7 +85,11 @@ impl NuScenes {
             };
             let cs = sd.calibrated_sensor;
             let Some(intrinsic) = self.intrinsic[cs] else {
-                continue;
+                return Err(SceneError::NotACamera {
+                    sample: sample_token.to_string(),
+                    channel: channel.name(),
+                    calibrated_sensor: self.calibrated_sensor.records()[cs].token.to_string(),
+                });
             };
             if sd.width == 0 || sd.height == 0 {
                 return Err(SceneError::CameraSize {
