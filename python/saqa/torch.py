@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import math
+import threading
 import weakref
 
 import numpy as np
@@ -109,15 +110,17 @@ class _Segments:
     A fresh shared segment costs the kernel more than decoding into it (its
     pages are allocated, zeroed and mapped one by one: at full size a 415 MB
     batch), so a worker decodes into one of at most `CAPACITY` segments that
-    it keeps. A segment is reused only when no tensor on it is alive anywhere:
+    it keeps. A segment is reused only when nothing on it is alive anywhere:
 
     - in this worker: the segment's storage has no user but this pool;
-    - in the main process: every tensor on a segment that leaves the worker
-      (through the DataLoader's queue, in whatever structure a collate_fn
-      builds) is pickled by `_reduce_tensor`, which marks the segment's flag,
-      and unpickles through `_rebuild_leased`, which clears the flag once the
-      main process has freed that storage (the batch dropped, with every
-      view, copy-free numpy array or pinned source of it).
+    - in the receiving process: every time the segment's storage leaves the
+      worker through torch's multiprocessing pickler (whatever carries it: a
+      tensor, a view, a tensor subclass, a storage, in any structure a
+      collate_fn builds) `_reduce_storage` counts it in `counts[0, k]`, and
+      the receiver's `_rebuild_leased` counts it in `counts[1, k]` once the
+      storage it rebuilt is freed (with every tensor, view, numpy array or
+      pinned source on it). The segment is free when the two are equal. Each
+      row has one writer (the worker, the receiver), so no count is lost.
 
     When no segment is free (the main process holds many batches) the batch
     goes into a fresh segment that is not kept, as torch's own workers do.
@@ -127,18 +130,18 @@ class _Segments:
 
     def __init__(self):
         self.recycle = hasattr(torch._C, "_storage_Use_Count")
-        self.flags = torch.zeros(self.CAPACITY, dtype=torch.int32).share_memory_()
+        self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
         self.storages: list = [None] * self.CAPACITY
         if self.recycle:
-            ForkingPickler.register(torch.Tensor, _reduce_tensor)
+            ForkingPickler.register(torch.UntypedStorage, _reduce_storage)
 
     def _free(self, k: int) -> bool:
         # The use count first: a batch being pickled is still alive here, and
-        # pickling marks the flag before the batch is dropped.
+        # pickling counts the segment before the batch is dropped.
         storage = self.storages[k]
         if storage is not None and torch._C._storage_Use_Count(storage._cdata) > 1:
             return False
-        return int(self.flags[k]) == 0
+        return int(self.counts[0, k]) == int(self.counts[1, k])
 
     def acquire(self, shape):
         """A writable numpy view, of `shape` (uint8), of a free segment."""
@@ -155,19 +158,17 @@ class _Segments:
             storage = torch.UntypedStorage._new_shared(size)
         return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
 
-    def slot_of(self, tensor) -> int | None:
-        """The kept segment `tensor` lies on, or None."""
-        try:
-            ptr = tensor.untyped_storage().data_ptr()
-        except (RuntimeError, NotImplementedError):  # sparse, nested, ...: no storage
-            return None
-        for k, storage in enumerate(self.storages):
-            if storage is not None and storage.data_ptr() == ptr:
+    def slot_of(self, storage) -> int | None:
+        """The kept segment `storage` is, or None."""
+        ptr = storage.data_ptr()
+        for k, kept in enumerate(self.storages):
+            if kept is not None and kept.data_ptr() == ptr:
                 return k
         return None
 
 
 _SEGMENTS: _Segments | None = None
+_RELEASE_LOCK = threading.Lock()
 
 
 def _segments() -> _Segments:
@@ -178,50 +179,41 @@ def _segments() -> _Segments:
     return _SEGMENTS
 
 
-def _reduce_tensor(tensor):
-    """torch's pickling of a tensor for another process, which for a tensor on
-    a kept segment also marks the segment as held by the receiver."""
-    rebuild, args = reductions.reduce_tensor(tensor)
-    slot = _SEGMENTS.slot_of(tensor) if _SEGMENTS is not None else None
+def _reduce_storage(storage):
+    """torch's pickling of a storage for another process, which for a kept
+    segment also counts it as sent."""
+    rebuild, args = reductions.reduce_storage(storage)
+    slot = _SEGMENTS.slot_of(storage) if _SEGMENTS is not None else None
     if slot is None:
         return rebuild, args
-    _SEGMENTS.flags[slot] = 1
-    return _rebuild_leased, (rebuild, args, _SEGMENTS.flags, slot)
+    with _RELEASE_LOCK:
+        _SEGMENTS.counts[0, slot] += 1
+    return _rebuild_leased, (rebuild, args, _SEGMENTS.counts, slot)
 
 
-def _rebuild_leased(rebuild, args, flags, slot: int):
-    """The receiver's side of `_reduce_tensor`: the tensor, and a finalizer on
-    its storage that frees the segment for the worker."""
-    tensor = rebuild(*args)
-    weakref.finalize(tensor.untyped_storage(), _release, flags, slot).atexit = False
-    return tensor
+def _rebuild_leased(rebuild, args, counts, slot: int):
+    """The receiver's side of `_reduce_storage`: the storage, counted as
+    released by the finalizer once it is freed."""
+    storage = rebuild(*args)
+    weakref.finalize(storage, _release, counts, slot).atexit = False
+    return storage
 
 
-def _release(flags, slot: int) -> None:
-    flags[slot] = 0
+def _release(counts, slot: int) -> None:
+    with _RELEASE_LOCK:  # finalizers run in whichever thread frees the storage
+        counts[1, slot] += 1
 
 
 def _batch_array(items: list[dict]):
-    """The (B, cameras, H, W, 3) array (or shared-memory tensor) that a native
-    batch's images are consecutive views of (`__getitems__` makes them so),
-    or None."""
+    """The (B, cameras, H, W, 3) array that a native batch's images are, in
+    order, consecutive views of (`__getitems__` makes them so), or None
+    (e.g. after a collate_fn reordered or flipped them). In a worker it is the
+    shared-memory tensor they were decoded into, handed on as is."""
     if not items or not items[0]["images"]:
         return None
     first = items[0]["images"][0]
     owner = first.base
-    if owner is None:
-        return None
-    if owner.ndim == 5 and isinstance(owner.base, torch.Tensor) and owner.base.is_shared():
-        # Decoded into a worker's shared segment: hand the tensor itself on.
-        shape = (len(items), len(items[0]["images"])) + first.shape
-        for i, it in enumerate(items):
-            for c, img in enumerate(it["images"]):
-                if img.base is not owner:
-                    return None
-        if owner.shape == shape and owner.base.data_ptr() == owner.__array_interface__["data"][0]:
-            return owner.base
-        return None
-    if owner.ndim != 1:
+    if owner is None or not owner.flags["C_CONTIGUOUS"]:
         return None
     n, frame = len(items[0]["images"]), first.nbytes
     start = owner.__array_interface__["data"][0]
@@ -235,7 +227,11 @@ def _batch_array(items: list[dict]):
                 return None
             if img.__array_interface__["data"][0] != start + (i * n + c) * frame:
                 return None
-    return owner.reshape((len(items), n) + first.shape)
+    shape = (len(items), n) + first.shape
+    tensor = owner.base
+    if isinstance(tensor, torch.Tensor) and tensor.is_shared() and tensor.data_ptr() == start and tuple(tensor.shape) == shape:
+        return tensor
+    return owner.reshape(shape)
 
 
 _LISTS = ("id", "task", "sample_token", "question", "answer", "target", "cameras", "prompts", "objects", "epoch", "index")

@@ -102,21 +102,145 @@ def _collate_then_split(items):
     return {"id": batch["id"], "images": list(batch["images"].unbind(0))}
 
 
-@pytest.mark.parametrize("collate", [saqa.torch.collate, _collate_then_add, _collate_then_split])
-def test_a_batch_the_main_process_holds_is_never_overwritten(db, collate):
-    """Recycling waits until the main process has freed every tensor on a
-    segment: views of 12 batches kept past their batch (more than a worker
-    keeps segments) still hold their own pixels, whatever the collate_fn."""
+def _collate_as_parameter(items):
+    # A tensor subclass (as torchvision's tv_tensors.Image is).
+    batch = saqa.torch.collate(items)
+    batch["images"] = torch.nn.Parameter(batch["images"], requires_grad=False)
+    return batch
+
+
+def _collate_as_storage(items):
+    # The bare storage, to rebuild views from in the main process.
+    batch = saqa.torch.collate(items)
+    batch["images"] = (batch["images"].untyped_storage(), tuple(batch["images"].shape))
+    return batch
+
+
+_previous = None
+
+
+def _collate_with_the_previous_batch(items):
+    # Sends each batch's images twice: with it and with the next batch.
+    global _previous
+    batch = saqa.torch.collate(items)
+    batch["previous"] = _previous if _previous is not None else (batch["id"], batch["images"])
+    _previous = (batch["id"], batch["images"])
+    return batch
+
+
+def _images(batch):
+    images = batch["images"]
+    if isinstance(images, tuple):
+        storage, shape = images
+        return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape)
+    return images
+
+
+def _reference_images(db):
     reference = {}
     for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, collate_fn=saqa.torch.collate):
         for id, images in zip(batch["id"], batch["images"]):
             reference[id] = images.clone()
+    return reference
+
+
+@pytest.mark.parametrize(
+    "collate",
+    [saqa.torch.collate, _collate_then_add, _collate_then_split, _collate_as_parameter, _collate_as_storage],
+)
+def test_a_batch_the_main_process_holds_is_never_overwritten(db, collate):
+    """Recycling waits until the main process has freed everything on a
+    segment: views of 12 batches kept past their batch (more than a worker
+    keeps segments) still hold their own pixels, whatever the collate_fn."""
+    reference = _reference_images(db)
     kept = []
     for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1, collate_fn=collate):
-        kept.append((batch["id"][1], batch["images"][1][2:4]))  # the batch itself is dropped
+        kept.append((batch["id"][1], _images(batch)[1][2:4]))  # the batch itself is dropped
     assert len(kept) == 12
     for id, view in kept:
         assert torch.equal(view, reference[id][2:4])
+
+
+def test_a_segment_sent_twice_is_recycled_only_when_both_copies_are_freed(db):
+    reference = _reference_images(db)
+    kept = []
+    # Two workers running ahead: a worker's previous batch has often been
+    # freed by the main process while its second copy is still on the way.
+    dl = DataLoader(make(db), batch_size=1, sampler=FIRST, num_workers=2, prefetch_factor=4,
+                    collate_fn=_collate_with_the_previous_batch)
+    for step, batch in enumerate(dl):
+        ids, images = batch["previous"]
+        assert torch.equal(images[0], reference[ids[0]])
+        if step % 2 == 0:
+            kept.append((ids[0], images[0][2:4]))  # the second copy, kept past the first's release
+    for id, view in kept:
+        assert torch.equal(view, reference[id][2:4])
+
+
+PROTOCOL = """
+import pickle
+from multiprocessing.reduction import ForkingPickler
+import torch
+from torch.multiprocessing import reductions
+import saqa.torch
+
+segments = saqa.torch._segments()  # as in a DataLoader worker
+array = segments.acquire((2, 3))
+array[:] = 7
+messages = [ForkingPickler.dumps(array.base) for _ in range(2)]  # the segment sent twice
+del array
+[slot] = [k for k in range(segments.CAPACITY) if segments.storages[k] is not None]
+free = [segments._free(slot)]
+reductions.shared_cache.clear()  # unpickle as another process would: a storage of its own
+first = pickle.loads(messages[0])
+del first
+free.append(segments._free(slot))
+reductions.shared_cache.clear()
+second = pickle.loads(messages[1])
+assert second.tolist() == [[7] * 3] * 2
+del second
+free.append(segments._free(slot))
+print(free)
+"""
+
+
+def test_a_segment_sent_twice_stays_taken_until_both_receivers_free_it():
+    """Freeing the first of two received copies of a segment does not free
+    the segment while the second is on its way (or held)."""
+    p = subprocess.run([sys.executable, "-c", PROTOCOL], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert p.stdout.split() == ["[False,", "False,", "True]"]
+
+
+def _reversed(items):
+    return saqa.torch.collate(items[::-1])
+
+
+def _flipped(items):
+    for it in items:
+        it["images"] = [img[:, ::-1] for img in it["images"]]
+    return saqa.torch.collate(items)
+
+
+def _first_repeated(items):
+    return saqa.torch.collate([items[0]] * len(items))
+
+
+@pytest.mark.parametrize("workers", [0, 1])
+@pytest.mark.parametrize(
+    "collate,expected",
+    [(_reversed, lambda r: r), (_flipped, lambda r: r.flip(2)), (_first_repeated, lambda r: r)],
+)
+def test_collate_keeps_images_with_their_items_after_a_user_reorders_them(db, workers, collate, expected):
+    """collate hands a native batch's buffer on as is only while the images
+    are still its consecutive views in order; otherwise it stacks them."""
+    reference = _reference_images(db)
+    n = 0
+    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST[:8], num_workers=workers, collate_fn=collate):
+        for id, images in zip(batch["id"], batch["images"]):
+            assert torch.equal(images, expected(reference[id])), id
+            n += 1
+    assert n == 8
 
 
 def test_collate_shapes(db):
