@@ -26,6 +26,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import math
+import os
 import threading
 import weakref
 
@@ -129,6 +130,8 @@ class _Segments:
     CAPACITY = 4
 
     def __init__(self):
+        self.pid = os.getpid()
+        self.lock = threading.Lock()  # a dataset wrapper may make batches in threads
         self.recycle = hasattr(torch._C, "_storage_Use_Count")
         self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
         self.storages: list = [None] * self.CAPACITY
@@ -146,17 +149,18 @@ class _Segments:
     def acquire(self, shape):
         """A writable numpy view, of `shape` (uint8), of a free segment."""
         size = math.prod(shape)
-        free = [k for k in range(self.CAPACITY) if self.recycle and self._free(k)]
-        fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
-        if fits or free:
-            k = (fits or free)[0]
-            if not fits:
-                self.storages[k] = None  # unmapped before the new one is made
-                self.storages[k] = torch.UntypedStorage._new_shared(size)
-            storage = self.storages[k]
-        else:
-            storage = torch.UntypedStorage._new_shared(size)
-        return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
+        with self.lock:  # until the view exists, which makes the segment taken
+            free = [k for k in range(self.CAPACITY) if self.recycle and self._free(k)]
+            fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
+            if fits or free:
+                k = (fits or free)[0]
+                if not fits:
+                    self.storages[k] = None  # unmapped before the new one is made
+                    self.storages[k] = torch.UntypedStorage._new_shared(size)
+                storage = self.storages[k]
+            else:
+                storage = torch.UntypedStorage._new_shared(size)
+            return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
 
     def slot_of(self, storage) -> int | None:
         """The kept segment `storage` is, or None."""
@@ -172,9 +176,10 @@ _RELEASE_LOCK = threading.Lock()
 
 
 def _segments() -> _Segments:
-    """This process's `_Segments`, made in a DataLoader worker (never pickled)."""
+    """This process's `_Segments`, made in a DataLoader worker (never pickled;
+    a process forked from a worker makes its own)."""
     global _SEGMENTS
-    if _SEGMENTS is None:
+    if _SEGMENTS is None or _SEGMENTS.pid != os.getpid():
         _SEGMENTS = _Segments()
     return _SEGMENTS
 
@@ -183,7 +188,8 @@ def _reduce_storage(storage):
     """torch's pickling of a storage for another process, which for a kept
     segment also counts it as sent."""
     rebuild, args = reductions.reduce_storage(storage)
-    slot = _SEGMENTS.slot_of(storage) if _SEGMENTS is not None else None
+    mine = _SEGMENTS is not None and _SEGMENTS.pid == os.getpid()
+    slot = _SEGMENTS.slot_of(storage) if mine else None
     if slot is None:
         return rebuild, args
     with _RELEASE_LOCK:
@@ -195,11 +201,15 @@ def _rebuild_leased(rebuild, args, counts, slot: int):
     """The receiver's side of `_reduce_storage`: the storage, counted as
     released by the finalizer once it is freed."""
     storage = rebuild(*args)
-    weakref.finalize(storage, _release, counts, slot).atexit = False
+    weakref.finalize(storage, _release, counts, slot, os.getpid()).atexit = False
     return storage
 
 
-def _release(counts, slot: int) -> None:
+def _release(counts, slot: int, pid: int) -> None:
+    # A process forked from the receiver inherits this finalizer with a
+    # copy of the storage; its copy going away releases nothing.
+    if os.getpid() != pid:
+        return
     with _RELEASE_LOCK:  # finalizers run in whichever thread frees the storage
         counts[1, slot] += 1
 

@@ -2,7 +2,10 @@
 set_epoch reaching persistent workers, and torchrun ranks that split an
 epoch disjointly and together cover it."""
 
+import concurrent.futures
+import gc
 import json
+import multiprocessing
 import os
 import pathlib
 import subprocess
@@ -136,9 +139,9 @@ def _images(batch):
     return images
 
 
-def _reference_images(db):
+def _reference_images(db, sampler=FIRST):
     reference = {}
-    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, collate_fn=saqa.torch.collate):
+    for batch in DataLoader(make(db), batch_size=2, sampler=sampler, collate_fn=saqa.torch.collate):
         for id, images in zip(batch["id"], batch["images"]):
             reference[id] = images.clone()
     return reference
@@ -210,6 +213,69 @@ def test_a_segment_sent_twice_stays_taken_until_both_receivers_free_it():
     p = subprocess.run([sys.executable, "-c", PROTOCOL], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
     assert p.stdout.split() == ["[False,", "False,", "True]"]
+
+
+_HELD: list = []
+
+
+def _free_what_was_inherited():
+    _HELD.clear()
+    gc.collect()
+
+
+def test_a_process_forked_from_the_main_process_releases_nothing_it_inherited(db):
+    """A child forked while the main process holds batches (say a
+    validation DataLoader's workers) inherits their finalizers; its copies
+    going away must not hand the segments back to the worker."""
+    reference = _reference_images(db)
+    it = iter(DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1,
+                         persistent_workers=True, collate_fn=saqa.torch.collate))
+    _HELD[:] = [next(it) for _ in range(4)]  # held only there, so the child frees them
+    child = multiprocessing.get_context("fork").Process(target=_free_what_was_inherited)
+    child.start()
+    child.join()
+    assert child.exitcode == 0
+    for _ in it:  # the worker goes on making batches, in free segments only
+        pass
+    try:
+        for batch in _HELD:
+            for id, images in zip(batch["id"], batch["images"]):
+                assert torch.equal(images, reference[id]), id
+    finally:
+        _HELD.clear()
+
+
+class _InHalves(torch.utils.data.Dataset):
+    """A wrapper that makes the two halves of each batch in two threads."""
+
+    def __init__(self, inner):
+        self.inner, self.threads = inner, None
+
+    def __len__(self):
+        return len(self.inner)
+
+    def __getitems__(self, indices):
+        if self.threads is None:
+            self.threads = concurrent.futures.ThreadPoolExecutor(2)
+        h = len(indices) // 2
+        a, b = self.threads.map(self.inner.__getitems__, [indices[:h], indices[h:]])
+        return [dict(it, images=[img.copy() for img in it["images"]]) for it in a + b]
+
+
+def _switch_often(_):
+    sys.setswitchinterval(1e-6)
+
+
+def test_threads_making_batches_in_one_worker_never_share_a_segment(db):
+    ds = _InHalves(make(db))
+    reference = _reference_images(db, sampler=None)
+    wrong = []
+    for _ in range(2):
+        dl = DataLoader(ds, batch_size=8, num_workers=1, collate_fn=saqa.torch.collate,
+                        worker_init_fn=_switch_often)  # threads switch often: races show
+        for batch in dl:
+            wrong += [id for id, images in zip(batch["id"], batch["images"]) if not torch.equal(images, reference[id])]
+    assert wrong == []
 
 
 def _reversed(items):
