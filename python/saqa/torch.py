@@ -26,7 +26,9 @@ from __future__ import annotations
 from typing import Sequence
 
 import math
+import multiprocessing.util
 import os
+import sys
 import threading
 import weakref
 
@@ -137,12 +139,20 @@ class _Segments:
         self.storages: list = [None] * self.CAPACITY
         if self.recycle:
             ForkingPickler.register(torch.UntypedStorage, _reduce_storage)
+        # A worker leaves through os._exit, which frees nothing: under the
+        # file_system sharing strategy its segments would outlive it (until
+        # the main process exits). Run after the queues have been flushed.
+        multiprocessing.util.Finalize(None, _close_segments, exitpriority=-10)
 
     def _free(self, k: int) -> bool:
-        # The use count first: a batch being pickled is still alive here, and
-        # pickling counts the segment before the batch is dropped.
+        # This process first: a batch being pickled is still alive here, and
+        # pickling counts the segment before the batch is dropped. Alive means
+        # a tensor on the storage (its use count) or a reference to the very
+        # storage object this pool holds (a collate_fn may return it; that
+        # adds to its Python reference count only: the list, `storage`, and
+        # getrefcount's argument make 3).
         storage = self.storages[k]
-        if storage is not None and torch._C._storage_Use_Count(storage._cdata) > 1:
+        if storage is not None and (torch._C._storage_Use_Count(storage._cdata) > 1 or sys.getrefcount(storage) > 3):
             return False
         return int(self.counts[0, k]) == int(self.counts[1, k])
 
@@ -152,8 +162,11 @@ class _Segments:
         with self.lock:  # until the view exists, which makes the segment taken
             free = [k for k in range(self.CAPACITY) if self.recycle and self._free(k)]
             fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
-            if fits or free:
-                k = (fits or free)[0]
+            empty = [k for k in free if self.storages[k] is None]
+            if free:
+                # A segment of this size, else an unused slot, else one of
+                # another size (an epoch's smaller last batch) is remade.
+                k = (fits or empty or free)[0]
                 if not fits:
                     self.storages[k] = None  # unmapped before the new one is made
                     self.storages[k] = torch.UntypedStorage._new_shared(size)
@@ -182,6 +195,13 @@ def _segments() -> _Segments:
     if _SEGMENTS is None or _SEGMENTS.pid != os.getpid():
         _SEGMENTS = _Segments()
     return _SEGMENTS
+
+
+def _close_segments() -> None:
+    global _SEGMENTS
+    if _SEGMENTS is not None and _SEGMENTS.pid == os.getpid():
+        _SEGMENTS.storages = [None] * _SEGMENTS.CAPACITY
+        _SEGMENTS = None
 
 
 def _reduce_storage(storage):

@@ -203,16 +203,21 @@ second = pickle.loads(messages[1])
 assert second.tolist() == [[7] * 3] * 2
 del second
 free.append(segments._free(slot))
-print(free)
+storage = segments.acquire((2, 3)).base.untyped_storage()  # e.g. returned by a collate_fn
+free.append(segments._free(slot))
+del storage
+free.append(segments._free(slot))
+print(json.dumps(free))
 """
 
 
-def test_a_segment_sent_twice_stays_taken_until_both_receivers_free_it():
+def test_a_segment_is_taken_while_a_copy_is_on_its_way_or_its_storage_is_held():
     """Freeing the first of two received copies of a segment does not free
-    the segment while the second is on its way (or held)."""
-    p = subprocess.run([sys.executable, "-c", PROTOCOL], capture_output=True, text=True, timeout=300)
+    it while the second is on its way (or held); in the worker, holding the
+    segment's storage object (no tensor on it) keeps it taken too."""
+    p = subprocess.run([sys.executable, "-c", "import json\n" + PROTOCOL], capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stdout + p.stderr
-    assert p.stdout.split() == ["[False,", "False,", "True]"]
+    assert json.loads(p.stdout) == [False, False, True, False, True]
 
 
 _HELD: list = []
@@ -276,6 +281,42 @@ def test_threads_making_batches_in_one_worker_never_share_a_segment(db):
         for batch in dl:
             wrong += [id for id, images in zip(batch["id"], batch["images"]) if not torch.equal(images, reference[id])]
     assert wrong == []
+
+
+FILE_SYSTEM = """
+import os
+import torch
+from torch.utils.data import DataLoader
+import saqa, saqa.torch
+
+def files():
+    return len([f for f in os.listdir("/dev/shm") if f.startswith("torch_")])
+
+if __name__ == "__main__":
+    torch.multiprocessing.set_sharing_strategy("file_system")
+    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    dl = DataLoader(ds, batch_size=4, sampler=range(24), num_workers=2, collate_fn=saqa.torch.collate)
+    counts = []
+    for epoch in range(3):  # new workers every epoch
+        for batch in dl:
+            pass
+        del batch
+        counts.append(files())
+    print(counts)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
+def test_workers_leave_no_shared_memory_behind_under_the_file_system_strategy(tmp_path):
+    """A worker exits through os._exit, so its kept segments are freed by a
+    multiprocessing finalizer; torch's shm manager would otherwise keep them
+    until the main process exits (an epoch's worth every epoch)."""
+    script = tmp_path / "file_system.py"
+    script.write_text(FILE_SYSTEM)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    counts = json.loads(p.stdout)
+    assert counts[0] == counts[1] == counts[2], counts
 
 
 def _reversed(items):
