@@ -185,7 +185,9 @@ class _Segments:
 
 
 _SEGMENTS: _Segments | None = None
-_RELEASE_LOCK = threading.Lock()
+# Reentrant: a release can run inside another, when the allocation in one
+# starts the garbage collector and that frees another leased storage.
+_RELEASE_LOCK = threading.RLock()
 
 
 def _segments() -> _Segments:

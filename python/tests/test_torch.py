@@ -10,6 +10,7 @@ import os
 import pathlib
 import subprocess
 import sys
+import threading
 
 import pytest
 import torch
@@ -317,6 +318,22 @@ def test_workers_leave_no_shared_memory_behind_under_the_file_system_strategy(tm
     assert p.returncode == 0, p.stdout + p.stderr
     counts = json.loads(p.stdout)
     assert counts[0] == counts[1] == counts[2], counts
+
+
+def test_a_release_that_runs_inside_another_does_not_deadlock():
+    """The garbage collector can free a leased storage while a release is
+    under way in the same thread (an allocation in it starts a collection)."""
+    counts = torch.zeros((2, 4), dtype=torch.int64)
+
+    def nested():
+        with saqa.torch._RELEASE_LOCK:  # a release under way
+            saqa.torch._release(counts, 1, os.getpid())
+
+    thread = threading.Thread(target=nested, daemon=True)
+    thread.start()
+    thread.join(timeout=30)
+    assert not thread.is_alive(), "the nested release waits for itself"
+    assert counts[1].tolist() == [0, 1, 0, 0]
 
 
 def _reversed(items):
