@@ -29,8 +29,13 @@ def native(size=None):
 def python_loader(workers, size=None, resize_to=None):
     ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=0, image_size=size)
     dl = DataLoader(ds, batch_size=16, num_workers=workers, persistent_workers=workers > 0, collate_fn=saqa.torch.collate)
-    for _ in dl:  # warm the workers (and their table loads) outside the timing
-        break
+    # One whole epoch outside the timing: workers started, their tables
+    # loaded and their segments made (a `break` would leave prefetched
+    # batches in flight, decoded and thrown away inside the timing).
+    ds.set_epoch(EPOCHS)
+    for _ in dl:
+        pass
+    del _
     t0, n = time.perf_counter(), 0
     for e in range(EPOCHS):
         ds.set_epoch(e)
