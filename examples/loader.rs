@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use saqa::loader::{LoaderConfig, SaQaDataset};
 
-fn main() -> anyhow::Result<()> {
+fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
     for rank in 0..2 {
         let db = saqa::nuscenes::NuScenes::load("fixtures/nuscenes", "v1.0-mini")?;

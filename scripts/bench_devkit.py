@@ -6,8 +6,8 @@ then on the samples saqa dumped (bench_tables boxes):
     get_2d_boxes for the six cameras (box to ego to camera, corners in front,
     view_points, post_process_coords with shapely), as the scripts researchers
     write do, and checks every box against saqa's (same set, 1e-6 px);
-  - times an SP-02 generator written on the devkit (the candidates of SPEC
-    sec. 1: box >= 16 px a side, visibility >= 2, >= 1 lidar point, a
+  - times an SP-02 generator written on the devkit (the candidates of
+    docs/src/conventions.md: box >= 16 px a side, visibility >= 2, >= 1 lidar point, a
     detection class; one drawn; its 3D description in the ego frame) and
     checks its candidate count against saqa's for every sample.
 Prints one JSON object.

@@ -1,7 +1,7 @@
-"""Compare saqa's metric values (written by `examples/crosscheck_dump.rs`)
+"""Compare saqa's metric values (written by `crates/saqa-tools/src/bin/crosscheck_dump.rs`)
 with the references: shapely for rotated-box IoU, pycocoevalcap for BLEU,
 ROUGE-L and CIDEr-D, and an independent implementation of the planning rules
-of SPEC Appendix A with OpenCV's fillPoly as the rasteriser.
+of the planning rules (docs/src/evaluation.md) with OpenCV's fillPoly as the rasteriser.
 
 Usage: python crosscheck.py DUMP.json   (exit 1 on any disagreement)
 """
@@ -55,7 +55,7 @@ def language(d):
     print(f"language: {len(res)} items against pycocoevalcap (BLEU {bleu[3]:.6f}, ROUGE-L {rouge:.6f}, CIDEr {cider:.6f})")
 
 
-# --- planning, written from SPEC Appendix A -------------------------------------------------
+# --- planning, written from docs/src/evaluation.md -------------------------------------------------
 DX = float(np.float32(0.1))
 BX = float(np.float32(-49.95))
 

@@ -31,7 +31,7 @@
 //! ```
 //!
 //! Layers, lowest first; a module imports only modules of lower layers
-//! (`tests/module_graph.rs` checks it):
+//! (`tests/module_graph.rs` declares the order and checks it):
 //!
 //! 1. `geometry`, `files`, `seed`, `json_location`; `output` (on `files`).
 //! 2. `scene`, the ego-frame keyframe model (on `geometry` only).
@@ -41,15 +41,15 @@
 //!    laid out and drawn into camera images, on `tasks`).
 //! 5. `generate` (QA records and files), then `bench` (benchmark records),
 //!    then `eval` (which imports `bench`'s record types, never the other way).
-//! 6. `loader` (items in memory), `show` and `gallery` (pictures of records),
-//!    `synth` (worlds written in the nuScenes schema).
-//! 7. `model` (feature `model`), then `cli` (the only part that prints; the
-//!    training demo lives there as an application of `model`).
+//! 6. `loader` (items in memory), `show` and `gallery` (pictures of records).
+//! 7. `model` (feature `model`).
+//!
+//! The library prints nothing and parses no command line: the `saqa`
+//! command (`crates/saqa-cli`, with `saqa train`), the synthetic worlds
+//! (`crates/saqa-synth`) and the Python binding (`python/`) are crates of
+//! their own on top of it.
 
 pub mod bench;
-/// The command line (the `saqa` binary); not a library surface.
-#[doc(hidden)]
-pub mod cli;
 pub mod eval;
 pub mod files;
 pub mod gallery;
@@ -68,7 +68,6 @@ pub mod seed;
 pub mod show;
 pub mod source;
 pub mod splits;
-pub mod synth;
 pub mod tasks;
 
 // The surface most programs need, at the root.

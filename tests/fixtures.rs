@@ -35,7 +35,7 @@ fn all_scenes(db: &NuScenes) -> Vec<Keyframe> {
 fn example_data_regenerates_byte_identically() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("fixtures");
-    saqa::synth::generate(&out, saqa::synth::Preset::Fixtures, false, &|_, _| {}).unwrap();
+    saqa_synth::generate(&out, saqa_synth::Preset::Fixtures, false, &|_, _| {}).unwrap();
     let fresh = files_under(&out);
     let committed = files_under(&fixtures());
     let fresh_names: Vec<_> = fresh.keys().collect();

@@ -34,9 +34,9 @@ fn generation_memory_does_not_grow_with_samples() {
     // A reduced trainval-scale world: 43 scenes, ~1,700 keyframes, ~59k annotations.
     let tmp = tempfile::tempdir().unwrap();
     let world = tmp.path().join("world");
-    saqa::synth::generate(
+    saqa_synth::generate(
         &world,
-        saqa::synth::Preset::Trainval { scale: 0.05 },
+        saqa_synth::Preset::Trainval { scale: 0.05 },
         false,
         &|_, _| {},
     )

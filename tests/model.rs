@@ -1,4 +1,4 @@
-//! The Gradual Fusion Q-Former's contract (SPEC sec. 5), on tiny CPU tensors.
+//! The Gradual Fusion Q-Former's contract (the book's `docs/src/model.md`), on tiny CPU tensors.
 #![cfg(feature = "model")]
 
 use candle_core::{DType, Device, Tensor, Var};
@@ -528,9 +528,9 @@ fn demo_world() -> &'static saqa::nuscenes::NuScenes {
         .get_or_init(|| {
             let tmp = tempfile::tempdir().unwrap();
             let out = tmp.path().join("world");
-            saqa::synth::generate(
+            saqa_synth::generate(
                 &out,
-                saqa::synth::Preset::Demo {
+                saqa_synth::Preset::Demo {
                     train_scenes: 1,
                     val_scenes: 1,
                 },

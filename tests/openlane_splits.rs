@@ -91,23 +91,6 @@ fn missing_split_file_says_how_to_make_one() {
         !text.contains("--splits") && text.contains("create_splits_scenes"),
         "the library names no CLI flag: {text}"
     );
-    // The CLI adds the flag.
-    let Some(data) = common::shared_data("missing_split_file_says_how_to_make_one") else {
-        return;
-    };
-    let tmp = tempfile::tempdir().unwrap();
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_saqa"))
-        .args(["bench", "grounding", "--dataroot"])
-        .arg(data.join("nuscenes-sample"))
-        .arg("--out")
-        .arg(tmp.path().join("b.jsonl"))
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("pass it with --splits FILE"),
-        "{err}"
-    );
 }
 
 #[test]

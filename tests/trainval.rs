@@ -7,8 +7,8 @@ use common::files_under;
 use saqa::nuscenes::{NuScenes, SceneOptions};
 use saqa::openlane::SubsetIndex;
 use saqa::splits::{Splits, default_path};
-use saqa::synth::trainval::Counts;
-use saqa::synth::{Preset, generate};
+use saqa_synth::trainval::Counts;
+use saqa_synth::{Preset, generate};
 
 #[test]
 fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {

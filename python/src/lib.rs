@@ -706,13 +706,7 @@ fn eval_qa<'py>(
 }
 
 fn protocol_of(protocol: &str) -> PyResult<saqa::eval::planning::Protocol> {
-    match protocol {
-        "omnidrive" => Ok(saqa::eval::planning::Protocol::Omnidrive),
-        "bevplanner" => Ok(saqa::eval::planning::Protocol::Bevplanner),
-        other => Err(SaqaError::new_err(format!(
-            "protocol {other:?}: expected \"omnidrive\" or \"bevplanner\""
-        ))),
-    }
+    protocol.parse().map_err(SaqaError::new_err)
 }
 
 /// `saqa bench grounding` records of a split, in memory.
@@ -820,16 +814,7 @@ fn generate<'py>(
 }
 
 fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
-    saqa::generate::Format::from_name(format).ok_or_else(|| {
-        let names: Vec<&str> = saqa::generate::Format::ALL
-            .iter()
-            .map(|f| f.name())
-            .collect();
-        SaqaError::new_err(format!(
-            "format {format:?}: expected one of {}",
-            names.join(", ")
-        ))
-    })
+    format.parse().map_err(SaqaError::new_err)
 }
 
 fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generate::ImageRoot>> {

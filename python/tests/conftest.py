@@ -27,7 +27,7 @@ def saqa_bin() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def digests_bin() -> pathlib.Path:
-    return _binary("SAQA_DIGESTS_BIN", "target/debug/examples/loader_digests")
+    return _binary("SAQA_DIGESTS_BIN", "target/debug/loader_digests")
 
 
 @pytest.fixture(scope="session")

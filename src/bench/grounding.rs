@@ -1,6 +1,6 @@
 //! `saqa bench grounding`: for every frame, the GT objects grouped by BEV
 //! distance from the ego into [0,15), [15,30), [30,45), [45,inf) m, and one
-//! camera-visible object (a candidate of SPEC sec. 1 in some camera) drawn
+//! camera-visible object (a candidate of the candidate rule in some camera) drawn
 //! uniformly from each non-empty group, seeded by (seed, sample, group); it is
 //! asked about in the camera where its 2D box is largest. The question
 //! is SP-02's (the paper's phrasing) for that object's box in that camera.

@@ -24,7 +24,7 @@ use crate::scene::{DetectionClass, Keyframe};
 use serde::{Deserialize, Serialize};
 
 /// The protocol a GT record follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Protocol {
     /// OmniDrive's evaluator (the default): the current vehicle boxes moved along their GT motion,
@@ -32,6 +32,34 @@ pub enum Protocol {
     Omnidrive,
     /// BEV-Planner's variant: the next six keyframes' boxes, and the map's road boundary.
     Bevplanner,
+}
+
+impl Protocol {
+    /// Every protocol's name (`--protocol`), the default first.
+    pub const NAMES: [&'static str; 2] = ["omnidrive", "bevplanner"];
+
+    /// The name written in GT records and taken by `--protocol`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Protocol::Omnidrive => "omnidrive",
+            Protocol::Bevplanner => "bevplanner",
+        }
+    }
+}
+
+impl std::str::FromStr for Protocol {
+    type Err = String;
+    /// A protocol by its name, or an error listing the names.
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "omnidrive" => Ok(Protocol::Omnidrive),
+            "bevplanner" => Ok(Protocol::Bevplanner),
+            _ => Err(format!(
+                "protocol {s:?}: expected one of {}",
+                Protocol::NAMES.join(", ")
+            )),
+        }
+    }
 }
 
 /// A polygon with holes, ego frame, metres.

@@ -29,7 +29,7 @@ pub struct RangeScore {
 /// What `saqa eval grounding` reports.
 #[derive(Debug, Clone, Default, PartialEq, Serialize)]
 pub struct GroundingReport {
-    /// Plain mean of the group means, over the groups that have records (SPEC sec. 4).
+    /// Plain mean of the group means, over the groups that have records (`docs/src/evaluation.md`).
     pub miou: f64,
     /// Benchmark records scored: those in a known distance group with a valid GT box.
     pub n: usize,

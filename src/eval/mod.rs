@@ -1,6 +1,7 @@
 //! Evaluation: grounding BEV mIoU, open-loop planning (L2 / collision /
 //! intersection), DriveLM language metrics, and a score per SA-QA task.
-//! Every metric follows SPEC sec. 4; the fixed values there are tests.
+//! Every metric follows the book's Evaluation chapter (`docs/src/evaluation.md`);
+//! the fixed values there are tests.
 
 pub mod grounding;
 pub mod input;

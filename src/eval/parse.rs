@@ -1,7 +1,7 @@
 //! Reading numbers back out of model answers, tolerant of case, spacing,
 //! signs and phrasing, and never panicking on any input.
 //!
-//! The object sentence (SP-02 and the grounding benchmark, SPEC Appendix B):
+//! The object sentence (SP-02 and the grounding benchmark, `docs/src/conventions.md`):
 //! `The object is a <class> [in the <camera> | in the <direction>, <heading>,]
 //! [,] location: (x, y), length: l, width: w, height: h, angles in degree(s):
 //! yaw[, velocity ...].` A **full** parse has the class and all six numbers; a

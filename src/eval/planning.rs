@@ -1,6 +1,7 @@
 //! `saqa eval planning`: open-loop L2, collision rate and intersection rate at
-//! 1 / 2 / 3 s, exactly as SPEC sec. 4 and Appendix A describe the OmniDrive
-//! evaluator (default) and BEV-Planner's variant.
+//! 1 / 2 / 3 s, exactly as the book's Evaluation chapter
+//! (`docs/src/evaluation.md`) describes the OmniDrive evaluator (default) and
+//! BEV-Planner's variant.
 //!
 //! Per valid sample (all 6 GT steps): L2@t is the mean of the per-step
 //! errors over steps 1..2t; a sample collides at t when some step k <= 2t

@@ -32,7 +32,7 @@ use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates,
 
 /// Output layout: `qa.jsonl` always (typed targets, for evaluation), and the
 /// records again in a trainer's layout (see [`trainer`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// `qa.jsonl` only.
     Jsonl,
@@ -67,9 +67,21 @@ impl Format {
         }
     }
 
+    /// Every layout's name, in `--format` order.
+    pub const NAMES: [&'static str; 5] = ["jsonl", "llava", "sharegpt", "internvl", "qwen"];
+
     /// The layout named `name` (see [`Format::name`]).
     pub fn from_name(name: &str) -> Option<Format> {
         Format::ALL.into_iter().find(|f| f.name() == name)
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+    /// A layout by its name, or an error listing the names.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Format::from_name(s)
+            .ok_or_else(|| format!("format {s:?}: expected one of {}", Format::NAMES.join(", ")))
     }
 }
 

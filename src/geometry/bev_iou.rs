@@ -120,7 +120,7 @@ mod tests {
     }
 
     #[test]
-    #[allow(clippy::approx_constant)] // 0.7071068 is the SPEC's fixed value, to 7 places.
+    #[allow(clippy::approx_constant)] // 0.7071068 is the book's fixed value (docs/src/evaluation.md), to 7 places.
     fn spec_fixed_values() {
         assert!(
             (bev_iou(&b(0.0, 0.0, 4.0, 2.0, 0.0), &b(0.0, 0.0, 4.0, 2.0, 90.0)) - 1.0 / 3.0).abs()

@@ -1,4 +1,4 @@
-//! The Gradual Fusion Q-Former (SPEC sec. 5), written with candle: the first
+//! The Gradual Fusion Q-Former (the book's `docs/src/model.md`), written with candle: the first
 //! consumer of the loader. Built only with `--features model`.
 //!
 //! A block is post-norm: self-attention over the carrier + instance queries

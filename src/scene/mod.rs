@@ -139,7 +139,7 @@ impl Object {
             .map(|(_, r)| *r)
     }
 
-    /// The candidate rule of SPEC sec. 1: a non-empty 2D box of at least
+    /// The candidate rule (`docs/src/conventions.md`): a non-empty 2D box of at least
     /// `min_box_px` on each side, visibility >= 2 when known, and at least one
     /// lidar point (an uncounted object, Lyft's -1, passes like unknown visibility).
     pub fn is_candidate(&self, camera: CameraChannel, min_box_px: f64) -> bool {

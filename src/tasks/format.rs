@@ -1,5 +1,5 @@
-//! How numbers are written in questions and answers (SPEC Appendix B):
-//! positions and angles signed with one decimal (`+12.3`, `-4.5`, `0.0` when
+//! How numbers are written in questions and answers (the book's
+//! `docs/src/conventions.md`, "Answer text"): positions and angles signed with one decimal (`+12.3`, `-4.5`, `0.0` when
 //! they round to zero), sizes and distances unsigned with one decimal.
 
 /// Round to 0.1, halves away from zero.

@@ -7,9 +7,9 @@
 //! learn which dataset it came from.
 //!
 //! Which objects a task may name: objects of the 10 detection classes. Tasks
-//! that point into an image (SP-02/03/04, SR-03) use the candidate rule of
-//! SPEC sec. 1; tasks about the BEV scene (SR-01, SR-02, SR-04) use
-//! "observable" objects: a detection class and at least one lidar point (or
+//! that point into an image (SP-02/03/04, SR-03) use the candidate rule (the
+//! book's `docs/src/conventions.md`); tasks about the BEV scene (SR-01, SR-02,
+//! SR-04) use "observable" objects: a detection class and at least one lidar point (or
 //! an uncounted one), since a model cannot be asked about what no sensor saw.
 //!
 //! # Adding a task
@@ -72,7 +72,7 @@ impl std::fmt::Display for TaskId {
     }
 }
 
-/// Rule parameters (SPEC defaults).
+/// Rule parameters (the defaults are the book's task pages, `docs/src/tasks/`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TaskConfig {
     /// Candidate rule: smallest 2D box side, pixels.
@@ -248,7 +248,7 @@ pub trait Task: Sync {
     fn draw(&self, input: &TaskInput) -> Result<Draft, Skip>;
 }
 
-/// An object that is a candidate (SPEC sec. 1) in one camera.
+/// An object that is a candidate (the candidate rule, `docs/src/conventions.md`) in one camera.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Candidate {
     /// Index into `scene.objects`.

@@ -5,9 +5,9 @@
 //! its 3D information." (box corners rounded to whole pixels).
 //!
 //! Derivation: every annotation is projected into the six cameras (2D boxes as
-//! nuscenes-devkit computes them); the candidates of SPEC sec. 1 (box at
-//! least 16 px a side, visibility >= 2 when known, >= 1 lidar point, a
-//! detection class) are ordered by (annotation token, camera) and draw k takes
+//! nuscenes-devkit computes them); the candidates (the book's
+//! `docs/src/conventions.md`: box at least 16 px a side, visibility >= 2
+//! when known, >= 1 lidar point, a detection class) are ordered by (annotation token, camera) and draw k takes
 //! the k-th of a seeded permutation, so the draws of one sample are distinct.
 //!
 //! Example answer: "The object is a car in the CAM_FRONT, location: (+18.6,

@@ -4,7 +4,7 @@
 //! indicated objects." Each object gets a red arrow in its camera image (one
 //! image with two arrows when both are in the same camera).
 //!
-//! Derivation: the first object is a uniformly drawn candidate (SPEC sec. 1);
+//! Derivation: the first object is a uniformly drawn candidate (the candidate rule);
 //! the second is another object, drawn among candidates in OTHER cameras with
 //! probability 0.75 when there are any (so pairs span cameras more often than
 //! not), otherwise among the remaining candidates. The answer is the distance

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 /// on a fresh clone without it. With `SAQA_REQUIRE_SHARED_DATA=1` (CI sets
 /// it) a missing folder fails the test instead of skipping it.
 pub fn shared_data(test: &str) -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    let dir = repo_root().join("../shared/data");
     shared_data_in(test, &dir, required())
 }
 
@@ -37,8 +37,21 @@ pub fn shared_data_in(test: &str, dir: &std::path::Path, required: bool) -> Opti
     }
 }
 
+/// The repository's root: these helpers serve the library's tests and the
+/// CLI's (`crates/saqa-cli/tests`) alike.
+pub fn repo_root() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    match here
+        .ancestors()
+        .find(|p| p.join("templates").is_dir() && p.join("fixtures").is_dir())
+    {
+        Some(root) => root.to_path_buf(),
+        None => here,
+    }
+}
+
 pub fn fixtures() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("fixtures")
+    repo_root().join("fixtures")
 }
 
 pub fn read_json(path: &std::path::Path) -> serde_json::Value {

@@ -1,0 +1,133 @@
+//! `saqa bench grounding|planning`: build the evaluation benchmarks of a split.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use super::dataset::DatasetArgs;
+use saqa::bench::{grounding, planning};
+use saqa::eval::planning::Protocol;
+use saqa::nuscenes::NuScenes;
+use saqa::output::AtomicFile;
+use saqa::splits::{Splits, default_path};
+use saqa::tasks::{TaskConfig, Templates};
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Which {
+    /// The 3D-grounding benchmark: one object per distance group per frame.
+    Grounding(GroundingArgs),
+    /// Open-loop planning GT: trajectories, obstacles, drivable area.
+    Planning(PlanningArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct Common {
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    #[arg(long, default_value = "val")]
+    split: String,
+    /// Splits JSON (default: DATAROOT/splits.json).
+    #[arg(long)]
+    splits: Option<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct GroundingArgs {
+    #[command(flatten)]
+    common: Common,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanningArgs {
+    #[command(flatten)]
+    common: Common,
+    /// Add the drivable area from DATAROOT/maps/expansion/<location>.json.
+    #[arg(long)]
+    map: bool,
+    /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps.
+    #[arg(long)]
+    map_dir: Option<PathBuf>,
+    #[arg(long, default_value = "omnidrive", value_parser = crate::named::<Protocol>(&Protocol::NAMES))]
+    protocol: Protocol,
+}
+
+fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
+    let ds = c.dataset.resolve()?;
+    let db = NuScenes::load(&ds.dataroot, &ds.version)
+        .with_context(|| format!("loading {}/{}", ds.dataroot.display(), ds.version))?;
+    let splits = Splits::load(
+        &c.splits
+            .clone()
+            .unwrap_or_else(|| default_path(&ds.dataroot)),
+    )?;
+    let split = saqa::source::split_samples(&db, splits.scenes(&c.split)?, (0, 1));
+    if split.scenes_not_in_tables > 0 {
+        eprintln!(
+            "note: {} scenes of split {:?} are not in the tables",
+            split.scenes_not_in_tables, c.split
+        );
+    }
+    let tokens = split.samples;
+    Ok((db, tokens))
+}
+
+pub fn run(which: Which) -> anyhow::Result<()> {
+    match which {
+        Which::Grounding(a) => {
+            let (db, tokens) = samples(&a.common)?;
+            let templates = Templates::bundled()?;
+            let config = TaskConfig::default();
+            let records = grounding::benchmark(&db, &tokens, a.seed, &templates, &config)?;
+            let mut out = AtomicFile::create(&a.common.out)?;
+            let mut counts = std::collections::BTreeMap::new();
+            for r in records {
+                *counts.entry(r.range).or_insert(0usize) += 1;
+                let mut line = serde_json::to_vec(&r)?;
+                line.push(b'\n');
+                out.write(&line)?;
+            }
+            out.commit()?;
+            let total: usize = counts.values().sum();
+            println!(
+                "{} frames -> {total} grounding records in {}",
+                tokens.len(),
+                a.common.out.display()
+            );
+            for (range, n) in counts {
+                println!("  {range:<7} {n:>7}");
+            }
+        }
+        Which::Planning(a) => {
+            let ds = a.common.dataset.resolve()?;
+            let (db, tokens) = samples(&a.common)?;
+            let protocol = a.protocol;
+            let map_dir = a
+                .map_dir
+                .clone()
+                .or_else(|| a.map.then(|| ds.dataroot.join("maps")));
+            let bench = planning::benchmark(&db, &tokens, protocol, map_dir.as_deref())?;
+            let mut out = AtomicFile::create(&a.common.out)?;
+            let (written, skipped) = (bench.records.len(), bench.skipped);
+            for r in &bench.records {
+                let mut line = serde_json::to_vec(r)?;
+                line.push(b'\n');
+                out.write(&line)?;
+            }
+            out.commit()?;
+            println!(
+                "{written} planning GT records ({skipped} samples without 6 future keyframes skipped) in {}{}",
+                a.common.out.display(),
+                if map_dir.is_none() {
+                    "; no --map: intersection rate will not be computed"
+                } else {
+                    ""
+                }
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,52 @@
+//! Dataset options shared by subcommands: where the dataroot is and which
+//! table version to read.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+
+/// `--dataroot` / `--version`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct DatasetArgs {
+    /// nuScenes dataroot (the folder holding v1.0-*/, samples/, maps/).
+    /// Default: the bundled example data, fixtures/nuscenes.
+    #[arg(long)]
+    pub dataroot: Option<PathBuf>,
+    /// Table folder under the dataroot, e.g. v1.0-trainval. Default: the only
+    /// folder there that holds a sample.json.
+    #[arg(long)]
+    pub version: Option<String>,
+}
+
+/// A dataroot and version that exist.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub dataroot: PathBuf,
+    pub version: String,
+}
+
+pub use saqa::source::bundled_dataroot;
+
+impl DatasetArgs {
+    pub fn resolve(&self) -> anyhow::Result<Dataset> {
+        let dataroot = self.dataroot.clone().unwrap_or_else(bundled_dataroot);
+        if !dataroot.is_dir() {
+            bail!("dataroot {} is not a folder", dataroot.display());
+        }
+        let version = match &self.version {
+            Some(v) => v.clone(),
+            None => saqa::source::resolve_version(&dataroot)
+                .map_err(|e| anyhow::anyhow!("{e} (pass --version)"))?,
+        };
+        Ok(Dataset { dataroot, version })
+    }
+
+    /// The options that open this dataset through [`saqa::source::Source`].
+    pub fn open_options(&self) -> saqa::source::OpenOptions {
+        saqa::source::OpenOptions {
+            dataroot: self.dataroot.clone(),
+            version: self.version.clone(),
+            ..Default::default()
+        }
+    }
+}

@@ -1,0 +1,203 @@
+//! `saqa eval grounding|planning|language|qa`: paper-style tables on a
+//! terminal, or one JSON object with the same numbers as raw fractions.
+
+use std::path::PathBuf;
+
+use anyhow::bail;
+use serde::Serialize;
+
+use saqa::eval::input::Problem;
+use saqa::eval::{grounding, language, planning, qa};
+
+#[derive(Debug, clap::Subcommand)]
+pub enum Which {
+    /// Grounding BEV mIoU per distance group.
+    Grounding {
+        predictions: PathBuf,
+        /// The benchmark file, when predictions are `{id, prediction}` records.
+        #[arg(long)]
+        bench: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+    /// Open-loop planning: L2, collision and intersection rates at 1/2/3 s.
+    Planning {
+        predictions: PathBuf,
+        #[arg(long)]
+        gt: PathBuf,
+        /// The protocol the GT records must follow.
+        #[arg(long, default_value = "omnidrive", value_parser = crate::named::<planning::Protocol>(&planning::Protocol::NAMES))]
+        protocol: planning::Protocol,
+        #[arg(long)]
+        json: bool,
+    },
+    /// BLEU-1..4, ROUGE-L, CIDEr-D over `{id, prediction, references}` records.
+    Language {
+        predictions: PathBuf,
+        /// Use the text as given (already tokenised) instead of saqa's PTB-like tokenizer.
+        #[arg(long)]
+        pretokenized: bool,
+        #[arg(long)]
+        json: bool,
+    },
+    /// A score per SA-QA task on `saqa generate` output with predictions.
+    Qa {
+        predictions: PathBuf,
+        /// The generated qa.jsonl, when predictions are `{id, prediction}` records.
+        #[arg(long)]
+        qa: Option<PathBuf>,
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn print_json(v: &impl Serialize) -> anyhow::Result<()> {
+    println!("{}", serde_json::to_string_pretty(v)?);
+    Ok(())
+}
+
+fn print_problems(problems: &[Problem]) {
+    if problems.is_empty() {
+        return;
+    }
+    eprintln!("{} input problems:", problems.len());
+    for p in problems.iter().take(20) {
+        eprintln!("  {p}");
+    }
+    if problems.len() > 20 {
+        eprintln!(
+            "  ... and {} more (all are in the --json output)",
+            problems.len() - 20
+        );
+    }
+}
+
+pub fn run(which: Which) -> anyhow::Result<()> {
+    match which {
+        Which::Grounding {
+            predictions,
+            bench,
+            json,
+        } => {
+            let r = grounding::evaluate(&predictions, bench.as_deref())?;
+            if json {
+                return print_json(&r);
+            }
+            print_problems(&r.problems);
+            println!("| range (m) | count | mIoU |");
+            println!("|---|---|---|");
+            for (name, s) in &r.ranges {
+                println!("| {name} | {} | {:.4} |", s.count, s.miou);
+            }
+            println!("| **all** | {} | **{:.4}** |", r.n, r.miou);
+            println!(
+                "\nunparsed {} (partial {}, missing {}), class accuracy {:.2} %",
+                r.n_unparsed,
+                r.n_partial,
+                r.n_missing,
+                100.0 * r.class_accuracy
+            );
+        }
+        Which::Planning {
+            predictions,
+            gt,
+            protocol,
+            json,
+        } => {
+            let r = planning::evaluate(&predictions, &gt)?;
+            let want = protocol;
+            if r.protocol.is_some_and(|p| p != want) {
+                bail!(
+                    "{} holds {:?} GT records but --protocol is {want:?}",
+                    gt.display(),
+                    r.protocol.unwrap_or(want)
+                );
+            }
+            if json {
+                return print_json(&r);
+            }
+            print_problems(&r.problems);
+            println!("| metric | 1s | 2s | 3s | Avg |");
+            println!("|---|---|---|---|---|");
+            let l = &r.l2;
+            println!(
+                "| L2 (m) | {:.2} | {:.2} | {:.2} | {:.2} |",
+                l.s1, l.s2, l.s3, l.avg
+            );
+            let c = &r.collision;
+            println!(
+                "| Collision (%) | {:.2} | {:.2} | {:.2} | {:.2} |",
+                100.0 * c.s1,
+                100.0 * c.s2,
+                100.0 * c.s3,
+                100.0 * c.avg
+            );
+            match &r.intersection {
+                Some(i) => println!(
+                    "| Intersection (%) | {:.2} | {:.2} | {:.2} | {:.2} |",
+                    100.0 * i.s1,
+                    100.0 * i.s2,
+                    100.0 * i.s3,
+                    100.0 * i.avg
+                ),
+                None => println!("| Intersection (%) | - | - | - | - |"),
+            }
+            println!(
+                "\n{} samples scored, {} unparsed, {} missing",
+                r.n_valid, r.n_unparsed, r.n_missing
+            );
+        }
+        Which::Language {
+            predictions,
+            pretokenized,
+            json,
+        } => {
+            let r = language::evaluate(&predictions, pretokenized)?;
+            if json {
+                return print_json(&r);
+            }
+            print_problems(&r.problems);
+            let s = &r.scores;
+            println!("| n | BLEU-1 | BLEU-2 | BLEU-3 | BLEU-4 | ROUGE-L | CIDEr |");
+            println!("|---|---|---|---|---|---|---|");
+            println!(
+                "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
+                s.n, s.bleu_1, s.bleu_2, s.bleu_3, s.bleu_4, s.rouge_l, s.cider
+            );
+        }
+        Which::Qa {
+            predictions,
+            qa: qa_file,
+            json,
+        } => {
+            let r = qa::evaluate(&predictions, qa_file.as_deref())?;
+            if json {
+                return print_json(&r);
+            }
+            print_problems(&r.problems);
+            println!("| task | n | unparsed | scores |");
+            println!("|---|---|---|---|");
+            for (task, s) in &r.tasks {
+                let scores: Vec<String> = s
+                    .metrics
+                    .iter()
+                    .map(|(k, v)| format!("{k} {v:.4}"))
+                    .collect();
+                println!(
+                    "| {} | {} | {} | {} |",
+                    task.code(),
+                    s.n,
+                    s.n_unparsed,
+                    scores.join(", ")
+                );
+            }
+            if r.n_missing > 0 {
+                println!(
+                    "\n{} records had no prediction (scored as unparsed)",
+                    r.n_missing
+                );
+            }
+        }
+    }
+    Ok(())
+}

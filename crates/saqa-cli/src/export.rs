@@ -1,0 +1,58 @@
+//! `saqa export`: an existing run's `qa.jsonl` in a trainer's layout, without
+//! regenerating.
+
+use std::path::PathBuf;
+
+use saqa::generate::trainer::{ExportError, export};
+use saqa::generate::{Format, ImageRoot};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The run's qa.jsonl (rendered image paths are relative to its folder).
+    qa: PathBuf,
+    /// The layout: llava, sharegpt (LLaMA-Factory), internvl or qwen.
+    #[arg(long, value_parser = crate::named::<Format>(&Format::NAMES))]
+    format: Format,
+    /// Output folder for the layout's files, replaced as a whole (as
+    /// `generate --out`); it must not hold the run or the dataroot.
+    #[arg(long)]
+    out: PathBuf,
+    /// The dataroot the run read (original image paths are relative to it).
+    /// Default: the bundled example data, fixtures/nuscenes.
+    #[arg(long)]
+    dataroot: Option<PathBuf>,
+    /// Where the written image paths are rooted: OUT (default), a folder, or
+    /// `absolute`.
+    #[arg(long, value_name = "DIR|absolute")]
+    image_root: Option<ImageRoot>,
+    /// Replace OUT even when it is a non-empty folder saqa did not write.
+    #[arg(long)]
+    force: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let dataroot = args
+        .dataroot
+        .clone()
+        .unwrap_or_else(saqa::source::bundled_dataroot);
+    let summary = export(
+        &args.qa,
+        &dataroot,
+        args.format,
+        &args.out,
+        args.image_root.as_ref(),
+        args.force,
+    )
+    .map_err(|e| match &e {
+        ExportError::Output(f) => super::force_advice(f).unwrap_or(e.into()),
+        _ => e.into(),
+    })?;
+    println!(
+        "{}: {} records -> {} in {}",
+        args.qa.display(),
+        summary.records,
+        summary.files.join(", "),
+        args.out.display()
+    );
+    Ok(())
+}

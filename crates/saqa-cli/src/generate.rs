@@ -1,0 +1,205 @@
+//! `saqa generate`: write the SA-QA dataset of a split.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, bail};
+
+use super::dataset::DatasetArgs;
+use saqa::generate::{Format, GenerateConfig, Shard, generate};
+use saqa::tasks::{TaskConfig, TaskId, Templates};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// Split to generate (a name in the split source: train, val, ...).
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// OpenLane-V2 subset_B root (lanes for SP-01 and SR-01). Default: the
+    /// bundled fixtures/openlane when reading the bundled example data.
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+    /// Splits JSON (scene-name lists). Default: DATAROOT/splits.json, else the
+    /// OpenLane-V2 index when --openlane is given.
+    #[arg(long)]
+    splits: Option<PathBuf>,
+    /// Tasks, comma-separated (SP-01,...,SR-04). Default: all eight.
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Pairs per task per sample.
+    #[arg(long, default_value_t = 1)]
+    per_sample: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Keep the K-th of N contiguous ranges of the split's scenes (0 <= K < N, by
+    /// sorted scene name): shards concatenated in order equal the unsharded run.
+    #[arg(long, default_value = "0/1")]
+    shard: Shard,
+    /// Output folder, replaced as a whole when the run is complete. It must be
+    /// absent, empty or an earlier saqa generate output (a .saqa-output marker).
+    #[arg(long, default_value = "saqa-out")]
+    out: PathBuf,
+    /// Replace OUT even when it is a non-empty folder saqa did not write (its
+    /// contents are deleted). A file or symbolic link is never replaced.
+    #[arg(long)]
+    force: bool,
+    /// Also write the records in a trainer's layout: llava (llava.json),
+    /// sharegpt (LLaMA-Factory: sharegpt.json + dataset_info.json), internvl
+    /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json).
+    #[arg(long, default_value = "jsonl", value_parser = crate::named::<Format>(&Format::NAMES))]
+    format: Format,
+    /// Where the trainer layouts' image paths are rooted: OUT (the default;
+    /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
+    #[arg(long, value_name = "DIR|absolute")]
+    image_root: Option<saqa::generate::ImageRoot>,
+    /// A folder of <TASK>.json phrasings replacing the bundled templates/.
+    #[arg(long)]
+    templates: Option<PathBuf>,
+    /// Candidate rule: smallest 2D box side in pixels.
+    #[arg(long, default_value_t = 16.0)]
+    min_box_px: f64,
+    /// SP-04: lidar points an object needs.
+    #[arg(long, default_value_t = 5)]
+    min_lidar_pts: u32,
+    /// JPEG quality of rendered images.
+    #[arg(long, default_value_t = 90)]
+    jpeg_quality: u8,
+    /// Text only: write no images; records of SP-03, SP-04 and SR-03 point at
+    /// the original camera images and carry the prompt geometry to draw.
+    #[arg(long)]
+    no_images: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let ds = args.dataset.resolve()?;
+    let templates = match &args.templates {
+        Some(dir) => Templates::load_dir(dir)?,
+        None => Templates::bundled()?,
+    };
+    let tasks: Vec<TaskId> = if args.tasks.is_empty() {
+        TaskId::ALL.to_vec()
+    } else {
+        args.tasks
+            .iter()
+            .map(|t| {
+                TaskId::from_code(t)
+                    .with_context(|| format!("unknown task {t:?} (SP-01..SP-04, SR-01..SR-04)"))
+            })
+            .collect::<anyhow::Result<_>>()?
+    };
+    if !(1..=saqa::generate::MAX_PER_SAMPLE).contains(&args.per_sample) {
+        bail!(
+            "--per-sample {}: expected 1 to {} (no keyframe offers more distinct draws; \
+             draws past a sample's choices are skipped as exhausted)",
+            args.per_sample,
+            saqa::generate::MAX_PER_SAMPLE
+        );
+    }
+    if !(1..=100).contains(&args.jpeg_quality) {
+        bail!("--jpeg-quality must be 1..=100");
+    }
+    let mut options = args.dataset.open_options();
+    options.version = Some(ds.version.clone());
+    options.openlane = args.openlane.clone();
+    options.splits = args.splits.clone();
+    let source = saqa::source::Source::open(&options)?;
+    let split_scenes = source.split_scenes(&args.split)?;
+    let config = GenerateConfig {
+        split_scenes,
+        tasks,
+        per_sample: args.per_sample,
+        seed: args.seed,
+        shard: args.shard,
+        out: args.out.clone(),
+        format: args.format,
+        task_config: TaskConfig {
+            min_box_px: args.min_box_px,
+            min_lidar_pts_masked: args.min_lidar_pts,
+            ..TaskConfig::default()
+        },
+        jpeg_quality: args.jpeg_quality,
+        images: !args.no_images,
+        chunk: 64,
+        force: args.force,
+        image_root: args.image_root.clone(),
+    };
+
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "generating [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let summary = generate(
+        &source.db,
+        source.openlane.as_deref(),
+        &templates,
+        &config,
+        &progress,
+    )
+    .map_err(|e| match &e {
+        saqa::generate::GenerateError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
+        _ => e.into(),
+    })?;
+    bar.finish_and_clear();
+
+    println!(
+        "{} split {:?}: {} scenes, {} samples -> {} pairs, {} rendered images in {}",
+        source.dataroot.display(),
+        args.split,
+        summary.scenes,
+        summary.samples,
+        summary.records,
+        summary.images_rendered,
+        args.out.display()
+    );
+    if summary.scenes_not_in_tables > 0 {
+        println!(
+            "note: {} scenes of the split are not in the tables",
+            summary.scenes_not_in_tables
+        );
+    }
+    if let Some(index) = &source.openlane {
+        super::print_openlane_notes(index);
+    }
+    if summary.scenes_without_samples > 0 {
+        println!(
+            "note: {} scenes of the split have a first_sample_token that is not in sample.json: \
+             they give no samples",
+            summary.scenes_without_samples
+        );
+    }
+    if source.openlane.is_some() && summary.samples_without_lanes > 0 {
+        println!(
+            "note: {} samples have no OpenLane-V2 frame",
+            summary.samples_without_lanes
+        );
+    } else if source.openlane.is_none() && config.tasks.iter().any(|t| t.needs_lanes()) {
+        println!("note: no --openlane: SP-01 and SR-01 need lanes and are skipped");
+    }
+    println!(
+        "{:<6} {:>7} {:>8}  skipped because",
+        "task", "made", "skipped"
+    );
+    for (t, c) in &summary.per_task {
+        let skipped: usize = c.skipped.values().sum();
+        let why: Vec<String> = c
+            .skipped
+            .iter()
+            .map(|(s, n)| format!("{} x{n}", s.reason()))
+            .collect();
+        println!(
+            "{:<6} {:>7} {:>8}  {}",
+            t.code(),
+            c.made,
+            skipped,
+            why.join(", ")
+        );
+    }
+    Ok(())
+}

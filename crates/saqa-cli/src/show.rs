@@ -1,0 +1,90 @@
+//! `saqa show ID --qa QA.jsonl --out FILE.png`: one picture of a pair.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use super::dataset::DatasetArgs;
+use saqa::generate::stats::read_qa;
+use saqa::generate::{scene_with_lanes, write_atomic};
+use saqa::show::show_picture;
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The record id (e.g. SP-03-<sample_token>-0).
+    id: String,
+    /// The qa.jsonl holding it.
+    #[arg(long)]
+    qa: PathBuf,
+    /// PNG to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// The dataroot the pairs were generated from (default: the bundled example data).
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// OpenLane-V2 root for the lanes (default: the bundled one with the bundled data).
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let records = read_qa(&args.qa)?;
+    let record = records
+        .iter()
+        .find(|r| r.id == args.id)
+        .with_context(|| format!("no record {:?} in {}", args.id, args.qa.display()))?;
+    let mut options = args.dataset.open_options();
+    options.openlane = args.openlane.clone();
+    let source = saqa::source::Source::open(&options)?;
+    let scene = scene_with_lanes(
+        &source.db,
+        source.openlane.as_deref(),
+        &record.sample_token,
+        Default::default(),
+    )?;
+    let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
+    // Image paths come from the QA file: they must stay inside the folder of
+    // qa.jsonl (rendered) or the dataroot (originals).
+    for i in &record.images {
+        if let Err(problem) = saqa::files::confined(&i.path) {
+            anyhow::bail!(
+                "{}: record {}: image path {:?} of {} {problem}",
+                args.qa.display(),
+                record.id,
+                i.path,
+                i.camera
+            );
+        }
+    }
+    let images: Vec<_> = record
+        .images
+        .iter()
+        .map(|i| {
+            let path = if i.rendered {
+                qa_dir.join(&i.path)
+            } else {
+                source.dataroot.join(&i.path)
+            };
+            saqa::render::read_regular_file(&path)
+                .ok()
+                .and_then(|bytes| image::load_from_memory(&bytes).ok())
+                .map(|img| img.to_rgb8())
+        })
+        .collect();
+    let missing = images.iter().filter(|i| i.is_none()).count();
+    let picture = show_picture(record, &scene, &images);
+    let mut png = Vec::new();
+    picture
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .context("encoding the PNG")?;
+    write_atomic(&args.out, &png)?;
+    println!(
+        "{}\nQ: {}\nA: {}",
+        record.id, record.question, record.answer
+    );
+    if missing > 0 {
+        println!("note: {missing} of the record's images could not be read and are shown grey");
+    }
+    println!("wrote {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,648 @@
+//! `saqa train`: the fusion model learns to ground, and the paper's gate
+//! ablation measured on saqa's own world. An application of the `model`
+//! layer (as candle keeps its training loops in examples), beside the CLI.
+//!
+//! The [`grounding`] model answers the SP-02 question of
+//! every observable object of every training frame (each object-camera
+//! candidate is one training prompt), one frame's prompts a step. Each row of
+//! the ablation ([`Row`]) is trained from the same seed: `image_only` never
+//! sees the points; `no_gate`, `single_gate` and `multi_head_gate` train
+//! image only for the first half of the epochs and get the LiDAR points from
+//! the middle on (the paper's schedule), through no gate (full strength), one
+//! zero-initialised gate shared by the heads, or one per head. The rows
+//! differ in nothing else ([`Row::run_config`]).
+//!
+//! Held out: the grounding benchmark of the held-out scenes, exactly as
+//! `saqa bench grounding` builds it (`DIR/heldout_bench.jsonl`). Each run's
+//! answers are written as SP-02 sentences through the bundled templates
+//! (`DIR/<row>-seed<k>.grounding.jsonl`) and scored in memory by the
+//! grounding evaluator on exactly those records, so `saqa eval grounding` on
+//! the two files prints the report's mIoU. `DIR/loss.png`, `DIR/gates.png` and
+//! `DIR/miou_by_range.png` picture the report ([`super::plots`]). Everything is a function of the seed: parameters are
+//! initialised from a seeded generator, the frame order of each epoch is a
+//! seeded shuffle, and candle's CPU kernels are deterministic.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use candle_core::{DType, Device, Result as CResult, Tensor};
+use candle_nn::{Optimizer, VarBuilder, VarMap};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use saqa::bench::grounding::{GroundingRecord, frame_records};
+use saqa::eval::grounding::RangeScore;
+use saqa::eval::input::JsonLines;
+use saqa::model::GateMode;
+use saqa::model::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
+
+type Result<T, E = TrainError> = std::result::Result<T, E>;
+use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::scene::Keyframe;
+use saqa::tasks::{TaskConfig, Templates};
+
+/// Why a training run could not be made or written.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The bundled templates.
+    #[error(transparent)]
+    Templates(#[from] saqa::tasks::TemplateError),
+    /// A keyframe could not be built.
+    #[error(transparent)]
+    Scene(#[from] saqa::nuscenes::SceneError),
+    /// A camera image could not be read.
+    #[error(transparent)]
+    Image(#[from] saqa::render::CameraImageError),
+    /// A candle operation failed.
+    #[error("the model: {0}")]
+    Model(#[from] candle_core::Error),
+    /// The output folder could not be made.
+    #[error("{}: {source}", path.display())]
+    Folder {
+        /// The folder.
+        path: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+    /// An output file could not be written.
+    #[error(transparent)]
+    Write(#[from] saqa::output::OutputError),
+    /// A record or picture could not be encoded.
+    #[error("encoding a record or picture: {0}")]
+    Encode(String),
+    /// A benchmark record names a camera its frame does not have.
+    #[error("{id}: the frame has no camera {camera}")]
+    NoCamera {
+        /// The record's id.
+        id: String,
+        /// The camera it names.
+        camera: String,
+    },
+    /// The training (or held-out) scenes give nothing to train (or score) on.
+    #[error("no prompts in scenes {scenes:?} (no observable object of a known class)")]
+    NoPrompts {
+        /// The scenes.
+        scenes: Vec<String>,
+    },
+}
+
+impl From<serde_json::Error> for TrainError {
+    fn from(e: serde_json::Error) -> Self {
+        TrainError::Encode(e.to_string())
+    }
+}
+
+impl From<image::ImageError> for TrainError {
+    fn from(e: image::ImageError) -> Self {
+        TrainError::Encode(e.to_string())
+    }
+}
+
+/// A row of the ablation table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Row {
+    /// Never sees the points.
+    ImageOnly,
+    /// The points from the middle epoch on, at full strength (no gate).
+    NoGate,
+    /// The points from the middle epoch on, through one zero-initialised gate per layer.
+    SingleGate,
+    /// The points from the middle epoch on, through one zero-initialised gate per head.
+    MultiHeadGate,
+}
+
+impl Row {
+    /// Every row, in the table's order.
+    pub const ALL: [Row; 4] = [
+        Row::ImageOnly,
+        Row::NoGate,
+        Row::SingleGate,
+        Row::MultiHeadGate,
+    ];
+
+    /// The row's name in `report.json` and file names.
+    pub fn name(self) -> &'static str {
+        match self {
+            Row::ImageOnly => "image_only",
+            Row::NoGate => "no_gate",
+            Row::SingleGate => "single_gate",
+            Row::MultiHeadGate => "multi_head_gate",
+        }
+    }
+
+    /// What this row trains: the shared settings, with the gate and the
+    /// LiDAR schedule of the row (points from the middle epoch on).
+    pub fn run_config(self, base: &RunConfig) -> RunConfig {
+        let mid = base.epochs / 2;
+        let (gate, lidar_from_epoch) = match self {
+            Row::ImageOnly => (GateMode::PerHead, None),
+            Row::NoGate => (GateMode::Open, Some(mid)),
+            Row::SingleGate => (GateMode::Single, Some(mid)),
+            Row::MultiHeadGate => (GateMode::PerHead, Some(mid)),
+        };
+        RunConfig {
+            gate,
+            lidar_from_epoch,
+            ..base.clone()
+        }
+    }
+}
+
+/// Everything one training run depends on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunConfig {
+    /// Initialisation and frame-order seed.
+    pub seed: u64,
+    /// Passes over the training frames.
+    pub epochs: usize,
+    /// AdamW learning rate.
+    pub lr: f64,
+    /// The Q-Former's sizes.
+    pub qformer: saqa::model::QFormerConfig,
+    /// How the LiDAR cross-attention is gated.
+    pub gate: GateMode,
+    /// The first epoch fed the LiDAR points (`None`: never).
+    pub lidar_from_epoch: Option<usize>,
+}
+
+/// What [`train`] runs: every row over every seed.
+#[derive(Debug, Clone)]
+pub struct TrainConfig {
+    /// Run seeds.
+    pub seeds: Vec<u64>,
+    /// Epochs of every run.
+    pub epochs: usize,
+    /// AdamW learning rate.
+    pub lr: f64,
+    /// The ablation rows to train.
+    pub rows: Vec<Row>,
+    /// The output folder.
+    pub out: PathBuf,
+}
+
+/// One run's line of `report.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RowReport {
+    /// The ablation row.
+    pub row: Row,
+    /// The run's seed.
+    pub seed: u64,
+    /// Grounding BEV mIoU on the held-out benchmark.
+    pub heldout_miou: f64,
+    /// mIoU per distance range.
+    pub heldout_ranges: BTreeMap<saqa::bench::grounding::DistanceRange, RangeScore>,
+    /// Share of held-out records whose class was answered right.
+    pub class_accuracy: f64,
+    /// Held-out benchmark records scored.
+    pub heldout_records: usize,
+    /// Mean training loss of the last epoch.
+    pub final_train_loss: f64,
+    /// Mean training loss per epoch.
+    pub loss_curve: Vec<f64>,
+    /// The first step with points, its batch scored without and then with
+    /// the points by the same parameters (`None` for `image_only`). With a
+    /// zero-initialised gate the two are bitwise equal.
+    pub loss_before_injection: Option<f64>,
+    /// That batch's loss with the points.
+    pub loss_after_injection: Option<f64>,
+    /// The first epoch fed the points (`None` for `image_only`).
+    pub lidar_from_epoch: Option<usize>,
+    /// Per epoch (after it), per layer, per head `tanh(g)`.
+    pub gates: Vec<Vec<Vec<f32>>>,
+    /// Wall-clock seconds of the run (training and scoring).
+    pub seconds: f64,
+    /// The predictions file, relative to the output folder.
+    pub predictions: String,
+}
+
+/// `report.json`: the settings and every run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainReport {
+    /// Epochs of every run.
+    pub epochs: usize,
+    /// AdamW learning rate.
+    pub lr: f64,
+    /// Scene names trained on.
+    pub train_scenes: Vec<String>,
+    /// Scene names of the held-out benchmark.
+    pub heldout_scenes: Vec<String>,
+    /// Training frames with at least one prompt.
+    pub train_frames: usize,
+    /// Training prompts (object-camera candidates) over those frames.
+    pub train_prompts: usize,
+    /// Held-out benchmark records.
+    pub heldout_records: usize,
+    /// One line per (seed, row), seeds outer.
+    pub rows: Vec<RowReport>,
+    /// Wall-clock seconds of the whole command.
+    pub seconds: f64,
+}
+
+/// A frame's cameras decoded, in `scene.cameras` order.
+fn camera_images(scene: &Keyframe) -> Result<Vec<image::RgbImage>> {
+    scene
+        .cameras
+        .iter()
+        .map(|c| {
+            saqa::render::read_camera_image(&c.image_path, c.pinhole.width_px, c.pinhole.height_px)
+                .map_err(TrainError::from)
+        })
+        .collect()
+}
+
+/// Training batches: every candidate (object, camera) of each frame, with its truth.
+pub fn training_frames(
+    db: &NuScenes,
+    samples: &[String],
+    depth_bins: usize,
+) -> Result<Vec<FrameBatch>> {
+    let frames = samples
+        .par_iter()
+        .map(|t| -> Result<Option<FrameBatch>> {
+            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let mut prompts = Vec::new();
+            let mut truths = Vec::new();
+            for c in saqa::tasks::candidates(&scene, &TaskConfig::default()) {
+                let (Some(camera), Some(class)) = (
+                    scene.cameras.iter().position(|v| v.channel == c.camera),
+                    scene.objects[c.object].class,
+                ) else {
+                    continue;
+                };
+                let b = &scene.objects[c.object].box_in_ego;
+                let depth_m = (scene.cameras[camera].camera_from_ego * b.center).z;
+                prompts.push(Prompt {
+                    camera,
+                    box_2d: c.box_2d.to_array(),
+                });
+                truths.push(Truth {
+                    class,
+                    center: [b.center.x, b.center.y, b.center.z],
+                    size_lwh: b.size_lwh,
+                    yaw_rad: b.yaw_rad(),
+                    depth_m,
+                });
+            }
+            if prompts.is_empty() {
+                return Ok(None);
+            }
+            let images = camera_images(&scene)?;
+            Ok(Some(grounding::frame_batch(
+                &scene, &images, prompts, truths, depth_bins,
+            )?))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(frames.into_iter().flatten().collect())
+}
+
+/// The held-out benchmark (as `saqa bench grounding` builds it, seed `seed`)
+/// and each frame's batch of its records' prompts.
+pub fn heldout_frames(
+    db: &NuScenes,
+    samples: &[String],
+    seed: u64,
+    templates: &Templates,
+    depth_bins: usize,
+) -> Result<Vec<(FrameBatch, Vec<GroundingRecord>)>> {
+    let frames = samples
+        .par_iter()
+        .map(|t| -> Result<Option<(FrameBatch, Vec<GroundingRecord>)>> {
+            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let records = frame_records(&scene, seed, templates, &TaskConfig::default());
+            let prompts = records
+                .iter()
+                .map(|r| {
+                    scene
+                        .cameras
+                        .iter()
+                        .position(|c| c.channel == r.camera)
+                        .map(|camera| Prompt {
+                            camera,
+                            box_2d: r.box_2d,
+                        })
+                        .ok_or_else(|| TrainError::NoCamera {
+                            id: r.id.clone(),
+                            camera: r.camera.name().to_string(),
+                        })
+                })
+                .collect::<Result<Vec<_>>>()?;
+            if prompts.is_empty() {
+                return Ok(None);
+            }
+            let images = camera_images(&scene)?;
+            let batch = grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins)?;
+            Ok(Some((batch, records)))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(frames.into_iter().flatten().collect())
+}
+
+/// Overwrite every parameter from a seeded generator (candle's CPU RNG cannot
+/// be seeded): linear weights uniform in +-1/sqrt(fan_in), biases 0, norms 1/0,
+/// gates 0, queries and embeddings uniform with std 0.02, reference points
+/// uniform in logit space. The values depend on the seed and the parameter's
+/// name only, so rows with the same parameters start from the same point.
+pub fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
+    let data = vm
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("poisoned var map".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let mut x = saqa::seed::hash64(&[&seed.to_string(), name]) | 1;
+        let mut uniform = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        let values: Vec<f32> =
+            if name.ends_with("gate") || name.ends_with(".bias") && !name.contains("norm") {
+                vec![0.0; n]
+            } else if name.contains("norm") {
+                vec![if name.ends_with("weight") { 1.0 } else { 0.0 }; n]
+            } else if name.ends_with("instance_ref") {
+                (0..n).map(|_| (2.0 * uniform()) as f32).collect()
+            } else if name.ends_with("carrier")
+                || name.ends_with("instance")
+                || name.ends_with("depth_embed")
+            {
+                (0..n)
+                    .map(|_| (0.02 * 1.7320508 * uniform()) as f32)
+                    .collect()
+            } else {
+                let fan_in = *dims.last().unwrap_or(&1) as f64;
+                (0..n).map(|_| (uniform() / fan_in.sqrt()) as f32).collect()
+            };
+        var.set(&Tensor::from_vec(values, dims, &Device::Cpu)?)?;
+    }
+    Ok(())
+}
+
+/// Vars in name order, so the optimizer's updates run in a fixed order.
+pub fn sorted_vars(vm: &VarMap) -> Vec<candle_core::Var> {
+    let data = vm.data().lock().map(|d| {
+        let mut v: Vec<(String, candle_core::Var)> =
+            d.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        v.sort_by(|a, b| a.0.cmp(&b.0));
+        v.into_iter().map(|(_, v)| v).collect()
+    });
+    data.unwrap_or_default()
+}
+
+/// A model of `rc`'s configuration, initialised from its seed, and its optimizer.
+pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, candle_nn::AdamW)> {
+    let vm = VarMap::new();
+    let net = GroundingNet::new(
+        rc.qformer,
+        rc.gate,
+        VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
+    )?;
+    reinit(&vm, rc.seed)?;
+    let opt = candle_nn::AdamW::new(
+        sorted_vars(&vm),
+        candle_nn::ParamsAdamW {
+            lr: rc.lr,
+            weight_decay: 1e-4,
+            ..Default::default()
+        },
+    )?;
+    Ok((vm, net, opt))
+}
+
+/// What one run gives before it is scored.
+pub struct Trained {
+    /// The parameters (saved as safetensors).
+    pub vm: VarMap,
+    /// The trained model.
+    pub net: GroundingNet,
+    /// Mean training loss per epoch.
+    pub loss_curve: Vec<f64>,
+    /// Per epoch, per layer, per head `tanh(g)`.
+    pub gates: Vec<Vec<Vec<f32>>>,
+    /// See [`RowReport::loss_before_injection`].
+    pub loss_before_injection: Option<f64>,
+    /// See [`RowReport::loss_after_injection`].
+    pub loss_after_injection: Option<f64>,
+}
+
+/// Train one run on `train`.
+pub fn train_run(
+    rc: &RunConfig,
+    train: &[FrameBatch],
+    progress: &dyn Fn(&str),
+) -> CResult<Trained> {
+    let (vm, net, mut opt) = model(rc)?;
+    let mut loss_curve = Vec::with_capacity(rc.epochs);
+    let mut gates = Vec::with_capacity(rc.epochs);
+    let (mut before, mut after) = (None, None);
+    for epoch in 0..rc.epochs {
+        let with_points = rc.lidar_from_epoch.is_some_and(|e| epoch >= e);
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        rand::seq::SliceRandom::shuffle(
+            order.as_mut_slice(),
+            &mut <rand_pcg::Pcg64 as rand::SeedableRng>::seed_from_u64(saqa::seed::hash64(&[
+                &rc.seed.to_string(),
+                &epoch.to_string(),
+            ])),
+        );
+        let mut total = 0.0;
+        for i in order {
+            let loss = grounding::loss(&net, &train[i], with_points)?;
+            if with_points && after.is_none() {
+                let without = grounding::loss(&net, &train[i], false)?;
+                before = Some(f64::from(without.to_scalar::<f32>()?));
+                after = Some(f64::from(loss.to_scalar::<f32>()?));
+            }
+            total += f64::from(loss.to_scalar::<f32>()?);
+            opt.backward_step(&loss)?;
+        }
+        loss_curve.push(total / train.len().max(1) as f64);
+        gates.push(net.qf.gates()?);
+        progress(&format!(
+            "epoch {epoch}: loss {:.4}{}",
+            loss_curve[epoch],
+            if with_points { " (with LiDAR)" } else { "" }
+        ));
+    }
+    Ok(Trained {
+        vm,
+        net,
+        loss_curve,
+        gates,
+        loss_before_injection: before,
+        loss_after_injection: after,
+    })
+}
+
+/// The held-out predictions of a trained run: each benchmark record with its
+/// `prediction`, the SP-02 sentence of the model's box (a line each of the predictions file).
+pub fn predictions(
+    t: &Trained,
+    with_points: bool,
+    heldout: &[(FrameBatch, Vec<GroundingRecord>)],
+    templates: &Templates,
+) -> Result<Vec<serde_json::Value>> {
+    let mut lines = Vec::new();
+    for (batch, records) in heldout {
+        for (a, r) in grounding::answers(&t.net, batch, with_points)?
+            .iter()
+            .zip(records)
+        {
+            let mut v = serde_json::to_value(r)?;
+            v["prediction"] = saqa::tasks::sp02_answer(
+                templates,
+                r.camera.name(),
+                a.class,
+                a.center,
+                a.size_lwh,
+                a.yaw_deg,
+            )
+            .into();
+            lines.push(v);
+        }
+    }
+    Ok(lines)
+}
+
+/// Train the rows of `tc` on `train_scenes`, score them on the grounding
+/// benchmark of `heldout_scenes`, write `tc.out/`.
+pub fn train(
+    db: &NuScenes,
+    train_scenes: &[String],
+    heldout_scenes: &[String],
+    tc: &TrainConfig,
+    progress: &dyn Fn(&str),
+) -> Result<TrainReport> {
+    let t0 = std::time::Instant::now();
+    let templates = Templates::bundled()?;
+    let qformer = grounding::config();
+    let train_samples = saqa::source::split_samples(db, train_scenes, (0, 1)).samples;
+    let heldout_samples = saqa::source::split_samples(db, heldout_scenes, (0, 1)).samples;
+    // The benchmark's seed: the first run seed (its records do not depend on the model).
+    let bench_seed = tc.seeds.first().copied().unwrap_or(0);
+    let train = training_frames(db, &train_samples, qformer.depth_bins)?;
+    let heldout = heldout_frames(
+        db,
+        &heldout_samples,
+        bench_seed,
+        &templates,
+        qformer.depth_bins,
+    )?;
+    if train.is_empty() {
+        return Err(TrainError::NoPrompts {
+            scenes: train_scenes.to_vec(),
+        });
+    }
+    std::fs::create_dir_all(&tc.out).map_err(|source| TrainError::Folder {
+        path: tc.out.clone(),
+        source,
+    })?;
+    let bench_path = tc.out.join("heldout_bench.jsonl");
+    let mut bench = Vec::new();
+    for (_, records) in &heldout {
+        for r in records {
+            bench.extend(serde_json::to_vec(r)?);
+            bench.push(b'\n');
+        }
+    }
+    saqa::output::write_atomic(&bench_path, &bench)?;
+    let bench_lines = JsonLines::from_values(
+        &bench_path.display().to_string(),
+        heldout
+            .iter()
+            .flat_map(|(_, records)| records)
+            .map(serde_json::to_value)
+            .collect::<Result<_, _>>()?,
+    )
+    .map_err(|_| TrainError::NoPrompts {
+        scenes: heldout_scenes.to_vec(),
+    })?;
+    let heldout_records: usize = heldout.iter().map(|(_, r)| r.len()).sum();
+    let train_prompts: usize = train.iter().map(FrameBatch::len).sum();
+    progress(&format!(
+        "{} training frames ({train_prompts} prompts), {} held-out frames ({heldout_records} benchmark records)",
+        train.len(),
+        heldout.len()
+    ));
+    let mut rows = Vec::new();
+    for &seed in &tc.seeds {
+        let base = RunConfig {
+            seed,
+            epochs: tc.epochs,
+            lr: tc.lr,
+            qformer,
+            gate: GateMode::PerHead,
+            lidar_from_epoch: None,
+        };
+        for &row in &tc.rows {
+            let rc = row.run_config(&base);
+            let t_run = std::time::Instant::now();
+            progress(&format!("{} seed {seed}", row.name()));
+            let trained = train_run(&rc, &train, progress)?;
+            let stem = format!("{}-seed{seed}", row.name());
+            let preds_name = format!("{stem}.grounding.jsonl");
+            let preds_path = tc.out.join(&preds_name);
+            let lines = predictions(
+                &trained,
+                rc.lidar_from_epoch.is_some(),
+                &heldout,
+                &templates,
+            )?;
+            let text: String = lines.iter().map(|v| format!("{v}\n")).collect();
+            saqa::output::write_atomic(&preds_path, text.as_bytes())?;
+            trained
+                .vm
+                .save(tc.out.join(format!("{stem}.safetensors")))?;
+            // Scored in memory on the records just written, as `saqa eval
+            // grounding` scores the two files.
+            let report = saqa::eval::grounding::evaluate_lines(
+                &JsonLines::from_values(&preds_name, lines).unwrap_or_default(),
+                Some(&bench_lines),
+            );
+            progress(&format!(
+                "{} seed {seed}: held-out mIoU {:.4}, class accuracy {:.3}",
+                row.name(),
+                report.miou,
+                report.class_accuracy
+            ));
+            rows.push(RowReport {
+                row,
+                seed,
+                heldout_miou: report.miou,
+                heldout_ranges: report.ranges,
+                class_accuracy: report.class_accuracy,
+                heldout_records: report.n,
+                final_train_loss: trained.loss_curve.last().copied().unwrap_or(f64::NAN),
+                loss_curve: trained.loss_curve,
+                loss_before_injection: trained.loss_before_injection,
+                loss_after_injection: trained.loss_after_injection,
+                lidar_from_epoch: rc.lidar_from_epoch,
+                gates: trained.gates,
+                seconds: t_run.elapsed().as_secs_f64(),
+                predictions: preds_name,
+            });
+        }
+    }
+    let report = TrainReport {
+        epochs: tc.epochs,
+        lr: tc.lr,
+        train_scenes: train_scenes.to_vec(),
+        heldout_scenes: heldout_scenes.to_vec(),
+        train_frames: train.len(),
+        train_prompts,
+        heldout_records,
+        rows,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    let mut bytes = serde_json::to_vec_pretty(&report)?;
+    bytes.push(b'\n');
+    saqa::output::write_atomic(&tc.out.join("report.json"), &bytes)?;
+    super::plots::write_all(&report, &tc.out)?;
+    Ok(report)
+}

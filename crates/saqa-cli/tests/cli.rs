@@ -1,0 +1,270 @@
+//! The `saqa` command end to end: `--json` keys of the evaluators, `stats`
+//! and `show` on a generated run, and the advice the CLI adds to library
+//! errors.
+
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
+use std::io::Write;
+use std::path::Path;
+
+use common::{fixture_world, gen_config, read_records};
+use saqa::generate::generate;
+use saqa::tasks::Templates;
+
+const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];
+
+fn run_in_pool(threads: usize, config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
+    let (db, index) = fixture_world();
+    let templates = Templates::bundled().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| generate(&db, Some(&index), &templates, config, &|_, _| {}).unwrap())
+}
+
+fn write_lines(path: &Path, lines: &[String]) {
+    let mut f = std::fs::File::create(path).unwrap();
+    for l in lines {
+        writeln!(f, "{l}").unwrap();
+    }
+}
+
+#[test]
+fn eval_cli_json_keys() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_saqa");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        out.stdout
+    };
+    let b = tmp.path().join("b.jsonl");
+    run(&[
+        "bench",
+        "grounding",
+        "--split",
+        "val",
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    let lines: Vec<String> = std::fs::read_to_string(&b)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            for k in [
+                "id",
+                "sample_token",
+                "annotation_token",
+                "camera",
+                "box_2d",
+                "range",
+                "question",
+                "answer",
+                "target",
+            ] {
+                assert!(v.get(k).is_some(), "{k}");
+            }
+            v["prediction"] = v["answer"].clone();
+            v.to_string()
+        })
+        .collect();
+    let p = tmp.path().join("p.jsonl");
+    write_lines(&p, &lines);
+    let v: serde_json::Value =
+        serde_json::from_slice(&run(&["eval", "grounding", p.to_str().unwrap(), "--json"]))
+            .unwrap();
+    for k in ["miou", "n", "n_unparsed", "class_accuracy"] {
+        assert!(v.get(k).is_some(), "{k}");
+    }
+    for r in ["0-15", "15-30", "30-45", "45-inf"] {
+        assert!(v["ranges"][r]["count"].is_u64() && v["ranges"][r]["miou"].is_f64());
+    }
+    let g = tmp.path().join("g.jsonl");
+    run(&[
+        "bench",
+        "planning",
+        "--split",
+        "train",
+        "--map",
+        "--out",
+        g.to_str().unwrap(),
+    ]);
+    let preds: Vec<String> = std::fs::read_to_string(&g)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            serde_json::json!({"sample_token": v["sample_token"], "trajectory": v["gt_trajectory"]})
+                .to_string()
+        })
+        .collect();
+    let pp = tmp.path().join("pp.jsonl");
+    write_lines(&pp, &preds);
+    let v: serde_json::Value = serde_json::from_slice(&run(&[
+        "eval",
+        "planning",
+        pp.to_str().unwrap(),
+        "--gt",
+        g.to_str().unwrap(),
+        "--json",
+    ]))
+    .unwrap();
+    for k in ["n_valid", "n_unparsed"] {
+        assert!(v.get(k).is_some(), "{k}");
+    }
+    for m in ["l2", "collision", "intersection"] {
+        for h in ["1s", "2s", "3s", "avg"] {
+            assert_eq!(v[m][h], 0.0, "{m} {h}");
+        }
+    }
+    let l = tmp.path().join("l.jsonl");
+    write_lines(&l, &[r#"{"id": "1", "prediction": "Go straight.", "references": ["go straight", "keep going straight"]}"#.into()]);
+    let v: serde_json::Value =
+        serde_json::from_slice(&run(&["eval", "language", l.to_str().unwrap(), "--json"])).unwrap();
+    for k in [
+        "n", "bleu_1", "bleu_2", "bleu_3", "bleu_4", "rouge_l", "cider",
+    ] {
+        assert!(v.get(k).is_some(), "{k}");
+    }
+}
+
+/// Pixels of a `saqa show` picture's bird's-eye view (x >= 1200) in the
+/// colour of the objects the answer names.
+fn target_pixels(img: &image::RgbImage) -> usize {
+    (1200..img.width())
+        .flat_map(|x| (0..img.height()).map(move |y| (x, y)))
+        .filter(|&(x, y)| img.get_pixel(x, y).0 == [230, 40, 40])
+        .count()
+}
+
+#[test]
+fn stats_and_show_on_generated_pairs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = run_in_pool(2, &gen_config(&ALL, tmp.path(), 2, 4));
+    let qa = tmp.path().join("qa.jsonl");
+    let records = read_records(&qa);
+    let stats = saqa::generate::stats::DatasetStats::of(&records);
+    assert_eq!(stats.records, s.records);
+    for (task, n) in &stats.per_task {
+        assert_eq!(*n, s.per_task[task].made);
+    }
+    assert_eq!(
+        stats.sp01_yes + stats.sp01_no,
+        s.per_task[&saqa::tasks::TaskId::Sp01].made
+    );
+    assert!(stats.sp01_no > 0, "the two-lane val scene gives No answers");
+    // The CLI: stats as JSON, and one picture per task.
+    let bin = env!("CARGO_BIN_EXE_saqa");
+    let out = std::process::Command::new(bin)
+        .args(["stats", qa.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["records"], s.records);
+    let fixtures = common::fixtures().join("nuscenes");
+    for task in saqa::tasks::TaskId::ALL {
+        let r = records.iter().find(|r| r.task == task).unwrap();
+        let png = tmp.path().join(format!("{}.png", task.code()));
+        let out = std::process::Command::new(bin)
+            .args([
+                "show",
+                &r.id,
+                "--qa",
+                qa.to_str().unwrap(),
+                "--out",
+                png.to_str().unwrap(),
+            ])
+            .args(["--dataroot", fixtures.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let img = image::open(&png).unwrap().to_rgb8();
+        assert_eq!((img.width(), img.height()), (1800, 600));
+        // The view is fitted to the answer: the named objects (red) are in
+        // the bird's-eye view (x >= 1200) whatever their distance.
+        let names_objects = match &r.target {
+            saqa::tasks::Target::DrivablePoint { .. } => false,
+            saqa::tasks::Target::LaneObjects { objects, .. } => !objects.is_empty(),
+            _ => true,
+        };
+        let red = target_pixels(&img);
+        assert_eq!(red > 0, names_objects, "{} ({red} target pixels)", r.id);
+    }
+    // The farthest SP-02 target of the run is in view too.
+    let far = records
+        .iter()
+        .filter(|r| r.task == saqa::tasks::TaskId::Sp02)
+        .max_by(|a, b| {
+            let d = |r: &saqa::generate::QaRecord| match &r.target {
+                saqa::tasks::Target::Object { object } => object.center[0].hypot(object.center[1]),
+                _ => 0.0,
+            };
+            d(a).total_cmp(&d(b))
+        })
+        .unwrap();
+    let png = tmp.path().join("far.png");
+    let status = std::process::Command::new(bin)
+        .args([
+            "show",
+            &far.id,
+            "--qa",
+            qa.to_str().unwrap(),
+            "--out",
+            png.to_str().unwrap(),
+        ])
+        .args(["--dataroot", fixtures.to_str().unwrap()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let img = image::open(&png).unwrap().to_rgb8();
+    let red = target_pixels(&img);
+    assert!(red > 20, "{}: {red} target pixels", far.id);
+    // A bad line in qa.jsonl is an error naming its line.
+    let bad = tmp.path().join("bad.jsonl");
+    let mut text = std::fs::read_to_string(&qa).unwrap();
+    text.push_str("{\"id\": 3}\n");
+    std::fs::write(&bad, text).unwrap();
+    let out = std::process::Command::new(bin)
+        .args(["stats", bad.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("bad.jsonl:{}:", records.len() + 1)),
+        "{err}"
+    );
+}
+
+#[test]
+fn missing_split_file_gets_the_flag_advice() {
+    // The library names no flag (tests/openlane_splits.rs); the CLI adds it.
+    let Some(data) = common::shared_data("missing_split_file_gets_the_flag_advice") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_saqa"))
+        .args(["bench", "grounding", "--dataroot"])
+        .arg(data.join("nuscenes-sample"))
+        .arg("--out")
+        .arg(tmp.path().join("b.jsonl"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("pass it with --splits FILE"),
+        "{err}"
+    );
+}

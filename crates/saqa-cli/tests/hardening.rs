@@ -1,0 +1,584 @@
+//! Bad input found by an adversarial trial: each is an error naming the
+//! file (or a listed problem), never a silent wrong answer or a hang.
+
+#[path = "../../../tests/common/mod.rs"]
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{files_under, fixtures, gen_config};
+use saqa::generate::{GenerateError, generate};
+use saqa::nuscenes::{LoadError, NuScenes, SceneError};
+use saqa::tasks::{TaskId, Templates};
+
+fn saqa() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_saqa"))
+}
+
+/// A copy of the example data's dataroot under `dir`.
+fn copy_fixtures(dir: &Path) -> PathBuf {
+    let root = dir.join("nuscenes");
+    common::copy_tree(&fixtures().join("nuscenes"), &root);
+    root
+}
+
+fn camera_images(root: &Path) -> Vec<PathBuf> {
+    files_under(&root.join("samples"))
+        .into_keys()
+        .filter(|p| p.extension().is_some_and(|e| e == "jpg"))
+        .map(|p| root.join("samples").join(p))
+        .collect()
+}
+
+fn generate_sp03(root: &Path, out: &Path) -> Result<saqa::generate::Summary, GenerateError> {
+    let db = NuScenes::load(root, "v1.0-mini").unwrap();
+    let mut config = gen_config(&["synth-0001"], out, 1, 0);
+    config.tasks = vec![TaskId::Sp03];
+    generate(
+        &db,
+        None,
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+}
+
+#[test]
+fn truncated_jpeg_is_an_error_naming_the_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    }
+    let err = generate_sp03(&root, &tmp.path().join("out")).unwrap_err();
+    let text = err.to_string();
+    assert!(
+        text.contains("truncated") && text.contains(".jpg"),
+        "{text}"
+    );
+    assert!(!tmp.path().join("out").exists());
+}
+
+#[test]
+fn camera_image_of_another_size_than_sample_data_is_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        image::RgbImage::from_pixel(800, 450, image::Rgb([9, 9, 9]))
+            .save(&p)
+            .unwrap();
+    }
+    let text = generate_sp03(&root, &tmp.path().join("out"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        text.contains("is 800 x 450 pixels, but sample_data gives 1600 x 900"),
+        "{text}"
+    );
+}
+
+#[cfg(unix)]
+fn mkfifo(p: &Path) -> bool {
+    Command::new("mkfifo")
+        .arg(p)
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[cfg(unix)]
+#[test]
+fn fifo_in_place_of_an_image_or_a_table_is_refused_not_waited_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for p in camera_images(&root) {
+        std::fs::remove_file(&p).unwrap();
+        if !mkfifo(&p) {
+            eprintln!("SKIPPED fifo test: no mkfifo");
+            return;
+        }
+    }
+    let text = generate_sp03(&root, &tmp.path().join("out"))
+        .unwrap_err()
+        .to_string();
+    assert!(text.contains("not a regular file"), "{text}");
+
+    let table = root.join("v1.0-mini/log.json");
+    std::fs::remove_file(&table).unwrap();
+    assert!(mkfifo(&table));
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err();
+    assert!(
+        matches!(err, LoadError::NotAFile { .. }),
+        "{err} should name a FIFO"
+    );
+    assert!(err.to_string().contains("log.json"), "{err}");
+}
+
+#[test]
+fn table_that_is_a_folder_or_a_link_loop_is_not_called_missing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let table = root.join("v1.0-mini/map.json");
+    std::fs::remove_file(&table).unwrap();
+    std::fs::create_dir(&table).unwrap();
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(err.contains("map.json: is a folder"), "{err}");
+    #[cfg(unix)]
+    {
+        std::fs::remove_dir(&table).unwrap();
+        std::os::unix::fs::symlink(&table, &table).unwrap();
+        let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+        assert!(err.contains("symbolic link loop"), "{err}");
+    }
+}
+
+#[test]
+fn lidar_sweep_that_is_a_folder_is_named_by_inspect() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    for (rel, _) in files_under(&root.join("samples/LIDAR_TOP")) {
+        let p = root.join("samples/LIDAR_TOP").join(rel);
+        std::fs::remove_file(&p).unwrap();
+        std::fs::create_dir(&p).unwrap();
+    }
+    let o = saqa()
+        .args(["inspect", "--dataroot"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("is a folder"), "{err}");
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+#[test]
+fn eval_qa_with_a_numeric_id_says_the_id_is_not_a_string() {
+    let tmp = tempfile::tempdir().unwrap();
+    let qa = write(
+        tmp.path(),
+        "qa.jsonl",
+        "{\"id\": 5, \"prediction\": \"x\"}\n",
+    );
+    let r = saqa::eval::qa::evaluate(&qa, None).unwrap();
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.message.contains("`id` must be a string, found a number")),
+        "{:?}",
+        r.problems
+    );
+}
+
+#[test]
+fn absurd_answer_sizes_are_unparsed_and_never_poison_a_mean() {
+    let answer = "The object is a car, location: (1.0, 2.0), length: 4.0, width: 1e308, height: 1.5, angles in degrees: 0.0";
+    assert!(saqa::eval::parse::parse_object(answer).is_none());
+    let ok = "The object is a car, location: (1.0, 2.0), length: 4.0, width: 1.8, height: 1.5, angles in degrees: 0.0";
+    assert!(saqa::eval::parse::parse_object(ok).is_some());
+}
+
+#[test]
+fn planning_needs_exactly_six_waypoints_and_a_finite_l2() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gt = serde_json::json!({
+        "sample_token": "s1", "protocol": "omnidrive",
+        "gt_trajectory": [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0], [6.0, 0.0]],
+        "obstacles": [[], [], [], [], [], []], "drivable": null, "boundary": null,
+    });
+    let gt2 = {
+        let mut g = gt.clone();
+        g["sample_token"] = "s2".into();
+        g
+    };
+    let gt_path = write(tmp.path(), "gt.jsonl", &format!("{gt}\n{gt2}\n"));
+    let long: Vec<[f64; 2]> = (0..300).map(|i| [i as f64, 0.0]).collect();
+    let huge = vec![[1e308, 1e308]; 6];
+    let preds = write(
+        tmp.path(),
+        "p.jsonl",
+        &format!(
+            "{}\n{}\n",
+            serde_json::json!({"sample_token": "s1", "trajectory": long}),
+            serde_json::json!({"sample_token": "s2", "trajectory": huge}),
+        ),
+    );
+    let r = saqa::eval::planning::evaluate(&preds, &gt_path).unwrap();
+    assert_eq!(r.n_valid, 0);
+    assert_eq!(r.n_unparsed, 2);
+    assert!(r.l2.avg.is_finite());
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.line == 1 && p.message.contains("300 waypoints")),
+        "{:?}",
+        r.problems
+    );
+    assert!(
+        r.problems
+            .iter()
+            .any(|p| p.line == 2 && p.message.contains("not finite")),
+        "{:?}",
+        r.problems
+    );
+}
+
+#[test]
+fn overlong_line_is_reported_and_the_next_line_still_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let big = "x".repeat(3 << 20);
+    let p = write(
+        tmp.path(),
+        "p.jsonl",
+        &format!("{{\"id\": \"{big}\"}}\n{{\"id\": \"a\", \"prediction\": \"b\"}}\n"),
+    );
+    let lines = saqa::eval::input::read_jsonl(&p).unwrap();
+    assert_eq!(lines.records.len(), 1);
+    assert_eq!(lines.records[0].0, 2);
+    assert_eq!(lines.problems.len(), 1);
+    assert!(
+        lines.problems[0]
+            .message
+            .contains("over the 1048576 byte limit"),
+        "{:?}",
+        lines.problems
+    );
+}
+
+#[test]
+fn readme_inspect_example_runs_without_a_version() {
+    let Some(data) = common::shared_data("readme_inspect_example_runs_without_a_version") else {
+        return;
+    };
+    let o = saqa()
+        .args(["inspect", "--dataroot"])
+        .arg(data.join("nuscenes-sample"))
+        .args(["--sample", "ca9a282c9e77460f8360f564131a8af5"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sample_token"], "ca9a282c9e77460f8360f564131a8af5");
+}
+
+fn edit_table(root: &Path, table: &str, f: impl FnOnce(&mut Vec<serde_json::Value>)) {
+    let p = root.join("v1.0-mini").join(format!("{table}.json"));
+    let mut v: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn a_cycle_in_sample_next_is_an_error_naming_its_tokens() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let scene = &db.scene.records()[0];
+    let chain: Vec<String> = db
+        .scene_samples(scene)
+        .iter()
+        .map(|s| s.token.to_string())
+        .collect();
+    let (first, last) = (chain[0].clone(), chain[chain.len() - 1].clone());
+    edit_table(&root, "sample", |v| {
+        for s in v.iter_mut() {
+            if s["token"] == last.as_str() {
+                s["next"] = first.clone().into();
+            }
+            if s["token"] == first.as_str() {
+                s["prev"] = last.clone().into();
+            }
+        }
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err();
+    let LoadError::Cycle { tokens, .. } = &err else {
+        panic!("{err}")
+    };
+    assert_eq!(tokens.len(), chain.len());
+    assert!(err.to_string().contains(&first) && err.to_string().contains("sample.json"));
+}
+
+#[test]
+fn a_camera_without_an_intrinsic_is_an_error_not_a_camera_left_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let token = NuScenes::load(&root, "v1.0-mini")
+        .unwrap()
+        .sample_tokens_sorted()[0]
+        .clone();
+    let mut cs = String::new();
+    edit_table(&root, "sample_data", |v| {
+        let sd = v
+            .iter()
+            .find(|sd| {
+                sd["sample_token"] == token.as_str()
+                    && sd["is_key_frame"] == true
+                    && sd["filename"]
+                        .as_str()
+                        .is_some_and(|f| f.contains("CAM_FRONT/"))
+            })
+            .unwrap();
+        cs = sd["calibrated_sensor_token"].as_str().unwrap().to_string();
+    });
+    edit_table(&root, "calibrated_sensor", |v| {
+        let c = v.iter_mut().find(|c| c["token"] == cs.as_str()).unwrap();
+        c["camera_intrinsic"] = serde_json::json!([]);
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let err = db.build_scene(&token, Default::default()).unwrap_err();
+    assert!(matches!(err, SceneError::NotACamera { .. }), "{err}");
+    let err = err.to_string();
+    assert!(
+        err.contains("CAM_FRONT") && err.contains(&cs) && err.contains(&token),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_singular_intrinsic_and_a_zero_image_size_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    edit_table(&root, "calibrated_sensor", |v| {
+        let cam = v
+            .iter_mut()
+            .find(|c| {
+                c["camera_intrinsic"]
+                    .as_array()
+                    .is_some_and(|a| !a.is_empty())
+            })
+            .unwrap();
+        cam["camera_intrinsic"] =
+            serde_json::json!([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]);
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("calibrated_sensor.json") && err.contains("singular"),
+        "{err}"
+    );
+
+    let root = copy_fixtures(&tmp.path().join("b"));
+    edit_table(&root, "sample_data", |v| {
+        for sd in v.iter_mut() {
+            if sd["filename"]
+                .as_str()
+                .is_some_and(|f| f.contains("CAM_FRONT/"))
+            {
+                sd["width"] = 0.into();
+            }
+        }
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let token = db.sample_tokens_sorted()[0].clone();
+    let err = db
+        .build_scene(&token, Default::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("CAM_FRONT") && err.contains("0 x 900"),
+        "{err}"
+    );
+}
+
+#[test]
+fn duplicate_scene_names_are_an_error_and_dangling_first_samples_are_counted() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    edit_table(&root, "scene", |v| {
+        let name = v[0]["name"].clone();
+        v[1]["name"] = name;
+    });
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("scene.json") && err.contains("appears again"),
+        "{err}"
+    );
+
+    let root = copy_fixtures(&tmp.path().join("b"));
+    edit_table(&root, "scene", |v| {
+        v[2]["first_sample_token"] = "f".repeat(32).into();
+    });
+    let db = NuScenes::load(&root, "v1.0-mini").unwrap();
+    let names: Vec<String> = db.scene.records().iter().map(|s| s.name.clone()).collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    let mut config = gen_config(&names, &tmp.path().join("out"), 1, 0);
+    config.tasks = vec![TaskId::Sr02];
+    let s = generate(
+        &db,
+        None,
+        &Templates::bundled().unwrap(),
+        &config,
+        &|_, _| {},
+    )
+    .unwrap();
+    assert_eq!((s.scenes, s.scenes_without_samples), (3, 1));
+}
+
+#[test]
+fn paths_in_tables_that_leave_the_dataroot_are_errors_naming_record_and_field() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (i, bad) in [
+        "/etc/hostname",
+        "../../x.jpg",
+        "samples/../../../etc/passwd",
+    ]
+    .iter()
+    .enumerate()
+    {
+        let root = copy_fixtures(&tmp.path().join(i.to_string()));
+        edit_table(&root, "sample_data", |v| {
+            v[3]["filename"] = (*bad).into();
+        });
+        let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+        assert!(
+            err.contains("sample_data.json: record 3")
+                && err.contains("field `filename`")
+                && err.contains(bad),
+            "{err}"
+        );
+    }
+    let root = copy_fixtures(&tmp.path().join("log"));
+    edit_table(&root, "log", |v| v[0]["location"] = "../../etc".into());
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("log.json") && err.contains("`location`"),
+        "{err}"
+    );
+
+    // A sample token with a separator, renamed in every table that names it.
+    let root = copy_fixtures(&tmp.path().join("token"));
+    let old = NuScenes::load(&root, "v1.0-mini")
+        .unwrap()
+        .sample_tokens_sorted()[0]
+        .clone();
+    for e in std::fs::read_dir(root.join("v1.0-mini")).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        std::fs::write(&p, text.replace(&old, "ab/../cd")).unwrap();
+    }
+    let err = NuScenes::load(&root, "v1.0-mini").unwrap_err().to_string();
+    assert!(
+        err.contains("sample.json") && err.contains("plain name"),
+        "{err}"
+    );
+}
+
+#[test]
+fn openlane_index_keys_that_leave_the_root_are_errors() {
+    let tmp = tempfile::tempdir().unwrap();
+    let index = serde_json::json!({"train": {"../../etc": ["315970000000000000.json"]}});
+    std::fs::write(
+        tmp.path().join("data_dict_subset_B.json"),
+        index.to_string(),
+    )
+    .unwrap();
+    let err = saqa::openlane::SubsetIndex::load(tmp.path())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("segment key \"../../etc\""), "{err}");
+}
+
+#[test]
+fn show_refuses_image_paths_that_leave_their_root() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let o = saqa()
+        .args(["generate", "--tasks", "SR-02", "--no-images", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("qa.jsonl")).unwrap();
+    let mut first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    first["images"][0]["path"] = "/etc/passwd".into();
+    let qa = tmp.path().join("qa.jsonl");
+    std::fs::write(&qa, format!("{first}\n")).unwrap();
+    let o = saqa()
+        .args(["show", first["id"].as_str().unwrap(), "--qa"])
+        .arg(&qa)
+        .arg("--out")
+        .arg(tmp.path().join("p.png"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("/etc/passwd") && err.contains("absolute"),
+        "{err}"
+    );
+}
+
+#[test]
+fn grounding_records_of_no_group_or_no_box_are_listed_and_left_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    let rec = |id: &str, range: &str, w: f64| {
+        serde_json::json!({
+            "id": id, "sample_token": "s", "annotation_token": "a", "camera": "CAM_FRONT",
+            "box_2d": [0.0, 0.0, 10.0, 10.0], "range": range, "question": "q", "answer": "a",
+            "target": {"class": "car", "center": [5.0, 0.0, 0.0], "size_lwh": [4.0, w, 1.5], "yaw_deg": 0.0},
+            "prediction": "The object is a car, location: (5.0, 0.0), length: 4.0, width: 2.0, height: 1.5, angles in degrees: 0.0",
+        })
+    };
+    let p = write(
+        tmp.path(),
+        "b.jsonl",
+        &format!(
+            "{}\n{}\n{}\n",
+            rec("ok", "0-15", 2.0),
+            rec("far", "60-90", 2.0),
+            rec("neg", "0-15", -2.0)
+        ),
+    );
+    let r = saqa::eval::grounding::evaluate(&p, None).unwrap();
+    assert_eq!(r.n, 1);
+    assert!((r.miou - 1.0).abs() < 1e-9, "{}", r.miou);
+    let lines: Vec<usize> = r.problems.iter().map(|p| p.line).collect();
+    assert_eq!(lines, vec![2, 3], "{:?}", r.problems);
+}
+
+fn map_with(
+    edit: impl FnOnce(&mut serde_json::Value),
+) -> Result<saqa::nuscenes::map_expansion::MapExpansion, saqa::nuscenes::map_expansion::MapError> {
+    let src = fixtures().join("nuscenes/maps/expansion/synth-town.json");
+    let mut v = common::read_json(&src);
+    edit(&mut v);
+    let tmp = tempfile::tempdir().unwrap();
+    let p = tmp.path().join("synth-town.json");
+    std::fs::write(&p, serde_json::to_vec(&v).unwrap()).unwrap();
+    saqa::nuscenes::map_expansion::MapExpansion::load_file(&p, "synth-town")
+}
+
+#[test]
+fn map_expansion_reads_real_v1_3_quirks_and_refuses_older_versions() {
+    let base = map_with(|_| {}).unwrap();
+    let m = map_with(|v| {
+        v["polygon"].as_array_mut().unwrap().push(serde_json::json!(
+            {"token": null, "exterior_node_tokens": [], "holes": []}
+        ));
+        v["road_block"] =
+            serde_json::json!([{"token": "rb", "polygon_token": null, "from_edge_line_token": ""}]);
+        v["lane"].as_array_mut().unwrap().push(serde_json::json!(
+            {"token": "l-empty", "polygon_token": "", "lane_type": "CAR"}
+        ));
+        v["line"] = serde_json::json!([{"token": "ln", "node_tokens": []}]);
+        v["traffic_light"] =
+            serde_json::json!([{"token": "tl", "line_token": "ln", "items": [{"rel_pos": null}]}]);
+    })
+    .unwrap();
+    assert_eq!(m.drivable_area, base.drivable_area);
+    assert_eq!(m.lanes, base.lanes);
+    assert_eq!(m.without_polygon, 1);
+    let err = map_with(|v| v["version"] = "1.2".into())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("version \"1.2\"") && err.contains("1.3"),
+        "{err}"
+    );
+}
