@@ -11,7 +11,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let db = saqa::nuscenes::NuScenes::load("fixtures/nuscenes", "v1.0-mini")?;
         let lanes = saqa::openlane::SubsetIndex::load("fixtures/openlane".as_ref())?;
         let config = LoaderConfig {
-            shard: (rank, 2),
+            partition: saqa::loader::Partition::new(rank, 2)?,
             ..LoaderConfig::default()
         };
         let ds = Arc::new(SaQaDataset::new(
@@ -20,7 +20,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Arc::new(saqa::tasks::Templates::bundled()?),
             &scenes,
             config,
-        ));
+        )?);
         println!("rank {rank}: {} slots this epoch", ds.len());
         for (b, batch) in ds.epoch(0).batches(4).take(2).enumerate() {
             for item in batch? {

@@ -19,7 +19,7 @@ use rand::SeedableRng;
 use rayon::prelude::*;
 
 use crate::generate::stats::DatasetStats;
-use crate::generate::{QaRecord, scene_with_lanes};
+use crate::generate::{QaRecord, keyframe_with_lanes};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::output::{FolderKind, OutputFolder, write_atomic};
@@ -157,13 +157,12 @@ fn pair_pictures(
         path: path.to_string(),
         message,
     };
-    let scene =
-        scene_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(|source| {
-            GalleryError::Scene {
-                id: r.id.clone(),
-                source: Box::new(source),
-            }
-        })?;
+    let scene = keyframe_with_lanes(db, openlane, &r.sample_token, Default::default()).map_err(
+        |source| GalleryError::Scene {
+            id: r.id.clone(),
+            source: Box::new(source),
+        },
+    )?;
     let mut out = Vec::with_capacity(r.images.len() + 1);
     for i in &r.images {
         crate::files::confined(&i.path).map_err(|p| image_err(&i.path, p.to_string()))?;

@@ -22,7 +22,7 @@
 //!     Arc::new(saqa::Templates::bundled()?),
 //!     &scenes,
 //!     saqa::LoaderConfig::default(),
-//! );
+//! )?;
 //! if let saqa::Slot::Item(item) = dataset.get(0, 0)? {
 //!     println!("{}: {} -> {}", item.id, item.question, item.answer);
 //! }
@@ -55,7 +55,7 @@ pub mod files;
 pub mod gallery;
 pub mod generate;
 pub mod geometry;
-pub mod json_location;
+pub(crate) mod json_location;
 pub mod loader;
 #[cfg(feature = "model")]
 pub mod model;
@@ -72,10 +72,10 @@ pub mod tasks;
 
 // The surface most programs need, at the root.
 pub use generate::{GenerateConfig, QaRecord, Summary, generate};
-pub use loader::{Item, LoaderConfig, LoaderError, SaQaDataset, Slot};
+pub use loader::{Item, LoaderConfig, LoaderError, Partition, SaQaDataset, Slot};
 pub use nuscenes::NuScenes;
 pub use scene::{CameraChannel, DetectionClass, DistanceRange, Keyframe};
-pub use source::{OpenOptions, Source};
+pub use source::{OpenOptions, Shard, Source};
 pub use tasks::{TaskConfig, TaskId, Templates};
 
 /// An error and its causes joined by ": ", leaving out a cause whose text

@@ -42,6 +42,55 @@ pub const LAYOUT: [&str; 6] = [
     "CAM_BACK_RIGHT",
 ];
 
+/// A record's image path that leaves its root (the folder of `qa.jsonl`
+/// for rendered images, the dataroot for originals).
+#[derive(Debug, thiserror::Error)]
+#[error("record {id}: image path {path:?} of {camera} {problem}")]
+pub struct ImagePathError {
+    /// The record.
+    pub id: String,
+    /// The path as the record gives it.
+    pub path: String,
+    /// Its camera.
+    pub camera: crate::scene::CameraChannel,
+    /// How it leaves its root.
+    pub problem: crate::files::PathProblem,
+}
+
+/// The camera images of `record`, in its `images` order: a rendered image
+/// from `qa_dir` (the folder of its `qa.jsonl`), an original from the
+/// dataroot, `None` where the file cannot be read or decoded (drawn grey).
+/// A path that leaves its root is an error, never read.
+pub fn record_images(
+    record: &QaRecord,
+    qa_dir: &std::path::Path,
+    dataroot: &std::path::Path,
+) -> Result<Vec<Option<RgbImage>>, ImagePathError> {
+    for i in &record.images {
+        crate::files::confined(&i.path).map_err(|problem| ImagePathError {
+            id: record.id.clone(),
+            path: i.path.clone(),
+            camera: i.camera,
+            problem,
+        })?;
+    }
+    Ok(record
+        .images
+        .iter()
+        .map(|i| {
+            let path = if i.rendered {
+                qa_dir.join(&i.path)
+            } else {
+                dataroot.join(&i.path)
+            };
+            crate::render::read_regular_file(&path)
+                .ok()
+                .and_then(|bytes| image::load_from_memory(&bytes).ok())
+                .map(|img| img.to_rgb8())
+        })
+        .collect())
+}
+
 /// `images`: the record's camera images, in its `images` order (missing ones grey).
 pub fn show_picture(record: &QaRecord, scene: &Keyframe, images: &[Option<RgbImage>]) -> RgbImage {
     let mut canvas = RgbImage::from_pixel(

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
+use crate::nuscenes::{KeyframeOptions, NuScenes, SceneError};
 use crate::openlane::{OpenLaneError, SubsetIndex};
 use crate::scene::{CameraChannel, Keyframe};
 
@@ -20,6 +20,89 @@ pub enum SourceError {
     /// The OpenLane-V2 frame of the keyframe.
     #[error(transparent)]
     OpenLane(#[from] OpenLaneError),
+}
+
+/// Why [`inspect`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum InspectError {
+    /// The keyframe could not be built.
+    #[error(transparent)]
+    Source(#[from] SourceError),
+    /// Something other than a regular file stands where the LIDAR_TOP sweep
+    /// should be (a missing sweep is reported, not an error).
+    #[error("{}: {problem}", path.display())]
+    Sweep {
+        /// The sweep's path.
+        path: PathBuf,
+        /// What is there instead.
+        problem: crate::files::FileProblem,
+    },
+    /// Lanes were asked for, but the keyframe has no CAM_FRONT, by whose
+    /// timestamp OpenLane-V2 frames are matched.
+    #[error("sample {sample}: no CAM_FRONT, which OpenLane-V2 frames are matched by")]
+    NoFrontCamera {
+        /// The sample token.
+        sample: String,
+    },
+}
+
+/// A keyframe as `saqa inspect` shows it, and what a front end reports
+/// beside it.
+#[derive(Debug, Clone)]
+pub struct Inspection {
+    /// The inspect JSON ([`crate::scene::inspect_json`]); `lanes` only when
+    /// an OpenLane-V2 index was given.
+    pub json: serde_json::Value,
+    /// The LIDAR_TOP sweep when its file does not exist (a tables-only
+    /// world): `lidar_points` is then null.
+    pub missing_sweep: Option<PathBuf>,
+    /// An index was given but has no frame for the sample: `lanes` is empty.
+    pub no_lane_frame: bool,
+}
+
+/// Inspect one keyframe: its scene model with the sweep's points when the
+/// sweep exists, and its lanes when `openlane` is given. A missing sweep is
+/// reported, not an error; anything else standing in its place is.
+pub fn inspect(
+    db: &NuScenes,
+    openlane: Option<&SubsetIndex>,
+    sample_token: &str,
+) -> Result<Inspection, InspectError> {
+    let mut scene = db
+        .build_keyframe(sample_token, KeyframeOptions { load_points: false })
+        .map_err(SourceError::from)?;
+    let missing_sweep = match crate::files::regular_file(&scene.lidar.path) {
+        Ok(()) => {
+            let points =
+                crate::nuscenes::sweep_points_in_ego(&scene.lidar).map_err(SourceError::from)?;
+            scene.lidar.points = Some(points);
+            None
+        }
+        Err(crate::files::FileProblem::Missing) => Some(scene.lidar.path.clone()),
+        Err(problem) => {
+            return Err(InspectError::Sweep {
+                path: scene.lidar.path.clone(),
+                problem,
+            });
+        }
+    };
+    let mut no_lane_frame = false;
+    if let Some(index) = openlane {
+        if scene.camera(CameraChannel::Front).is_none() {
+            return Err(InspectError::NoFrontCamera {
+                sample: sample_token.to_string(),
+            });
+        }
+        match lanes_of(index, &scene).map_err(SourceError::from)? {
+            Some(lanes) => scene.lanes = lanes,
+            None => no_lane_frame = true,
+        }
+    }
+    Ok(Inspection {
+        json: crate::scene::inspect_json(&scene, openlane.is_some()),
+        missing_sweep,
+        no_lane_frame,
+    })
 }
 
 /// The nuScenes + OpenLane-V2 join: the lanes of a keyframe, in its ego
@@ -42,13 +125,13 @@ pub fn lanes_of(
 
 /// The scene model of a sample with its lanes (when OpenLane-V2 covers it,
 /// see [`lanes_of`]).
-pub fn scene_with_lanes(
+pub fn keyframe_with_lanes(
     db: &NuScenes,
     openlane: Option<&SubsetIndex>,
     token: &str,
-    options: SceneOptions,
+    options: KeyframeOptions,
 ) -> Result<Keyframe, SourceError> {
-    let mut scene = db.build_scene(token, options)?;
+    let mut scene = db.build_keyframe(token, options)?;
     if let Some(index) = openlane
         && let Some(lanes) = lanes_of(index, &scene)?
     {
@@ -71,11 +154,58 @@ pub struct SplitSamples {
     pub scenes_without_samples: usize,
 }
 
+/// A scene shard: the `index`-th of `count` contiguous ranges of a split's
+/// name-sorted scenes (`--shard K/N`), for job arrays. Shards' outputs in
+/// shard order are the unsharded output. (Dividing an epoch among training
+/// processes is a rank [`Partition`](crate::loader::Partition).)
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// K: the range kept, from 0 (`index < count`).
+    pub index: usize,
+    /// N: how many contiguous ranges the sorted scene list is cut into.
+    pub count: usize,
+}
+
+impl Shard {
+    /// All of the split's scenes.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// The `index`-th of `count` contiguous scene ranges; `index < count`.
+    pub fn new(index: usize, count: usize) -> Result<Shard, String> {
+        if count == 0 || index >= count {
+            return Err(format!(
+                "scene shard {index}/{count}: need 0 <= K < N (the K-th of N contiguous ranges of the split's scenes)"
+            ));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl std::str::FromStr for Shard {
+    type Err = String;
+    /// `K/N`, as `--shard` takes it.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (k, n) = s
+            .split_once('/')
+            .ok_or_else(|| format!("scene shard {s:?}: expected K/N, e.g. 0/4"))?;
+        let index: usize = k
+            .trim()
+            .parse()
+            .map_err(|_| format!("scene shard {s:?}: K is not a number"))?;
+        let count: usize = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("scene shard {s:?}: N is not a number"))?;
+        Shard::new(index, count)
+    }
+}
+
 /// The samples of the scenes named `names` (sorted by name, repeats
-/// dropped), keeping shard `shard.0` of `shard.1`: the contiguous range
-/// `[k * n / N, (k + 1) * n / N)` of that sorted list of n names, so the
-/// shards' samples in shard order are the unsharded samples (`(0, 1)` keeps all).
-pub fn split_samples(db: &NuScenes, names: &[String], shard: (usize, usize)) -> SplitSamples {
+/// dropped), keeping scene shard K of N: the contiguous range
+/// `[K * n / N, (K + 1) * n / N)` of that sorted list of n names, so the
+/// shards' samples in shard order are the unsharded samples ([`Shard::ALL`]
+/// keeps all).
+pub fn split_samples(db: &NuScenes, names: &[String], shard: Shard) -> SplitSamples {
     let mut sorted: Vec<&String> = names.iter().collect();
     sorted.sort();
     sorted.dedup();
@@ -85,7 +215,7 @@ pub fn split_samples(db: &NuScenes, names: &[String], shard: (usize, usize)) -> 
         .iter()
         .map(|s| (s.name.as_str(), s))
         .collect();
-    let (index, count) = (shard.0, shard.1.max(1));
+    let (index, count) = (shard.index, shard.count.max(1));
     let n = sorted.len();
     let range = index * n / count..((index + 1) * n / count).min(n);
     let mut out = SplitSamples::default();
@@ -266,11 +396,15 @@ impl Source {
 
     /// The samples of `split`'s scenes, in (scene name, timestamp) order.
     pub fn split_samples(&self, split: &str) -> Result<SplitSamples, crate::splits::SplitError> {
-        Ok(split_samples(&self.db, &self.split_scenes(split)?, (0, 1)))
+        Ok(split_samples(
+            &self.db,
+            &self.split_scenes(split)?,
+            Shard::ALL,
+        ))
     }
 
     /// The scene model of a sample, with its lanes.
-    pub fn scene(&self, token: &str, options: SceneOptions) -> Result<Keyframe, SourceError> {
-        scene_with_lanes(&self.db, self.openlane.as_deref(), token, options)
+    pub fn keyframe(&self, token: &str, options: KeyframeOptions) -> Result<Keyframe, SourceError> {
+        keyframe_with_lanes(&self.db, self.openlane.as_deref(), token, options)
     }
 }

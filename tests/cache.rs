@@ -7,7 +7,7 @@ mod common;
 use std::path::{Path, PathBuf};
 
 use common::{fixtures, shared_data};
-use saqa::nuscenes::{CacheStatus, LoadOptions, NuScenes, SceneOptions, TableCache};
+use saqa::nuscenes::{CacheStatus, KeyframeOptions, LoadOptions, NuScenes, TableCache};
 
 /// A writable copy of a table folder.
 fn copy_tables(from: &Path, version: &str) -> (tempfile::TempDir, PathBuf) {
@@ -29,7 +29,7 @@ fn load(root: &Path, version: &str, cache: TableCache) -> NuScenes {
 fn fingerprint(db: &NuScenes) -> String {
     let mut out = format!("{:?}\n", db.report.dangling_links);
     for t in db.sample_tokens_sorted() {
-        let scene = db.build_scene(&t, SceneOptions::default()).unwrap();
+        let scene = db.build_keyframe(&t, KeyframeOptions::default()).unwrap();
         // The dataroot differs between copies; everything else must not.
         let text = format!("{scene:?}").replace(&db.dataroot.display().to_string(), "ROOT");
         out.push_str(&text);

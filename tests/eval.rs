@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use saqa::bench::grounding::{GroundingRecord, frame_records};
 use saqa::eval::planning::Protocol;
-use saqa::nuscenes::SceneOptions;
+use saqa::nuscenes::KeyframeOptions;
 use saqa::nuscenes::map_expansion::MapExpansion;
 use saqa::tasks::{TaskConfig, Templates};
 
@@ -19,7 +19,7 @@ fn grounding_bench() -> Vec<GroundingRecord> {
         .iter()
         .flat_map(|t| {
             frame_records(
-                &db.build_scene(t, SceneOptions::default()).unwrap(),
+                &db.build_keyframe(t, KeyframeOptions::default()).unwrap(),
                 0,
                 &templates,
                 &TaskConfig::default(),
@@ -187,7 +187,7 @@ fn planning_gt(protocol: Protocol) -> Vec<saqa::eval::planning::PlanningGt> {
     db.sample_tokens_sorted()
         .iter()
         .filter_map(|t| {
-            let s = db.build_scene(t, SceneOptions::default()).unwrap();
+            let s = db.build_keyframe(t, KeyframeOptions::default()).unwrap();
             saqa::bench::planning::frame_record(&db, &s, protocol, Some(&map)).unwrap()
         })
         .collect()

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use common::{files_under, fixtures};
 use nalgebra::Point3;
 use saqa::nuscenes::map_expansion::MapExpansion;
-use saqa::nuscenes::{NuScenes, SceneOptions, read_pcd_bin};
+use saqa::nuscenes::{KeyframeOptions, NuScenes, read_pcd_bin};
 use saqa::openlane::SubsetIndex;
 use saqa::scene::{CameraChannel, DetectionClass, Keyframe};
 use saqa::splits::{Splits, default_path};
@@ -25,7 +25,7 @@ fn all_scenes(db: &NuScenes) -> Vec<Keyframe> {
     db.sample_tokens_sorted()
         .iter()
         .map(|t| {
-            db.build_scene(t, SceneOptions { load_points: true })
+            db.build_keyframe(t, KeyframeOptions { load_points: true })
                 .unwrap()
         })
         .collect()
@@ -178,7 +178,7 @@ fn rendered_boxes_land_on_their_2d_boxes() {
     // The truck ahead in the first keyframe is a yellow solid: its 2D box's centre pixel is yellow.
     let db = load();
     let s = db
-        .build_scene(&db.sample_tokens_sorted()[0], SceneOptions::default())
+        .build_keyframe(&db.sample_tokens_sorted()[0], KeyframeOptions::default())
         .unwrap();
     let truck = s
         .objects

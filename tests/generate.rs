@@ -6,7 +6,8 @@ mod common;
 use std::collections::BTreeSet;
 
 use common::{fixture_world, gen_config, read_records};
-use saqa::generate::{Format, Shard, generate};
+use saqa::generate::{Format, generate};
+use saqa::source::Shard;
 use saqa::tasks::Templates;
 
 const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];

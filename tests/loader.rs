@@ -7,19 +7,22 @@ use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use saqa::generate::PromptGeometry;
-use saqa::loader::{Item, LoaderConfig, SaQaDataset};
+use saqa::loader::{Item, LoaderConfig, LoaderError, MAX_IMAGE_SIDE, Partition, SaQaDataset};
 use saqa::tasks::{TaskId, Templates};
 
 fn dataset(config: LoaderConfig) -> Arc<SaQaDataset> {
     let (db, index) = common::fixture_world();
     let scenes = vec!["synth-0001".to_string(), "synth-0003".to_string()];
-    Arc::new(SaQaDataset::new(
-        Arc::new(db),
-        Some(Arc::new(index)),
-        Arc::new(Templates::bundled().unwrap()),
-        &scenes,
-        config,
-    ))
+    Arc::new(
+        SaQaDataset::new(
+            Arc::new(db),
+            Some(Arc::new(index)),
+            Arc::new(Templates::bundled().unwrap()),
+            &scenes,
+            config,
+        )
+        .unwrap(),
+    )
 }
 
 fn key(i: &Item) -> String {
@@ -87,7 +90,7 @@ fn ranks_partition_the_epoch() {
     let mut total = 0;
     for rank in 0..world {
         let ds = dataset(LoaderConfig {
-            shard: (rank, world),
+            partition: Partition::new(rank, world).unwrap(),
             load_points: false,
             tasks: vec![TaskId::Sp02, TaskId::Sr02],
             ..LoaderConfig::default()
@@ -102,22 +105,6 @@ fn ranks_partition_the_epoch() {
         }
     }
     assert_eq!(total, 20 * 2);
-    // A world of 0 is a world of 1; a rank past the world sees nothing.
-    let whole = dataset(LoaderConfig {
-        shard: (0, 0),
-        load_points: false,
-        tasks: vec![TaskId::Sp02],
-        ..LoaderConfig::default()
-    });
-    assert_eq!(whole.len(), 20);
-    let outside = dataset(LoaderConfig {
-        shard: (5, 2),
-        load_points: false,
-        tasks: vec![TaskId::Sp02],
-        ..LoaderConfig::default()
-    });
-    assert_eq!(outside.len(), 0);
-    assert_eq!(outside.epoch(0).count(), 0);
     assert_eq!(
         all.len(),
         40,
@@ -176,7 +163,7 @@ fn item_serves_every_index_and_ranks_stay_disjoint() {
     let make = |rank| {
         dataset(LoaderConfig {
             seed: 5,
-            shard: (rank, 2),
+            partition: Partition::new(rank, 2).unwrap(),
             load_points: false,
             ..LoaderConfig::default()
         })
@@ -259,4 +246,80 @@ fn render_into_one_buffer_gives_the_same_pixels_as_render() {
         }
     }
     assert!(with_prompts > 0, "some item had prompts drawn");
+}
+
+/// Settings the loader used to clamp quietly (a world of 0 read as 1, a rank
+/// past the world given nothing, 0 draws read as 1) are refused, with the
+/// same words every front end shows.
+#[test]
+fn bad_loader_settings_are_refused_not_clamped() {
+    let (db, index) = common::fixture_world();
+    let (db, index) = (Arc::new(db), Some(Arc::new(index)));
+    let templates = Arc::new(Templates::bundled().unwrap());
+    let scenes = vec!["synth-0001".to_string()];
+    let make = |config: LoaderConfig| match SaQaDataset::new(
+        Arc::clone(&db),
+        index.clone(),
+        Arc::clone(&templates),
+        &scenes,
+        config,
+    ) {
+        Err(LoaderError::Config(message)) => message,
+        Err(e) => panic!("not a settings error: {e}"),
+        Ok(_) => panic!("accepted"),
+    };
+    let with_partition = |rank, world_size| LoaderConfig {
+        partition: Partition { rank, world_size },
+        ..LoaderConfig::default()
+    };
+    assert_eq!(
+        make(with_partition(0, 0)),
+        "rank 0 of world size 0: need 0 <= rank < world_size"
+    );
+    assert_eq!(
+        make(with_partition(5, 2)),
+        "rank 5 of world size 2: need 0 <= rank < world_size"
+    );
+    assert!(Partition::new(1, 2).is_ok());
+    let message = make(LoaderConfig {
+        per_sample: 0,
+        ..LoaderConfig::default()
+    });
+    assert!(
+        message.starts_with("per_sample 0: expected 1 to 1000"),
+        "{message}"
+    );
+    for size in [
+        (0, 252),
+        (448, 0),
+        (MAX_IMAGE_SIDE + 1, 252),
+        (20000, 20000),
+    ] {
+        let message = make(LoaderConfig {
+            image_size: Some(size),
+            ..LoaderConfig::default()
+        });
+        assert!(message.starts_with("image_size ("), "{message}");
+    }
+    assert!(
+        make(LoaderConfig {
+            tasks: vec![TaskId::Sp02, TaskId::Sp02],
+            ..LoaderConfig::default()
+        })
+        .contains("SP-02 is listed twice")
+    );
+    assert!(
+        make(LoaderConfig {
+            tasks: Vec::new(),
+            ..LoaderConfig::default()
+        })
+        .starts_with("no tasks given")
+    );
+    assert!(
+        make(LoaderConfig {
+            prefetch: 0,
+            ..LoaderConfig::default()
+        })
+        .starts_with("prefetch 0")
+    );
 }

@@ -2,9 +2,10 @@
 //! generated. One test in its own binary, so that no other test allocates
 //! beside it; Linux only (peak resident memory from /proc/self/status).
 
-use saqa::generate::{Format, GenerateConfig, Shard, generate};
+use saqa::generate::{Format, GenerateConfig, generate};
 use saqa::nuscenes::NuScenes;
 use saqa::openlane::SubsetIndex;
+use saqa::source::Shard;
 use saqa::tasks::{TaskConfig, TaskId, Templates};
 
 /// VmHWM (peak resident set) in bytes.

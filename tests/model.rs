@@ -545,7 +545,7 @@ fn demo_world() -> &'static saqa::nuscenes::NuScenes {
 }
 
 fn samples_of(db: &saqa::nuscenes::NuScenes, scene: &str) -> Vec<String> {
-    saqa::source::split_samples(db, &[scene.to_string()], (0, 1)).samples
+    saqa::source::split_samples(db, &[scene.to_string()], saqa::source::Shard::ALL).samples
 }
 
 #[test]
@@ -554,7 +554,7 @@ fn prompt_reference_points_project_into_their_box() {
     let db = fixtures_db();
     let token = &samples_of(&db, "synth-0001")[3];
     let scene = db
-        .build_scene(token, saqa::nuscenes::SceneOptions::default())
+        .build_keyframe(token, saqa::nuscenes::KeyframeOptions::default())
         .unwrap();
     let candidates = saqa::tasks::candidates(&scene, &saqa::tasks::TaskConfig::default());
     assert!(candidates.len() > 5);

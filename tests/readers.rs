@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use common::{f64s, read_json, shared_data};
 use nalgebra::{Point3, UnitQuaternion, Vector3};
 use saqa::geometry::{Pinhole, isometry_from_wxyz};
-use saqa::nuscenes::{LoadError, NuScenes, RecordProblem, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, LoadError, NuScenes, RecordProblem};
 
 #[test]
 fn lyft_tables_load() {
@@ -24,7 +24,7 @@ fn lyft_tables_load() {
     let token = db.sample.records()[0].token.to_string();
     assert_eq!(token.len(), 64);
     let scene = db
-        .build_scene(&token, SceneOptions::default())
+        .build_keyframe(&token, KeyframeOptions::default())
         .expect("scene builds");
     assert_eq!(scene.objects.len(), 4);
     for o in &scene.objects {

@@ -5,7 +5,7 @@ mod common;
 
 use common::{angle_diff, f64s, read_json, shared_data};
 use nalgebra::Point3;
-use saqa::nuscenes::{NuScenes, SceneOptions, read_pcd_bin};
+use saqa::nuscenes::{KeyframeOptions, NuScenes, read_pcd_bin};
 use saqa::scene::{CameraChannel, Keyframe};
 
 const SAMPLE: &str = "ca9a282c9e77460f8360f564131a8af5";
@@ -15,7 +15,7 @@ fn load(test: &str) -> Option<(NuScenes, Keyframe, serde_json::Value)> {
     let root = data.join("nuscenes-sample");
     let db = NuScenes::load(&root, "v1.0-mini").expect("real sample loads");
     let scene = db
-        .build_scene(SAMPLE, SceneOptions { load_points: true })
+        .build_keyframe(SAMPLE, KeyframeOptions { load_points: true })
         .expect("scene builds");
     let oracle = read_json(&root.join("mmdet3d_demo_info.json"));
     Some((db, scene, oracle["data_list"][0].clone()))

@@ -6,7 +6,7 @@ mod common;
 use image::RgbImage;
 use rand::SeedableRng;
 use saqa::geometry::Rect;
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, NuScenes};
 use saqa::render::{MASK_RGB, draw_arrow, fill_box, layout_arrow, pixel_rect};
 use saqa::scene::Keyframe;
 use saqa::tasks::{TaskConfig, candidates};
@@ -15,13 +15,16 @@ fn scenes() -> Vec<Keyframe> {
     let mut out = Vec::new();
     let (db, _) = common::fixture_world();
     for t in db.sample_tokens_sorted().iter().step_by(3) {
-        out.push(db.build_scene(t, SceneOptions::default()).unwrap());
+        out.push(db.build_keyframe(t, KeyframeOptions::default()).unwrap());
     }
     if let Some(data) = common::shared_data("render (real sample part)") {
         let db = NuScenes::load(data.join("nuscenes-sample"), "v1.0-mini").unwrap();
         out.push(
-            db.build_scene("ca9a282c9e77460f8360f564131a8af5", SceneOptions::default())
-                .unwrap(),
+            db.build_keyframe(
+                "ca9a282c9e77460f8360f564131a8af5",
+                KeyframeOptions::default(),
+            )
+            .unwrap(),
         );
     }
     out

@@ -5,7 +5,7 @@ mod common;
 
 use common::fixture_world;
 use nalgebra::Point3;
-use saqa::generate::scene_with_lanes;
+use saqa::generate::keyframe_with_lanes;
 use saqa::nuscenes::NuScenes;
 use saqa::scene::{CameraChannel, Keyframe, Object, Visibility};
 use saqa::tasks::{
@@ -19,7 +19,7 @@ fn all_pairs() -> Vec<(Keyframe, TaskId, saqa::tasks::Pair)> {
     let config = TaskConfig::default();
     let mut out = Vec::new();
     for token in db.sample_tokens_sorted() {
-        let scene = scene_with_lanes(&db, Some(&index), &token, Default::default()).unwrap();
+        let scene = keyframe_with_lanes(&db, Some(&index), &token, Default::default()).unwrap();
         for id in TaskId::ALL {
             for seed in 0..3 {
                 for k in 0..3 {

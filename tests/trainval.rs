@@ -4,7 +4,7 @@
 mod common;
 
 use common::files_under;
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, NuScenes};
 use saqa::openlane::SubsetIndex;
 use saqa::splits::{Splits, default_path};
 use saqa_synth::trainval::Counts;
@@ -71,9 +71,13 @@ fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {
     let index = SubsetIndex::load(&a.join("openlane")).unwrap();
     let mut objects = 0;
     for token in db.sample_tokens_sorted() {
-        let scene =
-            saqa::generate::scene_with_lanes(&db, Some(&index), &token, SceneOptions::default())
-                .unwrap();
+        let scene = saqa::generate::keyframe_with_lanes(
+            &db,
+            Some(&index),
+            &token,
+            KeyframeOptions::default(),
+        )
+        .unwrap();
         assert_eq!(scene.lanes.len(), 15, "{token}");
         assert_eq!(scene.cameras.len(), 6);
         objects += scene.objects.len();

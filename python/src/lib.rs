@@ -111,22 +111,7 @@ fn json_to_py<'py>(py: Python<'py>, v: &impl serde::Serialize) -> PyResult<Bound
 fn tasks_of(tasks: Option<Vec<String>>) -> PyResult<Vec<TaskId>> {
     match tasks {
         None => Ok(TaskId::ALL.to_vec()),
-        Some(list) => {
-            let mut out = Vec::new();
-            for t in list {
-                let id = TaskId::from_code(&t).ok_or_else(|| {
-                    SaqaError::new_err(format!("unknown task {t:?} (SP-01..SP-04, SR-01..SR-04)"))
-                })?;
-                if out.contains(&id) {
-                    return Err(SaqaError::new_err(format!("task {t} is listed twice")));
-                }
-                out.push(id);
-            }
-            if out.is_empty() {
-                return Err(SaqaError::new_err("no tasks given"));
-            }
-            Ok(out)
-        }
+        Some(list) => saqa::tasks::parse_task_list(&list).map_err(SaqaError::new_err),
     }
 }
 
@@ -203,16 +188,9 @@ impl NuScenes {
     fn inspect<'py>(&self, py: Python<'py>, sample_token: &str) -> PyResult<Bound<'py, PyAny>> {
         let source = &self.source;
         let value = native(py, || -> Result<serde_json::Value, String> {
-            let options = saqa::nuscenes::SceneOptions { load_points: false };
-            let mut scene = source
-                .scene(sample_token, options)
-                .map_err(|e| message(&e))?;
-            if scene.lidar.path.is_file() {
-                scene.lidar.points = Some(
-                    saqa::nuscenes::sweep_points_in_ego(&scene.lidar).map_err(|e| message(&e))?,
-                );
-            }
-            Ok(saqa::scene::inspect_json(&scene, source.openlane.is_some()))
+            saqa::source::inspect(&source.db, source.openlane.as_deref(), sample_token)
+                .map(|i| i.json)
+                .map_err(|e| message(&e))
         })?
         .map_err(SaqaError::new_err)?;
         to_py(py, &value)
@@ -278,29 +256,12 @@ impl Dataset {
         world_size: usize,
         load_points: bool,
     ) -> PyResult<Self> {
-        if world_size == 0 || rank >= world_size {
-            return Err(SaqaError::new_err(format!(
-                "rank {rank} of world size {world_size}: need 0 <= rank < world_size"
-            )));
-        }
-        if !(1..=saqa::generate::MAX_PER_SAMPLE).contains(&per_sample) {
-            return Err(SaqaError::new_err(format!(
-                "per_sample {per_sample}: expected 1 to {}",
-                saqa::generate::MAX_PER_SAMPLE
-            )));
-        }
-        if let Some((w, h)) = image_size
-            && (w == 0 || h == 0)
-        {
-            return Err(SaqaError::new_err(format!(
-                "image_size ({w}, {h}): both sides must be positive"
-            )));
-        }
         let scenes = db.source.split_scenes(split).map_err(py_err)?;
         let config = LoaderConfig {
             seed,
             tasks: tasks_of(tasks)?,
-            shard: (rank, world_size),
+            // Checked with every other setting by the loader itself.
+            partition: saqa::loader::Partition { rank, world_size },
             load_points,
             per_sample,
             image_size,
@@ -313,7 +274,8 @@ impl Dataset {
             Arc::new(templates),
             &scenes,
             config,
-        );
+        )
+        .map_err(py_err)?;
         Ok(Dataset {
             inner: Arc::new(inner),
         })
@@ -661,14 +623,7 @@ fn eval_planning<'py>(
         let p = predictions.read("predictions")?;
         let g = gt.read("gt")?;
         let r = saqa::eval::planning::evaluate_lines(&p, &g);
-        if let Some(found) = r.protocol
-            && found != want
-        {
-            return Err(format!(
-                "{} holds {found:?} GT records but the protocol asked for is {protocol}",
-                g.file
-            ));
-        }
+        saqa::eval::planning::check_protocol(&r, &g.file, want)?;
         Ok(r)
     })?;
     report(py, r)
@@ -775,29 +730,17 @@ fn generate<'py>(
     force: bool,
     image_root: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let format = parse_format(format)?;
-    let image_root = parse_image_root(image_root)?;
-    let (index, count) = shard;
-    if count == 0 || index >= count {
-        return Err(SaqaError::new_err(format!(
-            "shard ({index}, {count}): need 0 <= index < count"
-        )));
-    }
-    let config = saqa::generate::GenerateConfig {
-        split_scenes: db.source.split_scenes(split).map_err(py_err)?,
-        tasks: tasks_of(tasks)?,
-        per_sample,
-        seed,
-        shard: saqa::generate::Shard { index, count },
-        out,
-        format,
-        task_config: saqa::tasks::TaskConfig::default(),
-        jpeg_quality: 90,
-        images,
-        chunk: 64,
-        force,
-        image_root,
-    };
+    let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
+    config.format = parse_format(format)?;
+    config.image_root = parse_image_root(image_root)?;
+    config.shard = saqa::source::Shard::new(shard.0, shard.1).map_err(SaqaError::new_err)?;
+    config.tasks = tasks_of(tasks)?;
+    config.per_sample = per_sample;
+    config.seed = seed;
+    config.images = images;
+    config.force = force;
+    config.check().map_err(SaqaError::new_err)?;
+    config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;
     let r = native(py, || {
         let templates = Templates::bundled().map_err(|e| message(&e))?;

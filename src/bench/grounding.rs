@@ -143,7 +143,7 @@ pub fn benchmark(
         .par_iter()
         .map(|t| {
             Ok(frame_records(
-                &db.build_scene(t, crate::nuscenes::SceneOptions::default())?,
+                &db.build_keyframe(t, crate::nuscenes::KeyframeOptions::default())?,
                 seed,
                 templates,
                 config,

@@ -19,7 +19,7 @@
 use nalgebra::Point3;
 
 use crate::nuscenes::map_expansion::{MapExpansion, MapPolygon};
-use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
+use crate::nuscenes::{KeyframeOptions, NuScenes, SceneError};
 use crate::scene::{DetectionClass, Keyframe};
 use serde::{Deserialize, Serialize};
 
@@ -131,7 +131,7 @@ pub fn frame_record(
             let mut token = next_sample(db, &scene.sample_token);
             for _ in 0..STEPS {
                 let Some(t) = token else { break };
-                let later = db.build_scene(&t, SceneOptions::default())?;
+                let later = db.build_keyframe(&t, KeyframeOptions::default())?;
                 let current_from_later = scene.ego_from_global * later.ego_from_global.inverse();
                 use DetectionClass::*;
                 let boxes = later
@@ -269,7 +269,7 @@ pub fn benchmark(
     let mut maps: std::collections::BTreeMap<String, MapExpansion> = Default::default();
     let mut out = PlanningBench::default();
     for t in samples {
-        let scene = db.build_scene(t, SceneOptions::default())?;
+        let scene = db.build_keyframe(t, KeyframeOptions::default())?;
         let map = match map_dir {
             Some(dir) => {
                 if !maps.contains_key(&scene.location) {

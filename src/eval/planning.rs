@@ -335,6 +335,23 @@ pub fn evaluate(predictions: &Path, gt_path: &Path) -> Result<PlanningReport, In
     Ok(evaluate_lines(&pred_lines, &gt_lines))
 }
 
+/// The GT records' protocol against the one asked for: GT built by one
+/// protocol and scored as another is an error naming the GT file.
+pub fn check_protocol(
+    report: &PlanningReport,
+    gt_file: &str,
+    want: Protocol,
+) -> Result<(), String> {
+    match report.protocol {
+        Some(found) if found != want => Err(format!(
+            "{gt_file} holds {} GT records but the protocol asked for is {}",
+            found.name(),
+            want.name()
+        )),
+        _ => Ok(()),
+    }
+}
+
 /// [`evaluate`] on records already read (from a file or given in memory).
 pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningReport {
     let mut problems = Vec::new();

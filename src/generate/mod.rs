@@ -24,10 +24,11 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::nuscenes::{NuScenes, SceneError, SceneOptions};
+use crate::nuscenes::{KeyframeOptions, NuScenes, SceneError};
 use crate::openlane::{OpenLaneError, SubsetIndex};
 use crate::render::{draw_prompts, encode_jpeg, layout_prompts};
 use crate::scene::Keyframe;
+use crate::source::Shard;
 use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
 
 /// Output layout: `qa.jsonl` always (typed targets, for evaluation), and the
@@ -85,36 +86,6 @@ impl std::str::FromStr for Format {
     }
 }
 
-/// `--shard K/N`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Shard {
-    /// K: the range kept, from 0 (`index < count`).
-    pub index: usize,
-    /// N: how many contiguous ranges the sorted scene list is cut into.
-    pub count: usize,
-}
-
-impl std::str::FromStr for Shard {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (k, n) = s
-            .split_once('/')
-            .ok_or_else(|| format!("{s:?}: expected K/N, e.g. 0/4"))?;
-        let index: usize = k
-            .trim()
-            .parse()
-            .map_err(|_| format!("{s:?}: K is not a number"))?;
-        let count: usize = n
-            .trim()
-            .parse()
-            .map_err(|_| format!("{s:?}: N is not a number"))?;
-        if count == 0 || index >= count {
-            return Err(format!("{s:?}: need 0 <= K < N"));
-        }
-        Ok(Shard { index, count })
-    }
-}
-
 /// A validated generation run.
 #[derive(Debug, Clone)]
 pub struct GenerateConfig {
@@ -122,7 +93,8 @@ pub struct GenerateConfig {
     pub split_scenes: Vec<String>,
     /// Tasks to draw, each sample's records written in this order; no task twice.
     pub tasks: Vec<TaskId>,
-    /// Draws (k = 0 .. per_sample) per task per sample, 1 to [`MAX_PER_SAMPLE`].
+    /// Draws (k = 0 .. per_sample) per task per sample, 1 to
+    /// [`MAX_PER_SAMPLE`](crate::tasks::MAX_PER_SAMPLE).
     pub per_sample: usize,
     /// Seed of every draw, with the sample, task and k.
     pub seed: u64,
@@ -148,9 +120,56 @@ pub struct GenerateConfig {
     pub image_root: Option<ImageRoot>,
 }
 
-/// The largest `per_sample`: more draws than any keyframe has distinct
-/// choices (a nuScenes keyframe has at most a few hundred annotations).
-pub const MAX_PER_SAMPLE: usize = 1000;
+/// The JPEG quality of rendered images unless asked otherwise.
+pub const DEFAULT_JPEG_QUALITY: u8 = 90;
+
+/// Samples per parallel chunk unless asked otherwise: enough to keep the
+/// threads busy, few enough that memory stays flat.
+pub const DEFAULT_CHUNK: usize = 64;
+
+impl GenerateConfig {
+    /// A run over `split_scenes` into `out` with every default: all eight
+    /// tasks, one draw each, seed 0, every scene, `qa.jsonl` only, images
+    /// rendered at [`DEFAULT_JPEG_QUALITY`], OUT replaced only when saqa
+    /// wrote it.
+    pub fn new(split_scenes: Vec<String>, out: PathBuf) -> GenerateConfig {
+        GenerateConfig {
+            split_scenes,
+            tasks: TaskId::ALL.to_vec(),
+            per_sample: 1,
+            seed: 0,
+            shard: Shard::ALL,
+            out,
+            format: Format::Jsonl,
+            task_config: TaskConfig::default(),
+            jpeg_quality: DEFAULT_JPEG_QUALITY,
+            images: true,
+            chunk: DEFAULT_CHUNK,
+            force: false,
+            image_root: None,
+        }
+    }
+
+    /// Every rule a run's settings must follow, as one message: tasks (not
+    /// empty, none twice), draws per sample, the scene shard, the JPEG
+    /// quality and the chunk size. [`generate`] checks it first; front ends
+    /// call it to fail before opening anything.
+    pub fn check(&self) -> Result<(), String> {
+        crate::tasks::check_task_list(&self.tasks)?;
+        crate::tasks::check_per_sample(self.per_sample)?;
+        Shard::new(self.shard.index, self.shard.count)?;
+        if !(1..=100).contains(&self.jpeg_quality) {
+            return Err(format!(
+                "JPEG quality {}: expected 1 to 100",
+                self.jpeg_quality
+            ));
+        }
+        if self.chunk == 0 {
+            return Err("chunk 0: a chunk holds at least one sample".to_string());
+        }
+        Ok(())
+    }
+}
 
 /// Why a generation run failed.
 #[derive(Debug, thiserror::Error)]
@@ -266,11 +285,7 @@ pub fn generate(
     for t in &config.tasks {
         summary.per_task.insert(*t, TaskCounts::default());
     }
-    let split = crate::source::split_samples(
-        db,
-        &config.split_scenes,
-        (config.shard.index, config.shard.count),
-    );
+    let split = crate::source::split_samples(db, &config.split_scenes, config.shard);
     summary.scenes = split.scenes;
     summary.scenes_not_in_tables = split.scenes_not_in_tables;
     summary.scenes_without_samples = split.scenes_without_samples;
@@ -361,23 +376,7 @@ pub fn generate(
 }
 
 fn check_config(config: &GenerateConfig) -> Result<(), GenerateError> {
-    if !(1..=MAX_PER_SAMPLE).contains(&config.per_sample) {
-        return Err(GenerateError::Config(format!(
-            "{} pairs per task per sample: expected 1 to {MAX_PER_SAMPLE} \
-             (no keyframe offers more distinct draws)",
-            config.per_sample
-        )));
-    }
-    let mut seen = std::collections::BTreeSet::new();
-    for t in &config.tasks {
-        if !seen.insert(*t) {
-            return Err(GenerateError::Config(format!(
-                "task {} is listed twice (its records would share ids)",
-                t.code()
-            )));
-        }
-    }
-    Ok(())
+    config.check().map_err(GenerateError::Config)
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
@@ -387,7 +386,7 @@ fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
     }
 }
 
-pub use crate::source::scene_with_lanes;
+pub use crate::source::keyframe_with_lanes;
 
 fn sample_pairs(
     db: &NuScenes,
@@ -397,7 +396,7 @@ fn sample_pairs(
     paths: &trainer::PathMap,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
-    let scene = scene_with_lanes(db, openlane, token, SceneOptions::default())?;
+    let scene = keyframe_with_lanes(db, openlane, token, KeyframeOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
         skips: Vec::new(),

@@ -5,7 +5,7 @@
 //!
 //! Deterministic: item = f(seed, epoch, index). Each epoch re-draws every pair
 //! (other objects, lanes, horizons, phrasings, arrow directions) and
-//! reshuffles the order, from a per-epoch seed `hash(seed, epoch)`. Sharded:
+//! reshuffles the order, from a per-epoch seed `hash(seed, epoch)`. Partitioned:
 //! rank r of a world of size w sees indices r, r + w, r + 2w, ... of the
 //! epoch's order, so data-parallel trainers get disjoint parts. Parallel and
 //! bounded: [`SaQaDataset::epoch`] decodes and renders one batch of
@@ -25,7 +25,7 @@
 //! let lanes = saqa::openlane::SubsetIndex::load("fixtures/openlane".as_ref())?;
 //! let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
 //! let templates = saqa::tasks::Templates::bundled()?;
-//! let ds = std::sync::Arc::new(SaQaDataset::new(db.into(), Some(lanes.into()), templates.into(), &scenes, LoaderConfig::default()));
+//! let ds = std::sync::Arc::new(SaQaDataset::new(db.into(), Some(lanes.into()), templates.into(), &scenes, LoaderConfig::default())?);
 //! for batch in ds.epoch(0).batches(8).take(2) {
 //!     for item in batch? {
 //!         println!("{} {}: {} -> {}", item.task, item.sample_token, item.question, item.answer);
@@ -46,21 +46,56 @@ use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::render::{PromptGeometry, layout_prompts};
 use crate::scene::{CameraChannel, LidarPoint};
-use crate::source::{SourceError, scene_with_lanes};
+use crate::source::{SourceError, keyframe_with_lanes};
 use crate::tasks::{
     ObjectTarget, Skip, Target, TaskConfig, TaskId, TaskInput, Templates, is_observable, make_pair,
     task,
 };
 
-/// How the loader draws and shards.
+/// A rank partition: which of `world_size` training processes a dataset
+/// serves. Rank r takes every `world_size`-th slot of an epoch's shuffled
+/// order, so the ranks' slots are disjoint and together the whole epoch.
+/// (Splitting a split's scenes into contiguous ranges for job arrays is a
+/// different thing, a scene [`Shard`](crate::source::Shard).)
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Partition {
+    /// This process's rank, from 0.
+    pub rank: usize,
+    /// How many processes share the epoch.
+    pub world_size: usize,
+}
+
+impl Partition {
+    /// One process that serves the whole epoch.
+    pub const WHOLE: Partition = Partition {
+        rank: 0,
+        world_size: 1,
+    };
+
+    /// Rank `rank` of `world_size`: `rank < world_size`.
+    pub fn new(rank: usize, world_size: usize) -> Result<Partition, String> {
+        if world_size == 0 || rank >= world_size {
+            return Err(format!(
+                "rank {rank} of world size {world_size}: need 0 <= rank < world_size"
+            ));
+        }
+        Ok(Partition { rank, world_size })
+    }
+}
+
+/// The largest side of a resized camera image (`LoaderConfig::image_size`):
+/// a batch of 8 items at 4096 x 4096 is already 2.4 GB of pixels.
+pub const MAX_IMAGE_SIDE: u32 = 4096;
+
+/// How the loader draws and partitions.
 #[derive(Debug, Clone)]
 pub struct LoaderConfig {
     /// The run's seed: with the epoch and index it fixes every item.
     pub seed: u64,
     /// The tasks drawn, in this order within a sample.
     pub tasks: Vec<TaskId>,
-    /// (rank, world size).
-    pub shard: (usize, usize),
+    /// This process's part of every epoch.
+    pub partition: Partition,
     /// Items decoded ahead of the consumer (one batch).
     pub prefetch: usize,
     /// Read each keyframe's LIDAR_TOP sweep into `Item::points`.
@@ -83,7 +118,7 @@ impl Default for LoaderConfig {
         LoaderConfig {
             seed: 0,
             tasks: TaskId::ALL.to_vec(),
-            shard: (0, 1),
+            partition: Partition::WHOLE,
             prefetch: 16,
             load_points: true,
             task_config: TaskConfig::default(),
@@ -93,9 +128,35 @@ impl Default for LoaderConfig {
     }
 }
 
+impl LoaderConfig {
+    /// Every rule the settings must follow, as one message: the partition,
+    /// the tasks (not empty, none twice), the draws per sample, the image
+    /// size and the prefetch depth. [`SaQaDataset::new`] checks it, so
+    /// every front end refuses the same settings with the same words.
+    pub fn check(&self) -> Result<(), String> {
+        Partition::new(self.partition.rank, self.partition.world_size)?;
+        crate::tasks::check_task_list(&self.tasks)?;
+        crate::tasks::check_per_sample(self.per_sample)?;
+        if let Some((w, h)) = self.image_size
+            && !((1..=MAX_IMAGE_SIDE).contains(&w) && (1..=MAX_IMAGE_SIDE).contains(&h))
+        {
+            return Err(format!(
+                "image_size ({w}, {h}): each side must be 1 to {MAX_IMAGE_SIDE} pixels"
+            ));
+        }
+        if self.prefetch == 0 {
+            return Err("prefetch 0: the loader decodes at least one item ahead".to_string());
+        }
+        Ok(())
+    }
+}
+
 /// Why the loader could not make an item.
 #[derive(Debug, thiserror::Error)]
 pub enum LoaderError {
+    /// The settings break a rule (see [`LoaderConfig::check`]).
+    #[error("{0}")]
+    Config(String),
     /// The keyframe could not be built (tables, sensor files, lanes).
     #[error(transparent)]
     Source(#[from] SourceError),
@@ -198,25 +259,26 @@ impl SaQaDataset {
         templates: Arc<Templates>,
         scenes: &[String],
         config: LoaderConfig,
-    ) -> Self {
-        let samples = crate::source::split_samples(&db, scenes, (0, 1)).samples;
-        SaQaDataset {
+    ) -> Result<Self, LoaderError> {
+        config.check().map_err(LoaderError::Config)?;
+        let samples = crate::source::split_samples(&db, scenes, crate::source::Shard::ALL).samples;
+        Ok(SaQaDataset {
             db,
             openlane,
             templates,
             samples,
             config,
             order_cache: std::sync::Mutex::new(None),
-        }
+        })
     }
 
     /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
     pub fn len(&self) -> usize {
         let total = self.total_slots();
-        let (rank, world) = self.shard();
-        if rank >= world {
-            return 0;
-        }
+        let Partition {
+            rank,
+            world_size: world,
+        } = self.config.partition;
         total / world + usize::from(rank < total % world)
     }
 
@@ -227,7 +289,7 @@ impl SaQaDataset {
 
     /// Slots in one epoch over all ranks: samples x tasks x draws per sample.
     pub fn total_slots(&self) -> usize {
-        self.samples.len() * self.config.tasks.len() * self.config.per_sample.max(1)
+        self.samples.len() * self.config.tasks.len() * self.config.per_sample
     }
 
     /// The dataset's sample tokens, in (scene name, timestamp) order.
@@ -235,19 +297,17 @@ impl SaQaDataset {
         &self.samples
     }
 
-    /// How the dataset draws and shards.
+    /// How the dataset draws and partitions.
     pub fn config(&self) -> &LoaderConfig {
         &self.config
     }
 
-    /// (rank, world size) with a world of at least 1 and a rank inside it
-    /// (a rank past the world sees nothing).
-    fn shard(&self) -> (usize, usize) {
-        let (rank, world) = self.config.shard;
-        (rank, world.max(1))
+    /// (rank, world size), checked when the dataset was made.
+    fn partition(&self) -> (usize, usize) {
+        (self.config.partition.rank, self.config.partition.world_size)
     }
 
-    /// The epoch's order of all (sample, task) slots, before sharding
+    /// The epoch's order of all (sample, task) slots, before partitioning
     /// (computed once per epoch and shared).
     fn order(&self, epoch: u64) -> Arc<Vec<usize>> {
         let mut cache = self
@@ -287,7 +347,7 @@ impl SaQaDataset {
     /// Slot `index` of `epoch` up to its images: the pair made and its
     /// prompts laid out, nothing decoded yet.
     fn prepare_at(&self, epoch: u64, index: usize) -> Result<Planned, LoaderError> {
-        let (rank, world) = self.shard();
+        let (rank, world) = self.partition();
         let order = self.order(epoch);
         let len = self.len();
         let Some(&slot) = order.get(index * world + rank).filter(|_| index < len) else {
@@ -333,16 +393,16 @@ impl SaQaDataset {
 
     fn prepare_slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Planned, LoaderError> {
         let ntasks = self.config.tasks.len();
-        let per = self.config.per_sample.max(1);
+        let per = self.config.per_sample;
         let (sample, id, k) = (
             &self.samples[slot / (ntasks * per)],
             self.config.tasks[(slot / per) % ntasks],
             slot % per,
         );
-        let options = crate::nuscenes::SceneOptions {
+        let options = crate::nuscenes::KeyframeOptions {
             load_points: self.config.load_points,
         };
-        let mut scene = scene_with_lanes(&self.db, self.openlane.as_deref(), sample, options)?;
+        let mut scene = keyframe_with_lanes(&self.db, self.openlane.as_deref(), sample, options)?;
         let seed = crate::seed::hash64(&[
             &self.config.seed.to_string(),
             &epoch.to_string(),
@@ -416,7 +476,7 @@ impl SaQaDataset {
         let (tx, rx) = sync_channel::<Vec<Result<Slot, LoaderError>>>(1);
         let ds = Arc::clone(self);
         let order = ds.order(epoch);
-        let (rank, world) = ds.shard();
+        let (rank, world) = ds.partition();
         let mine: Vec<(usize, usize)> = if rank < world {
             order
                 .iter()

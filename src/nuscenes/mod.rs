@@ -1,6 +1,6 @@
 //! The nuScenes reader: the 13 tables as typed records, a token index per
 //! table, and the ONE place where global -> ego -> sensor happens
-//! ([`NuScenes::build_scene`]). Lyft Level 5 tables load through the same code.
+//! ([`NuScenes::build_keyframe`]). Lyft Level 5 tables load through the same code.
 
 mod cache;
 mod compact;
@@ -21,6 +21,6 @@ pub use db::{
 };
 pub use error::{LoadError, RecordProblem, SceneError};
 pub use pcd::{RawPoint, encode_pcd_bin, read_pcd_bin};
-pub use scene::{SceneOptions, sweep_points_in_ego};
+pub use scene::{KeyframeOptions, sweep_points_in_ego};
 pub use tables::{Record, TABLE_NAMES};
 pub use token::Token;

@@ -14,7 +14,7 @@ use crate::scene::{
 
 /// What to load besides the annotations.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct SceneOptions {
+pub struct KeyframeOptions {
     /// Read the LIDAR_TOP sweep and move its points into the ego frame.
     pub load_points: bool,
 }
@@ -48,10 +48,10 @@ impl NuScenes {
     }
 
     /// The ego-frame model of one keyframe.
-    pub fn build_scene(
+    pub fn build_keyframe(
         &self,
         sample_token: &str,
-        options: SceneOptions,
+        options: KeyframeOptions,
     ) -> Result<Keyframe, SceneError> {
         let s = self
             .sample_index(sample_token)
@@ -264,7 +264,7 @@ impl NuScenes {
 }
 
 /// Read a sweep's `.pcd.bin` and move its points into the ego frame
-/// (what `SceneOptions::load_points` fills `LidarSweep::points` with).
+/// (what `KeyframeOptions::load_points` fills `LidarSweep::points` with).
 pub fn sweep_points_in_ego(sweep: &LidarSweep) -> Result<Vec<LidarPoint>, SceneError> {
     let ego_from_lidar = sweep.lidar_from_ego.inverse();
     let raw = read_pcd_bin(&sweep.path)?;

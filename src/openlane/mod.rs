@@ -14,10 +14,7 @@
 
 mod frame;
 
-pub use frame::{
-    Frame, FrameLane, RawAnnotation, RawFrame, RawIntrinsic, RawLane, RawMetaData, RawPose,
-    RawScalar, RawSensor, RawTrafficElement,
-};
+pub use frame::{Frame, FrameLane};
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};

@@ -66,6 +66,67 @@ impl TaskId {
     }
 }
 
+/// The most draws of one task on one sample (`per_sample`): more than any
+/// keyframe has distinct choices (a nuScenes keyframe has at most a few
+/// hundred annotations).
+pub const MAX_PER_SAMPLE: usize = 1000;
+
+/// Check a number of draws per task per sample (`per_sample`, `--per-sample`).
+pub fn check_per_sample(per_sample: usize) -> Result<(), String> {
+    if (1..=MAX_PER_SAMPLE).contains(&per_sample) {
+        Ok(())
+    } else {
+        Err(format!(
+            "per_sample {per_sample}: expected 1 to {MAX_PER_SAMPLE} (no keyframe offers more \
+             distinct draws; draws past a sample's choices are skipped as exhausted)"
+        ))
+    }
+}
+
+/// The tasks of a list of codes (`SP-01`, `sp01`, ...), in the list's order:
+/// an unknown code, a task listed twice (the records would share ids) or an
+/// empty list is an error. Every front end parses `--tasks` / `tasks=` here.
+pub fn parse_task_list<S: AsRef<str>>(codes: &[S]) -> Result<Vec<TaskId>, String> {
+    let mut out = Vec::new();
+    for code in codes {
+        let code = code.as_ref();
+        let id = TaskId::from_code(code).ok_or_else(|| {
+            let known: Vec<&str> = TaskId::ALL.iter().map(|t| t.code()).collect();
+            format!(
+                "unknown task {code:?}: expected one of {}",
+                known.join(", ")
+            )
+        })?;
+        check_task_list_entry(&out, id)?;
+        out.push(id);
+    }
+    if out.is_empty() {
+        return Err("no tasks given: name at least one".to_string());
+    }
+    Ok(out)
+}
+
+/// Check a list of tasks built in code: not empty, no task twice.
+pub fn check_task_list(tasks: &[TaskId]) -> Result<(), String> {
+    if tasks.is_empty() {
+        return Err("no tasks given: name at least one".to_string());
+    }
+    for (i, t) in tasks.iter().enumerate() {
+        check_task_list_entry(&tasks[..i], *t)?;
+    }
+    Ok(())
+}
+
+fn check_task_list_entry(before: &[TaskId], id: TaskId) -> Result<(), String> {
+    if before.contains(&id) {
+        Err(format!(
+            "task {id} is listed twice (its records would share ids)"
+        ))
+    } else {
+        Ok(())
+    }
+}
+
 impl std::fmt::Display for TaskId {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.code())

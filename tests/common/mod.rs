@@ -94,7 +94,7 @@ pub fn gen_config(
         tasks: saqa::tasks::TaskId::ALL.to_vec(),
         per_sample,
         seed,
-        shard: saqa::generate::Shard { index: 0, count: 1 },
+        shard: saqa::source::Shard { index: 0, count: 1 },
         out: out.to_path_buf(),
         format: saqa::generate::Format::Jsonl,
         task_config: saqa::tasks::TaskConfig::default(),

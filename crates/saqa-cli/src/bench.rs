@@ -64,7 +64,8 @@ fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
             .clone()
             .unwrap_or_else(|| default_path(&ds.dataroot)),
     )?;
-    let split = saqa::source::split_samples(&db, splits.scenes(&c.split)?, (0, 1));
+    let split =
+        saqa::source::split_samples(&db, splits.scenes(&c.split)?, saqa::source::Shard::ALL);
     if split.scenes_not_in_tables > 0 {
         eprintln!(
             "note: {} scenes of split {:?} are not in the tables",

@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
 use serde::Serialize;
 
 use saqa::eval::input::Problem;
@@ -105,14 +104,8 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             json,
         } => {
             let r = planning::evaluate(&predictions, &gt)?;
-            let want = protocol;
-            if r.protocol.is_some_and(|p| p != want) {
-                bail!(
-                    "{} holds {:?} GT records but --protocol is {want:?}",
-                    gt.display(),
-                    r.protocol.unwrap_or(want)
-                );
-            }
+            planning::check_protocol(&r, &gt.display().to_string(), protocol)
+                .map_err(anyhow::Error::msg)?;
             if json {
                 return print_json(&r);
             }

@@ -2,10 +2,9 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, bail};
-
 use super::dataset::DatasetArgs;
-use saqa::generate::{Format, GenerateConfig, Shard, generate};
+use saqa::generate::{Format, GenerateConfig, generate};
+use saqa::source::Shard;
 use saqa::tasks::{TaskConfig, TaskId, Templates};
 
 #[derive(Debug, clap::Args)]
@@ -62,7 +61,7 @@ pub struct Args {
     #[arg(long, default_value_t = 5)]
     min_lidar_pts: u32,
     /// JPEG quality of rendered images.
-    #[arg(long, default_value_t = 90)]
+    #[arg(long, default_value_t = saqa::generate::DEFAULT_JPEG_QUALITY)]
     jpeg_quality: u8,
     /// Text only: write no images; records of SP-03, SP-04 and SR-03 point at
     /// the original camera images and carry the prompt geometry to draw.
@@ -76,53 +75,34 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(dir) => Templates::load_dir(dir)?,
         None => Templates::bundled()?,
     };
-    let tasks: Vec<TaskId> = if args.tasks.is_empty() {
+    let tasks = if args.tasks.is_empty() {
         TaskId::ALL.to_vec()
     } else {
-        args.tasks
-            .iter()
-            .map(|t| {
-                TaskId::from_code(t)
-                    .with_context(|| format!("unknown task {t:?} (SP-01..SP-04, SR-01..SR-04)"))
-            })
-            .collect::<anyhow::Result<_>>()?
+        saqa::tasks::parse_task_list(&args.tasks).map_err(anyhow::Error::msg)?
     };
-    if !(1..=saqa::generate::MAX_PER_SAMPLE).contains(&args.per_sample) {
-        bail!(
-            "--per-sample {}: expected 1 to {} (no keyframe offers more distinct draws; \
-             draws past a sample's choices are skipped as exhausted)",
-            args.per_sample,
-            saqa::generate::MAX_PER_SAMPLE
-        );
-    }
-    if !(1..=100).contains(&args.jpeg_quality) {
-        bail!("--jpeg-quality must be 1..=100");
-    }
+    // The settings are checked before anything is opened.
+    let mut config = GenerateConfig::new(Vec::new(), args.out.clone());
+    config.tasks = tasks;
+    config.per_sample = args.per_sample;
+    config.seed = args.seed;
+    config.shard = args.shard;
+    config.format = args.format;
+    config.task_config = TaskConfig {
+        min_box_px: args.min_box_px,
+        min_lidar_pts_masked: args.min_lidar_pts,
+        ..TaskConfig::default()
+    };
+    config.jpeg_quality = args.jpeg_quality;
+    config.images = !args.no_images;
+    config.force = args.force;
+    config.image_root = args.image_root.clone();
+    config.check().map_err(anyhow::Error::msg)?;
     let mut options = args.dataset.open_options();
     options.version = Some(ds.version.clone());
     options.openlane = args.openlane.clone();
     options.splits = args.splits.clone();
     let source = saqa::source::Source::open(&options)?;
-    let split_scenes = source.split_scenes(&args.split)?;
-    let config = GenerateConfig {
-        split_scenes,
-        tasks,
-        per_sample: args.per_sample,
-        seed: args.seed,
-        shard: args.shard,
-        out: args.out.clone(),
-        format: args.format,
-        task_config: TaskConfig {
-            min_box_px: args.min_box_px,
-            min_lidar_pts_masked: args.min_lidar_pts,
-            ..TaskConfig::default()
-        },
-        jpeg_quality: args.jpeg_quality,
-        images: !args.no_images,
-        chunk: 64,
-        force: args.force,
-        image_root: args.image_root.clone(),
-    };
+    config.split_scenes = source.split_scenes(&args.split)?;
 
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use super::dataset::DatasetArgs;
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::NuScenes;
 use saqa::openlane::SubsetIndex;
 
 #[derive(Debug, clap::Args)]
@@ -53,37 +53,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             first
         }
     };
-    // Tables-only worlds (`saqa synth --preset trainval`) have no sweep files:
-    // inspect them without points, and say so.
-    let mut scene = db.build_scene(&token, SceneOptions { load_points: false })?;
-    let lidar = saqa::files::regular_file(&scene.lidar.path);
-    if let Err(problem) = lidar
-        && problem != saqa::files::FileProblem::Missing
-    {
-        anyhow::bail!("{}: {problem}", scene.lidar.path.display());
-    }
-    if lidar.is_ok() {
-        scene.lidar.points = Some(saqa::nuscenes::sweep_points_in_ego(&scene.lidar)?);
-    } else {
+    let index = args
+        .openlane
+        .as_deref()
+        .map(SubsetIndex::load)
+        .transpose()?;
+    let inspection = saqa::source::inspect(&db, index.as_ref(), &token)?;
+    // Tables-only worlds (`saqa synth --preset trainval`) have no sweep files.
+    if let Some(path) = &inspection.missing_sweep {
         eprintln!(
             "note: {} does not exist: lidar_points is null",
-            scene.lidar.path.display()
+            path.display()
         );
     }
-    let mut out = saqa::scene::inspect_json(&scene, false);
-    if let Some(root) = &args.openlane {
-        let index = SubsetIndex::load(root)?;
-        scene
-            .camera(saqa::scene::CameraChannel::Front)
-            .context("the sample has no CAM_FRONT, which OpenLane-V2 frames are matched by")?;
-        let lanes = saqa::source::lanes_of(&index, &scene)?;
-        super::print_openlane_notes(&index);
-        match lanes {
-            Some(l) => scene.lanes = l,
-            None => eprintln!("note: OpenLane-V2 index has no frame for this sample"),
-        }
-        out = saqa::scene::inspect_json(&scene, true);
+    if let Some(index) = &index {
+        super::print_openlane_notes(index);
     }
+    if inspection.no_lane_frame {
+        eprintln!("note: OpenLane-V2 index has no frame for this sample");
+    }
+    let out = inspection.json;
     println!("{}", serde_json::to_string_pretty(&out)?);
     Ok(())
 }

@@ -6,7 +6,7 @@ use anyhow::Context;
 
 use super::dataset::DatasetArgs;
 use saqa::generate::stats::read_qa;
-use saqa::generate::{scene_with_lanes, write_atomic};
+use saqa::generate::{keyframe_with_lanes, write_atomic};
 use saqa::show::show_picture;
 
 #[derive(Debug, clap::Args)]
@@ -36,7 +36,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut options = args.dataset.open_options();
     options.openlane = args.openlane.clone();
     let source = saqa::source::Source::open(&options)?;
-    let scene = scene_with_lanes(
+    let scene = keyframe_with_lanes(
         &source.db,
         source.openlane.as_deref(),
         &record.sample_token,
@@ -45,32 +45,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
     // Image paths come from the QA file: they must stay inside the folder of
     // qa.jsonl (rendered) or the dataroot (originals).
-    for i in &record.images {
-        if let Err(problem) = saqa::files::confined(&i.path) {
-            anyhow::bail!(
-                "{}: record {}: image path {:?} of {} {problem}",
-                args.qa.display(),
-                record.id,
-                i.path,
-                i.camera
-            );
-        }
-    }
-    let images: Vec<_> = record
-        .images
-        .iter()
-        .map(|i| {
-            let path = if i.rendered {
-                qa_dir.join(&i.path)
-            } else {
-                source.dataroot.join(&i.path)
-            };
-            saqa::render::read_regular_file(&path)
-                .ok()
-                .and_then(|bytes| image::load_from_memory(&bytes).ok())
-                .map(|img| img.to_rgb8())
-        })
-        .collect();
+    let images = saqa::show::record_images(record, &qa_dir, &source.dataroot)
+        .with_context(|| args.qa.display().to_string())?;
     let missing = images.iter().filter(|i| i.is_none()).count();
     let picture = show_picture(record, &scene, &images);
     let mut png = Vec::new();

@@ -332,7 +332,7 @@ fn a_camera_without_an_intrinsic_is_an_error_not_a_camera_left_out() {
         c["camera_intrinsic"] = serde_json::json!([]);
     });
     let db = NuScenes::load(&root, "v1.0-mini").unwrap();
-    let err = db.build_scene(&token, Default::default()).unwrap_err();
+    let err = db.build_keyframe(&token, Default::default()).unwrap_err();
     assert!(matches!(err, SceneError::NotACamera { .. }), "{err}");
     let err = err.to_string();
     assert!(
@@ -377,7 +377,7 @@ fn a_singular_intrinsic_and_a_zero_image_size_are_errors() {
     let db = NuScenes::load(&root, "v1.0-mini").unwrap();
     let token = db.sample_tokens_sorted()[0].clone();
     let err = db
-        .build_scene(&token, Default::default())
+        .build_keyframe(&token, Default::default())
         .unwrap_err()
         .to_string();
     assert!(

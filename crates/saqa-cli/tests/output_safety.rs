@@ -132,7 +132,7 @@ fn failed_rerun_leaves_the_previous_output_exactly_as_it_was() {
             .unwrap(),
     ) {
         let scene = broken
-            .build_scene(&s.token.to_string(), Default::default())
+            .build_keyframe(&s.token.to_string(), Default::default())
             .unwrap();
         for c in &scene.cameras {
             let _ = std::fs::remove_file(&c.image_path);
@@ -268,12 +268,12 @@ fn per_sample_is_bounded_and_exhausted_draws_are_counted_not_made() {
     let tmp = tempfile::tempdir().unwrap();
     let out: PathBuf = tmp.path().join("out");
     let mut config = small_config(&out);
-    config.per_sample = saqa::generate::MAX_PER_SAMPLE + 1;
+    config.per_sample = saqa::tasks::MAX_PER_SAMPLE + 1;
     let err = generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap_err();
     assert!(matches!(err, GenerateError::Config(_)), "{err}");
 
     // At the bound, SP-02 makes each sample's distinct choices once and counts the rest.
-    config.per_sample = saqa::generate::MAX_PER_SAMPLE;
+    config.per_sample = saqa::tasks::MAX_PER_SAMPLE;
     config.tasks = vec![TaskId::Sp02];
     config.images = false;
     let summary = generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap();

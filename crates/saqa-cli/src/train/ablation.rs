@@ -37,7 +37,7 @@ use saqa::model::GateMode;
 use saqa::model::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
 
 type Result<T, E = TrainError> = std::result::Result<T, E>;
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, NuScenes};
 use saqa::scene::Keyframe;
 use saqa::tasks::{TaskConfig, Templates};
 
@@ -260,7 +260,7 @@ pub fn training_frames(
     let frames = samples
         .par_iter()
         .map(|t| -> Result<Option<FrameBatch>> {
-            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let scene = db.build_keyframe(t, KeyframeOptions { load_points: true })?;
             let mut prompts = Vec::new();
             let mut truths = Vec::new();
             for c in saqa::tasks::candidates(&scene, &TaskConfig::default()) {
@@ -308,7 +308,7 @@ pub fn heldout_frames(
     let frames = samples
         .par_iter()
         .map(|t| -> Result<Option<(FrameBatch, Vec<GroundingRecord>)>> {
-            let scene = db.build_scene(t, SceneOptions { load_points: true })?;
+            let scene = db.build_keyframe(t, KeyframeOptions { load_points: true })?;
             let records = frame_records(&scene, seed, templates, &TaskConfig::default());
             let prompts = records
                 .iter()
@@ -522,8 +522,10 @@ pub fn train(
     let t0 = std::time::Instant::now();
     let templates = Templates::bundled()?;
     let qformer = grounding::config();
-    let train_samples = saqa::source::split_samples(db, train_scenes, (0, 1)).samples;
-    let heldout_samples = saqa::source::split_samples(db, heldout_scenes, (0, 1)).samples;
+    let train_samples =
+        saqa::source::split_samples(db, train_scenes, saqa::source::Shard::ALL).samples;
+    let heldout_samples =
+        saqa::source::split_samples(db, heldout_scenes, saqa::source::Shard::ALL).samples;
     // The benchmark's seed: the first run seed (its records do not depend on the model).
     let bench_seed = tc.seeds.first().copied().unwrap_or(0);
     let train = training_frames(db, &train_samples, qformer.depth_bins)?;

@@ -9,7 +9,7 @@ use std::io::Write;
 use std::time::Instant;
 
 use saqa::nuscenes::map_expansion::MapExpansion;
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, NuScenes};
 use saqa::tasks::{TaskConfig, Templates};
 
 fn write(path: &std::path::Path, lines: impl Iterator<Item = String>) -> anyhow::Result<()> {
@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
     let scenes: Vec<_> = db
         .sample_tokens_sorted()
         .iter()
-        .map(|t| db.build_scene(t, SceneOptions::default()))
+        .map(|t| db.build_keyframe(t, KeyframeOptions::default()))
         .collect::<Result<_, _>>()?;
     let mut rows = Vec::new();
 
@@ -135,7 +135,7 @@ fn main() -> anyhow::Result<()> {
         tasks: saqa::tasks::TaskId::ALL.to_vec(),
         per_sample: 3,
         seed: 0,
-        shard: saqa::generate::Shard { index: 0, count: 1 },
+        shard: saqa::source::Shard { index: 0, count: 1 },
         out: out.clone(),
         format: saqa::generate::Format::Jsonl,
         task_config: TaskConfig::default(),

@@ -10,9 +10,10 @@
 use std::time::Instant;
 
 use rayon::prelude::*;
-use saqa::generate::{Format, GenerateConfig, Shard, generate};
+use saqa::generate::{Format, GenerateConfig, generate};
 use saqa::nuscenes::NuScenes;
 use saqa::openlane::SubsetIndex;
+use saqa::source::Shard;
 use saqa::tasks::{TaskConfig, TaskId, Templates};
 
 fn main() -> anyhow::Result<()> {
@@ -86,7 +87,7 @@ fn main() -> anyhow::Result<()> {
     // The original file of each rendered camera image.
     let mut sources = Vec::new();
     for r in &records {
-        let scene = db.build_scene(&r.sample_token, Default::default())?;
+        let scene = db.build_keyframe(&r.sample_token, Default::default())?;
         for i in r.images.iter().filter(|i| i.rendered) {
             if let Some(c) = scene.cameras.iter().find(|c| c.channel == i.camera) {
                 sources.push(c.image_path.clone());

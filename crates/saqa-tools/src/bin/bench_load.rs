@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use saqa::nuscenes::{NuScenes, SceneOptions};
+use saqa::nuscenes::{KeyframeOptions, NuScenes};
 
 fn median_ms(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -42,7 +42,7 @@ fn main() -> anyhow::Result<()> {
         let tokens = db.sample_tokens_sorted();
         let mut annotations = 0;
         for tok in &tokens {
-            let s = db.build_scene(tok, SceneOptions { load_points })?;
+            let s = db.build_keyframe(tok, KeyframeOptions { load_points })?;
             annotations += s.objects.len();
         }
         build.push(t.elapsed().as_secs_f64() * 1e3);

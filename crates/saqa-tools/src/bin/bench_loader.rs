@@ -31,7 +31,7 @@ fn main() -> anyhow::Result<()> {
         .sample_tokens_sorted()
         .iter()
         .flat_map(|t| {
-            db.build_scene(t, Default::default())
+            db.build_keyframe(t, Default::default())
                 .map(|s| {
                     s.cameras
                         .iter()
@@ -47,7 +47,7 @@ fn main() -> anyhow::Result<()> {
         Arc::new(saqa::tasks::Templates::bundled()?),
         &scenes,
         LoaderConfig::default(),
-    ));
+    )?);
     println!("| epoch | items | seconds | items per second | RSS after (MiB) |");
     println!("|---|---|---|---|---|");
     let mut rates = Vec::new();

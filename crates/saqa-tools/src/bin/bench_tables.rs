@@ -77,7 +77,7 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn boxes(root: &str, version: &str, n: usize, dump: &str) -> anyhow::Result<()> {
-    use saqa::nuscenes::SceneOptions;
+    use saqa::nuscenes::KeyframeOptions;
     let db = NuScenes::load(root, version)?;
     let splits =
         saqa::splits::Splits::load(&saqa::splits::default_path(std::path::Path::new(root)))?;
@@ -101,7 +101,10 @@ fn boxes(root: &str, version: &str, n: usize, dump: &str) -> anyhow::Result<()> 
         let t = Instant::now();
         let mut objects = 0;
         for tok in &picked {
-            objects += db.build_scene(tok, SceneOptions::default())?.objects.len();
+            objects += db
+                .build_keyframe(tok, KeyframeOptions::default())?
+                .objects
+                .len();
         }
         best = best.min(t.elapsed().as_secs_f64());
         std::hint::black_box(objects);
@@ -109,7 +112,7 @@ fn boxes(root: &str, version: &str, n: usize, dump: &str) -> anyhow::Result<()> 
     let config = saqa::tasks::TaskConfig::default();
     let mut samples = Vec::new();
     for tok in &picked {
-        let scene = db.build_scene(tok, SceneOptions::default())?;
+        let scene = db.build_keyframe(tok, KeyframeOptions::default())?;
         let mut boxes = serde_json::Map::new();
         for o in &scene.objects {
             for (cam, r) in &o.boxes_2d {

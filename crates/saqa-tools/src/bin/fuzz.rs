@@ -24,7 +24,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use saqa::nuscenes::map_expansion::MapExpansion;
-use saqa::nuscenes::{LoadOptions, NuScenes, SceneOptions, TableCache};
+use saqa::nuscenes::{KeyframeOptions, LoadOptions, NuScenes, TableCache};
 use saqa::tasks::{TaskConfig, Templates};
 
 const TARGETS: [&str; 7] = [
@@ -224,7 +224,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
         .sample_tokens_sorted()
         .iter()
         .take(8)
-        .map(|t| db.build_scene(t, SceneOptions::default()))
+        .map(|t| db.build_keyframe(t, KeyframeOptions::default()))
         .collect::<Result<_, _>>()?;
     std::fs::create_dir_all(work)?;
     Ok(match name {
@@ -251,7 +251,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
                         },
                     )?;
                     for t in db.sample_tokens_sorted() {
-                        db.build_scene(&t, SceneOptions::default())?;
+                        db.build_keyframe(&t, KeyframeOptions::default())?;
                     }
                     Ok(())
                 }),
@@ -333,7 +333,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
             let all: Vec<_> = db
                 .sample_tokens_sorted()
                 .iter()
-                .map(|t| db.build_scene(t, SceneOptions::default()))
+                .map(|t| db.build_keyframe(t, KeyframeOptions::default()))
                 .collect::<Result<_, _>>()?;
             let mut gts = Vec::new();
             for (i, s) in all.iter().enumerate() {
@@ -414,7 +414,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
                 tasks: saqa::tasks::TaskId::ALL.to_vec(),
                 per_sample: 1,
                 seed: 0,
-                shard: saqa::generate::Shard { index: 0, count: 1 },
+                shard: saqa::source::Shard { index: 0, count: 1 },
                 out: out.clone(),
                 format: saqa::generate::Format::Jsonl,
                 task_config: TaskConfig::default(),

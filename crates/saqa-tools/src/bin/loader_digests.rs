@@ -43,11 +43,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &scenes,
         LoaderConfig {
             seed,
-            shard: (rank as usize, world as usize),
+            partition: saqa::loader::Partition::new(rank as usize, world as usize)?,
             image_size,
             ..LoaderConfig::default()
         },
-    );
+    )?;
     for i in 0..(n as usize).min(ds.len()) {
         let item = ds.item(epoch, i)?;
         let mut k = Vec::new();

@@ -30,7 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             prefetch: 16,
             ..LoaderConfig::default()
         },
-    ));
+    )?);
     let t0 = std::time::Instant::now();
     let mut items = 0;
     for e in 0..epochs {
