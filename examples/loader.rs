@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use saqa::loader::{LoaderConfig, SaQaDataset};
+use saqa::loader::{LoaderConfig, SaqaDataset};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
@@ -14,7 +14,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             partition: saqa::loader::Partition::new(rank, 2)?,
             ..LoaderConfig::default()
         };
-        let ds = Arc::new(SaQaDataset::new(
+        let ds = Arc::new(SaqaDataset::new(
             Arc::new(db),
             Some(Arc::new(lanes)),
             Arc::new(saqa::tasks::Templates::bundled()?),

@@ -125,7 +125,7 @@ def main():
     if rank == 0:
         bench = saqa.bench.grounding(db, "val")
         frames = {}
-        val = saqa.Dataset(db, "val", tasks=["SP-02"], image_size=IMAGE)
+        val = saqa.SaqaDataset(db, "val", tasks=["SP-02"], image_size=IMAGE)
         for i in range(len(val)):
             it = val[i]
             frames.setdefault(it["sample_token"], it)

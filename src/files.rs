@@ -149,3 +149,30 @@ mod confinement_tests {
         assert!(plain_name("boston-seaport") && !plain_name("../x") && !plain_name("a/b"));
     }
 }
+
+/// A file that could not be read, or JSON in it that could not be parsed:
+/// the error every reader shares (tables, splits, OpenLane-V2, maps), so a
+/// file's problem reads the same wherever it is found.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    /// The file (or folder) could not be read.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid JSON, or not of the expected structure.
+    #[error("{}:{line}:{column}: {message}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// Line of the error in the file, counted from 1.
+        line: usize,
+        /// Column of the error in its line, counted from 1.
+        column: usize,
+        /// The parser's message, without the location.
+        message: String,
+    },
+}

@@ -16,7 +16,7 @@
 //! // The bundled example data, with its lanes and splits.
 //! let source = saqa::Source::open(&saqa::OpenOptions::default())?;
 //! let scenes = source.split_scenes("train")?;
-//! let dataset = saqa::SaQaDataset::new(
+//! let dataset = saqa::SaqaDataset::new(
 //!     source.db.clone(),
 //!     source.openlane.clone(),
 //!     Arc::new(saqa::Templates::bundled()?),
@@ -72,7 +72,7 @@ pub mod tasks;
 
 // The surface most programs need, at the root.
 pub use generate::{GenerateConfig, QaRecord, Summary, generate};
-pub use loader::{Item, LoaderConfig, LoaderError, Partition, SaQaDataset, Slot};
+pub use loader::{Item, LoaderConfig, LoaderError, Partition, SaqaDataset, Slot};
 pub use nuscenes::NuScenes;
 pub use scene::{CameraChannel, DetectionClass, DistanceRange, Keyframe};
 pub use source::{OpenOptions, Shard, Source};

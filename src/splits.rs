@@ -17,6 +17,9 @@ use crate::openlane::SubsetIndex;
 /// Why a splits file could not be read, or a split is not in it.
 #[derive(Debug, thiserror::Error)]
 pub enum SplitError {
+    /// A file could not be read, or its JSON not parsed.
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// The splits file does not exist.
     #[error(
         "{}: no split file. Give a splits file, a JSON object of scene-name lists \
@@ -28,26 +31,6 @@ pub enum SplitError {
     Missing {
         /// Where the file was looked for.
         path: PathBuf,
-    },
-    /// The splits file could not be read.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying I/O error.
-        source: std::io::Error,
-    },
-    /// The splits file is not valid JSON.
-    #[error("{}:{line}:{column}: {message}", path.display())]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// Line of the error, 1-based.
-        line: usize,
-        /// Column of the error, 1-based.
-        column: usize,
-        /// serde_json's message, without its location.
-        message: String,
     },
     /// The JSON is not an object of scene-name lists (or holds no list).
     #[error("{}: {message}", path.display())]
@@ -100,15 +83,15 @@ impl Splits {
                     path: path.to_path_buf(),
                 }
             } else {
-                SplitError::Io {
+                SplitError::File(crate::files::FileError::Io {
                     path: path.to_path_buf(),
                     source,
-                }
+                })
             }
         })?;
         let value: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
             let at = crate::json_location::JsonLocation::from(&e);
-            SplitError::Json {
+            crate::files::FileError::Json {
                 path: path.to_path_buf(),
                 line: at.line,
                 column: at.column,

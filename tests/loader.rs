@@ -7,14 +7,14 @@ use std::collections::BTreeSet;
 use std::sync::Arc;
 
 use saqa::generate::PromptGeometry;
-use saqa::loader::{Item, LoaderConfig, LoaderError, MAX_IMAGE_SIDE, Partition, SaQaDataset};
+use saqa::loader::{Item, LoaderConfig, LoaderError, MAX_IMAGE_SIDE, Partition, SaqaDataset};
 use saqa::tasks::{TaskId, Templates};
 
-fn dataset(config: LoaderConfig) -> Arc<SaQaDataset> {
+fn dataset(config: LoaderConfig) -> Arc<SaqaDataset> {
     let (db, index) = common::fixture_world();
     let scenes = vec!["synth-0001".to_string(), "synth-0003".to_string()];
     Arc::new(
-        SaQaDataset::new(
+        SaqaDataset::new(
             Arc::new(db),
             Some(Arc::new(index)),
             Arc::new(Templates::bundled().unwrap()),
@@ -257,7 +257,7 @@ fn bad_loader_settings_are_refused_not_clamped() {
     let (db, index) = (Arc::new(db), Some(Arc::new(index)));
     let templates = Arc::new(Templates::bundled().unwrap());
     let scenes = vec!["synth-0001".to_string()];
-    let make = |config: LoaderConfig| match SaQaDataset::new(
+    let make = |config: LoaderConfig| match SaqaDataset::new(
         Arc::clone(&db),
         index.clone(),
         Arc::clone(&templates),

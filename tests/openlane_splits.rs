@@ -103,7 +103,7 @@ fn malformed_split_file_is_reported() {
     std::fs::write(&p, r#"{"train": ["scene-1",}"#).unwrap();
     assert!(matches!(
         Splits::load(&p).unwrap_err(),
-        SplitError::Json { line: 1, .. }
+        SplitError::File(saqa::files::FileError::Json { line: 1, .. })
     ));
 }
 

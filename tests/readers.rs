@@ -136,7 +136,13 @@ fn malformed_json_names_file_and_line() {
     lines[3].pop();
     std::fs::write(&path, lines.join("\n")).unwrap();
     let (err, text) = load_err(&tmp);
-    assert!(matches!(err, LoadError::Json { line: 5, .. }), "{text}");
+    assert!(
+        matches!(
+            err,
+            LoadError::File(saqa::files::FileError::Json { line: 5, .. })
+        ),
+        "{text}"
+    );
     assert!(text.contains("sample_data.json:5:"), "{text}");
 }
 
@@ -225,7 +231,8 @@ fn bad_quaternion_is_reported() {
     });
     let (err, text) = load_err(&tmp);
     assert!(
-        matches!(err, LoadError::Json { .. }) && text.contains("calibrated_sensor.json:"),
+        matches!(err, LoadError::File(saqa::files::FileError::Json { .. }))
+            && text.contains("calibrated_sensor.json:"),
         "{text}"
     );
 }

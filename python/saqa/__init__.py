@@ -2,7 +2,7 @@
 
     import saqa
     db = saqa.NuScenes()                      # the bundled example data
-    ds = saqa.Dataset(db, split="train", seed=0)
+    ds = saqa.SaqaDataset(db, split="train", seed=0)
     item = ds[0]                              # dict: question, answer, images, points, ...
     saqa.generate("saqa-out", split="train")  # the same files as `saqa generate`
     saqa.eval.grounding("preds.jsonl", bench="bench.jsonl")
@@ -18,7 +18,7 @@ from typing import Any, Iterable, Sequence
 from . import _saqa
 from ._saqa import SaqaError
 
-__all__ = ["NuScenes", "Dataset", "SaqaError", "generate", "export", "gallery", "bench", "eval", "__version__"]
+__all__ = ["NuScenes", "SaqaDataset", "SaqaError", "generate", "export", "gallery", "bench", "eval", "__version__"]
 __version__ = _saqa.__version__
 
 
@@ -83,11 +83,11 @@ class NuScenes:
         return self._native.report()
 
 
-class Dataset:
+class SaqaDataset:
     """The on-the-fly SA-QA loader over a split, map-style.
 
     Item i of epoch e is a pure function of (seed, e, i, rank, world_size),
-    exactly as the Rust loader's `SaQaDataset::item`. Every index yields an
+    exactly as the Rust loader's `SaqaDataset::item`. Every index yields an
     item: a slot whose pair cannot be made (no lanes, no candidate, no arrow
     fits) is served by the next makeable slot of the same rank, so an epoch's
     items are the makeable pairs, a few served twice. `image_size=(w, h)`

@@ -10,10 +10,13 @@
 Under `torchrun` the rank and world size come from `torch.distributed`
 (or pass them): rank r serves a disjoint part of every epoch, and the ranks
 together serve the whole epoch. Each epoch's order is shuffled by saqa from
-(seed, epoch), so use a sequential sampler (the default with shuffle=False).
-`even=True` gives every rank the same length (floor of slots / world size),
-which DDP needs to keep its ranks in step; it leaves out at most
-world_size - 1 slots of an epoch (different ones each epoch).
+(seed, epoch), so use a sequential sampler (the default with shuffle=False);
+a `DistributedSampler` would divide the epoch a second time and is refused.
+With an initialised process group every rank gets the same length (floor of
+slots / world size), which DDP needs to keep its ranks in step (unequal
+lengths hang the job at the last batch); it leaves out at most
+world_size - 1 slots of an epoch, different ones each epoch. `even=False`
+asks for the ranks' own lengths instead (they differ by at most one).
 
 In a DataLoader worker each batch is decoded straight into a shared-memory
 segment that the worker reuses once the main process has freed every tensor
@@ -38,11 +41,11 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import Dataset, NuScenes
+from . import NuScenes, SaqaDataset as _Native, SaqaError
 
 
 class SaqaDataset(torch.utils.data.Dataset):
-    """Map-style dataset: item i of the current epoch (see `saqa.Dataset`).
+    """Map-style dataset: item i of the current epoch (see `saqa.SaqaDataset`).
 
     The epoch lives in a shared-memory tensor, so `set_epoch` in the main
     process reaches DataLoader workers, persistent ones included, whatever
@@ -60,18 +63,21 @@ class SaqaDataset(torch.utils.data.Dataset):
         rank: int | None = None,
         world_size: int | None = None,
         load_points: bool = True,
-        even: bool = False,
+        even: bool | None = None,
     ):
+        dist = torch.distributed
+        distributed = dist.is_available() and dist.is_initialized()
         if rank is None or world_size is None:
-            dist = torch.distributed
-            if dist.is_available() and dist.is_initialized():
+            if distributed:
                 rank = dist.get_rank() if rank is None else rank
                 world_size = dist.get_world_size() if world_size is None else world_size
             else:
                 rank = 0 if rank is None else rank
                 world_size = 1 if world_size is None else world_size
+        if even is None:
+            even = distributed  # DDP needs equal lengths on every rank
         self.rank, self.world_size, self.even = int(rank), int(world_size), bool(even)
-        self.dataset = Dataset(
+        self.dataset = _Native(
             NuScenes() if db is None else db,
             split=split,
             seed=seed,
@@ -92,6 +98,16 @@ class SaqaDataset(torch.utils.data.Dataset):
         return int(self._epoch[0])
 
     def __len__(self) -> int:
+        # A DistributedSampler asks for the length first (in its constructor
+        # and in each __iter__): refuse it there, before it shards anything.
+        caller = sys._getframe(1).f_locals.get("self")
+        if isinstance(caller, torch.utils.data.DistributedSampler):
+            raise SaqaError(
+                "saqa.torch.SaqaDataset already gives each rank its own part of every epoch "
+                f"(rank {self.rank} of {self.world_size}); a DistributedSampler would divide it "
+                "again, so each rank would see a 1/world_size^2 share. Use the DataLoader's "
+                "default sequential sampler (shuffle=False): saqa shuffles every epoch itself."
+            )
         if self.even:
             return self.dataset.total_slots // self.world_size
         return len(self.dataset)
@@ -105,6 +121,25 @@ class SaqaDataset(torch.utils.data.Dataset):
         # nothing (torch would otherwise copy every batch into a fresh one).
         in_worker = torch.utils.data.get_worker_info() is not None
         return self.dataset.get_many(self.epoch, indices, alloc=_segments().acquire if in_worker else None)
+
+
+def _shared_storage(nbytes: int):
+    """A fresh shared-memory storage of `nbytes` (public API only)."""
+    return torch.UntypedStorage(nbytes).share_memory_()
+
+
+def _use_count_available() -> bool:
+    """Whether this torch has the storage use count, and it counts as saqa expects."""
+    count = getattr(torch._C, "_storage_Use_Count", None)
+    if count is None:
+        return False
+    try:
+        s = torch.UntypedStorage(8)
+        before = count(s._cdata)
+        t = torch.empty(0, dtype=torch.uint8).set_(s)
+        return count(s._cdata) == before + 1 and t is not None
+    except Exception:
+        return False
 
 
 class _Segments:
@@ -127,14 +162,17 @@ class _Segments:
 
     When no segment is free (the main process holds many batches) the batch
     goes into a fresh segment that is not kept, as torch's own workers do.
-    Without torch's storage use count (a private API) nothing is recycled."""
+    The worker-side check needs torch's storage use count,
+    `torch._C._storage_Use_Count`, the one private torch API saqa touches;
+    it is probed once, and where a torch lacks it nothing is recycled (every
+    batch goes into a fresh segment, correct but slower)."""
 
     CAPACITY = 4
 
     def __init__(self):
         self.pid = os.getpid()
         self.lock = threading.Lock()  # a dataset wrapper may make batches in threads
-        self.recycle = hasattr(torch._C, "_storage_Use_Count")
+        self.recycle = _use_count_available()
         self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
         self.storages: list = [None] * self.CAPACITY
         if self.recycle:
@@ -169,10 +207,10 @@ class _Segments:
                 k = (fits or empty or free)[0]
                 if not fits:
                     self.storages[k] = None  # unmapped before the new one is made
-                    self.storages[k] = torch.UntypedStorage._new_shared(size)
+                    self.storages[k] = _shared_storage(size)
                 storage = self.storages[k]
             else:
-                storage = torch.UntypedStorage._new_shared(size)
+                storage = _shared_storage(size)
             return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
 
     def slot_of(self, storage) -> int | None:

@@ -15,7 +15,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use saqa::loader::{Item, LoaderConfig, SaQaDataset};
+use saqa::loader::{Item, LoaderConfig, SaqaDataset};
 use saqa::source::{OpenOptions, Source};
 use saqa::tasks::{TaskId, Templates};
 
@@ -237,7 +237,7 @@ impl NuScenes {
 /// The on-the-fly loader over a split: item = f(seed, epoch, index).
 #[pyclass(frozen, module = "saqa._saqa")]
 struct Dataset {
-    inner: Arc<SaQaDataset>,
+    inner: Arc<SaqaDataset>,
 }
 
 #[pymethods]
@@ -268,7 +268,7 @@ impl Dataset {
             ..LoaderConfig::default()
         };
         let templates = Templates::bundled().map_err(py_err)?;
-        let inner = SaQaDataset::new(
+        let inner = SaqaDataset::new(
             Arc::clone(&db.source.db),
             db.source.openlane.clone(),
             Arc::new(templates),

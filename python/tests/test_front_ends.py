@@ -127,11 +127,11 @@ LOADER_CASES = [
 
 @pytest.mark.parametrize("name,kwargs,words", LOADER_CASES, ids=[c[0] for c in LOADER_CASES])
 def test_loader_settings_refused_with_the_libraries_words(name, kwargs, words, db):
-    message = python_error(lambda: saqa.Dataset(db, split="train", **kwargs))
+    message = python_error(lambda: saqa.SaqaDataset(db, split="train", **kwargs))
     assert message.startswith(words), f"{name}: {message!r}"
 
 
 def test_loader_and_generate_share_the_task_rule(db, saqa_bin, tmp_path):
-    message = python_error(lambda: saqa.Dataset(db, split="train", tasks=["SP-01", "SP-01"]))
+    message = python_error(lambda: saqa.SaqaDataset(db, split="train", tasks=["SP-01", "SP-01"]))
     err = cli_error(saqa_bin, ["generate", "--split", "train", "--tasks", "SP-01,SP-01", "--out", tmp_path / "o"], tmp_path)
     assert message in err, err

@@ -25,7 +25,7 @@ def test_items_equal_the_rust_loader(db, digests_bin, seed, epoch, rank, world, 
     _, out, _ = run(args, cwd=ROOT)
     expected = [json.loads(line) for line in out.splitlines()]
     assert len(expected) == n
-    ds = saqa.Dataset(db, "train", seed=seed, rank=rank, world_size=world, image_size=size)
+    ds = saqa.SaqaDataset(db, "train", seed=seed, rank=rank, world_size=world, image_size=size)
     for i, want in enumerate(expected):
         got = ds.get(epoch, i)
         for key in ("id", "index", "task", "question", "answer", "target"):
@@ -39,7 +39,7 @@ def test_items_equal_the_rust_loader(db, digests_bin, seed, epoch, rank, world, 
 
 
 def test_every_index_yields_an_item_and_skips_are_served_by_another(db):
-    ds = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    ds = saqa.SaqaDataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
     skipped = [i for i in range(len(ds)) if ds.skip_reason(i) is not None]
     assert skipped, "the example data has slots that cannot be made"
     for i in skipped[:5]:
@@ -52,7 +52,7 @@ def test_every_index_yields_an_item_and_skips_are_served_by_another(db):
 
 
 def test_epochs_redraw_and_set_epoch_selects_one(db):
-    ds = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    ds = saqa.SaqaDataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
     a = [ds[i]["id"] for i in range(8)]
     ds.set_epoch(1)
     b = [ds[i]["id"] for i in range(8)]
@@ -62,7 +62,7 @@ def test_epochs_redraw_and_set_epoch_selects_one(db):
 
 
 def test_dataset_pickles_and_reopens(db):
-    ds = saqa.Dataset(db, "train", seed=4, image_size=(64, 36))
+    ds = saqa.SaqaDataset(db, "train", seed=4, image_size=(64, 36))
     ds.set_epoch(3)
     again = pickle.loads(pickle.dumps(ds))
     assert len(again) == len(ds) and again.epoch == 3
@@ -73,7 +73,7 @@ def test_dataset_pickles_and_reopens(db):
 
 def test_image_size_gives_the_shape_and_keeps_the_prompt_visible(db):
     w, h = 448, 252
-    ds = saqa.Dataset(db, "train", seed=0, tasks=["SP-03", "SP-04"], image_size=(w, h), load_points=False)
+    ds = saqa.SaqaDataset(db, "train", seed=0, tasks=["SP-03", "SP-04"], image_size=(w, h), load_points=False)
     seen = {"SP-03": 0, "SP-04": 0}
     for i in range(len(ds)):
         item = ds[i]
@@ -99,11 +99,11 @@ def test_image_size_gives_the_shape_and_keeps_the_prompt_visible(db):
 
 def test_bad_arguments_raise_saqa_error_with_a_one_string_constructor(db):
     with pytest.raises(saqa.SaqaError, match="no split"):
-        saqa.Dataset(db, "nope")
+        saqa.SaqaDataset(db, "nope")
     with pytest.raises(saqa.SaqaError, match="unknown task"):
-        saqa.Dataset(db, "train", tasks=["SP-09"])
+        saqa.SaqaDataset(db, "train", tasks=["SP-09"])
     with pytest.raises(saqa.SaqaError, match="rank"):
-        saqa.Dataset(db, "train", rank=2, world_size=2)
+        saqa.SaqaDataset(db, "train", rank=2, world_size=2)
     e = saqa.SaqaError("a message")
     assert isinstance(e, ValueError) and str(type(e)(str(e))) == "a message"
     with pytest.raises(saqa.SaqaError, match="not a folder"):

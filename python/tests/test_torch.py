@@ -60,7 +60,7 @@ def test_workers_give_the_same_batches_as_the_main_process(db, workers, context)
         assert all(torch.equal(a, b) for a, b in zip(pts0, pts1))
     # Persistent workers saw set_epoch: epoch 1 is epoch 1's items, not epoch 0's again.
     assert got[0][0] != got[1][0]
-    ds = saqa.Dataset(db, "train", seed=2, image_size=SIZE)
+    ds = saqa.SaqaDataset(db, "train", seed=2, image_size=SIZE)
     assert got[1][0] == [ds.get(1, i)["id"] for i in FIRST]
 
 
@@ -382,6 +382,21 @@ def test_collate_shapes(db):
     assert batch["num_points"].tolist() == [len(p) for p in batch["points"]]
 
 
+def test_without_a_process_group_ranks_keep_their_own_lengths_unless_asked(db):
+    a = make(db, rank=0, world_size=3, tasks=["SP-02"])
+    assert not a.even and len(a) == len(a.dataset)
+    assert make(db, rank=0, world_size=3, even=False).even is False
+
+
+def test_a_distributed_sampler_around_a_saqa_dataset_is_refused(db):
+    ds = make(db, rank=0, world_size=2)
+    with pytest.raises(saqa.SaqaError, match="DistributedSampler would divide it again"):
+        torch.utils.data.DistributedSampler(ds, num_replicas=2, rank=0)
+    # len() itself, and the DataLoader's own sampler, are fine.
+    assert len(ds) > 0
+    assert len(list(torch.utils.data.SequentialSampler(ds))) == len(ds)
+
+
 def test_even_ranks_have_equal_lengths(db):
     a = make(db, rank=0, world_size=3, even=True)
     b = make(db, rank=2, world_size=3, even=True)
@@ -396,7 +411,7 @@ dist.init_process_group("gloo")
 ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=0, image_size=(64, 36), load_points=False)
 ids = [ds[i]["id"] for i in range(len(ds))]
 with open(f"{sys.argv[1]}/rank{dist.get_rank()}.json", "w") as f:
-    json.dump({"rank": ds.rank, "world": ds.world_size, "ids": ids}, f)
+    json.dump({"rank": ds.rank, "world": ds.world_size, "even": ds.even, "len": len(ds), "ids": ids}, f)
 dist.barrier()
 dist.destroy_process_group()
 """
@@ -410,9 +425,11 @@ def test_torchrun_ranks_are_disjoint_and_together_the_epoch(db, tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     ranks = [json.loads((tmp_path / f"rank{r}.json").read_text()) for r in (0, 1)]
     assert [r["rank"] for r in ranks] == [0, 1] and all(r["world"] == 2 for r in ranks)
+    # Under DDP the ranks' lengths are equal without being asked (unequal ones hang DDP).
+    assert all(r["even"] for r in ranks) and ranks[0]["len"] == ranks[1]["len"]
     a, b = set(ranks[0]["ids"]), set(ranks[1]["ids"])
     assert a.isdisjoint(b)
-    one = saqa.Dataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
+    one = saqa.SaqaDataset(db, "train", seed=0, image_size=(64, 36), load_points=False)
     makeable = {one[i]["id"] for i in range(len(one)) if one.skip_reason(i) is None}
     assert a | b == makeable
     assert len(ranks[0]["ids"]) + len(ranks[1]["ids"]) == one.total_slots

@@ -8,24 +8,24 @@
 //! reshuffles the order, from a per-epoch seed `hash(seed, epoch)`. Partitioned:
 //! rank r of a world of size w sees indices r, r + w, r + 2w, ... of the
 //! epoch's order, so data-parallel trainers get disjoint parts. Parallel and
-//! bounded: [`SaQaDataset::epoch`] decodes and renders one batch of
+//! bounded: [`SaqaDataset::epoch`] decodes and renders one batch of
 //! `prefetch` items at a time on the rayon pool, at most two batches ahead of
 //! the consumer, so memory stays flat however long it runs.
 //!
 //! A slot whose pair cannot be made (no lanes, no candidate, no arrow fits)
-//! is [`Slot::Skipped`] by [`SaQaDataset::get`] and left out by
-//! [`SaQaDataset::epoch`]. [`SaQaDataset::item`], for map-style datasets
+//! is [`Slot::Skipped`] by [`SaqaDataset::get`] and left out by
+//! [`SaqaDataset::epoch`]. [`SaqaDataset::item`], for map-style datasets
 //! where every index must yield an item, serves such an index with the next
 //! makeable slot of the same rank (wrapping): an epoch's items are then the
 //! makeable pairs, each rank's a disjoint subset, a few served twice.
 //!
 //! ```no_run
-//! use saqa::loader::{LoaderConfig, SaQaDataset};
+//! use saqa::loader::{LoaderConfig, SaqaDataset};
 //! let db = saqa::nuscenes::NuScenes::load("fixtures/nuscenes", "v1.0-mini")?;
 //! let lanes = saqa::openlane::SubsetIndex::load("fixtures/openlane".as_ref())?;
 //! let scenes = vec!["synth-0001".to_string(), "synth-0002".to_string()];
 //! let templates = saqa::tasks::Templates::bundled()?;
-//! let ds = std::sync::Arc::new(SaQaDataset::new(db.into(), Some(lanes.into()), templates.into(), &scenes, LoaderConfig::default())?);
+//! let ds = std::sync::Arc::new(SaqaDataset::new(db.into(), Some(lanes.into()), templates.into(), &scenes, LoaderConfig::default())?);
 //! for batch in ds.epoch(0).batches(8).take(2) {
 //!     for item in batch? {
 //!         println!("{} {}: {} -> {}", item.task, item.sample_token, item.question, item.answer);
@@ -131,7 +131,7 @@ impl Default for LoaderConfig {
 impl LoaderConfig {
     /// Every rule the settings must follow, as one message: the partition,
     /// the tasks (not empty, none twice), the draws per sample, the image
-    /// size and the prefetch depth. [`SaQaDataset::new`] checks it, so
+    /// size and the prefetch depth. [`SaqaDataset::new`] checks it, so
     /// every front end refuses the same settings with the same words.
     pub fn check(&self) -> Result<(), String> {
         Partition::new(self.partition.rank, self.partition.world_size)?;
@@ -239,7 +239,7 @@ pub struct Item {
 }
 
 /// A dataset view over the samples of some scenes.
-pub struct SaQaDataset {
+pub struct SaqaDataset {
     db: Arc<NuScenes>,
     openlane: Option<Arc<SubsetIndex>>,
     templates: Arc<Templates>,
@@ -249,7 +249,7 @@ pub struct SaQaDataset {
     order_cache: std::sync::Mutex<Option<(u64, Arc<Vec<usize>>)>>,
 }
 
-impl SaQaDataset {
+impl SaqaDataset {
     /// The samples of `scenes` (by name; names not in the tables are left out), in (scene, time) order.
     /// The database, lanes and templates are shared (several datasets, e.g.
     /// train and val, can stand on one loaded database).
@@ -262,7 +262,7 @@ impl SaQaDataset {
     ) -> Result<Self, LoaderError> {
         config.check().map_err(LoaderError::Config)?;
         let samples = crate::source::split_samples(&db, scenes, crate::source::Shard::ALL).samples;
-        Ok(SaQaDataset {
+        Ok(SaqaDataset {
             db,
             openlane,
             templates,
@@ -364,7 +364,7 @@ impl SaQaDataset {
         self.prepare(epoch, index)?.render()
     }
 
-    /// [`SaQaDataset::item`] up to its images: the item is chosen, its pair
+    /// [`SaqaDataset::item`] up to its images: the item is chosen, its pair
     /// made and its prompts laid out; [`Prepared::render`] or
     /// [`Prepared::render_into`] then decodes and draws the cameras. A
     /// batch can so learn its image sizes before any pixel is decoded, and
@@ -533,7 +533,7 @@ struct Source {
 }
 
 /// An item chosen and its prompts laid out, its images not yet decoded
-/// (from [`SaQaDataset::prepare`]).
+/// (from [`SaqaDataset::prepare`]).
 #[derive(Debug, Clone)]
 pub struct Prepared {
     item: Item,
@@ -677,7 +677,7 @@ fn draw_scaled<C>(
     crate::render::draw_geometry(img, geometry, (sx, sy), &style);
 }
 
-/// Items of one epoch (see [`SaQaDataset::epoch`]).
+/// Items of one epoch (see [`SaqaDataset::epoch`]).
 pub struct EpochIter {
     rx: Receiver<Vec<Result<Slot, LoaderError>>>,
     buffer: std::collections::VecDeque<Result<Slot, LoaderError>>,

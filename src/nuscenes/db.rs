@@ -37,15 +37,15 @@ impl<T: Record> Table<T> {
                     table: T::TABLE,
                 }
             } else {
-                LoadError::Io {
+                LoadError::File(crate::files::FileError::Io {
                     path: path.clone(),
                     source,
-                }
+                })
             }
         })?;
         let records: Vec<T> = serde_json::from_slice(&bytes).map_err(|e| {
             let at = JsonLocation::from(&e);
-            LoadError::Json {
+            crate::files::FileError::Json {
                 path: path.clone(),
                 line: at.line,
                 column: at.column,
@@ -315,13 +315,13 @@ impl NuScenes {
         let dataroot = dataroot.as_ref().to_path_buf();
         let dir = dataroot.join(version);
         if !dir.is_dir() {
-            return Err(LoadError::Io {
+            return Err(LoadError::File(crate::files::FileError::Io {
                 path: dir,
                 source: std::io::Error::new(
                     std::io::ErrorKind::NotFound,
                     "no such table folder (expected DATAROOT/VERSION, e.g. v1.0-trainval)",
                 ),
-            });
+            }));
         }
         for table in TABLE_NAMES {
             let path = dir.join(format!("{table}.json"));

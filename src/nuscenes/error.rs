@@ -8,15 +8,9 @@ use crate::geometry::RotationError;
 /// lidar sweep ([`read_pcd_bin`](super::read_pcd_bin)).
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
-    /// A file or folder could not be read (also returned when the `DATAROOT/VERSION` table
-    /// folder does not exist).
-    #[error("{path}: {source}")]
-    Io {
-        /// The file or folder that could not be read.
-        path: PathBuf,
-        /// The underlying I/O error.
-        source: std::io::Error,
-    },
+    /// A file could not be read, or its JSON not parsed.
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// A `TABLE.json` file is not in the version folder (`dir` is that folder, `table` the
     /// missing table's name).
     #[error(
@@ -37,19 +31,6 @@ pub enum LoadError {
         path: PathBuf,
         /// What is there instead.
         problem: crate::files::FileProblem,
-    },
-    /// A table is not valid JSON, or a record does not match the schema (a missing field, a
-    /// wrong type, an empty required token, ...).
-    #[error("{path}:{line}:{column}: {message}")]
-    Json {
-        /// The table file.
-        path: PathBuf,
-        /// Line of the error in the file, counted from 1.
-        line: usize,
-        /// Column of the error in its line, counted from 1.
-        column: usize,
-        /// The parser's message, without the location.
-        message: String,
     },
     /// A record parsed but is refused: see [`RecordProblem`].
     #[error("{path}: record {index} (token {token}): {problem}")]

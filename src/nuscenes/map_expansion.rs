@@ -18,26 +18,9 @@ use serde::{Deserialize, Serialize};
 /// Errors reading a map-expansion file ([`MapExpansion::load`]).
 #[derive(Debug, thiserror::Error)]
 pub enum MapError {
-    /// The file could not be read.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The map-expansion file.
-        path: PathBuf,
-        /// The underlying I/O error.
-        source: std::io::Error,
-    },
-    /// The file is not valid JSON, or a layer saqa reads is missing or malformed.
-    #[error("{}:{line}:{column}: {message}", path.display())]
-    Json {
-        /// The map-expansion file.
-        path: PathBuf,
-        /// Line of the error in the file, counted from 1.
-        line: usize,
-        /// Column of the error in its line, counted from 1.
-        column: usize,
-        /// The parser's message, without the location.
-        message: String,
-    },
+    /// A file could not be read, or its JSON not parsed.
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// The file's `version` is below 1.3, or not a version number (`path` is
     /// the file, `found` its version).
     #[error("{}: map expansion version {found:?}; saqa reads 1.3 and later (nuscenes-devkit refuses older files too)", path.display())]
@@ -183,13 +166,13 @@ impl MapExpansion {
     /// Read one map-expansion file.
     pub fn load_file(path: &Path, location: &str) -> Result<Self, MapError> {
         let path = path.to_path_buf();
-        let bytes = std::fs::read(&path).map_err(|source| MapError::Io {
+        let bytes = std::fs::read(&path).map_err(|source| crate::files::FileError::Io {
             path: path.clone(),
             source,
         })?;
         let raw: RawMapExpansion = serde_json::from_slice(&bytes).map_err(|e| {
             let at = JsonLocation::from(&e);
-            MapError::Json {
+            crate::files::FileError::Json {
                 path: path.clone(),
                 line: at.line,
                 column: at.column,

@@ -14,7 +14,7 @@ pub fn read_pcd_bin(path: &Path) -> Result<Vec<RawPoint>, LoadError> {
         path: path.to_path_buf(),
         problem,
     })?;
-    let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+    let bytes = std::fs::read(path).map_err(|source| crate::files::FileError::Io {
         path: path.to_path_buf(),
         source,
     })?;

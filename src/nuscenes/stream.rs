@@ -77,10 +77,10 @@ impl Buffer {
                 Ok(n) => filled += n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
                 Err(source) => {
-                    return Err(LoadError::Io {
+                    return Err(LoadError::File(crate::files::FileError::Io {
                         path: path.to_path_buf(),
                         source,
-                    });
+                    }));
                 }
             }
         }
@@ -114,12 +114,12 @@ impl Buffer {
 
 fn syntax(path: &Path, buf: &Buffer, message: String) -> LoadError {
     let (line, column) = buf.location(buf.pos);
-    LoadError::Json {
+    LoadError::File(crate::files::FileError::Json {
         path: path.to_path_buf(),
         line,
         column,
         message,
-    }
+    })
 }
 
 enum Step {
@@ -130,7 +130,7 @@ enum Step {
 
 /// Parse the JSON array in `path`, handing each record to `sink`; returns the count.
 pub(crate) fn parse_array<S: RowSink>(path: &Path, sink: &mut S) -> Result<usize, LoadError> {
-    let mut file = std::fs::File::open(path).map_err(|source| LoadError::Io {
+    let mut file = std::fs::File::open(path).map_err(|source| crate::files::FileError::Io {
         path: path.to_path_buf(),
         source,
     })?;
@@ -215,7 +215,7 @@ pub(crate) fn parse_array<S: RowSink>(path: &Path, sink: &mut S) -> Result<usize
                 Step::Failed(e) => {
                     let at = JsonLocation::from(&e);
                     let (line0, col0) = buf.location(buf.pos);
-                    return Err(LoadError::Json {
+                    return Err(LoadError::File(crate::files::FileError::Json {
                         path: path.to_path_buf(),
                         line: line0 + at.line - 1,
                         column: if at.line == 1 {
@@ -224,7 +224,7 @@ pub(crate) fn parse_array<S: RowSink>(path: &Path, sink: &mut S) -> Result<usize
                             at.column
                         },
                         message: at.message,
-                    });
+                    }));
                 }
             }
         }

@@ -194,7 +194,7 @@ pub struct FrameLane {
 impl Frame {
     /// Read one frame file and check it ([`Frame::from_raw`]); errors name the file.
     pub fn load(path: &Path) -> Result<Frame, OpenLaneError> {
-        let bytes = std::fs::read(path).map_err(|source| OpenLaneError::Io {
+        let bytes = std::fs::read(path).map_err(|source| crate::files::FileError::Io {
             path: path.to_path_buf(),
             source,
         })?;

@@ -29,26 +29,9 @@ pub const INDEX_FILE: &str = "data_dict_subset_B.json";
 /// Why an OpenLane-V2 index or frame file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum OpenLaneError {
-    /// A file could not be read.
-    #[error("{}: {source}", path.display())]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The underlying I/O error.
-        source: std::io::Error,
-    },
-    /// A file is not JSON of the expected structure.
-    #[error("{}:{line}:{column}: {message}", path.display())]
-    Json {
-        /// The file.
-        path: PathBuf,
-        /// Line of the error, 1-based.
-        line: usize,
-        /// Column of the error, 1-based.
-        column: usize,
-        /// serde_json's message, without its location.
-        message: String,
-    },
+    /// A file could not be read, or its JSON not parsed.
+    #[error(transparent)]
+    File(#[from] crate::files::FileError),
     /// A file parsed but its content is invalid (a split or segment key that is
     /// not a plain folder name, a frame name that is not `<timestamp>.json`, a
     /// timestamp listed twice, a bad pose, matrix, topology or lane).
@@ -73,12 +56,12 @@ pub enum OpenLaneError {
 
 pub(crate) fn json_error(path: &Path, e: serde_json::Error) -> OpenLaneError {
     let at = crate::json_location::JsonLocation::from(&e);
-    OpenLaneError::Json {
+    OpenLaneError::File(crate::files::FileError::Json {
         path: path.to_path_buf(),
         line: at.line,
         column: at.column,
         message: at.message,
-    }
+    })
 }
 
 /// What the frames read so far held that saqa does not use.
@@ -105,7 +88,7 @@ impl SubsetIndex {
     /// Read `root/data_dict_subset_B.json`.
     pub fn load(root: &Path) -> Result<Self, OpenLaneError> {
         let path = root.join(INDEX_FILE);
-        let bytes = std::fs::read(&path).map_err(|source| OpenLaneError::Io {
+        let bytes = std::fs::read(&path).map_err(|source| crate::files::FileError::Io {
             path: path.clone(),
             source,
         })?;

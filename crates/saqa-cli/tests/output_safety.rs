@@ -293,7 +293,11 @@ fn per_sample_is_bounded_and_exhausted_draws_are_counted_not_made() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--per-sample"));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("per_sample 4294967296: expected 1 to 1000"),
+        "{err}"
+    );
 }
 
 #[test]

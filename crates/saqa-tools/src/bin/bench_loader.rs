@@ -7,7 +7,7 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use rayon::prelude::*;
-use saqa::loader::{LoaderConfig, SaQaDataset};
+use saqa::loader::{LoaderConfig, SaqaDataset};
 
 fn rss_mib(field: &str) -> f64 {
     std::fs::read_to_string("/proc/self/status")
@@ -41,7 +41,7 @@ fn main() -> anyhow::Result<()> {
                 .unwrap_or_default()
         })
         .collect();
-    let ds = Arc::new(SaQaDataset::new(
+    let ds = Arc::new(SaqaDataset::new(
         Arc::new(db),
         Some(Arc::new(index)),
         Arc::new(saqa::tasks::Templates::bundled()?),

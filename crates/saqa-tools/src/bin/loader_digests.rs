@@ -9,7 +9,7 @@
 
 use std::sync::Arc;
 
-use saqa::loader::{LoaderConfig, SaQaDataset};
+use saqa::loader::{LoaderConfig, SaqaDataset};
 use saqa::source::{OpenOptions, Source};
 use sha2::{Digest, Sha256};
 
@@ -36,7 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let source = Source::open(&OpenOptions::default())?;
     let scenes = source.split_scenes("train")?;
-    let ds = SaQaDataset::new(
+    let ds = SaqaDataset::new(
         Arc::clone(&source.db),
         source.openlane.clone(),
         Arc::new(saqa::tasks::Templates::bundled()?),

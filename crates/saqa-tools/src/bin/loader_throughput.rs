@@ -1,4 +1,4 @@
-//! Items per second of the native loader (`SaQaDataset::epoch`, one batch of
+//! Items per second of the native loader (`SaqaDataset::epoch`, one batch of
 //! 16 decoded ahead on the rayon pool) on the bundled example data's train
 //! split, for `scripts/bench-python`'s comparison with the Python package.
 //!
@@ -7,7 +7,7 @@
 
 use std::sync::Arc;
 
-use saqa::loader::{LoaderConfig, SaQaDataset};
+use saqa::loader::{LoaderConfig, SaqaDataset};
 use saqa::source::{OpenOptions, Source};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -20,7 +20,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .ok_or("usage: loader_throughput EPOCHS [W H]")?;
     let image_size = (args.len() >= 3).then(|| (args[1] as u32, args[2] as u32));
     let source = Source::open(&OpenOptions::default())?;
-    let ds = Arc::new(SaQaDataset::new(
+    let ds = Arc::new(SaqaDataset::new(
         Arc::clone(&source.db),
         source.openlane.clone(),
         Arc::new(saqa::tasks::Templates::bundled()?),
