@@ -128,6 +128,24 @@ def _shared_storage(nbytes: int):
     return torch.UntypedStorage(nbytes).share_memory_()
 
 
+# The oldest torch on which recycling's accounting is verified (the tests of
+# python/tests/test_torch.py, by scripts/test-torch-versions): on older ones
+# tensors leave a worker by other paths than the storage reducer saqa counts
+# (torch 2.5 overwrote held batches), so there every batch goes into a fresh
+# segment, as torch's own workers do.
+RECYCLE_FROM = (2, 16)
+
+
+def _torch_version() -> tuple[int, int]:
+    major, minor = torch.__version__.split("+")[0].split(".")[:2]
+    return int(major), int(minor)
+
+
+def recycling_supported() -> bool:
+    """Whether DataLoader workers recycle their shared-memory segments on this torch."""
+    return _torch_version() >= RECYCLE_FROM and _use_count_available()
+
+
 def _use_count_available() -> bool:
     """Whether this torch has the storage use count, and it counts as saqa expects."""
     count = getattr(torch._C, "_storage_Use_Count", None)
@@ -164,15 +182,16 @@ class _Segments:
     goes into a fresh segment that is not kept, as torch's own workers do.
     The worker-side check needs torch's storage use count,
     `torch._C._storage_Use_Count`, the one private torch API saqa touches;
-    it is probed once, and where a torch lacks it nothing is recycled (every
-    batch goes into a fresh segment, correct but slower)."""
+    it is probed once, and recycling is on only from torch `RECYCLE_FROM`
+    (see `recycling_supported`); elsewhere every batch goes into a fresh
+    segment, correct but slower."""
 
     CAPACITY = 4
 
     def __init__(self):
         self.pid = os.getpid()
         self.lock = threading.Lock()  # a dataset wrapper may make batches in threads
-        self.recycle = _use_count_available()
+        self.recycle = recycling_supported()
         self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
         self.storages: list = [None] * self.CAPACITY
         if self.recycle:

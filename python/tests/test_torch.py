@@ -23,6 +23,14 @@ SIZE = (96, 54)
 FIRST = list(range(24))
 
 
+# Tests of segment recycling, which is on only where its accounting is verified.
+RECYCLING = pytest.mark.skipif(
+    not saqa.torch.recycling_supported(),
+    reason=f"torch {torch.__version__}: workers recycle no segments before torch "
+    + ".".join(map(str, saqa.torch.RECYCLE_FROM)),
+)
+
+
 def make(db, **kw):
     return saqa.torch.SaqaDataset(db, "train", seed=2, image_size=SIZE, **kw)
 
@@ -86,6 +94,7 @@ def _segment(tensor):
     return os.fstat(fd).st_ino
 
 
+@RECYCLING
 def test_workers_recycle_the_segments_of_batches_the_main_process_freed(db):
     """A worker decodes into the shared segment of a batch the main process
     has dropped instead of a fresh one (whose pages cost more than decoding)."""
@@ -165,6 +174,7 @@ def test_a_batch_the_main_process_holds_is_never_overwritten(db, collate):
         assert torch.equal(view, reference[id][2:4])
 
 
+@RECYCLING
 def test_a_segment_sent_twice_is_recycled_only_when_both_copies_are_freed(db):
     reference = _reference_images(db)
     kept = []
@@ -212,6 +222,7 @@ print(json.dumps(free))
 """
 
 
+@RECYCLING
 def test_a_segment_is_taken_while_a_copy_is_on_its_way_or_its_storage_is_held():
     """Freeing the first of two received copies of a segment does not free
     it while the second is on its way (or held); in the worker, holding the
@@ -229,6 +240,7 @@ def _free_what_was_inherited():
     gc.collect()
 
 
+@RECYCLING
 def test_a_process_forked_from_the_main_process_releases_nothing_it_inherited(db):
     """A child forked while the main process holds batches (say a
     validation DataLoader's workers) inherits their finalizers; its copies
@@ -272,6 +284,7 @@ def _switch_often(_):
     sys.setswitchinterval(1e-6)
 
 
+@RECYCLING
 def test_threads_making_batches_in_one_worker_never_share_a_segment(db):
     ds = _InHalves(make(db))
     reference = _reference_images(db, sampler=None)
@@ -308,6 +321,7 @@ if __name__ == "__main__":
 
 
 @pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
+@RECYCLING
 def test_workers_leave_no_shared_memory_behind_under_the_file_system_strategy(tmp_path):
     """A worker exits through os._exit, so its kept segments are freed by a
     multiprocessing finalizer; torch's shm manager would otherwise keep them
@@ -320,6 +334,7 @@ def test_workers_leave_no_shared_memory_behind_under_the_file_system_strategy(tm
     assert counts[0] == counts[1] == counts[2], counts
 
 
+@RECYCLING
 def test_a_release_that_runs_inside_another_does_not_deadlock():
     """The garbage collector can free a leased storage while a release is
     under way in the same thread (an allocation in it starts a collection)."""

@@ -116,6 +116,7 @@ fn print_openlane_notes(index: &saqa::openlane::SubsetIndex) {
 }
 
 fn main() -> std::process::ExitCode {
+    exit_quietly_on_a_closed_stdout();
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(err) => {
@@ -133,6 +134,25 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+/// `saqa stats qa.jsonl | head`: when the reader of stdout goes away, stop
+/// as `cat` does (the status a shell gives a command SIGPIPE ended, 141)
+/// instead of panicking with a backtrace inside `println!`.
+fn exit_quietly_on_a_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let text = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or_default();
+        if text.starts_with("failed printing to stdout") && text.contains("Broken pipe") {
+            std::process::exit(141);
+        }
+        default(info);
+    }));
 }
 
 fn message(err: &anyhow::Error) -> String {

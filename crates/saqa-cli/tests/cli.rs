@@ -268,3 +268,19 @@ fn missing_split_file_gets_the_flag_advice() {
         "{err}"
     );
 }
+
+#[test]
+fn a_closed_stdout_ends_the_command_quietly_not_with_a_panic() {
+    // `saqa inspect | head -1`: the reader is gone before saqa writes.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_saqa"))
+        .arg("inspect")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.code(), Some(141), "{err}");
+}
