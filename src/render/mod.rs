@@ -5,7 +5,7 @@
 
 mod arrow;
 mod camera_image;
-pub(crate) mod font;
+pub mod font;
 mod mask;
 mod prompts;
 

@@ -15,8 +15,6 @@ mod inspect;
 mod show;
 mod stats;
 mod synth;
-#[cfg(feature = "model")]
-mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -53,7 +51,7 @@ enum Command {
     Stats(stats::Args),
     /// Train the fusion-model demo: image only vs LiDAR injected through the gates.
     #[cfg(feature = "model")]
-    Train(train::Args),
+    Train(saqa_cli::train::Args),
     /// Write the bundled example world (the `fixtures/` folder) in the real formats.
     Synth(synth::Args),
 }
@@ -72,7 +70,7 @@ fn run() -> anyhow::Result<()> {
         Command::Stats(args) => stats::run(args),
         Command::Synth(args) => synth::run(args),
         #[cfg(feature = "model")]
-        Command::Train(args) => train::run(args),
+        Command::Train(args) => saqa_cli::train::run(args),
     }
 }
 
