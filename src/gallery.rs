@@ -165,12 +165,9 @@ fn pair_pictures(
     )?;
     let mut out = Vec::with_capacity(r.images.len() + 1);
     for i in &r.images {
-        crate::files::confined(&i.path).map_err(|p| image_err(&i.path, p.to_string()))?;
-        let file = if i.rendered {
-            qa_dir.join(&i.path)
-        } else {
-            db.dataroot.join(&i.path)
-        };
+        let file = i
+            .file(qa_dir, &db.dataroot)
+            .map_err(|p| image_err(&i.path, p.to_string()))?;
         let camera = scene
             .camera(i.camera)
             .ok_or_else(|| image_err(&i.path, format!("the keyframe has no {}", i.camera)))?;

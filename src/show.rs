@@ -66,24 +66,23 @@ pub fn record_images(
     qa_dir: &std::path::Path,
     dataroot: &std::path::Path,
 ) -> Result<Vec<Option<RgbImage>>, ImagePathError> {
-    for i in &record.images {
-        crate::files::confined(&i.path).map_err(|problem| ImagePathError {
-            id: record.id.clone(),
-            path: i.path.clone(),
-            camera: i.camera,
-            problem,
-        })?;
-    }
-    Ok(record
+    // Every path is checked before any file is read.
+    let files = record
         .images
         .iter()
         .map(|i| {
-            let path = if i.rendered {
-                qa_dir.join(&i.path)
-            } else {
-                dataroot.join(&i.path)
-            };
-            crate::render::read_regular_file(&path)
+            i.file(qa_dir, dataroot).map_err(|problem| ImagePathError {
+                id: record.id.clone(),
+                path: i.path.clone(),
+                camera: i.camera,
+                problem,
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(files
+        .iter()
+        .map(|path| {
+            crate::render::read_regular_file(path)
                 .ok()
                 .and_then(|bytes| image::load_from_memory(&bytes).ok())
                 .map(|img| img.to_rgb8())

@@ -3,9 +3,9 @@
 
 mod common;
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
+use common::write_lines;
 use saqa::bench::grounding::{GroundingRecord, frame_records};
 use saqa::eval::planning::Protocol;
 use saqa::nuscenes::KeyframeOptions;
@@ -26,13 +26,6 @@ fn grounding_bench() -> Vec<GroundingRecord> {
             )
         })
         .collect()
-}
-
-fn write_lines(path: &Path, lines: &[String]) {
-    let mut f = std::fs::File::create(path).unwrap();
-    for l in lines {
-        writeln!(f, "{l}").unwrap();
-    }
 }
 
 /// An independent IoU: the intersection polygon as the hull of A's corners in

@@ -5,22 +5,11 @@ mod common;
 
 use std::collections::BTreeSet;
 
-use common::{fixture_world, gen_config, read_records};
-use saqa::generate::{Format, generate};
+use common::{fixture_world, gen_config, read_records, run_in_pool};
+use saqa::generate::Format;
 use saqa::source::Shard;
-use saqa::tasks::Templates;
 
 const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];
-
-fn run_in_pool(threads: usize, config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
-    let (db, index) = fixture_world();
-    let templates = Templates::bundled().unwrap();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| generate(&db, Some(&index), &templates, config, &|_, _| {}).unwrap())
-}
 
 fn image_bytes(dir: &std::path::Path) -> Vec<(String, Vec<u8>)> {
     let mut v: Vec<_> = std::fs::read_dir(dir.join("images"))

@@ -1,6 +1,8 @@
 //! The Gradual Fusion Q-Former's contract (the book's `docs/src/model.md`), on tiny CPU tensors.
 #![cfg(feature = "model")]
 
+mod common;
+
 use candle_core::{DType, Device, Tensor, Var};
 use candle_nn::{VarBuilder, VarMap};
 use nalgebra::{Isometry3, Vector3};
@@ -515,20 +517,11 @@ fn safetensors_round_trip_gives_identical_outputs() {
     assert_eq!(bits(&before.llm_tokens), bits(&after.llm_tokens));
 }
 
-fn fixtures_db() -> saqa::nuscenes::NuScenes {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures");
-    saqa::nuscenes::NuScenes::load(root.join("nuscenes"), "v1.0-mini").unwrap()
-}
-
-fn samples_of(db: &saqa::nuscenes::NuScenes, scene: &str) -> Vec<String> {
-    saqa::source::split_samples(db, &[scene.to_string()], saqa::source::Shard::ALL).samples
-}
-
 #[test]
 fn prompt_reference_points_project_into_their_box() {
     use saqa::model::grounding::{DEPTHS_M, ray_reference_points};
-    let db = fixtures_db();
-    let token = &samples_of(&db, "synth-0001")[3];
+    let db = common::fixtures_db();
+    let token = &common::samples_of(&db, "synth-0001")[3];
     let scene = db
         .build_keyframe(token, saqa::nuscenes::KeyframeOptions::default())
         .unwrap();

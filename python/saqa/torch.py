@@ -154,8 +154,10 @@ def _use_count_available() -> bool:
     try:
         s = torch.UntypedStorage(8)
         before = count(s._cdata)
-        t = torch.empty(0, dtype=torch.uint8).set_(s)
-        return count(s._cdata) == before + 1 and t is not None
+        view = torch.empty(0, dtype=torch.uint8).set_(s)
+        used = count(s._cdata)  # while `view` lives: one more use
+        del view
+        return used == before + 1
     except Exception:
         return False
 

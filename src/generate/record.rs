@@ -1,6 +1,8 @@
 //! The QA record: one line of `qa.jsonl`. Other tools (eval, stats, show,
 //! training code) read these fields; fields are only ever added.
 
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 
 pub use crate::render::PromptGeometry;
@@ -49,4 +51,19 @@ pub struct ImageRef {
     /// none.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub prompts: Vec<PromptGeometry>,
+}
+
+impl ImageRef {
+    /// The file this image is: `path` under `qa_dir` (the folder of the
+    /// record's `qa.jsonl`) when rendered, under the dataroot otherwise. A
+    /// path that would leave its root is refused, never joined.
+    pub fn file(
+        &self,
+        qa_dir: &Path,
+        dataroot: &Path,
+    ) -> Result<PathBuf, crate::files::PathProblem> {
+        crate::files::confined(&self.path)?;
+        let root = if self.rendered { qa_dir } else { dataroot };
+        Ok(root.join(&self.path))
+    }
 }

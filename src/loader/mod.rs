@@ -275,10 +275,7 @@ impl SaqaDataset {
     /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
     pub fn len(&self) -> usize {
         let total = self.total_slots();
-        let Partition {
-            rank,
-            world_size: world,
-        } = self.config.partition;
+        let (rank, world) = self.partition();
         total / world + usize::from(rank < total % world)
     }
 

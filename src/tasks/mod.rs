@@ -87,23 +87,21 @@ pub fn check_per_sample(per_sample: usize) -> Result<(), String> {
 /// an unknown code, a task listed twice (the records would share ids) or an
 /// empty list is an error. Every front end parses `--tasks` / `tasks=` here.
 pub fn parse_task_list<S: AsRef<str>>(codes: &[S]) -> Result<Vec<TaskId>, String> {
-    let mut out = Vec::new();
-    for code in codes {
-        let code = code.as_ref();
-        let id = TaskId::from_code(code).ok_or_else(|| {
-            let known: Vec<&str> = TaskId::ALL.iter().map(|t| t.code()).collect();
-            format!(
-                "unknown task {code:?}: expected one of {}",
-                known.join(", ")
-            )
-        })?;
-        check_task_list_entry(&out, id)?;
-        out.push(id);
-    }
-    if out.is_empty() {
-        return Err("no tasks given: name at least one".to_string());
-    }
-    Ok(out)
+    let tasks = codes
+        .iter()
+        .map(|code| {
+            let code = code.as_ref();
+            TaskId::from_code(code).ok_or_else(|| {
+                let known: Vec<&str> = TaskId::ALL.iter().map(|t| t.code()).collect();
+                format!(
+                    "unknown task {code:?}: expected one of {}",
+                    known.join(", ")
+                )
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    check_task_list(&tasks)?;
+    Ok(tasks)
 }
 
 /// Check a list of tasks built in code: not empty, no task twice.
@@ -112,19 +110,13 @@ pub fn check_task_list(tasks: &[TaskId]) -> Result<(), String> {
         return Err("no tasks given: name at least one".to_string());
     }
     for (i, t) in tasks.iter().enumerate() {
-        check_task_list_entry(&tasks[..i], *t)?;
+        if tasks[..i].contains(t) {
+            return Err(format!(
+                "task {t} is listed twice (its records would share ids)"
+            ));
+        }
     }
     Ok(())
-}
-
-fn check_task_list_entry(before: &[TaskId], id: TaskId) -> Result<(), String> {
-    if before.contains(&id) {
-        Err(format!(
-            "task {id} is listed twice (its records would share ids)"
-        ))
-    } else {
-        Ok(())
-    }
 }
 
 impl std::fmt::Display for TaskId {

@@ -89,20 +89,44 @@ pub fn gen_config(
     per_sample: usize,
     seed: u64,
 ) -> saqa::generate::GenerateConfig {
+    let scenes = scenes.iter().map(|s| s.to_string()).collect();
     saqa::generate::GenerateConfig {
-        split_scenes: scenes.iter().map(|s| s.to_string()).collect(),
-        tasks: saqa::tasks::TaskId::ALL.to_vec(),
         per_sample,
         seed,
-        shard: saqa::source::Shard { index: 0, count: 1 },
-        out: out.to_path_buf(),
-        format: saqa::generate::Format::Jsonl,
-        task_config: saqa::tasks::TaskConfig::default(),
-        jpeg_quality: 90,
-        images: true,
+        // Small chunks, so that a run of the example data spans several.
         chunk: 7,
-        force: false,
-        image_root: Default::default(),
+        ..saqa::generate::GenerateConfig::new(scenes, out.to_path_buf())
+    }
+}
+
+/// `generate` on the example world in a pool of `threads` threads.
+pub fn run_in_pool(
+    threads: usize,
+    config: &saqa::generate::GenerateConfig,
+) -> saqa::generate::Summary {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    pool.install(|| generate_on_fixtures(config))
+}
+
+/// The example data's database alone.
+pub fn fixtures_db() -> saqa::nuscenes::NuScenes {
+    saqa::nuscenes::NuScenes::load(fixtures().join("nuscenes"), "v1.0-mini").expect("fixtures load")
+}
+
+/// The sample tokens of one scene, in time order.
+pub fn samples_of(db: &saqa::nuscenes::NuScenes, scene: &str) -> Vec<String> {
+    saqa::source::split_samples(db, &[scene.to_string()], saqa::source::Shard::ALL).samples
+}
+
+/// Write `lines` as a JSONL file.
+pub fn write_lines(path: &std::path::Path, lines: &[String]) {
+    use std::io::Write;
+    let mut f = std::fs::File::create(path).unwrap();
+    for l in lines {
+        writeln!(f, "{l}").unwrap();
     }
 }
 

@@ -5,31 +5,9 @@
 #[path = "../../../tests/common/mod.rs"]
 mod common;
 
-use std::io::Write;
-use std::path::Path;
-
-use common::{fixture_world, gen_config, read_records};
-use saqa::generate::generate;
-use saqa::tasks::Templates;
+use common::{gen_config, read_records, run_in_pool, write_lines};
 
 const ALL: [&str; 3] = ["synth-0001", "synth-0002", "synth-0003"];
-
-fn run_in_pool(threads: usize, config: &saqa::generate::GenerateConfig) -> saqa::generate::Summary {
-    let (db, index) = fixture_world();
-    let templates = Templates::bundled().unwrap();
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
-    pool.install(|| generate(&db, Some(&index), &templates, config, &|_, _| {}).unwrap())
-}
-
-fn write_lines(path: &Path, lines: &[String]) {
-    let mut f = std::fs::File::create(path).unwrap();
-    for l in lines {
-        writeln!(f, "{l}").unwrap();
-    }
-}
 
 #[test]
 fn eval_cli_json_keys() {

@@ -9,11 +9,6 @@ mod common;
 
 use saqa_cli::train;
 
-fn fixtures_db() -> saqa::nuscenes::NuScenes {
-    let root = common::fixtures();
-    saqa::nuscenes::NuScenes::load(root.join("nuscenes"), "v1.0-mini").unwrap()
-}
-
 /// A demo world of one train and one val scene, written once for these tests.
 fn demo_world() -> &'static saqa::nuscenes::NuScenes {
     static WORLD: std::sync::OnceLock<(tempfile::TempDir, saqa::nuscenes::NuScenes)> =
@@ -38,10 +33,6 @@ fn demo_world() -> &'static saqa::nuscenes::NuScenes {
         .1
 }
 
-fn samples_of(db: &saqa::nuscenes::NuScenes, scene: &str) -> Vec<String> {
-    saqa::source::split_samples(db, &[scene.to_string()], saqa::source::Shard::ALL).samples
-}
-
 fn base_config(epochs: usize) -> train::ablation::RunConfig {
     train::ablation::RunConfig {
         seed: 5,
@@ -58,7 +49,7 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
     use saqa::model::grounding::loss;
     let db = demo_world();
     let frames =
-        train::ablation::training_frames(db, &samples_of(db, "demo-0001")[..2], 4).unwrap();
+        train::ablation::training_frames(db, &common::samples_of(db, "demo-0001")[..2], 4).unwrap();
     assert!(frames[0].len() >= 3, "a demo frame has several prompts");
     let (_vm, net, mut opt) = train::ablation::model(&base_config(1)).unwrap();
     let before = loss(&net, &frames[0], false).unwrap();
@@ -76,7 +67,7 @@ fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
     use train::ablation::{Row, train_run};
     let db = demo_world();
     let frames =
-        train::ablation::training_frames(db, &samples_of(db, "demo-0001")[..3], 4).unwrap();
+        train::ablation::training_frames(db, &common::samples_of(db, "demo-0001")[..3], 4).unwrap();
     let base = base_config(2);
     let run = |row: Row| train_run(&row.run_config(&base), &frames, &|_| {}).unwrap();
     let image_only = run(Row::ImageOnly);
@@ -147,7 +138,7 @@ fn training_demo_runs_and_reports() {
     // and the gates, the first epoch (image only in both runs) is identical,
     // and the grounding evaluator reading the written files agrees with it.
     use train::ablation::{Row, TrainConfig, train};
-    let db = fixtures_db();
+    let db = common::fixtures_db();
     let tmp = tempfile::tempdir().unwrap();
     let cfg = TrainConfig {
         seeds: vec![3],

@@ -130,20 +130,11 @@ fn main() -> anyhow::Result<()> {
     // SA-QA: 20,000 records from a generated set, each graded against its own answer.
     let out = tmp.join("qa");
     let index = saqa::openlane::SubsetIndex::load(std::path::Path::new("fixtures/openlane"))?;
+    let split_scenes = db.scene.records().iter().map(|s| s.name.clone()).collect();
     let config = saqa::generate::GenerateConfig {
-        split_scenes: db.scene.records().iter().map(|s| s.name.clone()).collect(),
-        tasks: saqa::tasks::TaskId::ALL.to_vec(),
         per_sample: 3,
-        seed: 0,
-        shard: saqa::source::Shard { index: 0, count: 1 },
-        out: out.clone(),
-        format: saqa::generate::Format::Jsonl,
-        task_config: TaskConfig::default(),
         jpeg_quality: 80,
-        images: true,
-        chunk: 64,
-        force: false,
-        image_root: Default::default(),
+        ..saqa::generate::GenerateConfig::new(split_scenes, out.clone())
     };
     saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;
     let records = saqa::generate::stats::read_qa(&out.join("qa.jsonl"))?;

@@ -10,11 +10,10 @@
 use std::time::Instant;
 
 use rayon::prelude::*;
-use saqa::generate::{Format, GenerateConfig, generate};
+use saqa::generate::{GenerateConfig, generate};
 use saqa::nuscenes::NuScenes;
 use saqa::openlane::SubsetIndex;
-use saqa::source::Shard;
-use saqa::tasks::{TaskConfig, TaskId, Templates};
+use saqa::tasks::{TaskId, Templates};
 
 fn main() -> anyhow::Result<()> {
     let repeats: usize = std::env::args()
@@ -28,19 +27,9 @@ fn main() -> anyhow::Result<()> {
     let scenes: Vec<String> = db.scene.records().iter().map(|s| s.name.clone()).collect();
     let tmp = std::env::temp_dir().join(format!("saqa-bench-{}", std::process::id()));
     let config = |tasks: Vec<TaskId>, per_sample| GenerateConfig {
-        split_scenes: scenes.clone(),
         tasks,
         per_sample,
-        seed: 0,
-        shard: Shard { index: 0, count: 1 },
-        out: tmp.clone(),
-        format: Format::Jsonl,
-        task_config: TaskConfig::default(),
-        jpeg_quality: 90,
-        images: true,
-        chunk: 64,
-        force: false,
-        image_root: Default::default(),
+        ..GenerateConfig::new(scenes.clone(), tmp.clone())
     };
     let best = |f: &mut dyn FnMut() -> anyhow::Result<usize>| -> anyhow::Result<(usize, f64)> {
         let mut times = Vec::new();

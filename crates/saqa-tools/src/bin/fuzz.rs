@@ -409,20 +409,11 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
             // generate replaces its own earlier output.
             let out = work.join("generated");
             let index = saqa::openlane::SubsetIndex::load(&fixtures.join("openlane"))?;
+            let split_scenes = db.scene.records().iter().map(|s| s.name.clone()).collect();
             let config = saqa::generate::GenerateConfig {
-                split_scenes: db.scene.records().iter().map(|s| s.name.clone()).collect(),
-                tasks: saqa::tasks::TaskId::ALL.to_vec(),
-                per_sample: 1,
-                seed: 0,
-                shard: saqa::source::Shard { index: 0, count: 1 },
-                out: out.clone(),
-                format: saqa::generate::Format::Jsonl,
-                task_config: TaskConfig::default(),
                 jpeg_quality: 80,
                 images: false,
-                chunk: 64,
-                force: false,
-                image_root: Default::default(),
+                ..saqa::generate::GenerateConfig::new(split_scenes, out.clone())
             };
             saqa::generate::generate(&db, Some(&index), &templates, &config, &|_, _| {})?;
             let qa = work.join("qa.jsonl");
