@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import gc
 import math
 import multiprocessing.util
 import os
@@ -129,10 +130,8 @@ def _shared_storage(nbytes: int):
 
 
 # The oldest torch on which recycling's accounting is verified (the tests of
-# python/tests/test_torch.py, by scripts/test-torch-versions): on older ones
-# tensors leave a worker by other paths than the storage reducer saqa counts
-# (torch 2.5 overwrote held batches), so there every batch goes into a fresh
-# segment, as torch's own workers do.
+# python/tests/test_torch.py, by scripts/test-torch-versions); elsewhere every
+# batch goes into a fresh segment, as torch's own workers do.
 RECYCLE_FROM = (2, 16)
 
 
@@ -143,21 +142,23 @@ def _torch_version() -> tuple[int, int]:
 
 def recycling_supported() -> bool:
     """Whether DataLoader workers recycle their shared-memory segments on this torch."""
-    return _torch_version() >= RECYCLE_FROM and _use_count_available()
+    return _torch_version() >= RECYCLE_FROM and _storages_outlive_their_names()
 
 
-def _use_count_available() -> bool:
-    """Whether this torch has the storage use count, and it counts as saqa expects."""
-    count = getattr(torch._C, "_storage_Use_Count", None)
-    if count is None:
-        return False
+def _storages_outlive_their_names() -> bool:
+    """Whether a storage's Python object lives exactly as long as the storage
+    (while any tensor uses it, and no longer), which a weak reference to it
+    then observes: the behaviour the worker-side check stands on."""
     try:
-        s = torch.UntypedStorage(8)
-        before = count(s._cdata)
-        view = torch.empty(0, dtype=torch.uint8).set_(s)
-        used = count(s._cdata)  # while `view` lives: one more use
+        alias = torch.from_numpy(np.zeros(8, dtype=np.uint8))
+        lease = weakref.ref(alias.untyped_storage())
+        view = alias[2:]
+        del alias
+        gc.collect()
+        held = lease() is not None  # the view still uses it
         del view
-        return used == before + 1
+        gc.collect()
+        return held and lease() is None
     except Exception:
         return False
 
@@ -170,23 +171,29 @@ class _Segments:
     batch), so a worker decodes into one of at most `CAPACITY` segments that
     it keeps. A segment is reused only when nothing on it is alive anywhere:
 
-    - in this worker: the segment's storage has no user but this pool;
-    - in the receiving process: every time the segment's storage leaves the
-      worker through torch's multiprocessing pickler (whatever carries it: a
-      tensor, a view, a tensor subclass, a storage, in any structure a
-      collate_fn builds) `_reduce_storage` counts it in `counts[0, k]`, and
-      the receiver's `_rebuild_leased` counts it in `counts[1, k]` once the
-      storage it rebuilt is freed (with every tensor, view, numpy array or
-      pinned source on it). The segment is free when the two are equal. Each
-      row has one writer (the worker, the receiver), so no count is lost.
+    - in this worker: the pool keeps each segment's storage to itself and
+      hands out an alias of it, a storage of its own on the same memory
+      (`torch.from_numpy`); every tensor, view, numpy array or storage object
+      made from a batch uses the alias, whose Python object lives exactly as
+      long as it is used, so a weak reference to it (the lease) dies when the
+      last user in this worker is gone;
+    - in the receiving process: every time the alias leaves the worker
+      through torch's multiprocessing pickler (whatever carries it: a tensor,
+      a view, a tensor subclass, a storage, in any structure a collate_fn
+      builds) `_reduce_storage` sends the segment's own storage instead and
+      counts it in `counts[0, k]`, and the receiver's `_rebuild_leased`
+      counts it in `counts[1, k]` once the storage it rebuilt is freed (with
+      every tensor, view, numpy array or pinned source on it). The segment is
+      free when the two are equal. Each row has one writer (the worker, the
+      receiver), so no count is lost. Pickling counts before the batch can be
+      dropped, so a batch on its way is never free.
 
     When no segment is free (the main process holds many batches) the batch
     goes into a fresh segment that is not kept, as torch's own workers do.
-    The worker-side check needs torch's storage use count,
-    `torch._C._storage_Use_Count`, the one private torch API saqa touches;
-    it is probed once, and recycling is on only from torch `RECYCLE_FROM`
-    (see `recycling_supported`); elsewhere every batch goes into a fresh
-    segment, correct but slower."""
+    Only public torch APIs are used; the behaviour the lease stands on is
+    probed once, and recycling is on only from torch `RECYCLE_FROM` (see
+    `recycling_supported`); elsewhere every batch goes into a fresh segment,
+    correct but slower."""
 
     CAPACITY = 4
 
@@ -196,6 +203,7 @@ class _Segments:
         self.recycle = recycling_supported()
         self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
         self.storages: list = [None] * self.CAPACITY
+        self.leases: list = [None] * self.CAPACITY
         if self.recycle:
             ForkingPickler.register(torch.UntypedStorage, _reduce_storage)
         # A worker leaves through os._exit, which frees nothing: under the
@@ -204,41 +212,39 @@ class _Segments:
         multiprocessing.util.Finalize(None, _close_segments, exitpriority=-10)
 
     def _free(self, k: int) -> bool:
-        # This process first: a batch being pickled is still alive here, and
-        # pickling counts the segment before the batch is dropped. Alive means
-        # a tensor on the storage (its use count) or a reference to the very
-        # storage object this pool holds (a collate_fn may return it; that
-        # adds to its Python reference count only: the list, `storage`, and
-        # getrefcount's argument make 3).
-        storage = self.storages[k]
-        if storage is not None and (torch._C._storage_Use_Count(storage._cdata) > 1 or sys.getrefcount(storage) > 3):
+        lease = self.leases[k]
+        if lease is not None and lease() is not None:
             return False
         return int(self.counts[0, k]) == int(self.counts[1, k])
 
     def acquire(self, shape):
         """A writable numpy view, of `shape` (uint8), of a free segment."""
         size = math.prod(shape)
-        with self.lock:  # until the view exists, which makes the segment taken
+        with self.lock:  # until the lease exists, which makes the segment taken
             free = [k for k in range(self.CAPACITY) if self.recycle and self._free(k)]
             fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
             empty = [k for k in free if self.storages[k] is None]
-            if free:
-                # A segment of this size, else an unused slot, else one of
-                # another size (an epoch's smaller last batch) is remade.
-                k = (fits or empty or free)[0]
-                if not fits:
-                    self.storages[k] = None  # unmapped before the new one is made
-                    self.storages[k] = _shared_storage(size)
-                storage = self.storages[k]
-            else:
-                storage = _shared_storage(size)
-            return torch.empty(0, dtype=torch.uint8).set_(storage).view(shape).numpy()
+            if not free:
+                return torch.empty(0, dtype=torch.uint8).set_(_shared_storage(size)).view(shape).numpy()
+            # A segment of this size, else an unused slot, else one of
+            # another size (an epoch's smaller last batch) is remade.
+            k = (fits or empty or free)[0]
+            if not fits:
+                self.storages[k] = None  # unmapped before the new one is made
+                self.storages[k] = _shared_storage(size)
+            segment = torch.empty(0, dtype=torch.uint8).set_(self.storages[k]).view(shape)
+            alias = torch.from_numpy(segment.numpy())
+            self.leases[k] = weakref.ref(alias.untyped_storage())
+            return alias.numpy()
 
     def slot_of(self, storage) -> int | None:
-        """The kept segment `storage` is, or None."""
-        ptr = storage.data_ptr()
+        """The kept segment whose current alias `storage` is (or a storage
+        made on all of it while the alias lives), or None."""
+        ptr, size = storage.data_ptr(), storage.nbytes()
         for k, kept in enumerate(self.storages):
-            if kept is not None and kept.data_ptr() == ptr:
+            lease = self.leases[k]
+            alias = lease() if lease is not None else None
+            if alias is not None and kept.data_ptr() == ptr and kept.nbytes() == size:
                 return k
         return None
 
@@ -262,17 +268,18 @@ def _close_segments() -> None:
     global _SEGMENTS
     if _SEGMENTS is not None and _SEGMENTS.pid == os.getpid():
         _SEGMENTS.storages = [None] * _SEGMENTS.CAPACITY
+        _SEGMENTS.leases = [None] * _SEGMENTS.CAPACITY
         _SEGMENTS = None
 
 
 def _reduce_storage(storage):
-    """torch's pickling of a storage for another process, which for a kept
-    segment also counts it as sent."""
-    rebuild, args = reductions.reduce_storage(storage)
+    """torch's pickling of a storage for another process, which for the alias
+    of a kept segment sends the segment itself and counts it as sent."""
     mine = _SEGMENTS is not None and _SEGMENTS.pid == os.getpid()
     slot = _SEGMENTS.slot_of(storage) if mine else None
     if slot is None:
-        return rebuild, args
+        return reductions.reduce_storage(storage)
+    rebuild, args = reductions.reduce_storage(_SEGMENTS.storages[slot])
     with _RELEASE_LOCK:
         _SEGMENTS.counts[0, slot] += 1
     return _rebuild_leased, (rebuild, args, _SEGMENTS.counts, slot)
@@ -320,7 +327,7 @@ def _batch_array(items: list[dict]):
                 return None
     shape = (len(items), n) + first.shape
     tensor = owner.base
-    if isinstance(tensor, torch.Tensor) and tensor.is_shared() and tensor.data_ptr() == start and tuple(tensor.shape) == shape:
+    if isinstance(tensor, torch.Tensor) and tensor.data_ptr() == start and tuple(tensor.shape) == shape:
         return tensor
     return owner.reshape(shape)
 
