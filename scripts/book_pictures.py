@@ -2,6 +2,7 @@
 BOOK/img/tasks/<TASK>_<what>.<ext>, and BOOK/tasks/examples/<TASK>.md with the
 pair's question, answer and pictures. Usage: book_pictures.py QA GALLERY BOOK"""
 
+import html
 import json
 import pathlib
 import re
@@ -15,10 +16,11 @@ def main():
     qa, gallery, book = (pathlib.Path(a) for a in sys.argv[1:4])
     records = {r["id"]: r for r in map(json.loads, qa.read_text().splitlines())}
     page = (gallery / "index.html").read_text()
-    ids = []
-    for name in re.findall(r'src="img/([^"]+)_bev\.png"', page):
-        if name not in ids:
-            ids.append(name)
+    # Each shown pair: its id and the stem of its picture names.
+    pairs = [
+        (html.unescape(id_), stem)
+        for id_, stem in re.findall(r'data-id="([^"]+)".*?src="img/([^"]+)_bev\.png"', page, re.S)
+    ]
     img_dir = book / "img" / "tasks"
     ex_dir = book / "tasks" / "examples"
     for d in (img_dir, ex_dir):
@@ -26,14 +28,14 @@ def main():
             shutil.rmtree(d)
         d.mkdir(parents=True)
     tasks = set()
-    for id_ in ids:
+    for id_, stem in pairs:
         r = records[id_]
         task = r["task"]
         tasks.add(task)
         prompted = {i["camera"] for i in r["images"] if i.get("prompts")}
-        shutil.copy(gallery / "img" / f"{id_}_bev.png", img_dir / f"{task}_bev.png")
+        shutil.copy(gallery / "img" / f"{stem}_bev.png", img_dir / f"{task}_bev.png")
         for cam in CAMERAS:
-            shutil.copy(gallery / "img" / f"{id_}_{cam}.jpg", img_dir / f"{task}_{cam}.jpg")
+            shutil.copy(gallery / "img" / f"{stem}_{cam}.jpg", img_dir / f"{task}_{cam}.jpg")
         cams = "\n".join(
             f'<figure><img src="../img/tasks/{task}_{cam}.jpg" alt="{cam}" width="200">'
             f"<figcaption>{cam}{' (prompt drawn)' if cam in prompted else ''}</figcaption></figure>"
@@ -58,7 +60,7 @@ what the answer names.
     missing = {"SP-01", "SP-02", "SP-03", "SP-04", "SR-01", "SR-02", "SR-03", "SR-04"} - tasks
     if missing:
         sys.exit(f"book-pictures: the gallery had no pair of {sorted(missing)}")
-    print(f"book-pictures: {len(ids)} pairs -> {img_dir}, {ex_dir}")
+    print(f"book-pictures: {len(pairs)} pairs -> {img_dir}, {ex_dir}")
 
 
 if __name__ == "__main__":

@@ -110,26 +110,37 @@ pub fn gallery(
     let records = crate::generate::stats::read_qa(qa)?;
     let qa_dir = qa.parent().map(PathBuf::from).unwrap_or_default();
     let chosen = choose(&records, per_task, seed);
-    let flat: Vec<&QaRecord> = chosen.values().flatten().copied().collect();
-    // Pictures are made before the output folder is touched, so a bad record
-    // leaves the previous gallery as it was.
-    let pictures: Vec<Vec<(String, Vec<u8>)>> = flat
-        .par_iter()
-        .map(|r| pair_pictures(r, &qa_dir, db, openlane))
-        .collect::<Result<_, _>>()?;
+    let pairs: Vec<(String, &QaRecord)> = chosen
+        .iter()
+        .flat_map(|(task, rs)| {
+            rs.iter()
+                .enumerate()
+                .map(move |(n, r)| (picture_stem(*task, n), *r))
+        })
+        .collect();
+    // Pictures are written into the staging folder as they are made (none
+    // is held longer); a bad record drops the staging folder and leaves the
+    // previous gallery as it was.
     let folder = OutputFolder::begin(out, FolderKind::Generated, force)?;
     let img_dir = folder.path().join("img");
     std::fs::create_dir(&img_dir).map_err(|source| crate::output::OutputError {
         path: img_dir.clone(),
         source,
     })?;
-    let mut summary = GallerySummary::default();
-    for files in &pictures {
-        for (name, bytes) in files {
-            write_atomic(&img_dir.join(name), bytes)?;
-            summary.pictures += 1;
-        }
-    }
+    let written: Vec<usize> = pairs
+        .par_iter()
+        .map(|(stem, r)| {
+            let files = pair_pictures(r, stem, &qa_dir, db, openlane)?;
+            for (name, bytes) in &files {
+                write_atomic(&img_dir.join(name), bytes)?;
+            }
+            Ok::<_, GalleryError>(files.len())
+        })
+        .collect::<Result<_, _>>()?;
+    let mut summary = GallerySummary {
+        pictures: written.iter().sum(),
+        ..GallerySummary::default()
+    };
     for (task, rs) in &chosen {
         summary.per_task.insert(*task, rs.len());
         summary.pairs += rs.len();
@@ -140,14 +151,23 @@ pub fn gallery(
     Ok(summary)
 }
 
-/// A picture file name for a record: ids are `<TASK>-<token>-<k>`, plain names.
-fn picture_name(id: &str, what: &str, ext: &str) -> String {
-    format!("{id}_{what}.{ext}")
+/// The start of a shown pair's picture names: its task and its place among
+/// the task's pairs (`SP-01-0003`). Names never come from a record's id,
+/// which may hold anything (`/`, `..`, characters a URL must escape) and
+/// need not be unique.
+fn picture_stem(task: TaskId, n: usize) -> String {
+    format!("{}-{n:04}", task.code())
+}
+
+/// A picture file name of a shown pair.
+fn picture_name(stem: &str, what: &str, ext: &str) -> String {
+    format!("{stem}_{what}.{ext}")
 }
 
 /// The six camera thumbnails and the bird's-eye view of one pair.
 fn pair_pictures(
     r: &QaRecord,
+    stem: &str,
     qa_dir: &Path,
     db: &NuScenes,
     openlane: Option<&SubsetIndex>,
@@ -172,24 +192,28 @@ fn pair_pictures(
             .camera(i.camera)
             .ok_or_else(|| image_err(&i.path, format!("the keyframe has no {}", i.camera)))?;
         let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
-        let mut img = crate::render::read_camera_image(&file, w, h)
-            .map_err(|e| image_err(&i.path, e.message))?;
-        if !i.rendered {
-            // A --no-images run: the prompts are drawn here, as the loader would.
-            crate::render::draw_at_own_size(&mut img, &i.prompts);
-        }
         let th = (u64::from(h) * u64::from(THUMB_W) / u64::from(w.max(1))).max(1) as u32;
-        let thumb =
-            crate::render::resize(&img, (THUMB_W, th)).map_err(|m| image_err(&i.path, m))?;
+        let thumb = if i.rendered {
+            // Decoded at the smallest DCT scale that still covers the thumbnail.
+            crate::render::read_camera_image_resized(&file, w, h, (THUMB_W, th))
+                .map_err(|e| image_err(&i.path, e.message))?
+        } else {
+            // A --no-images run: the prompts are drawn here at full size, as
+            // the loader would, then the picture is made small.
+            let mut img = crate::render::read_camera_image(&file, w, h)
+                .map_err(|e| image_err(&i.path, e.message))?;
+            crate::render::draw_at_own_size(&mut img, &i.prompts);
+            crate::render::resize(&img, (THUMB_W, th)).map_err(|m| image_err(&i.path, m))?
+        };
         let jpeg = crate::render::encode_jpeg(&thumb, 80).map_err(|m| image_err(&i.path, m))?;
-        out.push((picture_name(&r.id, i.camera.name(), "jpg"), jpeg));
+        out.push((picture_name(stem, i.camera.name(), "jpg"), jpeg));
     }
     let bev = crate::show::bird_eye_view(r, &scene);
     let bev = image::imageops::resize(&bev, BEV_W, BEV_W, image::imageops::FilterType::Triangle);
     let mut png = Vec::new();
     bev.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
         .map_err(|e| image_err("bird's-eye view", e.to_string()))?;
-    out.push((picture_name(&r.id, "bev", "png"), png));
+    out.push((picture_name(stem, "bev", "png"), png));
     Ok(out)
 }
 
@@ -307,7 +331,8 @@ fn page(
             rs.len(),
             stats.per_task.get(task).copied().unwrap_or(0)
         );
-        for r in rs {
+        for (n, r) in rs.iter().enumerate() {
+            let stem = picture_stem(*task, n);
             let _ = write!(
                 html,
                 "<article class=\"pair\" data-id=\"{}\"><div class=\"cams\">",
@@ -318,7 +343,7 @@ fn page(
                     let _ = write!(
                         html,
                         "<figure><img loading=\"lazy\" src=\"img/{}\" alt=\"{cam}\"><figcaption>{cam}</figcaption></figure>",
-                        escape(&picture_name(&r.id, cam, "jpg"))
+                        picture_name(&stem, cam, "jpg")
                     );
                 }
             }
@@ -326,7 +351,7 @@ fn page(
                 html,
                 "</div><img class=\"bev\" loading=\"lazy\" src=\"img/{}\" alt=\"bird's-eye view\">\
                  <div class=\"text\"><p class=\"q\">Q: {}</p><p class=\"a\">A: {}</p><p class=\"id\">{}</p></div></article>",
-                escape(&picture_name(&r.id, "bev", "png")),
+                picture_name(&stem, "bev", "png"),
                 escape(&r.question),
                 escape(&r.answer),
                 escape(&r.id)

@@ -57,7 +57,8 @@ fn gallery_shows_per_task_pairs_with_their_pictures_and_escaped_text() {
         .find(|r| r.task == TaskId::Sp03 && html.contains(&r.id))
         .unwrap();
     let cam = sp03.images.iter().find(|i| !i.prompts.is_empty()).unwrap();
-    let thumb = image::open(out.join(format!("img/{}_{}.jpg", sp03.id, cam.camera)))
+    let stem = stem_of(&html, &sp03.id);
+    let thumb = image::open(out.join(format!("img/{stem}_{}.jpg", cam.camera)))
         .unwrap()
         .to_rgb8();
     let red = thumb
@@ -86,4 +87,74 @@ fn a_bad_record_leaves_the_previous_gallery_as_it_was() {
     let e = saqa::gallery::gallery(&bad, &db, Some(&index), &out, 1000, 0, false).unwrap_err();
     assert!(e.to_string().contains("/etc/"), "{e}");
     assert_eq!(common::files_under(&out), before);
+}
+
+/// The picture-name stem of the pair shown for `id` (the first one).
+fn stem_of(html: &str, id: &str) -> String {
+    let at = html
+        .find(&format!("data-id=\"{}\"", saqa::gallery::escape(id)))
+        .unwrap_or_else(|| panic!("{id} is not shown"));
+    let src = &html[at..][html[at..].find("src=\"img/").unwrap() + 9..];
+    src[..src.find('_').unwrap()].to_string()
+}
+
+#[test]
+fn record_ids_never_name_files_so_the_gallery_writes_only_inside_out() {
+    let tmp = tempfile::tempdir().unwrap();
+    run(&tmp.path().join("run"), true);
+    let (db, index) = common::fixture_world();
+    let qa = tmp.path().join("run/qa.jsonl");
+    let mut records = common::read_records(&qa);
+    records.retain(|r| r.task == TaskId::Sp02);
+    records.truncate(5);
+    assert_eq!(records.len(), 5);
+    let victim = tmp.path().join("victim_CAM_FRONT.jpg");
+    std::fs::write(&victim, b"keep me").unwrap();
+    let ids = [
+        "../../victim".to_string(),
+        format!("{}/victim", tmp.path().display()),
+        "a#b?c%d e".to_string(),
+        "same".to_string(),
+        "same".to_string(),
+    ];
+    let lines: Vec<String> = records
+        .iter_mut()
+        .zip(&ids)
+        .map(|(r, id)| {
+            r.id = id.clone();
+            serde_json::to_string(r).unwrap()
+        })
+        .collect();
+    let bad = tmp.path().join("run/ids.jsonl");
+    common::write_lines(&bad, &lines);
+    let out = tmp.path().join("deep/gallery");
+    let s = saqa::gallery::gallery(&bad, &db, Some(&index), &out, 10, 0, false).unwrap();
+    assert_eq!((s.pairs, s.pictures), (5, 35));
+    assert_eq!(std::fs::read(&victim).unwrap(), b"keep me");
+    let outside: Vec<_> = common::files_under(tmp.path())
+        .into_keys()
+        .filter(|f| !f.starts_with("deep/gallery") && !f.starts_with("run"))
+        .collect();
+    assert_eq!(
+        outside,
+        vec![std::path::PathBuf::from("victim_CAM_FRONT.jpg")],
+        "files written outside --out"
+    );
+    let html = std::fs::read_to_string(out.join("index.html")).unwrap();
+    let srcs: Vec<&str> = html
+        .split("src=\"")
+        .skip(1)
+        .map(|t| t.split('"').next().unwrap())
+        .collect();
+    assert_eq!(srcs.len(), 35);
+    let unique: std::collections::BTreeSet<_> = srcs.iter().collect();
+    assert_eq!(unique.len(), 35, "two pairs share a picture");
+    for src in &srcs {
+        assert!(
+            src.bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b"-_./".contains(&b)),
+            "{src} needs URL escaping"
+        );
+        assert!(out.join(src).is_file(), "{src}");
+    }
 }
