@@ -224,8 +224,8 @@ fn planning_gt_as_prediction_scores_zero() {
             .collect();
         let r = eval_planning(&gt, &preds);
         assert_eq!((r.n_valid, r.n_unparsed, r.n_missing), (12, 0, 0));
-        assert_eq!(r.l2.avg, 0.0);
-        assert_eq!(r.collision.avg, 0.0, "{protocol:?}");
+        assert_eq!(r.l2.unwrap().avg, 0.0);
+        assert_eq!(r.collision.unwrap().avg, 0.0, "{protocol:?}");
         if protocol == Protocol::Omnidrive {
             assert_eq!(r.intersection.as_ref().unwrap().avg, 0.0);
         }
@@ -251,7 +251,7 @@ fn planning_catches_leaving_the_road_and_hitting_the_car_ahead() {
     let r = eval_planning(&gt, &off);
     let i = r.intersection.unwrap();
     assert_eq!((i.s2, i.s3), (1.0, 1.0), "{i:?}");
-    assert!(r.l2.s1 > 5.0);
+    assert!(r.l2.unwrap().s1 > 5.0);
     // Driving 3 x faster than the ego runs into the vehicles ahead in its lane.
     let fast: Vec<String> = gt
         .iter()
@@ -273,7 +273,8 @@ fn planning_catches_leaving_the_road_and_hitting_the_car_ahead() {
         .collect();
     let r = eval_planning(&gt, &fast);
     assert_eq!(r.n_valid, 12);
-    assert!(r.collision.s3 > 0.3, "{:?}", r.collision);
+    let c = r.collision.unwrap();
+    assert!(c.s3 > 0.3, "{c:?}");
 }
 
 fn tmp_file(dir: &Path, name: &str, content: &[u8]) -> PathBuf {

@@ -69,11 +69,14 @@ pub struct PlanningReport {
     pub n_unparsed: usize,
     /// GT samples with no prediction at all.
     pub n_missing: usize,
-    /// Mean L2 error over the scored samples, metres (at t: the mean over waypoints 1..2t).
-    pub l2: Horizons,
-    /// Fractions (the table prints percent).
-    pub collision: Horizons,
-    /// `None` when the GT records carry no drivable area.
+    /// Mean L2 error over the scored samples, metres (at t: the mean over
+    /// waypoints 1..2t); `None` when no sample could be scored (never 0,
+    /// which would read as a perfect planner).
+    pub l2: Option<Horizons>,
+    /// Collision rates, fractions (the table prints percent); `None` when no
+    /// sample could be scored.
+    pub collision: Option<Horizons>,
+    /// `None` when the GT records carry no drivable area, or no sample could be scored.
     pub intersection: Option<Horizons>,
     /// Lines and predictions of both files that could not be used, and why.
     pub problems: Vec<Problem>,
@@ -473,8 +476,10 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
             }
             acc.map(|a| a / n as f64)
         };
-        report.l2 = Horizons::from(mean(&|s| s.l2));
-        report.collision = Horizons::from(mean(&|s| s.collision.map(|b| f64::from(u8::from(b)))));
+        report.l2 = Some(Horizons::from(mean(&|s| s.l2)));
+        report.collision = Some(Horizons::from(mean(&|s| {
+            s.collision.map(|b| f64::from(u8::from(b)))
+        })));
         if scored.iter().all(|s| s.intersection.is_some()) {
             report.intersection = Some(Horizons::from(mean(&|s| {
                 s.intersection

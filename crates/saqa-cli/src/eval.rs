@@ -107,38 +107,30 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             planning::check_protocol(&r, &gt.display().to_string(), protocol)
                 .map_err(anyhow::Error::msg)?;
             if json {
-                return print_json(&r);
+                print_json(&r)?;
+                return nothing_scored(&r);
             }
             print_problems(&r.problems);
             println!("| metric | 1s | 2s | 3s | Avg |");
             println!("|---|---|---|---|---|");
-            let l = &r.l2;
-            println!(
-                "| L2 (m) | {:.2} | {:.2} | {:.2} | {:.2} |",
-                l.s1, l.s2, l.s3, l.avg
-            );
-            let c = &r.collision;
-            println!(
-                "| Collision (%) | {:.2} | {:.2} | {:.2} | {:.2} |",
-                100.0 * c.s1,
-                100.0 * c.s2,
-                100.0 * c.s3,
-                100.0 * c.avg
-            );
-            match &r.intersection {
-                Some(i) => println!(
-                    "| Intersection (%) | {:.2} | {:.2} | {:.2} | {:.2} |",
-                    100.0 * i.s1,
-                    100.0 * i.s2,
-                    100.0 * i.s3,
-                    100.0 * i.avg
+            let row = |name: &str, h: Option<&planning::Horizons>, scale: f64| match h {
+                Some(h) => println!(
+                    "| {name} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                    scale * h.s1,
+                    scale * h.s2,
+                    scale * h.s3,
+                    scale * h.avg
                 ),
-                None => println!("| Intersection (%) | - | - | - | - |"),
-            }
+                None => println!("| {name} | - | - | - | - |"),
+            };
+            row("L2 (m)", r.l2.as_ref(), 1.0);
+            row("Collision (%)", r.collision.as_ref(), 100.0);
+            row("Intersection (%)", r.intersection.as_ref(), 100.0);
             println!(
                 "\n{} samples scored, {} unparsed, {} missing",
                 r.n_valid, r.n_unparsed, r.n_missing
             );
+            nothing_scored(&r)?;
         }
         Which::Language {
             predictions,
@@ -191,6 +183,19 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 );
             }
         }
+    }
+    Ok(())
+}
+
+/// A planning evaluation that scored no sample has no L2 or collision rate;
+/// it fails (after its report) so that a script never reads a perfect planner.
+fn nothing_scored(r: &planning::PlanningReport) -> anyhow::Result<()> {
+    if r.n_valid == 0 {
+        anyhow::bail!(
+            "no prediction could be scored ({} unparsed, {} missing): L2 and collision are undefined",
+            r.n_unparsed,
+            r.n_missing
+        );
     }
     Ok(())
 }

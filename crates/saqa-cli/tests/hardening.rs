@@ -212,7 +212,7 @@ fn planning_needs_exactly_six_waypoints_and_a_finite_l2() {
     let r = saqa::eval::planning::evaluate(&preds, &gt_path).unwrap();
     assert_eq!(r.n_valid, 0);
     assert_eq!(r.n_unparsed, 2);
-    assert!(r.l2.avg.is_finite());
+    assert_eq!(r.l2, None);
     assert!(
         r.problems
             .iter()
@@ -581,4 +581,49 @@ fn map_expansion_reads_real_v1_3_quirks_and_refuses_older_versions() {
         err.contains("version \"1.2\"") && err.contains("1.3"),
         "{err}"
     );
+}
+
+#[test]
+fn planning_with_no_scored_sample_has_no_l2_and_fails() {
+    let tmp = tempfile::tempdir().unwrap();
+    let gt = serde_json::json!({
+        "sample_token": "s1", "protocol": "omnidrive",
+        "gt_trajectory": [[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0], [5.0, 0.0], [6.0, 0.0]],
+        "obstacles": [[], [], [], [], [], []], "drivable": null, "boundary": null,
+    });
+    let gt_path = write(tmp.path(), "gt.jsonl", &format!("{gt}\n"));
+    for preds in [
+        "{\"sample_token\": \"s1\", \"prediction\": \"I cannot tell\"}\n",
+        "{\"sample_token\": \"other\", \"trajectory\": [[1,0],[2,0],[3,0],[4,0],[5,0],[6,0]]}\n",
+    ] {
+        let p = write(tmp.path(), "p.jsonl", preds);
+        let r = saqa::eval::planning::evaluate(&p, &gt_path).unwrap();
+        assert_eq!(
+            (r.n_valid, r.l2.as_ref(), r.collision.as_ref()),
+            (0, None, None)
+        );
+        for json in [false, true] {
+            let mut cmd = saqa();
+            cmd.args(["eval", "planning"])
+                .arg(&p)
+                .arg("--gt")
+                .arg(&gt_path);
+            if json {
+                cmd.arg("--json");
+            }
+            let out = cmd.output().unwrap();
+            let (stdout, stderr) = (
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr),
+            );
+            assert!(!out.status.success(), "{stdout}");
+            assert!(stderr.contains("no prediction could be scored"), "{stderr}");
+            if json {
+                let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+                assert!(v["l2"].is_null() && v["collision"].is_null(), "{v}");
+            } else {
+                assert!(stdout.contains("| L2 (m) | - | - | - | - |"), "{stdout}");
+            }
+        }
+    }
 }
