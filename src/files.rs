@@ -54,9 +54,25 @@ pub fn lexical_absolute(path: &Path) -> std::io::Result<PathBuf> {
     Ok(out)
 }
 
+/// The folder a file named by `path` is in: its parent, or `.` for a bare
+/// file name (whose parent is the empty path, which names no folder).
+pub fn folder_of(path: &Path) -> &Path {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_bare_file_name_is_in_the_current_folder() {
+        assert_eq!(folder_of(Path::new("qa.jsonl")), Path::new("."));
+        assert_eq!(folder_of(Path::new("run/qa.jsonl")), Path::new("run"));
+        assert_eq!(folder_of(Path::new("/qa.jsonl")), Path::new("/"));
+    }
 
     #[test]
     fn lexical_absolute_resolves_dots_without_the_file_system() {

@@ -13,7 +13,7 @@
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use rand::SeedableRng;
 use rayon::prelude::*;
@@ -108,7 +108,7 @@ pub fn gallery(
 ) -> Result<GallerySummary, GalleryError> {
     crate::output::refuse_holding_inputs(out, &[qa, &db.dataroot])?;
     let records = crate::generate::stats::read_qa(qa)?;
-    let qa_dir = qa.parent().map(PathBuf::from).unwrap_or_default();
+    let qa_dir = crate::files::folder_of(qa).to_path_buf();
     let chosen = choose(&records, per_task, seed);
     let pairs: Vec<(String, &QaRecord)> = chosen
         .iter()

@@ -15,6 +15,8 @@
 //! with its three points; SR-02's sector tinted; SR-03 a line between the two
 //! objects; SR-04 a cyan line to the future position.
 
+use std::path::{Path, PathBuf};
+
 use image::{Rgb, RgbImage, imageops};
 use imageproc::drawing::{
     draw_filled_circle_mut, draw_hollow_polygon_mut, draw_line_segment_mut, draw_polygon_mut,
@@ -55,6 +57,81 @@ pub struct ImagePathError {
     pub camera: crate::scene::CameraChannel,
     /// How it leaves its root.
     pub problem: crate::files::PathProblem,
+}
+
+/// Why `saqa show` will not write its picture where it was asked to.
+#[derive(Debug, thiserror::Error)]
+pub enum PictureOutError {
+    /// The name does not end in `.png` (the picture is a PNG).
+    #[error("--out {path:?}: the picture is a PNG, so its name must end in .png")]
+    NotPng {
+        /// The destination as given.
+        path: std::path::PathBuf,
+    },
+    /// The destination is one of the inputs, or inside the dataroot.
+    #[error("--out {path:?} is {what}; write the picture elsewhere")]
+    Input {
+        /// The destination as given.
+        path: std::path::PathBuf,
+        /// Which input it is.
+        what: String,
+    },
+    /// Something other than a PNG file stands where the picture would go.
+    #[error("--out {path:?} exists and is not a PNG picture; it is left as it is")]
+    NotAPicture {
+        /// The destination as given.
+        path: std::path::PathBuf,
+    },
+}
+
+/// Check that the picture may be written to `out`: a `.png` name, not the
+/// QA file `qa`, not inside `dataroot` (whose map rasters are PNGs), and not
+/// replacing anything but a PNG file (a camera image, a table or a folder is
+/// never overwritten). Paths are compared after resolving symbolic links.
+pub fn check_picture_out(out: &Path, qa: &Path, dataroot: &Path) -> Result<(), PictureOutError> {
+    if !out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+    {
+        return Err(PictureOutError::NotPng {
+            path: out.to_path_buf(),
+        });
+    }
+    let resolve = |p: &Path| -> Option<PathBuf> {
+        if let Ok(c) = std::fs::canonicalize(p) {
+            return Some(c);
+        }
+        // Not there yet: its folder resolved, then its name.
+        let folder = std::fs::canonicalize(crate::files::folder_of(p)).ok()?;
+        Some(folder.join(p.file_name()?))
+    };
+    let input = |what: String| PictureOutError::Input {
+        path: out.to_path_buf(),
+        what,
+    };
+    if let Some(o) = resolve(out) {
+        if resolve(qa).is_some_and(|q| q == o) {
+            return Err(input(format!("the QA file {}", qa.display())));
+        }
+        if resolve(dataroot).is_some_and(|d| o.starts_with(&d)) {
+            return Err(input(format!("inside the dataroot {}", dataroot.display())));
+        }
+    }
+    match std::fs::symlink_metadata(out) {
+        Err(_) => Ok(()),
+        Ok(m) if m.is_file() && is_png_file(out) => Ok(()),
+        Ok(_) => Err(PictureOutError::NotAPicture {
+            path: out.to_path_buf(),
+        }),
+    }
+}
+
+fn is_png_file(path: &Path) -> bool {
+    use std::io::Read;
+    let mut head = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| head == *b"\x89PNG\r\n\x1a\n")
 }
 
 /// The camera images of `record`, in its `images` order: a rendered image

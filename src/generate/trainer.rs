@@ -345,7 +345,7 @@ pub fn export(
         let path = path.to_path_buf();
         move |source| ExportError::Io { path, source }
     };
-    let qa_dir = qa.parent().unwrap_or(Path::new("."));
+    let qa_dir = crate::files::folder_of(qa);
     let paths = PathMap::new(out, qa_dir, dataroot, image_root).map_err(io(out))?;
     let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
     let mut items = Vec::with_capacity(records.len());

@@ -29,20 +29,30 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let records = read_qa(&args.qa)?;
-    let record = records
-        .iter()
-        .find(|r| r.id == args.id)
+    let mut matching = records.iter().filter(|r| r.id == args.id);
+    let record = matching
+        .next()
         .with_context(|| format!("no record {:?} in {}", args.id, args.qa.display()))?;
+    let more = matching.count();
+    if more > 0 {
+        anyhow::bail!(
+            "{}: {} records have the id {:?}; ids must be unique to name one pair",
+            args.qa.display(),
+            more + 1,
+            args.id
+        );
+    }
     let mut options = args.dataset.open_options();
     options.openlane = args.openlane.clone();
     let source = saqa::source::Source::open(&options)?;
+    saqa::show::check_picture_out(&args.out, &args.qa, &source.dataroot)?;
     let scene = keyframe_with_lanes(
         &source.db,
         source.openlane.as_deref(),
         &record.sample_token,
         Default::default(),
     )?;
-    let qa_dir = args.qa.parent().map(PathBuf::from).unwrap_or_default();
+    let qa_dir = saqa::files::folder_of(&args.qa).to_path_buf();
     // Image paths come from the QA file: they must stay inside the folder of
     // qa.jsonl (rendered) or the dataroot (originals).
     let images = saqa::show::record_images(record, &qa_dir, &source.dataroot)

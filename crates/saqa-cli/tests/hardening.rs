@@ -627,3 +627,73 @@ fn planning_with_no_scored_sample_has_no_l2_and_fails() {
         }
     }
 }
+
+#[test]
+fn show_writes_a_png_only_where_nothing_else_would_be_overwritten() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let run = tmp.path().join("run");
+    let o = saqa()
+        .args(["generate", "--tasks", "SP-02", "--dataroot"])
+        .arg(&root)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let qa = run.join("qa.jsonl");
+    let text = std::fs::read_to_string(&qa).unwrap();
+    let first: serde_json::Value = serde_json::from_str(text.lines().next().unwrap()).unwrap();
+    let id = first["id"].as_str().unwrap().to_string();
+    let show = |qa: &Path, out: &Path| {
+        let o = saqa()
+            .args(["show", &id, "--qa"])
+            .arg(qa)
+            .arg("--dataroot")
+            .arg(&root)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let camera = camera_images(&root).remove(0);
+    let jpeg_named_png = tmp.path().join("photo.png");
+    std::fs::copy(&camera, &jpeg_named_png).unwrap();
+    let map_png = root.join("maps/raster.png");
+    std::fs::create_dir_all(map_png.parent().unwrap()).unwrap();
+    let mut png = Vec::new();
+    image::RgbImage::new(2, 2)
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .unwrap();
+    std::fs::write(&map_png, &png).unwrap();
+    std::fs::create_dir(tmp.path().join("folder.png")).unwrap();
+    let before = files_under(tmp.path());
+    for (out, why) in [
+        (qa.clone(), "must end in .png"),
+        (camera.clone(), "must end in .png"),
+        (tmp.path().join("x.jpg"), "must end in .png"),
+        (jpeg_named_png.clone(), "is not a PNG"),
+        (map_png.clone(), "inside the dataroot"),
+        (tmp.path().join("folder.png"), "is not a PNG"),
+    ] {
+        let (ok, err) = show(&qa, &out);
+        assert!(!ok && err.contains(why), "{}: {err}", out.display());
+    }
+    assert_eq!(files_under(tmp.path()), before, "a refused show wrote");
+    // A fresh name, then the same name again (its own picture is replaced).
+    let picture = tmp.path().join("pair.png");
+    for _ in 0..2 {
+        let (ok, err) = show(&qa, &picture);
+        assert!(ok, "{err}");
+    }
+    assert!(image::open(&picture).is_ok());
+    // Two records with the id: which pair is meant is not guessed.
+    let dup = tmp.path().join("dup.jsonl");
+    std::fs::write(&dup, format!("{0}\n{0}\n", text.lines().next().unwrap())).unwrap();
+    let (ok, err) = show(&dup, &tmp.path().join("dup.png"));
+    assert!(!ok && err.contains("2 records have the id"), "{err}");
+}
