@@ -107,8 +107,24 @@ pub fn gallery(
     force: bool,
 ) -> Result<GallerySummary, GalleryError> {
     crate::output::refuse_holding_inputs(out, &[qa, &db.dataroot])?;
+    crate::output::refuse_inside(out, &db.dataroot)?;
     let records = crate::generate::stats::read_qa(qa)?;
     let qa_dir = crate::files::folder_of(qa).to_path_buf();
+    // Nor may it hold a rendered image of the run (replacing it would delete them).
+    if let (Some(o), Some(q)) = (
+        crate::output::resolved(out),
+        crate::output::resolved(&qa_dir),
+    ) && let Some(i) = records
+        .iter()
+        .flat_map(|r| &r.images)
+        .find(|i| i.rendered && q.join(&i.path).starts_with(&o))
+    {
+        return Err(crate::output::FolderError::HoldsInput {
+            path: out.to_path_buf(),
+            input: qa_dir.join(&i.path),
+        }
+        .into());
+    }
     let chosen = choose(&records, per_task, seed);
     let pairs: Vec<(String, &QaRecord)> = chosen
         .iter()

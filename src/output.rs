@@ -177,6 +177,17 @@ pub enum FolderError {
         /// The input inside it.
         input: PathBuf,
     },
+    /// The destination is inside a folder saqa only reads (the dataroot).
+    #[error(
+        "{}: is inside {}, which this run only reads; saqa writes nothing there, so write to another folder",
+        path.display(), root.display()
+    )]
+    InsideInput {
+        /// The destination.
+        path: PathBuf,
+        /// The folder it is inside.
+        root: PathBuf,
+    },
 }
 
 /// Refuse an output folder `out` that is, or contains, one of `inputs`
@@ -184,13 +195,11 @@ pub enum FolderError {
 /// converts). Paths are compared after resolving symbolic links where they
 /// exist, else lexically.
 pub fn refuse_holding_inputs(out: &Path, inputs: &[&Path]) -> Result<(), FolderError> {
-    let resolve =
-        |p: &Path| std::fs::canonicalize(p).or_else(|_| crate::files::lexical_absolute(p));
-    let Ok(o) = resolve(out) else { return Ok(()) };
+    let Some(o) = resolved(out) else {
+        return Ok(());
+    };
     for input in inputs {
-        if let Ok(i) = resolve(input)
-            && i.starts_with(&o)
-        {
+        if resolved(input).is_some_and(|i| i.starts_with(&o)) {
             return Err(FolderError::HoldsInput {
                 path: out.to_path_buf(),
                 input: input.to_path_buf(),
@@ -198,6 +207,34 @@ pub fn refuse_holding_inputs(out: &Path, inputs: &[&Path]) -> Result<(), FolderE
         }
     }
     Ok(())
+}
+
+/// Refuse an output folder `out` inside `root`, a folder the run only reads
+/// (a dataroot), compared as [`refuse_holding_inputs`] does.
+pub fn refuse_inside(out: &Path, root: &Path) -> Result<(), FolderError> {
+    match (resolved(out), resolved(root)) {
+        (Some(o), Some(r)) if o.starts_with(&r) => Err(FolderError::InsideInput {
+            path: out.to_path_buf(),
+            root: root.to_path_buf(),
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// `path` absolute, with symbolic links resolved in the part of it that
+/// exists (the rest, not there yet, joined lexically); `None` when even that
+/// cannot be worked out.
+pub fn resolved(path: &Path) -> Option<PathBuf> {
+    let abs = crate::files::lexical_absolute(path).ok()?;
+    let mut rest = Vec::new();
+    let mut at = abs.as_path();
+    loop {
+        if let Ok(c) = std::fs::canonicalize(at) {
+            return Some(rest.iter().rev().fold(c, |p, name| p.join(name)));
+        }
+        rest.push(at.file_name()?.to_os_string());
+        at = at.parent()?;
+    }
 }
 
 /// An exclusive lock on `<parent>/.<name>.lock`, removed when released.

@@ -255,6 +255,7 @@ fn export_of_a_run_names_the_same_images_and_text_as_generate() {
             &exp_dir,
             Some(&ImageRoot::Absolute),
             false,
+            false,
         )
         .unwrap();
         assert_eq!(summary.records, records.len());
@@ -301,6 +302,7 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
         &tmp.path().join("x"),
         None,
         false,
+        false,
     );
     assert!(matches!(e, Err(ExportError::NotATrainerFormat)), "{e:?}");
     let text = std::fs::read_to_string(&qa).unwrap();
@@ -308,7 +310,7 @@ fn export_refuses_jsonl_and_paths_leaving_their_root() {
     let bad_qa = tmp.path().join("bad.jsonl");
     std::fs::write(&bad_qa, bad).unwrap();
     let out = tmp.path().join("y");
-    let e = export(&bad_qa, &dataroot, Format::Qwen, &out, None, false).unwrap_err();
+    let e = export(&bad_qa, &dataroot, Format::Qwen, &out, None, false, false).unwrap_err();
     let msg = e.to_string();
     assert!(
         msg.contains("bad.jsonl:1") && msg.contains("../../etc/"),
@@ -325,7 +327,7 @@ fn export_or_gallery_into_the_run_folder_is_refused_and_the_run_kept() {
     let before = common::files_under(&run_dir);
     let dataroot = common::fixtures().join("nuscenes");
     let qa = run_dir.join("qa.jsonl");
-    let e = export(&qa, &dataroot, Format::Qwen, &run_dir, None, true).unwrap_err();
+    let e = export(&qa, &dataroot, Format::Qwen, &run_dir, None, true, false).unwrap_err();
     assert!(e.to_string().contains("which this run reads"), "{e}");
     let (db, index) = common::fixture_world();
     let e = saqa::gallery::gallery(&qa, &db, Some(&index), &run_dir, 2, 0, true).unwrap_err();
@@ -347,4 +349,196 @@ fn export_or_gallery_into_the_run_folder_is_refused_and_the_run_kept() {
         before,
         "the run is untouched"
     );
+}
+
+#[test]
+fn export_never_replaces_a_folder_holding_the_runs_images_or_inside_the_dataroot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    run(&run_dir, Format::Jsonl, None);
+    let before = common::files_under(&run_dir);
+    assert!(before.keys().any(|p| p.starts_with("images")));
+    let dataroot = tmp.path().join("nuscenes");
+    common::copy_tree(&common::fixtures().join("nuscenes"), &dataroot);
+    let data_before = common::files_under(&dataroot);
+    let qa = run_dir.join("qa.jsonl");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Qwen,
+        &run_dir.join("images"),
+        None,
+        true,
+        false,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("which this run reads"), "{e}");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Qwen,
+        &dataroot.join("samples"),
+        None,
+        true,
+        false,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("only reads"), "{e}");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Qwen,
+        &dataroot.join("new"),
+        None,
+        true,
+        false,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("only reads"), "{e}");
+    let db = saqa::nuscenes::NuScenes::load(&dataroot, "v1.0-mini").unwrap();
+    let e =
+        saqa::gallery::gallery(&qa, &db, None, &run_dir.join("images"), 2, 0, true).unwrap_err();
+    assert!(e.to_string().contains("which this run reads"), "{e}");
+    let e =
+        saqa::gallery::gallery(&qa, &db, None, &dataroot.join("samples"), 2, 0, true).unwrap_err();
+    assert!(e.to_string().contains("only reads"), "{e}");
+    assert_eq!(common::files_under(&run_dir), before);
+    assert_eq!(common::files_under(&dataroot), data_before);
+    // A new folder inside the run is fine: it holds none of the run's files.
+    export(
+        &qa,
+        &dataroot,
+        Format::Qwen,
+        &run_dir.join("qwen"),
+        None,
+        false,
+        false,
+    )
+    .unwrap();
+}
+
+#[test]
+fn exported_image_paths_that_do_not_resolve_are_an_error_unless_allowed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    run(&run_dir, Format::Jsonl, None);
+    let dataroot = common::fixtures().join("nuscenes");
+    let qa = run_dir.join("qa.jsonl");
+    // OUT reached through a symbolic link: the lexical paths lead elsewhere.
+    std::fs::create_dir_all(tmp.path().join("elsewhere/deep")).unwrap();
+    std::os::unix::fs::symlink(tmp.path().join("elsewhere/deep"), tmp.path().join("link")).unwrap();
+    let via_link = tmp.path().join("link/exp");
+    let e = export(
+        &qa,
+        &dataroot,
+        Format::Sharegpt,
+        &via_link,
+        None,
+        false,
+        false,
+    )
+    .unwrap_err();
+    assert!(
+        matches!(e, ExportError::Unresolved { .. }) && e.to_string().contains("no such file"),
+        "{e}"
+    );
+    assert!(!via_link.exists(), "nothing written on error");
+    // With the paths resolved the other way (absolute), the same OUT works.
+    export(
+        &qa,
+        &dataroot,
+        Format::Sharegpt,
+        &via_link,
+        Some(&ImageRoot::Absolute),
+        false,
+        false,
+    )
+    .unwrap();
+    // An image root that is not a folder.
+    for root in [tmp.path().join("absent"), qa.clone()] {
+        let e = export(
+            &qa,
+            &dataroot,
+            Format::Qwen,
+            &tmp.path().join("q"),
+            Some(&ImageRoot::Dir(root)),
+            false,
+            false,
+        )
+        .unwrap_err();
+        assert!(matches!(e, ExportError::ImageRoot { .. }), "{e}");
+    }
+    // A missing image, in every layout; allowed, it is counted.
+    let rendered = common::files_under(&run_dir.join("images"))
+        .into_keys()
+        .next()
+        .unwrap();
+    std::fs::remove_file(run_dir.join("images").join(&rendered)).unwrap();
+    for format in [Format::Llava, Format::Sharegpt, Format::Qwen] {
+        let out = tmp.path().join(format!("m-{}", format.name()));
+        let e = export(&qa, &dataroot, format, &out, None, false, false).unwrap_err();
+        assert!(
+            e.to_string().contains(&*rendered.to_string_lossy()),
+            "{}: {e}",
+            format.name()
+        );
+        let s = export(&qa, &dataroot, format, &out, None, false, true).unwrap();
+        assert_eq!(s.unresolved, 1, "{}", format.name());
+    }
+}
+
+#[test]
+fn qa_lines_that_are_not_utf8_or_lack_cameras_are_errors_naming_their_line() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run_dir = tmp.path().join("run");
+    run(&run_dir, Format::Jsonl, None);
+    let dataroot = common::fixtures().join("nuscenes");
+    let text = std::fs::read_to_string(run_dir.join("qa.jsonl")).unwrap();
+    let first = text.lines().next().unwrap();
+    let mut record: Value = serde_json::from_str(first).unwrap();
+    let images = record["images"].as_array().unwrap().clone();
+    let mut bytes = format!("{first}\n{first}\n").into_bytes();
+    bytes.extend_from_slice(b"{\"id\": \"\xff\"}\n");
+    let not_utf8 = tmp.path().join("latin1.jsonl");
+    std::fs::write(&not_utf8, bytes).unwrap();
+    record["images"] = Value::Array(vec![]);
+    let none = serde_json::to_string(&record).unwrap();
+    record["images"] = Value::Array(images.iter().chain(&images[..1]).cloned().collect());
+    let seven = serde_json::to_string(&record).unwrap();
+    for (name, lines, want) in [
+        ("latin1.jsonl", None, ":3: the line is not UTF-8"),
+        (
+            "none.jsonl",
+            Some(vec![first.to_string(), none]),
+            ":2: record",
+        ),
+        (
+            "seven.jsonl",
+            Some(vec![seven, first.to_string()]),
+            ":1: record",
+        ),
+    ] {
+        let qa = run_dir.join(name);
+        match lines {
+            Some(lines) => common::write_lines(&qa, &lines),
+            None => std::fs::rename(&not_utf8, &qa).unwrap(),
+        }
+        let e = export(
+            &qa,
+            &dataroot,
+            Format::Qwen,
+            &tmp.path().join("x"),
+            None,
+            false,
+            false,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains(&format!("{name}{want}")), "{e}");
+        if want.contains("record") {
+            assert!(e.contains("six cameras"), "{e}");
+        }
+        let e = saqa::generate::stats::read_qa(&qa).unwrap_err().to_string();
+        assert!(e.contains(&format!("{name}{want}")), "{e}");
+    }
 }

@@ -216,11 +216,14 @@ def generate(
 from . import bench, eval  # noqa: E402  (they use the names above)
 
 
-def export(qa, format: str, out, dataroot=None, image_root=None, force: bool = False) -> dict:
+def export(
+    qa, format: str, out, dataroot=None, image_root=None, force: bool = False, allow_unresolved: bool = False
+) -> dict:
     """`saqa export`: the run `qa` (a qa.jsonl) in a trainer's layout ("llava",
     "sharegpt", "internvl" or "qwen") in the folder `out`; `dataroot` is the
-    dataroot the run read (None: the bundled example data). Returns
-    {"records": n, "files": [...]}."""
+    dataroot the run read (None: the bundled example data). Image paths that
+    do not resolve to their file from the image root are an error unless
+    `allow_unresolved`. Returns {"records": n, "files": [...], "unresolved": n}."""
     return _saqa.export(
         os.fspath(qa),
         format,
@@ -228,6 +231,7 @@ def export(qa, format: str, out, dataroot=None, image_root=None, force: bool = F
         _path(dataroot),
         None if image_root is None else os.fspath(image_root),
         force,
+        allow_unresolved,
     )
 
 

@@ -768,7 +768,7 @@ fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generat
 
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
 #[pyfunction]
-#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false))]
+#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false))]
 fn export<'py>(
     py: Python<'py>,
     qa: PathBuf,
@@ -777,13 +777,22 @@ fn export<'py>(
     dataroot: Option<PathBuf>,
     image_root: Option<String>,
     force: bool,
+    allow_unresolved: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let format = parse_format(format)?;
     let image_root = parse_image_root(image_root)?;
     let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
     let r = native(py, || {
-        saqa::generate::trainer::export(&qa, &dataroot, format, &out, image_root.as_ref(), force)
-            .map_err(|e| message(&e))
+        saqa::generate::trainer::export(
+            &qa,
+            &dataroot,
+            format,
+            &out,
+            image_root.as_ref(),
+            force,
+            allow_unresolved,
+        )
+        .map_err(|e| message(&e))
     })?;
     report(py, r)
 }

@@ -64,27 +64,64 @@ pub enum StatsError {
 
 /// Read `qa.jsonl` (every line must be a record; the first bad one is an error naming its line).
 pub fn read_qa(path: &Path) -> Result<Vec<QaRecord>, StatsError> {
+    qa_records(path)?.map(|r| r.map(|(_, r)| r)).collect()
+}
+
+/// The records of a `qa.jsonl` one at a time, each with its 1-based line
+/// number (blank lines are skipped). A line that is not UTF-8 or not a QA
+/// record is an error naming it; so is a record that does not hold each of
+/// the six cameras exactly once.
+pub fn qa_records(
+    path: &Path,
+) -> Result<impl Iterator<Item = Result<(usize, QaRecord), StatsError>>, StatsError> {
     let file = std::fs::File::open(path).map_err(|source| StatsError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut out = Vec::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|source| StatsError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        if line.trim().is_empty() {
-            continue;
+    let path = path.to_path_buf();
+    let mut lines = std::io::BufReader::new(file).split(b'\n').enumerate();
+    Ok(std::iter::from_fn(move || {
+        loop {
+            let (i, line) = lines.next()?;
+            let bad = |message: String| StatsError::Record {
+                path: path.clone(),
+                line: i + 1,
+                message,
+            };
+            let line = match line {
+                Ok(l) => l,
+                Err(source) => {
+                    return Some(Err(StatsError::Io {
+                        path: path.clone(),
+                        source,
+                    }));
+                }
+            };
+            let Ok(line) = std::str::from_utf8(&line) else {
+                return Some(Err(bad("the line is not UTF-8 text".into())));
+            };
+            if line.trim().is_empty() {
+                continue;
+            }
+            let r: QaRecord = match serde_json::from_str(line) {
+                Ok(r) => r,
+                Err(e) => return Some(Err(bad(format!("not a QA record: {e}")))),
+            };
+            let cameras: Vec<&str> = r.images.iter().map(|i| i.camera.name()).collect();
+            let each_once = crate::scene::CameraChannel::ALL
+                .iter()
+                .all(|c| cameras.iter().filter(|n| **n == c.name()).count() == 1);
+            if cameras.len() != 6 || !each_once {
+                return Some(Err(bad(format!(
+                    "record {:?} has {} images ({}); a QA record holds each of the six cameras once",
+                    r.id,
+                    cameras.len(),
+                    cameras.join(", ")
+                ))));
+            }
+            return Some(Ok((i + 1, r)));
         }
-        let r: QaRecord = serde_json::from_str(&line).map_err(|e| StatsError::Record {
-            path: path.to_path_buf(),
-            line: i + 1,
-            message: format!("not a QA record: {e}"),
-        })?;
-        out.push(r);
-    }
-    Ok(out)
+    }))
 }
 
 impl DatasetStats {

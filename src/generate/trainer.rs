@@ -76,6 +76,8 @@ pub struct PathMap {
     pub root: Option<PathBuf>,
     /// No image root was given: `llava` keeps the records' own paths.
     pub keep_llava_paths: bool,
+    /// `root` is the output folder itself.
+    pub root_is_out: bool,
 }
 
 impl PathMap {
@@ -99,6 +101,7 @@ impl PathMap {
                 ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
             },
             keep_llava_paths: image_root.is_none(),
+            root_is_out: matches!(image_root.unwrap_or(&ImageRoot::Out), ImageRoot::Out),
         })
     }
 
@@ -116,6 +119,54 @@ impl PathMap {
         };
         // Trainers run on POSIX paths; a Windows separator would be a name character there.
         written.to_string_lossy().replace('\\', "/")
+    }
+
+    /// The file an image of a record is: `path` under the folder of
+    /// `qa.jsonl` (rendered) or the dataroot.
+    pub fn source(&self, rendered: bool, path: &str) -> PathBuf {
+        if rendered {
+            self.rendered_base.join(path)
+        } else {
+            self.dataroot.join(path)
+        }
+    }
+
+    /// The image paths a layout writes for `r`, in its images' order.
+    pub fn written(&self, format: super::Format, r: &QaRecord) -> Vec<String> {
+        r.images
+            .iter()
+            .map(|i| {
+                if format == super::Format::Llava && self.keep_llava_paths {
+                    i.path.clone()
+                } else {
+                    self.image(i.rendered, &i.path)
+                }
+            })
+            .collect()
+    }
+
+    /// Where the file system takes the path `written` that `format` writes
+    /// for an image (`rendered`, `path` as the record gives them) from the
+    /// trainer's root, for a layout being written into `staging` (a sibling
+    /// of the final folder, so a path relative to the final folder resolves
+    /// the same from it: every such path leaves the folder first). `llava`
+    /// keeping the records' own paths is checked against their own roots.
+    pub fn physical(
+        &self,
+        format: super::Format,
+        written: &str,
+        rendered: bool,
+        path: &str,
+        staging: &Path,
+    ) -> PathBuf {
+        if format == super::Format::Llava && self.keep_llava_paths {
+            return self.source(rendered, path);
+        }
+        match &self.root {
+            None => PathBuf::from(written),
+            Some(_) if self.root_is_out => staging.join(written),
+            Some(root) => root.join(written),
+        }
     }
 
     /// The image root itself, absolute (what a meta file's `root` names).
@@ -293,6 +344,26 @@ pub enum ExportError {
         /// Why its size could not be read.
         message: String,
     },
+    /// `--image-root DIR` is not a folder.
+    #[error("--image-root {}: is not a folder (give an existing folder, or `absolute`)", path.display())]
+    ImageRoot {
+        /// The folder given.
+        path: PathBuf,
+    },
+    /// Written image paths that do not lead to their image from the trainer's root.
+    #[error(
+        "{count} image paths do not resolve from the image root {} (first: {first}); \
+         pass --allow-unresolved (allow_unresolved=True) to write them anyway",
+        root.display()
+    )]
+    Unresolved {
+        /// How many.
+        count: usize,
+        /// The root they are relative to (`/` for absolute paths).
+        root: PathBuf,
+        /// The first, with its record.
+        first: String,
+    },
     /// `jsonl` is not a trainer layout.
     #[error("format jsonl is qa.jsonl itself: pick llava, sharegpt, internvl or qwen")]
     NotATrainerFormat,
@@ -319,6 +390,9 @@ pub struct ExportSummary {
     pub records: usize,
     /// The records file and the registration file (if any) in `out`.
     pub files: Vec<String>,
+    /// Written image paths that do not resolve to their file (0 unless
+    /// `allow_unresolved`).
+    pub unresolved: usize,
 }
 
 /// `saqa export`: the records of `qa` (a `qa.jsonl`) in a trainer's layout,
@@ -326,8 +400,15 @@ pub struct ExportSummary {
 /// `force` as there). Rendered images stay where they are (relative to the
 /// folder holding `qa`), originals under `dataroot`; the written paths
 /// follow `image_root`, where [`ImageRoot::Out`] is `out` (see [`PathMap::new`]
-/// for `None`). Image sizes (for
-/// InternVL) are read from the images' headers.
+/// for `None`). Image sizes (for InternVL) are read from the images' headers.
+///
+/// Records are converted one at a time (memory does not grow with the run).
+/// `out` may not hold an input (the QA file, the dataroot, a rendered image)
+/// nor lie inside the dataroot. Every written image path is checked to
+/// resolve to its file from the trainer's root, through the file system as
+/// the trainer will (symbolic links included); paths that do not are an
+/// error naming the first, or, with `allow_unresolved`, counted in the
+/// summary and written as they are.
 pub fn export(
     qa: &Path,
     dataroot: &Path,
@@ -335,36 +416,57 @@ pub fn export(
     out: &Path,
     image_root: Option<&ImageRoot>,
     force: bool,
+    allow_unresolved: bool,
 ) -> Result<ExportSummary, ExportError> {
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);
     };
     crate::output::refuse_holding_inputs(out, &[qa, dataroot])?;
-    let records = super::stats::read_qa(qa)?;
+    crate::output::refuse_inside(out, dataroot)?;
+    if let Some(ImageRoot::Dir(d)) = image_root
+        && !d.is_dir()
+    {
+        return Err(ExportError::ImageRoot { path: d.clone() });
+    }
     let io = |path: &Path| {
         let path = path.to_path_buf();
         move |source| ExportError::Io { path, source }
     };
     let qa_dir = crate::files::folder_of(qa);
     let paths = PathMap::new(out, qa_dir, dataroot, image_root).map_err(io(out))?;
+    let out_resolved = crate::output::resolved(out);
+    let qa_dir_resolved = crate::output::resolved(qa_dir);
+    let records = super::stats::qa_records(qa)?;
+    let folder =
+        crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
+    let staging = folder.path().to_path_buf();
+    let mut file = TrainerFile::create(&staging.join(name), lines)?;
     let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
-    let mut items = Vec::with_capacity(records.len());
-    for (i, r) in records.iter().enumerate() {
+    let mut n = 0;
+    let mut unresolved = Unresolved::default();
+    for record in records {
+        let (line, r) = record?;
+        n += 1;
         let mut sizes = Vec::with_capacity(r.images.len());
         for img in &r.images {
             crate::files::confined(&img.path).map_err(|problem| ExportError::Path {
                 file: qa.to_path_buf(),
-                line: i + 1,
+                line,
                 path: img.path.clone(),
                 problem,
             })?;
+            if img.rendered
+                && let (Some(o), Some(q)) = (&out_resolved, &qa_dir_resolved)
+                && q.join(&img.path).starts_with(o)
+            {
+                return Err(crate::output::FolderError::HoldsInput {
+                    path: out.to_path_buf(),
+                    input: qa_dir.join(&img.path),
+                }
+                .into());
+            }
             if format == super::Format::Internvl {
-                let base = if img.rendered {
-                    &paths.rendered_base
-                } else {
-                    &paths.dataroot
-                };
-                let file = base.join(&img.path);
+                let file = paths.source(img.rendered, &img.path);
                 let size = match sizes_of.get(&file) {
                     Some(s) => *s,
                     None => {
@@ -380,22 +482,31 @@ pub fn export(
                 sizes.push(size);
             }
         }
-        items.push(item(format, r, &paths, &sizes));
-    }
-    let folder =
-        crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
-    let staging = folder.path().to_path_buf();
-    let mut file = TrainerFile::create(&staging.join(name), lines)?;
-    for v in items.iter().flatten() {
-        let bytes = serde_json::to_vec(v).map_err(|e| ExportError::Io {
+        let Some(v) = item(format, &r, &paths, &sizes) else {
+            continue;
+        };
+        for (img, written) in r.images.iter().zip(paths.written(format, &r)) {
+            let physical = paths.physical(format, &written, img.rendered, &img.path, &staging);
+            if !physical.is_file() {
+                unresolved.add(&r.id, &written, &physical);
+            }
+        }
+        let bytes = serde_json::to_vec(&v).map_err(|e| ExportError::Io {
             path: out.join(name),
             source: e.into(),
         })?;
         file.write(&bytes)?;
     }
+    if unresolved.count > 0 && !allow_unresolved {
+        return Err(ExportError::Unresolved {
+            count: unresolved.count,
+            root: paths.root_absolute(),
+            first: unresolved.first.unwrap_or_default(),
+        });
+    }
     file.commit()?;
     let mut files = vec![name.to_string()];
-    if let Some((reg, value)) = registration(format, out, &paths, records.len()).map_err(io(out))? {
+    if let Some((reg, value)) = registration(format, out, &paths, n).map_err(io(out))? {
         let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| ExportError::Io {
             path: out.join(reg),
             source: e.into(),
@@ -406,9 +517,29 @@ pub fn export(
     }
     folder.commit()?;
     Ok(ExportSummary {
-        records: records.len(),
+        records: n,
         files,
+        unresolved: unresolved.count,
     })
+}
+
+/// Written image paths that do not resolve to their file.
+#[derive(Default)]
+struct Unresolved {
+    count: usize,
+    first: Option<String>,
+}
+
+impl Unresolved {
+    fn add(&mut self, id: &str, written: &str, physical: &Path) {
+        self.count += 1;
+        self.first.get_or_insert_with(|| {
+            format!(
+                "record {id}: {written:?} (is {}, no such file)",
+                physical.display()
+            )
+        });
+    }
 }
 
 /// (width, height) from an image file's header.
@@ -432,6 +563,7 @@ mod tests {
             dataroot: "/data/nuscenes".into(),
             root: Some("/w/out".into()),
             keep_llava_paths: false,
+            root_is_out: true,
         };
         assert_eq!(map.image(true, "images/a.jpg"), "images/a.jpg");
         assert_eq!(

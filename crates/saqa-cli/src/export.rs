@@ -28,6 +28,11 @@ pub struct Args {
     /// Replace OUT even when it is a non-empty folder saqa did not write.
     #[arg(long)]
     force: bool,
+    /// Write image paths that do not resolve to their file from the image
+    /// root (say, for a layout of folders on another machine); they are
+    /// counted and reported. Without it they are an error.
+    #[arg(long)]
+    allow_unresolved: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -42,6 +47,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         &args.out,
         args.image_root.as_ref(),
         args.force,
+        args.allow_unresolved,
     )
     .map_err(|e| match &e {
         ExportError::Output(f) => super::force_advice(f).unwrap_or(e.into()),
@@ -54,5 +60,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.files.join(", "),
         args.out.display()
     );
+    if summary.unresolved > 0 {
+        eprintln!(
+            "warning: {} image paths do not resolve to their file from the image root (written as asked)",
+            summary.unresolved
+        );
+    }
     Ok(())
 }

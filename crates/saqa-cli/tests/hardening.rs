@@ -697,3 +697,51 @@ fn show_writes_a_png_only_where_nothing_else_would_be_overwritten() {
     let (ok, err) = show(&dup, &tmp.path().join("dup.png"));
     assert!(!ok && err.contains("2 records have the id"), "{err}");
 }
+
+#[test]
+fn a_qa_file_named_without_a_folder_is_read_from_the_current_one() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let o = saqa()
+        .args(["generate", "--tasks", "SP-03", "--out"])
+        .arg(&run)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = saqa()
+        .current_dir(&run)
+        .args([
+            "export", "qa.jsonl", "--format", "sharegpt", "--out", "../exp",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(tmp.path().join("exp/sharegpt.json").is_file());
+    let id = std::fs::read_to_string(run.join("qa.jsonl")).unwrap();
+    let id: serde_json::Value = serde_json::from_str(id.lines().next().unwrap()).unwrap();
+    for args in [
+        vec![
+            "gallery",
+            "qa.jsonl",
+            "--out",
+            "../gallery",
+            "--per-task",
+            "1",
+        ],
+        vec![
+            "show",
+            id["id"].as_str().unwrap(),
+            "--qa",
+            "qa.jsonl",
+            "--out",
+            "../p.png",
+        ],
+    ] {
+        let o = saqa().current_dir(&run).args(&args).output().unwrap();
+        assert!(
+            o.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
