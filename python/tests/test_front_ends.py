@@ -135,3 +135,13 @@ def test_loader_and_generate_share_the_task_rule(db, saqa_bin, tmp_path):
     message = python_error(lambda: saqa.SaqaDataset(db, split="train", tasks=["SP-01", "SP-01"]))
     err = cli_error(saqa_bin, ["generate", "--split", "train", "--tasks", "SP-01,SP-01", "--out", tmp_path / "o"], tmp_path)
     assert message in err, err
+
+
+@pytest.mark.parametrize("version", ["../nuscenes/v1.0-mini", "/tmp/v1.0-mini", "..", "v1.0-mini/"])
+def test_a_version_that_is_a_path_alike(version, saqa_bin, tmp_path):
+    """A version names a folder inside the dataroot: a path would read the
+    tables, and write their cache, outside it."""
+    message = python_error(lambda: saqa.NuScenes(version=version))
+    assert message.startswith(f"version {json.dumps(version)}: give the name of a version folder"), message
+    err = cli_error(saqa_bin, ["inspect", "--version", version], tmp_path)
+    assert message in err, err

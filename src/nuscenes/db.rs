@@ -313,6 +313,16 @@ impl NuScenes {
         options: &LoadOptions,
     ) -> Result<Self, LoadError> {
         let dataroot = dataroot.as_ref().to_path_buf();
+        let plain = !version.is_empty()
+            && version != "."
+            && version != ".."
+            && !version.contains(['/', '\\'])
+            && !Path::new(version).is_absolute();
+        if !plain {
+            return Err(LoadError::Version {
+                version: version.to_string(),
+            });
+        }
         let dir = dataroot.join(version);
         if !dir.is_dir() {
             return Err(LoadError::File(crate::files::FileError::Io {

@@ -11,6 +11,17 @@ pub enum LoadError {
     /// A file could not be read, or its JSON not parsed.
     #[error(transparent)]
     File(#[from] crate::files::FileError),
+    /// The version is not the name of a folder in the dataroot (a path:
+    /// absolute, with a separator, `.` or `..`), so its tables and their
+    /// cache would be read and written outside the dataroot.
+    #[error(
+        "version {version:?}: give the name of a version folder inside the dataroot (such as \
+         v1.0-mini or v1.0-trainval), not a path; to read tables elsewhere, pass their parent as the dataroot"
+    )]
+    Version {
+        /// The version as given.
+        version: String,
+    },
     /// A `TABLE.json` file is not in the version folder (`dir` is that folder, `table` the
     /// missing table's name).
     #[error(

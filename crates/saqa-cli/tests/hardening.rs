@@ -745,3 +745,34 @@ fn a_qa_file_named_without_a_folder_is_read_from_the_current_one() {
         );
     }
 }
+
+#[test]
+fn a_version_that_is_a_path_is_refused_and_no_cache_is_written_outside_the_dataroot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = copy_fixtures(tmp.path());
+    let before = files_under(tmp.path());
+    for version in [
+        "../nuscenes/v1.0-mini".to_string(),
+        root.join("v1.0-mini").display().to_string(),
+        "..".to_string(),
+        ".".to_string(),
+        String::new(),
+        "v1.0-mini/".to_string(),
+    ] {
+        let e = NuScenes::load(&root, &version).unwrap_err();
+        assert!(matches!(e, LoadError::Version { .. }), "{version:?}: {e}");
+        let o = saqa()
+            .args(["inspect", "--dataroot"])
+            .arg(&root)
+            .args(["--version", &version])
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{version:?}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains("not a path"),
+            "{version:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    assert_eq!(files_under(tmp.path()), before);
+}
