@@ -546,3 +546,47 @@ fn every_evaluator_joins_predictions_the_same_way() {
         ]
     );
 }
+
+#[test]
+fn an_embedded_prediction_is_read_from_its_own_records_line_only() {
+    use saqa::eval::input::JsonLines;
+    use serde_json::json;
+    let tmp = tempfile::tempdir().unwrap();
+    let mut config = common::gen_config(&["synth-0001"], tmp.path(), 1, 9);
+    config.tasks = vec![saqa::tasks::TaskId::Sp02];
+    common::generate_on_fixtures(&config);
+    let r = common::read_records(&tmp.path().join("qa.jsonl")).remove(0);
+    let mut good = serde_json::to_value(&r).unwrap();
+    good["prediction"] = json!(r.answer);
+    // The same id first on a line whose target is not one (rejected), with a
+    // wrong answer, then on a valid line with the right one.
+    let mut rejected = good.clone();
+    rejected["target"] = json!("not a target");
+    rejected["prediction"] = json!("I see nothing.");
+    let q = saqa::eval::qa::evaluate_lines(
+        &JsonLines::from_values("qa", vec![rejected.clone(), good.clone()]).unwrap(),
+        None,
+    );
+    let s = &q.tasks[&saqa::tasks::TaskId::Sp02];
+    assert_eq!((q.n, s.n_unparsed), (1, 0), "{:?}", q.problems);
+    assert!(
+        s.metrics["class_accuracy"] == 1.0 && s.metrics["iou"] > 0.5,
+        "{s:?}"
+    );
+    assert_eq!(q.problems.len(), 1, "{:?}", q.problems);
+    assert_eq!(q.problems[0].line, 1);
+    // The grounding benchmark alike: a left-out line's answer is not used.
+    let bench = grounding_bench();
+    let mut good = serde_json::to_value(&bench[0]).unwrap();
+    let answer = good["answer"].clone();
+    good["prediction"] = answer;
+    let mut rejected = good.clone();
+    rejected["target"] = json!(null);
+    rejected["prediction"] = json!("I see nothing.");
+    let g = saqa::eval::grounding::evaluate_lines(
+        &JsonLines::from_values("bench", vec![rejected, good]).unwrap(),
+        None,
+    );
+    assert_eq!((g.n, g.n_unparsed), (1, 0), "{:?}", g.problems);
+    assert!(g.miou > 0.5 && g.class_accuracy == 1.0, "{g:?}");
+}

@@ -146,7 +146,8 @@ pub fn evaluate_lines(pred_lines: &JsonLines, bench_lines: Option<&JsonLines>) -
         .collect();
     let answers = join_answers(
         pred_lines,
-        bench.map(|_| (&kept, "the benchmark")),
+        &kept,
+        bench.map(|_| "the benchmark"),
         &mut problems,
     );
 

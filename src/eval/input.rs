@@ -285,9 +285,14 @@ pub(crate) fn unique_records<T: serde::de::DeserializeOwned>(
 #[derive(Debug, Clone, Copy)]
 pub enum Reference<'a> {
     /// The predictions are written on the reference records themselves (a
-    /// `prediction` field on each benchmark or QA record): duplicates were
-    /// reported when the records were read and are not reported again.
-    Embedded,
+    /// `prediction` field on each benchmark or QA record), accepted at these
+    /// lines: a record's prediction is read from its own line only, never
+    /// from a rejected line or a duplicate with its id (those were reported
+    /// when the records were read and are not reported again).
+    Embedded {
+        /// Each accepted record's id, with its line.
+        lines: &'a std::collections::HashMap<String, usize>,
+    },
     /// A separate set of reference records with these ids (where each was
     /// first seen); `name` says what it is in messages, e.g. `"the benchmark"`.
     Records {
@@ -327,18 +332,20 @@ impl<V> Joined<V> {
     }
 }
 
-/// The `{id, prediction}` text answers of grounding and QA: matched against
-/// `records` (their ids, where each was first seen, and what they are in
-/// messages) when those came from their own file, else written on the
-/// records themselves ([`Reference::Embedded`]).
+/// The `{id, prediction}` text answers of grounding and QA, for the records
+/// `ids` (each with the line where it was accepted): matched against them
+/// when they came from their own file (`name` says what they are in
+/// messages), else read from the records' own lines (`name` `None`,
+/// [`Reference::Embedded`]).
 pub fn join_answers(
     lines: &JsonLines,
-    records: Option<(&std::collections::HashMap<String, usize>, &str)>,
+    ids: &std::collections::HashMap<String, usize>,
+    name: Option<&str>,
     problems: &mut Vec<Problem>,
 ) -> Joined<String> {
-    let reference = match records {
-        Some((ids, name)) => Reference::Records { ids, name },
-        None => Reference::Embedded,
+    let reference = match name {
+        Some(name) => Reference::Records { ids, name },
+        None => Reference::Embedded { lines: ids },
     };
     join_predictions(
         lines,
@@ -363,7 +370,7 @@ pub fn join_predictions<V>(
     parse: impl Fn(&serde_json::Map<String, Value>) -> Result<V, String>,
     problems: &mut Vec<Problem>,
 ) -> Joined<V> {
-    let embedded = matches!(reference, Reference::Embedded);
+    let embedded = matches!(reference, Reference::Embedded { .. });
     let mut out = Joined {
         predictions: Vec::new(),
         index: std::collections::HashMap::new(),
@@ -388,6 +395,12 @@ pub fn join_predictions<V>(
             && !ids.contains_key(id)
         {
             problem(format!("{key} {id:?} is not in {name}; ignored"));
+            continue;
+        }
+        if let Reference::Embedded { lines: accepted } = reference
+            && accepted.get(id) != Some(&line)
+        {
+            // A rejected record, or a later duplicate: its line was reported.
             continue;
         }
         if let Some(first) = out.get(id) {

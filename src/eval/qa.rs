@@ -213,11 +213,7 @@ pub fn evaluate_lines(pred_lines: &JsonLines, qa_lines: Option<&JsonLines>) -> Q
     let source_file = qa_lines.map_or(&pred_lines.file, |q| &q.file).clone();
     let (records, seen) =
         unique_records::<QaRecord>(source, &source_file, "QA record", |r| &r.id, &mut problems);
-    let answers = join_answers(
-        pred_lines,
-        qa.map(|_| (&seen, "the QA file")),
-        &mut problems,
-    );
+    let answers = join_answers(pred_lines, &seen, qa.map(|_| "the QA file"), &mut problems);
     let mut accs: BTreeMap<TaskId, Acc> = BTreeMap::new();
     let mut lists = (0usize, 0usize, 0usize);
     let mut report = QaReport {
