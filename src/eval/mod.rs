@@ -12,3 +12,4 @@ pub mod qa;
 /// The BEV rasters of the planning metrics (public for the cross-checks).
 #[doc(hidden)]
 pub mod raster;
+mod yes_no;

@@ -89,32 +89,104 @@ fn number(s: &str) -> Option<(f64, &str)> {
     v.is_finite().then_some((v, &s[i..]))
 }
 
-/// `(x, y)` at the start of `s` (after spaces).
-fn pair(s: &str) -> Option<([f64; 2], &str)> {
-    let s = s.trim_start().strip_prefix('(')?;
-    let (x, s) = number(s)?;
-    let s = s.trim_start().strip_prefix(',')?;
-    let (y, s) = number(s)?;
-    let s = s.trim_start().strip_prefix(')')?;
-    Some(([x, y], s))
+/// A unit written after a number.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Unit {
+    /// A length, in metres per unit.
+    Length(f64),
+    /// An angle, in degrees per unit.
+    Angle(f64),
 }
 
-/// The value of `key: <number>` in `s` (first occurrence of the key that is
-/// followed by a colon and a number).
-fn keyed(s: &str, keys: &[&str]) -> Option<f64> {
-    for key in keys {
+/// The unit words an answer may write after a number (lower case), longest
+/// first so that `meters` is not read as `m`.
+const UNITS: [(&str, Unit); 17] = [
+    ("centimeters", Unit::Length(0.01)),
+    ("centimetres", Unit::Length(0.01)),
+    ("kilometers", Unit::Length(1000.0)),
+    ("kilometres", Unit::Length(1000.0)),
+    ("meters", Unit::Length(1.0)),
+    ("metres", Unit::Length(1.0)),
+    ("meter", Unit::Length(1.0)),
+    ("metre", Unit::Length(1.0)),
+    ("degrees", Unit::Angle(1.0)),
+    ("degree", Unit::Angle(1.0)),
+    ("radians", Unit::Angle(180.0 / std::f64::consts::PI)),
+    ("radian", Unit::Angle(180.0 / std::f64::consts::PI)),
+    ("deg", Unit::Angle(1.0)),
+    ("rad", Unit::Angle(180.0 / std::f64::consts::PI)),
+    ("cm", Unit::Length(0.01)),
+    ("km", Unit::Length(1000.0)),
+    ("m", Unit::Length(1.0)),
+];
+
+/// A unit word at the start of `s` (after spaces; `°` too), ending at a word
+/// boundary, and the rest.
+fn unit(s: &str) -> Option<(Unit, &str)> {
+    let t = s.trim_start();
+    if let Some(rest) = t.strip_prefix('°') {
+        return Some((Unit::Angle(1.0), rest));
+    }
+    for (word, u) in UNITS {
+        if let Some(rest) = t.strip_prefix(word)
+            && !rest.starts_with(|c: char| c.is_ascii_alphanumeric() || c == '_')
+        {
+            return Some((u, rest));
+        }
+    }
+    None
+}
+
+/// A number and the unit written after it, if any.
+fn measure(s: &str) -> Option<(f64, Option<Unit>, &str)> {
+    let (v, rest) = number(s)?;
+    match unit(rest) {
+        Some((u, rest)) => Some((v, Some(u), rest)),
+        None => Some((v, None, rest)),
+    }
+}
+
+/// A length in metres: `v` in its unit (metres when none); `None` for an angle's unit.
+fn metres(v: f64, u: Option<Unit>) -> Option<f64> {
+    match u {
+        None => Some(v),
+        Some(Unit::Length(f)) => Some(v * f),
+        Some(Unit::Angle(_)) => None,
+    }
+}
+
+/// `(x, y)` at the start of `s` (after spaces), in metres (each number may
+/// carry a length unit).
+fn pair(s: &str) -> Option<([f64; 2], &str)> {
+    let s = s.trim_start().strip_prefix('(')?;
+    let (x, ux, s) = measure(s)?;
+    let s = s.trim_start().strip_prefix(',')?;
+    let (y, uy, s) = measure(s)?;
+    let s = s.trim_start().strip_prefix(')')?;
+    Some(([metres(x, ux)?, metres(y, uy)?], s))
+}
+
+/// The value of `key: <number>[ unit]` in `s` (first occurrence of a key
+/// followed by a colon and a number), with its unit.
+fn keyed(s: &str, keys: &[&str]) -> Option<(f64, Option<Unit>, usize)> {
+    for (k, key) in keys.iter().enumerate() {
         let mut from = 0;
         while let Some(pos) = s[from..].find(key) {
             let after = &s[from + pos + key.len()..];
             if let Some(rest) = after.trim_start().strip_prefix(':')
-                && let Some((v, _)) = number(rest)
+                && let Some((v, u, _)) = measure(rest)
             {
-                return Some(v);
+                return Some((v, u, k));
             }
             from += pos + key.len();
         }
     }
     None
+}
+
+/// A size read by `keyed`, in metres.
+fn keyed_metres(s: &str, key: &str) -> Option<f64> {
+    keyed(s, &[key]).and_then(|(v, u, _)| metres(v, u))
 }
 
 /// Class names as they may appear (lower case): `traffic_cone`, `traffic cone`.
@@ -178,21 +250,28 @@ pub fn parse_objects(text: &str) -> Vec<ParsedObject> {
         let next = locs.get(i + 1).map_or(s.len(), |l| l.0);
         let fields = &s[*end..next];
         let class = class_at_end(&s[prev_end..*start]);
-        let length = keyed(fields, &["length"]);
-        let width = keyed(fields, &["width"]);
-        let height = keyed(fields, &["height"]);
-        let yaw = keyed(
-            fields,
-            &[
-                "angles in degrees",
-                "angles in degree",
-                "angle in degrees",
-                "angle in degree",
-                "angles",
-                "angle",
-                "yaw",
-            ],
-        );
+        let length = keyed_metres(fields, "length");
+        let width = keyed_metres(fields, "width");
+        let height = keyed_metres(fields, "height");
+        // The key may name the unit ("angles in radians"); a unit after the
+        // number wins; degrees when neither says.
+        const YAW_KEYS: [(&str, f64); 9] = [
+            ("angles in radians", 180.0 / std::f64::consts::PI),
+            ("angle in radians", 180.0 / std::f64::consts::PI),
+            ("angles in degrees", 1.0),
+            ("angles in degree", 1.0),
+            ("angle in degrees", 1.0),
+            ("angle in degree", 1.0),
+            ("angles", 1.0),
+            ("angle", 1.0),
+            ("yaw", 1.0),
+        ];
+        let keys: Vec<&str> = YAW_KEYS.iter().map(|k| k.0).collect();
+        let yaw = keyed(fields, &keys).and_then(|(v, u, k)| match u {
+            None => Some(v * YAW_KEYS[k].1),
+            Some(Unit::Angle(f)) => Some(v * f),
+            Some(Unit::Length(_)) => None,
+        });
         // Positions and sizes beyond MAX_METRES cannot be a driving scene's,
         // and overflow areas into inf / NaN IoUs: such an object is unparsed.
         let sane = |v: f64| v.abs() <= MAX_METRES;
@@ -223,18 +302,7 @@ pub fn parse_object(text: &str) -> Option<ParsedObject> {
     parse_objects(text).into_iter().next()
 }
 
-/// `Yes` / `No` (SP-01): the answer's first yes/no word.
-pub fn parse_yes_no(text: &str) -> Option<bool> {
-    let lower = text.to_ascii_lowercase();
-    for word in lower.split(|c: char| !c.is_ascii_alphabetic()) {
-        match word {
-            "yes" | "true" | "drivable" => return Some(true),
-            "no" | "not" | "false" => return Some(false),
-            _ => {}
-        }
-    }
-    None
-}
+pub use super::yes_no::parse_yes_no;
 
 /// The first `(x, y)` in the answer (SR-04).
 pub fn parse_point(text: &str) -> Option<[f64; 2]> {
@@ -248,7 +316,100 @@ pub fn parse_point(text: &str) -> Option<[f64; 2]> {
     None
 }
 
-/// The first number in the answer (SR-03's distance).
+/// Words after which a number numbers something instead of measuring it
+/// ("object 2", "arrow #1").
+const NUMBERING_BEFORE: [&str; 8] = [
+    "object", "objects", "arrow", "arrows", "number", "no", "#", "cam",
+];
+/// Words after which a number counts something ("2 objects").
+const COUNTED_AFTER: [&str; 8] = [
+    "object", "objects", "arrow", "arrows", "st", "nd", "rd", "th",
+];
+
+/// A distance in metres (SR-03) as the answer gives it: a number with a
+/// length unit (`m`, `metres`, `cm`, `km`, ...) converted to metres, else the
+/// one bare number; numbers that number or count things ("object 2", "the
+/// 2 objects", "1st") are skipped. Distances that disagree, several bare
+/// numbers, or a bare number beside a measured one are ambiguous: `None`
+/// (unparsed).
+pub fn parse_distance(text: &str) -> Option<f64> {
+    let lower = text.to_lowercase();
+    let b = lower.as_bytes();
+    let mut with_unit: Vec<f64> = Vec::new();
+    let mut bare: Vec<f64> = Vec::new();
+    let mut last_numbering: Option<usize> = None;
+    let mut i = 0;
+    while i < b.len() {
+        let starts = b[i].is_ascii_digit()
+            || ((b[i] == b'+' || b[i] == b'-' || b[i] == b'.')
+                && b.get(i + 1).is_some_and(u8::is_ascii_digit));
+        let after_word = i == 0 || !(b[i - 1].is_ascii_alphanumeric() || b[i - 1] == b'.');
+        if !(starts && after_word && lower.is_char_boundary(i)) {
+            i += 1;
+            continue;
+        }
+        let Some((v, u, rest)) = measure(&lower[i..]) else {
+            i += 1;
+            continue;
+        };
+        let end = lower.len() - rest.len();
+        let before = lower[..i]
+            .trim_end()
+            .rsplit(|c: char| !(c.is_alphanumeric() || c == '#'))
+            .next()
+            .unwrap_or("");
+        let before = before.strip_suffix('#').map_or(before, |_| "#");
+        let next_word: String = lower[end..]
+            .trim_start()
+            .chars()
+            .take_while(|c| c.is_alphanumeric())
+            .collect();
+        let glued = lower[end..].starts_with(|c: char| c.is_ascii_alphabetic());
+        // "objects 1 and 2": a number right after a numbering one (joined
+        // by `and`, `or`, `&` or a comma) numbers too.
+        let continues = last_numbering.is_some_and(|e: usize| {
+            matches!(
+                lower[e..i].trim().trim_end_matches('#').trim(),
+                "and" | "or" | "," | "&" | "and object" | "and arrow"
+            )
+        });
+        let numbering = continues
+            || NUMBERING_BEFORE.contains(&before)
+            || lower[..i].trim_end().ends_with('#')
+            || (u.is_none() && COUNTED_AFTER.contains(&next_word.as_str()))
+            || (u.is_none() && glued);
+        last_numbering = numbering.then_some(end);
+        if !numbering {
+            match u {
+                Some(Unit::Length(f)) => with_unit.push(v * f),
+                Some(Unit::Angle(_)) => {}
+                None => bare.push(v),
+            }
+        }
+        i = end.max(i + 1);
+    }
+    let agree = |vs: &[f64]| {
+        let first = *vs.first()?;
+        vs.iter()
+            .all(|v| (v - first).abs() <= 1e-9 * first.abs().max(1.0))
+            .then_some(first)
+    };
+    if !with_unit.is_empty() {
+        // A bare number beside measured ones ("between 20 and 30 m") may be
+        // either; the answer is ambiguous.
+        if bare.is_empty() {
+            agree(&with_unit)
+        } else {
+            None
+        }
+    } else if bare.len() == 1 {
+        Some(bare[0])
+    } else {
+        None
+    }
+}
+
+/// The first number in the answer.
 pub fn parse_number(text: &str) -> Option<f64> {
     let b = text.as_bytes();
     for i in 0..b.len() {
@@ -326,8 +487,64 @@ mod tests {
             Some([8.9, -8.8])
         );
         assert_eq!(parse_number("17.9"), Some(17.9));
-        assert_eq!(parse_number("about 12 meters"), Some(12.0));
-        assert_eq!(parse_number("CAM2 is 3.5 m"), Some(3.5));
+        assert_eq!(parse_distance("17.9"), Some(17.9));
+        assert_eq!(parse_distance("about 12 meters"), Some(12.0));
+        assert_eq!(parse_distance("CAM2 is 3.5 m"), Some(3.5));
+    }
+
+    #[test]
+    fn distances_read_units_and_skip_numbering() {
+        for (text, want) in [
+            ("24.9", Some(24.9)),
+            ("24.9 m", Some(24.9)),
+            ("24.9m.", Some(24.9)),
+            ("Object 1 and object 2 are 24.9 m apart.", Some(24.9)),
+            ("The 2 objects are 24.9 meters apart.", Some(24.9)),
+            ("the 2 objects are 24.9 apart", Some(24.9)),
+            ("2490 cm", Some(24.9)),
+            ("0.0249 km", Some(24.9)),
+            ("24.9 m (2490 cm)", Some(24.9)),
+            (
+                "The 1st and the 2nd object are 24.9 metres apart.",
+                Some(24.9),
+            ),
+            ("Arrow #1 points 24.9 m from arrow #2.", Some(24.9)),
+            ("Between 20 and 30 meters.", None),
+            ("12 or 13", None),
+            ("objects 1 and 2", None),
+            ("far", None),
+        ] {
+            let got = parse_distance(text);
+            match (got, want) {
+                (Some(g), Some(w)) => assert!((g - w).abs() < 1e-9, "{text:?}: {g}"),
+                _ => assert_eq!(got, want, "{text:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn object_sizes_and_angles_read_their_units() {
+        let p = parse_object(
+            "The object is a car, location: (12.3 m, -4.5 m), length: 450 cm, width: 1.9 m, height: 160 cm, \
+             angles in radians: 1.5707963267948966.",
+        )
+        .unwrap();
+        assert!((p.length - 4.5).abs() < 1e-12 && (p.height.unwrap() - 1.6).abs() < 1e-12);
+        assert!((p.yaw_deg - 90.0).abs() < 1e-9, "{}", p.yaw_deg);
+        assert_eq!((p.x, p.y, p.width), (12.3, -4.5, 1.9));
+        let p = parse_object("location: (1, 2), length: 4, width: 2, angle: 0.5 rad").unwrap();
+        assert!((p.yaw_deg - 0.5f64.to_degrees()).abs() < 1e-9);
+        let p = parse_object("location: (1, 2), length: 4, width: 2, yaw: 30°").unwrap();
+        assert_eq!(p.yaw_deg, 30.0);
+        // A size in an angle's unit, or an angle in a length's, is not read.
+        assert_eq!(
+            parse_object("location: (1, 2), length: 4 deg, width: 2, angle: 3"),
+            None
+        );
+        assert_eq!(
+            parse_object("location: (1, 2), length: 4, width: 2, angle: 3 m"),
+            None
+        );
     }
 
     #[test]
@@ -350,6 +567,7 @@ mod tests {
             let _ = parse_yes_no(&s);
             let _ = parse_point(&s);
             let _ = parse_number(&s);
+            let _ = parse_distance(&s);
         }
         // Arbitrary bytes (lossily decoded), and mutations of a valid answer.
         let valid = "The object is a car in the CAM_FRONT, location: (+12.3, -4.5), length: 4.5, width: 1.9, height: 1.6, angles in degree: -3.2.";
@@ -371,6 +589,7 @@ mod tests {
             let s = String::from_utf8_lossy(&bytes);
             let _ = parse_objects(&s);
             let _ = parse_number(&s);
+            let _ = parse_distance(&s);
             let _ = parse_point(&s);
             let _ = crate::eval::planning::parse_waypoints(&s);
         }

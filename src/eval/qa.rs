@@ -19,7 +19,8 @@ use super::input::{
     InputError, JsonLines, Prediction, Problem, join_answers, read_jsonl, unique_records,
 };
 use super::parse::{
-    MAX_METRES, ParsedObject, parse_number, parse_object, parse_objects, parse_point, parse_yes_no,
+    MAX_METRES, ParsedObject, parse_distance, parse_object, parse_objects, parse_point,
+    parse_yes_no,
 };
 use crate::generate::QaRecord;
 use crate::geometry::{BevBox, bev_iou};
@@ -170,7 +171,7 @@ fn score(r: &QaRecord, pred: &str, acc: &mut Acc, lists: &mut (usize, usize, usi
             }
         },
         Target::Distance { distance_m, .. } => {
-            match parse_number(pred).filter(|d| d.abs() <= MAX_METRES) {
+            match parse_distance(pred).filter(|d| d.abs() <= MAX_METRES) {
                 None => acc.unparsed += 1,
                 Some(d) => {
                     acc.add("abs_error_m", (d - distance_m).abs());

@@ -15,7 +15,13 @@
 //! parsers `eval-grounding`, `eval-planning`, `eval-language`, `eval-qa` (a
 //! predictions file, and sometimes its benchmark file, through `evaluate`).
 //!
+//! `answers` is no mutation target: it phrases correct answers of real
+//! records the ways a model may (see `answers.rs`) and requires each to score
+//! as correct; a paraphrase read otherwise is a finding.
+//!
 //! Usage: `fuzz SECONDS_PER_TARGET [TARGET...]` from the repository root.
+
+mod answers;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -27,7 +33,8 @@ use saqa::nuscenes::map_expansion::MapExpansion;
 use saqa::nuscenes::{KeyframeOptions, LoadOptions, NuScenes, TableCache};
 use saqa::tasks::{TaskConfig, Templates};
 
-const TARGETS: [&str; 7] = [
+const TARGETS: [&str; 8] = [
+    "answers",
     "tables",
     "openlane",
     "templates",
@@ -451,7 +458,62 @@ struct Outcome {
     slowest_ms: f64,
 }
 
+/// The `answers` target: paraphrases of correct answers of the example
+/// data's records, each required to score as correct.
+fn fuzz_answers(seconds: u64, seed: u64) -> anyhow::Result<Outcome> {
+    let work = Path::new("target/fuzz/work/answers");
+    let fixtures = Path::new("fixtures");
+    let db = NuScenes::load(fixtures.join("nuscenes"), "v1.0-mini")?;
+    let index = saqa::openlane::SubsetIndex::load(&fixtures.join("openlane"))?;
+    let scenes = db.scene.records().iter().map(|s| s.name.clone()).collect();
+    let config = saqa::generate::GenerateConfig {
+        images: false,
+        tasks: vec![
+            saqa::tasks::TaskId::Sp01,
+            saqa::tasks::TaskId::Sp02,
+            saqa::tasks::TaskId::Sr03,
+        ],
+        ..saqa::generate::GenerateConfig::new(scenes, work.join("generated"))
+    };
+    saqa::generate::generate(
+        &db,
+        Some(&index),
+        &Templates::bundled()?,
+        &config,
+        &|_, _| {},
+    )?;
+    let records = saqa::generate::stats::read_qa(&work.join("generated/qa.jsonl"))?;
+    for task in &config.tasks {
+        anyhow::ensure!(
+            records.iter().any(|r| r.task == *task),
+            "answers: the example data gave no {task} record to phrase"
+        );
+    }
+    let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    let mut out = Outcome {
+        execs: 0,
+        errors: 0,
+        findings: Vec::new(),
+        slowest_ms: 0.0,
+    };
+    while Instant::now() < deadline {
+        let t0 = Instant::now();
+        if let Err(f) = answers::check(&mut rng, &records)
+            && !out.findings.contains(&f)
+        {
+            out.findings.push(f);
+        }
+        out.slowest_ms = out.slowest_ms.max(t0.elapsed().as_secs_f64() * 1e3);
+        out.execs += 1;
+    }
+    Ok(out)
+}
+
 fn fuzz(name: &str, seconds: u64, seed: u64) -> anyhow::Result<Outcome> {
+    if name == "answers" {
+        return fuzz_answers(seconds, seed);
+    }
     let work = Path::new("target/fuzz/work").join(name);
     let findings_dir = Path::new("target/fuzz/findings");
     std::fs::create_dir_all(findings_dir)?;
