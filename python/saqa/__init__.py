@@ -12,6 +12,8 @@ Errors are `saqa.SaqaError` (a `ValueError`) with the CLI's message.
 
 from __future__ import annotations
 
+import numbers
+import operator
 import os
 from typing import Any, Iterable, Sequence
 
@@ -24,6 +26,48 @@ __version__ = _saqa.__version__
 
 def _path(p: Any) -> str | None:
     return None if p is None else os.fspath(p)
+
+
+# Argument conversion: Python values to the native types, refused with the
+# argument's name where they are not what the library takes (the checks of
+# the values themselves are the library's).
+
+
+def _whole(name: str, value: Any) -> int:
+    """A whole number >= 0 (an int or numpy integer, not a bool, float or str)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise SaqaError(f"{name} {value!r}: expected a whole number >= 0, not {type(value).__name__}")
+    if value < 0:
+        raise SaqaError(f"{name} {value}: expected a whole number >= 0")
+    return int(value)
+
+
+def _size(value: Any) -> tuple[int, int] | None:
+    """`image_size`: None or exactly two whole numbers (width, height)."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise SaqaError(f"image_size {value!r}: expected (width, height), two whole numbers")
+    return (_whole("image_size width", value[0]), _whole("image_size height", value[1]))
+
+
+def _tasks(value: Any) -> list[str] | None:
+    """`tasks`: None or a list of task codes (a single string is refused, not split into letters)."""
+    if value is None:
+        return None
+    if isinstance(value, (str, bytes)):
+        raise SaqaError(f"tasks {value!r}: expected a list of task codes such as ['SP-01', 'SR-02'], not a string")
+    out = list(value)
+    for t in out:
+        if not isinstance(t, str):
+            raise SaqaError(f"tasks: {t!r} is not a task code (a string such as 'SP-01')")
+    return out
+
+
+def _db(value: Any) -> "NuScenes":
+    if not isinstance(value, NuScenes):
+        raise TypeError(f"db must be a saqa.NuScenes, not {type(value).__name__}")
+    return value
 
 
 class NuScenes:
@@ -107,16 +151,16 @@ class SaqaDataset:
         world_size: int = 1,
         load_points: bool = True,
     ):
-        self._db = db
+        self._db = _db(db)
         self._kwargs = dict(
             split=split,
-            seed=seed,
-            tasks=None if tasks is None else list(tasks),
-            per_sample=per_sample,
-            image_size=None if image_size is None else (int(image_size[0]), int(image_size[1])),
-            rank=rank,
-            world_size=world_size,
-            load_points=load_points,
+            seed=_whole("seed", seed),
+            tasks=_tasks(tasks),
+            per_sample=_whole("per_sample", per_sample),
+            image_size=_size(image_size),
+            rank=_whole("rank", rank),
+            world_size=_whole("world_size", world_size),
+            load_points=bool(load_points),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -138,11 +182,11 @@ class SaqaDataset:
 
     def set_epoch(self, epoch: int) -> None:
         """Items of `ds[i]` come from this epoch from now on."""
-        self.epoch = int(epoch)
+        self.epoch = _whole("epoch", epoch)
 
     def _index(self, index: int) -> int:
         n = len(self)
-        i = int(index)
+        i = operator.index(index)  # an int (or numpy integer), never a str or float
         if i < 0:
             i += n
         if not 0 <= i < n:
@@ -151,7 +195,7 @@ class SaqaDataset:
 
     def get(self, epoch: int, index: int) -> dict:
         """Item `index` of `epoch`."""
-        return self._native.get(int(epoch), self._index(index))
+        return self._native.get(_whole("epoch", epoch), self._index(index))
 
     def __getitem__(self, index: int) -> dict:
         return self.get(self.epoch, index)
@@ -163,14 +207,14 @@ class SaqaDataset:
         (B, cameras, H, W, 3) uint8 array and each item's images are views of
         it: a recycled native buffer, or `alloc(shape)`'s writable array when
         given (saqa.torch passes a shared-memory tensor's in DataLoader workers)."""
-        return self._native.get_many(int(epoch), [self._index(i) for i in indices], alloc)
+        return self._native.get_many(_whole("epoch", epoch), [self._index(i) for i in indices], alloc)
 
     def __getitems__(self, indices: Iterable[int]) -> list[dict]:
         return self.get_many(self.epoch, indices)
 
     def skip_reason(self, index: int, epoch: int | None = None) -> str | None:
         """Why slot `index` cannot be made (it is then served by another), or None."""
-        e = self.epoch if epoch is None else int(epoch)
+        e = self.epoch if epoch is None else _whole("epoch", epoch)
         return self._native.skip_reason(e, self._index(index))
 
 
@@ -198,16 +242,18 @@ def generate(
     paths), "absolute", or a folder."""
     if db is None:
         db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
+    if isinstance(shard, (str, bytes)) or not isinstance(shard, Sequence) or len(shard) != 2:
+        raise SaqaError(f"shard {shard!r}: expected (k, n), two whole numbers")
     return _saqa.generate(
         os.fspath(out),
-        db._native,
+        _db(db)._native,
         split,
-        None if tasks is None else list(tasks),
-        seed,
-        (int(shard[0]), int(shard[1])),
+        _tasks(tasks),
+        _whole("seed", seed),
+        (_whole("shard k", shard[0]), _whole("shard n", shard[1])),
         format,
-        images,
-        per_sample,
+        bool(images),
+        _whole("per_sample", per_sample),
         force,
         None if image_root is None else os.fspath(image_root),
     )
@@ -241,4 +287,6 @@ def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int =
     {"pairs", "per_task", "pictures"}."""
     if db is None:
         db = NuScenes()
-    return _saqa.gallery(os.fspath(qa), os.fspath(out), db._native, per_task, seed, force)
+    return _saqa.gallery(
+        os.fspath(qa), os.fspath(out), _db(db)._native, _whole("per_task", per_task), _whole("seed", seed), force
+    )

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 import os
 
-from . import _saqa
+from . import _saqa, _db, _whole
+from ._saqa import SaqaError
 
 
 def grounding(db, split: str = "val", seed: int = 0) -> list[dict]:
     """`saqa bench grounding`: one object per distance group per frame."""
-    return _saqa.bench_grounding(db._native, split, seed)
+    return _saqa.bench_grounding(_db(db)._native, split, _whole("seed", seed))
 
 
-def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool = False, map_dir=None) -> list[dict]:
-    """`saqa bench planning`: GT trajectories, obstacles and (with `map`) the drivable area."""
-    return _saqa.bench_planning(db._native, split, protocol, map, None if map_dir is None else os.fspath(map_dir))
+def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool | None = None, map_dir=None) -> list[dict]:
+    """`saqa bench planning`: GT trajectories, obstacles and (with `map`) the drivable area,
+    read from DATAROOT/maps, or from `map_dir` (which implies `map`, as `--map-dir` does)."""
+    if map is False and map_dir is not None:
+        raise SaqaError("map_dir is given but map=False: the map would be read from map_dir; drop one of them")
+    return _saqa.bench_planning(
+        _db(db)._native, split, protocol, bool(map) or map_dir is not None, None if map_dir is None else os.fspath(map_dir)
+    )

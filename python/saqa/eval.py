@@ -11,17 +11,30 @@ from . import _saqa
 from ._saqa import SaqaError
 
 
+def _plain(o):
+    """numpy scalars and arrays as the numbers and lists they hold."""
+    item, tolist = getattr(o, "item", None), getattr(o, "tolist", None)
+    if callable(tolist) and hasattr(o, "shape") and o.shape != ():
+        return tolist()
+    if callable(item):
+        return item()
+    raise TypeError(f"Object of type {type(o).__name__} is not JSON serializable")
+
+
+def _record(record) -> str | tuple[str]:
+    """A record's JSON text, or (why it has none,): that record alone is then
+    a problem at its position, as a line of a file that is not JSON would be."""
+    try:
+        return json.dumps(record, allow_nan=False, default=_plain)
+    except (TypeError, ValueError, RecursionError) as e:
+        return (f"not JSON-serialisable ({e})",)
+
+
 def _input(x, name: str):
     if x is None:
         return None
     if isinstance(x, (list, tuple)):
-        out = []
-        for i, record in enumerate(x):
-            try:
-                out.append(json.dumps(record, allow_nan=False))
-            except (TypeError, ValueError) as e:
-                raise SaqaError(f"{name}[{i}]: not JSON-serialisable ({e})") from None
-        return out
+        return [_record(r) for r in x]
     return os.fspath(x)
 
 

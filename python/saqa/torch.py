@@ -42,7 +42,7 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import NuScenes, SaqaDataset as _Native, SaqaError
+from . import NuScenes, SaqaDataset as _Native, SaqaError, _whole
 
 
 class SaqaDataset(torch.utils.data.Dataset):
@@ -77,7 +77,7 @@ class SaqaDataset(torch.utils.data.Dataset):
                 world_size = 1 if world_size is None else world_size
         if even is None:
             even = distributed  # DDP needs equal lengths on every rank
-        self.rank, self.world_size, self.even = int(rank), int(world_size), bool(even)
+        self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), bool(even)
         self.dataset = _Native(
             NuScenes() if db is None else db,
             split=split,
@@ -92,7 +92,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
 
     def set_epoch(self, epoch: int) -> None:
-        self._epoch[0] = int(epoch)
+        self._epoch[0] = _whole("epoch", epoch)
 
     @property
     def epoch(self) -> int:
@@ -340,6 +340,8 @@ def collate(items: list[dict]) -> dict:
     (else a list per item), `intrinsics` (B, 6, 3, 3) and `camera_from_ego`
     (B, 6, 4, 4) float64, `points` a list of (N_i, 4) float32 tensors (counts
     differ) with `num_points` (B,), and the other fields as lists."""
+    if not items:
+        raise SaqaError("collate: no items (a batch holds at least one)")
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
     stacked = _batch_array(items)
     if isinstance(stacked, torch.Tensor):

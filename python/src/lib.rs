@@ -561,26 +561,35 @@ fn item_dict<'py>(py: Python<'py>, item: Item) -> PyResult<Bound<'py, PyAny>> {
 }
 
 /// Where evaluation input comes from: a JSONL path, or records in memory as
-/// JSON texts (the Python half serialises dicts).
+/// JSON texts (the Python half serialises dicts), each one a text or, where
+/// Python could not serialise it, `(why,)`.
 #[derive(FromPyObject)]
 enum Input {
     Path(PathBuf),
-    Records(Vec<String>),
+    Records(Vec<Record>),
+}
+
+/// One record given in memory.
+#[derive(FromPyObject)]
+enum Record {
+    Text(String),
+    Unserialisable((String,)),
 }
 
 impl Input {
     fn read(self, name: &str) -> Result<saqa::eval::input::JsonLines, String> {
         match self {
             Input::Path(p) => saqa::eval::input::read_jsonl(&p).map_err(|e| message(&e)),
-            Input::Records(texts) => {
-                let mut values = Vec::with_capacity(texts.len());
-                for (i, t) in texts.iter().enumerate() {
-                    values.push(
-                        serde_json::from_str(t)
-                            .map_err(|e| format!("{name}[{i}]: not JSON-serialisable ({e})"))?,
-                    );
-                }
-                saqa::eval::input::JsonLines::from_values(name, values).map_err(|e| message(&e))
+            Input::Records(records) => {
+                let values = records
+                    .into_iter()
+                    .map(|r| match r {
+                        Record::Text(t) => serde_json::from_str(&t)
+                            .map_err(|e| format!("not JSON-serialisable ({e})")),
+                        Record::Unserialisable((why,)) => Err(why),
+                    })
+                    .collect();
+                saqa::eval::input::JsonLines::from_parsed(name, values).map_err(|e| message(&e))
             }
         }
     }

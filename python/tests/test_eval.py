@@ -112,8 +112,30 @@ def test_bad_input_raises_the_cli_message(work, saqa_bin):
     assert str(e.value) == err.strip().removeprefix("saqa: error: ")
     with pytest.raises(saqa.SaqaError, match="no records"):
         saqa.eval.qa([])
-    with pytest.raises(saqa.SaqaError, match="not JSON-serialisable"):
-        saqa.eval.grounding([{"id": "x", "prediction": float("nan")}])
+
+
+def test_an_unserialisable_record_in_memory_is_a_problem_of_its_own(work):
+    """One NaN, numpy number or lone surrogate in a list of records is reported
+    at its position, as the file form reports that line, and the rest is
+    evaluated; numpy numbers are read as the numbers they hold."""
+    import numpy as np
+
+    d, bench = work
+    records = [json.loads(line) for line in (d / "bench.jsonl").read_text().splitlines()][:6]
+    for r in records:
+        r["prediction"] = r["answer"]
+    clean = saqa.eval.grounding(records)
+    bad = [dict(r) for r in records]
+    bad[1]["prediction"] = float("nan")
+    bad[2]["prediction"] = "\ud800"
+    bad[3]["numpy"] = np.float32(1.5)
+    r = saqa.eval.grounding(bad)
+    lines = sorted(p["line"] for p in r["problems"])
+    assert lines == [2, 3], r["problems"]
+    assert all("not JSON-serialisable" in p["message"] for p in r["problems"]), r["problems"]
+    assert r["n"] == clean["n"] - 2
+    with pytest.raises(saqa.SaqaError, match="no records"):
+        saqa.eval.qa([])
 
 
 def test_export_and_generate_format_write_the_cli_files(work, db, saqa_bin):
@@ -121,7 +143,7 @@ def test_export_and_generate_format_write_the_cli_files(work, db, saqa_bin):
     summary = saqa.export(d / "out/qa.jsonl", "sharegpt", d / "exp", image_root="absolute")
     run([saqa_bin, "export", d / "out/qa.jsonl", "--format", "sharegpt", "--out", d / "cli-exp",
          "--image-root", "absolute"], cwd=ROOT)
-    assert summary == {"records": len(read_jsonl(d / "out/qa.jsonl")), "files": ["sharegpt.json", "dataset_info.json"]}
+    assert summary == {"records": len(read_jsonl(d / "out/qa.jsonl")), "files": ["sharegpt.json", "dataset_info.json"], "unresolved": 0}
     for f in summary["files"]:
         assert (d / "exp" / f).read_bytes() == (d / "cli-exp" / f).read_bytes()
     saqa.generate(d / "gen-qwen", split="val", db=db, images=False, format="qwen")

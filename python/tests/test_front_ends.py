@@ -142,6 +142,6 @@ def test_a_version_that_is_a_path_alike(version, saqa_bin, tmp_path):
     """A version names a folder inside the dataroot: a path would read the
     tables, and write their cache, outside it."""
     message = python_error(lambda: saqa.NuScenes(version=version))
-    assert message.startswith(f"version {json.dumps(version)}: give the name of a version folder"), message
+    assert f"version {json.dumps(version)}: give the name of a version folder" in message, message
     err = cli_error(saqa_bin, ["inspect", "--version", version], tmp_path)
     assert message in err, err

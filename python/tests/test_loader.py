@@ -110,6 +110,44 @@ def test_bad_arguments_raise_saqa_error_with_a_one_string_constructor(db):
         saqa.NuScenes(dataroot="/no/such/folder")
 
 
+@pytest.mark.parametrize(
+    "kwargs,words",
+    [
+        (dict(image_size="448x252"), "image_size '448x252': expected (width, height)"),
+        (dict(image_size=(448.7, 252)), "image_size width 448.7: expected a whole number"),
+        (dict(image_size=(448, 252, 3)), "image_size (448, 252, 3): expected (width, height)"),
+        (dict(tasks="SP-01"), "tasks 'SP-01': expected a list of task codes"),
+        (dict(seed=-1), "seed -1: expected a whole number >= 0"),
+        (dict(per_sample=-2), "per_sample -2: expected a whole number >= 0"),
+        (dict(rank=-1, world_size=2), "rank -1: expected a whole number >= 0"),
+        (dict(seed=True), "seed True: expected a whole number"),
+    ],
+)
+def test_python_arguments_are_converted_exactly_or_refused(db, kwargs, words):
+    with pytest.raises(saqa.SaqaError) as e:
+        saqa.SaqaDataset(db, "train", **kwargs)
+    assert str(e.value).startswith(words), str(e.value)
+
+
+def test_indices_epochs_and_db_of_the_wrong_kind_are_refused(db):
+    import numpy as np
+
+    ds = saqa.SaqaDataset(db, "train", image_size=(32, 18))
+    for index in ("1", 1.9):
+        with pytest.raises(TypeError):
+            ds[index]
+    assert ds[np.int64(1)]["id"] == ds[1]["id"]
+    for epoch in (-1, 1.5):
+        with pytest.raises(saqa.SaqaError, match="epoch"):
+            ds.set_epoch(epoch)
+    with pytest.raises(saqa.SaqaError, match="epoch -1"):
+        ds.get(-1, 0)
+    with pytest.raises(TypeError, match="db must be a saqa.NuScenes, not str"):
+        saqa.SaqaDataset("fixtures", "train")
+    with pytest.raises(saqa.SaqaError, match="map_dir is given but map=False"):
+        saqa.bench.planning(db, map=False, map_dir="/tmp")
+
+
 def test_nuscenes_inspect_is_the_cli_json(db, saqa_bin):
     token = db.sample_tokens("train")[3]
     cmd = [saqa_bin, "inspect", "--dataroot", db.dataroot, "--sample", token, "--openlane", ROOT / "fixtures/openlane"]

@@ -69,6 +69,16 @@ impl JsonLines {
     /// be; a value that is not a JSON object is a problem at its position.
     /// `name` labels the source in problems (e.g. `"predictions"`).
     pub fn from_values(name: &str, values: Vec<Value>) -> Result<JsonLines, InputError> {
+        Self::from_parsed(name, values.into_iter().map(Ok).collect())
+    }
+
+    /// [`JsonLines::from_values`] where some records could not be made JSON
+    /// (`Err(why)`): each such one is a problem at its position, as a line
+    /// of a file that is not JSON would be, and the others are evaluated.
+    pub fn from_parsed(
+        name: &str,
+        values: Vec<Result<Value, String>>,
+    ) -> Result<JsonLines, InputError> {
         if values.is_empty() {
             return Err(InputError::NoRecords {
                 name: name.to_string(),
@@ -79,13 +89,18 @@ impl JsonLines {
             ..JsonLines::default()
         };
         for (i, v) in values.into_iter().enumerate() {
+            let problem = |message: String| Problem {
+                file: name.to_string(),
+                line: i + 1,
+                message,
+            };
             match v {
-                Value::Object(map) => out.records.push((i + 1, map)),
-                other => out.problems.push(Problem {
-                    file: name.to_string(),
-                    line: i + 1,
-                    message: format!("expected a JSON object, found {}", kind(&other)),
-                }),
+                Ok(Value::Object(map)) => out.records.push((i + 1, map)),
+                Ok(other) => out.problems.push(problem(format!(
+                    "expected a JSON object, found {}",
+                    kind(&other)
+                ))),
+                Err(why) => out.problems.push(problem(why)),
             }
         }
         Ok(out)

@@ -48,7 +48,7 @@ pub struct PlanningArgs {
     /// Add the drivable area from DATAROOT/maps/expansion/<location>.json.
     #[arg(long)]
     map: bool,
-    /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps.
+    /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps (implies --map).
     #[arg(long)]
     map_dir: Option<PathBuf>,
     #[arg(long, default_value = "omnidrive", value_parser = crate::named::<Protocol>(&Protocol::NAMES))]
