@@ -22,6 +22,22 @@ fn io_err(path: &Path, source: std::io::Error) -> OutputError {
     }
 }
 
+/// A failure writing `path` (through its temp name): named by `path`, the
+/// file asked for, and by its folder when that is what is missing.
+fn write_err(path: &Path, source: std::io::Error) -> OutputError {
+    let folder = crate::files::folder_of(path);
+    if source.kind() == std::io::ErrorKind::NotFound && !folder.is_dir() {
+        return io_err(
+            path,
+            std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                format!("its folder {} does not exist", folder.display()),
+            ),
+        );
+    }
+    io_err(path, source)
+}
+
 /// A file written under a temp name and renamed into place on commit; dropped uncommitted, it is removed.
 pub struct AtomicFile {
     /// Where the file lands on commit.
@@ -34,7 +50,7 @@ impl AtomicFile {
     /// Start writing `path` (under a temp name beside it).
     pub fn create(path: &Path) -> Result<AtomicFile, OutputError> {
         let tmp = temp_name(path);
-        let file = std::fs::File::create(&tmp).map_err(|source| io_err(&tmp, source))?;
+        let file = std::fs::File::create(&tmp).map_err(|source| write_err(path, source))?;
         Ok(AtomicFile {
             path: path.to_path_buf(),
             tmp,
@@ -46,7 +62,7 @@ impl AtomicFile {
         match &mut self.file {
             Some(f) => f
                 .write_all(bytes)
-                .map_err(|source| io_err(&self.tmp, source)),
+                .map_err(|source| io_err(&self.path, source)),
             None => Ok(()),
         }
     }
@@ -56,9 +72,9 @@ impl AtomicFile {
         let done = (|| {
             if let Some(f) = file {
                 f.into_inner()
-                    .map_err(|e| io_err(&self.tmp, e.into_error()))?
+                    .map_err(|e| io_err(&self.path, e.into_error()))?
                     .sync_all()
-                    .map_err(|source| io_err(&self.tmp, source))?;
+                    .map_err(|source| io_err(&self.path, source))?;
             }
             std::fs::rename(&self.tmp, &self.path).map_err(|source| io_err(&self.path, source))
         })();
@@ -90,7 +106,7 @@ fn temp_name(path: &Path) -> PathBuf {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     let tmp = temp_name(path);
     let written = std::fs::write(&tmp, bytes)
-        .map_err(|source| io_err(&tmp, source))
+        .map_err(|source| write_err(path, source))
         .and_then(|()| std::fs::rename(&tmp, path).map_err(|source| io_err(path, source)));
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -470,5 +486,25 @@ fn check_destination(out: &Path, kind: FolderKind, force: bool) -> Result<(), Fo
                 .map(|e| e.file_name().to_string_lossy().into_owned())
                 .unwrap_or_default(),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_missing_folder_is_named_not_the_temp_file() {
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("absent/x.png");
+        let e = super::write_atomic(&path, b"x").unwrap_err().to_string();
+        assert!(e.starts_with(&path.display().to_string()), "{e}");
+        assert!(
+            e.contains("its folder") && e.contains("absent") && !e.contains(".partial"),
+            "{e}"
+        );
+        let e = super::AtomicFile::create(&path).err().unwrap().to_string();
+        assert!(
+            e.contains("does not exist") && !e.contains(".partial"),
+            "{e}"
+        );
     }
 }
