@@ -370,12 +370,20 @@ impl Dataset {
                         (array, items)
                     }
                     None => {
+                        let len = prepared.len() * per_item;
                         let (buffer, items) = native(py, move || {
                             // Every byte is written by the decoders, so a recycled
                             // buffer needs no clearing.
-                            let mut buffer = batch_buffer(prepared.len() * per_item);
+                            let mut buffer = batch_buffer(len)?;
                             let items = render_batch(&mut buffer, per_item, prepared);
-                            (buffer, items)
+                            Some((buffer, items))
+                        })?
+                        .ok_or_else(|| {
+                            pyo3::exceptions::PyMemoryError::new_err(format!(
+                                "a batch of {b} items x {n} images of {w} x {h} pixels \
+                                 ({len} bytes) could not be allocated: use a smaller image_size \
+                                 or fewer items at once"
+                            ))
                         })?;
                         let array = batch_array(py, buffer)?
                             .reshape([b, n, h, w, 3])?
@@ -444,16 +452,20 @@ static IDLE: Mutex<Vec<Vec<u8>>> = Mutex::new(Vec::new());
 const IDLE_BUFFERS: usize = 2;
 
 /// A buffer of `len` bytes, recycled when one of that size is idle (its
-/// contents are then the old batch's, to be overwritten).
-fn batch_buffer(len: usize) -> Vec<u8> {
+/// contents are then the old batch's, to be overwritten); `None` when the
+/// memory cannot be had (an error for Python, never an abort).
+fn batch_buffer(len: usize) -> Option<Vec<u8>> {
     let mut idle = IDLE
         .lock()
         .unwrap_or_else(std::sync::PoisonError::into_inner);
     match idle.iter().position(|b| b.len() == len) {
-        Some(i) => idle.swap_remove(i),
+        Some(i) => Some(idle.swap_remove(i)),
         None => {
             drop(idle);
-            vec![0u8; len]
+            let mut buffer = Vec::new();
+            buffer.try_reserve_exact(len).ok()?;
+            buffer.resize(len, 0);
+            Some(buffer)
         }
     }
 }

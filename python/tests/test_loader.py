@@ -155,3 +155,10 @@ def test_nuscenes_inspect_is_the_cli_json(db, saqa_bin):
     assert db.inspect(token) == json.loads(out)
     report = db.report()
     assert report["records"]["scene"] == 3 and report["lanes"] is True
+
+
+def test_a_batch_too_big_for_memory_is_a_memory_error_not_an_abort(db):
+    ds = saqa.SaqaDataset(db, "train", image_size=(4096, 4096), load_points=False)
+    with pytest.raises(MemoryError, match="could not be allocated"):
+        ds.get_many(0, [0] * 4000)  # 4000 x 6 x 4096 x 4096 x 3 bytes: 1.2 TB
+    assert ds.get_many(0, [0])[0]["images"][0].shape == (4096, 4096, 3)
