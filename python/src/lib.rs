@@ -790,6 +790,7 @@ fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generat
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
 #[pyfunction]
 #[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false))]
+#[allow(clippy::too_many_arguments)]
 fn export<'py>(
     py: Python<'py>,
     qa: PathBuf,
