@@ -34,6 +34,7 @@ import multiprocessing.util
 import os
 import sys
 import threading
+import time
 import weakref
 
 import numpy as np
@@ -210,6 +211,12 @@ class _Segments:
         # file_system sharing strategy its segments would outlive it (until
         # the main process exits). Run after the queues have been flushed.
         multiprocessing.util.Finalize(None, _close_segments, exitpriority=-10)
+        # A spawned worker ends with the interpreter's own shutdown, which
+        # tears torch down while the queue's feeder thread may still be
+        # pickling the last batch inside it (DataLoader cancels joining it
+        # after a `break`): "terminate called without an active exception".
+        # Wait for the feeder first, after the queue is closed (priority 10).
+        multiprocessing.util.Finalize(None, _join_feeders, exitpriority=5)
 
     def _free(self, k: int) -> bool:
         lease = self.leases[k]
@@ -262,6 +269,20 @@ def _segments() -> _Segments:
     if _SEGMENTS is None or _SEGMENTS.pid != os.getpid():
         _SEGMENTS = _Segments()
     return _SEGMENTS
+
+
+# How long a worker waits at exit for its queue to hand on the last batches:
+# less than the DataLoader waits for a worker to exit (5 s).
+FEEDER_WAIT_S = 3.0
+
+
+def _join_feeders() -> None:
+    """Wait (boundedly) for this process's multiprocessing queue feeder
+    threads, which hold the batches still being sent."""
+    deadline = time.monotonic() + FEEDER_WAIT_S
+    for t in threading.enumerate():
+        if t.name == "QueueFeederThread" and t is not threading.current_thread():
+            t.join(max(0.0, deadline - time.monotonic()))
 
 
 def _close_segments() -> None:

@@ -448,3 +448,34 @@ def test_torchrun_ranks_are_disjoint_and_together_the_epoch(db, tmp_path):
     makeable = {one[i]["id"] for i in range(len(one)) if one.skip_reason(i) is None}
     assert a | b == makeable
     assert len(ranks[0]["ids"]) + len(ranks[1]["ids"]) == one.total_slots
+
+
+SPAWN_BREAK = """
+import torch
+from torch.utils.data import DataLoader
+import saqa, saqa.torch
+
+if __name__ == "__main__":
+    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2)
+    dl = DataLoader(ds, batch_size=4, num_workers=2, multiprocessing_context="spawn",
+                    collate_fn=saqa.torch.collate)
+    for epoch in range(2):
+        for i, batch in enumerate(dl):
+            if i == 3:
+                break  # full-size batches still being made and sent
+    print("done")
+"""
+
+
+def test_spawned_workers_shut_down_cleanly_after_a_break(tmp_path):
+    """A spawned worker ends with the interpreter's shutdown; it waits for its
+    queue's feeder thread first, which would otherwise still be inside torch
+    sending the last batch ("terminate called without an active exception",
+    the worker killed by SIGABRT)."""
+    script = tmp_path / "spawn_break.py"
+    script.write_text(SPAWN_BREAK)
+    for run in range(3):
+        p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+        out = p.stdout + p.stderr
+        assert p.returncode == 0 and "done" in p.stdout, out
+        assert "terminate called" not in out and "Aborted" not in out, f"run {run}: {out}"
