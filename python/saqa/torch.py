@@ -216,7 +216,11 @@ class _Segments:
         # pickling the last batch inside it (DataLoader cancels joining it
         # after a `break`): "terminate called without an active exception".
         # Wait for the feeder first, after the queue is closed (priority 10).
-        multiprocessing.util.Finalize(None, _join_feeders, exitpriority=5)
+        # Not under the file_system strategy: there every batch the feeder
+        # sends and nobody receives keeps its /dev/shm file until the main
+        # process exits, so finishing the sends would leak them.
+        if torch.multiprocessing.get_sharing_strategy() != "file_system":
+            multiprocessing.util.Finalize(None, _join_feeders, exitpriority=5)
 
     def _free(self, k: int) -> bool:
         lease = self.leases[k]
