@@ -542,3 +542,26 @@ fn qa_lines_that_are_not_utf8_or_lack_cameras_are_errors_naming_their_line() {
         assert!(e.contains(&format!("{name}{want}")), "{e}");
     }
 }
+
+#[test]
+fn generated_layouts_whose_paths_do_not_resolve_are_an_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(tmp.path().join("elsewhere/deep")).unwrap();
+    std::os::unix::fs::symlink(tmp.path().join("elsewhere/deep"), tmp.path().join("link")).unwrap();
+    let out = tmp.path().join("link/run");
+    let (db, index) = common::fixture_world();
+    let templates = Templates::bundled().unwrap();
+    let mut config = common::gen_config(&["synth-0002"], &out, 1, 3);
+    config.format = Format::Sharegpt;
+    config.tasks = vec![TaskId::Sp03];
+    // OUT behind a link: the lexical `..` paths to the dataroot lead elsewhere.
+    let e = generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap_err();
+    assert!(e.to_string().contains("does not resolve"), "{e}");
+    assert!(!out.exists(), "nothing written on error");
+    config.image_root = Some(ImageRoot::Absolute);
+    generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap();
+    // The ordinary case (a real OUT) resolves, rendered images included.
+    config.image_root = None;
+    config.out = tmp.path().join("real");
+    generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap();
+}

@@ -203,6 +203,18 @@ pub enum GenerateError {
     /// The run's settings are not usable (a repeated task, a draw count out of range).
     #[error("{0}")]
     Config(String),
+    /// A trainer layout's image path does not lead to its file from the layout's root.
+    #[error(
+        "the image path {written:?} does not resolve from the image root (it is {}, no such file); \
+         is OUT reached through a symbolic link? Use --image-root absolute, or OUT's real path",
+        physical.display()
+    )]
+    Unresolved {
+        /// The path as the layout writes it.
+        written: String,
+        /// Where the file system takes it.
+        physical: PathBuf,
+    },
 }
 
 impl From<crate::source::SourceError> for GenerateError {
@@ -261,6 +273,9 @@ struct SampleOutput {
     /// Each record's task, its `qa.jsonl` line and (for `--format llava`) its LLaVA item,
     /// serialised in the worker so that the writer only writes bytes.
     records: Vec<(TaskId, Vec<u8>, Option<Vec<u8>>)>,
+    /// For a trainer layout: each written image path's (path, where the file
+    /// system takes it from the layout's root), checked once the images are written.
+    paths_to_check: Vec<(String, PathBuf)>,
     /// Skipped draws: task, reason, how many.
     skips: Vec<(TaskId, Skip, usize)>,
     images: Vec<(String, Vec<u8>)>,
@@ -322,7 +337,7 @@ pub fn generate(
     for chunk in samples.chunks(chunk) {
         let outputs = chunk
             .par_iter()
-            .map(|token| sample_pairs(db, openlane, templates, config, &paths, token))
+            .map(|token| sample_pairs(db, openlane, templates, config, &paths, out, token))
             .collect::<Result<Vec<_>, _>>()?;
         for o in outputs {
             for (name, bytes) in &o.images {
@@ -341,6 +356,15 @@ pub fn generate(
                     .skipped
                     .entry(skip)
                     .or_default() += n;
+            }
+            // The layout's image paths must lead to their files, as the
+            // trainer will open them (an OUT reached through a symbolic link
+            // breaks paths computed lexically).
+            if let Some((written, physical)) = o.paths_to_check.iter().find(|(_, p)| !p.is_file()) {
+                return Err(GenerateError::Unresolved {
+                    written: written.clone(),
+                    physical: physical.clone(),
+                });
             }
             for (task, line, item) in o.records {
                 summary.per_task.entry(task).or_default().made += 1;
@@ -394,11 +418,13 @@ fn sample_pairs(
     templates: &Templates,
     config: &GenerateConfig,
     paths: &trainer::PathMap,
+    staging: &Path,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
     let scene = keyframe_with_lanes(db, openlane, token, KeyframeOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
+        paths_to_check: Vec::new(),
         skips: Vec::new(),
         images: Vec::new(),
         has_lanes: !scene.lanes.is_empty(),
@@ -452,6 +478,32 @@ fn sample_pairs(
                         .map(|v| serde_json::to_vec(&v))
                         .transpose()
                         .map_err(|e| io_err(&config.out, e.into()))?;
+                    if item.is_some() {
+                        // A rendered image is checked where it is written (from
+                        // the staging folder, for paths relative to OUT); its
+                        // absolute or --image-root path names the final folder,
+                        // which does not exist yet.
+                        let checkable = |rendered: bool| {
+                            let llava_own =
+                                config.format == Format::Llava && paths.keep_llava_paths;
+                            !rendered || (paths.root_is_out && !llava_own)
+                        };
+                        for (img, written) in record
+                            .images
+                            .iter()
+                            .zip(paths.written(config.format, &record))
+                            .filter(|(img, _)| checkable(img.rendered))
+                        {
+                            let physical = paths.physical(
+                                config.format,
+                                &written,
+                                img.rendered,
+                                &img.path,
+                                staging,
+                            );
+                            out.paths_to_check.push((written, physical));
+                        }
+                    }
                     out.records.push((id, line, item));
                 }
                 Err(skip) => out.skips.push((id, skip, 1)),
