@@ -61,6 +61,8 @@ fn generation_memory_does_not_grow_with_samples() {
             chunk: 64,
             force: false,
             image_root: Default::default(),
+            // This world has tables but no camera images.
+            allow_unresolved: true,
         };
         generate(&db, Some(&openlane), &templates, &config, &|_, _| {}).unwrap()
     };

@@ -558,7 +558,13 @@ fn generated_layouts_whose_paths_do_not_resolve_are_an_error() {
     let e = generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap_err();
     assert!(e.to_string().contains("does not resolve"), "{e}");
     assert!(!out.exists(), "nothing written on error");
+    // Asked for on purpose, the paths are written as they are.
+    config.allow_unresolved = true;
+    generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap();
+    assert!(out.join("sharegpt.json").is_file());
+    config.allow_unresolved = false;
     config.image_root = Some(ImageRoot::Absolute);
+    config.force = true;
     generate(&db, Some(&index), &templates, &config, &|_, _| {}).unwrap();
     // The ordinary case (a real OUT) resolves, rendered images included.
     config.image_root = None;

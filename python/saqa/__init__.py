@@ -234,6 +234,7 @@ def generate(
     per_sample: int = 1,
     force: bool = False,
     image_root=None,
+    allow_unresolved: bool = False,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
@@ -256,6 +257,7 @@ def generate(
         _whole("per_sample", per_sample),
         force,
         None if image_root is None else os.fspath(image_root),
+        allow_unresolved,
     )
 
 

@@ -735,7 +735,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -750,6 +750,7 @@ fn generate<'py>(
     per_sample: usize,
     force: bool,
     image_root: Option<String>,
+    allow_unresolved: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
     config.format = parse_format(format)?;
@@ -760,6 +761,7 @@ fn generate<'py>(
     config.seed = seed;
     config.images = images;
     config.force = force;
+    config.allow_unresolved = allow_unresolved;
     config.check().map_err(SaqaError::new_err)?;
     config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;

@@ -118,6 +118,10 @@ pub struct GenerateConfig {
     /// Where the trainer layouts' image paths are rooted (`--image-root`);
     /// `None`: OUT, and `llava` keeps the records' own paths.
     pub image_root: Option<ImageRoot>,
+    /// Write the layouts' image paths without checking that they resolve to
+    /// their files (for a layout meant for folders elsewhere, or a world
+    /// without camera images); `false` checks them.
+    pub allow_unresolved: bool,
 }
 
 /// The JPEG quality of rendered images unless asked otherwise.
@@ -147,6 +151,7 @@ impl GenerateConfig {
             chunk: DEFAULT_CHUNK,
             force: false,
             image_root: None,
+            allow_unresolved: false,
         }
     }
 
@@ -478,7 +483,7 @@ fn sample_pairs(
                         .map(|v| serde_json::to_vec(&v))
                         .transpose()
                         .map_err(|e| io_err(&config.out, e.into()))?;
-                    if item.is_some() {
+                    if item.is_some() && !config.allow_unresolved {
                         // A rendered image is checked where it is written (from
                         // the staging folder, for paths relative to OUT); its
                         // absolute or --image-root path names the final folder,

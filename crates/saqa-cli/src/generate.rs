@@ -51,6 +51,10 @@ pub struct Args {
     /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
     image_root: Option<saqa::generate::ImageRoot>,
+    /// Write the layout's image paths without checking that they resolve to
+    /// their files from the image root (without it, one that does not is an error).
+    #[arg(long)]
+    allow_unresolved: bool,
     /// A folder of <TASK>.json phrasings replacing the bundled templates/.
     #[arg(long)]
     templates: Option<PathBuf>,
@@ -96,6 +100,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.images = !args.no_images;
     config.force = args.force;
     config.image_root = args.image_root.clone();
+    config.allow_unresolved = args.allow_unresolved;
     config.check().map_err(anyhow::Error::msg)?;
     let mut options = args.dataset.open_options();
     options.version = Some(ds.version.clone());
