@@ -110,6 +110,12 @@ fn words(text: &str) -> Vec<String> {
                 out.extend(["not".to_string(), rest.to_string()]);
                 continue;
             }
+            if let Some(base) = part.strip_suffix("'s")
+                && SUBJECTS.contains(&base)
+            {
+                out.extend([base.to_string(), "is".to_string()]);
+                continue;
+            }
             if part == "offroad" {
                 out.extend(["off".to_string(), "road".to_string()]);
                 continue;
@@ -271,6 +277,9 @@ mod tests {
             ("That location is undrivable.", Some(false)),
             ("There are no obstacles, so it is drivable.", Some(true)),
             ("It is not.", Some(false)),
+            ("It's not.", Some(false)),
+            ("It’s drivable.", Some(true)),
+            ("That's right, it is.", Some(true)),
             ("It isn't in a drivable area.", Some(false)),
             (
                 "The ego vehicle cannot drive there; it is not on a drivable lane.",

@@ -13,8 +13,9 @@ use saqa::tasks::TaskId;
 
 use super::Rng;
 
-const YES: [&str; 15] = [
+const YES: [&str; 16] = [
     "Yes.",
+    "It's on the road, so yes.",
     "yes, it is.",
     "Yes, it is in a drivable area.",
     "Yes, the position ({x}, {y}) is drivable.",
@@ -31,8 +32,9 @@ const YES: [&str; 15] = [
     "The ego vehicle could drive there: it is a drivable position.",
 ];
 
-const NO: [&str; 15] = [
+const NO: [&str; 16] = [
     "No.",
+    "It's not drivable.",
     "no, it is not.",
     "No, it is not in a drivable area.",
     "It is not drivable.",
