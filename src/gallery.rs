@@ -106,25 +106,16 @@ pub fn gallery(
     seed: u64,
     force: bool,
 ) -> Result<GallerySummary, GalleryError> {
-    crate::output::refuse_holding_inputs(out, &[qa, &db.dataroot])?;
-    crate::output::refuse_inside(out, &db.dataroot)?;
+    let inputs = crate::output::RunInputs::check(out, qa, &db.dataroot)?;
     let records = crate::generate::stats::read_qa(qa)?;
-    let qa_dir = crate::files::folder_of(qa).to_path_buf();
-    // Nor may it hold a rendered image of the run (replacing it would delete them).
-    if let (Some(o), Some(q)) = (
-        crate::output::resolved(out),
-        crate::output::resolved(&qa_dir),
-    ) && let Some(i) = records
+    for i in records
         .iter()
         .flat_map(|r| &r.images)
-        .find(|i| i.rendered && q.join(&i.path).starts_with(&o))
+        .filter(|i| i.rendered)
     {
-        return Err(crate::output::FolderError::HoldsInput {
-            path: out.to_path_buf(),
-            input: qa_dir.join(&i.path),
-        }
-        .into());
+        inputs.refuse_holding_rendered(&i.path)?;
     }
+    let qa_dir = crate::files::folder_of(qa).to_path_buf();
     let chosen = choose(&records, per_task, seed);
     let pairs: Vec<(String, &QaRecord)> = chosen
         .iter()

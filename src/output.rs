@@ -237,6 +237,45 @@ pub fn refuse_inside(out: &Path, root: &Path) -> Result<(), FolderError> {
     }
 }
 
+/// The inputs of a command that reads a run (its `qa.jsonl`, the run's
+/// rendered images beside it, the dataroot) checked against its output
+/// folder: [`RunInputs::check`] refuses an `out` that holds the QA file or
+/// the dataroot or lies inside the dataroot, and
+/// [`RunInputs::refuse_holding_rendered`] one that holds a rendered image.
+pub struct RunInputs {
+    out: PathBuf,
+    out_resolved: Option<PathBuf>,
+    qa_dir: PathBuf,
+    qa_dir_resolved: Option<PathBuf>,
+}
+
+impl RunInputs {
+    /// Check `out` against the QA file `qa` and `dataroot`.
+    pub fn check(out: &Path, qa: &Path, dataroot: &Path) -> Result<RunInputs, FolderError> {
+        refuse_holding_inputs(out, &[qa, dataroot])?;
+        refuse_inside(out, dataroot)?;
+        let qa_dir = crate::files::folder_of(qa).to_path_buf();
+        Ok(RunInputs {
+            out: out.to_path_buf(),
+            out_resolved: resolved(out),
+            qa_dir_resolved: resolved(&qa_dir),
+            qa_dir,
+        })
+    }
+
+    /// Refuse `out` when it holds the rendered image `path` (relative to
+    /// the folder of `qa.jsonl`): replacing it would delete the image.
+    pub fn refuse_holding_rendered(&self, path: &str) -> Result<(), FolderError> {
+        match (&self.out_resolved, &self.qa_dir_resolved) {
+            (Some(o), Some(q)) if q.join(path).starts_with(o) => Err(FolderError::HoldsInput {
+                path: self.out.clone(),
+                input: self.qa_dir.join(path),
+            }),
+            _ => Ok(()),
+        }
+    }
+}
+
 /// `path` absolute, with symbolic links resolved in the part of it that
 /// exists (the rest, not there yet, joined lexically); `None` when even that
 /// cannot be worked out.

@@ -66,13 +66,13 @@ pub enum PictureOutError {
     #[error("--out {path:?}: the picture is a PNG, so its name must end in .png")]
     NotPng {
         /// The destination as given.
-        path: std::path::PathBuf,
+        path: PathBuf,
     },
     /// The destination is one of the inputs, or inside the dataroot.
     #[error("--out {path:?} is {what}; write the picture elsewhere")]
     Input {
         /// The destination as given.
-        path: std::path::PathBuf,
+        path: PathBuf,
         /// Which input it is.
         what: String,
     },
@@ -80,7 +80,7 @@ pub enum PictureOutError {
     #[error("--out {path:?} exists and is not a PNG picture; it is left as it is")]
     NotAPicture {
         /// The destination as given.
-        path: std::path::PathBuf,
+        path: PathBuf,
     },
 }
 
@@ -97,18 +97,11 @@ pub fn check_picture_out(out: &Path, qa: &Path, dataroot: &Path) -> Result<(), P
             path: out.to_path_buf(),
         });
     }
-    let resolve = |p: &Path| -> Option<PathBuf> {
-        if let Ok(c) = std::fs::canonicalize(p) {
-            return Some(c);
-        }
-        // Not there yet: its folder resolved, then its name.
-        let folder = std::fs::canonicalize(crate::files::folder_of(p)).ok()?;
-        Some(folder.join(p.file_name()?))
-    };
     let input = |what: String| PictureOutError::Input {
         path: out.to_path_buf(),
         what,
     };
+    let resolve = crate::output::resolved;
     if let Some(o) = resolve(out) {
         if resolve(qa).is_some_and(|q| q == o) {
             return Err(input(format!("the QA file {}", qa.display())));

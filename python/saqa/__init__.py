@@ -42,13 +42,16 @@ def _whole(name: str, value: Any) -> int:
     return int(value)
 
 
-def _size(value: Any) -> tuple[int, int] | None:
-    """`image_size`: None or exactly two whole numbers (width, height)."""
-    if value is None:
-        return None
+def _pair(name: str, value: Any, first: str, second: str) -> tuple[int, int]:
+    """Exactly two whole numbers, such as (width, height)."""
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
-        raise SaqaError(f"image_size {value!r}: expected (width, height), two whole numbers")
-    return (_whole("image_size width", value[0]), _whole("image_size height", value[1]))
+        raise SaqaError(f"{name} {value!r}: expected ({first}, {second}), two whole numbers")
+    return (_whole(f"{name} {first}", value[0]), _whole(f"{name} {second}", value[1]))
+
+
+def _size(value: Any) -> tuple[int, int] | None:
+    """`image_size`: None or (width, height)."""
+    return None if value is None else _pair("image_size", value, "width", "height")
 
 
 def _tasks(value: Any) -> list[str] | None:
@@ -243,15 +246,13 @@ def generate(
     paths), "absolute", or a folder."""
     if db is None:
         db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
-    if isinstance(shard, (str, bytes)) or not isinstance(shard, Sequence) or len(shard) != 2:
-        raise SaqaError(f"shard {shard!r}: expected (k, n), two whole numbers")
     return _saqa.generate(
         os.fspath(out),
         _db(db)._native,
         split,
         _tasks(tasks),
         _whole("seed", seed),
-        (_whole("shard k", shard[0]), _whole("shard n", shard[1])),
+        _pair("shard", shard, "k", "n"),
         format,
         bool(images),
         _whole("per_sample", per_sample),

@@ -45,17 +45,23 @@ const HEDGES: [&str; 16] = [
     "perhaps",
 ];
 
-const YES_WORDS: [&str; 8] = [
-    "yes",
-    "yeah",
-    "yep",
-    "yup",
-    "correct",
-    "true",
-    "affirmative",
-    "indeed",
+/// Answer words: (word, what it says, whether a negation flips it: "not
+/// true" is No, a bare "yes" stays Yes). `no` is read apart (an answer only at
+/// either end of its clause).
+const ANSWER_WORDS: [(&str, bool, bool); 12] = [
+    ("yes", true, false),
+    ("yeah", true, false),
+    ("yep", true, false),
+    ("yup", true, false),
+    ("affirmative", true, false),
+    ("indeed", true, false),
+    ("correct", true, true),
+    ("true", true, true),
+    ("nope", false, false),
+    ("negative", false, false),
+    ("incorrect", false, true),
+    ("false", false, true),
 ];
-const NO_WORDS: [&str; 5] = ["no", "nope", "incorrect", "false", "negative"];
 const DRIVABLE: [&str; 6] = [
     "drivable",
     "driveable",
@@ -146,19 +152,8 @@ fn clause(words: &[String]) -> Result<Option<bool>, ()> {
         let flip = |v: bool| v ^ (negations % 2 == 1);
         if word == "no" && (i == 0 || i == last) {
             say(false)?;
-        } else if YES_WORDS.contains(&word) {
-            // `true` and `correct` take negation ("not true"); `yes` does not.
-            say(if matches!(word, "true" | "correct") {
-                flip(true)
-            } else {
-                true
-            })?;
-        } else if NO_WORDS.contains(&word) && word != "no" {
-            say(if matches!(word, "false" | "incorrect") {
-                flip(false)
-            } else {
-                false
-            })?;
+        } else if let Some(&(_, says, negatable)) = ANSWER_WORDS.iter().find(|a| a.0 == word) {
+            say(if negatable { flip(says) } else { says })?;
         } else if DRIVABLE.contains(&word)
             || (PLACES.contains(&word)
                 && w[i.saturating_sub(3)..i]

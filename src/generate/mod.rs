@@ -484,20 +484,10 @@ fn sample_pairs(
                         .transpose()
                         .map_err(|e| io_err(&config.out, e.into()))?;
                     if item.is_some() && !config.allow_unresolved {
-                        // A rendered image is checked where it is written (from
-                        // the staging folder, for paths relative to OUT); its
-                        // absolute or --image-root path names the final folder,
-                        // which does not exist yet.
-                        let checkable = |rendered: bool| {
-                            let llava_own =
-                                config.format == Format::Llava && paths.keep_llava_paths;
-                            !rendered || (paths.root_is_out && !llava_own)
-                        };
                         for (img, written) in record
                             .images
                             .iter()
                             .zip(paths.written(config.format, &record))
-                            .filter(|(img, _)| checkable(img.rendered))
                         {
                             let physical = paths.physical(
                                 config.format,

@@ -76,8 +76,8 @@ pub struct PathMap {
     pub root: Option<PathBuf>,
     /// No image root was given: `llava` keeps the records' own paths.
     pub keep_llava_paths: bool,
-    /// `root` is the output folder itself.
-    pub root_is_out: bool,
+    /// The final output folder the layout is written for, absolute.
+    pub out: PathBuf,
 }
 
 impl PathMap {
@@ -101,7 +101,7 @@ impl PathMap {
                 ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
             },
             keep_llava_paths: image_root.is_none(),
-            root_is_out: matches!(image_root.unwrap_or(&ImageRoot::Out), ImageRoot::Out),
+            out: lexical_absolute(out)?,
         })
     }
 
@@ -147,10 +147,13 @@ impl PathMap {
 
     /// Where the file system takes the path `written` that `format` writes
     /// for an image (`rendered`, `path` as the record gives them) from the
-    /// trainer's root, for a layout being written into `staging` (a sibling
-    /// of the final folder, so a path relative to the final folder resolves
-    /// the same from it: every such path leaves the folder first). `llava`
-    /// keeping the records' own paths is checked against their own roots.
+    /// trainer's root (`llava` keeping the records' own paths: from their own
+    /// roots), for a layout being written into `staging`, the folder that
+    /// replaces the final one on commit. A path into the final folder is
+    /// looked up in `staging` instead: as written when it starts there (its
+    /// `..` then walk the real folders beside it, symbolic links included,
+    /// as they will from the final folder), else after resolving `..`
+    /// lexically.
     pub fn physical(
         &self,
         format: super::Format,
@@ -159,14 +162,23 @@ impl PathMap {
         path: &str,
         staging: &Path,
     ) -> PathBuf {
-        if format == super::Format::Llava && self.keep_llava_paths {
-            return self.source(rendered, path);
+        let target = if format == super::Format::Llava && self.keep_llava_paths {
+            self.source(rendered, path)
+        } else {
+            match &self.root {
+                None => PathBuf::from(written),
+                Some(root) => root.join(written),
+            }
+        };
+        if let Ok(rest) = target.strip_prefix(&self.out) {
+            return staging.join(rest);
         }
-        match &self.root {
-            None => PathBuf::from(written),
-            Some(_) if self.root_is_out => staging.join(written),
-            Some(root) => root.join(written),
+        if let Ok(abs) = lexical_absolute(&target)
+            && let Ok(rest) = abs.strip_prefix(&self.out)
+        {
+            return staging.join(rest);
         }
+        target
     }
 
     /// The image root itself, absolute (what a meta file's `root` names).
@@ -183,12 +195,7 @@ pub fn item(
     sizes: &[(u32, u32)],
 ) -> Option<Value> {
     use super::Format;
-    let images = || -> Vec<String> {
-        r.images
-            .iter()
-            .map(|i| paths.image(i.rendered, &i.path))
-            .collect()
-    };
+    let images = || paths.written(format, r);
     let tags = |sep: &str| format!("<image>{sep}").repeat(r.images.len());
     Some(match format {
         Format::Jsonl => return None,
@@ -421,8 +428,7 @@ pub fn export(
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);
     };
-    crate::output::refuse_holding_inputs(out, &[qa, dataroot])?;
-    crate::output::refuse_inside(out, dataroot)?;
+    let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
     if let Some(ImageRoot::Dir(d)) = image_root
         && !d.is_dir()
     {
@@ -434,8 +440,6 @@ pub fn export(
     };
     let qa_dir = crate::files::folder_of(qa);
     let paths = PathMap::new(out, qa_dir, dataroot, image_root).map_err(io(out))?;
-    let out_resolved = crate::output::resolved(out);
-    let qa_dir_resolved = crate::output::resolved(qa_dir);
     let records = super::stats::qa_records(qa)?;
     let folder =
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
@@ -455,15 +459,8 @@ pub fn export(
                 path: img.path.clone(),
                 problem,
             })?;
-            if img.rendered
-                && let (Some(o), Some(q)) = (&out_resolved, &qa_dir_resolved)
-                && q.join(&img.path).starts_with(o)
-            {
-                return Err(crate::output::FolderError::HoldsInput {
-                    path: out.to_path_buf(),
-                    input: qa_dir.join(&img.path),
-                }
-                .into());
+            if img.rendered {
+                inputs.refuse_holding_rendered(&img.path)?;
             }
             if format == super::Format::Internvl {
                 let file = paths.source(img.rendered, &img.path);
@@ -563,7 +560,7 @@ mod tests {
             dataroot: "/data/nuscenes".into(),
             root: Some("/w/out".into()),
             keep_llava_paths: false,
-            root_is_out: true,
+            out: "/w/out".into(),
         };
         assert_eq!(map.image(true, "images/a.jpg"), "images/a.jpg");
         assert_eq!(

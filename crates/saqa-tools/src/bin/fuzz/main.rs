@@ -451,6 +451,7 @@ fn setup(name: &str, work: &Path) -> anyhow::Result<Target> {
     })
 }
 
+#[derive(Default)]
 struct Outcome {
     execs: u64,
     errors: u64,
@@ -491,12 +492,7 @@ fn fuzz_answers(seconds: u64, seed: u64) -> anyhow::Result<Outcome> {
     }
     let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
     let deadline = Instant::now() + Duration::from_secs(seconds);
-    let mut out = Outcome {
-        execs: 0,
-        errors: 0,
-        findings: Vec::new(),
-        slowest_ms: 0.0,
-    };
+    let mut out = Outcome::default();
     while Instant::now() < deadline {
         let t0 = Instant::now();
         if let Err(f) = answers::check(&mut rng, &records)
@@ -573,12 +569,7 @@ fn fuzz(name: &str, seconds: u64, seed: u64) -> anyhow::Result<Outcome> {
     }
     let mut rng = Rng(seed ^ 0x9e37_79b9_7f4a_7c15);
     let deadline = Instant::now() + Duration::from_secs(seconds);
-    let mut out = Outcome {
-        execs: 0,
-        errors: 0,
-        findings: Vec::new(),
-        slowest_ms: 0.0,
-    };
+    let mut out = Outcome::default();
     while Instant::now() < deadline {
         let k = if target.primary < target.files.len() && rng.n(4) == 0 {
             target.primary + rng.n(target.files.len() - target.primary)
