@@ -30,6 +30,7 @@ from typing import Sequence
 
 import gc
 import math
+import multiprocessing.queues
 import multiprocessing.util
 import os
 import sys
@@ -194,18 +195,46 @@ class _Segments:
     Only public torch APIs are used; the behaviour the lease stands on is
     probed once, and recycling is on only from torch `RECYCLE_FROM` (see
     `recycling_supported`); elsewhere every batch goes into a fresh segment,
-    correct but slower."""
+    correct but slower.
+
+    Under the `file_system` sharing strategy every storage sent keeps its
+    /dev/shm file until the receiver has rebuilt it, and a batch still on
+    its way when the main process stops reading (a `break`) is never
+    rebuilt: torch keeps such files until the main process exits. So there
+    each send of a storage saqa made for a batch (the segments, and the one
+    storage `collate` packs a batch's small tensors into) is marked, the
+    receiver marks it received, and at exit the worker gives back the sends
+    that were never received (`_close_segments`), with torch's own
+    `_shared_decref`, the call by which a receiver gives one back."""
 
     CAPACITY = 4
+    # Sends awaiting their receipt (file_system strategy); beyond these (a
+    # collate_fn that sends thousands of saqa's storages at once) a send is
+    # not marked, so its file stays as torch keeps it.
+    MARKS = 4096
 
     def __init__(self):
         self.pid = os.getpid()
-        self.lock = threading.Lock()  # a dataset wrapper may make batches in threads
+        self.lock = threading.RLock()  # a dataset wrapper may make batches in threads
         self.recycle = recycling_supported()
-        self.counts = torch.zeros((2, self.CAPACITY), dtype=torch.int64).share_memory_()
+        self.file_system = (
+            torch.multiprocessing.get_sharing_strategy() == "file_system"
+            and hasattr(torch.UntypedStorage, "_shared_decref")
+        )
+        # The counters the receiver writes, on one shared storage: sends and
+        # releases per segment, this storage's own receipts, the marks.
+        k = self.CAPACITY
+        self.shared = torch.zeros(2 * k + 1 + self.MARKS, dtype=torch.int64).share_memory_()
+        self.counts = self.shared[: 2 * k].view(2, k)
+        self.own_received = self.shared[2 * k :][:1]
+        self.marks = self.shared[2 * k + 1 :]
+        self.own_sent = 0
+        self.unreceived: dict[int, object] = {}  # mark -> the storage whose send it marks
+        self.made: dict[int, weakref.ref] = {}  # id -> the storages made for batches
+        self.closed = False
         self.storages: list = [None] * self.CAPACITY
         self.leases: list = [None] * self.CAPACITY
-        if self.recycle:
+        if self.recycle or self.file_system:
             ForkingPickler.register(torch.UntypedStorage, _reduce_storage)
         # A worker leaves through os._exit, which frees nothing: under the
         # file_system sharing strategy its segments would outlive it (until
@@ -215,12 +244,9 @@ class _Segments:
         # tears torch down while the queue's feeder thread may still be
         # pickling the last batch inside it (DataLoader cancels joining it
         # after a `break`): "terminate called without an active exception".
-        # Wait for the feeder first, after the queue is closed (priority 10).
-        # Not under the file_system strategy: there every batch the feeder
-        # sends and nobody receives keeps its /dev/shm file until the main
-        # process exits, so finishing the sends would leak them.
-        if torch.multiprocessing.get_sharing_strategy() != "file_system":
-            multiprocessing.util.Finalize(None, _join_feeders, exitpriority=5)
+        # Wait for the feeder first, after the queue is closed (priority 10);
+        # what it sends and nobody receives is given back by _close_segments.
+        multiprocessing.util.Finalize(None, _join_feeders, exitpriority=5)
 
     def _free(self, k: int) -> bool:
         lease = self.leases[k]
@@ -236,7 +262,7 @@ class _Segments:
             fits = [k for k in free if self.storages[k] is not None and self.storages[k].nbytes() == size]
             empty = [k for k in free if self.storages[k] is None]
             if not free:
-                return torch.empty(0, dtype=torch.uint8).set_(_shared_storage(size)).view(shape).numpy()
+                return torch.empty(0, dtype=torch.uint8).set_(self.make(size)).view(shape).numpy()
             # A segment of this size, else an unused slot, else one of
             # another size (an epoch's smaller last batch) is remade.
             k = (fits or empty or free)[0]
@@ -247,6 +273,70 @@ class _Segments:
             alias = torch.from_numpy(segment.numpy())
             self.leases[k] = weakref.ref(alias.untyped_storage())
             return alias.numpy()
+
+    def make(self, nbytes: int):
+        """A fresh shared storage for one batch, whose sends are marked."""
+        storage = _shared_storage(nbytes)
+        if self.file_system:
+            with self.lock:
+                self.made = {i: r for i, r in self.made.items() if r() is not None}
+                self.made[id(storage)] = weakref.ref(storage)
+        return storage
+
+    def _made(self, storage) -> bool:
+        ref = self.made.get(id(storage))
+        return ref is not None and ref() is storage
+
+    def _is_own(self, storage) -> bool:
+        own = self.shared.untyped_storage()
+        return storage.data_ptr() == own.data_ptr() and storage.nbytes() == own.nbytes()
+
+    def _mark(self, storage) -> int:
+        """A mark for one send of `storage`, held until it is received (-1: none free)."""
+        marks = self.marks.numpy()
+        for m in [m for m in self.unreceived if marks[m] != 0]:
+            del self.unreceived[m]
+        for m in range(self.MARKS):
+            if m not in self.unreceived:
+                marks[m] = 0
+                self.unreceived[m] = storage
+                return m
+        return -1
+
+    def reduce(self, storage):
+        """`_reduce_storage` for this worker (under `_RELEASE_LOCK`)."""
+        if self.closed:
+            return reductions.reduce_storage(storage)
+        if self.file_system and self._is_own(storage):
+            self.own_sent += 1
+            return _rebuild_own, reductions.reduce_storage(storage)  # (rebuild, args)
+        slot = self.slot_of(storage)
+        sent = storage if slot is None else self.storages[slot]
+        marked = self.file_system and (slot is not None or self._made(storage))
+        rebuild, args = reductions.reduce_storage(sent)
+        if slot is None and not marked:
+            return rebuild, args
+        mark = self._mark(sent) if marked else -1
+        if slot is not None:
+            self.counts[0, slot] += 1
+        return _rebuild_sent, (rebuild, args, self.counts, -1 if slot is None else slot, self.marks, mark)
+
+    def close(self) -> None:
+        """Give back the sends never received (file_system strategy) and
+        drop the segments (`_RELEASE_LOCK` held)."""
+        self.closed = True
+        if self.file_system:
+            marks = self.marks.numpy()
+            for m, storage in self.unreceived.items():
+                if marks[m] == 0:
+                    storage._shared_decref()
+            own = self.shared.untyped_storage()
+            for _ in range(self.own_sent - int(self.own_received[0])):
+                own._shared_decref()
+        self.unreceived.clear()
+        self.made.clear()
+        self.storages = [None] * self.CAPACITY
+        self.leases = [None] * self.CAPACITY
 
     def slot_of(self, storage) -> int | None:
         """The kept segment whose current alias `storage` is (or a storage
@@ -289,32 +379,61 @@ def _join_feeders() -> None:
             t.join(max(0.0, deadline - time.monotonic()))
 
 
+def _drop_abandoned_batches() -> None:
+    """Drop what this process's multiprocessing queues still hold unsent
+    after their joining was cancelled (a DataLoader worker's result queue
+    after a `break`): nothing will send it, and os._exit would keep its
+    storages mapped, which under the file_system strategy keeps their files."""
+    # type(), not isinstance: some objects' __class__ warns (deprecated aliases).
+    for queue in [q for q in gc.get_objects() if issubclass(type(q), multiprocessing.queues.Queue)]:
+        buffer, notempty = getattr(queue, "_buffer", None), getattr(queue, "_notempty", None)
+        if getattr(queue, "_joincancelled", False) and buffer is not None and notempty is not None:
+            with notempty:
+                stop = [obj for obj in buffer if obj is getattr(multiprocessing.queues, "_sentinel", None)]
+                buffer.clear()
+                buffer.extend(stop)  # the feeder thread's stop sentinel
+
+
 def _close_segments() -> None:
     global _SEGMENTS
     if _SEGMENTS is not None and _SEGMENTS.pid == os.getpid():
-        _SEGMENTS.storages = [None] * _SEGMENTS.CAPACITY
-        _SEGMENTS.leases = [None] * _SEGMENTS.CAPACITY
+        if _SEGMENTS.file_system:
+            _drop_abandoned_batches()
+        with _RELEASE_LOCK:
+            _SEGMENTS.close()
         _SEGMENTS = None
+        gc.collect()  # the storages are unmapped (and their files go) now, not at os._exit
 
 
 def _reduce_storage(storage):
     """torch's pickling of a storage for another process, which for the alias
-    of a kept segment sends the segment itself and counts it as sent."""
-    mine = _SEGMENTS is not None and _SEGMENTS.pid == os.getpid()
-    slot = _SEGMENTS.slot_of(storage) if mine else None
-    if slot is None:
+    of a kept segment sends the segment itself and counts it as sent, and
+    marks the sends of saqa's storages under the file_system strategy."""
+    segments = _SEGMENTS
+    if segments is None or segments.pid != os.getpid():
         return reductions.reduce_storage(storage)
-    rebuild, args = reductions.reduce_storage(_SEGMENTS.storages[slot])
     with _RELEASE_LOCK:
-        _SEGMENTS.counts[0, slot] += 1
-    return _rebuild_leased, (rebuild, args, _SEGMENTS.counts, slot)
+        return segments.reduce(storage)
 
 
-def _rebuild_leased(rebuild, args, counts, slot: int):
-    """The receiver's side of `_reduce_storage`: the storage, counted as
-    released by the finalizer once it is freed."""
+def _rebuild_sent(rebuild, args, counts, slot: int, marks, mark: int):
+    """The receiver's side of `_reduce_storage`: the storage, its send marked
+    received, and for a segment counted as released by the finalizer once
+    it is freed."""
     storage = rebuild(*args)
-    weakref.finalize(storage, _release, counts, slot, os.getpid()).atexit = False
+    if mark >= 0:
+        marks[mark] = 1
+    if slot >= 0:
+        weakref.finalize(storage, _release, counts, slot, os.getpid()).atexit = False
+    return storage
+
+
+def _rebuild_own(rebuild, args):
+    """The receiver's side of a send of a worker's counters: counted received."""
+    storage = rebuild(*args)
+    with _RELEASE_LOCK:
+        own = torch.empty(0, dtype=torch.uint8).set_(storage).view(torch.int64)
+        own[2 * _Segments.CAPACITY] += 1
     return storage
 
 
@@ -360,6 +479,40 @@ def _batch_array(items: list[dict]):
 _LISTS = ("id", "task", "sample_token", "question", "answer", "target", "cameras", "prompts", "objects", "epoch", "index")
 
 
+class _Tensors:
+    """Tensors made from numpy arrays: in the main process the arrays
+    themselves (`torch.from_numpy`); in a DataLoader worker copies on one
+    shared storage per batch (one /dev/shm file or descriptor to send, not
+    one per tensor, and under the file_system strategy one whose sends the
+    worker marks, see `_Segments`)."""
+
+    ALIGN = 64
+
+    def __init__(self):
+        self.in_worker = torch.utils.data.get_worker_info() is not None
+        self.arrays: list[np.ndarray] = []
+
+    def add(self, array: np.ndarray) -> int:
+        self.arrays.append(np.ascontiguousarray(array))
+        return len(self.arrays) - 1
+
+    def made(self) -> list[torch.Tensor]:
+        if not self.in_worker:
+            return [torch.from_numpy(a) for a in self.arrays]
+        offsets, end = [], 0
+        for a in self.arrays:
+            offsets.append(end)
+            end += -(-a.nbytes // self.ALIGN) * self.ALIGN
+        storage = _segments().make(max(end, 1))
+        out = []
+        for a, offset in zip(self.arrays, offsets):
+            t = torch.empty(0, dtype=torch.uint8).set_(storage, offset, (a.nbytes,))
+            t = t.view(torch.from_numpy(a[:0].reshape(-1)).dtype).view(a.shape)
+            t.numpy()[...] = a
+            out.append(t)
+        return out
+
+
 def collate(items: list[dict]) -> dict:
     """A batch: `images` (B, 6, H, W, 3) uint8 when all images share a size
     (else a list per item), `intrinsics` (B, 6, 3, 3) and `camera_from_ego`
@@ -368,7 +521,9 @@ def collate(items: list[dict]) -> dict:
     if not items:
         raise SaqaError("collate: no items (a batch holds at least one)")
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
+    tensors = _Tensors()
     stacked = _batch_array(items)
+    images = None
     if isinstance(stacked, torch.Tensor):
         batch["images"] = stacked
     elif stacked is not None:
@@ -378,14 +533,23 @@ def collate(items: list[dict]) -> dict:
     ):
         # One allocation and one copy (stacking per item first would copy twice).
         flat = np.stack([img for it in items for img in it["images"]])
-        batch["images"] = torch.from_numpy(flat.reshape((len(items), -1) + flat.shape[1:]))
+        images = tensors.add(flat.reshape((len(items), -1) + flat.shape[1:]))
     else:
         batch["images"] = [[torch.from_numpy(img) for img in it["images"]] for it in items]
-    batch["intrinsics"] = torch.from_numpy(np.stack([it["intrinsics"] for it in items]))
-    batch["camera_from_ego"] = torch.from_numpy(np.stack([it["camera_from_ego"] for it in items]))
+    intrinsics = tensors.add(np.stack([it["intrinsics"] for it in items]))
+    camera_from_ego = tensors.add(np.stack([it["camera_from_ego"] for it in items]))
+    points = None
     if all(it["points"] is not None for it in items):
-        batch["points"] = [torch.from_numpy(it["points"]) for it in items]
-        batch["num_points"] = torch.tensor([len(it["points"]) for it in items], dtype=torch.int64)
+        points = [tensors.add(it["points"]) for it in items]
+        num_points = tensors.add(np.array([len(it["points"]) for it in items], dtype=np.int64))
+    made = tensors.made()
+    if images is not None:
+        batch["images"] = made[images]
+    batch["intrinsics"] = made[intrinsics]
+    batch["camera_from_ego"] = made[camera_from_ego]
+    if points is not None:
+        batch["points"] = [made[i] for i in points]
+        batch["num_points"] = made[num_points]
     else:
         batch["points"] = None
         batch["num_points"] = None

@@ -49,23 +49,33 @@ def run_epochs(db, workers, context):
     out = []
     for epoch in (0, 1):
         ds.set_epoch(epoch)
-        ids, images, points = [], [], []
+        ids, images, points, small = [], [], [], []
         for batch in dl:
             ids += batch["id"]
             images.append(batch["images"])
             points += batch["points"]
-        out.append((ids, torch.cat(images), points))
+            small.append([batch[k] for k in ("intrinsics", "camera_from_ego", "num_points")])
+        out.append((ids, torch.cat(images), points, small))
     return out
 
 
-@pytest.mark.parametrize("workers,context", [(2, "fork"), (2, "spawn")])
-def test_workers_give_the_same_batches_as_the_main_process(db, workers, context):
+@pytest.mark.parametrize("workers,context,strategy", [
+    (2, "fork", "file_descriptor"), (2, "spawn", "file_descriptor"), (2, "fork", "file_system"),
+])
+def test_workers_give_the_same_batches_as_the_main_process(db, workers, context, strategy):
     base = run_epochs(db, 0, None)
-    got = run_epochs(db, workers, context)
-    for (ids0, img0, pts0), (ids1, img1, pts1) in zip(base, got):
+    before = torch.multiprocessing.get_sharing_strategy()
+    torch.multiprocessing.set_sharing_strategy(strategy)
+    try:
+        got = run_epochs(db, workers, context)
+    finally:
+        torch.multiprocessing.set_sharing_strategy(before)
+    for (ids0, img0, pts0, small0), (ids1, img1, pts1, small1) in zip(base, got):
         assert ids0 == ids1
         assert torch.equal(img0, img1)
-        assert all(torch.equal(a, b) for a, b in zip(pts0, pts1))
+        assert len(pts0) == len(pts1) and all(torch.equal(a, b) for a, b in zip(pts0, pts1))
+        for a, b in zip(small0, small1):
+            assert all(x.dtype == y.dtype and torch.equal(x, y) for x, y in zip(a, b))
     # Persistent workers saw set_epoch: epoch 1 is epoch 1's items, not epoch 0's again.
     assert got[0][0] != got[1][0]
     ds = saqa.SaqaDataset(db, "train", seed=2, image_size=SIZE)
@@ -332,6 +342,46 @@ def test_workers_leave_no_shared_memory_behind_under_the_file_system_strategy(tm
     assert p.returncode == 0, p.stdout + p.stderr
     counts = json.loads(p.stdout)
     assert counts[0] == counts[1] == counts[2], counts
+
+
+FILE_SYSTEM_BREAK = """
+import gc, os, sys
+import torch
+from torch.utils.data import DataLoader
+import saqa, saqa.torch
+
+def shm_bytes():
+    return sum(os.path.getsize("/dev/shm/" + f) for f in os.listdir("/dev/shm") if f.startswith("torch_"))
+
+if __name__ == "__main__":
+    torch.multiprocessing.set_sharing_strategy("file_system")
+    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=sys.modules["saqa.torch"].collate)
+    held = []
+    for epoch in range(6):  # new workers every epoch, each stopped early
+        for batch in dl:
+            break
+        del batch
+        gc.collect()
+        held.append(shm_bytes())
+    print(held)
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
+def test_breaking_out_of_epochs_leaves_no_shared_memory_behind_under_the_file_system_strategy(tmp_path):
+    """Under the file_system strategy every batch sent holds a /dev/shm file
+    until it is received; after a `break` the batches still on their way are
+    never received, so a worker gives their files up when it exits (torch
+    would keep them until the main process exits: a few batches per epoch)."""
+    script = tmp_path / "file_system_break.py"
+    script.write_text(FILE_SYSTEM_BREAK)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    held = json.loads(p.stdout)
+    # What the main process keeps (none of it a batch: one is > 300 kB) is
+    # the same from one epoch to the next.
+    assert held[1:] == held[:1] * 5 and held[0] < 4096, held
 
 
 @RECYCLING
