@@ -156,6 +156,26 @@ fn grounding_with_its_own_answers() {
     }
     assert!((rep.miou - means.iter().sum::<f64>() / 4.0).abs() < 1e-12);
     assert!(rep.miou > 0.8 && rep.miou < 1.0);
+    // Detection-style: the answers round to 0.1 m and 0.1 deg, so every one
+    // is a match at every distance, with errors within the rounding.
+    let d = &rep.detection;
+    assert_eq!(d.overall.count, bench.len());
+    assert_eq!(d.overall.n_matched, bench.len());
+    for (t, p) in &d.overall.precision {
+        assert_eq!(*p, 1.0, "precision at {t} m");
+    }
+    assert_eq!(
+        d.overall.precision.keys().collect::<Vec<_>>(),
+        ["0.5", "1", "2", "4"]
+    );
+    assert!(d.overall.trans_err.unwrap() <= 0.05 * 2f64.sqrt());
+    assert!(d.overall.scale_err.unwrap() < 0.05);
+    assert!(d.overall.orient_err.unwrap() <= 0.05f64.to_radians() + 1e-12);
+    let per_group: usize = d.ranges.values().map(|g| g.count).sum();
+    assert_eq!(per_group, bench.len());
+    for (name, g) in &d.ranges {
+        assert_eq!(g.count, rep.ranges[name].count);
+    }
     // {id, prediction} with --bench gives the same numbers.
     let bench_file = tmp.path().join("bench.jsonl");
     write_lines(

@@ -31,8 +31,11 @@ pub struct LanguageScores {
     pub bleu_4: f64,
     /// Mean over items of ROUGE-L (beta 1.2, max precision and max recall over the references).
     pub rouge_l: f64,
-    /// Mean over items of CIDEr-D (n 4, sigma 6, idf from the references), on the x10 scale.
+    /// Mean over items of CIDEr-D (n 4, sigma 6, idf from the references),
+    /// on the x10 scale, as pycocoevalcap returns it.
     pub cider: f64,
+    /// `cider` x 100, the scale DriveLM-style tables print.
+    pub cider_x100: f64,
     /// Per-item CIDEr-D, in input order.
     #[serde(skip)]
     pub cider_per_item: Vec<f64>,
@@ -271,6 +274,7 @@ pub fn score(hyps: &[String], refs: &[Vec<String>]) -> LanguageScores {
         bleu_4: b4,
         rouge_l: rouge.iter().sum::<f64>() / rouge.len() as f64,
         cider: cider_per_item.iter().sum::<f64>() / cider_per_item.len() as f64,
+        cider_x100: 100.0 * cider_per_item.iter().sum::<f64>() / cider_per_item.len() as f64,
         cider_per_item,
     }
 }
@@ -297,6 +301,8 @@ mod tests {
         ]);
         let r = score(&hyps, &refs);
         assert!((r.cider - 5.695535).abs() < 5e-7, "{}", r.cider);
+        // The x100 scale of DriveLM-style tables, from the same number.
+        assert!((r.cider_x100 - 569.5535).abs() < 5e-5, "{}", r.cider_x100);
         for (got, want) in r.cider_per_item.iter().zip([3.003272, 4.083333, 10.0]) {
             assert!((got - want).abs() < 5e-7, "{:?}", r.cider_per_item);
         }

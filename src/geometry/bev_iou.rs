@@ -141,6 +141,30 @@ mod tests {
     }
 
     #[test]
+    fn boxes_with_collinear_or_shared_edges_overlap_once() {
+        // A rotated box slid along its own heading by a quarter of its length
+        // (two pairs of collinear edges): the overlap is 3/4 of the box.
+        let a = b(4.341976, 2.256296, 4.424105, 0.697617, 49.99);
+        let (s, c) = a.yaw_rad.sin_cos();
+        let t = a.length / 4.0;
+        let slid = BevBox {
+            x: a.x + c * t,
+            y: a.y + s * t,
+            ..a
+        };
+        assert!((bev_iou(&a, &slid) - 0.75 / 1.25).abs() < 1e-12);
+        // Equal boxes, every edge coinciding.
+        assert!((bev_iou(&a, &a) - 1.0).abs() < 1e-12);
+        // Axis-aligned: slid by 1 m (6 m2 of 8), and touching along an edge.
+        let (p, q) = (b(0.0, 0.0, 4.0, 2.0, 0.0), b(1.0, 0.0, 4.0, 2.0, 0.0));
+        assert!((bev_iou(&p, &q) - 6.0 / 10.0).abs() < 1e-12);
+        assert_eq!(
+            bev_iou(&b(0.0, 0.0, 2.0, 2.0, 0.0), &b(2.0, 0.0, 2.0, 2.0, 0.0)),
+            0.0
+        );
+    }
+
+    #[test]
     fn degenerate_inputs_give_zero() {
         let good = b(0.0, 0.0, 4.0, 2.0, 0.0);
         assert_eq!(bev_iou(&good, &b(0.0, 0.0, 0.0, 2.0, 0.0)), 0.0);

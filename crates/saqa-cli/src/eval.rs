@@ -96,6 +96,32 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 r.n_missing,
                 100.0 * r.class_accuracy
             );
+            // The detection-style convention (precision at centre distances,
+            // nuScenes' TP errors), beside the mIoU of the table above.
+            println!(
+                "\n| range (m) | count | P@0.5m | P@1m | P@2m | P@4m | matched@2m | mATE (m) | mASE | mAOE (rad) |"
+            );
+            println!("|---|---|---|---|---|---|---|---|---|---|");
+            let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
+            let row = |name: &str, d: &grounding::DetectionScore| {
+                let p = |t: &str| 100.0 * d.precision.get(t).copied().unwrap_or(0.0);
+                println!(
+                    "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {} | {} | {} | {} |",
+                    d.count,
+                    p("0.5"),
+                    p("1"),
+                    p("2"),
+                    p("4"),
+                    d.n_matched,
+                    opt(d.trans_err),
+                    opt(d.scale_err),
+                    opt(d.orient_err)
+                );
+            };
+            for (name, d) in &r.detection.ranges {
+                row(&name.to_string(), d);
+            }
+            row("**all**", &r.detection.overall);
         }
         Which::Planning {
             predictions,
@@ -143,11 +169,13 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             }
             print_problems(&r.problems);
             let s = &r.scores;
-            println!("| n | BLEU-1 | BLEU-2 | BLEU-3 | BLEU-4 | ROUGE-L | CIDEr |");
-            println!("|---|---|---|---|---|---|---|");
             println!(
-                "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} |",
-                s.n, s.bleu_1, s.bleu_2, s.bleu_3, s.bleu_4, s.rouge_l, s.cider
+                "| n | BLEU-1 | BLEU-2 | BLEU-3 | BLEU-4 | ROUGE-L | CIDEr (pycocoevalcap) | CIDEr x100 (DriveLM tables) |"
+            );
+            println!("|---|---|---|---|---|---|---|---|");
+            println!(
+                "| {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.2} |",
+                s.n, s.bleu_1, s.bleu_2, s.bleu_3, s.bleu_4, s.rouge_l, s.cider, s.cider_x100
             );
         }
         Which::Qa {

@@ -107,7 +107,14 @@ fn eval_cli_json_keys() {
     let v: serde_json::Value =
         serde_json::from_slice(&run(&["eval", "language", l.to_str().unwrap(), "--json"])).unwrap();
     for k in [
-        "n", "bleu_1", "bleu_2", "bleu_3", "bleu_4", "rouge_l", "cider",
+        "n",
+        "bleu_1",
+        "bleu_2",
+        "bleu_3",
+        "bleu_4",
+        "rouge_l",
+        "cider",
+        "cider_x100",
     ] {
         assert!(v.get(k).is_some(), "{k}");
     }

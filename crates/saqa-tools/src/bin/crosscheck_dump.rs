@@ -6,9 +6,11 @@
 //!
 //! Usage: `crosscheck_dump OUT.json [N]`.
 
+use saqa::eval::grounding;
 use saqa::eval::language;
 use saqa::eval::planning::{DrivablePolygon, PlanningGt, Protocol, ego_cells, score_sample};
 use saqa::geometry::{BevBox, bev_iou};
+use saqa::scene::DetectionClass;
 use serde_json::json;
 
 /// xorshift64*: the cases only need to be fixed, not good.
@@ -45,7 +47,20 @@ fn main() -> anyhow::Result<()> {
             rng.f(0.3, 3.0),
             rng.f(-3.2, 3.2),
         ];
-        let b = if i % 4 == 0 {
+        let b = if i % 8 == 1 {
+            // The same box: every edge coincides.
+            a
+        } else if i % 8 == 3 {
+            // Slid along its heading, or turned by a quarter: collinear or
+            // shared edges.
+            let (s, c) = a[4].sin_cos();
+            let t = rng.f(-1.0, 1.0) * a[2];
+            if i % 16 == 3 {
+                [a[0] + c * t, a[1] + s * t, a[2], a[3], a[4]]
+            } else {
+                [a[0], a[1], a[2], a[3], a[4] + std::f64::consts::FRAC_PI_2]
+            }
+        } else if i % 4 == 0 {
             // Near-duplicates: the hard cases for clipping.
             [
                 a[0] + rng.f(-0.3, 0.3),
@@ -71,6 +86,30 @@ fn main() -> anyhow::Result<()> {
             yaw_rad: v[4],
         };
         iou.push(json!({"a": a, "b": b, "saqa": bev_iou(&bb(a), &bb(b))}));
+    }
+
+    // nuScenes' true-positive errors on random box pairs (the devkit's
+    // center_distance, scale_iou and yaw_diff).
+    let mut detection = Vec::new();
+    for i in 0..n {
+        let class = DetectionClass::ALL[i % DetectionClass::ALL.len()];
+        let gt_c = [rng.f(-50.0, 50.0), rng.f(-50.0, 50.0), rng.f(-2.0, 2.0)];
+        let pred_c = [
+            gt_c[0] + rng.f(-4.0, 4.0),
+            gt_c[1] + rng.f(-4.0, 4.0),
+            gt_c[2] + rng.f(-1.0, 1.0),
+        ];
+        let gt_s = [rng.f(0.3, 12.0), rng.f(0.3, 3.0), rng.f(0.5, 4.0)];
+        let pred_s = gt_s.map(|v| v * rng.f(0.5, 1.5));
+        let (gt_yaw, pred_yaw) = (rng.f(-3.2, 3.2), rng.f(-3.2, 3.2));
+        detection.push(json!({
+            "class": class.name(),
+            "gt": {"center": gt_c, "size_lwh": gt_s, "yaw": gt_yaw},
+            "pred": {"center": pred_c, "size_lwh": pred_s, "yaw": pred_yaw},
+            "center_distance": grounding::center_distance(gt_c, pred_c),
+            "scale_iou": grounding::scale_iou(gt_s, pred_s),
+            "yaw_diff": grounding::yaw_diff(gt_yaw, pred_yaw, grounding::yaw_period(class)),
+        }));
     }
 
     let vocab = [
@@ -285,6 +324,7 @@ fn main() -> anyhow::Result<()> {
         "unions": unions,
         "rasters": rasters,
         "iou": iou,
+        "detection": detection,
         "language": {
             "hyps": hyps, "refs": refs,
             "bleu": [scores.bleu_1, scores.bleu_2, scores.bleu_3, scores.bleu_4],
