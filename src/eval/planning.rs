@@ -48,6 +48,16 @@ pub struct Horizons {
 }
 
 impl Horizons {
+    /// Per-waypoint values at each horizon's waypoint alone (waypoints 2, 4, 6).
+    pub fn at(steps: [f64; STEPS]) -> Horizons {
+        Horizons::from([steps[1], steps[3], steps[5]])
+    }
+
+    /// Per-waypoint values averaged over the waypoints up to each horizon (1-2, 1-4, 1-6).
+    pub fn mean_up_to(steps: [f64; STEPS]) -> Horizons {
+        Horizons::from([2, 4, 6].map(|n| steps[..n].iter().sum::<f64>() / n as f64))
+    }
+
     fn from(v: [f64; 3]) -> Horizons {
         Horizons {
             s1: v[0],
@@ -78,6 +88,21 @@ pub struct PlanningReport {
     pub collision: Option<Horizons>,
     /// `None` when the GT records carry no drivable area, or no sample could be scored.
     pub intersection: Option<Horizons>,
+    /// L2 at each horizon's waypoint alone (waypoint 2, 4, 6), metres: the
+    /// per-step convention (UniAD's tables; the VAD family's `plan_L2_stp3`).
+    pub l2_at: Option<Horizons>,
+    /// Per sample, the fraction of the waypoints up to the horizon that
+    /// collide (a predicted hit the GT trajectory does not have at that
+    /// step), averaged over the samples: the VAD family's aggregation of
+    /// `plan_obj_box_col`, on this protocol's grid and obstacles.
+    pub collision_mean: Option<Horizons>,
+    /// Whether the horizon's waypoint alone collides, averaged: the VAD
+    /// family's `plan_obj_box_col_stp3` aggregation.
+    pub collision_at: Option<Horizons>,
+    /// As `collision_mean`, for leaving the drivable area.
+    pub intersection_mean: Option<Horizons>,
+    /// As `collision_at`, for leaving the drivable area.
+    pub intersection_at: Option<Horizons>,
     /// Lines and predictions of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
@@ -210,9 +235,16 @@ fn leaves(drivable: &Grid, p: [f64; 2], heading: f64) -> bool {
     false
 }
 
-/// One sample's scores at 1 / 2 / 3 s.
+/// One sample's scores at 1 / 2 / 3 s, and per waypoint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampleScore {
+    /// Per waypoint: the L2 error (m).
+    pub l2_steps: [f64; STEPS],
+    /// Per waypoint: a predicted hit that the GT trajectory does not have at that waypoint.
+    pub collision_steps: [bool; STEPS],
+    /// Per waypoint: the footprint leaves the drivable area while the
+    /// current one does not (`None` without a map).
+    pub intersection_steps: Option<[bool; STEPS]>,
     /// Mean L2 error (m) over the first 2 / 4 / 6 waypoints.
     pub l2: [f64; 3],
     /// A predicted waypoint hits an obstacle the GT trajectory does not.
@@ -245,16 +277,14 @@ pub fn score_sample(
                 sample_token: gt.sample_token.clone(),
                 steps: gt.gt_trajectory.len(),
             })?;
-    let errors: Vec<f64> = pred
-        .iter()
-        .zip(gt_traj)
-        .map(|(p, g)| (p[0] - g[0]).hypot(p[1] - g[1]))
-        .collect();
+    let errors: [f64; STEPS] =
+        std::array::from_fn(|k| (pred[k][0] - gt_traj[k][0]).hypot(pred[k][1] - gt_traj[k][1]));
     let l2 = [2, 4, 6].map(|n| errors[..n].iter().sum::<f64>() / n as f64);
     let grids = obstacle_grids(gt);
     let pred_hits = hits(pred, &grids, cells);
     let gt_hits = hits(gt_traj, &grids, cells);
-    let coll = [2, 4, 6].map(|n| (0..n).any(|k| pred_hits[k] && !gt_hits[k]));
+    let collision_steps: [bool; STEPS] = std::array::from_fn(|k| pred_hits[k] && !gt_hits[k]);
+    let coll = [2, 4, 6].map(|n| collision_steps[..n].iter().any(|c| *c));
     let inter = gt.drivable.as_ref().map(|polys| {
         let drivable = drivable_grid(polys);
         let rec_out = leaves(&drivable, [0.0, 0.0], 0.0);
@@ -266,12 +296,15 @@ pub fn score_sample(
             prev = p;
             out_step[k] = leaves(&drivable, p, heading);
         }
-        [2, 4, 6].map(|n| !rec_out && out_step[..n].iter().any(|o| *o))
+        out_step.map(|o| o && !rec_out)
     });
     Ok(SampleScore {
+        l2_steps: errors,
+        collision_steps,
+        intersection_steps: inter,
         l2,
         collision: coll,
-        intersection: inter,
+        intersection: inter.map(|steps| [2, 4, 6].map(|n| steps[..n].iter().any(|o| *o))),
     })
 }
 
@@ -480,12 +513,31 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
         report.collision = Some(Horizons::from(mean(&|s| {
             s.collision.map(|b| f64::from(u8::from(b)))
         })));
+        let flags = |b: [bool; STEPS]| b.map(|b| f64::from(u8::from(b)));
+        let steps_mean = |f: &dyn Fn(&SampleScore) -> [f64; STEPS]| {
+            let mut acc = [0.0; STEPS];
+            for s in &scored {
+                for (a, v) in acc.iter_mut().zip(f(s)) {
+                    *a += v;
+                }
+            }
+            acc.map(|a| a / n as f64)
+        };
+        // Per-sample aggregation first, then the mean over samples: both are
+        // linear, so the order does not change the numbers.
+        report.l2_at = Some(Horizons::at(steps_mean(&|s| s.l2_steps)));
+        let collisions = steps_mean(&|s| flags(s.collision_steps));
+        report.collision_mean = Some(Horizons::mean_up_to(collisions));
+        report.collision_at = Some(Horizons::at(collisions));
         if scored.iter().all(|s| s.intersection.is_some()) {
             report.intersection = Some(Horizons::from(mean(&|s| {
                 s.intersection
                     .unwrap_or_default()
                     .map(|b| f64::from(u8::from(b)))
             })));
+            let leaves = steps_mean(&|s| flags(s.intersection_steps.unwrap_or_default()));
+            report.intersection_mean = Some(Horizons::mean_up_to(leaves));
+            report.intersection_at = Some(Horizons::at(leaves));
         }
     }
     report
@@ -538,8 +590,88 @@ mod tests {
     fn spec_static_car_collision() {
         let g = gt(Some([20.0, 0.0, 4.0, 2.0, 0.0]));
         let pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [3.5 * (i + 1) as f64, 0.0]);
-        let coll = score_sample(&g, &pred, &ego_cells()).unwrap().collision;
-        assert_eq!(coll, [false, false, true]);
+        let s = score_sample(&g, &pred, &ego_cells()).unwrap();
+        assert_eq!(s.collision, [false, false, true]);
+        // Waypoints 5 and 6 (17.5 and 21 m) reach the car at 18..22 m.
+        assert_eq!(s.collision_steps, [false, false, false, false, true, true]);
+    }
+
+    /// The report of one GT record scored against one prediction.
+    fn report_of(g: &PlanningGt, pred: [[f64; 2]; STEPS]) -> PlanningReport {
+        let gt_lines =
+            JsonLines::from_parsed("gt.jsonl", vec![Ok(serde_json::to_value(g).unwrap())]).unwrap();
+        let pred_lines = JsonLines::from_parsed(
+            "pred.jsonl",
+            vec![Ok(
+                serde_json::json!({"sample_token": g.sample_token, "trajectory": pred}),
+            )],
+        )
+        .unwrap();
+        evaluate_lines(&pred_lines, &gt_lines)
+    }
+
+    fn close(h: &Horizons, want: [f64; 3]) -> bool {
+        [h.s1, h.s2, h.s3]
+            .iter()
+            .zip(want)
+            .all(|(v, w)| (v - w).abs() < 1e-12)
+            && (h.avg - want.iter().sum::<f64>() / 3.0).abs() < 1e-12
+    }
+
+    #[test]
+    fn both_aggregations_of_a_constant_offset_agree() {
+        let g = gt(None);
+        let pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [2.0 * (i + 1) as f64, 0.3]);
+        let r = report_of(&g, pred);
+        assert!(close(r.l2.as_ref().unwrap(), [0.3; 3]), "{r:?}");
+        assert!(close(r.l2_at.as_ref().unwrap(), [0.3; 3]), "{r:?}");
+        assert!(close(r.collision_mean.as_ref().unwrap(), [0.0; 3]));
+        assert!(close(r.collision_at.as_ref().unwrap(), [0.0; 3]));
+        assert_eq!(r.intersection_at, None);
+    }
+
+    #[test]
+    fn an_error_at_the_last_waypoint_only() {
+        let g = gt(None);
+        let mut pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [2.0 * (i + 1) as f64, 0.0]);
+        pred[5][1] = 1.2;
+        let r = report_of(&g, pred);
+        // Averaged: 1.2 / 6 at 3 s; at the waypoint alone: 1.2 at 3 s.
+        assert!(close(r.l2.as_ref().unwrap(), [0.0, 0.0, 0.2]), "{r:?}");
+        assert!(close(r.l2_at.as_ref().unwrap(), [0.0, 0.0, 1.2]), "{r:?}");
+    }
+
+    #[test]
+    fn a_trajectory_through_an_obstacle_at_one_step_only() {
+        // A car at (10, 0) only in step 3's obstacles (waypoint 3 at 10 m):
+        // the other steps' rasters are empty.
+        let mut g = gt(None);
+        g.obstacles = (0..STEPS)
+            .map(|k| {
+                if k == 2 {
+                    vec![[10.0, 0.0, 4.0, 2.0, 0.0]]
+                } else {
+                    vec![]
+                }
+            })
+            .collect();
+        g.gt_trajectory = (1..=STEPS).map(|k| [0.0, 4.0 * k as f64]).collect();
+        let pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [3.34 * (i + 1) as f64, 0.0]);
+        let s = score_sample(&g, &pred, &ego_cells()).unwrap();
+        assert_eq!(s.collision_steps, [false, false, true, false, false, false]);
+        let r = report_of(&g, pred);
+        // Any step up to t (OmniDrive's rate): from 2 s on.
+        assert!(
+            close(r.collision.as_ref().unwrap(), [0.0, 1.0, 1.0]),
+            "{r:?}"
+        );
+        // The fraction of the waypoints up to t: 1/4 at 2 s, 1/6 at 3 s.
+        assert!(
+            close(r.collision_mean.as_ref().unwrap(), [0.0, 0.25, 1.0 / 6.0]),
+            "{r:?}"
+        );
+        // At the horizon's waypoint alone (waypoints 2, 4, 6): never.
+        assert!(close(r.collision_at.as_ref().unwrap(), [0.0; 3]), "{r:?}");
     }
 
     #[test]

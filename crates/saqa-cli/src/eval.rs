@@ -137,21 +137,69 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 return nothing_scored(&r);
             }
             print_problems(&r.problems);
-            println!("| metric | 1s | 2s | 3s | Avg |");
-            println!("|---|---|---|---|---|");
-            let row = |name: &str, h: Option<&planning::Horizons>, scale: f64| match h {
+            // Each row names its aggregation over the waypoints and the
+            // published code that reports it that way.
+            println!("| metric | 1s | 2s | 3s | Avg | aggregation (convention) |");
+            println!("|---|---|---|---|---|---|");
+            let row = |name: &str, h: Option<&planning::Horizons>, scale: f64, how: &str| match h {
                 Some(h) => println!(
-                    "| {name} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                    "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {how} |",
                     scale * h.s1,
                     scale * h.s2,
                     scale * h.s3,
                     scale * h.avg
                 ),
-                None => println!("| {name} | - | - | - | - |"),
+                None => println!("| {name} | - | - | - | - | {how} |"),
             };
-            row("L2 (m)", r.l2.as_ref(), 1.0);
-            row("Collision (%)", r.collision.as_ref(), 100.0);
-            row("Intersection (%)", r.intersection.as_ref(), 100.0);
+            let (mean, at) = ("mean of the waypoints up to t", "the waypoint at t alone");
+            row(
+                "L2 (m)",
+                r.l2.as_ref(),
+                1.0,
+                &format!("{mean} (OmniDrive, VAD `plan_L2`)"),
+            );
+            row(
+                "L2 at t (m)",
+                r.l2_at.as_ref(),
+                1.0,
+                &format!("{at} (VAD `plan_L2_stp3`)"),
+            );
+            row(
+                "Collision (%)",
+                r.collision.as_ref(),
+                100.0,
+                "any waypoint up to t (OmniDrive, BEV-Planner)",
+            );
+            row(
+                "Collision mean (%)",
+                r.collision_mean.as_ref(),
+                100.0,
+                &format!("{mean} (VAD `plan_obj_box_col`)"),
+            );
+            row(
+                "Collision at t (%)",
+                r.collision_at.as_ref(),
+                100.0,
+                &format!("{at} (VAD `plan_obj_box_col_stp3`)"),
+            );
+            row(
+                "Intersection (%)",
+                r.intersection.as_ref(),
+                100.0,
+                "any waypoint up to t (OmniDrive)",
+            );
+            row(
+                "Intersection mean (%)",
+                r.intersection_mean.as_ref(),
+                100.0,
+                mean,
+            );
+            row(
+                "Intersection at t (%)",
+                r.intersection_at.as_ref(),
+                100.0,
+                at,
+            );
             println!(
                 "\n{} samples scored, {} unparsed, {} missing",
                 r.n_valid, r.n_unparsed, r.n_missing

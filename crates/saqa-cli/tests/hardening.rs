@@ -622,7 +622,10 @@ fn planning_with_no_scored_sample_has_no_l2_and_fails() {
                 let v: serde_json::Value = serde_json::from_str(&stdout).unwrap();
                 assert!(v["l2"].is_null() && v["collision"].is_null(), "{v}");
             } else {
-                assert!(stdout.contains("| L2 (m) | - | - | - | - |"), "{stdout}");
+                assert!(
+                    stdout.contains("| L2 (m) | - | - | - | - | mean"),
+                    "{stdout}"
+                );
             }
         }
     }
