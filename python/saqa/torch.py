@@ -229,7 +229,7 @@ class _Segments:
         self.own_received = self.shared[2 * k :][:1]
         self.marks = self.shared[2 * k + 1 :]
         self.own_sent = 0
-        self.unreceived: dict[int, object] = {}  # mark -> the storage whose send it marks
+        self.unreceived: dict[int, torch.UntypedStorage] = {}  # mark -> the storage whose send it marks
         self.made: dict[int, weakref.ref] = {}  # id -> the storages made for batches
         self.closed = False
         self.storages: list = [None] * self.CAPACITY
@@ -506,7 +506,7 @@ class _Tensors:
         storage = _segments().make(max(end, 1))
         out = []
         for a, offset in zip(self.arrays, offsets):
-            t = torch.empty(0, dtype=torch.uint8).set_(storage, offset, (a.nbytes,))
+            t = torch.empty(0, dtype=torch.uint8).set_(storage, offset, (a.nbytes,), (1,))
             t = t.view(torch.from_numpy(a[:0].reshape(-1)).dtype).view(a.shape)
             t.numpy()[...] = a
             out.append(t)

@@ -4,6 +4,7 @@ CLI's message; saqa.bench.* equal `saqa bench`'s files; saqa.generate
 writes what `saqa generate` writes."""
 
 import json
+import math
 import pathlib
 
 import pytest
@@ -76,6 +77,11 @@ def test_eval_grounding(work, saqa_bin):
     assert saqa.eval.grounding(p, bench=d / "bench.jsonl") == cli
     assert without_files(saqa.eval.grounding(preds, bench=bench)) == without_files(cli)
     assert cli["n_missing"] == 1
+    # Detection-style scores: every answered record matches; the missing one is a miss.
+    overall = cli["detection"]["overall"]
+    assert overall["count"] == len(bench) and overall["n_matched"] == len(bench) - 1
+    assert overall["precision"]["4"] == (len(bench) - 1) / len(bench)
+    assert set(cli["detection"]["ranges"]) == {"0-15", "15-30", "30-45", "45-inf"}
 
 
 def test_eval_planning(work, saqa_bin):
@@ -86,6 +92,9 @@ def test_eval_planning(work, saqa_bin):
     cli = cli_json(saqa_bin, "eval", "planning", p, "--gt", d / "gt.jsonl")
     assert saqa.eval.planning(p, d / "gt.jsonl") == cli
     assert without_files(saqa.eval.planning(preds, gt)) == without_files(cli)
+    # A constant offset: the mean of the waypoints and the waypoint alone agree.
+    for field in ("l2", "l2_at"):
+        assert all(abs(v - math.hypot(0.3, 0.1)) < 1e-9 for v in cli[field].values()), cli[field]
     with pytest.raises(saqa.SaqaError, match="protocol"):
         saqa.eval.planning(p, d / "gt.jsonl", protocol="bevplanner")
 
@@ -100,6 +109,7 @@ def test_eval_language(work, saqa_bin):
     cli = cli_json(saqa_bin, "eval", "language", p)
     assert saqa.eval.language(p) == cli
     assert saqa.eval.language(preds) == cli
+    assert abs(cli["cider_x100"] - 100 * cli["cider"]) < 1e-9
 
 
 def test_bad_input_raises_the_cli_message(work, saqa_bin):
