@@ -237,3 +237,55 @@ fn two_shards_of_three_scenes_concatenate_to_the_unsharded_file() {
     );
     assert!(joined == std::fs::read(whole.join("qa.jsonl")).unwrap());
 }
+
+#[test]
+fn blind_records_the_same_pairs_on_grey_images() {
+    let seeing = tempfile::tempdir().unwrap();
+    let blind = tempfile::tempdir().unwrap();
+    let a = run_in_pool(2, &gen_config(&ALL, seeing.path(), 2, 5));
+    let mut config = gen_config(&ALL, blind.path(), 2, 5);
+    config.blind = true;
+    let b = run_in_pool(2, &config);
+    assert_eq!((a.records, &a.per_task), (b.records, &b.per_task));
+    let (ra, rb) = (
+        read_records(&seeing.path().join("qa.jsonl")),
+        read_records(&blind.path().join("qa.jsonl")),
+    );
+    let mut shared = BTreeSet::new();
+    for (x, y) in ra.iter().zip(&rb) {
+        assert_eq!(
+            (&x.id, &x.question, &x.answer, &x.target),
+            (&y.id, &y.question, &y.answer, &y.target)
+        );
+        for (ix, iy) in x.images.iter().zip(&y.images) {
+            assert_eq!((&ix.camera, &ix.prompts), (&iy.camera, &iy.prompts));
+            // Every image is the run's own: none is read from the dataroot.
+            assert!(iy.rendered, "{}", iy.path);
+            let img = image::open(blind.path().join(&iy.path)).unwrap().to_rgb8();
+            let dark = img
+                .pixels()
+                .filter(|p| p.0.iter().all(|c| c.abs_diff(64) <= 2))
+                .count();
+            let all = (img.width() * img.height()) as usize;
+            if ix.rendered {
+                // The prompted camera: its prompt drawn on the grey (an
+                // SP-04 mask of a near object may cover most of it).
+                assert_eq!(iy.path, ix.path);
+                assert!(dark > 0 && dark < all, "{}: {dark} of {all}", iy.path);
+            } else {
+                assert!(iy.path.starts_with("images/blind_"), "{}", iy.path);
+                assert_eq!(dark, all, "{}", iy.path);
+                shared.insert(iy.path.clone());
+            }
+        }
+    }
+    // One blank per camera size, counted once.
+    assert_eq!(shared.len(), 1, "{shared:?}");
+    assert_eq!(b.images_rendered, a.images_rendered + shared.len());
+    // Blind needs rendered images.
+    let mut text_only = gen_config(&ALL, blind.path(), 2, 5);
+    text_only.blind = true;
+    text_only.images = false;
+    let e = text_only.check().unwrap_err();
+    assert!(e.contains("blind") && e.contains("no images"), "{e}");
+}

@@ -323,3 +323,71 @@ fn bad_loader_settings_are_refused_not_clamped() {
         .starts_with("prefetch 0")
     );
 }
+
+#[test]
+fn blind_items_are_the_same_pairs_on_grey_images_without_points() {
+    let seeing = dataset(LoaderConfig::default());
+    let blind = dataset(LoaderConfig {
+        blind: true,
+        ..LoaderConfig::default()
+    });
+    let size = LoaderConfig {
+        blind: true,
+        image_size: Some((320, 180)),
+        ..LoaderConfig::default()
+    };
+    let small = dataset(size);
+    assert_eq!(seeing.len(), blind.len());
+    let mut prompted = 0;
+    for i in (0..seeing.len()).step_by(7) {
+        let (a, b) = (seeing.item(0, i).unwrap(), blind.item(0, i).unwrap());
+        assert_eq!(key(&a), key(&b), "item {i}: the same pair and prompts");
+        assert!(a.points.as_ref().is_some_and(|p| !p.is_empty()));
+        assert_eq!(
+            b.points.as_ref().map(Vec::len),
+            Some(0),
+            "no points, but a point list"
+        );
+        for (ca, cb) in a.images.iter().zip(&b.images) {
+            assert_eq!(ca.rgb.dimensions(), cb.rgb.dimensions());
+            let grey = cb
+                .rgb
+                .pixels()
+                .filter(|p| p.0 == saqa::loader::BLIND_GREY)
+                .count();
+            let all = (cb.rgb.width() * cb.rgb.height()) as usize;
+            if cb.prompts.is_empty() {
+                assert_eq!(
+                    grey, all,
+                    "{}: an unprompted camera is all grey",
+                    cb.channel
+                );
+            } else {
+                // The prompt is drawn on the grey, as on the camera image.
+                assert!(
+                    grey < all && grey > all / 2,
+                    "{}: {grey} of {all}",
+                    cb.channel
+                );
+                prompted += 1;
+            }
+        }
+        let c = small.item(0, i).unwrap();
+        assert!(
+            c.images
+                .iter()
+                .all(|cam| cam.rgb.dimensions() == (320, 180))
+        );
+        // Into one buffer, as the Python loader decodes a batch.
+        let p = blind.prepare(0, i).unwrap();
+        let mut buf = vec![0u8; p.image_bytes()];
+        let _ = p.render_into(&mut buf).unwrap();
+        let raw: Vec<u8> = b
+            .images
+            .iter()
+            .flat_map(|c| c.rgb.as_raw().clone())
+            .collect();
+        assert_eq!(buf, raw, "item {i}: render_into draws what render does");
+    }
+    assert!(prompted > 0);
+}

@@ -63,6 +63,7 @@ fn generation_memory_does_not_grow_with_samples() {
             image_root: Default::default(),
             // This world has tables but no camera images.
             allow_unresolved: true,
+            blind: false,
         };
         generate(&db, Some(&openlane), &templates, &config, &|_, _| {}).unwrap()
     };

@@ -139,7 +139,10 @@ class SaqaDataset:
     fits) is served by the next makeable slot of the same rank, so an epoch's
     items are the makeable pairs, a few served twice. `image_size=(w, h)`
     resizes the images for a VLM (reduced-scale JPEG decode, then resize);
-    prompts are laid out at full size and drawn scaled.
+    prompts are laid out at full size and drawn scaled. `blind=True` blanks
+    the sensors (grey images with the prompts still drawn, no points: an
+    empty array when `load_points`), the items otherwise the same: a model's
+    score on them is what it gets from the text alone.
     """
 
     def __init__(
@@ -153,6 +156,7 @@ class SaqaDataset:
         rank: int = 0,
         world_size: int = 1,
         load_points: bool = True,
+        blind: bool = False,
     ):
         self._db = _db(db)
         self._kwargs = dict(
@@ -164,6 +168,7 @@ class SaqaDataset:
             rank=_whole("rank", rank),
             world_size=_whole("world_size", world_size),
             load_points=bool(load_points),
+            blind=bool(blind),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -238,6 +243,7 @@ def generate(
     force: bool = False,
     image_root=None,
     allow_unresolved: bool = False,
+    blind: bool = False,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
@@ -259,6 +265,7 @@ def generate(
         force,
         None if image_root is None else os.fspath(image_root),
         allow_unresolved,
+        bool(blind),
     )
 
 

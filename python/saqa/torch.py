@@ -67,6 +67,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         world_size: int | None = None,
         load_points: bool = True,
         even: bool | None = None,
+        blind: bool = False,
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()
@@ -90,6 +91,7 @@ class SaqaDataset(torch.utils.data.Dataset):
             rank=self.rank,
             world_size=self.world_size,
             load_points=load_points,
+            blind=blind,
         )
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
 

@@ -243,7 +243,7 @@ struct Dataset {
 #[pymethods]
 impl Dataset {
     #[new]
-    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true))]
+    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         db: &NuScenes,
@@ -255,6 +255,7 @@ impl Dataset {
         rank: usize,
         world_size: usize,
         load_points: bool,
+        blind: bool,
     ) -> PyResult<Self> {
         let scenes = db.source.split_scenes(split).map_err(py_err)?;
         let config = LoaderConfig {
@@ -265,6 +266,7 @@ impl Dataset {
             load_points,
             per_sample,
             image_size,
+            blind,
             ..LoaderConfig::default()
         };
         let templates = Templates::bundled().map_err(py_err)?;
@@ -735,7 +737,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -751,6 +753,7 @@ fn generate<'py>(
     force: bool,
     image_root: Option<String>,
     allow_unresolved: bool,
+    blind: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
     config.format = parse_format(format)?;
@@ -762,6 +765,7 @@ fn generate<'py>(
     config.images = images;
     config.force = force;
     config.allow_unresolved = allow_unresolved;
+    config.blind = blind;
     config.check().map_err(SaqaError::new_err)?;
     config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;

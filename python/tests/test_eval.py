@@ -50,6 +50,20 @@ def test_generate_writes_the_cli_files(work):
     assert summary["records"] == len(read_jsonl(d / "out/qa.jsonl")) > 0
 
 
+def test_generate_blind_writes_the_cli_files(tmp_path, db, saqa_bin):
+    summary = saqa.generate(tmp_path / "out", split="val", db=db, tasks=["SP-03", "SR-01"], blind=True)
+    run([saqa_bin, "generate", "--split", "val", "--tasks", "SP-03,SR-01", "--blind", "--out", tmp_path / "cli"], cwd=ROOT)
+    for name in ["qa.jsonl", "summary.json"]:
+        assert (tmp_path / "out" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes()
+    images = {p.name: p.read_bytes() for p in (tmp_path / "out/images").iterdir()}
+    assert images == {p.name: p.read_bytes() for p in (tmp_path / "cli/images").iterdir()}
+    assert summary["images_rendered"] == len(images)
+    records = read_jsonl(tmp_path / "out/qa.jsonl")
+    assert all(i["rendered"] for r in records for i in r["images"])
+    with pytest.raises(saqa.SaqaError, match="blind"):
+        saqa.generate(tmp_path / "text", split="val", db=db, images=False, blind=True)
+
+
 def test_bench_equals_the_cli_files(work, db):
     d, _ = work
     assert saqa.bench.grounding(db, "val") == read_jsonl(d / "bench.jsonl")

@@ -162,3 +162,17 @@ def test_a_batch_too_big_for_memory_is_a_memory_error_not_an_abort(db):
     with pytest.raises(MemoryError, match="could not be allocated"):
         ds.get_many(0, [0] * 4000)  # 4000 x 6 x 4096 x 4096 x 3 bytes: 1.2 TB
     assert ds.get_many(0, [0])[0]["images"][0].shape == (4096, 4096, 3)
+
+
+def test_blind_items_are_the_same_pairs_on_grey_images_without_points(db):
+    seeing = saqa.SaqaDataset(db, "train", seed=3, image_size=(160, 90))
+    blind = saqa.SaqaDataset(db, "train", seed=3, image_size=(160, 90), blind=True)
+    assert len(seeing) == len(blind)
+    for i in range(0, len(seeing), 5):
+        a, b = seeing[i], blind[i]
+        for k in ("id", "question", "answer", "target", "prompts"):
+            assert a[k] == b[k], (i, k)
+        assert len(a["points"]) > 0 and b["points"].shape == (0, 4) and b["points"].dtype == np.float32
+        for img, prompts in zip(b["images"], b["prompts"]):
+            grey = (img == 64).all(axis=-1)
+            assert grey.all() if not prompts else (grey.any() and not grey.all())

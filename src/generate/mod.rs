@@ -122,6 +122,17 @@ pub struct GenerateConfig {
     /// their files (for a layout meant for folders elsewhere, or a world
     /// without camera images); `false` checks them.
     pub allow_unresolved: bool,
+    /// Blank the sensors, as the loader's `blind`: every camera image of a
+    /// record is dark grey ([`BLIND_GREY`](crate::loader::BLIND_GREY)), the
+    /// prompted ones rendered with their prompts, the others one shared
+    /// `images/blind_<W>x<H>.jpg` per camera size; the records are the ones
+    /// the same seed gives with the sensors on. Needs `images`.
+    pub blind: bool,
+}
+
+/// The shared blank image of a `blind` run for cameras of `w` x `h` pixels, under `images/`.
+pub fn blind_image_name(w: u32, h: u32) -> String {
+    format!("blind_{w}x{h}.jpg")
 }
 
 /// The JPEG quality of rendered images unless asked otherwise.
@@ -152,6 +163,7 @@ impl GenerateConfig {
             force: false,
             image_root: None,
             allow_unresolved: false,
+            blind: false,
         }
     }
 
@@ -171,6 +183,13 @@ impl GenerateConfig {
         }
         if self.chunk == 0 {
             return Err("chunk 0: a chunk holds at least one sample".to_string());
+        }
+        if self.blind && !self.images {
+            return Err(
+                "blind: the blank camera images are rendered, so it cannot go with no images \
+                 (--no-images, images=False)"
+                    .to_string(),
+            );
         }
         Ok(())
     }
@@ -284,6 +303,8 @@ struct SampleOutput {
     /// Skipped draws: task, reason, how many.
     skips: Vec<(TaskId, Skip, usize)>,
     images: Vec<(String, Vec<u8>)>,
+    /// Camera sizes whose shared blank image the records refer to (`blind`).
+    blanks: std::collections::BTreeSet<(u32, u32)>,
     has_lanes: bool,
 }
 
@@ -339,12 +360,29 @@ pub fn generate(
     // each gives more draws keeps memory flat.
     let chunk = (config.chunk / config.per_sample).max(1);
     let mut done = 0;
+    let mut written_blanks = std::collections::BTreeSet::new();
     for chunk in samples.chunks(chunk) {
         let outputs = chunk
             .par_iter()
             .map(|token| sample_pairs(db, openlane, templates, config, &paths, out, token))
             .collect::<Result<Vec<_>, _>>()?;
         for o in outputs {
+            for &(w, h) in &o.blanks {
+                if written_blanks.insert((w, h)) {
+                    let name = blind_image_name(w, h);
+                    let blank =
+                        image::RgbImage::from_pixel(w, h, image::Rgb(crate::loader::BLIND_GREY));
+                    let bytes = encode_jpeg(&blank, config.jpeg_quality).map_err(|message| {
+                        GenerateError::Image {
+                            path: PathBuf::from(&name),
+                            message,
+                        }
+                    })?;
+                    let path = images_dir.join(&name);
+                    std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
+                    summary.images_rendered += 1;
+                }
+            }
             for (name, bytes) in &o.images {
                 let path = images_dir.join(name);
                 std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
@@ -432,6 +470,7 @@ fn sample_pairs(
         paths_to_check: Vec::new(),
         skips: Vec::new(),
         images: Vec::new(),
+        blanks: Default::default(),
         has_lanes: !scene.lanes.is_empty(),
     };
     for &id in &config.tasks {
@@ -459,6 +498,15 @@ fn sample_pairs(
             match render_images(&scene, &pair, &input, &record_id, config)? {
                 Ok((images, rendered)) => {
                     out.images.extend(rendered);
+                    if config.blind {
+                        for camera in &scene.cameras {
+                            let size = (camera.pinhole.width_px, camera.pinhole.height_px);
+                            let shared = format!("images/{}", blind_image_name(size.0, size.1));
+                            if images.iter().any(|i| i.path == shared) {
+                                out.blanks.insert(size);
+                            }
+                        }
+                    }
                     let record = QaRecord {
                         id: record_id,
                         task: id,
@@ -527,6 +575,16 @@ fn render_images(
             .filter(|p| p.camera() == camera.channel)
             .collect();
         let dataroot_rel = camera.image_file.clone();
+        if prompts.is_empty() && config.blind {
+            let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
+            refs.push(ImageRef {
+                camera: camera.channel,
+                path: format!("images/{}", blind_image_name(w, h)),
+                rendered: true,
+                prompts: Vec::new(),
+            });
+            continue;
+        }
         if prompts.is_empty() {
             refs.push(ImageRef {
                 camera: camera.channel,
@@ -550,15 +608,23 @@ fn render_images(
             });
             continue;
         }
-        let mut img = crate::render::read_camera_image(
-            &camera.image_path,
-            camera.pinhole.width_px,
-            camera.pinhole.height_px,
-        )
-        .map_err(|e| GenerateError::Image {
-            path: camera.image_path.clone(),
-            message: e.message,
-        })?;
+        let mut img = if config.blind {
+            image::RgbImage::from_pixel(
+                camera.pinhole.width_px,
+                camera.pinhole.height_px,
+                image::Rgb(crate::loader::BLIND_GREY),
+            )
+        } else {
+            crate::render::read_camera_image(
+                &camera.image_path,
+                camera.pinhole.width_px,
+                camera.pinhole.height_px,
+            )
+            .map_err(|e| GenerateError::Image {
+                path: camera.image_path.clone(),
+                message: e.message,
+            })?
+        };
         let Some(geometry) = draw_prompts(&mut img, camera.channel, &prompts, pair.task, input)
         else {
             return Ok(Err(Skip::ArrowDoesNotFit));

@@ -111,7 +111,16 @@ pub struct LoaderConfig {
     /// scaled, never thinner than 3 px. `None`: full size. Intrinsics and
     /// prompt geometry stay in the camera's own pixels.
     pub image_size: Option<(u32, u32)>,
+    /// Blank the sensors: every camera image is [`BLIND_GREY`] (its prompts
+    /// still drawn, at the same sizes) and `points`, when loaded, is empty.
+    /// The same items otherwise, so a model's score on them is its score
+    /// from the question text and the prompts alone.
+    pub blind: bool,
 }
+
+/// The colour of every pixel of a blind item's camera images before its
+/// prompts: a dark grey, apart from the grey (127) SP-04 fills its box with.
+pub const BLIND_GREY: [u8; 3] = [64, 64, 64];
 
 impl Default for LoaderConfig {
     fn default() -> Self {
@@ -124,6 +133,7 @@ impl Default for LoaderConfig {
             task_config: TaskConfig::default(),
             per_sample: 1,
             image_size: None,
+            blind: false,
         }
     }
 }
@@ -397,7 +407,7 @@ impl SaqaDataset {
             slot % per,
         );
         let options = crate::nuscenes::KeyframeOptions {
-            load_points: self.config.load_points,
+            load_points: self.config.load_points && !self.config.blind,
         };
         let mut scene = keyframe_with_lanes(&self.db, self.openlane.as_deref(), sample, options)?;
         let seed = crate::seed::hash64(&[
@@ -441,7 +451,11 @@ impl SaqaDataset {
                 size: (w, h),
             });
         }
-        let points = scene.lidar.points.take();
+        let points = if self.config.blind && self.config.load_points {
+            Some(Vec::new())
+        } else {
+            scene.lidar.points.take()
+        };
         let objects = scene
             .objects
             .iter()
@@ -464,6 +478,7 @@ impl SaqaDataset {
             },
             sources,
             image_size: self.config.image_size,
+            blind: self.config.blind,
         })))
     }
 
@@ -536,6 +551,7 @@ pub struct Prepared {
     item: Item,
     sources: Vec<Source>,
     image_size: Option<(u32, u32)>,
+    blind: bool,
 }
 
 impl Prepared {
@@ -565,13 +581,18 @@ impl Prepared {
     pub fn render(mut self) -> Result<Item, LoaderError> {
         for (camera, source) in self.item.images.iter_mut().zip(&self.sources) {
             let (w, h) = source.size;
-            camera.rgb = match self.image_size {
-                None => crate::render::read_camera_image(&source.path, w, h),
-                Some(target) => {
-                    crate::render::read_camera_image_resized(&source.path, w, h, target)
+            camera.rgb = if self.blind {
+                let (w, h) = self.image_size.unwrap_or(source.size);
+                RgbImage::from_pixel(w, h, image::Rgb(BLIND_GREY))
+            } else {
+                match self.image_size {
+                    None => crate::render::read_camera_image(&source.path, w, h),
+                    Some(target) => {
+                        crate::render::read_camera_image_resized(&source.path, w, h, target)
+                    }
                 }
-            }
-            .map_err(image_error)?;
+                .map_err(image_error)?
+            };
             draw_camera(&mut camera.rgb, &camera.prompts, source.size);
         }
         Ok(self.item)
@@ -606,14 +627,20 @@ impl Prepared {
             let (chunk, tail) = rest.split_at_mut(w as usize * h as usize * 3);
             rest = tail;
             let (sw, sh) = source.size;
-            match self.image_size {
-                None => crate::render::read_camera_image_into(&source.path, sw, sh, chunk),
-                Some(target) => {
-                    crate::render::read_camera_image_resized(&source.path, sw, sh, target)
-                        .map(|img| chunk.copy_from_slice(img.as_raw()))
+            if self.blind {
+                for px in chunk.chunks_exact_mut(3) {
+                    px.copy_from_slice(&BLIND_GREY);
                 }
+            } else {
+                match self.image_size {
+                    None => crate::render::read_camera_image_into(&source.path, sw, sh, chunk),
+                    Some(target) => {
+                        crate::render::read_camera_image_resized(&source.path, sw, sh, target)
+                            .map(|img| chunk.copy_from_slice(img.as_raw()))
+                    }
+                }
+                .map_err(image_error)?;
             }
-            .map_err(image_error)?;
             let mut view = image::ImageBuffer::<image::Rgb<u8>, &mut [u8]>::from_raw(w, h, chunk)
                 .ok_or_else(|| LoaderError::Image {
                 path: source.path.clone(),

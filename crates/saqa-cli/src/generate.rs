@@ -71,6 +71,10 @@ pub struct Args {
     /// the original camera images and carry the prompt geometry to draw.
     #[arg(long)]
     no_images: bool,
+    /// Blank the sensors (the text-only check): every camera image dark grey,
+    /// prompts still drawn, the same records as without it.
+    #[arg(long)]
+    blind: bool,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -101,6 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.force = args.force;
     config.image_root = args.image_root.clone();
     config.allow_unresolved = args.allow_unresolved;
+    config.blind = args.blind;
     config.check().map_err(anyhow::Error::msg)?;
     let mut options = args.dataset.open_options();
     options.version = Some(ds.version.clone());
