@@ -41,6 +41,8 @@ use rand_pcg::Pcg64;
 use serde::Serialize;
 
 pub use registry::{TaskId, registry, task};
+pub use sr01_lane_objects::describe as describe_object;
+pub use sr02_nearest_in_sector::heading_words;
 pub use target::{ObjectTarget, Sector, Target};
 pub use templates::{Template, TemplateError, Templates};
 

@@ -36,6 +36,9 @@ const ANSWER_SLOTS: [&str; 9] = [
     "yaw",
 ];
 
+/// An object's heading relative to the ego, as SR-02's answers write it:
+/// "same direction as you" (|yaw| <= 45 deg), "opposite direction to you"
+/// (|yaw| >= 135 deg), else "perpendicular to you".
 pub fn heading_words(yaw_deg: f64) -> &'static str {
     let a = yaw_deg.abs();
     if a <= 45.0 {

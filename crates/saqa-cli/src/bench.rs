@@ -18,6 +18,41 @@ pub enum Which {
     Grounding(GroundingArgs),
     /// Open-loop planning GT: trajectories, obstacles, drivable area.
     Planning(PlanningArgs),
+    /// The number to beat: answers that ignore the images and points (the
+    /// training split's statistics), as a predictions file for `saqa eval`.
+    Baseline(BaselineArgs),
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BaselineArgs {
+    #[command(flatten)]
+    dataset: DatasetArgs,
+    /// The split whose pairs give the statistics.
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// OpenLane-V2 subset_B root (lanes for SP-01 and SR-01). Default: the
+    /// bundled fixtures/openlane when reading the bundled example data.
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+    /// Splits JSON (default: DATAROOT/splits.json).
+    #[arg(long)]
+    splits: Option<PathBuf>,
+    /// A generated qa.jsonl whose records to answer.
+    #[arg(
+        long,
+        required_unless_present = "grounding",
+        conflicts_with = "grounding"
+    )]
+    qa: Option<PathBuf>,
+    /// A grounding benchmark (`saqa bench grounding`) whose records to answer.
+    #[arg(long)]
+    grounding: Option<PathBuf>,
+    /// The seed of the training pairs drawn (draw 0 of every task on every sample).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// The predictions file written: `{id, prediction}` per record.
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Debug, clap::Args)]
@@ -102,6 +137,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 println!("  {range:<7} {n:>7}");
             }
         }
+        Which::Baseline(a) => baseline(a)?,
         Which::Planning(a) => {
             let ds = a.common.dataset.resolve()?;
             let (db, tokens) = samples(&a.common)?;
@@ -130,5 +166,74 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
+    use saqa::bench::baseline::{Baseline, RecordKind};
+    let (input, kind) = match (&a.qa, &a.grounding) {
+        (Some(q), _) => (q.clone(), RecordKind::Qa),
+        (None, Some(g)) => (g.clone(), RecordKind::Grounding),
+        (None, None) => anyhow::bail!("give the records to answer: --qa FILE or --grounding FILE"),
+    };
+    let same = |x: &std::path::Path, y: &std::path::Path| match (x.canonicalize(), y.canonicalize())
+    {
+        (Ok(x), Ok(y)) => x == y,
+        _ => false,
+    };
+    if same(&a.out, &input) {
+        anyhow::bail!(
+            "--out {} is the file of records to answer; write the predictions elsewhere",
+            a.out.display()
+        );
+    }
+    let ds = a.dataset.resolve()?;
+    let mut options = a.dataset.open_options();
+    options.version = Some(ds.version.clone());
+    options.openlane = a.openlane.clone();
+    options.splits = a.splits.clone();
+    let source = saqa::source::Source::open(&options)?;
+    let split = source.split_samples(&a.split)?;
+    let templates = Templates::bundled()?;
+    let stats = Baseline::of_split(
+        &source.db,
+        source.openlane.as_deref(),
+        &split.samples,
+        &templates,
+        &TaskConfig::default(),
+        a.seed,
+    )?;
+    let lines = saqa::eval::input::read_jsonl(&input)?;
+    let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+    if !answers.problems.is_empty() {
+        eprintln!("{} input problems:", answers.problems.len());
+        for p in answers.problems.iter().take(20) {
+            eprintln!("  {p}");
+        }
+    }
+    let mut out = AtomicFile::create(&a.out)?;
+    for (id, prediction) in &answers.answers {
+        let mut line =
+            serde_json::to_vec(&serde_json::json!({"id": id, "prediction": prediction}))?;
+        line.push(b'\n');
+        out.write(&line)?;
+    }
+    out.commit()?;
+    let pairs: usize = stats.pairs.values().sum();
+    println!(
+        "{} blind answers in {} (statistics of {pairs} pairs of split {:?}, {} samples){}",
+        answers.answers.len(),
+        a.out.display(),
+        a.split,
+        split.samples.len(),
+        if answers.problems.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; {} records or lines without an answer",
+                answers.problems.len()
+            )
+        }
+    );
     Ok(())
 }

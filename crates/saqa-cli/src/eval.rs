@@ -16,6 +16,10 @@ pub enum Which {
         /// The benchmark file, when predictions are `{id, prediction}` records.
         #[arg(long)]
         bench: Option<PathBuf>,
+        /// A second predictions file scored the same way and shown beside
+        /// (`saqa bench baseline`'s blind answers: the number to beat).
+        #[arg(long)]
+        baseline: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -45,6 +49,10 @@ pub enum Which {
         /// The generated qa.jsonl, when predictions are `{id, prediction}` records.
         #[arg(long)]
         qa: Option<PathBuf>,
+        /// A second predictions file scored the same way and shown beside
+        /// (`saqa bench baseline`'s blind answers: the number to beat).
+        #[arg(long)]
+        baseline: Option<PathBuf>,
         #[arg(long)]
         json: bool,
     },
@@ -53,6 +61,15 @@ pub enum Which {
 fn print_json(v: &impl Serialize) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(v)?);
     Ok(())
+}
+
+/// The report as JSON, with the baseline's report under `"baseline"` when given.
+fn print_json_with_baseline<T: Serialize>(report: &T, baseline: Option<&T>) -> anyhow::Result<()> {
+    let mut v = serde_json::to_value(report)?;
+    if let (Some(b), Some(map)) = (baseline, v.as_object_mut()) {
+        map.insert("baseline".to_string(), serde_json::to_value(b)?);
+    }
+    print_json(&v)
 }
 
 fn print_problems(problems: &[Problem]) {
@@ -76,19 +93,39 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         Which::Grounding {
             predictions,
             bench,
+            baseline,
             json,
         } => {
             let r = grounding::evaluate(&predictions, bench.as_deref())?;
+            // The baseline's answers are `{id, prediction}` records of the
+            // same benchmark (the predictions file itself when it holds them).
+            let b = baseline
+                .as_deref()
+                .map(|p| grounding::evaluate(p, Some(bench.as_deref().unwrap_or(&predictions))))
+                .transpose()?;
             if json {
-                return print_json(&r);
+                return print_json_with_baseline(&r, b.as_ref());
             }
             print_problems(&r.problems);
-            println!("| range (m) | count | mIoU |");
-            println!("|---|---|---|");
-            for (name, s) in &r.ranges {
-                println!("| {name} | {} | {:.4} |", s.count, s.miou);
+            match &b {
+                None => {
+                    println!("| range (m) | count | mIoU |");
+                    println!("|---|---|---|");
+                    for (name, s) in &r.ranges {
+                        println!("| {name} | {} | {:.4} |", s.count, s.miou);
+                    }
+                    println!("| **all** | {} | **{:.4}** |", r.n, r.miou);
+                }
+                Some(b) => {
+                    println!("| range (m) | count | mIoU | blind baseline mIoU |");
+                    println!("|---|---|---|---|");
+                    for (name, s) in &r.ranges {
+                        let base = b.ranges.get(name).map_or(0.0, |x| x.miou);
+                        println!("| {name} | {} | {:.4} | {base:.4} |", s.count, s.miou);
+                    }
+                    println!("| **all** | {} | **{:.4}** | {:.4} |", r.n, r.miou, b.miou);
+                }
             }
-            println!("| **all** | {} | **{:.4}** |", r.n, r.miou);
             println!(
                 "\nunparsed {} (partial {}, missing {}), class accuracy {:.2} %",
                 r.n_unparsed,
@@ -229,27 +266,46 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         Which::Qa {
             predictions,
             qa: qa_file,
+            baseline,
             json,
         } => {
             let r = qa::evaluate(&predictions, qa_file.as_deref())?;
+            let b = baseline
+                .as_deref()
+                .map(|p| qa::evaluate(p, Some(qa_file.as_deref().unwrap_or(&predictions))))
+                .transpose()?;
             if json {
-                return print_json(&r);
+                return print_json_with_baseline(&r, b.as_ref());
             }
             print_problems(&r.problems);
-            println!("| task | n | unparsed | scores |");
-            println!("|---|---|---|---|");
-            for (task, s) in &r.tasks {
-                let scores: Vec<String> = s
-                    .metrics
+            let scores = |s: &qa::TaskScore| {
+                s.metrics
                     .iter()
                     .map(|(k, v)| format!("{k} {v:.4}"))
-                    .collect();
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            match &b {
+                None => {
+                    println!("| task | n | unparsed | scores |");
+                    println!("|---|---|---|---|");
+                }
+                Some(_) => {
+                    println!("| task | n | unparsed | scores | blind baseline |");
+                    println!("|---|---|---|---|---|");
+                }
+            }
+            for (task, s) in &r.tasks {
+                let base = b
+                    .as_ref()
+                    .map(|b| b.tasks.get(task).map_or_else(|| "-".to_string(), scores));
                 println!(
-                    "| {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} |{}",
                     task.code(),
                     s.n,
                     s.n_unparsed,
-                    scores.join(", ")
+                    scores(s),
+                    base.map_or(String::new(), |x| format!(" {x} |"))
                 );
             }
             if r.n_missing > 0 {

@@ -1,0 +1,620 @@
+//! `saqa bench baseline`: the number a model must beat. The best answers
+//! that ignore the images and the points, from the training split's
+//! statistics and what the question itself shows (its text, its prompt's
+//! place in the image, the camera it points into), written as a predictions
+//! file that the evaluators score like a model's.
+//!
+//! Per task (the book's Evaluation chapter states them with their reasons):
+//! SP-01 the majority answer; SP-02..04 and the grounding benchmark the most
+//! frequent class of the task with its mean size and circular-mean yaw, at
+//! the point along the camera ray through the prompt (the box's centre, the
+//! arrow's tip) whose BEV distance is the class's mean; SR-01 the most
+//! frequent number of objects on a lane (objects of the most frequent class
+//! at the lane's middle, start and end points the question gives); SR-02
+//! per sector the most frequent class of the nearest object at its mean
+//! position; SR-03 the mean distance; SR-04 the object's position now (the
+//! question's), as if it did not move.
+
+use std::collections::{BTreeMap, HashMap};
+
+use nalgebra::{Isometry3, Matrix3, Vector3};
+use rayon::prelude::*;
+
+use crate::generate::{PromptGeometry, QaRecord};
+use crate::nuscenes::{KeyframeOptions, NuScenes};
+use crate::openlane::SubsetIndex;
+use crate::scene::{CameraChannel, DetectionClass};
+use crate::tasks::{
+    ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, box_slots, format,
+    make_pair, task,
+};
+
+use super::grounding::GroundingRecord;
+use crate::eval::input::{JsonLines, Problem, unique_records};
+
+/// Sums over the objects of one class.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct ClassSums {
+    n: usize,
+    size: [f64; 3],
+    distance: f64,
+    position: [f64; 2],
+    yaw_sin: f64,
+    yaw_cos: f64,
+}
+
+/// The objects one task asks about, by class.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Objects {
+    by_class: BTreeMap<DetectionClass, ClassSums>,
+}
+
+/// The most frequent class and its means.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClassMeans {
+    /// The most frequent class (ties: nuScenes' detection order).
+    pub class: DetectionClass,
+    /// Its mean length, width and height, metres.
+    pub size_lwh: [f64; 3],
+    /// Its mean BEV distance from the ego origin, metres.
+    pub distance_m: f64,
+    /// Its mean BEV centre, ego frame, metres.
+    pub position: [f64; 2],
+    /// The circular mean of its yaw, degrees.
+    pub yaw_deg: f64,
+}
+
+impl Objects {
+    fn add(&mut self, o: &ObjectTarget) {
+        let s = self.by_class.entry(o.class).or_default();
+        s.n += 1;
+        for (a, v) in s.size.iter_mut().zip(o.size_lwh) {
+            *a += v;
+        }
+        s.distance += o.center[0].hypot(o.center[1]);
+        s.position[0] += o.center[0];
+        s.position[1] += o.center[1];
+        let (sin, cos) = o.yaw_deg.to_radians().sin_cos();
+        s.yaw_sin += sin;
+        s.yaw_cos += cos;
+    }
+
+    fn means(&self) -> Option<ClassMeans> {
+        // The largest count; among equal counts the first in detection order.
+        let (class, s) = DetectionClass::ALL
+            .iter()
+            .filter_map(|c| self.by_class.get(c).map(|s| (*c, s)))
+            .fold(
+                None,
+                |best: Option<(DetectionClass, &ClassSums)>, (c, s)| match best {
+                    Some((_, b)) if b.n >= s.n => best,
+                    _ => Some((c, s)),
+                },
+            )?;
+        let n = s.n as f64;
+        Some(ClassMeans {
+            class,
+            size_lwh: s.size.map(|v| v / n),
+            distance_m: s.distance / n,
+            position: s.position.map(|v| v / n),
+            yaw_deg: s.yaw_sin.atan2(s.yaw_cos).to_degrees(),
+        })
+    }
+}
+
+/// The training split's statistics behind the blind answers.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Baseline {
+    /// SP-01 answers of the training split: (Yes, No).
+    sp01: (usize, usize),
+    /// SP-02, SP-03, SP-04: the objects asked about.
+    objects: BTreeMap<TaskId, Objects>,
+    /// SR-01: how many lanes had each number of objects, and those objects.
+    sr01_counts: BTreeMap<usize, usize>,
+    sr01_objects: Objects,
+    /// SR-02: the nearest objects of each sector.
+    sr02: BTreeMap<Sector, Objects>,
+    /// SR-03: the sum and count of the distances.
+    sr03: (f64, usize),
+    /// Training pairs the statistics come from, per task.
+    pub pairs: BTreeMap<TaskId, usize>,
+}
+
+/// Where a camera looks from: its matrix K and its pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CameraGeometry {
+    /// The camera matrix K.
+    pub intrinsic: Matrix3<f64>,
+    /// Ego frame to camera frame.
+    pub camera_from_ego: Isometry3<f64>,
+}
+
+/// Why a record got no blind answer.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NoAnswer {
+    /// The training split had no pair of the record's task (or sector).
+    #[error("the training split has no {0} pair to take statistics from")]
+    NoStatistics(String),
+    /// The record's sample or camera is not in the tables.
+    #[error("sample {sample:?} has no camera {camera} in the tables")]
+    NoCamera {
+        /// The record's sample.
+        sample: String,
+        /// The camera it points into.
+        camera: String,
+    },
+    /// The prompt's ray never reaches the mean distance (it points straight up or down).
+    #[error("the camera ray through the prompt has no point at the class's mean distance")]
+    NoRayPoint,
+}
+
+impl Baseline {
+    /// Statistics from training pairs (each task's target).
+    pub fn from_targets<'a>(pairs: impl IntoIterator<Item = (TaskId, &'a Target)>) -> Baseline {
+        let mut b = Baseline::default();
+        for (id, target) in pairs {
+            *b.pairs.entry(id).or_default() += 1;
+            match target {
+                Target::DrivablePoint { drivable, .. } => {
+                    if *drivable {
+                        b.sp01.0 += 1;
+                    } else {
+                        b.sp01.1 += 1;
+                    }
+                }
+                Target::Object { object } => b.objects.entry(id).or_default().add(object),
+                Target::LaneObjects { objects, .. } => {
+                    *b.sr01_counts.entry(objects.len()).or_default() += 1;
+                    for o in objects {
+                        b.sr01_objects.add(o);
+                    }
+                }
+                Target::NearestInSector { sector, object, .. } => {
+                    b.sr02.entry(*sector).or_default().add(object);
+                }
+                Target::Distance { distance_m, .. } => {
+                    b.sr03.0 += distance_m;
+                    b.sr03.1 += 1;
+                }
+                Target::FuturePosition { .. } => {}
+            }
+        }
+        b
+    }
+
+    /// The statistics of a split: draw k = 0 of every task on every sample
+    /// (`seed`, text only), as `generate` would, in parallel.
+    pub fn of_split(
+        db: &NuScenes,
+        openlane: Option<&SubsetIndex>,
+        samples: &[String],
+        templates: &Templates,
+        config: &TaskConfig,
+        seed: u64,
+    ) -> Result<Baseline, crate::source::SourceError> {
+        let per_sample: Vec<Vec<(TaskId, Target)>> = samples
+            .par_iter()
+            .map(|token| {
+                let scene = crate::source::keyframe_with_lanes(
+                    db,
+                    openlane,
+                    token,
+                    KeyframeOptions { load_points: false },
+                )?;
+                let mut out = Vec::new();
+                for id in TaskId::ALL {
+                    let input = TaskInput {
+                        scene: &scene,
+                        config,
+                        seed,
+                        k: 0,
+                    };
+                    if let Ok(pair) = make_pair(task(id), &input, templates) {
+                        out.push((id, pair.target));
+                    }
+                }
+                Ok(out)
+            })
+            .collect::<Result<_, crate::source::SourceError>>()?;
+        Ok(Baseline::from_targets(
+            per_sample.iter().flatten().map(|(id, t)| (*id, t)),
+        ))
+    }
+
+    /// SP-01's answer: the majority (Yes on a tie).
+    pub fn sp01_yes(&self) -> bool {
+        self.sp01.0 >= self.sp01.1
+    }
+
+    /// The most frequent class of an object task (SP-02..04) and its means.
+    pub fn object_means(&self, id: TaskId) -> Option<ClassMeans> {
+        self.objects.get(&id).and_then(Objects::means)
+    }
+
+    /// The blind answer to a generated record (its task's first phrasing),
+    /// from the question, the prompt and `camera` (the geometry of the
+    /// record's camera, for SP-02..04).
+    pub fn answer(
+        &self,
+        record: &QaRecord,
+        camera: Option<&CameraGeometry>,
+        templates: &Templates,
+    ) -> Result<String, NoAnswer> {
+        let fill = |form: &str, slots: &BTreeMap<&'static str, String>| {
+            templates.of(record.task).answers[form][0].fill(slots)
+        };
+        let missing = || NoAnswer::NoStatistics(record.task.code().to_string());
+        match &record.target {
+            Target::DrivablePoint { .. } => {
+                if self.sp01 == (0, 0) {
+                    return Err(missing());
+                }
+                let yes = if self.sp01_yes() { "Yes" } else { "No" };
+                Ok(fill(
+                    "answer",
+                    &BTreeMap::from([("yes_no", yes.to_string())]),
+                ))
+            }
+            Target::Object { object } => {
+                let means = self.object_means(record.task).ok_or_else(missing)?;
+                let pixel = prompt_pixel(record, object);
+                let (channel, pixel) = match (object.camera, pixel) {
+                    (Some(c), Some(p)) => (c, p),
+                    _ => return Err(no_camera(record, object.camera)),
+                };
+                let geometry = camera.ok_or_else(|| no_camera(record, Some(channel)))?;
+                let center = ray_point(geometry, pixel, means.distance_m)?;
+                Ok(crate::tasks::sp02_answer(
+                    templates,
+                    channel.name(),
+                    means.class,
+                    center,
+                    means.size_lwh,
+                    means.yaw_deg,
+                ))
+            }
+            Target::LaneObjects { query_points, .. } => {
+                // The most frequent count (the smaller on a tie).
+                let count = self
+                    .sr01_counts
+                    .iter()
+                    .fold(None, |best: Option<(usize, usize)>, (&c, &n)| match best {
+                        Some((_, b)) if b >= n => best,
+                        _ => Some((c, n)),
+                    })
+                    .map(|(c, _)| c)
+                    .ok_or_else(missing)?;
+                if count == 0 {
+                    return Ok(fill("none", &BTreeMap::new()));
+                }
+                let means = self.sr01_objects.means().ok_or_else(missing)?;
+                let places = [query_points[1], query_points[0], query_points[2]];
+                let list = (0..count)
+                    .map(|i| {
+                        let p = places[i % places.len()];
+                        crate::tasks::describe_object(&ObjectTarget {
+                            annotation_token: String::new(),
+                            instance_token: String::new(),
+                            class: means.class,
+                            center: [p[0], p[1], 0.0],
+                            size_lwh: means.size_lwh,
+                            yaw_deg: means.yaw_deg,
+                            camera: None,
+                            box_2d: None,
+                        })
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ");
+                Ok(if count == 1 {
+                    fill("one", &BTreeMap::from([("objects", list)]))
+                } else {
+                    fill(
+                        "many",
+                        &BTreeMap::from([("count", count.to_string()), ("objects", list)]),
+                    )
+                })
+            }
+            Target::NearestInSector { sector, .. } => {
+                let means = self
+                    .sr02
+                    .get(sector)
+                    .and_then(Objects::means)
+                    .ok_or_else(|| NoAnswer::NoStatistics(format!("SR-02 ({})", sector.words())))?;
+                let mut slots = BTreeMap::from([
+                    ("direction", sector.words().to_string()),
+                    (
+                        "heading",
+                        crate::tasks::heading_words(means.yaw_deg).to_string(),
+                    ),
+                ]);
+                let center = [means.position[0], means.position[1], 0.0];
+                box_slots(
+                    means.class,
+                    center,
+                    means.size_lwh,
+                    means.yaw_deg,
+                    &mut slots,
+                );
+                Ok(fill("answer", &slots))
+            }
+            Target::Distance { .. } => {
+                if self.sr03.1 == 0 {
+                    return Err(missing());
+                }
+                let mean = self.sr03.0 / self.sr03.1 as f64;
+                Ok(fill(
+                    "answer",
+                    &BTreeMap::from([("distance", format::unsigned(mean))]),
+                ))
+            }
+            Target::FuturePosition { object, .. } => Ok(fill(
+                "answer",
+                &BTreeMap::from([
+                    ("x", format::signed(object.center[0])),
+                    ("y", format::signed(object.center[1])),
+                ]),
+            )),
+        }
+    }
+
+    /// The blind answer to a grounding benchmark record: SP-02's statistics
+    /// at the ray through its box's centre.
+    pub fn grounding_answer(
+        &self,
+        record: &GroundingRecord,
+        camera: Option<&CameraGeometry>,
+        templates: &Templates,
+    ) -> Result<String, NoAnswer> {
+        let means = self
+            .object_means(TaskId::Sp02)
+            .ok_or_else(|| NoAnswer::NoStatistics("SP-02".to_string()))?;
+        let geometry = camera.ok_or_else(|| NoAnswer::NoCamera {
+            sample: record.sample_token.clone(),
+            camera: record.camera.name().to_string(),
+        })?;
+        let b = record.box_2d;
+        let center = ray_point(
+            geometry,
+            [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0],
+            means.distance_m,
+        )?;
+        Ok(crate::tasks::sp02_answer(
+            templates,
+            record.camera.name(),
+            means.class,
+            center,
+            means.size_lwh,
+            means.yaw_deg,
+        ))
+    }
+}
+
+/// Which records a file holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RecordKind {
+    /// Generated SA-QA records (`qa.jsonl`).
+    Qa,
+    /// Grounding benchmark records (`saqa bench grounding`).
+    Grounding,
+}
+
+/// The blind answers to a file's records.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Answers {
+    /// `(id, prediction)` in file order.
+    pub answers: Vec<(String, String)>,
+    /// Lines that are not records, and records left without an answer, and why.
+    pub problems: Vec<Problem>,
+}
+
+impl Baseline {
+    /// Answer every record of `lines` (of `kind`), looking each record's
+    /// camera up in `db`; a record that cannot be answered is listed in
+    /// `problems`, never given an answer of another kind.
+    pub fn answer_records(
+        &self,
+        db: &NuScenes,
+        lines: &JsonLines,
+        kind: RecordKind,
+        templates: &Templates,
+    ) -> Answers {
+        let mut problems = lines.problems.clone();
+        let mut cameras: HashMap<String, Option<Vec<(CameraChannel, CameraGeometry)>>> =
+            HashMap::new();
+        let mut geometry = |sample: &str, channel: Option<CameraChannel>| {
+            let views = cameras.entry(sample.to_string()).or_insert_with(|| {
+                db.build_keyframe(sample, KeyframeOptions { load_points: false })
+                    .ok()
+                    .map(|k| {
+                        k.cameras
+                            .iter()
+                            .map(|c| {
+                                (
+                                    c.channel,
+                                    CameraGeometry {
+                                        intrinsic: c.pinhole.intrinsic,
+                                        camera_from_ego: c.camera_from_ego,
+                                    },
+                                )
+                            })
+                            .collect()
+                    })
+            });
+            let channel = channel?;
+            views
+                .as_ref()?
+                .iter()
+                .find(|(c, _)| *c == channel)
+                .map(|(_, g)| *g)
+        };
+        let mut results: Vec<(String, usize, Result<String, NoAnswer>)> = Vec::new();
+        match kind {
+            RecordKind::Qa => {
+                let (records, first_line) = unique_records::<QaRecord>(
+                    &lines.records,
+                    &lines.file,
+                    "QA record",
+                    |r| &r.id,
+                    &mut problems,
+                );
+                for r in &records {
+                    let camera = match &r.target {
+                        Target::Object { object } => geometry(&r.sample_token, object.camera),
+                        _ => None,
+                    };
+                    let line = first_line.get(&r.id).copied().unwrap_or(0);
+                    results.push((
+                        r.id.clone(),
+                        line,
+                        self.answer(r, camera.as_ref(), templates),
+                    ));
+                }
+            }
+            RecordKind::Grounding => {
+                let (records, first_line) = unique_records::<GroundingRecord>(
+                    &lines.records,
+                    &lines.file,
+                    "grounding benchmark record",
+                    |r| &r.id,
+                    &mut problems,
+                );
+                for r in &records {
+                    let camera = geometry(&r.sample_token, Some(r.camera));
+                    let line = first_line.get(&r.id).copied().unwrap_or(0);
+                    let a = self.grounding_answer(r, camera.as_ref(), templates);
+                    results.push((r.id.clone(), line, a));
+                }
+            }
+        }
+        let mut answers = Vec::new();
+        for (id, line, result) in results {
+            match result {
+                Ok(a) => answers.push((id, a)),
+                Err(e) => problems.push(Problem {
+                    file: lines.file.clone(),
+                    line,
+                    message: format!("record {id:?}: {e}; no baseline answer"),
+                }),
+            }
+        }
+        Answers { answers, problems }
+    }
+}
+
+fn no_camera(record: &QaRecord, camera: Option<CameraChannel>) -> NoAnswer {
+    NoAnswer::NoCamera {
+        sample: record.sample_token.clone(),
+        camera: camera.map_or("(none)", CameraChannel::name).to_string(),
+    }
+}
+
+/// Where the question points in its camera: the arrow's tip (SP-03), else
+/// the centre of the object's 2D box (SP-02's question box, SP-04's mask).
+fn prompt_pixel(record: &QaRecord, object: &ObjectTarget) -> Option<[f64; 2]> {
+    let camera = object.camera?;
+    let tip = record
+        .images
+        .iter()
+        .filter(|i| i.camera == camera)
+        .flat_map(|i| &i.prompts)
+        .find_map(|p| match p {
+            PromptGeometry::Arrow { tip, .. } => Some(*tip),
+            _ => None,
+        });
+    tip.or_else(|| {
+        object
+            .box_2d
+            .map(|b| [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0])
+    })
+}
+
+/// The point on the camera ray through `pixel` whose BEV distance from the
+/// ego origin is `distance` (the far crossing; the camera sits inside that
+/// circle for any distance beyond its mounting).
+pub fn ray_point(
+    camera: &CameraGeometry,
+    pixel: [f64; 2],
+    distance: f64,
+) -> Result<[f64; 3], NoAnswer> {
+    let k_inv = camera.intrinsic.try_inverse().ok_or(NoAnswer::NoRayPoint)?;
+    let ray_cam = k_inv * Vector3::new(pixel[0], pixel[1], 1.0);
+    let ego_from_camera = camera.camera_from_ego.inverse();
+    let origin = ego_from_camera.translation.vector;
+    let dir = ego_from_camera.rotation * ray_cam;
+    let a = dir.x * dir.x + dir.y * dir.y;
+    let b = 2.0 * (origin.x * dir.x + origin.y * dir.y);
+    let c = origin.x * origin.x + origin.y * origin.y - distance * distance;
+    let disc = b * b - 4.0 * a * c;
+    if a < 1e-12 || disc < 0.0 {
+        return Err(NoAnswer::NoRayPoint);
+    }
+    let s = (-b + disc.sqrt()) / (2.0 * a);
+    if s <= 0.0 || !s.is_finite() {
+        return Err(NoAnswer::NoRayPoint);
+    }
+    let p = origin + dir * s;
+    Ok([p.x, p.y, p.z])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    fn object(class: DetectionClass, x: f64, y: f64, l: f64, yaw: f64) -> ObjectTarget {
+        ObjectTarget {
+            annotation_token: String::new(),
+            instance_token: String::new(),
+            class,
+            center: [x, y, 0.0],
+            size_lwh: [l, 2.0, 1.5],
+            yaw_deg: yaw,
+            camera: None,
+            box_2d: None,
+        }
+    }
+
+    #[test]
+    fn the_most_frequent_class_and_its_means() {
+        let mut o = Objects::default();
+        o.add(&object(DetectionClass::Car, 3.0, 4.0, 4.0, 170.0));
+        o.add(&object(DetectionClass::Car, 6.0, 8.0, 5.0, -170.0));
+        o.add(&object(DetectionClass::Pedestrian, 1.0, 0.0, 0.5, 0.0));
+        let m = o.means().unwrap();
+        assert_eq!(m.class, DetectionClass::Car);
+        assert_eq!(m.size_lwh, [4.5, 2.0, 1.5]);
+        assert_eq!(m.distance_m, 7.5);
+        assert_eq!(m.position, [4.5, 6.0]);
+        // The circular mean of 170 and -170 degrees is 180, not 0.
+        assert!((m.yaw_deg.abs() - 180.0).abs() < 1e-9, "{}", m.yaw_deg);
+        // A tie goes to the first class in detection order (car before pedestrian).
+        let mut t = Objects::default();
+        t.add(&object(DetectionClass::Pedestrian, 1.0, 0.0, 0.5, 0.0));
+        t.add(&object(DetectionClass::Car, 3.0, 4.0, 4.0, 0.0));
+        assert_eq!(t.means().unwrap().class, DetectionClass::Car);
+    }
+
+    #[test]
+    fn the_ray_point_at_a_bev_distance() {
+        // A front camera 1.5 m up at x = 1, looking along +x (camera z), x
+        // right (ego -y), y down (ego -z); K with f = 1000 and centre (800, 450).
+        let k = Matrix3::new(1000.0, 0.0, 800.0, 0.0, 1000.0, 450.0, 0.0, 0.0, 1.0);
+        let ego_from_camera_rot = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let rot = UnitQuaternion::from_matrix(&ego_from_camera_rot);
+        let ego_from_camera = Isometry3::from_parts(Translation3::new(1.0, 0.0, 1.5), rot);
+        let camera = CameraGeometry {
+            intrinsic: k,
+            camera_from_ego: ego_from_camera.inverse(),
+        };
+        // The principal point: straight ahead, at 20 m from the ego origin.
+        let p = ray_point(&camera, [800.0, 450.0], 20.0).unwrap();
+        assert!(
+            (p[0] - 20.0).abs() < 1e-9 && p[1].abs() < 1e-9 && (p[2] - 1.5).abs() < 1e-9,
+            "{p:?}"
+        );
+        // 100 px right of centre: 0.1 to the right per metre ahead.
+        let p = ray_point(&camera, [900.0, 450.0], 10.0).unwrap();
+        assert!((p[0].hypot(p[1]) - 10.0).abs() < 1e-9, "{p:?}");
+        assert!((p[1] / (p[0] - 1.0) + 0.1).abs() < 1e-9, "{p:?}");
+    }
+}
