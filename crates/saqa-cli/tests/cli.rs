@@ -269,3 +269,80 @@ fn a_closed_stdout_ends_the_command_quietly_not_with_a_panic() {
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(out.status.code(), Some(141), "{err}");
 }
+
+#[test]
+fn the_blind_baseline_is_scored_beside_the_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_saqa");
+    let run = |args: &[&str]| {
+        std::process::Command::new(bin)
+            .args(args)
+            .current_dir(tmp.path())
+            .output()
+            .unwrap()
+    };
+    let ok = |args: &[&str]| {
+        let out = run(args);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout).unwrap()
+    };
+    ok(&["generate", "--split", "val", "--no-images", "--out", "val"]);
+    let said = ok(&[
+        "bench",
+        "baseline",
+        "--split",
+        "train",
+        "--qa",
+        "val/qa.jsonl",
+        "--out",
+        "blind.jsonl",
+    ]);
+    assert!(said.contains("blind answers in blind.jsonl"), "{said}");
+    let table = ok(&[
+        "eval",
+        "qa",
+        "blind.jsonl",
+        "--qa",
+        "val/qa.jsonl",
+        "--baseline",
+        "blind.jsonl",
+    ]);
+    assert!(table.contains("| blind baseline |"), "{table}");
+    let json = ok(&[
+        "eval",
+        "qa",
+        "blind.jsonl",
+        "--qa",
+        "val/qa.jsonl",
+        "--baseline",
+        "blind.jsonl",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+    // The baseline scored as the model: the same report twice.
+    assert_eq!(v["baseline"]["tasks"], v["tasks"], "{v}");
+    assert_eq!(v["tasks"].as_object().unwrap().len(), 8);
+    // Without records to answer, or over them, it refuses.
+    let out = run(&["bench", "baseline", "--split", "train", "--out", "x.jsonl"]);
+    assert!(!out.status.success());
+    let out = run(&[
+        "bench",
+        "baseline",
+        "--qa",
+        "val/qa.jsonl",
+        "--out",
+        "val/qa.jsonl",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("is the file of records to answer"), "{err}");
+    assert!(
+        std::fs::read_to_string(tmp.path().join("val/qa.jsonl"))
+            .unwrap()
+            .contains("\"question\"")
+    );
+}
