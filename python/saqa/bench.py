@@ -13,6 +13,23 @@ def grounding(db, split: str = "val", seed: int = 0) -> list[dict]:
     return _saqa.bench_grounding(_db(db)._native, split, _whole("seed", seed))
 
 
+def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0) -> dict:
+    """`saqa bench baseline`: the sensor-blind answers to the records of a generated
+    qa.jsonl (`qa`) or a grounding benchmark (`grounding`), each a path or a list of
+    dicts, from `split`'s statistics. Returns `{"predictions": [{"id", "prediction"}, ...],
+    "problems": [...]}` (records that got no answer, and why); score the predictions with
+    `saqa.eval.qa` / `saqa.eval.grounding` beside a model's."""
+    from .eval import _input
+
+    return _saqa.bench_baseline(
+        _db(db)._native,
+        split,
+        None if qa is None else _input(qa, "qa"),
+        None if grounding is None else _input(grounding, "grounding"),
+        _whole("seed", seed),
+    )
+
+
 def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool | None = None, map_dir=None) -> list[dict]:
     """`saqa bench planning`: GT trajectories, obstacles and (with `map`) the drivable area,
     read from DATAROOT/maps, or from `map_dir` (which implies `map`, as `--map-dir` does)."""

@@ -712,6 +712,53 @@ fn bench_grounding<'py>(
     report(py, r)
 }
 
+/// `saqa bench baseline`: blind answers to the records of a qa.jsonl (`qa`)
+/// or a grounding benchmark (`grounding`), from `split`'s statistics.
+#[pyfunction]
+#[pyo3(signature = (db, split="train", qa=None, grounding=None, seed=0))]
+fn bench_baseline<'py>(
+    py: Python<'py>,
+    db: &NuScenes,
+    split: &str,
+    qa: Option<Input>,
+    grounding: Option<Input>,
+    seed: u64,
+) -> PyResult<Bound<'py, PyAny>> {
+    use saqa::bench::baseline::{Baseline, RecordKind};
+    let (input, kind, name) = match (qa, grounding) {
+        (Some(q), None) => (q, RecordKind::Qa, "qa"),
+        (None, Some(g)) => (g, RecordKind::Grounding, "grounding"),
+        _ => {
+            return Err(SaqaError::new_err(
+                "give the records to answer: qa=... or grounding=... (one of them)",
+            ));
+        }
+    };
+    let samples = db.source.split_samples(split).map_err(py_err)?.samples;
+    let source = &db.source;
+    let r = native(py, || {
+        let templates = Templates::bundled().map_err(|e| message(&e))?;
+        let stats = Baseline::of_split(
+            &source.db,
+            source.openlane.as_deref(),
+            &samples,
+            &templates,
+            &saqa::tasks::TaskConfig::default(),
+            seed,
+        )
+        .map_err(|e| message(&e))?;
+        let lines = input.read(name)?;
+        let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+        let predictions: Vec<serde_json::Value> = answers
+            .answers
+            .iter()
+            .map(|(id, p)| serde_json::json!({"id": id, "prediction": p}))
+            .collect();
+        Ok(serde_json::json!({"predictions": predictions, "problems": answers.problems}))
+    })?;
+    report(py, r)
+}
+
 /// `saqa bench planning` records of a split, in memory.
 #[pyfunction]
 #[pyo3(signature = (db, split="val", protocol="omnidrive", map=false, map_dir=None))]
@@ -863,6 +910,7 @@ fn _saqa(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(eval_language, m)?)?;
     m.add_function(wrap_pyfunction!(eval_qa, m)?)?;
     m.add_function(wrap_pyfunction!(bench_grounding, m)?)?;
+    m.add_function(wrap_pyfunction!(bench_baseline, m)?)?;
     m.add_function(wrap_pyfunction!(bench_planning, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
     m.add_function(wrap_pyfunction!(export, m)?)?;

@@ -98,6 +98,21 @@ def test_eval_grounding(work, saqa_bin):
     assert set(cli["detection"]["ranges"]) == {"0-15", "15-30", "30-45", "45-inf"}
 
 
+def test_bench_baseline_equals_the_cli(work, db, saqa_bin, tmp_path):
+    d, _ = work
+    qa = d / "cli-out/qa.jsonl"
+    run([saqa_bin, "bench", "baseline", "--split", "train", "--qa", qa, "--out", tmp_path / "blind.jsonl"], cwd=ROOT)
+    got = saqa.bench.baseline(db, "train", qa=qa)
+    assert got["predictions"] == read_jsonl(tmp_path / "blind.jsonl") and got["problems"] == []
+    assert saqa.bench.baseline(db, "train", qa=read_jsonl(qa))["predictions"] == got["predictions"]
+    cli = cli_json(saqa_bin, "eval", "qa", tmp_path / "blind.jsonl", "--qa", qa)
+    assert saqa.eval.qa(got["predictions"], qa=qa) == without_files(cli) | {"problems": []}
+    g = saqa.bench.baseline(db, "train", grounding=d / "bench.jsonl")
+    assert len(g["predictions"]) == len(read_jsonl(d / "bench.jsonl"))
+    with pytest.raises(saqa.SaqaError, match="qa=... or grounding="):
+        saqa.bench.baseline(db, "train")
+
+
 def test_eval_planning(work, saqa_bin):
     d, _ = work
     gt = read_jsonl(d / "gt.jsonl")
