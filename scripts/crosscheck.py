@@ -130,6 +130,63 @@ def planning(samples):
     print(f"planning: {len(samples)} samples against an independent implementation (OpenCV fillPoly)")
 
 
+def e2e_planning(samples):
+    """The VAD family's and UniAD's collision tests, written from their published code
+    (VAD's metric_stp3.py, UniAD's planning_metrics.py and occflow_label.py) with OpenCV
+    and skimage, on saqa's trajectories and obstacles turned into their LiDAR frame."""
+    from skimage.draw import polygon as sk_polygon
+
+    bx, dx = np.float32(-49.75), np.float32(0.5)
+    H, W = 4.084, 1.85
+    pts = np.array([[-H / 2.0 + 0.5, W / 2.0], [H / 2.0 + 0.5, W / 2.0], [H / 2.0 + 0.5, -W / 2.0], [-H / 2.0 + 0.5, -W / 2.0]])
+    pts = (pts - bx) / dx
+    pts[:, [0, 1]] = pts[:, [1, 0]]
+    rr, cc = sk_polygon(pts[:, 1], pts[:, 0])
+    rc = np.concatenate([rr[:, None], cc[:, None]], axis=-1)
+
+    def lidar(p):  # saqa (x forward, y left) -> their (x right, y forward)
+        return (-p[1], p[0])
+
+    for i, smp in enumerate(samples):
+        gt = smp["gt"]
+        for code in ("vad", "uniad"):
+            seg = np.zeros((6, 200, 200))
+            for t, boxes in enumerate(gt["obstacles"]):
+                for x, y, l, w, yaw in boxes:
+                    c, s = math.cos(yaw), math.sin(yaw)
+                    corners = np.array([lidar((x + c * a - s * b, y + s * a + c * b)) for a, b in [(l / 2, w / 2), (-l / 2, w / 2), (-l / 2, -w / 2), (l / 2, -w / 2)]])
+                    if code == "vad":  # lidar2cv_rot flips y
+                        corners = corners * np.array([1.0, -1.0])
+                    poly = np.round((corners - (-49.75) + 0.5 / 2.0) / 0.5).astype(np.int32)
+                    cv2.fillPoly(seg[t], [poly], 1.0)
+
+            def single(traj):
+                t_ = traj[:, None, :].copy()
+                t_[:, :, [0, 1]] = t_[:, :, [1, 0]]
+                t_ = t_ / dx
+                t_ = t_ + rc
+                r = (200 - t_[:, :, 0]).astype(np.int32) if code == "vad" else t_[:, :, 0].astype(np.int32)
+                r = np.clip(r, 0, 199)
+                col = np.clip(t_[:, :, 1].astype(np.int32), 0, 199)
+                return np.array([bool(np.any(seg[t, r[t], col[t]])) for t in range(6)])
+
+            g = np.array([lidar(p) for p in gt["gt_trajectory"]], np.float32)
+            p = np.array([lidar(q) for q in smp["pred"]], np.float32)
+            gt_box = single(g)
+            box = single(p) & ~gt_box
+            xx, yy = p[:, 0], p[:, 1]
+            if code == "vad":
+                rows, cols = ((-bx / 2 - yy) / dx).astype(np.int64), ((-bx / 2 + xx) / dx).astype(np.int64)
+            else:
+                rows, cols = ((yy - bx) / dx).astype(np.int64), ((xx - bx) / dx).astype(np.int64)
+            inside = (rows >= 0) & (rows < 200) & (cols >= 0) & (cols < 200) & ~gt_box
+            point = [bool(inside[t] and seg[t, rows[t], cols[t]]) for t in range(6)]
+            for name, ref in ((f"{code}_box", list(box)), (f"{code}_point", point)):
+                if smp["e2e"][name] != [bool(v) for v in ref]:
+                    failures.append(f"planning[{i}].{name}: saqa {smp['e2e'][name]} vs reference {ref}")
+    print(f"e2e planning: {len(samples)} samples against VAD's and UniAD's collision tests (OpenCV, skimage)")
+
+
 def rasters(cases):
     for i, c in enumerate(cases):
         g = np.zeros((1000, 1000), np.uint8)
@@ -185,6 +242,7 @@ def main():
     iou_cases(d["iou"])
     language(d["language"])
     planning(d["planning"])
+    e2e_planning(d["planning"])
     if failures:
         print(f"{len(failures)} disagreements:")
         for f in failures[:50]:

@@ -103,6 +103,12 @@ pub struct PlanningReport {
     pub intersection_mean: Option<Horizons>,
     /// As `collision_at`, for leaving the drivable area.
     pub intersection_at: Option<Horizons>,
+    /// The VAD family's six numbers as its `metric_stp3.py` computes them
+    /// (its 0.5 m grid, ego box and point test) on these trajectories and obstacles.
+    pub vad: Option<super::e2e_planning::VadMetrics>,
+    /// UniAD's per-step L2 and collisions at 1 / 2 / 3 s as its
+    /// `planning_metrics.py` computes them, on these trajectories and obstacles.
+    pub uniad: Option<super::e2e_planning::UniadMetrics>,
     /// Lines and predictions of both files that could not be used, and why.
     pub problems: Vec<Problem>,
 }
@@ -245,6 +251,8 @@ pub struct SampleScore {
     /// Per waypoint: the footprint leaves the drivable area while the
     /// current one does not (`None` without a map).
     pub intersection_steps: Option<[bool; STEPS]>,
+    /// Per waypoint: the collision tests of the VAD family's and UniAD's code.
+    pub e2e: super::e2e_planning::E2eSteps,
     /// Mean L2 error (m) over the first 2 / 4 / 6 waypoints.
     pub l2: [f64; 3],
     /// A predicted waypoint hits an obstacle the GT trajectory does not.
@@ -299,6 +307,7 @@ pub fn score_sample(
         out_step.map(|o| o && !rec_out)
     });
     Ok(SampleScore {
+        e2e: super::e2e_planning::e2e_steps(gt, pred, gt_traj),
         l2_steps: errors,
         collision_steps,
         intersection_steps: inter,
@@ -525,7 +534,12 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
         };
         // Per-sample aggregation first, then the mean over samples: both are
         // linear, so the order does not change the numbers.
-        report.l2_at = Some(Horizons::at(steps_mean(&|s| s.l2_steps)));
+        let l2_steps = steps_mean(&|s| s.l2_steps);
+        report.l2_at = Some(Horizons::at(l2_steps));
+        let e2e: Vec<_> = scored.iter().map(|s| s.e2e).collect();
+        let (vad, uniad) = super::e2e_planning::aggregate(l2_steps, &e2e);
+        report.vad = Some(vad);
+        report.uniad = Some(uniad);
         let collisions = steps_mean(&|s| flags(s.collision_steps));
         report.collision_mean = Some(Horizons::mean_up_to(collisions));
         report.collision_at = Some(Horizons::at(collisions));

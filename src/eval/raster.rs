@@ -36,31 +36,40 @@ pub fn to_cell(v: f64, rule: PixelRule) -> i64 {
     }
 }
 
-/// A 1000 x 1000 binary raster.
+/// A square binary raster: [`GRID`] x [`GRID`] unless made with [`Grid::with_size`].
 #[derive(Clone)]
 pub struct Grid {
     cells: Vec<u8>,
+    size: usize,
 }
 
 impl Default for Grid {
     fn default() -> Self {
-        Grid {
-            cells: vec![0; GRID * GRID],
-        }
+        Grid::with_size(GRID)
     }
 }
 
 impl Grid {
+    /// An empty `size` x `size` raster (drawing clips to it, as OpenCV clips to its image).
+    pub fn with_size(size: usize) -> Grid {
+        Grid {
+            cells: vec![0; size * size],
+            size,
+        }
+    }
+
     /// Whether the cell is set; cells outside the grid are not.
     pub fn get(&self, row: i64, col: i64) -> bool {
-        (0..GRID as i64).contains(&row)
-            && (0..GRID as i64).contains(&col)
-            && self.cells[row as usize * GRID + col as usize] != 0
+        let n = self.size as i64;
+        (0..n).contains(&row)
+            && (0..n).contains(&col)
+            && self.cells[row as usize * self.size + col as usize] != 0
     }
 
     fn put(&mut self, row: i64, col: i64, v: u8) {
-        if (0..GRID as i64).contains(&row) && (0..GRID as i64).contains(&col) {
-            self.cells[row as usize * GRID + col as usize] = v;
+        let n = self.size as i64;
+        if (0..n).contains(&row) && (0..n).contains(&col) {
+            self.cells[row as usize * self.size + col as usize] = v;
         }
     }
 
@@ -86,7 +95,7 @@ impl Grid {
     /// (a `LineIterator` run left to right after clipping to the grid).
     pub fn line(&mut self, a: (i64, i64), b: (i64, i64), v: u8) {
         let (mut p1, mut p2) = (a, b);
-        let size = GRID as i64;
+        let size = self.size as i64;
         let outside = |p: (i64, i64)| p.0 < 0 || p.0 >= size || p.1 < 0 || p.1 >= size;
         if (outside(p1) || outside(p2)) && !clip_line(size, &mut p1, &mut p2) {
             return;
@@ -136,7 +145,7 @@ impl Grid {
     pub fn fill_polygons(&mut self, rings: &[Vec<(i64, i64)>], v: u8) {
         const SHIFT: i64 = 16;
         const ONE: i64 = 1 << SHIFT;
-        let size = GRID as i64;
+        let size = self.size as i64;
         // (y0, y1, x at y0 in fixed point, dx per row)
         let mut edges: Vec<(i64, i64, i64, i64)> = Vec::new();
         for ring in rings {

@@ -237,6 +237,33 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 100.0,
                 at,
             );
+            // The end-to-end codes' own numbers, on their own 0.5 m grid.
+            if let (Some(v), Some(u)) = (&r.vad, &r.uniad) {
+                println!("\n| code's own metric (0.5 m grid) | 1s | 2s | 3s | Avg |");
+                println!("|---|---|---|---|---|");
+                let line = |name: &str, h: &planning::Horizons, scale: f64| {
+                    println!(
+                        "| {name} | {:.2} | {:.2} | {:.2} | {:.2} |",
+                        scale * h.s1,
+                        scale * h.s2,
+                        scale * h.s3,
+                        scale * h.avg
+                    )
+                };
+                line("VAD `plan_L2` (m)", &v.plan_l2, 1.0);
+                line("VAD `plan_L2_stp3` (m)", &v.plan_l2_stp3, 1.0);
+                line("VAD `plan_obj_col` (%)", &v.plan_obj_col, 100.0);
+                line("VAD `plan_obj_col_stp3` (%)", &v.plan_obj_col_stp3, 100.0);
+                line("VAD `plan_obj_box_col` (%)", &v.plan_obj_box_col, 100.0);
+                line(
+                    "VAD `plan_obj_box_col_stp3` (%)",
+                    &v.plan_obj_box_col_stp3,
+                    100.0,
+                );
+                line("UniAD `L2` (m)", &u.l2, 1.0);
+                line("UniAD `obj_col` (%)", &u.obj_col, 100.0);
+                line("UniAD `obj_box_col` (%)", &u.obj_box_col, 100.0);
+            }
             println!(
                 "\n{} samples scored, {} unparsed, {} missing",
                 r.n_valid, r.n_unparsed, r.n_missing

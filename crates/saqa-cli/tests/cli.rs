@@ -97,9 +97,37 @@ fn eval_cli_json_keys() {
     for k in ["n_valid", "n_unparsed"] {
         assert!(v.get(k).is_some(), "{k}");
     }
-    for m in ["l2", "collision", "intersection"] {
+    for m in [
+        "l2",
+        "collision",
+        "intersection",
+        "l2_at",
+        "collision_mean",
+        "collision_at",
+        "intersection_mean",
+        "intersection_at",
+    ] {
         for h in ["1s", "2s", "3s", "avg"] {
             assert_eq!(v[m][h], 0.0, "{m} {h}");
+        }
+    }
+    // The end-to-end codes' own numbers, named as their code names them.
+    for (code, fields) in [
+        (
+            "vad",
+            &[
+                "plan_L2",
+                "plan_L2_stp3",
+                "plan_obj_col",
+                "plan_obj_col_stp3",
+                "plan_obj_box_col",
+                "plan_obj_box_col_stp3",
+            ][..],
+        ),
+        ("uniad", &["L2", "obj_col", "obj_box_col"][..]),
+    ] {
+        for f in fields {
+            assert_eq!(v[code][f]["avg"], 0.0, "{code}.{f}");
         }
     }
     let l = tmp.path().join("l.jsonl");

@@ -210,6 +210,19 @@ fn main() -> anyhow::Result<()> {
                     .collect()
             })
             .collect();
+        // Half the samples get an obstacle where VAD's point test looks
+        // (about 25 m ahead and left of a predicted waypoint).
+        let mut obstacles = obstacles;
+        if rng.n(2) == 0 {
+            let k = rng.n(6);
+            obstacles[k].push([
+                pred[k][0] + 25.125 + rng.f(-2.0, 2.0),
+                pred[k][1] + 25.125 + rng.f(-2.0, 2.0),
+                rng.f(1.0, 5.0),
+                rng.f(1.0, 3.0),
+                rng.f(-3.2, 3.2),
+            ]);
+        }
         let half = rng.f(2.0, 8.0);
         let drivable = vec![DrivablePolygon {
             exterior: vec![
@@ -236,9 +249,10 @@ fn main() -> anyhow::Result<()> {
             pred.as_slice().try_into().expect("six waypoints");
         let score = score_sample(&gt, &pred_steps, &cells).expect("six GT waypoints");
         let (l2, coll, inter) = (score.l2, score.collision, score.intersection);
-        planning.push(
-            json!({"gt": gt, "pred": pred, "l2": l2, "collision": coll, "intersection": inter}),
-        );
+        planning.push(json!({
+            "gt": gt, "pred": pred, "l2": l2, "collision": coll, "intersection": inter,
+            "e2e": score.e2e,
+        }));
     }
 
     // Rasters: random polygons (some reaching off the grid) and lines, as fingerprints.
