@@ -5,7 +5,7 @@
 mod common;
 
 use common::{fixture_world, gen_config, read_records, run_in_pool, samples_of};
-use saqa::bench::baseline::{Baseline, RecordKind};
+use saqa::eval::baseline::{Baseline, RecordKind};
 use saqa::tasks::{Target, TaskConfig, TaskId, Templates, format::round1};
 
 #[test]

@@ -724,7 +724,7 @@ fn bench_baseline<'py>(
     grounding: Option<Input>,
     seed: u64,
 ) -> PyResult<Bound<'py, PyAny>> {
-    use saqa::bench::baseline::{Baseline, RecordKind};
+    use saqa::eval::baseline::{Baseline, RecordKind};
     let (input, kind, name) = match (qa, grounding) {
         (Some(q), None) => (q, RecordKind::Qa, "qa"),
         (None, Some(g)) => (g, RecordKind::Grounding, "grounding"),

@@ -3,6 +3,7 @@
 //! Every metric follows the book's Evaluation chapter (`docs/src/evaluation.md`);
 //! the fixed values there are tests.
 
+pub mod baseline;
 pub mod e2e_planning;
 pub mod grounding;
 pub mod input;

@@ -123,7 +123,7 @@ pub struct GenerateConfig {
     /// without camera images); `false` checks them.
     pub allow_unresolved: bool,
     /// Blank the sensors, as the loader's `blind`: every camera image of a
-    /// record is dark grey ([`BLIND_GREY`](crate::loader::BLIND_GREY)), the
+    /// record is dark grey ([`BLIND_GREY`](crate::render::BLIND_GREY)), the
     /// prompted ones rendered with their prompts, the others one shared
     /// `images/blind_<W>x<H>.jpg` per camera size; the records are the ones
     /// the same seed gives with the sensors on. Needs `images`.
@@ -371,7 +371,7 @@ pub fn generate(
                 if written_blanks.insert((w, h)) {
                     let name = blind_image_name(w, h);
                     let blank =
-                        image::RgbImage::from_pixel(w, h, image::Rgb(crate::loader::BLIND_GREY));
+                        image::RgbImage::from_pixel(w, h, image::Rgb(crate::render::BLIND_GREY));
                     let bytes = encode_jpeg(&blank, config.jpeg_quality).map_err(|message| {
                         GenerateError::Image {
                             path: PathBuf::from(&name),
@@ -612,7 +612,7 @@ fn render_images(
             image::RgbImage::from_pixel(
                 camera.pinhole.width_px,
                 camera.pinhole.height_px,
-                image::Rgb(crate::loader::BLIND_GREY),
+                image::Rgb(crate::render::BLIND_GREY),
             )
         } else {
             crate::render::read_camera_image(

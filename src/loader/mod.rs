@@ -118,9 +118,7 @@ pub struct LoaderConfig {
     pub blind: bool,
 }
 
-/// The colour of every pixel of a blind item's camera images before its
-/// prompts: a dark grey, apart from the grey (127) SP-04 fills its box with.
-pub const BLIND_GREY: [u8; 3] = [64, 64, 64];
+pub use crate::render::BLIND_GREY;
 
 impl Default for LoaderConfig {
     fn default() -> Self {

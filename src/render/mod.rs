@@ -15,6 +15,11 @@ pub use camera_image::{
     read_regular_file, resize,
 };
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
+
+/// The colour of every pixel of a blind item's camera images before its
+/// prompts (the loaders' `blind`, `generate --blind`): a dark grey, apart
+/// from the grey [`MASK_RGB`] that SP-04 fills its box with.
+pub const BLIND_GREY: [u8; 3] = [64, 64, 64];
 pub use prompts::{PromptGeometry, draw_at_own_size, draw_geometry, draw_prompts, layout_prompts};
 
 use image::RgbImage;

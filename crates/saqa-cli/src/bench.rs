@@ -170,7 +170,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
 }
 
 fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
-    use saqa::bench::baseline::{Baseline, RecordKind};
+    use saqa::eval::baseline::{Baseline, RecordKind};
     let (input, kind) = match (&a.qa, &a.grounding) {
         (Some(q), _) => (q.clone(), RecordKind::Qa),
         (None, Some(g)) => (g.clone(), RecordKind::Grounding),

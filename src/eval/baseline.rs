@@ -29,8 +29,8 @@ use crate::tasks::{
     make_pair, task,
 };
 
-use super::grounding::GroundingRecord;
-use crate::eval::input::{JsonLines, Problem, unique_records};
+use super::input::{JsonLines, Problem, unique_records};
+use crate::bench::grounding::GroundingRecord;
 
 /// Sums over the objects of one class.
 #[derive(Debug, Clone, Default, PartialEq)]
