@@ -289,3 +289,70 @@ fn blind_records_the_same_pairs_on_grey_images() {
     let e = text_only.check().unwrap_err();
     assert!(e.contains("blind") && e.contains("no images"), "{e}");
 }
+
+#[test]
+fn sp01_yes_sets_the_wanted_answer_and_skips_samples_without_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |name: &str, p: Option<f64>, threads: usize| {
+        let mut config = gen_config(&ALL, &tmp.path().join(name), 3, 4);
+        config.tasks = vec![saqa::tasks::TaskId::Sp01];
+        config.images = false;
+        config.task_config.sp01_yes = p;
+        let summary = run_in_pool(threads, &config);
+        let records = read_records(&tmp.path().join(name).join("qa.jsonl"));
+        (summary, records)
+    };
+    let drivable = |r: &saqa::generate::QaRecord| match r.target {
+        saqa::tasks::Target::DrivablePoint { drivable, .. } => drivable,
+        _ => unreachable!(),
+    };
+    let (plain, plain_records) = run("plain", None, 2);
+    let no_wanted = |s: &saqa::generate::Summary| {
+        s.per_task[&saqa::tasks::TaskId::Sp01]
+            .skipped
+            .get(&saqa::tasks::Skip::NoWantedAnswer)
+            .copied()
+            .unwrap_or(0)
+    };
+    assert_eq!(no_wanted(&plain), 0);
+    for (p, want) in [(1.0, true), (0.0, false)] {
+        let (s, records) = run(&format!("p{p}"), Some(p), 2);
+        assert!(records.iter().all(|r| drivable(r) == want), "p = {p}");
+        // Every draw is made or skipped with its reason, never answered otherwise.
+        assert_eq!(s.records + no_wanted(&s), plain.records, "p = {p}");
+        // A pair whose plain draw already has the wanted answer is the plain pair.
+        for r in &plain_records {
+            if drivable(r) == want {
+                assert!(
+                    records
+                        .iter()
+                        .any(|x| x.id == r.id && x.question == r.question)
+                );
+            }
+        }
+    }
+    let (half, records) = run("half", Some(0.5), 2);
+    let yes = records.iter().filter(|r| drivable(r)).count();
+    assert!(yes > 0 && yes < records.len(), "{yes} of {}", records.len());
+    assert_eq!(half.records + no_wanted(&half), plain.records);
+    // The same bytes on one thread.
+    let _ = run("half1", Some(0.5), 1);
+    assert_eq!(
+        std::fs::read(tmp.path().join("half/qa.jsonl")).unwrap(),
+        std::fs::read(tmp.path().join("half1/qa.jsonl")).unwrap()
+    );
+    // A fraction outside 0..1 is refused before anything is read.
+    let mut bad = gen_config(&ALL, &tmp.path().join("bad"), 1, 0);
+    bad.task_config.sp01_yes = Some(1.5);
+    assert!(bad.check().unwrap_err().contains("sp01_yes 1.5"));
+    bad.task_config.sp01_yes = Some(f64::NAN);
+    assert!(bad.check().is_err());
+    let loader = saqa::loader::LoaderConfig {
+        task_config: saqa::tasks::TaskConfig {
+            sp01_yes: Some(-0.1),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    assert!(loader.check().unwrap_err().contains("sp01_yes"));
+}

@@ -173,6 +173,7 @@ impl GenerateConfig {
     /// call it to fail before opening anything.
     pub fn check(&self) -> Result<(), String> {
         crate::tasks::check_task_list(&self.tasks)?;
+        self.task_config.check()?;
         crate::tasks::check_per_sample(self.per_sample)?;
         Shard::new(self.shard.index, self.shard.count)?;
         if !(1..=100).contains(&self.jpeg_quality) {

@@ -144,6 +144,7 @@ impl LoaderConfig {
     pub fn check(&self) -> Result<(), String> {
         Partition::new(self.partition.rank, self.partition.world_size)?;
         crate::tasks::check_task_list(&self.tasks)?;
+        self.task_config.check()?;
         crate::tasks::check_per_sample(self.per_sample)?;
         if let Some((w, h)) = self.image_size
             && !((1..=MAX_IMAGE_SIDE).contains(&w) && (1..=MAX_IMAGE_SIDE).contains(&h))

@@ -140,6 +140,30 @@ pub struct TaskConfig {
     pub max_future_steps: u32,
     /// SR-03: chance to look for the second object in another camera first.
     pub cross_camera_probability: f64,
+    /// SP-01: the wanted fraction of "Yes" answers. `None`: the plain draw
+    /// (one uniform point, whatever its answer). `Some(p)`: each pair
+    /// decides its wanted answer from its own seed (Yes with probability
+    /// p), then draws points until one has it (at most [`SP01_TRIES`]); a
+    /// sample where it does not occur is skipped
+    /// ([`Skip::NoWantedAnswer`]), never given the other answer.
+    pub sp01_yes: Option<f64>,
+}
+
+/// SP-01 with a wanted answer: the points drawn before the sample is skipped.
+pub const SP01_TRIES: usize = 1000;
+
+impl TaskConfig {
+    /// The rules the settings must follow, as one message (shared by every front end).
+    pub fn check(&self) -> Result<(), String> {
+        if let Some(p) = self.sp01_yes
+            && !(0.0..=1.0).contains(&p)
+        {
+            return Err(format!(
+                "sp01_yes {p}: the wanted fraction of Yes answers must be 0 to 1"
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl Default for TaskConfig {
@@ -150,6 +174,7 @@ impl Default for TaskConfig {
             lane_half_width_m: 1.75,
             max_future_steps: 6,
             cross_camera_probability: 0.75,
+            sp01_yes: None,
         }
     }
 }
@@ -183,6 +208,8 @@ pub enum Skip {
     Exhausted,
     /// No arrow of the required length fits inside the image.
     ArrowDoesNotFit,
+    /// SP-01 with a wanted answer (`sp01_yes`): none of the points drawn has it.
+    NoWantedAnswer,
 }
 
 impl Skip {
@@ -197,6 +224,7 @@ impl Skip {
             Skip::NoPair => "fewer than two candidates",
             Skip::Exhausted => "fewer distinct choices than draws asked per sample",
             Skip::ArrowDoesNotFit => "no arrow fits in the image",
+            Skip::NoWantedAnswer => "the wanted SP-01 answer does not occur in the region",
         }
     }
 }

@@ -12,12 +12,17 @@
 //!
 //! Example: "For a potential future position at (+12.3, -1.5), is it in a
 //! drivable area?" -> "Yes".
+//!
+//! With a wanted fraction of Yes answers (`TaskConfig::sp01_yes`) each pair
+//! decides its wanted answer from its own seed, then draws points (the plain
+//! draw's first) until one has it; a sample where none of `SP01_TRIES` does
+//! is skipped with `Skip::NoWantedAnswer`.
 
 use std::collections::BTreeMap;
 
 use rand::RngExt;
 
-use super::{Draft, Skip, Target, Task, TaskId, TaskInput, TemplateSpec, format};
+use super::{Draft, SP01_TRIES, Skip, Target, Task, TaskId, TaskInput, TemplateSpec, format};
 use crate::geometry::distance_to_polyline;
 
 pub struct Sp01;
@@ -39,27 +44,44 @@ impl Task for Sp01 {
         if lanes.is_empty() {
             return Err(Skip::NoLanes);
         }
-        let mut rng = input.rng(self.id(), "point");
-        let x = format::round1(rng.random_range(5.0..=20.0));
-        let y = format::round1(rng.random_range(-5.0..=5.0));
-        let distance = lanes
+        let lines: Vec<Vec<[f64; 2]>> = lanes
             .iter()
-            .map(|l| {
-                let line: Vec<[f64; 2]> = l.points_in_ego.iter().map(|p| [p.x, p.y]).collect();
-                distance_to_polyline([x, y], &line)
-            })
-            .fold(f64::INFINITY, f64::min);
-        let drivable = distance <= input.config.lane_half_width_m;
-        Ok(Draft {
-            question: BTreeMap::from([("x", format::signed(x)), ("y", format::signed(y))]),
-            answer_form: "answer",
-            answer: BTreeMap::from([("yes_no", if drivable { "Yes" } else { "No" }.to_string())]),
-            prompts: Vec::new(),
-            target: Target::DrivablePoint {
-                point: [x, y],
-                drivable,
-                distance_to_lane_m: distance,
-            },
-        })
+            .map(|l| l.points_in_ego.iter().map(|p| [p.x, p.y]).collect())
+            .collect();
+        // The wanted answer has a stream of its own: without one, the points
+        // are those of the plain draw.
+        let wanted = input
+            .config
+            .sp01_yes
+            .map(|p| input.rng(self.id(), "wanted").random_bool(p));
+        let tries = if wanted.is_some() { SP01_TRIES } else { 1 };
+        let mut rng = input.rng(self.id(), "point");
+        for _ in 0..tries {
+            let x = format::round1(rng.random_range(5.0..=20.0));
+            let y = format::round1(rng.random_range(-5.0..=5.0));
+            let distance = lines
+                .iter()
+                .map(|line| distance_to_polyline([x, y], line))
+                .fold(f64::INFINITY, f64::min);
+            let drivable = distance <= input.config.lane_half_width_m;
+            if wanted.is_none_or(|w| w == drivable) {
+                return Ok(draft(x, y, distance, drivable));
+            }
+        }
+        Err(Skip::NoWantedAnswer)
+    }
+}
+
+fn draft(x: f64, y: f64, distance: f64, drivable: bool) -> Draft {
+    Draft {
+        question: BTreeMap::from([("x", format::signed(x)), ("y", format::signed(y))]),
+        answer_form: "answer",
+        answer: BTreeMap::from([("yes_no", if drivable { "Yes" } else { "No" }.to_string())]),
+        prompts: Vec::new(),
+        target: Target::DrivablePoint {
+            point: [x, y],
+            drivable,
+            distance_to_lane_m: distance,
+        },
     }
 }

@@ -71,6 +71,11 @@ pub struct Args {
     /// the original camera images and carry the prompt geometry to draw.
     #[arg(long)]
     no_images: bool,
+    /// SP-01: the wanted fraction of "Yes" answers, 0 to 1 (each pair draws
+    /// points until one has its wanted answer; samples where it does not
+    /// occur are skipped and counted). Default: the plain draw.
+    #[arg(long, value_name = "P")]
+    sp01_yes: Option<f64>,
     /// Blank the sensors (the text-only check): every camera image dark grey,
     /// prompts still drawn, the same records as without it.
     #[arg(long)]
@@ -98,6 +103,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.task_config = TaskConfig {
         min_box_px: args.min_box_px,
         min_lidar_pts_masked: args.min_lidar_pts,
+        sp01_yes: args.sp01_yes,
         ..TaskConfig::default()
     };
     config.jpeg_quality = args.jpeg_quality;
