@@ -42,6 +42,15 @@ def _whole(name: str, value: Any) -> int:
     return int(value)
 
 
+def _fraction(name: str, value: Any) -> float | None:
+    """None, or a real number (not a bool or str); its range is checked by the library."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise SaqaError(f"{name} {value!r}: expected a number from 0 to 1, not {type(value).__name__}")
+    return float(value)
+
+
 def _pair(name: str, value: Any, first: str, second: str) -> tuple[int, int]:
     """Exactly two whole numbers, such as (width, height)."""
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
@@ -142,7 +151,8 @@ class SaqaDataset:
     prompts are laid out at full size and drawn scaled. `blind=True` blanks
     the sensors (grey images with the prompts still drawn, no points: an
     empty array when `load_points`), the items otherwise the same: a model's
-    score on them is what it gets from the text alone.
+    score on them is what it gets from the text alone. `sp01_yes=p` sets the
+    wanted fraction of SP-01's Yes answers (as `saqa generate --sp01-yes`).
     """
 
     def __init__(
@@ -157,6 +167,7 @@ class SaqaDataset:
         world_size: int = 1,
         load_points: bool = True,
         blind: bool = False,
+        sp01_yes: float | None = None,
     ):
         self._db = _db(db)
         self._kwargs = dict(
@@ -169,6 +180,7 @@ class SaqaDataset:
             world_size=_whole("world_size", world_size),
             load_points=bool(load_points),
             blind=bool(blind),
+            sp01_yes=_fraction("sp01_yes", sp01_yes),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -244,6 +256,7 @@ def generate(
     image_root=None,
     allow_unresolved: bool = False,
     blind: bool = False,
+    sp01_yes: float | None = None,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
@@ -266,6 +279,7 @@ def generate(
         None if image_root is None else os.fspath(image_root),
         allow_unresolved,
         bool(blind),
+        _fraction("sp01_yes", sp01_yes),
     )
 
 

@@ -68,6 +68,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         load_points: bool = True,
         even: bool | None = None,
         blind: bool = False,
+        sp01_yes: float | None = None,
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()
@@ -92,6 +93,7 @@ class SaqaDataset(torch.utils.data.Dataset):
             world_size=self.world_size,
             load_points=load_points,
             blind=blind,
+            sp01_yes=sp01_yes,
         )
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
 

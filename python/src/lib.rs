@@ -243,7 +243,7 @@ struct Dataset {
 #[pymethods]
 impl Dataset {
     #[new]
-    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false))]
+    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         db: &NuScenes,
@@ -256,6 +256,7 @@ impl Dataset {
         world_size: usize,
         load_points: bool,
         blind: bool,
+        sp01_yes: Option<f64>,
     ) -> PyResult<Self> {
         let scenes = db.source.split_scenes(split).map_err(py_err)?;
         let config = LoaderConfig {
@@ -267,6 +268,10 @@ impl Dataset {
             per_sample,
             image_size,
             blind,
+            task_config: saqa::tasks::TaskConfig {
+                sp01_yes,
+                ..Default::default()
+            },
             ..LoaderConfig::default()
         };
         let templates = Templates::bundled().map_err(py_err)?;
@@ -784,7 +789,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -801,6 +806,7 @@ fn generate<'py>(
     image_root: Option<String>,
     allow_unresolved: bool,
     blind: bool,
+    sp01_yes: Option<f64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
     config.format = parse_format(format)?;
@@ -813,6 +819,7 @@ fn generate<'py>(
     config.force = force;
     config.allow_unresolved = allow_unresolved;
     config.blind = blind;
+    config.task_config.sp01_yes = sp01_yes;
     config.check().map_err(SaqaError::new_err)?;
     config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;

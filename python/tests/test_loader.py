@@ -176,3 +176,17 @@ def test_blind_items_are_the_same_pairs_on_grey_images_without_points(db):
         for img, prompts in zip(b["images"], b["prompts"]):
             grey = (img == 64).all(axis=-1)
             assert grey.all() if not prompts else (grey.any() and not grey.all())
+
+
+def test_sp01_yes_sets_the_wanted_answer_as_generate_does(db, tmp_path):
+    ds = saqa.SaqaDataset(db, "train", seed=1, tasks=["SP-01"], sp01_yes=0.0)
+    assert len(ds) > 0 and all(ds[i]["answer"] == "No" for i in range(len(ds)))
+    saqa.generate(tmp_path / "out", split="train", db=db, tasks=["SP-01"], images=False, sp01_yes=1.0)
+    records = [json.loads(line) for line in (tmp_path / "out/qa.jsonl").read_text().splitlines()]
+    assert records and all(r["answer"] == "Yes" for r in records)
+    for bad in (1.5, -0.1, float("nan")):
+        with pytest.raises(saqa.SaqaError, match="sp01_yes"):
+            saqa.SaqaDataset(db, "train", sp01_yes=bad)
+    for bad in ("0.5", True):
+        with pytest.raises(saqa.SaqaError, match="sp01_yes"):
+            saqa.SaqaDataset(db, "train", sp01_yes=bad)

@@ -124,7 +124,92 @@ pub fn qa_records(
     }))
 }
 
+/// The counts a run's balance is judged by: pairs per task and SP-01's answers.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Balance {
+    /// Pairs per task.
+    pub per_task: BTreeMap<TaskId, usize>,
+    /// SP-01 answers "Yes".
+    pub sp01_yes: usize,
+    /// SP-01 answers "No".
+    pub sp01_no: usize,
+}
+
+/// A binary answer more one way than this is lopsided.
+pub const LOPSIDED_ANSWER: f64 = 0.8;
+/// A task with fewer pairs than this fraction of the largest task's is lopsided.
+pub const LOPSIDED_TASK: f64 = 0.01;
+
+impl Balance {
+    /// Add one record.
+    pub fn add(&mut self, r: &QaRecord) {
+        *self.per_task.entry(r.task).or_default() += 1;
+        if let Target::DrivablePoint { drivable, .. } = r.target {
+            if drivable {
+                self.sp01_yes += 1;
+            } else {
+                self.sp01_no += 1;
+            }
+        }
+    }
+
+    /// The balance of a `qa.jsonl`, read one record at a time.
+    pub fn of_file(path: &Path) -> Result<Balance, StatsError> {
+        let mut b = Balance::default();
+        for r in qa_records(path)? {
+            b.add(&r?.1);
+        }
+        Ok(b)
+    }
+
+    /// What is lopsided, each with the option that fixes it: SP-01's
+    /// answers more than 80 % one way, a task with under 1 % of the largest
+    /// task's pairs.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let total = self.sp01_yes + self.sp01_no;
+        if total > 0 {
+            let (word, n) = if self.sp01_yes >= self.sp01_no {
+                ("Yes", self.sp01_yes)
+            } else {
+                ("No", self.sp01_no)
+            };
+            let share = n as f64 / total as f64;
+            if share > LOPSIDED_ANSWER {
+                out.push(format!(
+                    "SP-01 answers are {:.1} % {word} ({n} of {total}): a model scores that by \
+                     answering {word} without looking; --sp01-yes 0.5 (sp01_yes=0.5) balances them",
+                    100.0 * share
+                ));
+            }
+        }
+        if let Some((big, &most)) = self.per_task.iter().max_by_key(|(_, n)| **n) {
+            for (t, &n) in &self.per_task {
+                if (n as f64) < LOPSIDED_TASK * most as f64 {
+                    out.push(format!(
+                        "{} has {n} pairs, under 1 % of {}'s {most}: generate it in a run of its \
+                         own (--tasks {}) with a larger --per-sample",
+                        t.code(),
+                        big.code(),
+                        t.code()
+                    ));
+                }
+            }
+        }
+        out
+    }
+}
+
 impl DatasetStats {
+    /// The counts its balance is judged by (see [`Balance::warnings`]).
+    pub fn balance(&self) -> Balance {
+        Balance {
+            per_task: self.per_task.clone(),
+            sp01_yes: self.sp01_yes,
+            sp01_no: self.sp01_no,
+        }
+    }
+
     /// Count what `records` hold.
     pub fn of(records: &[QaRecord]) -> DatasetStats {
         let mut s = DatasetStats {
@@ -193,5 +278,35 @@ impl DatasetStats {
             }
         }
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lopsided_answers_and_tasks_are_named_with_their_fix() {
+        let mut b = Balance::default();
+        b.per_task.insert(TaskId::Sp01, 500);
+        b.per_task.insert(TaskId::Sr04, 4);
+        b.per_task.insert(TaskId::Sr03, 5);
+        (b.sp01_yes, b.sp01_no) = (401, 99);
+        let w = b.warnings();
+        assert_eq!(w.len(), 2, "{w:?}");
+        assert!(
+            w[0].contains("80.2 % Yes") && w[0].contains("--sp01-yes 0.5"),
+            "{w:?}"
+        );
+        assert!(
+            w[1].starts_with("SR-04 has 4 pairs") && w[1].contains("SP-01's 500"),
+            "{w:?}"
+        );
+        // At the limits: 80 % one way and 1 % of the largest are not lopsided.
+        (b.sp01_yes, b.sp01_no) = (400, 100);
+        b.per_task.insert(TaskId::Sr04, 5);
+        assert!(b.warnings().is_empty(), "{:?}", b.warnings());
+        (b.sp01_yes, b.sp01_no) = (20, 480);
+        assert!(b.warnings()[0].contains("96.0 % No"));
     }
 }

@@ -197,5 +197,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             why.join(", ")
         );
     }
+    // What a model could game, read back from the records written.
+    let balance = saqa::generate::stats::Balance::of_file(&args.out.join("qa.jsonl"))?;
+    for w in balance.warnings() {
+        eprintln!("warning: {w}");
+    }
     Ok(())
 }

@@ -93,6 +93,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("{c:<16} {q:>10} {r:>10}");
         }
     }
+    for w in s.balance().warnings() {
+        eprintln!("warning: {w}");
+    }
     Ok(())
 }
 

@@ -374,3 +374,46 @@ fn the_blind_baseline_is_scored_beside_the_model() {
             .contains("\"question\"")
     );
 }
+
+#[test]
+fn generate_and_stats_warn_of_lopsided_answers_with_the_fix() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_saqa"))
+            .args(args)
+            .current_dir(tmp.path())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    // The example data's train split: every SP-01 draw is Yes.
+    let err = run(&[
+        "generate",
+        "--split",
+        "train",
+        "--no-images",
+        "--out",
+        "plain",
+    ]);
+    assert!(
+        err.contains("warning: SP-01 answers are 100.0 % Yes") && err.contains("--sp01-yes 0.5"),
+        "{err}"
+    );
+    assert!(run(&["stats", "plain/qa.jsonl"]).contains("warning: SP-01 answers are 100.0 % Yes"));
+    let err = run(&[
+        "generate",
+        "--split",
+        "train",
+        "--no-images",
+        "--sp01-yes",
+        "0.5",
+        "--out",
+        "balanced",
+    ]);
+    assert!(!err.contains("warning"), "{err}");
+}
