@@ -356,3 +356,63 @@ fn sp01_yes_sets_the_wanted_answer_and_skips_samples_without_it() {
     };
     assert!(loader.check().unwrap_err().contains("sp01_yes"));
 }
+
+#[test]
+fn per_task_draws_set_the_mix_and_keep_every_other_pair() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plain_config = gen_config(&ALL, &tmp.path().join("plain"), 1, 3);
+    let plain = run_in_pool(2, &plain_config);
+    let mut config = gen_config(&ALL, &tmp.path().join("mix"), 1, 3);
+    config.per_task.insert(saqa::tasks::TaskId::Sp02, 3);
+    let mix = run_in_pool(2, &config);
+    let drawn = |s: &saqa::generate::Summary, t| {
+        let c = &s.per_task[&t];
+        c.made + c.skipped.values().sum::<usize>()
+    };
+    for t in saqa::tasks::TaskId::ALL {
+        let factor = if t == saqa::tasks::TaskId::Sp02 { 3 } else { 1 };
+        assert_eq!(drawn(&mix, t), factor * drawn(&plain, t), "{t}");
+    }
+    // Draw 0 of every task is the plain run's pair; SP-02 adds draws 1 and 2.
+    let (a, b) = (
+        read_records(&tmp.path().join("plain/qa.jsonl")),
+        read_records(&tmp.path().join("mix/qa.jsonl")),
+    );
+    let extra: Vec<_> = b
+        .iter()
+        .filter(|r| !a.iter().any(|x| x.id == r.id))
+        .collect();
+    assert!(!extra.is_empty());
+    assert!(
+        extra
+            .iter()
+            .all(|r| r.task == saqa::tasks::TaskId::Sp02 && !r.id.ends_with("-0"))
+    );
+    for r in &a {
+        let same = b.iter().find(|x| x.id == r.id).expect("kept");
+        assert_eq!((&same.question, &same.target), (&r.question, &r.target));
+    }
+    // A count for a task the run does not draw, or out of range, is refused.
+    let mut bad = gen_config(&ALL, &tmp.path().join("bad"), 1, 0);
+    bad.tasks = vec![saqa::tasks::TaskId::Sp01];
+    bad.per_task.insert(saqa::tasks::TaskId::Sp02, 2);
+    assert!(bad.check().unwrap_err().contains("does not draw SP-02"));
+    bad.tasks = vec![saqa::tasks::TaskId::Sp02];
+    bad.per_task.insert(saqa::tasks::TaskId::Sp02, 0);
+    assert!(bad.check().unwrap_err().contains("SP-02: per_sample 0"));
+    assert_eq!(
+        saqa::tasks::parse_per_sample("2, SP-02=5,sr01=1").unwrap(),
+        (
+            Some(2),
+            [
+                (saqa::tasks::TaskId::Sp02, 5),
+                (saqa::tasks::TaskId::Sr01, 1)
+            ]
+            .into_iter()
+            .collect()
+        )
+    );
+    for bad in ["2,3", "SP-02=1,SP-02=2", "SP-02=x", "x"] {
+        assert!(saqa::tasks::parse_per_sample(bad).is_err(), "{bad}");
+    }
+}

@@ -391,3 +391,44 @@ fn blind_items_are_the_same_pairs_on_grey_images_without_points() {
     }
     assert!(prompted > 0);
 }
+
+#[test]
+fn per_task_draws_set_an_epochs_mix_and_keep_the_uniform_layout() {
+    // Every task alike through per_task is exactly per_sample: same items.
+    let uniform = dataset(LoaderConfig {
+        per_sample: 2,
+        load_points: false,
+        ..LoaderConfig::default()
+    });
+    let same = dataset(LoaderConfig {
+        per_task: TaskId::ALL.iter().map(|t| (*t, 2)).collect(),
+        load_points: false,
+        ..LoaderConfig::default()
+    });
+    assert_eq!(uniform.total_slots(), same.total_slots());
+    for i in (0..uniform.len()).step_by(5) {
+        let (a, b) = (uniform.prepare(1, i).unwrap(), same.prepare(1, i).unwrap());
+        assert_eq!(a.id(), b.id(), "slot {i}");
+    }
+    // SP-02 three times a sample: three times its slots.
+    let mix = dataset(LoaderConfig {
+        per_task: [(TaskId::Sp02, 3)].into_iter().collect(),
+        load_points: false,
+        ..LoaderConfig::default()
+    });
+    let samples = mix.samples().len();
+    assert_eq!(mix.total_slots(), samples * (TaskId::ALL.len() + 2));
+    let ids: Vec<String> = (0..mix.len())
+        .map(|i| mix.prepare(0, i).unwrap().id().to_string())
+        .collect();
+    let distinct: BTreeSet<&String> = ids.iter().collect();
+    let sp02 = distinct
+        .iter()
+        .filter(|id| id.starts_with("SP-02-"))
+        .count();
+    let sp03 = distinct
+        .iter()
+        .filter(|id| id.starts_with("SP-03-"))
+        .count();
+    assert!(sp02 > 2 * sp03, "{sp02} SP-02 items, {sp03} SP-03");
+}

@@ -51,6 +51,7 @@ fn generation_memory_does_not_grow_with_samples() {
             split_scenes: scenes.clone(),
             tasks: TaskId::ALL.to_vec(),
             per_sample: 2,
+            per_task: Default::default(),
             seed: 0,
             shard,
             out: tmp.path().join(out),

@@ -51,6 +51,20 @@ def _fraction(name: str, value: Any) -> float | None:
     return float(value)
 
 
+def _per_task(value: Any) -> dict[str, int] | None:
+    """None, or {task code: whole number of draws}."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise SaqaError(f"per_task {value!r}: expected a dict such as {{'SP-02': 3}}, not {type(value).__name__}")
+    out = {}
+    for k, v in value.items():
+        if not isinstance(k, str):
+            raise SaqaError(f"per_task key {k!r}: expected a task code such as 'SP-02'")
+        out[k] = _whole(f"per_task {k}", v)
+    return out
+
+
 def _pair(name: str, value: Any, first: str, second: str) -> tuple[int, int]:
     """Exactly two whole numbers, such as (width, height)."""
     if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
@@ -152,7 +166,9 @@ class SaqaDataset:
     the sensors (grey images with the prompts still drawn, no points: an
     empty array when `load_points`), the items otherwise the same: a model's
     score on them is what it gets from the text alone. `sp01_yes=p` sets the
-    wanted fraction of SP-01's Yes answers (as `saqa generate --sp01-yes`).
+    wanted fraction of SP-01's Yes answers (as `saqa generate --sp01-yes`);
+    `per_task={"SP-02": 3}` draws those tasks that many times a sample instead
+    of `per_sample` (as `--per-sample SP-02=3`), the epoch's mix.
     """
 
     def __init__(
@@ -168,6 +184,7 @@ class SaqaDataset:
         load_points: bool = True,
         blind: bool = False,
         sp01_yes: float | None = None,
+        per_task: dict[str, int] | None = None,
     ):
         self._db = _db(db)
         self._kwargs = dict(
@@ -181,6 +198,7 @@ class SaqaDataset:
             load_points=bool(load_points),
             blind=bool(blind),
             sp01_yes=_fraction("sp01_yes", sp01_yes),
+            per_task=_per_task(per_task),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -257,6 +275,7 @@ def generate(
     allow_unresolved: bool = False,
     blind: bool = False,
     sp01_yes: float | None = None,
+    per_task: dict[str, int] | None = None,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
@@ -280,6 +299,7 @@ def generate(
         allow_unresolved,
         bool(blind),
         _fraction("sp01_yes", sp01_yes),
+        _per_task(per_task),
     )
 
 

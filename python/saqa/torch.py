@@ -69,6 +69,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         even: bool | None = None,
         blind: bool = False,
         sp01_yes: float | None = None,
+        per_task: dict[str, int] | None = None,
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()
@@ -94,6 +95,7 @@ class SaqaDataset(torch.utils.data.Dataset):
             load_points=load_points,
             blind=blind,
             sp01_yes=sp01_yes,
+            per_task=per_task,
         )
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
 

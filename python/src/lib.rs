@@ -6,6 +6,7 @@
 //! current process: a pool started before a `fork` (a DataLoader's workers)
 //! is never used by the child, which starts its own.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
@@ -243,7 +244,7 @@ struct Dataset {
 #[pymethods]
 impl Dataset {
     #[new]
-    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None))]
+    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None, per_task=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         db: &NuScenes,
@@ -257,6 +258,7 @@ impl Dataset {
         load_points: bool,
         blind: bool,
         sp01_yes: Option<f64>,
+        per_task: Option<BTreeMap<String, usize>>,
     ) -> PyResult<Self> {
         let scenes = db.source.split_scenes(split).map_err(py_err)?;
         let config = LoaderConfig {
@@ -266,6 +268,7 @@ impl Dataset {
             partition: saqa::loader::Partition { rank, world_size },
             load_points,
             per_sample,
+            per_task: per_task_of(per_task)?,
             image_size,
             blind,
             task_config: saqa::tasks::TaskConfig {
@@ -692,6 +695,20 @@ fn protocol_of(protocol: &str) -> PyResult<saqa::eval::planning::Protocol> {
     protocol.parse().map_err(SaqaError::new_err)
 }
 
+/// Per-task draw counts from `{"SP-02": 3, ...}` (checked with the settings).
+fn per_task_of(
+    per_task: Option<BTreeMap<String, usize>>,
+) -> PyResult<BTreeMap<saqa::tasks::TaskId, usize>> {
+    per_task
+        .unwrap_or_default()
+        .into_iter()
+        .map(|(code, n)| {
+            let t = saqa::tasks::parse_task_list(&[code.as_str()]).map_err(SaqaError::new_err)?;
+            Ok((t[0], n))
+        })
+        .collect()
+}
+
 /// `saqa bench grounding` records of a split, in memory.
 #[pyfunction]
 #[pyo3(signature = (db, split="val", seed=0))]
@@ -789,7 +806,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -807,6 +824,7 @@ fn generate<'py>(
     allow_unresolved: bool,
     blind: bool,
     sp01_yes: Option<f64>,
+    per_task: Option<BTreeMap<String, usize>>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
     config.format = parse_format(format)?;
@@ -820,6 +838,7 @@ fn generate<'py>(
     config.allow_unresolved = allow_unresolved;
     config.blind = blind;
     config.task_config.sp01_yes = sp01_yes;
+    config.per_task = per_task_of(per_task)?;
     config.check().map_err(SaqaError::new_err)?;
     config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;

@@ -190,3 +190,18 @@ def test_sp01_yes_sets_the_wanted_answer_as_generate_does(db, tmp_path):
     for bad in ("0.5", True):
         with pytest.raises(saqa.SaqaError, match="sp01_yes"):
             saqa.SaqaDataset(db, "train", sp01_yes=bad)
+
+
+def test_per_task_sets_the_mix_as_the_cli_does(db, tmp_path, saqa_bin):
+    tasks = ["SP-02", "SP-03"]
+    saqa.generate(tmp_path / "py", split="val", db=db, tasks=tasks, images=False, per_task={"SP-02": 2})
+    run([saqa_bin, "generate", "--split", "val", "--tasks", "SP-02,SP-03", "--no-images", "--per-sample", "SP-02=2", "--out", tmp_path / "cli"], cwd=ROOT)
+    assert (tmp_path / "py/qa.jsonl").read_bytes() == (tmp_path / "cli/qa.jsonl").read_bytes()
+    ds = saqa.SaqaDataset(db, "val", tasks=tasks, per_task={"SP-02": 2}, load_points=False)
+    plain = saqa.SaqaDataset(db, "val", tasks=tasks, load_points=False)
+    assert ds.total_slots() == plain.total_slots() * 3 // 2
+    for bad in (["SP-02", 2], {"SP-02": -1}, {"SP-02": 1.5}, {2: 1}):
+        with pytest.raises(saqa.SaqaError, match="per_task"):
+            saqa.SaqaDataset(db, "val", tasks=tasks, per_task=bad)
+    with pytest.raises(saqa.SaqaError, match="does not draw SP-01"):
+        saqa.SaqaDataset(db, "val", tasks=tasks, per_task={"SP-01": 2})

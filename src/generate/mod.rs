@@ -96,6 +96,8 @@ pub struct GenerateConfig {
     /// Draws (k = 0 .. per_sample) per task per sample, 1 to
     /// [`MAX_PER_SAMPLE`](crate::tasks::MAX_PER_SAMPLE).
     pub per_sample: usize,
+    /// Draws of the tasks named here instead of `per_sample` (the mix of a run).
+    pub per_task: std::collections::BTreeMap<TaskId, usize>,
     /// Seed of every draw, with the sample, task and k.
     pub seed: u64,
     /// Which part of the split's scenes to generate (`0/1`: all of them).
@@ -152,6 +154,7 @@ impl GenerateConfig {
             split_scenes,
             tasks: TaskId::ALL.to_vec(),
             per_sample: 1,
+            per_task: Default::default(),
             seed: 0,
             shard: Shard::ALL,
             out,
@@ -167,14 +170,20 @@ impl GenerateConfig {
         }
     }
 
+    /// Draws per sample of task `t`: its own count, else `per_sample`.
+    pub fn draws(&self, t: TaskId) -> usize {
+        self.per_task.get(&t).copied().unwrap_or(self.per_sample)
+    }
+
     /// Every rule a run's settings must follow, as one message: tasks (not
-    /// empty, none twice), draws per sample, the scene shard, the JPEG
-    /// quality and the chunk size. [`generate`] checks it first; front ends
-    /// call it to fail before opening anything.
+    /// empty, none twice), draws per sample (and per task), the task rules,
+    /// the scene shard, the JPEG quality and the chunk size. [`generate`]
+    /// checks it first; front ends call it to fail before opening anything.
     pub fn check(&self) -> Result<(), String> {
         crate::tasks::check_task_list(&self.tasks)?;
         self.task_config.check()?;
         crate::tasks::check_per_sample(self.per_sample)?;
+        crate::tasks::check_per_task(&self.tasks, &self.per_task)?;
         Shard::new(self.shard.index, self.shard.count)?;
         if !(1..=100).contains(&self.jpeg_quality) {
             return Err(format!(
@@ -359,7 +368,13 @@ pub fn generate(
 
     // Records of a chunk are held until written: fewer samples a chunk when
     // each gives more draws keeps memory flat.
-    let chunk = (config.chunk / config.per_sample).max(1);
+    let most = config
+        .tasks
+        .iter()
+        .map(|t| config.draws(*t))
+        .max()
+        .unwrap_or(1);
+    let chunk = (config.chunk / most).max(1);
     let mut done = 0;
     let mut written_blanks = std::collections::BTreeSet::new();
     for chunk in samples.chunks(chunk) {
@@ -475,7 +490,7 @@ fn sample_pairs(
         has_lanes: !scene.lanes.is_empty(),
     };
     for &id in &config.tasks {
-        for k in 0..config.per_sample {
+        for k in 0..config.draws(id) {
             let input = TaskInput {
                 scene: &scene,
                 config: &config.task_config,
@@ -487,7 +502,7 @@ fn sample_pairs(
                 // Draws past the sample's distinct choices are all exhausted:
                 // count them at once rather than drawing each.
                 Err(Skip::Exhausted) => {
-                    out.skips.push((id, Skip::Exhausted, config.per_sample - k));
+                    out.skips.push((id, Skip::Exhausted, config.draws(id) - k));
                     break;
                 }
                 Err(skip) => {

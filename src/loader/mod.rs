@@ -105,6 +105,9 @@ pub struct LoaderConfig {
     /// Draws per task per sample in an epoch (draw k takes the k-th distinct
     /// choice, as `generate --per-sample`); a slot is (sample, task, k).
     pub per_sample: usize,
+    /// Draws of the tasks named here instead of `per_sample` (an epoch's
+    /// mix); a sample's slots are its tasks' draws, in task order.
+    pub per_task: std::collections::BTreeMap<TaskId, usize>,
     /// Resize every camera image to (width, height) for a VLM's input:
     /// JPEGs are decoded at a reduced DCT scale, then resized; prompts are
     /// laid out at the camera's own size (the same as full size) and drawn
@@ -130,6 +133,7 @@ impl Default for LoaderConfig {
             load_points: true,
             task_config: TaskConfig::default(),
             per_sample: 1,
+            per_task: Default::default(),
             image_size: None,
             blind: false,
         }
@@ -146,6 +150,7 @@ impl LoaderConfig {
         crate::tasks::check_task_list(&self.tasks)?;
         self.task_config.check()?;
         crate::tasks::check_per_sample(self.per_sample)?;
+        crate::tasks::check_per_task(&self.tasks, &self.per_task)?;
         if let Some((w, h)) = self.image_size
             && !((1..=MAX_IMAGE_SIDE).contains(&w) && (1..=MAX_IMAGE_SIDE).contains(&h))
         {
@@ -293,9 +298,22 @@ impl SaqaDataset {
         self.len() == 0
     }
 
-    /// Slots in one epoch over all ranks: samples x tasks x draws per sample.
+    /// Slots in one epoch over all ranks: samples x the draws of every task on a sample.
     pub fn total_slots(&self) -> usize {
-        self.samples.len() * self.config.tasks.len() * self.config.per_sample
+        self.samples.len() * self.slots_per_sample()
+    }
+
+    /// Draws per sample of task `t`: its own count, else `per_sample`.
+    pub fn draws(&self, t: TaskId) -> usize {
+        self.config
+            .per_task
+            .get(&t)
+            .copied()
+            .unwrap_or(self.config.per_sample)
+    }
+
+    fn slots_per_sample(&self) -> usize {
+        self.config.tasks.iter().map(|t| self.draws(*t)).sum()
     }
 
     /// The dataset's sample tokens, in (scene name, timestamp) order.
@@ -398,13 +416,18 @@ impl SaqaDataset {
     }
 
     fn prepare_slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Planned, LoaderError> {
-        let ntasks = self.config.tasks.len();
-        let per = self.config.per_sample;
-        let (sample, id, k) = (
-            &self.samples[slot / (ntasks * per)],
-            self.config.tasks[(slot / per) % ntasks],
-            slot % per,
-        );
+        // A sample's slots are its tasks' draws in task order: (sample, task,
+        // k) as sample x tasks x per_sample when every task draws alike.
+        let per_sample = self.slots_per_sample();
+        let sample = &self.samples[slot / per_sample];
+        let (mut id, mut k) = (self.config.tasks[0], slot % per_sample);
+        for &t in &self.config.tasks {
+            id = t;
+            if k < self.draws(t) {
+                break;
+            }
+            k -= self.draws(t);
+        }
         let options = crate::nuscenes::KeyframeOptions {
             load_points: self.config.load_points && !self.config.blind,
         };

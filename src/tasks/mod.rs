@@ -106,6 +106,49 @@ pub fn parse_task_list<S: AsRef<str>>(codes: &[S]) -> Result<Vec<TaskId>, String
     Ok(tasks)
 }
 
+/// Check per-task draw counts (`per_task`, `--per-sample TASK=N`): each one
+/// within [`check_per_sample`]'s range, each of a task the run draws.
+pub fn check_per_task(tasks: &[TaskId], per_task: &BTreeMap<TaskId, usize>) -> Result<(), String> {
+    for (t, &n) in per_task {
+        if !tasks.contains(t) {
+            return Err(format!(
+                "per_sample {t}={n}: the run does not draw {t} (add it to the tasks)"
+            ));
+        }
+        check_per_sample(n).map_err(|e| format!("{t}: {e}"))?;
+    }
+    Ok(())
+}
+
+/// Read `--per-sample`: `N` (every task), `TASK=N,...` (those tasks; the
+/// others 1), or both (`2,SP-02=5`): the count for every task (if given) and
+/// each task's own.
+pub fn parse_per_sample(text: &str) -> Result<(Option<usize>, BTreeMap<TaskId, usize>), String> {
+    let mut all = None;
+    let mut by_task = BTreeMap::new();
+    for item in text.split(',').map(str::trim) {
+        let number = |s: &str| {
+            s.trim().parse::<usize>().map_err(|_| {
+                format!("per_sample {item:?}: expected a whole number, or TASK=N (e.g. SP-02=3)")
+            })
+        };
+        match item.split_once('=') {
+            None => {
+                if all.replace(number(item)?).is_some() {
+                    return Err(format!("per_sample {text:?}: two counts for every task"));
+                }
+            }
+            Some((code, n)) => {
+                let t = parse_task_list(&[code.trim()])?[0];
+                if by_task.insert(t, number(n)?).is_some() {
+                    return Err(format!("per_sample {text:?}: {t} is given twice"));
+                }
+            }
+        }
+    }
+    Ok((all, by_task))
+}
+
 /// Check a list of tasks built in code: not empty, no task twice.
 pub fn check_task_list(tasks: &[TaskId]) -> Result<(), String> {
     if tasks.is_empty() {

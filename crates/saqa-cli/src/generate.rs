@@ -25,9 +25,10 @@ pub struct Args {
     /// Tasks, comma-separated (SP-01,...,SR-04). Default: all eight.
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
-    /// Pairs per task per sample.
-    #[arg(long, default_value_t = 1)]
-    per_sample: usize,
+    /// Pairs per task per sample: N for every task, TASK=N for one (the
+    /// others 1), or both (2,SP-02=5): the mix of the run.
+    #[arg(long, default_value = "1", value_name = "N|TASK=N,...")]
+    per_sample: String,
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Keep the K-th of N contiguous ranges of the split's scenes (0 <= K < N, by
@@ -96,7 +97,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The settings are checked before anything is opened.
     let mut config = GenerateConfig::new(Vec::new(), args.out.clone());
     config.tasks = tasks;
-    config.per_sample = args.per_sample;
+    let (all, per_task) =
+        saqa::tasks::parse_per_sample(&args.per_sample).map_err(anyhow::Error::msg)?;
+    config.per_sample = all.unwrap_or(1);
+    config.per_task = per_task;
     config.seed = args.seed;
     config.shard = args.shard;
     config.format = args.format;
