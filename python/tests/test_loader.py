@@ -199,7 +199,7 @@ def test_per_task_sets_the_mix_as_the_cli_does(db, tmp_path, saqa_bin):
     assert (tmp_path / "py/qa.jsonl").read_bytes() == (tmp_path / "cli/qa.jsonl").read_bytes()
     ds = saqa.SaqaDataset(db, "val", tasks=tasks, per_task={"SP-02": 2}, load_points=False)
     plain = saqa.SaqaDataset(db, "val", tasks=tasks, load_points=False)
-    assert ds.total_slots() == plain.total_slots() * 3 // 2
+    assert ds.total_slots == plain.total_slots * 3 // 2
     for bad in (["SP-02", 2], {"SP-02": -1}, {"SP-02": 1.5}, {2: 1}):
         with pytest.raises(saqa.SaqaError, match="per_task"):
             saqa.SaqaDataset(db, "val", tasks=tasks, per_task=bad)
