@@ -416,3 +416,57 @@ fn per_task_draws_set_the_mix_and_keep_every_other_pair() {
         assert!(saqa::tasks::parse_per_sample(bad).is_err(), "{bad}");
     }
 }
+
+#[test]
+fn balanced_targets_spread_over_distance_groups_and_stay_distinct() {
+    use saqa::tasks::{TargetBalance, TaskId};
+    let tmp = tempfile::tempdir().unwrap();
+    let share = |balance: TargetBalance, per_sample: usize, name: &str| {
+        let mut config = gen_config(&ALL, &tmp.path().join(name), per_sample, 0);
+        config.images = false;
+        config.tasks = vec![TaskId::Sp02, TaskId::Sr04];
+        config.task_config.balance = balance;
+        let summary = run_in_pool(2, &config);
+        let records = read_records(&tmp.path().join(name).join("qa.jsonl"));
+        let mut groups = std::collections::BTreeMap::<usize, usize>::new();
+        for r in records.iter().filter(|r| r.task == TaskId::Sp02) {
+            if let saqa::tasks::Target::Object { object } = &r.target {
+                let g = TargetBalance::Distance
+                    .group(object.class, [object.center[0], object.center[1]]);
+                *groups.entry(g.unwrap()).or_default() += 1;
+            }
+        }
+        let n: usize = groups.values().sum();
+        (
+            summary,
+            records,
+            *groups.values().max().unwrap() as f64 / n as f64,
+        )
+    };
+    let (plain, _, plain_share) = share(TargetBalance::Candidates, 1, "plain");
+    let (balanced, _, balanced_share) = share(TargetBalance::Distance, 1, "distance");
+    // The near group dominates the plain draw; balanced, it holds less.
+    assert!(
+        balanced_share < plain_share,
+        "{balanced_share} vs {plain_share}"
+    );
+    assert_eq!(plain.records, balanced.records);
+    // Every draw of a sample is still a distinct target: all of them, in another order.
+    let (_, all_plain, _) = share(TargetBalance::Candidates, 1000, "all-plain");
+    let (_, all_balanced, _) = share(TargetBalance::Class, 1000, "all-class");
+    let targets = |rs: &[saqa::generate::QaRecord]| {
+        let mut v: Vec<String> = rs
+            .iter()
+            .map(|r| {
+                format!(
+                    "{} {}",
+                    r.sample_token,
+                    serde_json::to_string(&r.target).unwrap()
+                )
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(targets(&all_plain), targets(&all_balanced));
+}

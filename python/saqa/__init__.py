@@ -185,6 +185,7 @@ class SaqaDataset:
         blind: bool = False,
         sp01_yes: float | None = None,
         per_task: dict[str, int] | None = None,
+        balance_targets: str = "candidates",
     ):
         self._db = _db(db)
         self._kwargs = dict(
@@ -199,6 +200,7 @@ class SaqaDataset:
             blind=bool(blind),
             sp01_yes=_fraction("sp01_yes", sp01_yes),
             per_task=_per_task(per_task),
+            balance_targets=str(balance_targets),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -276,6 +278,7 @@ def generate(
     blind: bool = False,
     sp01_yes: float | None = None,
     per_task: dict[str, int] | None = None,
+    balance_targets: str = "candidates",
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
@@ -300,6 +303,7 @@ def generate(
         bool(blind),
         _fraction("sp01_yes", sp01_yes),
         _per_task(per_task),
+        str(balance_targets),
     )
 
 

@@ -70,6 +70,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         blind: bool = False,
         sp01_yes: float | None = None,
         per_task: dict[str, int] | None = None,
+        balance_targets: str = "candidates",
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()
@@ -96,6 +97,7 @@ class SaqaDataset(torch.utils.data.Dataset):
             blind=blind,
             sp01_yes=sp01_yes,
             per_task=per_task,
+            balance_targets=balance_targets,
         )
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
 

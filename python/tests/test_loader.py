@@ -205,3 +205,13 @@ def test_per_task_sets_the_mix_as_the_cli_does(db, tmp_path, saqa_bin):
             saqa.SaqaDataset(db, "val", tasks=tasks, per_task=bad)
     with pytest.raises(saqa.SaqaError, match="does not draw SP-01"):
         saqa.SaqaDataset(db, "val", tasks=tasks, per_task={"SP-01": 2})
+
+
+def test_balance_targets_equals_the_cli(db, tmp_path, saqa_bin):
+    saqa.generate(tmp_path / "py", split="val", db=db, tasks=["SP-02"], images=False, balance_targets="distance")
+    run([saqa_bin, "generate", "--split", "val", "--tasks", "SP-02", "--no-images", "--balance-targets", "distance", "--out", tmp_path / "cli"], cwd=ROOT)
+    assert (tmp_path / "py/qa.jsonl").read_bytes() == (tmp_path / "cli/qa.jsonl").read_bytes()
+    ds = saqa.SaqaDataset(db, "val", tasks=["SP-02"], balance_targets="class", load_points=False)
+    assert len(ds) > 0
+    with pytest.raises(saqa.SaqaError, match="balance"):
+        saqa.SaqaDataset(db, "val", balance_targets="sizes")

@@ -190,6 +190,58 @@ pub struct TaskConfig {
     /// sample where it does not occur is skipped
     /// ([`Skip::NoWantedAnswer`]), never given the other answer.
     pub sp01_yes: Option<f64>,
+    /// What the object tasks (SP-02..04, SR-02..04) balance their target over.
+    pub balance: TargetBalance,
+}
+
+/// What the object tasks draw their target uniformly over.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetBalance {
+    /// Every candidate alike (the paper's draw).
+    #[default]
+    Candidates,
+    /// Each BEV distance group of the candidates alike (0-15 / 15-30 / 30-45 / 45+ m), then a
+    /// candidate of the group.
+    Distance,
+    /// Each class among the candidates alike, then a candidate of the class.
+    Class,
+}
+
+impl TargetBalance {
+    /// The names `--balance-targets` takes.
+    pub const NAMES: [&'static str; 3] = ["candidates", "distance", "class"];
+
+    /// The group of an object of `class` at BEV `center` (`None`: no grouping).
+    pub fn group(self, class: crate::scene::DetectionClass, center: [f64; 2]) -> Option<usize> {
+        match self {
+            TargetBalance::Candidates => None,
+            TargetBalance::Distance => {
+                let r = crate::scene::DistanceRange::of(center[0].hypot(center[1]));
+                crate::scene::DistanceRange::ALL
+                    .iter()
+                    .position(|g| *g == r)
+            }
+            TargetBalance::Class => crate::scene::DetectionClass::ALL
+                .iter()
+                .position(|c| *c == class),
+        }
+    }
+}
+
+impl std::str::FromStr for TargetBalance {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "candidates" => Ok(TargetBalance::Candidates),
+            "distance" => Ok(TargetBalance::Distance),
+            "class" => Ok(TargetBalance::Class),
+            _ => Err(format!(
+                "balance {s:?}: expected one of {}",
+                TargetBalance::NAMES.join(", ")
+            )),
+        }
+    }
 }
 
 /// SP-01 with a wanted answer: the points drawn before the sample is skipped.
@@ -218,6 +270,7 @@ impl Default for TaskConfig {
             max_future_steps: 6,
             cross_camera_probability: 0.75,
             sp01_yes: None,
+            balance: TargetBalance::Candidates,
         }
     }
 }
@@ -350,6 +403,53 @@ impl TaskInput<'_> {
             &self.scene.sample_token,
             task.code(),
             "order",
+        ]))
+    }
+
+    /// Choice k of items in groups (`groups[i]`: item i's, see
+    /// [`TargetBalance::group`]), without repeats across k: with no grouping
+    /// [`TaskInput::kth_choice`]; else a seeded permutation that takes the
+    /// groups in a seeded order, one item of each in turn (each group's items
+    /// shuffled), so draw 0 picks each group alike, then an item of it.
+    pub fn kth_choice_in_groups(
+        &self,
+        task: TaskId,
+        groups: &[Option<usize>],
+    ) -> Result<usize, Skip> {
+        if groups.iter().any(Option::is_none) || groups.is_empty() {
+            return self.kth_choice(task, groups.len());
+        }
+        if self.k >= groups.len() {
+            return Err(Skip::Exhausted);
+        }
+        let mut members: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for (i, g) in groups.iter().enumerate() {
+            members.entry(g.unwrap_or(0)).or_default().push(i);
+        }
+        let mut rng = self.rng_shared(task, "balanced order");
+        let mut lists: Vec<Vec<usize>> = members.into_values().collect();
+        for l in &mut lists {
+            rand::seq::SliceRandom::shuffle(l.as_mut_slice(), &mut rng);
+        }
+        rand::seq::SliceRandom::shuffle(lists.as_mut_slice(), &mut rng);
+        let mut order = Vec::with_capacity(groups.len());
+        for round in 0.. {
+            let before = order.len();
+            order.extend(lists.iter().filter_map(|l| l.get(round).copied()));
+            if order.len() == before {
+                break;
+            }
+        }
+        Ok(order[self.k])
+    }
+
+    fn rng_shared(&self, task: TaskId, purpose: &str) -> Pcg64 {
+        let seed = self.seed.to_string();
+        Pcg64::seed_from_u64(crate::seed::hash64(&[
+            &seed,
+            &self.scene.sample_token,
+            task.code(),
+            purpose,
         ]))
     }
 

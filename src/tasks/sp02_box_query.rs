@@ -81,7 +81,18 @@ pub(super) fn pick_candidate(
         object: i,
         camera,
         box_2d: rect,
-    } = eligible[input.kth_choice(task, eligible.len())?];
+    } = {
+        let groups: Vec<Option<usize>> = eligible
+            .iter()
+            .map(|c| {
+                let o = &scene.objects[c.object];
+                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
+                o.class
+                    .and_then(|class| input.config.balance.group(class, center))
+            })
+            .collect();
+        eligible[input.kth_choice_in_groups(task, &groups)?]
+    };
     let mut target = ObjectTarget::of(&scene.objects[i]).ok_or(Skip::NoCandidate)?;
     target.camera = Some(camera);
     target.box_2d = Some(rect.to_array());

@@ -80,7 +80,18 @@ impl Task for Sr02 {
             return Err(Skip::NoObject);
         }
         let sectors: Vec<Sector> = nearest.keys().copied().collect();
-        let sector = sectors[input.kth_choice(self.id(), sectors.len())?];
+        // Balanced, the sectors are grouped by their nearest object.
+        let groups: Vec<Option<usize>> = sectors
+            .iter()
+            .map(|s| {
+                let t = &nearest[s].1;
+                input
+                    .config
+                    .balance
+                    .group(t.class, [t.center[0], t.center[1]])
+            })
+            .collect();
+        let sector = sectors[input.kth_choice_in_groups(self.id(), &groups)?];
         let (distance, object) = nearest.remove(&sector).ok_or(Skip::NoObject)?;
         let mut answer = BTreeMap::from([
             ("direction", sector.words().to_string()),

@@ -47,7 +47,26 @@ impl Task for Sr03 {
             });
         }
         let mut rng = input.rng(self.id(), "pair");
-        let first = all[rng.random_range(0..all.len())];
+        let groups: Vec<Option<usize>> = all
+            .iter()
+            .map(|c| {
+                let o = &input.scene.objects[c.object];
+                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
+                o.class
+                    .and_then(|class| input.config.balance.group(class, center))
+            })
+            .collect();
+        let first = if groups.iter().any(Option::is_none) {
+            all[rng.random_range(0..all.len())]
+        } else {
+            // Balanced: a group alike, then a candidate of it.
+            let mut names: Vec<usize> = groups.iter().flatten().copied().collect();
+            names.sort_unstable();
+            names.dedup();
+            let g = names[rng.random_range(0..names.len())];
+            let members: Vec<usize> = (0..all.len()).filter(|&i| groups[i] == Some(g)).collect();
+            all[members[rng.random_range(0..members.len())]]
+        };
         let others: Vec<_> = all
             .iter()
             .filter(|c| c.object != first.object)

@@ -56,7 +56,16 @@ impl Task for Sr04 {
         if choices.is_empty() {
             return Err(Skip::NoFuture);
         }
-        let (i, step, fi) = choices[input.kth_choice(self.id(), choices.len())?];
+        let groups: Vec<Option<usize>> = choices
+            .iter()
+            .map(|&(i, _, _)| {
+                let o = &input.scene.objects[i];
+                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
+                o.class
+                    .and_then(|class| input.config.balance.group(class, center))
+            })
+            .collect();
+        let (i, step, fi) = choices[input.kth_choice_in_groups(self.id(), &groups)?];
         let o = &input.scene.objects[i];
         let future = &o.future[fi];
         let object = ObjectTarget::of(o).ok_or(Skip::NoFuture)?;

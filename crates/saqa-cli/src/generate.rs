@@ -77,6 +77,10 @@ pub struct Args {
     /// occur are skipped and counted). Default: the plain draw.
     #[arg(long, value_name = "P")]
     sp01_yes: Option<f64>,
+    /// What the object tasks draw their target uniformly over: every
+    /// candidate (the paper's draw), each BEV distance group, or each class.
+    #[arg(long, default_value = "candidates", value_parser = crate::named::<saqa::tasks::TargetBalance>(&saqa::tasks::TargetBalance::NAMES))]
+    balance_targets: saqa::tasks::TargetBalance,
     /// Blank the sensors (the text-only check): every camera image dark grey,
     /// prompts still drawn, the same records as without it.
     #[arg(long)]
@@ -108,6 +112,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         min_box_px: args.min_box_px,
         min_lidar_pts_masked: args.min_lidar_pts,
         sp01_yes: args.sp01_yes,
+        balance: args.balance_targets,
         ..TaskConfig::default()
     };
     config.jpeg_quality = args.jpeg_quality;
