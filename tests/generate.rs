@@ -470,3 +470,18 @@ fn balanced_targets_spread_over_distance_groups_and_stay_distinct() {
     };
     assert_eq!(targets(&all_plain), targets(&all_balanced));
 }
+
+#[test]
+fn balanced_and_mixed_runs_are_the_same_bytes_on_one_and_two_threads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = |threads: usize, name: &str| {
+        let mut config = gen_config(&ALL, &tmp.path().join(name), 2, 9);
+        config.images = false;
+        config.task_config.balance = saqa::tasks::TargetBalance::Class;
+        config.task_config.sp01_yes = Some(0.5);
+        config.per_task.insert(saqa::tasks::TaskId::Sr04, 4);
+        run_in_pool(threads, &config);
+        std::fs::read(tmp.path().join(name).join("qa.jsonl")).unwrap()
+    };
+    assert_eq!(run(1, "one"), run(2, "two"));
+}
