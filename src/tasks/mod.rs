@@ -248,6 +248,12 @@ impl std::str::FromStr for TargetBalance {
 pub const SP01_TRIES: usize = 1000;
 
 impl TaskConfig {
+    /// A scene object's group under [`TaskConfig::balance`] (see [`TargetBalance::group`]).
+    pub fn group_of(&self, o: &Object) -> Option<usize> {
+        let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
+        o.class.and_then(|class| self.balance.group(class, center))
+    }
+
     /// The rules the settings must follow, as one message (shared by every front end).
     pub fn check(&self) -> Result<(), String> {
         if let Some(p) = self.sp01_yes

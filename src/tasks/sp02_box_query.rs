@@ -84,12 +84,7 @@ pub(super) fn pick_candidate(
     } = {
         let groups: Vec<Option<usize>> = eligible
             .iter()
-            .map(|c| {
-                let o = &scene.objects[c.object];
-                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
-                o.class
-                    .and_then(|class| input.config.balance.group(class, center))
-            })
+            .map(|c| input.config.group_of(&scene.objects[c.object]))
             .collect();
         eligible[input.kth_choice_in_groups(task, &groups)?]
     };

@@ -49,12 +49,7 @@ impl Task for Sr03 {
         let mut rng = input.rng(self.id(), "pair");
         let groups: Vec<Option<usize>> = all
             .iter()
-            .map(|c| {
-                let o = &input.scene.objects[c.object];
-                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
-                o.class
-                    .and_then(|class| input.config.balance.group(class, center))
-            })
+            .map(|c| input.config.group_of(&input.scene.objects[c.object]))
             .collect();
         let first = if groups.iter().any(Option::is_none) {
             all[rng.random_range(0..all.len())]

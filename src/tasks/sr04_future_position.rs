@@ -58,12 +58,7 @@ impl Task for Sr04 {
         }
         let groups: Vec<Option<usize>> = choices
             .iter()
-            .map(|&(i, _, _)| {
-                let o = &input.scene.objects[i];
-                let center = [o.box_in_ego.center.x, o.box_in_ego.center.y];
-                o.class
-                    .and_then(|class| input.config.balance.group(class, center))
-            })
+            .map(|&(i, _, _)| input.config.group_of(&input.scene.objects[i]))
             .collect();
         let (i, step, fi) = choices[input.kth_choice_in_groups(self.id(), &groups)?];
         let o = &input.scene.objects[i];
