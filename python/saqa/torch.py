@@ -220,6 +220,8 @@ class _Segments:
     # collate_fn that sends thousands of saqa's storages at once) a send is
     # not marked, so its file stays as torch keeps it.
     MARKS = 4096
+    # Where the counters' own receipts sit in `shared` (after sends and releases).
+    OWN = 2 * CAPACITY
 
     def __init__(self):
         self.pid = os.getpid()
@@ -234,8 +236,8 @@ class _Segments:
         k = self.CAPACITY
         self.shared = torch.zeros(2 * k + 1 + self.MARKS, dtype=torch.int64).share_memory_()
         self.counts = self.shared[: 2 * k].view(2, k)
-        self.own_received = self.shared[2 * k :][:1]
-        self.marks = self.shared[2 * k + 1 :]
+        self.own_received = self.shared[self.OWN :][:1]
+        self.marks = self.shared[self.OWN + 1 :]
         self.own_sent = 0
         self.unreceived: dict[int, torch.UntypedStorage] = {}  # mark -> the storage whose send it marks
         self.made: dict[int, weakref.ref] = {}  # id -> the storages made for batches
@@ -441,7 +443,7 @@ def _rebuild_own(rebuild, args):
     storage = rebuild(*args)
     with _RELEASE_LOCK:
         own = torch.empty(0, dtype=torch.uint8).set_(storage).view(torch.int64)
-        own[2 * _Segments.CAPACITY] += 1
+        own[_Segments.OWN] += 1
     return storage
 
 

@@ -384,6 +384,45 @@ def test_breaking_out_of_epochs_leaves_no_shared_memory_behind_under_the_file_sy
     assert held[1:] == held[:1] * 5 and held[0] < 4096, held
 
 
+FILE_SYSTEM_KILL = """
+import gc, os, signal, sys, time
+import torch
+from torch.utils.data import DataLoader
+import saqa, saqa.torch
+
+if __name__ == "__main__":
+    torch.multiprocessing.set_sharing_strategy("file_system")
+    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=saqa.torch.collate)
+    it = iter(dl)
+    batch = next(it)
+    killed, survivor = [w.pid for w in it._workers]
+    time.sleep(2)  # both workers have batches on their way
+    os.kill(killed, signal.SIGKILL)
+    try:
+        for batch in it:
+            pass
+    except RuntimeError:
+        pass
+    del batch, it
+    gc.collect()
+    print(len([f for f in os.listdir("/dev/shm") if f.startswith(f"torch_{survivor}_")]))
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
+def test_a_killed_worker_leaves_none_of_the_other_workers_shared_memory_behind(tmp_path):
+    """When one worker is SIGKILLed the DataLoader shuts the other down; that
+    one still gives back its unreceived sends under the file_system strategy
+    (the killed one's files stay until the main process exits: nothing can
+    give them back)."""
+    script = tmp_path / "file_system_kill.py"
+    script.write_text(FILE_SYSTEM_KILL)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert p.stdout.strip().splitlines()[-1] == "0", p.stdout + p.stderr
+
+
 @RECYCLING
 def test_a_release_that_runs_inside_another_does_not_deadlock():
     """The garbage collector can free a leased storage while a release is

@@ -17,13 +17,12 @@
 
 use std::collections::{BTreeMap, HashMap};
 
-use nalgebra::{Isometry3, Matrix3, Vector3};
 use rayon::prelude::*;
 
 use crate::generate::{PromptGeometry, QaRecord};
 use crate::nuscenes::{KeyframeOptions, NuScenes};
 use crate::openlane::SubsetIndex;
-use crate::scene::{CameraChannel, DetectionClass};
+use crate::scene::{CameraChannel, CameraView, DetectionClass};
 use crate::tasks::{
     ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, box_slots, format,
     make_pair, task,
@@ -118,15 +117,6 @@ pub struct Baseline {
     sr03: (f64, usize),
     /// Training pairs the statistics come from, per task.
     pub pairs: BTreeMap<TaskId, usize>,
-}
-
-/// Where a camera looks from: its matrix K and its pose.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct CameraGeometry {
-    /// The camera matrix K.
-    pub intrinsic: Matrix3<f64>,
-    /// Ego frame to camera frame.
-    pub camera_from_ego: Isometry3<f64>,
 }
 
 /// Why a record got no blind answer.
@@ -237,7 +227,7 @@ impl Baseline {
     pub fn answer(
         &self,
         record: &QaRecord,
-        camera: Option<&CameraGeometry>,
+        camera: Option<&CameraView>,
         templates: &Templates,
     ) -> Result<String, NoAnswer> {
         let fill = |form: &str, slots: &BTreeMap<&'static str, String>| {
@@ -262,16 +252,8 @@ impl Baseline {
                     (Some(c), Some(p)) => (c, p),
                     _ => return Err(no_camera(record, object.camera)),
                 };
-                let geometry = camera.ok_or_else(|| no_camera(record, Some(channel)))?;
-                let center = ray_point(geometry, pixel, means.distance_m)?;
-                Ok(crate::tasks::sp02_answer(
-                    templates,
-                    channel.name(),
-                    means.class,
-                    center,
-                    means.size_lwh,
-                    means.yaw_deg,
-                ))
+                let camera = camera.ok_or_else(|| no_camera(record, Some(channel)))?;
+                object_answer(&means, camera, pixel, templates)
             }
             Target::LaneObjects { query_points, .. } => {
                 // The most frequent count (the smaller on a tie).
@@ -362,30 +344,23 @@ impl Baseline {
     pub fn grounding_answer(
         &self,
         record: &GroundingRecord,
-        camera: Option<&CameraGeometry>,
+        camera: Option<&CameraView>,
         templates: &Templates,
     ) -> Result<String, NoAnswer> {
         let means = self
             .object_means(TaskId::Sp02)
             .ok_or_else(|| NoAnswer::NoStatistics("SP-02".to_string()))?;
-        let geometry = camera.ok_or_else(|| NoAnswer::NoCamera {
+        let camera = camera.ok_or_else(|| NoAnswer::NoCamera {
             sample: record.sample_token.clone(),
             camera: record.camera.name().to_string(),
         })?;
         let b = record.box_2d;
-        let center = ray_point(
-            geometry,
+        object_answer(
+            &means,
+            camera,
             [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0],
-            means.distance_m,
-        )?;
-        Ok(crate::tasks::sp02_answer(
             templates,
-            record.camera.name(),
-            means.class,
-            center,
-            means.size_lwh,
-            means.yaw_deg,
-        ))
+        )
     }
 }
 
@@ -419,33 +394,20 @@ impl Baseline {
         templates: &Templates,
     ) -> Answers {
         let mut problems = lines.problems.clone();
-        let mut cameras: HashMap<String, Option<Vec<(CameraChannel, CameraGeometry)>>> =
-            HashMap::new();
+        // Each sample's cameras, built once (records of a sample share them).
+        let mut cameras: HashMap<String, Option<Vec<CameraView>>> = HashMap::new();
         let mut geometry = |sample: &str, channel: Option<CameraChannel>| {
             let views = cameras.entry(sample.to_string()).or_insert_with(|| {
                 db.build_keyframe(sample, KeyframeOptions { load_points: false })
                     .ok()
-                    .map(|k| {
-                        k.cameras
-                            .iter()
-                            .map(|c| {
-                                (
-                                    c.channel,
-                                    CameraGeometry {
-                                        intrinsic: c.pinhole.intrinsic,
-                                        camera_from_ego: c.camera_from_ego,
-                                    },
-                                )
-                            })
-                            .collect()
-                    })
+                    .map(|k| k.cameras)
             });
             let channel = channel?;
             views
                 .as_ref()?
                 .iter()
-                .find(|(c, _)| *c == channel)
-                .map(|(_, g)| *g)
+                .find(|c| c.channel == channel)
+                .cloned()
         };
         let mut results: Vec<(String, usize, Result<String, NoAnswer>)> = Vec::new();
         match kind {
@@ -528,19 +490,33 @@ fn prompt_pixel(record: &QaRecord, object: &ObjectTarget) -> Option<[f64; 2]> {
     })
 }
 
+/// The SP-02 sentence of a class's means at the ray through `pixel`.
+fn object_answer(
+    means: &ClassMeans,
+    camera: &CameraView,
+    pixel: [f64; 2],
+    templates: &Templates,
+) -> Result<String, NoAnswer> {
+    let center = ray_point(camera, pixel, means.distance_m)?;
+    Ok(crate::tasks::sp02_answer(
+        templates,
+        camera.channel.name(),
+        means.class,
+        center,
+        means.size_lwh,
+        means.yaw_deg,
+    ))
+}
+
 /// The point on the camera ray through `pixel` whose BEV distance from the
 /// ego origin is `distance` (the far crossing; the camera sits inside that
 /// circle for any distance beyond its mounting).
 pub fn ray_point(
-    camera: &CameraGeometry,
+    camera: &CameraView,
     pixel: [f64; 2],
     distance: f64,
 ) -> Result<[f64; 3], NoAnswer> {
-    let k_inv = camera.intrinsic.try_inverse().ok_or(NoAnswer::NoRayPoint)?;
-    let ray_cam = k_inv * Vector3::new(pixel[0], pixel[1], 1.0);
-    let ego_from_camera = camera.camera_from_ego.inverse();
-    let origin = ego_from_camera.translation.vector;
-    let dir = ego_from_camera.rotation * ray_cam;
+    let (origin, dir) = camera.ray(pixel).ok_or(NoAnswer::NoRayPoint)?;
     let a = dir.x * dir.x + dir.y * dir.y;
     let b = 2.0 * (origin.x * dir.x + origin.y * dir.y);
     let c = origin.x * origin.x + origin.y * origin.y - distance * distance;
@@ -559,7 +535,7 @@ pub fn ray_point(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Translation3, UnitQuaternion};
+    use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion};
 
     fn object(class: DetectionClass, x: f64, y: f64, l: f64, yaw: f64) -> ObjectTarget {
         ObjectTarget {
@@ -602,8 +578,16 @@ mod tests {
         let ego_from_camera_rot = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
         let rot = UnitQuaternion::from_matrix(&ego_from_camera_rot);
         let ego_from_camera = Isometry3::from_parts(Translation3::new(1.0, 0.0, 1.5), rot);
-        let camera = CameraGeometry {
-            intrinsic: k,
+        let camera = CameraView {
+            channel: CameraChannel::Front,
+            pinhole: crate::geometry::Pinhole {
+                intrinsic: k,
+                width_px: 1600,
+                height_px: 900,
+            },
+            image_path: Default::default(),
+            image_file: String::new(),
+            timestamp_us: 0,
             camera_from_ego: ego_from_camera.inverse(),
         };
         // The principal point: straight ahead, at 20 m from the ego origin.

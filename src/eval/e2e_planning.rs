@@ -14,7 +14,7 @@
 
 use serde::Serialize;
 
-use super::planning::{Horizons, PlanningGt, STEPS};
+use super::planning::{Horizons, PlanningGt, STEPS, flags, mean_over};
 use super::raster::Grid;
 
 /// Cells per side of the grids.
@@ -204,18 +204,9 @@ pub fn e2e_steps(
 
 /// Both codes' numbers from the samples' per-step outcomes (means over the samples).
 pub fn aggregate(l2_steps: [f64; STEPS], steps: &[E2eSteps]) -> (VadMetrics, UniadMetrics) {
-    let n = steps.len().max(1) as f64;
-    let rate = |f: &dyn Fn(&E2eSteps) -> [bool; STEPS]| -> [f64; STEPS] {
-        let mut acc = [0.0; STEPS];
-        for s in steps {
-            for (a, b) in acc.iter_mut().zip(f(s)) {
-                *a += f64::from(u8::from(b));
-            }
-        }
-        acc.map(|a| a / n)
-    };
-    let (vad_box, vad_point) = (rate(&|s| s.vad_box), rate(&|s| s.vad_point));
-    let (uniad_box, uniad_point) = (rate(&|s| s.uniad_box), rate(&|s| s.uniad_point));
+    let rate = |f: fn(&E2eSteps) -> [bool; STEPS]| mean_over(steps, |s| flags(f(s)));
+    let (vad_box, vad_point) = (rate(|s| s.vad_box), rate(|s| s.vad_point));
+    let (uniad_box, uniad_point) = (rate(|s| s.uniad_box), rate(|s| s.uniad_point));
     (
         VadMetrics {
             plan_l2: Horizons::mean_up_to(l2_steps),

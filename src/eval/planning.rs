@@ -241,6 +241,22 @@ fn leaves(drivable: &Grid, p: [f64; 2], heading: f64) -> bool {
     false
 }
 
+/// The mean over `items` of the arrays `f` gives (0 for none).
+pub(super) fn mean_over<T, const N: usize>(items: &[T], f: impl Fn(&T) -> [f64; N]) -> [f64; N] {
+    let mut acc = [0.0; N];
+    for item in items {
+        for (a, v) in acc.iter_mut().zip(f(item)) {
+            *a += v;
+        }
+    }
+    acc.map(|a| a / items.len().max(1) as f64)
+}
+
+/// Per-step outcomes as 0 / 1, to average.
+pub(super) fn flags<const N: usize>(b: [bool; N]) -> [f64; N] {
+    b.map(|b| f64::from(u8::from(b)))
+}
+
 /// One sample's scores at 1 / 2 / 3 s, and per waypoint.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampleScore {
@@ -509,31 +525,14 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
     let n = scored.len();
     report.n_valid = n;
     if n > 0 {
-        let mean = |f: &dyn Fn(&SampleScore) -> [f64; 3]| {
-            let mut acc = [0.0; 3];
-            for s in &scored {
-                for (a, v) in acc.iter_mut().zip(f(s)) {
-                    *a += v;
-                }
-            }
-            acc.map(|a| a / n as f64)
-        };
+        let mean = |f: &dyn Fn(&SampleScore) -> [f64; 3]| mean_over(&scored, f);
         report.l2 = Some(Horizons::from(mean(&|s| s.l2)));
         report.collision = Some(Horizons::from(mean(&|s| {
             s.collision.map(|b| f64::from(u8::from(b)))
         })));
-        let flags = |b: [bool; STEPS]| b.map(|b| f64::from(u8::from(b)));
-        let steps_mean = |f: &dyn Fn(&SampleScore) -> [f64; STEPS]| {
-            let mut acc = [0.0; STEPS];
-            for s in &scored {
-                for (a, v) in acc.iter_mut().zip(f(s)) {
-                    *a += v;
-                }
-            }
-            acc.map(|a| a / n as f64)
-        };
-        // Per-sample aggregation first, then the mean over samples: both are
-        // linear, so the order does not change the numbers.
+        let steps_mean = |f: &dyn Fn(&SampleScore) -> [f64; STEPS]| mean_over(&scored, f);
+        // The per-step means over the samples, then aggregated over the
+        // steps (the same as per sample first, up to rounding).
         let l2_steps = steps_mean(&|s| s.l2_steps);
         report.l2_at = Some(Horizons::at(l2_steps));
         let e2e: Vec<_> = scored.iter().map(|s| s.e2e).collect();

@@ -172,7 +172,7 @@ impl GenerateConfig {
 
     /// Draws per sample of task `t`: its own count, else `per_sample`.
     pub fn draws(&self, t: TaskId) -> usize {
-        self.per_task.get(&t).copied().unwrap_or(self.per_sample)
+        crate::tasks::draws_of(self.per_sample, &self.per_task, t)
     }
 
     /// Every rule a run's settings must follow, as one message: tasks (not
@@ -386,14 +386,11 @@ pub fn generate(
             for &(w, h) in &o.blanks {
                 if written_blanks.insert((w, h)) {
                     let name = blind_image_name(w, h);
-                    let blank =
-                        image::RgbImage::from_pixel(w, h, image::Rgb(crate::render::BLIND_GREY));
-                    let bytes = encode_jpeg(&blank, config.jpeg_quality).map_err(|message| {
-                        GenerateError::Image {
+                    let bytes = encode_jpeg(&crate::render::blank_image(w, h), config.jpeg_quality)
+                        .map_err(|message| GenerateError::Image {
                             path: PathBuf::from(&name),
                             message,
-                        }
-                    })?;
+                        })?;
                     let path = images_dir.join(&name);
                     std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
                     summary.images_rendered += 1;
@@ -512,17 +509,9 @@ fn sample_pairs(
             };
             let record_id = format!("{}-{}-{}", id.code(), scene.sample_token, k);
             match render_images(&scene, &pair, &input, &record_id, config)? {
-                Ok((images, rendered)) => {
+                Ok((images, rendered, blanks)) => {
                     out.images.extend(rendered);
-                    if config.blind {
-                        for camera in &scene.cameras {
-                            let size = (camera.pinhole.width_px, camera.pinhole.height_px);
-                            let shared = format!("images/{}", blind_image_name(size.0, size.1));
-                            if images.iter().any(|i| i.path == shared) {
-                                out.blanks.insert(size);
-                            }
-                        }
-                    }
+                    out.blanks.extend(blanks);
                     let record = QaRecord {
                         id: record_id,
                         task: id,
@@ -572,7 +561,9 @@ fn sample_pairs(
     Ok(out)
 }
 
-type Rendered = (Vec<ImageRef>, Vec<(String, Vec<u8>)>);
+/// A pair's six image references, the images rendered for it, and the
+/// camera sizes whose shared blank image it refers to (`blind`).
+type Rendered = (Vec<ImageRef>, Vec<(String, Vec<u8>)>, Vec<(u32, u32)>);
 
 /// The six image references of a pair, rendering the prompted cameras.
 fn render_images(
@@ -584,6 +575,7 @@ fn render_images(
 ) -> Result<Result<Rendered, Skip>, GenerateError> {
     let mut refs = Vec::new();
     let mut files = Vec::new();
+    let mut blanks = Vec::new();
     for camera in &scene.cameras {
         let prompts: Vec<&Prompt> = pair
             .prompts
@@ -593,6 +585,7 @@ fn render_images(
         let dataroot_rel = camera.image_file.clone();
         if prompts.is_empty() && config.blind {
             let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
+            blanks.push((w, h));
             refs.push(ImageRef {
                 camera: camera.channel,
                 path: format!("images/{}", blind_image_name(w, h)),
@@ -625,11 +618,7 @@ fn render_images(
             continue;
         }
         let mut img = if config.blind {
-            image::RgbImage::from_pixel(
-                camera.pinhole.width_px,
-                camera.pinhole.height_px,
-                image::Rgb(crate::render::BLIND_GREY),
-            )
+            crate::render::blank_image(camera.pinhole.width_px, camera.pinhole.height_px)
         } else {
             crate::render::read_camera_image(
                 &camera.image_path,
@@ -659,7 +648,7 @@ fn render_images(
             prompts: geometry,
         });
     }
-    Ok(Ok((refs, files)))
+    Ok(Ok((refs, files, blanks)))
 }
 
 /// The LLaVA conversation layout of a record: one `<image>` line per camera.

@@ -305,11 +305,7 @@ impl SaqaDataset {
 
     /// Draws per sample of task `t`: its own count, else `per_sample`.
     pub fn draws(&self, t: TaskId) -> usize {
-        self.config
-            .per_task
-            .get(&t)
-            .copied()
-            .unwrap_or(self.config.per_sample)
+        crate::tasks::draws_of(self.config.per_sample, &self.config.per_task, t)
     }
 
     fn slots_per_sample(&self) -> usize {
@@ -605,7 +601,7 @@ impl Prepared {
             let (w, h) = source.size;
             camera.rgb = if self.blind {
                 let (w, h) = self.image_size.unwrap_or(source.size);
-                RgbImage::from_pixel(w, h, image::Rgb(BLIND_GREY))
+                crate::render::blank_image(w, h)
             } else {
                 match self.image_size {
                     None => crate::render::read_camera_image(&source.path, w, h),

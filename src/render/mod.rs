@@ -20,6 +20,11 @@ pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
 /// prompts (the loaders' `blind`, `generate --blind`): a dark grey, apart
 /// from the grey [`MASK_RGB`] that SP-04 fills its box with.
 pub const BLIND_GREY: [u8; 3] = [64, 64, 64];
+
+/// A blind camera image: `w` x `h` pixels of [`BLIND_GREY`].
+pub fn blank_image(w: u32, h: u32) -> image::RgbImage {
+    image::RgbImage::from_pixel(w, h, image::Rgb(BLIND_GREY))
+}
 pub use prompts::{PromptGeometry, draw_at_own_size, draw_geometry, draw_prompts, layout_prompts};
 
 use image::RgbImage;

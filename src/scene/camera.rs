@@ -121,6 +121,19 @@ impl CameraView {
         let p = self.camera_from_ego * p_in_ego;
         (p.z > 0.0).then(|| self.pinhole.project(&p))
     }
+
+    /// The inverse of [`CameraView::project`]: the ray through `pixel`, as
+    /// the camera's centre and a direction (depth 1 in the camera frame),
+    /// both in the ego frame; `None` for a singular camera matrix.
+    pub fn ray(&self, pixel: [f64; 2]) -> Option<(Point3<f64>, nalgebra::Vector3<f64>)> {
+        let k_inv = self.pinhole.intrinsic.try_inverse()?;
+        let in_camera = k_inv * nalgebra::Vector3::new(pixel[0], pixel[1], 1.0);
+        let ego_from_camera = self.camera_from_ego.inverse();
+        Some((
+            ego_from_camera * Point3::origin(),
+            ego_from_camera.rotation * in_camera,
+        ))
+    }
 }
 
 #[cfg(test)]

@@ -120,6 +120,11 @@ pub fn check_per_task(tasks: &[TaskId], per_task: &BTreeMap<TaskId, usize>) -> R
     Ok(())
 }
 
+/// Draws per sample of task `t`: its own count in `per_task`, else `per_sample`.
+pub fn draws_of(per_sample: usize, per_task: &BTreeMap<TaskId, usize>, t: TaskId) -> usize {
+    per_task.get(&t).copied().unwrap_or(per_sample)
+}
+
 /// Read `--per-sample`: `N` (every task), `TASK=N,...` (those tasks; the
 /// others 1), or both (`2,SP-02=5`): the count for every task (if given) and
 /// each task's own.
