@@ -20,7 +20,7 @@ from typing import Any, Iterable, Sequence
 from . import _saqa
 from ._saqa import SaqaError
 
-__all__ = ["NuScenes", "SaqaDataset", "SaqaError", "generate", "export", "gallery", "bench", "eval", "__version__"]
+__all__ = ["NuScenes", "SaqaDataset", "SaqaError", "generate", "export", "combine", "sample_key", "sample_id", "gallery", "bench", "eval", "__version__"]
 __version__ = _saqa.__version__
 
 
@@ -40,6 +40,13 @@ def _whole(name: str, value: Any) -> int:
     if value < 0:
         raise SaqaError(f"{name} {value}: expected a whole number >= 0")
     return int(value)
+
+
+def _size(name: str, value: Any) -> int | str | None:
+    """None, a whole number of bytes, or a size string such as "1G" (parsed by the library)."""
+    if value is None or isinstance(value, str):
+        return value
+    return _whole(name, value)
 
 
 def _fraction(name: str, value: Any) -> float | None:
@@ -279,10 +286,13 @@ def generate(
     sp01_yes: float | None = None,
     per_task: dict[str, int] | None = None,
     balance_targets: str = "candidates",
+    shard_size: int | str | None = None,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
 
-    `format`: "jsonl", "llava", "sharegpt" (LLaMA-Factory), "internvl" or "qwen".
+    `format`: "jsonl", "llava", "sharegpt" (LLaMA-Factory), "internvl" or "qwen"; or the
+    shard formats "webdataset" and "parquet", whose shards hold the images (at most
+    `shard_size` each: a byte count or a string such as "1G"; None: 1G).
     `image_root`: None (trainer image paths relative to `out`; llava keeps qa.jsonl's own
     paths), "absolute", or a folder."""
     if db is None:
@@ -304,6 +314,7 @@ def generate(
         _fraction("sp01_yes", sp01_yes),
         _per_task(per_task),
         str(balance_targets),
+        _size("shard_size", shard_size),
     )
 
 
@@ -311,13 +322,22 @@ from . import bench, eval  # noqa: E402  (they use the names above)
 
 
 def export(
-    qa, format: str, out, dataroot=None, image_root=None, force: bool = False, allow_unresolved: bool = False
+    qa,
+    format: str,
+    out,
+    dataroot=None,
+    image_root=None,
+    force: bool = False,
+    allow_unresolved: bool = False,
+    shard_size: int | str | None = None,
 ) -> dict:
     """`saqa export`: the run `qa` (a qa.jsonl) in a trainer's layout ("llava",
-    "sharegpt", "internvl" or "qwen") in the folder `out`; `dataroot` is the
-    dataroot the run read (None: the bundled example data). Image paths that
-    do not resolve to their file from the image root are an error unless
-    `allow_unresolved`. Returns {"records": n, "files": [...], "unresolved": n}."""
+    "sharegpt", "internvl" or "qwen"), or packed with its images into shards
+    ("webdataset", "parquet"; at most `shard_size` each, None: 1G), in the folder
+    `out`; `dataroot` is the dataroot the run read (None: the bundled example
+    data). Image paths that do not resolve to their file from the image root
+    are an error unless `allow_unresolved`. Returns {"records": n, "files":
+    [...], "unresolved": n}."""
     return _saqa.export(
         os.fspath(qa),
         format,
@@ -326,7 +346,31 @@ def export(
         None if image_root is None else os.fspath(image_root),
         force,
         allow_unresolved,
+        _size("shard_size", shard_size),
     )
+
+
+def combine(parts: Sequence[Any], out, force: bool = False) -> dict:
+    """`saqa combine`: the outputs of one run's scene shards (`generate(...,
+    shard=(k, n))` for k = 0 .. n-1, given in that order) made into the run's
+    output in the folder `out`: qa.jsonl concatenated (the unsharded run's
+    bytes), summary.json added up, the images or shards hard-linked (copied
+    across file systems) with one saqa-index.json. Returns {"parts",
+    "records", "format", "files", "copied", "summary"}."""
+    if isinstance(parts, (str, bytes, os.PathLike)):
+        raise SaqaError("parts: expected a list of the parts' folders, not one path")
+    return _saqa.combine([os.fspath(p) for p in parts], os.fspath(out), force)
+
+
+def sample_key(id: str) -> str:
+    """A record's id as its WebDataset sample's key (`__key__`): letters,
+    digits, "-" and "_" kept, every other byte as %XX."""
+    return _saqa.sample_key(str(id))
+
+
+def sample_id(key: str) -> str | None:
+    """The record id a WebDataset sample's key was made from; None for a key no id gives."""
+    return _saqa.sample_id(str(key))
 
 
 def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int = 0, force: bool = False) -> dict:

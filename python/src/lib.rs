@@ -808,7 +808,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates"))]
+#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates", shard_size=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -828,8 +828,12 @@ fn generate<'py>(
     sp01_yes: Option<f64>,
     per_task: Option<BTreeMap<String, usize>>,
     balance_targets: &str,
+    shard_size: Option<ShardSize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
+    if let Some(s) = shard_size {
+        config.shard_bytes = s.bytes()?;
+    }
     config.format = parse_format(format)?;
     config.image_root = parse_image_root(image_root)?;
     config.shard = saqa::source::Shard::new(shard.0, shard.1).map_err(SaqaError::new_err)?;
@@ -860,6 +864,24 @@ fn generate<'py>(
     report(py, r)
 }
 
+/// A shard size: a byte count, or a string such as "1G" or "64MiB".
+#[derive(FromPyObject)]
+enum ShardSize {
+    Bytes(u64),
+    Text(String),
+}
+
+impl ShardSize {
+    fn bytes(self) -> PyResult<u64> {
+        match self {
+            ShardSize::Bytes(n) => Ok(n),
+            ShardSize::Text(s) => {
+                saqa::generate::shards::parse_size(&s).map_err(SaqaError::new_err)
+            }
+        }
+    }
+}
+
 fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
     format.parse().map_err(SaqaError::new_err)
 }
@@ -872,7 +894,7 @@ fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generat
 
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
 #[pyfunction]
-#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false))]
+#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false, shard_size=None))]
 #[allow(clippy::too_many_arguments)]
 fn export<'py>(
     py: Python<'py>,
@@ -883,11 +905,22 @@ fn export<'py>(
     image_root: Option<String>,
     force: bool,
     allow_unresolved: bool,
+    shard_size: Option<ShardSize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let format = parse_format(format)?;
     let image_root = parse_image_root(image_root)?;
     let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
+    let size = match shard_size {
+        Some(s) => s.bytes()?,
+        None => saqa::generate::shards::DEFAULT_SHARD_BYTES,
+    };
     let r = native(py, || {
+        if format.is_shards() {
+            return saqa::generate::shards::export_shards(
+                &qa, &dataroot, format, &out, force, size,
+            )
+            .map_err(|e| message(&e));
+        }
         saqa::generate::trainer::export(
             &qa,
             &dataroot,
@@ -900,6 +933,33 @@ fn export<'py>(
         .map_err(|e| message(&e))
     })?;
     report(py, r)
+}
+
+/// `saqa combine`: the outputs of a run's scene shards as the run's output; returns what was written.
+#[pyfunction]
+#[pyo3(signature = (parts, out, force=false))]
+fn combine<'py>(
+    py: Python<'py>,
+    parts: Vec<PathBuf>,
+    out: PathBuf,
+    force: bool,
+) -> PyResult<Bound<'py, PyAny>> {
+    let r = native(py, || {
+        saqa::generate::combine::combine(&parts, &out, force).map_err(|e| message(&e))
+    })?;
+    report(py, r)
+}
+
+/// A record's id as the tar-safe key of its WebDataset sample.
+#[pyfunction]
+fn sample_key(id: &str) -> String {
+    saqa::generate::shards::sample_key(id)
+}
+
+/// The record id of a WebDataset sample's key; None for a key no id gives.
+#[pyfunction]
+fn sample_id(key: &str) -> Option<String> {
+    saqa::generate::shards::sample_id(key)
 }
 
 /// `saqa gallery`: a static HTML page of a run; returns what it holds.
@@ -944,6 +1004,9 @@ fn _saqa(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench_planning, m)?)?;
     m.add_function(wrap_pyfunction!(generate, m)?)?;
     m.add_function(wrap_pyfunction!(export, m)?)?;
+    m.add_function(wrap_pyfunction!(combine, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_key, m)?)?;
+    m.add_function(wrap_pyfunction!(sample_id, m)?)?;
     m.add_function(wrap_pyfunction!(gallery, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -11,7 +11,9 @@
 //! depend only on (seed, sample, task, k), so the shards' `qa.jsonl` files
 //! concatenated in shard order are exactly the unsharded run's.
 
+pub mod combine;
 mod record;
+pub mod shards;
 pub mod stats;
 pub mod trainer;
 
@@ -22,7 +24,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::nuscenes::{KeyframeOptions, NuScenes, SceneError};
 use crate::openlane::{OpenLaneError, SubsetIndex};
@@ -45,16 +47,25 @@ pub enum Format {
     Internvl,
     /// And `qwen.json` (Qwen-VL's fine-tuning annotation list).
     Qwen,
+    /// And WebDataset tar shards with `saqa-index.json`, holding the images
+    /// instead of `images/` (see [`shards`]).
+    Webdataset,
+    /// And Parquet shards under `data/` with `saqa-index.json` and
+    /// `dataset_info.json`, holding the images instead of `images/` (cargo
+    /// feature `parquet`; see [`shards`]).
+    Parquet,
 }
 
 impl Format {
     /// Every layout, in `--format` order.
-    pub const ALL: [Format; 5] = [
+    pub const ALL: [Format; 7] = [
         Format::Jsonl,
         Format::Llava,
         Format::Sharegpt,
         Format::Internvl,
         Format::Qwen,
+        Format::Webdataset,
+        Format::Parquet,
     ];
 
     /// The `--format` name: jsonl, llava, sharegpt, internvl, qwen.
@@ -65,11 +76,36 @@ impl Format {
             Format::Sharegpt => "sharegpt",
             Format::Internvl => "internvl",
             Format::Qwen => "qwen",
+            Format::Webdataset => "webdataset",
+            Format::Parquet => "parquet",
         }
     }
 
+    /// Whether this is a shard format (the images go into the shards, not `images/`).
+    pub fn is_shards(self) -> bool {
+        matches!(self, Format::Webdataset | Format::Parquet)
+    }
+
+    /// Why this build cannot write the format, if it cannot (Parquet without
+    /// the `parquet` feature).
+    pub fn unavailable(self) -> Option<String> {
+        (self == Format::Parquet && !cfg!(feature = "parquet")).then(|| {
+            "format parquet: this saqa was built without Parquet (cargo feature `parquet`; \
+             the Python wheel has it)"
+                .to_string()
+        })
+    }
+
     /// Every layout's name, in `--format` order.
-    pub const NAMES: [&'static str; 5] = ["jsonl", "llava", "sharegpt", "internvl", "qwen"];
+    pub const NAMES: [&'static str; 7] = [
+        "jsonl",
+        "llava",
+        "sharegpt",
+        "internvl",
+        "qwen",
+        "webdataset",
+        "parquet",
+    ];
 
     /// The layout named `name` (see [`Format::name`]).
     pub fn from_name(name: &str) -> Option<Format> {
@@ -130,6 +166,9 @@ pub struct GenerateConfig {
     /// `images/blind_<W>x<H>.jpg` per camera size; the records are the ones
     /// the same seed gives with the sensors on. Needs `images`.
     pub blind: bool,
+    /// The size a shard may reach, in bytes (shard formats only): a shard
+    /// is closed before a sample that would take it past this.
+    pub shard_bytes: u64,
 }
 
 /// The shared blank image of a `blind` run for cameras of `w` x `h` pixels, under `images/`.
@@ -167,6 +206,7 @@ impl GenerateConfig {
             image_root: None,
             allow_unresolved: false,
             blind: false,
+            shard_bytes: shards::DEFAULT_SHARD_BYTES,
         }
     }
 
@@ -189,6 +229,23 @@ impl GenerateConfig {
             return Err(format!(
                 "JPEG quality {}: expected 1 to 100",
                 self.jpeg_quality
+            ));
+        }
+        if let Some(why) = self.format.unavailable() {
+            return Err(why);
+        }
+        if self.format.is_shards() && self.image_root.is_some() {
+            return Err(format!(
+                "image root: format {} holds the images in its shards, so there are no image \
+                 paths to root",
+                self.format.name()
+            ));
+        }
+        if self.shard_bytes < shards::MIN_SHARD_BYTES {
+            return Err(format!(
+                "shard size {} bytes: expected at least {} (64 KiB)",
+                self.shard_bytes,
+                shards::MIN_SHARD_BYTES
             ));
         }
         if self.chunk == 0 {
@@ -273,7 +330,7 @@ pub use crate::output::write_atomic;
 use crate::output::{AtomicFile, FolderKind, OutputFolder};
 
 /// Pairs made and skipped for one task.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TaskCounts {
     /// Pairs made (records written).
     pub made: usize,
@@ -281,8 +338,8 @@ pub struct TaskCounts {
     pub skipped: BTreeMap<Skip, usize>,
 }
 
-/// What a run made.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize)]
+/// What a run made (`summary.json`).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Summary {
     /// Scenes of the (sharded) split found in the tables.
     pub scenes: usize,
@@ -297,22 +354,55 @@ pub struct Summary {
     pub samples_without_lanes: usize,
     /// Records written to `qa.jsonl`.
     pub records: usize,
-    /// Images rendered (JPEGs written under `images/`).
+    /// Images rendered (JPEGs written under `images/`, or into the shards of a shard format).
     pub images_rendered: usize,
     /// Made and skipped counts of each task asked for.
     pub per_task: BTreeMap<TaskId, TaskCounts>,
 }
 
+impl Summary {
+    /// Add the counts of `other` (another part of the same run) to these.
+    pub fn add(&mut self, other: &Summary) {
+        self.scenes += other.scenes;
+        self.scenes_not_in_tables += other.scenes_not_in_tables;
+        self.scenes_without_samples += other.scenes_without_samples;
+        self.samples += other.samples;
+        self.samples_without_lanes += other.samples_without_lanes;
+        self.records += other.records;
+        self.images_rendered += other.images_rendered;
+        for (t, c) in &other.per_task {
+            let mine = self.per_task.entry(*t).or_default();
+            mine.made += c.made;
+            for (skip, n) in &c.skipped {
+                *mine.skipped.entry(*skip).or_default() += n;
+            }
+        }
+    }
+}
+
+/// One record as the writer writes it, serialised in the worker so that the
+/// writer only writes bytes.
+struct RecordOutput {
+    task: TaskId,
+    /// Its `qa.jsonl` line.
+    line: Vec<u8>,
+    /// Its trainer layout's item, if the format has one.
+    item: Option<Vec<u8>>,
+    /// It and its images' bytes, for a shard format.
+    shard: Option<shards::ShardSample>,
+}
+
 struct SampleOutput {
-    /// Each record's task, its `qa.jsonl` line and (for `--format llava`) its LLaVA item,
-    /// serialised in the worker so that the writer only writes bytes.
-    records: Vec<(TaskId, Vec<u8>, Option<Vec<u8>>)>,
+    records: Vec<RecordOutput>,
     /// For a trainer layout: each written image path's (path, where the file
     /// system takes it from the layout's root), checked once the images are written.
     paths_to_check: Vec<(String, PathBuf)>,
     /// Skipped draws: task, reason, how many.
     skips: Vec<(TaskId, Skip, usize)>,
+    /// Rendered images to write under `images/` (none for a shard format).
     images: Vec<(String, Vec<u8>)>,
+    /// Images rendered (written under `images/` or packed into shards).
+    rendered: usize,
     /// Camera sizes whose shared blank image the records refer to (`blind`).
     blanks: std::collections::BTreeSet<(u32, u32)>,
     has_lanes: bool,
@@ -350,7 +440,8 @@ pub fn generate(
     let folder = OutputFolder::begin(&config.out, FolderKind::Generated, config.force)?;
     let out = folder.path();
     let images_dir = out.join("images");
-    if config.images {
+    let loose_images = config.images && !config.format.is_shards();
+    if loose_images {
         std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
     }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
@@ -365,6 +456,7 @@ pub fn generate(
         Some((name, lines)) => Some(trainer::TrainerFile::create(&out.join(name), lines)?),
         None => None,
     };
+    let mut shard_writer = shards::ShardWriter::create(out, config.format, config.shard_bytes)?;
 
     // Records of a chunk are held until written: fewer samples a chunk when
     // each gives more draws keeps memory flat.
@@ -385,6 +477,11 @@ pub fn generate(
         for o in outputs {
             for &(w, h) in &o.blanks {
                 if written_blanks.insert((w, h)) {
+                    summary.images_rendered += 1;
+                    if !loose_images {
+                        // A shard sample holds its own copy of the blank image.
+                        continue;
+                    }
                     let name = blind_image_name(w, h);
                     let bytes = encode_jpeg(&crate::render::blank_image(w, h), config.jpeg_quality)
                         .map_err(|message| GenerateError::Image {
@@ -393,14 +490,13 @@ pub fn generate(
                         })?;
                     let path = images_dir.join(&name);
                     std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
-                    summary.images_rendered += 1;
                 }
             }
             for (name, bytes) in &o.images {
                 let path = images_dir.join(name);
                 std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
             }
-            summary.images_rendered += o.images.len();
+            summary.images_rendered += o.rendered;
             if wants_lanes && !o.has_lanes {
                 summary.samples_without_lanes += 1;
             }
@@ -422,12 +518,15 @@ pub fn generate(
                     physical: physical.clone(),
                 });
             }
-            for (task, line, item) in o.records {
-                summary.per_task.entry(task).or_default().made += 1;
+            for r in o.records {
+                summary.per_task.entry(r.task).or_default().made += 1;
                 summary.records += 1;
-                qa.write(&line)?;
-                if let (Some(f), Some(item)) = (&mut trainer_file, item) {
+                qa.write(&r.line)?;
+                if let (Some(f), Some(item)) = (&mut trainer_file, r.item) {
                     f.write(&item)?;
+                }
+                if let (Some(w), Some(sample)) = (&mut shard_writer, r.shard) {
+                    w.write(&sample)?;
                 }
             }
         }
@@ -436,6 +535,12 @@ pub fn generate(
     }
     if let Some(f) = trainer_file {
         f.commit()?;
+    }
+    if let Some(w) = shard_writer {
+        let value = serde_json::to_value(&summary)
+            .map_err(|e| io_err(&out.join(shards::INDEX_FILE), e.into()))?;
+        let shard = format!("{}/{}", config.shard.index, config.shard.count);
+        w.finish(Some(value), Some(shard))?;
     }
     if let Some((name, value)) =
         trainer::registration(config.format, &config.out, &paths, summary.records)
@@ -483,9 +588,12 @@ fn sample_pairs(
         paths_to_check: Vec::new(),
         skips: Vec::new(),
         images: Vec::new(),
+        rendered: 0,
         blanks: Default::default(),
         has_lanes: !scene.lanes.is_empty(),
     };
+    // A shard sample's image bytes, read or encoded once per sample.
+    let mut shard_files = ShardFiles::default();
     for &id in &config.tasks {
         for k in 0..config.draws(id) {
             let input = TaskInput {
@@ -510,7 +618,7 @@ fn sample_pairs(
             let record_id = format!("{}-{}-{}", id.code(), scene.sample_token, k);
             match render_images(&scene, &pair, &input, &record_id, config)? {
                 Ok((images, rendered, blanks)) => {
-                    out.images.extend(rendered);
+                    out.rendered += rendered.len();
                     out.blanks.extend(blanks);
                     let record = QaRecord {
                         id: record_id,
@@ -552,13 +660,84 @@ fn sample_pairs(
                             out.paths_to_check.push((written, physical));
                         }
                     }
-                    out.records.push((id, line, item));
+                    let shard = if config.format.is_shards() {
+                        let images = shard_files.images(&scene, &record, rendered, config)?;
+                        Some(shards::ShardSample { record, images })
+                    } else {
+                        out.images.extend(rendered);
+                        None
+                    };
+                    out.records.push(RecordOutput {
+                        task: id,
+                        line,
+                        item,
+                        shard,
+                    });
                 }
                 Err(skip) => out.skips.push((id, skip, 1)),
             }
         }
     }
     Ok(out)
+}
+
+/// The bytes of a sample's images for its shard samples: originals read and
+/// blank images encoded once per sample, by path.
+#[derive(Default)]
+struct ShardFiles {
+    seen: std::collections::HashMap<(bool, String), std::sync::Arc<[u8]>>,
+}
+
+impl ShardFiles {
+    /// The bytes of each of `record`'s images, taking the rendered ones from `rendered`.
+    fn images(
+        &mut self,
+        scene: &Keyframe,
+        record: &QaRecord,
+        rendered: Vec<(String, Vec<u8>)>,
+        config: &GenerateConfig,
+    ) -> Result<Vec<std::sync::Arc<[u8]>>, GenerateError> {
+        let mut rendered: BTreeMap<String, Vec<u8>> = rendered
+            .into_iter()
+            .map(|(name, bytes)| (format!("images/{name}"), bytes))
+            .collect();
+        let mut out = Vec::with_capacity(record.images.len());
+        for img in &record.images {
+            if let Some(bytes) = rendered.remove(&img.path) {
+                out.push(std::sync::Arc::from(bytes));
+                continue;
+            }
+            let key = (img.rendered, img.path.clone());
+            if let Some(bytes) = self.seen.get(&key) {
+                out.push(bytes.clone());
+                continue;
+            }
+            let camera = scene
+                .cameras
+                .iter()
+                .find(|c| c.channel == img.camera)
+                .expect("a record's cameras are its scene's");
+            let bytes = if img.rendered {
+                // The only rendered image not made for this record: the blank one.
+                let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
+                encode_jpeg(&crate::render::blank_image(w, h), config.jpeg_quality).map_err(
+                    |message| GenerateError::Image {
+                        path: PathBuf::from(blind_image_name(w, h)),
+                        message,
+                    },
+                )?
+            } else {
+                std::fs::read(&camera.image_path).map_err(|e| GenerateError::Image {
+                    path: camera.image_path.clone(),
+                    message: e.to_string(),
+                })?
+            };
+            let bytes: std::sync::Arc<[u8]> = bytes.into();
+            self.seen.insert(key, bytes.clone());
+            out.push(bytes);
+        }
+        Ok(out)
+    }
 }
 
 /// A pair's six image references, the images rendered for it, and the

@@ -198,16 +198,19 @@ pub fn item(
     let images = || paths.written(format, r);
     let tags = |sep: &str| format!("<image>{sep}").repeat(r.images.len());
     Some(match format {
-        Format::Jsonl => return None,
+        Format::Jsonl | Format::Webdataset | Format::Parquet => return None,
         Format::Llava if paths.keep_llava_paths => super::llava_item(r),
         Format::Llava => super::llava_item_with(r, &images()),
-        Format::Sharegpt => json!({
-            "messages": [
-                {"role": "user", "content": format!("{}{}", tags(""), r.question)},
-                {"role": "assistant", "content": r.answer},
-            ],
-            "images": images(),
-        }),
+        Format::Sharegpt => {
+            let [(user, question), (assistant, answer)] = sharegpt_messages(r);
+            json!({
+                "messages": [
+                    {"role": user, "content": question},
+                    {"role": assistant, "content": answer},
+                ],
+                "images": images(),
+            })
+        }
         Format::Internvl => json!({
             "id": r.id,
             "image": images(),
@@ -233,7 +236,7 @@ pub fn item(
 pub fn records_file(format: super::Format) -> Option<(&'static str, bool)> {
     use super::Format;
     match format {
-        Format::Jsonl => None,
+        Format::Jsonl | Format::Webdataset | Format::Parquet => None,
         Format::Llava => Some(("llava.json", false)),
         Format::Sharegpt => Some(("sharegpt.json", false)),
         Format::Internvl => Some(("internvl.jsonl", true)),
@@ -283,6 +286,33 @@ impl TrainerFile {
     }
 }
 
+/// LLaMA-Factory's ShareGPT messages of a record, as (role, content): the
+/// user turn (one `<image>` tag per image, then the question) and the
+/// assistant's (the answer).
+pub fn sharegpt_messages(r: &QaRecord) -> [(&'static str, String); 2] {
+    [
+        (
+            "user",
+            format!("{}{}", "<image>".repeat(r.images.len()), r.question),
+        ),
+        ("assistant", r.answer.clone()),
+    ]
+}
+
+/// LLaMA-Factory's `dataset_info.json` entry for records with ShareGPT
+/// `messages` and `images` columns in `file_name` (a file or a folder).
+pub fn sharegpt_registration(file_name: &str) -> Value {
+    json!({ DATASET_NAME: {
+        "file_name": file_name,
+        "formatting": "sharegpt",
+        "columns": {"messages": "messages", "images": "images"},
+        "tags": {
+            "role_tag": "role", "content_tag": "content",
+            "user_tag": "user", "assistant_tag": "assistant",
+        },
+    }})
+}
+
 /// The name the trainer registrations use for the dataset.
 pub const DATASET_NAME: &str = "saqa";
 
@@ -298,16 +328,8 @@ pub fn registration(
     use super::Format;
     Ok(match format {
         Format::Sharegpt => Some((
-            "dataset_info.json",
-            json!({ DATASET_NAME: {
-                "file_name": "sharegpt.json",
-                "formatting": "sharegpt",
-                "columns": {"messages": "messages", "images": "images"},
-                "tags": {
-                    "role_tag": "role", "content_tag": "content",
-                    "user_tag": "user", "assistant_tag": "assistant",
-                },
-            }}),
+            super::shards::REGISTRATION_FILE,
+            sharegpt_registration("sharegpt.json"),
         )),
         Format::Internvl => Some((
             "internvl_meta.json",
@@ -319,7 +341,7 @@ pub fn registration(
                 "length": records,
             }}),
         )),
-        Format::Jsonl | Format::Llava | Format::Qwen => None,
+        Format::Jsonl | Format::Llava | Format::Qwen | Format::Webdataset | Format::Parquet => None,
     })
 }
 
@@ -372,8 +394,13 @@ pub enum ExportError {
         first: String,
     },
     /// `jsonl` is not a trainer layout.
-    #[error("format jsonl is qa.jsonl itself: pick llava, sharegpt, internvl or qwen")]
+    #[error(
+        "format jsonl is qa.jsonl itself: pick llava, sharegpt, internvl, qwen, webdataset or parquet"
+    )]
     NotATrainerFormat,
+    /// The settings cannot be used (a shard size too small, a format this build lacks).
+    #[error("{0}")]
+    Settings(String),
     /// The output folder.
     #[error(transparent)]
     Output(#[from] crate::output::FolderError),
@@ -425,6 +452,10 @@ pub fn export(
     force: bool,
     allow_unresolved: bool,
 ) -> Result<ExportSummary, ExportError> {
+    if format.is_shards() {
+        let size = super::shards::DEFAULT_SHARD_BYTES;
+        return super::shards::export_shards(qa, dataroot, format, out, force, size);
+    }
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);
     };

@@ -38,7 +38,7 @@ use std::collections::BTreeMap;
 
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use registry::{TaskId, registry, task};
 pub use sr01_lane_objects::describe as describe_object;
@@ -296,7 +296,7 @@ pub struct TemplateSpec {
 }
 
 /// Why a pair could not be made (counted and reported, never silent).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Skip {
     /// No lane centerlines for the sample (no OpenLane-V2 frame).

@@ -10,9 +10,13 @@ use saqa::generate::{Format, ImageRoot};
 pub struct Args {
     /// The run's qa.jsonl (rendered image paths are relative to its folder).
     qa: PathBuf,
-    /// The layout: llava, sharegpt (LLaMA-Factory), internvl or qwen.
+    /// The layout: llava, sharegpt (LLaMA-Factory), internvl or qwen; or
+    /// shards holding the images: webdataset or parquet.
     #[arg(long, value_parser = crate::named::<Format>(&Format::NAMES))]
     format: Format,
+    /// The size a shard may reach (webdataset, parquet): 1G, 500M, 64MiB, ...
+    #[arg(long, default_value = "1G", value_parser = saqa::generate::shards::parse_size)]
+    shard_size: u64,
     /// Output folder for the layout's files, replaced as a whole (as
     /// `generate --out`); it must not hold the run or the dataroot.
     #[arg(long)]
@@ -40,15 +44,26 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .dataroot
         .clone()
         .unwrap_or_else(saqa::source::bundled_dataroot);
-    let summary = export(
-        &args.qa,
-        &dataroot,
-        args.format,
-        &args.out,
-        args.image_root.as_ref(),
-        args.force,
-        args.allow_unresolved,
-    )
+    let summary = if args.format.is_shards() {
+        saqa::generate::shards::export_shards(
+            &args.qa,
+            &dataroot,
+            args.format,
+            &args.out,
+            args.force,
+            args.shard_size,
+        )
+    } else {
+        export(
+            &args.qa,
+            &dataroot,
+            args.format,
+            &args.out,
+            args.image_root.as_ref(),
+            args.force,
+            args.allow_unresolved,
+        )
+    }
     .map_err(|e| match &e {
         ExportError::Output(f) => super::force_advice(f).unwrap_or(e.into()),
         _ => e.into(),

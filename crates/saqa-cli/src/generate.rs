@@ -46,8 +46,13 @@ pub struct Args {
     /// Also write the records in a trainer's layout: llava (llava.json),
     /// sharegpt (LLaMA-Factory: sharegpt.json + dataset_info.json), internvl
     /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json).
+    /// or streaming shards holding the images: webdataset (saqa-NNNNNN.tar)
+    /// or parquet (data/saqa-NNNNNN.parquet); both with saqa-index.json.
     #[arg(long, default_value = "jsonl", value_parser = crate::named::<Format>(&Format::NAMES))]
     format: Format,
+    /// The size a shard may reach (webdataset, parquet): 1G, 500M, 64MiB, ...
+    #[arg(long, default_value = "1G", value_parser = saqa::generate::shards::parse_size)]
+    shard_size: u64,
     /// Where the trainer layouts' image paths are rooted: OUT (the default;
     /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
@@ -121,6 +126,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.image_root = args.image_root.clone();
     config.allow_unresolved = args.allow_unresolved;
     config.blind = args.blind;
+    config.shard_bytes = args.shard_size;
     config.check().map_err(anyhow::Error::msg)?;
     let mut options = args.dataset.open_options();
     options.version = Some(ds.version.clone());

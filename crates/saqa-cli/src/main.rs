@@ -6,6 +6,7 @@
 #![allow(rustdoc::invalid_html_tags)]
 
 mod bench;
+mod combine;
 mod dataset;
 mod eval;
 mod export;
@@ -41,8 +42,11 @@ enum Command {
     Eval(eval::Which),
     /// Generate the SA-QA pairs of a split (qa.jsonl, rendered images).
     Generate(generate::Args),
-    /// Write a generated qa.jsonl in a trainer's layout (LLaVA, LLaMA-Factory, InternVL, Qwen-VL).
+    /// Write a generated qa.jsonl in a trainer's layout (LLaVA, LLaMA-Factory, InternVL, Qwen-VL)
+    /// or as shards (WebDataset, Parquet).
     Export(export::Args),
+    /// Make the outputs of a run's scene shards (generate --shard K/N) into the run's output.
+    Combine(combine::Args),
     /// A static HTML page to browse a run: stats, and per task pairs with their pictures.
     Gallery(gallery::Args),
     /// Draw one pair (its camera images beside a bird's-eye view of the answer) as a PNG.
@@ -64,6 +68,7 @@ fn run() -> anyhow::Result<()> {
         Command::Eval(w) => eval::run(w),
         Command::Generate(args) => generate::run(args),
         Command::Export(args) => export::run(args),
+        Command::Combine(args) => combine::run(args),
         Command::Gallery(args) => gallery::run(args),
         Command::Inspect(args) => inspect::run(args),
         Command::Show(args) => show::run(args),

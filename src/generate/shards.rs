@@ -1,0 +1,597 @@
+//! Streaming shards: the records and the images the model sees, packed into
+//! a few large files instead of a folder of small ones.
+//!
+//! - `webdataset`: POSIX tar files `saqa-000000.tar`, `saqa-000001.tar`, ...
+//!   Each sample (one record) is a run of members under one key (the
+//!   record's id made tar-safe by [`sample_key`]): `KEY.json`, the record as
+//!   `qa.jsonl` has it with each image path replaced by its member's name,
+//!   then `KEY.<CAMERA>.jpg` for the six cameras in the record's order, the
+//!   same bytes `generate` writes (rendered prompts) or reads (originals).
+//!   Headers are fixed (mode 0644, owner 0, time 0), so the same run gives
+//!   the same bytes.
+//! - `parquet` (cargo feature `parquet`): files `data/saqa-000000.parquet`,
+//!   ... with one row per record (see [`parquet`](self#parquet)).
+//!
+//! A shard is closed before a sample that would take it past the shard size
+//! (a sample is never split), so every shard but a lone oversized sample's
+//! stays within it. `saqa-index.json` lists the shards with their sample
+//! counts and the run's summary, so a reader on many nodes knows the counts
+//! without opening a shard.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+
+use super::record::QaRecord;
+use crate::output::{AtomicFile, OutputError};
+
+/// The shard size unless asked otherwise: about 1 GB.
+pub const DEFAULT_SHARD_BYTES: u64 = 1_000_000_000;
+
+/// The smallest shard size accepted (a tar's own end takes 1 KiB).
+pub const MIN_SHARD_BYTES: u64 = 64 * 1024;
+
+/// The index written beside the shards.
+pub const INDEX_FILE: &str = "saqa-index.json";
+
+/// LLaMA-Factory's registration of a `parquet` run (as for `sharegpt`).
+pub const REGISTRATION_FILE: &str = "dataset_info.json";
+
+#[cfg(feature = "parquet")]
+mod parquet;
+
+/// A byte count as `--shard-size` takes it: digits, then optionally `K`,
+/// `M`, `G` or `T` (powers of 1000; `B` may follow) or `KiB`, `MiB`, `GiB`,
+/// `TiB` (powers of 1024), in either case: `1G`, `500MB`, `64KiB`, `1000000`.
+pub fn parse_size(s: &str) -> Result<u64, String> {
+    let t = s.trim();
+    let digits = t.bytes().take_while(u8::is_ascii_digit).count();
+    let bad = || format!("size {s:?}: expected a byte count such as 1G, 500M, 64KiB or 1000000");
+    let n: u64 = t[..digits].parse().map_err(|_| bad())?;
+    let unit = t[digits..].trim().to_ascii_lowercase();
+    let scale: u64 = match unit.as_str() {
+        "" | "b" => 1,
+        "k" | "kb" => 1_000,
+        "m" | "mb" => 1_000_000,
+        "g" | "gb" => 1_000_000_000,
+        "t" | "tb" => 1_000_000_000_000,
+        "kib" => 1 << 10,
+        "mib" => 1 << 20,
+        "gib" => 1 << 30,
+        "tib" => 1 << 40,
+        _ => return Err(bad()),
+    };
+    n.checked_mul(scale)
+        .ok_or_else(|| format!("size {s:?}: over the largest byte count ({})", u64::MAX))
+}
+
+/// A record and its six images' bytes, in the record's image order.
+#[derive(Debug, Clone)]
+pub struct ShardSample {
+    /// The record as `qa.jsonl` has it.
+    pub record: QaRecord,
+    /// The bytes of each of `record.images`.
+    pub images: Vec<Arc<[u8]>>,
+}
+
+/// One shard file of a run.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ShardEntry {
+    /// Its path, relative to the output folder.
+    pub file: String,
+    /// Samples (records) it holds.
+    pub samples: usize,
+    /// Its size in bytes.
+    pub bytes: u64,
+}
+
+/// `saqa-index.json`: what a reader needs to plan without opening a shard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ShardIndex {
+    /// `webdataset` or `parquet`.
+    pub format: String,
+    /// Samples in all shards.
+    pub samples: usize,
+    /// The shards, in order: read in this order they give the records in `qa.jsonl`'s order.
+    pub shards: Vec<ShardEntry>,
+    /// The part of the split's scenes the run covered (`K/N` of `--shard`), when `generate` wrote it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scene_shard: Option<String>,
+    /// The run's summary, when `generate` wrote it (as `summary.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub summary: Option<serde_json::Value>,
+}
+
+/// A record's id made into a tar-safe WebDataset key: ASCII letters, digits,
+/// `-` and `_` are kept, every other byte becomes `%XX` (upper-case hex).
+/// WebDataset splits a member name at its first `.` into key and field, so a
+/// key holds no `.` (nor `/`); [`sample_id`] gives the id back.
+pub fn sample_key(id: &str) -> String {
+    let mut key = String::with_capacity(id.len());
+    for b in id.bytes() {
+        if b.is_ascii_alphanumeric() || b == b'-' || b == b'_' {
+            key.push(b as char);
+        } else {
+            key.push_str(&format!("%{b:02X}"));
+        }
+    }
+    key
+}
+
+/// The record id a [`sample_key`] was made from; `None` for a string that no id gives.
+pub fn sample_id(key: &str) -> Option<String> {
+    let bytes = key.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        let b = bytes[i];
+        if b == b'%' {
+            let hex = key.get(i + 1..i + 3)?;
+            let v = u8::from_str_radix(hex, 16).ok()?;
+            if hex.bytes().any(|c| c.is_ascii_lowercase())
+                || v.is_ascii_alphanumeric()
+                || v == b'-'
+                || v == b'_'
+            {
+                return None;
+            }
+            out.push(v);
+            i += 3;
+        } else if b.is_ascii_alphanumeric() || b == b'-' || b == b'_' {
+            out.push(b);
+            i += 1;
+        } else {
+            return None;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// The member names of a sample: `KEY.json`, then `KEY.<CAMERA>.<ext>` per
+/// image (`ext` from the image's path, `jpg` when it has none).
+pub fn member_names(record: &QaRecord) -> (String, Vec<String>) {
+    let key = sample_key(&record.id);
+    let images = record
+        .images
+        .iter()
+        .map(|img| {
+            let ext = Path::new(&img.path)
+                .extension()
+                .and_then(|e| e.to_str())
+                .filter(|e| !e.is_empty() && e.bytes().all(|b| b.is_ascii_alphanumeric()))
+                .unwrap_or("jpg")
+                .to_ascii_lowercase();
+            format!("{key}.{}.{ext}", img.camera.name())
+        })
+        .collect();
+    (format!("{key}.json"), images)
+}
+
+/// The record a sample's `KEY.json` holds: `qa.jsonl`'s, with each image
+/// path replaced by its member's name.
+pub fn member_record(record: &QaRecord) -> QaRecord {
+    let (_, names) = member_names(record);
+    let mut r = record.clone();
+    for (img, name) in r.images.iter_mut().zip(names) {
+        img.path = name;
+    }
+    r
+}
+
+/// Writes a run's shards into a folder (the staging folder of the output).
+pub struct ShardWriter {
+    dir: PathBuf,
+    limit: u64,
+    kind: Kind,
+    done: Vec<ShardEntry>,
+    samples: usize,
+}
+
+enum Kind {
+    Tar(Option<TarShard>),
+    #[cfg(feature = "parquet")]
+    Parquet(Option<parquet::ParquetShard>),
+}
+
+impl ShardWriter {
+    /// A writer of `format`'s shards into `dir`, each at most `limit` bytes
+    /// (but for a lone sample larger than that); `None` when `format` is not
+    /// a shard format.
+    pub fn create(
+        dir: &Path,
+        format: super::Format,
+        limit: u64,
+    ) -> Result<Option<ShardWriter>, OutputError> {
+        let kind = match format {
+            super::Format::Webdataset => Kind::Tar(None),
+            #[cfg(feature = "parquet")]
+            super::Format::Parquet => {
+                let data = dir.join(parquet::DATA_DIR);
+                std::fs::create_dir(&data).map_err(|source| OutputError { path: data, source })?;
+                Kind::Parquet(None)
+            }
+            _ => return Ok(None),
+        };
+        Ok(Some(ShardWriter {
+            dir: dir.to_path_buf(),
+            limit,
+            kind,
+            done: Vec::new(),
+            samples: 0,
+        }))
+    }
+
+    /// Append one sample, first closing the current shard if the sample would take it past the size.
+    pub fn write(&mut self, sample: &ShardSample) -> Result<(), OutputError> {
+        let (dir, limit) = (&self.dir, self.limit);
+        match &mut self.kind {
+            Kind::Tar(current) => {
+                let members = tar_members(sample)?;
+                let size: u64 = members.iter().map(|(n, b)| member_size(n, b.len())).sum();
+                if let Some(shard) = current
+                    && shard.samples > 0
+                    && shard.bytes + size + TAR_END > limit
+                {
+                    self.done
+                        .push(current.take().expect("a shard is open").close()?);
+                }
+                let shard = match current {
+                    Some(s) => s,
+                    None => current.insert(TarShard::create(dir, self.done.len())?),
+                };
+                for (name, bytes) in &members {
+                    shard.append(name, bytes)?;
+                }
+                shard.samples += 1;
+            }
+            #[cfg(feature = "parquet")]
+            Kind::Parquet(current) => {
+                let size = parquet::sample_size(sample);
+                if let Some(shard) = current
+                    && shard.samples() > 0
+                    && shard.bytes() + size > limit
+                {
+                    self.done
+                        .push(current.take().expect("a shard is open").close()?);
+                }
+                let shard = match current {
+                    Some(s) => s,
+                    None => current.insert(parquet::ParquetShard::create(dir, self.done.len())?),
+                };
+                shard.append(sample)?;
+            }
+        }
+        self.samples += 1;
+        Ok(())
+    }
+
+    /// Close the last shard and write the index; `summary` and `scene_shard`
+    /// are `generate`'s (none for `export`). Returns the index written.
+    pub fn finish(
+        mut self,
+        summary: Option<serde_json::Value>,
+        scene_shard: Option<String>,
+    ) -> Result<ShardIndex, OutputError> {
+        let format = match &mut self.kind {
+            Kind::Tar(current) => {
+                if let Some(s) = current.take() {
+                    self.done.push(s.close()?);
+                }
+                super::Format::Webdataset
+            }
+            #[cfg(feature = "parquet")]
+            Kind::Parquet(current) => {
+                if let Some(s) = current.take() {
+                    self.done.push(s.close()?);
+                }
+                parquet::write_registration(&self.dir)?;
+                super::Format::Parquet
+            }
+        };
+        let index = ShardIndex {
+            format: format.name().to_string(),
+            samples: self.samples,
+            shards: self.done,
+            scene_shard,
+            summary,
+        };
+        let path = self.dir.join(INDEX_FILE);
+        let mut bytes = serde_json::to_vec_pretty(&index).map_err(|e| OutputError {
+            path: path.clone(),
+            source: e.into(),
+        })?;
+        bytes.push(b'\n');
+        crate::output::write_atomic(&path, &bytes)?;
+        Ok(index)
+    }
+}
+
+/// `saqa export` into a shard format: the records of `qa` (a `qa.jsonl`)
+/// with their images (rendered ones relative to the folder holding `qa`,
+/// originals under `dataroot`) packed into shards of at most `shard_bytes`
+/// in the folder `out` (replaced as a whole, as `generate` does; `force` as
+/// there). `out` may not hold an input. One record is held at a time, with
+/// the originals of its sample.
+pub fn export_shards(
+    qa: &Path,
+    dataroot: &Path,
+    format: super::Format,
+    out: &Path,
+    force: bool,
+    shard_bytes: u64,
+) -> Result<super::trainer::ExportSummary, super::trainer::ExportError> {
+    use super::trainer::ExportError;
+    if let Some(why) = format.unavailable() {
+        return Err(ExportError::Settings(why));
+    }
+    if shard_bytes < MIN_SHARD_BYTES {
+        return Err(ExportError::Settings(format!(
+            "shard size {shard_bytes} bytes: expected at least {MIN_SHARD_BYTES} (64 KiB)"
+        )));
+    }
+    let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
+    let qa_dir = crate::files::folder_of(qa);
+    let records = super::stats::qa_records(qa)?;
+    let folder =
+        crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
+    let Some(mut writer) = ShardWriter::create(folder.path(), format, shard_bytes)? else {
+        return Err(ExportError::NotATrainerFormat);
+    };
+    // The originals of the sample at hand: records of one sample share them.
+    let mut sample = String::new();
+    let mut originals: std::collections::HashMap<PathBuf, Arc<[u8]>> = Default::default();
+    for record in records {
+        let (line, record) = record?;
+        if record.sample_token != sample {
+            sample.clone_from(&record.sample_token);
+            originals.clear();
+        }
+        let mut images = Vec::with_capacity(record.images.len());
+        for img in &record.images {
+            let file = img
+                .file(qa_dir, dataroot)
+                .map_err(|problem| ExportError::Path {
+                    file: qa.to_path_buf(),
+                    line,
+                    path: img.path.clone(),
+                    problem,
+                })?;
+            if img.rendered {
+                inputs.refuse_holding_rendered(&img.path)?;
+            }
+            let read = |file: &Path| {
+                crate::files::regular_file(file)
+                    .map_err(|p| p.to_string())
+                    .and_then(|()| std::fs::read(file).map_err(|e| e.to_string()))
+                    .map(Arc::<[u8]>::from)
+                    .map_err(|message| ExportError::Image {
+                        path: file.to_path_buf(),
+                        id: record.id.clone(),
+                        message,
+                    })
+            };
+            let bytes = if img.rendered {
+                read(&file)?
+            } else if let Some(b) = originals.get(&file) {
+                b.clone()
+            } else {
+                let b = read(&file)?;
+                originals.insert(file, b.clone());
+                b
+            };
+            images.push(bytes);
+        }
+        writer.write(&ShardSample { record, images })?;
+    }
+    let index = writer.finish(None, None)?;
+    let mut files: Vec<String> = index.shards.iter().map(|s| s.file.clone()).collect();
+    files.push(INDEX_FILE.to_string());
+    if format == super::Format::Parquet {
+        files.push(REGISTRATION_FILE.to_string());
+    }
+    folder.commit()?;
+    Ok(super::trainer::ExportSummary {
+        records: index.samples,
+        files,
+        unresolved: 0,
+    })
+}
+
+/// A tar's end: two zero blocks.
+const TAR_END: u64 = 1024;
+const BLOCK: u64 = 512;
+
+/// The name of the `n`-th shard file of `ext`.
+fn shard_name(n: usize, ext: &str) -> String {
+    format!("saqa-{n:06}.{ext}")
+}
+
+/// A sample's tar members, in order: `KEY.json`, then the images.
+fn tar_members(sample: &ShardSample) -> Result<Vec<(String, Arc<[u8]>)>, OutputError> {
+    let (json_name, image_names) = member_names(&sample.record);
+    let mut json = serde_json::to_vec(&member_record(&sample.record)).map_err(|e| OutputError {
+        path: PathBuf::from(&json_name),
+        source: e.into(),
+    })?;
+    json.push(b'\n');
+    let mut members = vec![(json_name, Arc::from(json))];
+    members.extend(image_names.into_iter().zip(sample.images.iter().cloned()));
+    Ok(members)
+}
+
+/// Bytes a member takes in a tar: its header(s) and its data padded to a block.
+fn member_size(name: &str, len: usize) -> u64 {
+    let pax = if name.len() > 100 {
+        BLOCK + padded(pax_record("path", name).len() as u64)
+    } else {
+        0
+    };
+    pax + BLOCK + padded(len as u64)
+}
+
+fn padded(n: u64) -> u64 {
+    n.div_ceil(BLOCK) * BLOCK
+}
+
+/// One POSIX pax record, `"<len> <key>=<value>\n"`, `len` counting itself.
+fn pax_record(key: &str, value: &str) -> Vec<u8> {
+    let body = format!(" {key}={value}\n");
+    let mut len = body.len() + 1;
+    while len.to_string().len() + body.len() != len {
+        len += 1;
+    }
+    format!("{len}{body}").into_bytes()
+}
+
+/// A ustar header block with fixed metadata.
+fn ustar_header(name: &[u8], size: u64, typeflag: u8) -> [u8; 512] {
+    let mut h = [0u8; 512];
+    let n = name.len().min(100);
+    h[..n].copy_from_slice(&name[..n]);
+    let octal = |h: &mut [u8; 512], at: usize, width: usize, v: u64| {
+        let s = format!("{v:0w$o}", w = width - 1);
+        h[at..at + width - 1].copy_from_slice(s.as_bytes());
+    };
+    octal(&mut h, 100, 8, 0o644);
+    octal(&mut h, 108, 8, 0);
+    octal(&mut h, 116, 8, 0);
+    octal(&mut h, 124, 12, size);
+    octal(&mut h, 136, 12, 0);
+    h[156] = typeflag;
+    h[257..263].copy_from_slice(b"ustar\0");
+    h[263..265].copy_from_slice(b"00");
+    h[148..156].copy_from_slice(b"        ");
+    let sum: u32 = h.iter().map(|&b| u32::from(b)).sum();
+    let s = format!("{sum:06o}\0 ");
+    h[148..156].copy_from_slice(s.as_bytes());
+    h
+}
+
+/// The largest member the 11 octal digits of a ustar size hold.
+const MAX_MEMBER: u64 = 0o77777777777;
+
+struct TarShard {
+    file: AtomicFile,
+    name: String,
+    bytes: u64,
+    samples: usize,
+}
+
+impl TarShard {
+    fn create(dir: &Path, n: usize) -> Result<TarShard, OutputError> {
+        let name = shard_name(n, "tar");
+        Ok(TarShard {
+            file: AtomicFile::create(&dir.join(&name))?,
+            name,
+            bytes: 0,
+            samples: 0,
+        })
+    }
+
+    fn append(&mut self, name: &str, data: &[u8]) -> Result<(), OutputError> {
+        if data.len() as u64 > MAX_MEMBER {
+            return Err(OutputError {
+                path: self.file.path.clone(),
+                source: std::io::Error::other(format!(
+                    "member {name}: {} bytes, over the 8 GiB a tar member holds",
+                    data.len()
+                )),
+            });
+        }
+        if name.len() > 100 {
+            let record = pax_record("path", name);
+            let pax_name = format!("PaxHeaders/{}", &name[name.len() - 80..]);
+            self.block(&ustar_header(
+                pax_name.as_bytes(),
+                record.len() as u64,
+                b'x',
+            ))?;
+            self.data(&record)?;
+        }
+        self.block(&ustar_header(name.as_bytes(), data.len() as u64, b'0'))?;
+        self.data(data)
+    }
+
+    fn block(&mut self, b: &[u8; 512]) -> Result<(), OutputError> {
+        self.file.write(b)?;
+        self.bytes += BLOCK;
+        Ok(())
+    }
+
+    fn data(&mut self, d: &[u8]) -> Result<(), OutputError> {
+        self.file.write(d)?;
+        let pad = padded(d.len() as u64) - d.len() as u64;
+        self.file.write(&[0u8; 512][..pad as usize])?;
+        self.bytes += padded(d.len() as u64);
+        Ok(())
+    }
+
+    fn close(mut self) -> Result<ShardEntry, OutputError> {
+        self.file.write(&[0u8; TAR_END as usize])?;
+        self.bytes += TAR_END;
+        self.file.commit()?;
+        Ok(ShardEntry {
+            file: self.name,
+            samples: self.samples,
+            bytes: self.bytes,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_are_tar_safe_and_give_the_id_back() {
+        for id in ["SP-01-abc123-0", "SR-04-a.b/c d-12", "x%y", "ünï", ""] {
+            let key = sample_key(id);
+            assert!(
+                key.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b"-_%".contains(&b)),
+                "{key}"
+            );
+            assert_eq!(sample_id(&key).as_deref(), Some(id));
+        }
+        assert_eq!(sample_key("SP-02-t.k-1"), "SP-02-t%2Ek-1");
+        // Strings no id gives: a kept byte escaped, lower-case hex, a cut escape, a dot.
+        for key in ["%41", "%2e", "%2", "a.b"] {
+            assert_eq!(sample_id(key), None, "{key}");
+        }
+    }
+
+    #[test]
+    fn sizes_take_decimal_and_binary_units() {
+        assert_eq!(parse_size("1G"), Ok(1_000_000_000));
+        assert_eq!(parse_size("500MB"), Ok(500_000_000));
+        assert_eq!(parse_size("64KiB"), Ok(65_536));
+        assert_eq!(parse_size(" 7 "), Ok(7));
+        assert_eq!(parse_size("2gib"), Ok(2 << 30));
+        for bad in ["", "G", "1.5G", "1X", "-1", "99999999999T"] {
+            assert!(parse_size(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_pax_record_counts_its_own_length() {
+        for len in [1, 5, 90, 95, 96, 1000] {
+            let value = "v".repeat(len);
+            let r = pax_record("path", &value);
+            let s = String::from_utf8(r.clone()).unwrap();
+            let (n, _) = s.split_once(' ').unwrap();
+            assert_eq!(n.parse::<usize>().unwrap(), r.len(), "{s}");
+        }
+    }
+
+    #[test]
+    fn a_ustar_header_has_its_checksum() {
+        let h = ustar_header(b"KEY.json", 1234, b'0');
+        let mut blank = h;
+        blank[148..156].copy_from_slice(b"        ");
+        let sum: u32 = blank.iter().map(|&b| u32::from(b)).sum();
+        let field = std::str::from_utf8(&h[148..154]).unwrap();
+        assert_eq!(u32::from_str_radix(field, 8).unwrap(), sum);
+        assert_eq!(&h[124..135], b"00000002322");
+    }
+}

@@ -1,0 +1,297 @@
+//! Parquet shards: one row per record, the images embedded.
+//!
+//! Columns: `id`, `task`, `sample_token`, `scene`, `timestamp` (int64, µs),
+//! `question`, `answer`, `target` (the record's target as JSON text),
+//! `record` (the whole `qa.jsonl` record as JSON text), `images` (a list of
+//! `{bytes, path}` structs: Hugging Face `datasets`' `Image` feature, `path`
+//! being the record's own image path) and `messages` (LLaMA-Factory's
+//! ShareGPT turns, as `sharegpt.json` has them). The schema carries
+//! `datasets`' feature declaration (its `huggingface` metadata key), so
+//! `load_dataset("parquet", ...)` gives `images` as a list of images. Row
+//! groups hold at most [`ROWS_PER_GROUP`] rows or about [`GROUP_BYTES`];
+//! columns are not compressed (the images are JPEGs already) and carry no
+//! statistics (a JPEG's min/max would be the JPEG).
+
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::{
+    ArrayRef, BinaryArray, Int64Array, ListArray, RecordBatch, StringArray, StructArray,
+};
+use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
+use parquet::arrow::ArrowWriter;
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+
+use super::{ShardEntry, ShardSample, shard_name};
+use crate::output::{AtomicFile, OutputError};
+
+/// The folder of the Parquet files, inside the output folder.
+pub const DATA_DIR: &str = "data";
+
+/// The most rows a row group holds.
+pub const ROWS_PER_GROUP: usize = 100;
+
+/// A row group is closed once its rows hold this many bytes.
+pub const GROUP_BYTES: u64 = 128 * 1024 * 1024;
+
+/// Bytes a sample adds to a file: its images and texts.
+pub fn sample_size(s: &ShardSample) -> u64 {
+    let r = &s.record;
+    let images: usize = s.images.iter().map(|b| b.len()).sum();
+    let paths: usize = r.images.iter().map(|i| i.path.len()).sum();
+    (images + paths + 2 * (r.question.len() + r.answer.len()) + 4 * r.id.len() + 1024) as u64
+}
+
+fn string(name: &str) -> Field {
+    Field::new(name, DataType::Utf8, false)
+}
+
+fn image_fields() -> Fields {
+    Fields::from(vec![
+        Field::new("bytes", DataType::Binary, true),
+        Field::new("path", DataType::Utf8, true),
+    ])
+}
+
+fn message_fields() -> Fields {
+    Fields::from(vec![string("role"), string("content")])
+}
+
+fn list_item(fields: Fields) -> Arc<Field> {
+    Arc::new(Field::new("item", DataType::Struct(fields), false))
+}
+
+/// The columns, with `datasets`' feature declaration as schema metadata.
+fn schema() -> SchemaRef {
+    let value = |dtype: &str| serde_json::json!({"dtype": dtype, "_type": "Value"});
+    let features = serde_json::json!({
+        "id": value("string"),
+        "task": value("string"),
+        "sample_token": value("string"),
+        "scene": value("string"),
+        "timestamp": value("int64"),
+        "question": value("string"),
+        "answer": value("string"),
+        "target": value("string"),
+        "record": value("string"),
+        "images": {"feature": {"_type": "Image"}, "_type": "List"},
+        "messages": {
+            "feature": {"role": value("string"), "content": value("string")},
+            "_type": "List",
+        },
+    });
+    let metadata = [(
+        "huggingface".to_string(),
+        serde_json::json!({"info": {"features": features}}).to_string(),
+    )];
+    let fields = vec![
+        string("id"),
+        string("task"),
+        string("sample_token"),
+        string("scene"),
+        Field::new("timestamp", DataType::Int64, false),
+        string("question"),
+        string("answer"),
+        string("target"),
+        string("record"),
+        Field::new("images", DataType::List(list_item(image_fields())), false),
+        Field::new(
+            "messages",
+            DataType::List(list_item(message_fields())),
+            false,
+        ),
+    ];
+    Arc::new(Schema::new(fields).with_metadata(metadata.into_iter().collect()))
+}
+
+/// One row, its texts serialised.
+struct Row {
+    sample: ShardSample,
+    target: String,
+    record: String,
+}
+
+/// One Parquet file being written.
+pub struct ParquetShard {
+    writer: ArrowWriter<AtomicFile>,
+    file: String,
+    rows: Vec<Row>,
+    row_bytes: u64,
+    bytes: u64,
+    samples: usize,
+}
+
+fn parquet_err(path: &Path, e: impl std::fmt::Display) -> OutputError {
+    OutputError {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e.to_string()),
+    }
+}
+
+impl ParquetShard {
+    /// The `n`-th file, under `dir`/[`DATA_DIR`].
+    pub fn create(dir: &Path, n: usize) -> Result<ParquetShard, OutputError> {
+        let file = format!("{DATA_DIR}/{}", shard_name(n, "parquet"));
+        let path = dir.join(&file);
+        let props = WriterProperties::builder()
+            .set_max_row_group_row_count(Some(ROWS_PER_GROUP))
+            .set_dictionary_enabled(false)
+            .set_statistics_enabled(EnabledStatistics::None)
+            .build();
+        let writer = ArrowWriter::try_new(AtomicFile::create(&path)?, schema(), Some(props))
+            .map_err(|e| parquet_err(&path, e))?;
+        Ok(ParquetShard {
+            writer,
+            file,
+            rows: Vec::new(),
+            row_bytes: 0,
+            bytes: 0,
+            samples: 0,
+        })
+    }
+
+    /// Samples written to this file.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// Bytes of the samples written to this file (see [`sample_size`]).
+    pub fn bytes(&self) -> u64 {
+        self.bytes
+    }
+
+    fn path(&self) -> &Path {
+        &self.writer.inner().path
+    }
+
+    /// Add a row; a full row group is written out.
+    pub fn append(&mut self, sample: &ShardSample) -> Result<(), OutputError> {
+        let target = serde_json::to_string(&sample.record.target)
+            .map_err(|e| parquet_err(self.path(), e))?;
+        let record =
+            serde_json::to_string(&sample.record).map_err(|e| parquet_err(self.path(), e))?;
+        let size = sample_size(sample);
+        self.rows.push(Row {
+            sample: sample.clone(),
+            target,
+            record,
+        });
+        self.row_bytes += size;
+        self.bytes += size;
+        self.samples += 1;
+        if self.rows.len() >= ROWS_PER_GROUP || self.row_bytes >= GROUP_BYTES {
+            self.write_group()?;
+        }
+        Ok(())
+    }
+
+    fn write_group(&mut self) -> Result<(), OutputError> {
+        if self.rows.is_empty() {
+            return Ok(());
+        }
+        let batch = batch(&self.rows).map_err(|e| parquet_err(self.path(), e))?;
+        self.writer
+            .write(&batch)
+            .and_then(|()| self.writer.flush())
+            .map_err(|e| parquet_err(&self.writer.inner().path, e))?;
+        self.rows.clear();
+        self.row_bytes = 0;
+        Ok(())
+    }
+
+    /// Write the last row group and the footer, and rename the file into place.
+    pub fn close(mut self) -> Result<ShardEntry, OutputError> {
+        self.write_group()?;
+        let path = self.path().to_path_buf();
+        let file = self
+            .writer
+            .into_inner()
+            .map_err(|e| parquet_err(&path, e))?;
+        file.commit()?;
+        let bytes = std::fs::metadata(&path)
+            .map_err(|source| OutputError {
+                path: path.clone(),
+                source,
+            })?
+            .len();
+        Ok(ShardEntry {
+            file: self.file,
+            samples: self.samples,
+            bytes,
+        })
+    }
+}
+
+/// The rows as one record batch.
+fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
+    let strings = |f: &dyn Fn(&Row) -> &str| -> ArrayRef {
+        Arc::new(StringArray::from_iter_values(rows.iter().map(f)))
+    };
+    let images = {
+        let lengths = rows.iter().map(|r| r.sample.images.len());
+        let bytes = BinaryArray::from_iter_values(
+            rows.iter()
+                .flat_map(|r| r.sample.images.iter().map(|b| b.as_ref())),
+        );
+        let paths = StringArray::from_iter_values(
+            rows.iter()
+                .flat_map(|r| r.sample.record.images.iter().map(|i| i.path.as_str())),
+        );
+        let values = StructArray::try_new(
+            image_fields(),
+            vec![Arc::new(bytes) as ArrayRef, Arc::new(paths)],
+            None,
+        )?;
+        ListArray::try_new(
+            list_item(image_fields()),
+            arrow_buffer::OffsetBuffer::from_lengths(lengths),
+            Arc::new(values),
+            None,
+        )?
+    };
+    let messages = {
+        let turns: Vec<[(&str, String); 2]> = rows
+            .iter()
+            .map(|r| super::super::trainer::sharegpt_messages(&r.sample.record))
+            .collect();
+        let roles = StringArray::from_iter_values(turns.iter().flatten().map(|(role, _)| *role));
+        let contents =
+            StringArray::from_iter_values(turns.iter().flatten().map(|(_, c)| c.as_str()));
+        let values = StructArray::try_new(
+            message_fields(),
+            vec![Arc::new(roles) as ArrayRef, Arc::new(contents)],
+            None,
+        )?;
+        ListArray::try_new(
+            list_item(message_fields()),
+            arrow_buffer::OffsetBuffer::from_lengths(turns.iter().map(|t| t.len())),
+            Arc::new(values),
+            None,
+        )?
+    };
+    let columns: Vec<ArrayRef> = vec![
+        strings(&|r| &r.sample.record.id),
+        strings(&|r| r.sample.record.task.code()),
+        strings(&|r| &r.sample.record.sample_token),
+        strings(&|r| &r.sample.record.scene),
+        Arc::new(Int64Array::from_iter_values(
+            rows.iter().map(|r| r.sample.record.timestamp_us),
+        )),
+        strings(&|r| &r.sample.record.question),
+        strings(&|r| &r.sample.record.answer),
+        strings(&|r| &r.target),
+        strings(&|r| &r.record),
+        Arc::new(images),
+        Arc::new(messages),
+    ];
+    RecordBatch::try_new(schema(), columns)
+}
+
+/// LLaMA-Factory's `dataset_info.json`: the ShareGPT columns of the files under [`DATA_DIR`].
+pub fn write_registration(dir: &Path) -> Result<(), OutputError> {
+    let path = dir.join(super::REGISTRATION_FILE);
+    let value = super::super::trainer::sharegpt_registration(DATA_DIR);
+    let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| parquet_err(&path, e))?;
+    bytes.push(b'\n');
+    crate::output::write_atomic(&path, &bytes)
+}
