@@ -42,7 +42,7 @@ def _whole(name: str, value: Any) -> int:
     return int(value)
 
 
-def _size(name: str, value: Any) -> int | str | None:
+def _byte_count(name: str, value: Any) -> int | str | None:
     """None, a whole number of bytes, or a size string such as "1G" (parsed by the library)."""
     if value is None or isinstance(value, str):
         return value
@@ -314,7 +314,7 @@ def generate(
         _fraction("sp01_yes", sp01_yes),
         _per_task(per_task),
         str(balance_targets),
-        _size("shard_size", shard_size),
+        _byte_count("shard_size", shard_size),
     )
 
 
@@ -346,7 +346,7 @@ def export(
         None if image_root is None else os.fspath(image_root),
         force,
         allow_unresolved,
-        _size("shard_size", shard_size),
+        _byte_count("shard_size", shard_size),
     )
 
 

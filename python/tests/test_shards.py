@@ -59,7 +59,8 @@ def test_webdataset_reads_every_sample_and_image(loose, wds):
         member = json.loads(sample["json"])
         assert [i["path"] for i in member["images"]] == [f"{sample['__key__']}.{i['camera']}.jpg" for i in r["images"]]
         for image, m in zip(r["images"], member["images"]):
-            assert sample[m["path"].split(".", 1)[1]] == image_bytes(loose, image), m["path"]
+            # The reader names a field in lower case: KEY.CAM_FRONT.jpg is "cam_front.jpg".
+            assert sample[m["path"].split(".", 1)[1].lower()] == image_bytes(loose, image), m["path"]
         member["images"] = r["images"]
         assert member == r
 
@@ -67,20 +68,38 @@ def test_webdataset_reads_every_sample_and_image(loose, wds):
 def test_hugging_face_datasets_reads_the_webdataset_shards(loose, wds):
     datasets = pytest.importorskip("datasets")
     want = records(loose)
-    ds = datasets.load_dataset("webdataset", data_files={"train": shard_files(wds)}, split="train")
+    # datasets too names a field in lower case.
+    cameras = [f"{i['camera'].lower()}.jpg" for i in want[0]["images"]]
+    ds = datasets.load_dataset(
+        "webdataset", data_files={"train": shard_files(wds)}, split="train", features=webdataset_features(wds)
+    )
     assert len(ds) == len(want)
-    # Images come back as decoded images; their bytes through the raw form.
-    raw = ds.cast_column("cam_front.jpg", datasets.Image(decode=False)) if "cam_front.jpg" in ds.features else None
-    for k, (row, r) in enumerate(zip(ds, want)):
+    assert all(isinstance(ds.features[c], datasets.Image) for c in cameras), ds.features
+    assert ds[0][cameras[0]].size[0] > 0, "images decode"
+    raw = ds
+    for c in cameras:
+        raw = raw.cast_column(c, datasets.Image(decode=False))
+    for row, r in zip(raw, want):
         assert saqa.sample_id(row["__key__"]) == r["id"]
         member = row["json"]
-        assert member["question"] == r["question"] and member["answer"] == r["answer"]
-        assert member["target"] == r["target"]
-        front = [c for c in ds.features if c.lower() == "cam_front.jpg"]
-        assert front, ds.features
-        assert row[front[0]].size == (1600, 900) or row[front[0]].size[0] > 0
-        if raw is not None:
-            assert raw[k]["cam_front.jpg"]["bytes"] == image_bytes(loose, r["images"][0])
+        assert (member["id"], member["question"], member["answer"]) == (r["id"], r["question"], r["answer"])
+        for c, image in zip(cameras, r["images"]):
+            assert row[c]["bytes"] == image_bytes(loose, image), (r["id"], c)
+
+
+def webdataset_features(out: pathlib.Path):
+    """The features of saqa's WebDataset samples for `datasets` (the book's recipe): datasets
+    infers a JSON member's type from the first five samples, and the records' targets differ
+    by task, so the type of every record of the run, as pyarrow unifies them, is given."""
+    import datasets
+    import pyarrow as pa
+
+    first = json.loads((out / "qa.jsonl").open().readline())
+    record = datasets.Features.from_arrow_schema(pa.Table.from_pylist(records(out)).schema)
+    features = {"__key__": datasets.Value("string"), "__url__": datasets.Value("string"), "json": dict(record)}
+    for image in first["images"]:
+        features[f"{image['camera'].lower()}.jpg"] = datasets.Image()
+    return datasets.Features(features)
 
 
 @pytest.fixture(scope="module")

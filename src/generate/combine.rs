@@ -272,7 +272,7 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
             .to_string()
     };
     let first = format(&parts[0]);
-    for (k, p) in parts.iter().enumerate() {
+    for p in parts {
         if format(p) != first {
             return Err(problem(
                 p,

@@ -42,8 +42,9 @@ pub fn sample_size(s: &ShardSample) -> u64 {
     (images + paths + 2 * (r.question.len() + r.answer.len()) + 4 * r.id.len() + 1024) as u64
 }
 
+/// Every field is nullable, as `datasets` declares its features (none is null).
 fn string(name: &str) -> Field {
-    Field::new(name, DataType::Utf8, false)
+    Field::new(name, DataType::Utf8, true)
 }
 
 fn image_fields() -> Fields {
@@ -58,50 +59,61 @@ fn message_fields() -> Fields {
 }
 
 fn list_item(fields: Fields) -> Arc<Field> {
-    Arc::new(Field::new("item", DataType::Struct(fields), false))
+    Arc::new(Field::new("item", DataType::Struct(fields), true))
 }
 
 /// The columns, with `datasets`' feature declaration as schema metadata.
 fn schema() -> SchemaRef {
-    let value = |dtype: &str| serde_json::json!({"dtype": dtype, "_type": "Value"});
-    let features = serde_json::json!({
-        "id": value("string"),
-        "task": value("string"),
-        "sample_token": value("string"),
-        "scene": value("string"),
-        "timestamp": value("int64"),
-        "question": value("string"),
-        "answer": value("string"),
-        "target": value("string"),
-        "record": value("string"),
-        "images": {"feature": {"_type": "Image"}, "_type": "List"},
-        "messages": {
-            "feature": {"role": value("string"), "content": value("string")},
-            "_type": "List",
-        },
-    });
+    // Written out in the columns' order (a serde_json object would sort the
+    // keys, and `datasets` takes a feature only where its Arrow type is the
+    // column's, struct field order included).
+    let text = r#"{"dtype":"string","_type":"Value"}"#;
+    let features: Vec<(&str, String)> = vec![
+        ("id", text.into()),
+        ("task", text.into()),
+        ("sample_token", text.into()),
+        ("scene", text.into()),
+        ("timestamp", r#"{"dtype":"int64","_type":"Value"}"#.into()),
+        ("question", text.into()),
+        ("answer", text.into()),
+        ("target", text.into()),
+        ("record", text.into()),
+        (
+            "images",
+            r#"{"feature":{"_type":"Image"},"_type":"List"}"#.into(),
+        ),
+        (
+            "messages",
+            format!(r#"{{"feature":{{"role":{text},"content":{text}}},"_type":"List"}}"#),
+        ),
+    ];
+    let features: Vec<String> = features
+        .iter()
+        .map(|(name, v)| format!("{:?}:{v}", name))
+        .collect();
     let metadata = [(
         "huggingface".to_string(),
-        serde_json::json!({"info": {"features": features}}).to_string(),
+        format!("{{\"info\":{{\"features\":{{{}}}}}}}", features.join(",")),
     )];
     let fields = vec![
         string("id"),
         string("task"),
         string("sample_token"),
         string("scene"),
-        Field::new("timestamp", DataType::Int64, false),
+        Field::new("timestamp", DataType::Int64, true),
         string("question"),
         string("answer"),
         string("target"),
         string("record"),
-        Field::new("images", DataType::List(list_item(image_fields())), false),
+        Field::new("images", DataType::List(list_item(image_fields())), true),
         Field::new(
             "messages",
             DataType::List(list_item(message_fields())),
-            false,
+            true,
         ),
     ];
-    Arc::new(Schema::new(fields).with_metadata(metadata.into_iter().collect()))
+    let metadata: std::collections::BTreeMap<String, String> = metadata.into_iter().collect();
+    Arc::new(Schema::new(fields).with_metadata(metadata))
 }
 
 /// One row, its texts serialised.
