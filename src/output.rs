@@ -44,7 +44,16 @@ pub struct AtomicFile {
     pub path: PathBuf,
     tmp: PathBuf,
     file: Option<std::io::BufWriter<std::fs::File>>,
+    /// Bytes written since the last background sync began.
+    unsynced: u64,
+    /// The background sync in flight (see [`SYNC_EVERY`]).
+    syncing: Option<std::thread::JoinHandle<std::io::Result<()>>>,
 }
+
+/// A large file is synced to disk in the background every this many bytes
+/// while it is written, so that its commit (which waits for the disk) has
+/// little left to wait for: the disk works while the run computes.
+pub const SYNC_EVERY: u64 = 32 << 20;
 
 impl AtomicFile {
     /// Start writing `path` (under a temp name beside it).
@@ -55,6 +64,8 @@ impl AtomicFile {
             path: path.to_path_buf(),
             tmp,
             file: Some(std::io::BufWriter::new(file)),
+            unsynced: 0,
+            syncing: None,
         })
     }
     /// Append `bytes`.
@@ -62,14 +73,46 @@ impl AtomicFile {
         match &mut self.file {
             Some(f) => f
                 .write_all(bytes)
-                .map_err(|source| io_err(&self.path, source)),
+                .map_err(|source| io_err(&self.path, source))?,
+            None => return Ok(()),
+        }
+        self.wrote(bytes.len())
+            .map_err(|source| io_err(&self.path, source))
+    }
+
+    /// Count `n` bytes written; past [`SYNC_EVERY`], start syncing what is written in the
+    /// background (unless a sync is still running). A background sync's failure is this
+    /// write's.
+    fn wrote(&mut self, n: usize) -> std::io::Result<()> {
+        self.unsynced += n as u64;
+        if self.unsynced < SYNC_EVERY || self.syncing.as_ref().is_some_and(|h| !h.is_finished()) {
+            return Ok(());
+        }
+        self.join_sync()?;
+        if let Some(f) = &mut self.file {
+            f.flush()?;
+            let file = f.get_ref().try_clone()?;
+            self.syncing = Some(std::thread::spawn(move || file.sync_data()));
+            self.unsynced = 0;
+        }
+        Ok(())
+    }
+
+    /// Wait for the background sync, if one runs, and return its outcome.
+    fn join_sync(&mut self) -> std::io::Result<()> {
+        match self.syncing.take() {
+            Some(h) => h
+                .join()
+                .unwrap_or_else(|_| Err(std::io::Error::other("the background sync panicked"))),
             None => Ok(()),
         }
     }
     /// Flush, sync and rename into place; on any failure the temp file is removed.
     pub fn commit(mut self) -> Result<(), OutputError> {
         let file = self.file.take();
+        let synced = self.join_sync();
         let done = (|| {
+            synced.map_err(|source| io_err(&self.path, source))?;
             if let Some(f) = file {
                 f.into_inner()
                     .map_err(|e| io_err(&self.path, e.into_error()))?
@@ -88,10 +131,12 @@ impl AtomicFile {
 /// Writes go through [`AtomicFile::write`]'s buffer (for writers that take a [`Write`]).
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        match &mut self.file {
-            Some(f) => f.write(buf),
-            None => Ok(buf.len()),
-        }
+        let n = match &mut self.file {
+            Some(f) => f.write(buf)?,
+            None => return Ok(buf.len()),
+        };
+        self.wrote(n)?;
+        Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
         match &mut self.file {
