@@ -212,6 +212,11 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         part: dir.to_path_buf(),
         problem,
     };
+    if !dir.is_dir() {
+        return Err(problem(
+            "no such folder (give the output folders of the run's parts)".to_string(),
+        ));
+    }
     if !dir.join(FolderKind::Generated.marker()).is_file() {
         return Err(problem(format!(
             "not a saqa generate output (no {} marker)",

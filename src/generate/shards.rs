@@ -10,7 +10,7 @@
 //!   Headers are fixed (mode 0644, owner 0, time 0), so the same run gives
 //!   the same bytes.
 //! - `parquet` (cargo feature `parquet`): files `data/saqa-000000.parquet`,
-//!   ... with one row per record (see [`parquet`](self#parquet)).
+//!   ... with one row per record (columns in the book's Shards page).
 //!
 //! A shard is closed before a sample that would take it past the shard size
 //! (a sample is never split), so every shard but a lone oversized sample's
@@ -191,7 +191,7 @@ pub struct ShardWriter {
 enum Kind {
     Tar(Option<TarShard>),
     #[cfg(feature = "parquet")]
-    Parquet(Option<parquet::ParquetShard>),
+    Parquet(Option<Box<parquet::ParquetShard>>),
 }
 
 impl ShardWriter {
@@ -257,7 +257,10 @@ impl ShardWriter {
                 }
                 let shard = match current {
                     Some(s) => s,
-                    None => current.insert(parquet::ParquetShard::create(dir, self.done.len())?),
+                    None => current.insert(Box::new(parquet::ParquetShard::create(
+                        dir,
+                        self.done.len(),
+                    )?)),
                 };
                 shard.append(sample)?;
             }
@@ -407,8 +410,11 @@ fn shard_name(n: usize, ext: &str) -> String {
     format!("saqa-{n:06}.{ext}")
 }
 
+/// A tar member: its name and bytes.
+type Member = (String, Arc<[u8]>);
+
 /// A sample's tar members, in order: `KEY.json`, then the images.
-fn tar_members(sample: &ShardSample) -> Result<Vec<(String, Arc<[u8]>)>, OutputError> {
+fn tar_members(sample: &ShardSample) -> Result<Vec<Member>, OutputError> {
     let (json_name, image_names) = member_names(&sample.record);
     let mut json = serde_json::to_vec(&member_record(&sample.record)).map_err(|e| OutputError {
         path: PathBuf::from(&json_name),

@@ -417,3 +417,106 @@ fn generate_and_stats_warn_of_lopsided_answers_with_the_fix() {
     ]);
     assert!(!err.contains("warning"), "{err}");
 }
+
+#[test]
+fn shards_from_the_command_line_combine_into_the_unsharded_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_saqa");
+    let run = |args: &[&str]| std::process::Command::new(bin).args(args).output().unwrap();
+    let p = |name: &str| tmp.path().join(name).to_string_lossy().into_owned();
+    let wds = [
+        "--split",
+        "train",
+        "--format",
+        "webdataset",
+        "--shard-size",
+        "2MB",
+    ];
+    let whole = run(&[&["generate", "--out", &p("whole")][..], &wds].concat());
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+    for k in 0..2 {
+        let shard = format!("{k}/2");
+        let part = p(&format!("part-{k}"));
+        let o = run(&[&["generate", "--out", &part, "--shard", &shard][..], &wds].concat());
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let o = run(&[
+        "combine",
+        &p("part-0"),
+        &p("part-1"),
+        "--out",
+        &p("combined"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("2 parts (webdataset)"), "{stdout}");
+    for file in ["qa.jsonl", "summary.json"] {
+        assert_eq!(
+            std::fs::read(tmp.path().join("combined").join(file)).unwrap(),
+            std::fs::read(tmp.path().join("whole").join(file)).unwrap(),
+            "{file}"
+        );
+    }
+    // Export packs the loose files of a run into the same shards.
+    let loose = run(&["generate", "--split", "train", "--out", &p("loose")]);
+    assert!(loose.status.success());
+    let qa = p("loose/qa.jsonl");
+    let o = run(&[
+        "export",
+        &qa,
+        "--format",
+        "webdataset",
+        "--shard-size",
+        "2MB",
+        "--out",
+        &p("exported"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        common::files_under(&tmp.path().join("exported"))
+            .into_iter()
+            .filter(|(k, _)| k.extension().is_some_and(|e| e == "tar"))
+            .eq(common::files_under(&tmp.path().join("whole"))
+                .into_iter()
+                .filter(|(k, _)| k.extension().is_some_and(|e| e == "tar"))),
+        "export's shards are generate's"
+    );
+    // Refusals name what is wrong.
+    let o = run(&["combine", &p("part-1"), &p("part-0"), "--out", &p("c2")]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("scene shard 1/2, expected 0/2"));
+    let o = run(&["combine", &p("nowhere"), "--out", &p("c2")]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nowhere: no such folder"));
+    let o = run(&[
+        "generate",
+        "--format",
+        "webdataset",
+        "--shard-size",
+        "1.5G",
+        "--out",
+        &p("c2"),
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("expected a byte count"));
+    // Parquet: written by a build with the feature, refused with its name by one without.
+    let o = run(&[
+        "generate",
+        "--split",
+        "train",
+        "--format",
+        "parquet",
+        "--out",
+        &p("pq"),
+    ]);
+    if o.status.success() {
+        assert!(tmp.path().join("pq/data/saqa-000000.parquet").is_file());
+    } else {
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(e.contains("cargo feature `parquet`"), "{e}");
+        assert!(!tmp.path().join("pq").exists());
+    }
+    assert!(!tmp.path().join("c2").exists());
+}
