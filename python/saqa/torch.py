@@ -22,6 +22,12 @@ In a DataLoader worker each batch is decoded straight into a shared-memory
 segment that the worker reuses once the main process has freed every tensor
 on it (see `_Segments`): keep a batch as long as you like, but hand its
 images on to a third process as a copy (`.clone()`).
+
+The fusion model in PyTorch, the twin of saqa's candle model parameter for
+parameter: `GradualFusionQFormer` (with `QFormerConfig.paper()` / `.demo()`
+and the gate "per_head", "single" or "open"), `GroundingNet` (the model
+`saqa train` trains), `MemoryBank`, and `load_safetensors` /
+`save_safetensors` for the files candle writes and reads.
 """
 
 from __future__ import annotations
@@ -45,6 +51,14 @@ from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
 from . import NuScenes, SaqaDataset as _Native, SaqaError, _whole
+from ._fusion import (  # noqa: F401  (the fusion model, exported here)
+    GradualFusionQFormer,
+    GroundingNet,
+    MemoryBank,
+    QFormerConfig,
+    load_safetensors,
+    save_safetensors,
+)
 
 
 class SaqaDataset(torch.utils.data.Dataset):

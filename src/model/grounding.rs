@@ -213,6 +213,26 @@ pub struct FrameBatch {
 }
 
 impl FrameBatch {
+    /// A batch of the given tensors (`image` `[B, cells, IMAGE_FEATS]`, `frustum`
+    /// `[B, cells, depth_bins * 3]`, `prompt` `[B, PROMPT_FEATS]`, `refs` `[B, K, 3]`,
+    /// `points` `[B, P, POINT_FEATS]`, `xyz` `[B, P, 3]`) and B prompts without truths:
+    /// for checking another implementation of the model on fixed inputs.
+    pub fn from_tensors(
+        [image, frustum, prompt, refs, points, xyz]: [Tensor; 6],
+        prompts: Vec<Prompt>,
+    ) -> FrameBatch {
+        FrameBatch {
+            image,
+            frustum,
+            prompt,
+            refs,
+            points,
+            xyz,
+            prompts,
+            truths: Vec::new(),
+        }
+    }
+
     /// Prompts in the batch.
     pub fn len(&self) -> usize {
         self.prompts.len()
