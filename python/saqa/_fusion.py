@@ -68,6 +68,25 @@ def normalise(p):
     return ((torch.as_tensor(p, dtype=torch.float64) - lo) / (hi - lo)).float()
 
 
+def frustum_points(intrinsic, ego_from_camera, size, grid, depth_bins: int) -> torch.Tensor:
+    """The PETR frustum of each cell of a `grid` = (cols, rows) feature map of an image of
+    `size` = (width, height) pixels (`frustum_points` in Rust): `depth_bins` points per cell
+    at depths spaced over 1..60 m, back-projected with the inverse intrinsic (3x3) and moved
+    by `ego_from_camera` (4x4), normalised. Row-major cells: `[cells, depth_bins * 3]`."""
+    (w, h), (gw, gh) = size, grid
+    k_inv = torch.linalg.inv(torch.as_tensor(intrinsic, dtype=torch.float64))
+    pose = torch.as_tensor(ego_from_camera, dtype=torch.float64)
+    rows, cols = torch.meshgrid(torch.arange(gh), torch.arange(gw), indexing="ij")
+    uv1 = torch.stack(
+        [(cols + 0.5) * w / gw, (rows + 0.5) * h / gh, torch.ones(gh, gw, dtype=torch.float64)], -1
+    ).reshape(-1, 3)
+    rays = uv1 @ k_inv.T
+    depths = 1.0 + 59.0 * (torch.arange(depth_bins, dtype=torch.float64) + 0.5) / depth_bins
+    points = rays[:, None, :] * depths[None, :, None]
+    ego = points @ pose[:3, :3].T + pose[:3, 3]
+    return normalise(ego).reshape(gw * gh, depth_bins * 3)
+
+
 def sine_encode(points: torch.Tensor, freqs: int) -> torch.Tensor:
     """`[..., 3]` in [0, 1] -> `[..., 6 * freqs]`: per coordinate sin, then cos, at
     `2 pi x / 10000^(i / freqs)` (PETR's `pos2posemb3d`, grouped by function)."""

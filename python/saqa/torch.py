@@ -56,7 +56,9 @@ from ._fusion import (  # noqa: F401  (the fusion model, exported here)
     GroundingNet,
     MemoryBank,
     QFormerConfig,
+    frustum_points,
     load_safetensors,
+    normalise,
     save_safetensors,
 )
 
