@@ -56,33 +56,43 @@ fn case(name: &str, vm: &VarMap, io: HashMap<String, Tensor>) {
         dir.join(format!("{name}.weights.safetensors")),
         dir.join(format!("{name}.io.safetensors")),
     );
+    let has_weights = !vm.all_vars().is_empty();
     if std::env::var_os("SAQA_BLESS_FUSION").is_some() {
         std::fs::create_dir_all(&dir).unwrap();
-        vm.save(&weights).unwrap();
+        if has_weights {
+            vm.save(&weights).unwrap();
+        }
         candle_core::safetensors::save(&io, &io_file).unwrap();
         return;
     }
-    let stored = candle_core::safetensors::load(&weights, &Device::Cpu)
-        .unwrap_or_else(|e| panic!("{}: {e} (SAQA_BLESS_FUSION=1 writes it)", weights.display()));
-    let data = vm.data().lock().unwrap();
-    assert_eq!(stored.len(), data.len(), "{name}: the variables");
-    for (k, v) in data.iter() {
-        let s = &stored[k];
-        assert_eq!(s.dims(), v.dims(), "{name}: {k}");
-        let diff = (s - v.as_tensor())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap();
-        assert_eq!(diff.to_scalar::<f32>().unwrap(), 0.0, "{name}: {k}");
+    if has_weights {
+        let stored = candle_core::safetensors::load(&weights, &Device::Cpu).unwrap_or_else(|e| {
+            panic!("{}: {e} (SAQA_BLESS_FUSION=1 writes it)", weights.display())
+        });
+        let data = vm.data().lock().unwrap();
+        assert_eq!(stored.len(), data.len(), "{name}: the variables");
+        for (k, v) in data.iter() {
+            let s = &stored[k];
+            assert_eq!(s.dims(), v.dims(), "{name}: {k}");
+            let diff = (s - v.as_tensor())
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap();
+            assert_eq!(diff.to_scalar::<f32>().unwrap(), 0.0, "{name}: {k}");
+        }
     }
     let stored = candle_core::safetensors::load(&io_file, &Device::Cpu).unwrap();
     assert_eq!(stored.len(), io.len(), "{name}: the tensors");
     for (k, v) in &io {
         let tol = if k.starts_with("out.") { 1e-6 } else { 0.0 };
         let diff = (&stored[k] - v).unwrap().abs().unwrap().max_all().unwrap();
-        let diff = diff.to_scalar::<f32>().unwrap();
+        let diff = diff
+            .to_dtype(DType::F32)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(diff <= tol, "{name}: {k} differs by {diff}");
     }
 }
@@ -182,4 +192,37 @@ fn the_torch_twin_cases_are_what_the_candle_model_gives() {
         io.insert(format!("out.{k}"), v);
     }
     case("grounding", &vm, io);
+
+    // The frustum of an image's feature cells (PETR's keys), for `saqa.torch.frustum_points`.
+    let k = nalgebra::Matrix3::new(1266.4, 0.0, 816.3, 0.0, 1266.4, 491.5, 0.0, 0.0, 1.0);
+    let pose = nalgebra::Isometry3::new(
+        nalgebra::Vector3::new(1.7, 0.01, 1.5),
+        nalgebra::Vector3::new(-1.2, 0.02, -1.55),
+    );
+    let cells = saqa::model::frustum_points(&k, &pose, (1600, 900), (8, 5), 4);
+    let flat: Vec<f32> = cells.concat();
+    let m = pose.to_homogeneous();
+    let mut io = HashMap::new();
+    io.insert(
+        "in.intrinsic".to_string(),
+        Tensor::from_vec(
+            k.transpose()
+                .as_slice()
+                .iter()
+                .map(|v| *v as f32)
+                .collect::<Vec<_>>(),
+            (3, 3),
+            &Device::Cpu,
+        )
+        .unwrap(),
+    );
+    io.insert(
+        "in.ego_from_camera".to_string(),
+        Tensor::from_vec(m.transpose().as_slice().to_vec(), (4, 4), &Device::Cpu).unwrap(),
+    );
+    io.insert(
+        "out.frustum".to_string(),
+        Tensor::from_vec(flat, (40, 12), &Device::Cpu).unwrap(),
+    );
+    case("frustum", &VarMap::new(), io);
 }
