@@ -13,16 +13,7 @@ use saqa::model::{
 
 fn randn(shape: &[usize], seed: u64, dtype: DType) -> Tensor {
     // A fixed pseudo-random fill (candle's own RNG is not seedable on CPU).
-    let n: usize = shape.iter().product();
-    let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-    let v: Vec<f64> = (0..n)
-        .map(|_| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
-        })
-        .collect();
+    let v = common::uniform_values(shape.iter().product(), seed);
     Tensor::from_vec(v, shape, &Device::Cpu)
         .unwrap()
         .to_dtype(dtype)

@@ -19,15 +19,9 @@ use saqa::model::{GateMode, QFormer, QFormerConfig, QFormerInputs};
 
 /// `n` values uniform in [-scale, scale] from a xorshift stream of `seed`.
 fn fill(shape: &[usize], seed: u64, scale: f64) -> Tensor {
-    let n: usize = shape.iter().product();
-    let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
-    let v: Vec<f32> = (0..n)
-        .map(|_| {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            ((((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0) * scale) as f32
-        })
+    let v: Vec<f32> = common::uniform_values(shape.iter().product(), seed)
+        .into_iter()
+        .map(|u| (u * scale) as f32)
         .collect();
     Tensor::from_vec(v, shape, &Device::Cpu).unwrap()
 }

@@ -334,7 +334,6 @@ pub fn export_shards(
         )));
     }
     let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
-    let qa_dir = crate::files::folder_of(qa);
     let records = super::stats::qa_records(qa)?;
     let folder =
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
@@ -352,17 +351,7 @@ pub fn export_shards(
         }
         let mut images = Vec::with_capacity(record.images.len());
         for img in &record.images {
-            let file = img
-                .file(qa_dir, dataroot)
-                .map_err(|problem| ExportError::Path {
-                    file: qa.to_path_buf(),
-                    line,
-                    path: img.path.clone(),
-                    problem,
-                })?;
-            if img.rendered {
-                inputs.refuse_holding_rendered(&img.path)?;
-            }
+            let file = super::trainer::export_image_file(qa, line, img, &inputs, dataroot)?;
             let read = |file: &Path| {
                 crate::files::regular_file(file)
                     .map_err(|p| p.to_string())

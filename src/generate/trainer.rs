@@ -484,15 +484,7 @@ pub fn export(
         n += 1;
         let mut sizes = Vec::with_capacity(r.images.len());
         for img in &r.images {
-            crate::files::confined(&img.path).map_err(|problem| ExportError::Path {
-                file: qa.to_path_buf(),
-                line,
-                path: img.path.clone(),
-                problem,
-            })?;
-            if img.rendered {
-                inputs.refuse_holding_rendered(&img.path)?;
-            }
+            export_image_file(qa, line, img, &inputs, dataroot)?;
             if format == super::Format::Internvl {
                 let file = paths.source(img.rendered, &img.path);
                 let size = match sizes_of.get(&file) {
@@ -549,6 +541,30 @@ pub fn export(
         files,
         unresolved: unresolved.count,
     })
+}
+
+/// The file of an image of the record on line `line` of `qa`, checked for export: its path
+/// stays inside its root (the folder of `qa` or `dataroot`), and the output folder does not
+/// hold it (replacing the folder would delete it).
+pub(super) fn export_image_file(
+    qa: &Path,
+    line: usize,
+    img: &super::ImageRef,
+    inputs: &crate::output::RunInputs,
+    dataroot: &Path,
+) -> Result<PathBuf, ExportError> {
+    let file = img
+        .file(crate::files::folder_of(qa), dataroot)
+        .map_err(|problem| ExportError::Path {
+            file: qa.to_path_buf(),
+            line,
+            path: img.path.clone(),
+            problem,
+        })?;
+    if img.rendered {
+        inputs.refuse_holding_rendered(&img.path)?;
+    }
+    Ok(file)
 }
 
 /// Written image paths that do not resolve to their file.

@@ -175,3 +175,17 @@ pub fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
         std::fs::write(p, bytes).unwrap();
     }
 }
+
+/// `n` values uniform in [-1, 1) from a xorshift stream of `seed`: fixed
+/// pseudo-random test data, the same on every machine.
+pub fn uniform_values(n: usize, seed: u64) -> Vec<f64> {
+    let mut x = seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1;
+    (0..n)
+        .map(|_| {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            ((x >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+        })
+        .collect()
+}
