@@ -354,3 +354,37 @@ fn shard_formats_refuse_an_image_root_and_a_tiny_shard_size() {
     c.shard_bytes = 1000;
     assert!(c.check().unwrap_err().contains("expected at least 65536"));
 }
+
+#[test]
+fn a_member_name_over_100_bytes_is_written_with_a_pax_path_record() {
+    let tmp = tempfile::tempdir().unwrap();
+    let loose = tmp.path().join("loose");
+    let mut c = config(&loose, Format::Jsonl);
+    c.split_scenes.truncate(1);
+    common::generate_on_fixtures(&c);
+    let mut record = common::read_records(&loose.join("qa.jsonl")).remove(0);
+    let images = (0..record.images.len())
+        .map(|i| std::sync::Arc::from(loose_image(&loose, &record, i)))
+        .collect();
+    record.id = format!("SP-02-{}-0", "t.".repeat(60));
+    let dir = tmp.path().join("shards");
+    std::fs::create_dir(&dir).unwrap();
+    let mut w = saqa::generate::shards::ShardWriter::create(&dir, Format::Webdataset, 1 << 20)
+        .unwrap()
+        .unwrap();
+    let sample = saqa::generate::shards::ShardSample { record, images };
+    w.write(&sample).unwrap();
+    let index = w.finish(None, None).unwrap();
+    let members = tar_members(&dir.join(&index.shards[0].file));
+    let key = saqa::generate::shards::sample_key(&sample.record.id);
+    assert!(key.len() > 100, "{key}");
+    assert_eq!(members[0].0, format!("{key}.json"));
+    assert_eq!(sample_id(&key).as_deref(), Some(sample.record.id.as_str()));
+    assert_eq!(members.len(), 7);
+    assert_eq!(
+        index.shards[0].bytes,
+        std::fs::metadata(dir.join(&index.shards[0].file))
+            .unwrap()
+            .len()
+    );
+}
