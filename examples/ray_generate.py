@@ -10,9 +10,10 @@ is the same whichever machine makes it), and the driver then writes
 OUT/combined with `saqa.combine` in shard order: qa.jsonl byte for byte the
 single-process run's, one saqa-index.json over every part's shards. OUT
 must be on a file system every node sees. Without --address it starts a
-local cluster of --cpus CPUs (how the tests run it). A part that fails is
-retried by Ray (it replaces its own folder); a part left from an earlier
-run is kept when its summary.json is there and --resume is given.
+local cluster of --cpus CPUs (how the tests run it). A part whose worker
+dies is run again by Ray (its task retries; the part replaces its own
+folder); an error in a part fails the run with the part's message. With
+--resume, a part an earlier run finished (its summary.json is there) is kept.
 """
 
 import argparse
