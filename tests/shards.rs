@@ -373,7 +373,7 @@ fn a_member_name_over_100_bytes_is_written_with_a_pax_path_record() {
         .unwrap()
         .unwrap();
     let sample = saqa::generate::shards::ShardSample { record, images };
-    w.write(&sample).unwrap();
+    w.write(sample.clone()).unwrap();
     let index = w.finish(None, None).unwrap();
     let members = tar_members(&dir.join(&index.shards[0].file));
     let key = saqa::generate::shards::sample_key(&sample.record.id);
@@ -387,4 +387,24 @@ fn a_member_name_over_100_bytes_is_written_with_a_pax_path_record() {
             .unwrap()
             .len()
     );
+}
+
+#[test]
+fn a_blind_webdataset_run_packs_the_blind_loose_runs_images() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (loose, shards) = (tmp.path().join("loose"), tmp.path().join("wds"));
+    let mut c = config(&loose, Format::Jsonl);
+    c.blind = true;
+    let loose_summary = common::generate_on_fixtures(&c);
+    let mut c = config(&shards, Format::Webdataset);
+    c.blind = true;
+    assert_eq!(common::generate_on_fixtures(&c), loose_summary);
+    let records = common::read_records(&loose.join("qa.jsonl"));
+    let members = members(&shards);
+    assert_eq!(members.len(), 7 * records.len());
+    for (r, group) in records.iter().zip(members.chunks(7)) {
+        for (i, (name, bytes)) in group[1..].iter().enumerate() {
+            assert!(*bytes == loose_image(&loose, r, i), "{name}");
+        }
+    }
 }

@@ -22,6 +22,7 @@
 
 use std::path::{Path, PathBuf};
 
+use super::Format;
 use super::shards::{INDEX_FILE, ShardEntry, ShardIndex};
 use crate::output::{FolderKind, OutputFolder};
 
@@ -137,14 +138,13 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                     files += 1;
                 }
             }
-            "jsonl".to_string()
+            Format::Jsonl.name().to_string()
         }
         Some(first) => {
-            let format = first.format.clone();
+            let format = shard_format(&first.format).expect("checked when the part was read");
             let mut shards = Vec::new();
-            let data_dir = (format == "parquet").then_some("data");
-            if let Some(d) = data_dir {
-                let dir = staging.join(d);
+            if format == Format::Parquet {
+                let dir = staging.join(super::shards::PARQUET_DIR);
                 std::fs::create_dir(&dir).map_err(|source| write_err(&dir, source))?;
             }
             for part in &read {
@@ -153,16 +153,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                     .as_ref()
                     .expect("checked: every part has an index");
                 for entry in &index.shards {
-                    let ext = if format == "parquet" {
-                        "parquet"
-                    } else {
-                        "tar"
-                    };
-                    let name = format!("saqa-{:06}.{ext}", shards.len());
-                    let file = match data_dir {
-                        Some(d) => format!("{d}/{name}"),
-                        None => name,
-                    };
+                    let file = super::shards::shard_file(format, shards.len());
                     let from = part.dir.join(&entry.file);
                     copied += usize::from(link_or_copy(&from, &staging.join(&file))?);
                     files += 1;
@@ -174,17 +165,17 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                 }
             }
             let index = ShardIndex {
-                format: format.clone(),
+                format: format.name().to_string(),
                 samples: shards.iter().map(|s| s.samples).sum(),
                 shards,
-                scene_shard: Some("0/1".to_string()),
+                scene_shard: Some(crate::source::Shard::ALL.to_string()),
                 summary: Some(
                     serde_json::to_value(&summary)
                         .map_err(|e| write_err(&staging.join(INDEX_FILE), e.into()))?,
                 ),
             };
             write_json(&staging.join(INDEX_FILE), &index)?;
-            if format == "parquet" {
+            if format == Format::Parquet {
                 // Every part registers the same name and folder.
                 let reg = super::shards::REGISTRATION_FILE;
                 let from = read[0].dir.join(reg);
@@ -192,7 +183,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                     link_or_copy(&from, &staging.join(reg))?;
                 }
             }
-            format
+            format.name().to_string()
         }
     };
     write_json(&staging.join("summary.json"), &summary)?;
@@ -238,10 +229,15 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         .map_err(|e| problem(format!("summary.json: not a generate summary ({e})")))?;
     let index = if dir.join(INDEX_FILE).is_file() {
         let v = json(INDEX_FILE)?;
-        Some(
-            serde_json::from_value::<ShardIndex>(v)
-                .map_err(|e| problem(format!("{INDEX_FILE}: not a shard index ({e})")))?,
-        )
+        let index = serde_json::from_value::<ShardIndex>(v)
+            .map_err(|e| problem(format!("{INDEX_FILE}: not a shard index ({e})")))?;
+        if shard_format(&index.format).is_none() {
+            return Err(problem(format!(
+                "{INDEX_FILE}: format {:?} is not a shard format (webdataset, parquet)",
+                index.format
+            )));
+        }
+        Some(index)
     } else {
         None
     };
@@ -273,7 +269,7 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
     let format = |p: &Part| {
         p.index
             .as_ref()
-            .map_or("jsonl", |i| i.format.as_str())
+            .map_or(Format::Jsonl.name(), |i| i.format.as_str())
             .to_string()
     };
     let first = format(&parts[0]);
@@ -290,7 +286,11 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
     }
     for (k, p) in parts.iter().enumerate() {
         if let Some(index) = &p.index {
-            let want = format!("{k}/{}", parts.len());
+            let want = crate::source::Shard {
+                index: k,
+                count: parts.len(),
+            }
+            .to_string();
             match &index.scene_shard {
                 Some(s) if *s == want => {}
                 Some(s) => {
@@ -331,6 +331,11 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
         }
     }
     Ok(())
+}
+
+/// The shard format named `name`.
+fn shard_format(name: &str) -> Option<Format> {
+    Format::from_name(name).filter(|f| f.is_shards())
 }
 
 /// Hard-link `from` to `to`, or copy it where a link is not possible; `true` when copied.

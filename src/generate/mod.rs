@@ -176,6 +176,57 @@ pub fn blind_image_name(w: u32, h: u32) -> String {
     format!("blind_{w}x{h}.jpg")
 }
 
+/// A rendered image's path in a record (relative to the run's folder): `images/<name>`.
+fn rendered_path(name: &str) -> String {
+    format!("images/{name}")
+}
+
+/// The blank camera images of a `blind` run, encoded once per camera size and
+/// shared by every sample (written once under `images/`, or into each shard sample).
+struct BlankImages {
+    quality: u8,
+    /// The JPEGs made so far, by camera size.
+    made: std::sync::Mutex<BTreeMap<(u32, u32), Jpeg>>,
+}
+
+/// An encoded image shared by every place that holds it.
+type Jpeg = std::sync::Arc<[u8]>;
+
+impl BlankImages {
+    fn new(quality: u8) -> BlankImages {
+        BlankImages {
+            quality,
+            made: Default::default(),
+        }
+    }
+
+    /// The JPEG of the blank image for cameras of `w` x `h` pixels.
+    fn get(&self, w: u32, h: u32) -> Result<Jpeg, GenerateError> {
+        let made = || self.made.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(bytes) = made().get(&(w, h)) {
+            return Ok(bytes.clone());
+        }
+        // Encoded outside the lock; the bytes are the same whoever encodes them.
+        let bytes: Jpeg = encode_jpeg(&crate::render::blank_image(w, h), self.quality)
+            .map_err(|message| GenerateError::Image {
+                path: PathBuf::from(blind_image_name(w, h)),
+                message,
+            })?
+            .into();
+        Ok(made().entry((w, h)).or_insert(bytes).clone())
+    }
+}
+
+/// What every sample of a run writes into, beside its records.
+struct RunOutputs<'a> {
+    /// How the trainer layout's image paths are written.
+    paths: &'a trainer::PathMap,
+    /// The staging folder the run is written into.
+    staging: &'a Path,
+    /// The blank images of a `blind` run.
+    blanks: &'a BlankImages,
+}
+
 /// The JPEG quality of rendered images unless asked otherwise.
 pub const DEFAULT_JPEG_QUALITY: u8 = 90;
 
@@ -469,10 +520,16 @@ pub fn generate(
     let chunk = (config.chunk / most).max(1);
     let mut done = 0;
     let mut written_blanks = std::collections::BTreeSet::new();
+    let blanks = BlankImages::new(config.jpeg_quality);
+    let run = RunOutputs {
+        paths: &paths,
+        staging: out,
+        blanks: &blanks,
+    };
     for chunk in samples.chunks(chunk) {
         let outputs = chunk
             .par_iter()
-            .map(|token| sample_pairs(db, openlane, templates, config, &paths, out, token))
+            .map(|token| sample_pairs(db, openlane, templates, config, &run, token))
             .collect::<Result<Vec<_>, _>>()?;
         for o in outputs {
             for &(w, h) in &o.blanks {
@@ -482,14 +539,9 @@ pub fn generate(
                         // A shard sample holds its own copy of the blank image.
                         continue;
                     }
-                    let name = blind_image_name(w, h);
-                    let bytes = encode_jpeg(&crate::render::blank_image(w, h), config.jpeg_quality)
-                        .map_err(|message| GenerateError::Image {
-                            path: PathBuf::from(&name),
-                            message,
-                        })?;
-                    let path = images_dir.join(&name);
-                    std::fs::write(&path, bytes).map_err(|source| io_err(&path, source))?;
+                    let path = images_dir.join(blind_image_name(w, h));
+                    std::fs::write(&path, blanks.get(w, h)?)
+                        .map_err(|source| io_err(&path, source))?;
                 }
             }
             for (name, bytes) in &o.images {
@@ -526,7 +578,7 @@ pub fn generate(
                     f.write(&item)?;
                 }
                 if let (Some(w), Some(sample)) = (&mut shard_writer, r.shard) {
-                    w.write(&sample)?;
+                    w.write(sample)?;
                 }
             }
         }
@@ -539,8 +591,7 @@ pub fn generate(
     if let Some(w) = shard_writer {
         let value = serde_json::to_value(&summary)
             .map_err(|e| io_err(&out.join(shards::INDEX_FILE), e.into()))?;
-        let shard = format!("{}/{}", config.shard.index, config.shard.count);
-        w.finish(Some(value), Some(shard))?;
+        w.finish(Some(value), Some(config.shard.to_string()))?;
     }
     if let Some((name, value)) =
         trainer::registration(config.format, &config.out, &paths, summary.records)
@@ -578,10 +629,10 @@ fn sample_pairs(
     openlane: Option<&SubsetIndex>,
     templates: &Templates,
     config: &GenerateConfig,
-    paths: &trainer::PathMap,
-    staging: &Path,
+    run: &RunOutputs,
     token: &str,
 ) -> Result<SampleOutput, GenerateError> {
+    let paths = run.paths;
     let scene = keyframe_with_lanes(db, openlane, token, KeyframeOptions::default())?;
     let mut out = SampleOutput {
         records: Vec::new(),
@@ -655,13 +706,13 @@ fn sample_pairs(
                                 &written,
                                 img.rendered,
                                 &img.path,
-                                staging,
+                                run.staging,
                             );
                             out.paths_to_check.push((written, physical));
                         }
                     }
                     let shard = if config.format.is_shards() {
-                        let images = shard_files.images(&scene, &record, rendered, config)?;
+                        let images = shard_files.images(&scene, &record, rendered, run.blanks)?;
                         Some(shards::ShardSample { record, images })
                     } else {
                         out.images.extend(rendered);
@@ -681,11 +732,11 @@ fn sample_pairs(
     Ok(out)
 }
 
-/// The bytes of a sample's images for its shard samples: originals read and
-/// blank images encoded once per sample, by path.
+/// The bytes of a sample's images for its shard samples: each original read
+/// once per sample, by path.
 #[derive(Default)]
 struct ShardFiles {
-    seen: std::collections::HashMap<(bool, String), std::sync::Arc<[u8]>>,
+    originals: std::collections::HashMap<String, std::sync::Arc<[u8]>>,
 }
 
 impl ShardFiles {
@@ -695,11 +746,11 @@ impl ShardFiles {
         scene: &Keyframe,
         record: &QaRecord,
         rendered: Vec<(String, Vec<u8>)>,
-        config: &GenerateConfig,
+        blanks: &BlankImages,
     ) -> Result<Vec<std::sync::Arc<[u8]>>, GenerateError> {
         let mut rendered: BTreeMap<String, Vec<u8>> = rendered
             .into_iter()
-            .map(|(name, bytes)| (format!("images/{name}"), bytes))
+            .map(|(name, bytes)| (rendered_path(&name), bytes))
             .collect();
         let mut out = Vec::with_capacity(record.images.len());
         for img in &record.images {
@@ -707,33 +758,27 @@ impl ShardFiles {
                 out.push(std::sync::Arc::from(bytes));
                 continue;
             }
-            let key = (img.rendered, img.path.clone());
-            if let Some(bytes) = self.seen.get(&key) {
-                out.push(bytes.clone());
-                continue;
-            }
             let camera = scene
                 .cameras
                 .iter()
                 .find(|c| c.channel == img.camera)
                 .expect("a record's cameras are its scene's");
-            let bytes = if img.rendered {
+            if img.rendered {
                 // The only rendered image not made for this record: the blank one.
-                let (w, h) = (camera.pinhole.width_px, camera.pinhole.height_px);
-                encode_jpeg(&crate::render::blank_image(w, h), config.jpeg_quality).map_err(
-                    |message| GenerateError::Image {
-                        path: PathBuf::from(blind_image_name(w, h)),
-                        message,
-                    },
-                )?
-            } else {
-                std::fs::read(&camera.image_path).map_err(|e| GenerateError::Image {
+                out.push(blanks.get(camera.pinhole.width_px, camera.pinhole.height_px)?);
+                continue;
+            }
+            if let Some(bytes) = self.originals.get(&img.path) {
+                out.push(bytes.clone());
+                continue;
+            }
+            let bytes: std::sync::Arc<[u8]> = std::fs::read(&camera.image_path)
+                .map_err(|e| GenerateError::Image {
                     path: camera.image_path.clone(),
                     message: e.to_string(),
                 })?
-            };
-            let bytes: std::sync::Arc<[u8]> = bytes.into();
-            self.seen.insert(key, bytes.clone());
+                .into();
+            self.originals.insert(img.path.clone(), bytes.clone());
             out.push(bytes);
         }
         Ok(out)
@@ -767,7 +812,7 @@ fn render_images(
             blanks.push((w, h));
             refs.push(ImageRef {
                 camera: camera.channel,
-                path: format!("images/{}", blind_image_name(w, h)),
+                path: rendered_path(&blind_image_name(w, h)),
                 rendered: true,
                 prompts: Vec::new(),
             });
@@ -822,7 +867,7 @@ fn render_images(
         files.push((name.clone(), bytes));
         refs.push(ImageRef {
             camera: camera.channel,
-            path: format!("images/{name}"),
+            path: rendered_path(&name),
             rendered: true,
             prompts: geometry,
         });

@@ -35,6 +35,18 @@ pub const MIN_SHARD_BYTES: u64 = 64 * 1024;
 /// The index written beside the shards.
 pub const INDEX_FILE: &str = "saqa-index.json";
 
+/// The folder of a `parquet` run's files, inside the output folder.
+pub const PARQUET_DIR: &str = "data";
+
+/// The `n`-th shard file of `format` (a shard format), relative to the output
+/// folder: `saqa-000000.tar`, or `data/saqa-000000.parquet`.
+pub fn shard_file(format: super::Format, n: usize) -> String {
+    match format {
+        super::Format::Parquet => format!("{PARQUET_DIR}/saqa-{n:06}.parquet"),
+        _ => format!("saqa-{n:06}.tar"),
+    }
+}
+
 /// LLaMA-Factory's registration of a `parquet` run (as for `sharegpt`).
 pub const REGISTRATION_FILE: &str = "dataset_info.json";
 
@@ -207,7 +219,7 @@ impl ShardWriter {
             super::Format::Webdataset => Kind::Tar(None),
             #[cfg(feature = "parquet")]
             super::Format::Parquet => {
-                let data = dir.join(parquet::DATA_DIR);
+                let data = dir.join(PARQUET_DIR);
                 std::fs::create_dir(&data).map_err(|source| OutputError { path: data, source })?;
                 Kind::Parquet(None)
             }
@@ -223,11 +235,11 @@ impl ShardWriter {
     }
 
     /// Append one sample, first closing the current shard if the sample would take it past the size.
-    pub fn write(&mut self, sample: &ShardSample) -> Result<(), OutputError> {
+    pub fn write(&mut self, sample: ShardSample) -> Result<(), OutputError> {
         let (dir, limit) = (&self.dir, self.limit);
         match &mut self.kind {
             Kind::Tar(current) => {
-                let members = tar_members(sample)?;
+                let members = tar_members(&sample)?;
                 let size: u64 = members.iter().map(|(n, b)| member_size(n, b.len())).sum();
                 if let Some(shard) = current
                     && shard.samples > 0
@@ -247,7 +259,7 @@ impl ShardWriter {
             }
             #[cfg(feature = "parquet")]
             Kind::Parquet(current) => {
-                let size = parquet::sample_size(sample);
+                let size = parquet::sample_size(&sample);
                 if let Some(shard) = current
                     && shard.samples() > 0
                     && shard.bytes() + size > limit
@@ -374,7 +386,7 @@ pub fn export_shards(
             };
             images.push(bytes);
         }
-        writer.write(&ShardSample { record, images })?;
+        writer.write(ShardSample { record, images })?;
     }
     let index = writer.finish(None, None)?;
     let mut files: Vec<String> = index.shards.iter().map(|s| s.file.clone()).collect();
@@ -393,11 +405,6 @@ pub fn export_shards(
 /// A tar's end: two zero blocks.
 const TAR_END: u64 = 1024;
 const BLOCK: u64 = 512;
-
-/// The name of the `n`-th shard file of `ext`.
-fn shard_name(n: usize, ext: &str) -> String {
-    format!("saqa-{n:06}.{ext}")
-}
 
 /// A tar member: its name and bytes.
 type Member = (String, Arc<[u8]>);
@@ -475,7 +482,7 @@ struct TarShard {
 
 impl TarShard {
     fn create(dir: &Path, n: usize) -> Result<TarShard, OutputError> {
-        let name = shard_name(n, "tar");
+        let name = shard_file(super::Format::Webdataset, n);
         Ok(TarShard {
             file: AtomicFile::create(&dir.join(&name))?,
             name,

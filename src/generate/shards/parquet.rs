@@ -22,11 +22,8 @@ use arrow_schema::{DataType, Field, Fields, Schema, SchemaRef};
 use parquet::arrow::ArrowWriter;
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 
-use super::{ShardEntry, ShardSample, shard_name};
+use super::{PARQUET_DIR, ShardEntry, ShardSample, shard_file};
 use crate::output::{AtomicFile, OutputError};
-
-/// The folder of the Parquet files, inside the output folder.
-pub const DATA_DIR: &str = "data";
 
 /// The most rows a row group holds.
 pub const ROWS_PER_GROUP: usize = 100;
@@ -141,9 +138,9 @@ fn parquet_err(path: &Path, e: impl std::fmt::Display) -> OutputError {
 }
 
 impl ParquetShard {
-    /// The `n`-th file, under `dir`/[`DATA_DIR`].
+    /// The `n`-th file, under `dir`/[`PARQUET_DIR`].
     pub fn create(dir: &Path, n: usize) -> Result<ParquetShard, OutputError> {
-        let file = format!("{DATA_DIR}/{}", shard_name(n, "parquet"));
+        let file = shard_file(crate::generate::Format::Parquet, n);
         let path = dir.join(&file);
         let props = WriterProperties::builder()
             .set_max_row_group_row_count(Some(ROWS_PER_GROUP))
@@ -177,14 +174,14 @@ impl ParquetShard {
     }
 
     /// Add a row; a full row group is written out.
-    pub fn append(&mut self, sample: &ShardSample) -> Result<(), OutputError> {
+    pub fn append(&mut self, sample: ShardSample) -> Result<(), OutputError> {
         let target = serde_json::to_string(&sample.record.target)
             .map_err(|e| parquet_err(self.path(), e))?;
         let record =
             serde_json::to_string(&sample.record).map_err(|e| parquet_err(self.path(), e))?;
-        let size = sample_size(sample);
+        let size = sample_size(&sample);
         self.rows.push(Row {
-            sample: sample.clone(),
+            sample,
             target,
             record,
         });
@@ -234,6 +231,22 @@ impl ParquetShard {
     }
 }
 
+/// A list column of structs of `fields`: the structs' `columns`, cut into
+/// rows of `lengths` structs each.
+fn list_of_structs(
+    fields: Fields,
+    columns: Vec<ArrayRef>,
+    lengths: impl IntoIterator<Item = usize>,
+) -> Result<ListArray, arrow_schema::ArrowError> {
+    let values = StructArray::try_new(fields.clone(), columns, None)?;
+    ListArray::try_new(
+        list_item(fields),
+        arrow_buffer::OffsetBuffer::from_lengths(lengths),
+        Arc::new(values),
+        None,
+    )
+}
+
 /// The rows as one record batch.
 fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
     let strings = |f: &dyn Fn(&Row) -> &str| -> ArrayRef {
@@ -249,16 +262,10 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
             rows.iter()
                 .flat_map(|r| r.sample.record.images.iter().map(|i| i.path.as_str())),
         );
-        let values = StructArray::try_new(
+        list_of_structs(
             image_fields(),
-            vec![Arc::new(bytes) as ArrayRef, Arc::new(paths)],
-            None,
-        )?;
-        ListArray::try_new(
-            list_item(image_fields()),
-            arrow_buffer::OffsetBuffer::from_lengths(lengths),
-            Arc::new(values),
-            None,
+            vec![Arc::new(bytes), Arc::new(paths)],
+            lengths,
         )?
     };
     let messages = {
@@ -269,16 +276,11 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
         let roles = StringArray::from_iter_values(turns.iter().flatten().map(|(role, _)| *role));
         let contents =
             StringArray::from_iter_values(turns.iter().flatten().map(|(_, c)| c.as_str()));
-        let values = StructArray::try_new(
+        let lengths = turns.iter().map(|t| t.len());
+        list_of_structs(
             message_fields(),
-            vec![Arc::new(roles) as ArrayRef, Arc::new(contents)],
-            None,
-        )?;
-        ListArray::try_new(
-            list_item(message_fields()),
-            arrow_buffer::OffsetBuffer::from_lengths(turns.iter().map(|t| t.len())),
-            Arc::new(values),
-            None,
+            vec![Arc::new(roles), Arc::new(contents)],
+            lengths,
         )?
     };
     let columns: Vec<ArrayRef> = vec![
@@ -299,10 +301,10 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
     RecordBatch::try_new(schema(), columns)
 }
 
-/// LLaMA-Factory's `dataset_info.json`: the ShareGPT columns of the files under [`DATA_DIR`].
+/// LLaMA-Factory's `dataset_info.json`: the ShareGPT columns of the files under [`PARQUET_DIR`].
 pub fn write_registration(dir: &Path) -> Result<(), OutputError> {
     let path = dir.join(super::REGISTRATION_FILE);
-    let value = super::super::trainer::sharegpt_registration(DATA_DIR);
+    let value = super::super::trainer::sharegpt_registration(PARQUET_DIR);
     let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| parquet_err(&path, e))?;
     bytes.push(b'\n');
     crate::output::write_atomic(&path, &bytes)
