@@ -20,11 +20,18 @@
 //!   training step costs only the Q-Former, which is what fits 2 CPU cores,
 //!   and the world's objects are flat-shaded solids whose colour and edges
 //!   such a map keeps.
+//! - **Masked prompts.** With [`PromptImage::Masked`] the image path reads
+//!   each prompt's camera image with the prompt's box filled grey as SP-04
+//!   fills it: the window's features are computed per prompt from the filled
+//!   image, and the colour inside the box is the fill's. What is left to the
+//!   image path is the box's place and shape and the scene around it.
 //! - **Point features.** The LIDAR_TOP points inside the prompt's box frustum
 //!   (projected into the box, in front of the camera): [`POINTS_PER_PROMPT`]
-//!   of them by a fixed stride (repeated when fewer), each its normalised
-//!   position, intensity, depth, position in the box and height (8 numbers),
-//!   projected by a learned linear layer; keys carry the 3D point embedding.
+//!   of them by a fixed stride (repeated when fewer), each its ego position
+//!   (x and y in tens of metres, z in metres / 2), intensity, depth (tens of
+//!   metres), position in the box (in box sizes) and offset from the box's
+//!   central ray (metres) (8 numbers), projected by a learned linear layer;
+//!   keys carry the 3D point embedding of the normalised position.
 //!   A box with no return gets copies of one empty point at the far end of
 //!   its ray.
 //! - **Heads.** Per query: a score (is the object at my depth?), the class,
@@ -32,10 +39,16 @@
 //!   yaw as (sin 2y, cos 2y) (a box's footprint is the same turned half a
 //!   turn, and nothing in the images or sweep tells front from back). The
 //!   answer is the best-scored query's box.
+//! - **Fusion.** The points reach the queries through the Q-Former's own
+//!   gated cross-attention ([`Fusion::Gated`]), or through a second Q-Former
+//!   of their own whose tokens are added, projected, to the image
+//!   Q-Former's ([`Fusion::TwoQFormers`]).
 //!
 //! The loss: cross-entropy of the scores against the depth bin nearest the
 //! object's depth, and on that bin's query the class cross-entropy and L1 on
 //! the centre (metres / 2), log size and yaw.
+
+use std::collections::BTreeMap;
 
 use candle_core::{D, DType, Device, Result as CResult, Tensor};
 use candle_nn::{Linear, Module, VarBuilder, linear};
@@ -43,8 +56,10 @@ use image::RgbImage;
 use nalgebra::{Point3, Vector3};
 
 use super::pe::{PC_RANGE, denormalise, frustum_points, normalise};
-use super::{GateMode, QFormer, QFormerConfig, QFormerInputs};
+use super::{Detections, GateMode, QFormer, QFormerConfig, QFormerInputs};
 use crate::bench::grounding::GroundingTarget;
+use crate::geometry::Rect;
+use crate::render::{MASK_RGB, PixelRect, pixel_rect};
 use crate::scene::{CameraChannel, CameraView, DetectionClass, Keyframe};
 
 /// Depths (along the camera's optical axis, metres) of a prompt's queries.
@@ -61,52 +76,96 @@ pub const IMAGE_FEATS: usize = 10;
 pub const PROMPT_FEATS: usize = 16;
 /// LiDAR points sampled in each prompt's box frustum.
 pub const POINTS_PER_PROMPT: usize = 32;
-/// Features per LiDAR point: normalised position, intensity, depth, offset
-/// from the box centre in box sizes, height.
+/// Features per LiDAR point: ego position, intensity, depth, offset from the
+/// box centre in box sizes, offset from the box's central ray in metres.
 pub const POINT_FEATS: usize = 8;
 
-/// Mean colour (3), luminance contrast, mean |dx|, |dy| of each cell of a
-/// `gw x gh` grid, row-major.
-fn cell_stats(rgb: &RgbImage, gw: usize, gh: usize, with_gradients: bool) -> Vec<[f32; 6]> {
-    let (w, h) = (rgb.width() as usize, rgb.height() as usize);
-    let lum = |x: usize, y: usize| {
-        let p = rgb.get_pixel(x as u32, y as u32).0;
-        (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])) / 255.0
-    };
-    let mut out = Vec::with_capacity(gw * gh);
-    for gy in 0..gh {
-        let (y0, y1) = (gy * h / gh, ((gy + 1) * h / gh).max(gy * h / gh + 1).min(h));
-        for gx in 0..gw {
-            let (x0, x1) = (gx * w / gw, ((gx + 1) * w / gw).max(gx * w / gw + 1).min(w));
-            let (mut s, mut l, mut l2, mut dx, mut dy) = ([0f32; 3], 0f32, 0f32, 0f32, 0f32);
-            for y in y0..y1 {
-                for x in x0..x1 {
-                    let p = rgb.get_pixel(x as u32, y as u32).0;
-                    for k in 0..3 {
-                        s[k] += f32::from(p[k]) / 255.0;
-                    }
-                    let v = lum(x, y);
-                    l += v;
-                    l2 += v * v;
-                    if with_gradients {
-                        dx += (lum((x + 1).min(w - 1), y) - lum(x.saturating_sub(1), y)).abs();
-                        dy += (lum(x, (y + 1).min(h - 1)) - lum(x, y.saturating_sub(1))).abs();
-                    }
-                }
-            }
-            let n = ((y1 - y0) * (x1 - x0)) as f32;
-            let mean = l / n;
-            out.push([
-                s[0] / n,
-                s[1] / n,
-                s[2] / n,
-                (l2 / n - mean * mean).max(0.0).sqrt(),
-                dx / n,
-                dy / n,
-            ]);
+/// The pixels a prompt's image path reads: the camera image, with the
+/// prompt's box filled [`MASK_RGB`] when it is masked.
+struct Pixels<'a> {
+    rgb: &'a RgbImage,
+    mask: Option<PixelRect>,
+}
+
+impl Pixels<'_> {
+    fn get(&self, x: usize, y: usize) -> [u8; 3] {
+        let (x, y) = (x as u32, y as u32);
+        match self.mask {
+            Some(m) if x >= m.x0 && x < m.x1 && y >= m.y0 && y < m.y1 => MASK_RGB,
+            _ => self.rgb.get_pixel(x, y).0,
         }
     }
-    out
+
+    fn lum(&self, x: usize, y: usize) -> f32 {
+        let p = self.get(x, y);
+        (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])) / 255.0
+    }
+}
+
+/// Mean colour (3), luminance contrast, mean |dx|, |dy| of cell `(gx, gy)`
+/// of a `gw x gh` grid.
+fn cell_stat(
+    px: &Pixels,
+    (gw, gh): (usize, usize),
+    (gx, gy): (usize, usize),
+    with_gradients: bool,
+) -> [f32; 6] {
+    let (w, h) = (px.rgb.width() as usize, px.rgb.height() as usize);
+    let (y0, y1) = (gy * h / gh, ((gy + 1) * h / gh).max(gy * h / gh + 1).min(h));
+    let (x0, x1) = (gx * w / gw, ((gx + 1) * w / gw).max(gx * w / gw + 1).min(w));
+    let (mut s, mut l, mut l2, mut dx, mut dy) = ([0f32; 3], 0f32, 0f32, 0f32, 0f32);
+    for y in y0..y1 {
+        for x in x0..x1 {
+            let p = px.get(x, y);
+            for k in 0..3 {
+                s[k] += f32::from(p[k]) / 255.0;
+            }
+            let v = px.lum(x, y);
+            l += v;
+            l2 += v * v;
+            if with_gradients {
+                dx += (px.lum((x + 1).min(w - 1), y) - px.lum(x.saturating_sub(1), y)).abs();
+                dy += (px.lum(x, (y + 1).min(h - 1)) - px.lum(x, y.saturating_sub(1))).abs();
+            }
+        }
+    }
+    let n = ((y1 - y0) * (x1 - x0)) as f32;
+    let mean = l / n;
+    [
+        s[0] / n,
+        s[1] / n,
+        s[2] / n,
+        (l2 / n - mean * mean).max(0.0).sqrt(),
+        dx / n,
+        dy / n,
+    ]
+}
+
+/// The [`IMAGE_FEATS`] of a grid cell: its statistics `f` and four of the
+/// coarser cell `c` around it.
+fn cell_features(f: [f32; 6], c: [f32; 6]) -> [f32; IMAGE_FEATS] {
+    [f[0], f[1], f[2], f[3], f[4], f[5], c[0], c[1], c[2], c[3]]
+}
+
+/// The features of the [`WINDOW`] cells from `(c0, r0)` on, row-major, of a
+/// prompt whose box is filled `mask` (only these cells are computed).
+fn window_features(rgb: &RgbImage, mask: PixelRect, (c0, r0): (usize, usize)) -> Vec<f32> {
+    let (gw, gh) = GRID;
+    let px = Pixels {
+        rgb,
+        mask: Some(mask),
+    };
+    let mut coarse = BTreeMap::new();
+    let mut feats = Vec::with_capacity(WINDOW.0 * WINDOW.1 * IMAGE_FEATS);
+    for gy in r0..r0 + WINDOW.1 {
+        for gx in c0..c0 + WINDOW.0 {
+            let c = *coarse
+                .entry((gx / 2, gy / 2))
+                .or_insert_with(|| cell_stat(&px, (gw / 2, gh / 2), (gx / 2, gy / 2), false));
+            feats.extend(cell_features(cell_stat(&px, GRID, (gx, gy), true), c));
+        }
+    }
+    feats
 }
 
 /// A camera's fixed feature map: `[cells][IMAGE_FEATS]` flattened, and its
@@ -117,14 +176,16 @@ pub fn camera_features(
     depth_bins: usize,
 ) -> (Vec<f32>, Vec<f32>) {
     let (gw, gh) = GRID;
-    let fine = cell_stats(rgb, gw, gh, true);
-    let coarse = cell_stats(rgb, gw / 2, gh / 2, false);
+    let px = Pixels { rgb, mask: None };
+    let coarse: Vec<[f32; 6]> = (0..gh / 2)
+        .flat_map(|gy| (0..gw / 2).map(move |gx| (gx, gy)))
+        .map(|cell| cell_stat(&px, (gw / 2, gh / 2), cell, false))
+        .collect();
     let mut feats = Vec::with_capacity(gw * gh * IMAGE_FEATS);
     for gy in 0..gh {
         for gx in 0..gw {
-            let f = fine[gy * gw + gx];
             let c = coarse[(gy / 2) * (gw / 2) + gx / 2];
-            feats.extend([f[0], f[1], f[2], f[3], f[4], f[5], c[0], c[1], c[2], c[3]]);
+            feats.extend(cell_features(cell_stat(&px, GRID, (gx, gy), true), c));
         }
     }
     let ego_from_camera = cam.camera_from_ego.inverse();
@@ -233,6 +294,18 @@ impl FrameBatch {
         }
     }
 
+    /// The batch's tensors, in [`FrameBatch::from_tensors`]' order.
+    pub fn tensors(&self) -> [&Tensor; 6] {
+        [
+            &self.image,
+            &self.frustum,
+            &self.prompt,
+            &self.refs,
+            &self.points,
+            &self.xyz,
+        ]
+    }
+
     /// Prompts in the batch.
     pub fn len(&self) -> usize {
         self.prompts.len()
@@ -244,17 +317,34 @@ impl FrameBatch {
     }
 }
 
+/// What the image path sees of a prompt's object.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PromptImage {
+    /// The camera image as it is: the box tells where, the pixels what.
+    #[default]
+    Plain,
+    /// The prompt's box filled [`MASK_RGB`] as SP-04 fills it (the pixels
+    /// [`pixel_rect`] covers), so the object's appearance is hidden from the
+    /// image path (the window features and the colour inside the box); its
+    /// class, size and heading must come from the box's place and shape and
+    /// from the LiDAR points.
+    Masked,
+}
+
 /// A sweep point as a camera sees it: pixel (u, v), depth, ego position, intensity.
 type SeenPoint = (f64, f64, f64, Point3<f64>, f32);
 
 /// The frame's inputs for `prompts` (with `truths`, empty at inference).
-/// `images` are the scene's cameras' images in `scene.cameras` order.
+/// `images` are the scene's cameras' images in `scene.cameras` order; `view`
+/// says whether each prompt's box is masked in what its image path reads.
 pub fn frame_batch(
     scene: &Keyframe,
     images: &[RgbImage],
     prompts: Vec<Prompt>,
     truths: Vec<Truth>,
     depth_bins: usize,
+    view: PromptImage,
 ) -> CResult<FrameBatch> {
     let dev = Device::Cpu;
     let cells = WINDOW.0 * WINDOW.1;
@@ -269,17 +359,28 @@ pub fn frame_batch(
         let rgb = &images[p.camera];
         let (w, h) = (f64::from(rgb.width()), f64::from(rgb.height()));
         let [x1, y1, x2, y2] = p.box_2d;
+        let mask = (view == PromptImage::Masked)
+            .then(|| pixel_rect(&Rect { x1, y1, x2, y2 }, rgb.width(), rgb.height()));
         let (feats, fr) =
             per_camera[p.camera].get_or_insert_with(|| camera_features(rgb, cam, depth_bins));
         let (c0, r0) = window_origin((x1 + x2) / 2.0, (y1 + y2) / 2.0, w, h);
         let fd = depth_bins * 3;
-        for r in r0..r0 + WINDOW.1 {
-            for c in c0..c0 + WINDOW.0 {
+        let masked = mask.map(|m| window_features(rgb, m, (c0, r0)));
+        for (i, r) in (r0..r0 + WINDOW.1).enumerate() {
+            for (j, c) in (c0..c0 + WINDOW.0).enumerate() {
                 let cell = r * GRID.0 + c;
-                image.extend_from_slice(&feats[cell * IMAGE_FEATS..(cell + 1) * IMAGE_FEATS]);
+                match &masked {
+                    Some(m) => {
+                        let k = i * WINDOW.0 + j;
+                        image.extend_from_slice(&m[k * IMAGE_FEATS..(k + 1) * IMAGE_FEATS]);
+                    }
+                    None => image
+                        .extend_from_slice(&feats[cell * IMAGE_FEATS..(cell + 1) * IMAGE_FEATS]),
+                }
                 frustum.extend_from_slice(&fr[cell * fd..(cell + 1) * fd]);
             }
         }
+        let px = Pixels { rgb, mask };
         let (bw, bh) = ((x2 - x1).max(1.0), (y2 - y1).max(1.0));
         // Colour and contrast inside the box.
         let (mut s, mut l, mut l2, mut n) = ([0f64; 3], 0f64, 0f64, 0f64);
@@ -294,7 +395,7 @@ pub fn frame_batch(
         let step = ((xb - xa).max(yb - ya) / 32).max(1);
         for y in (ya..yb.min(rgb.height())).step_by(step as usize) {
             for x in (xa..xb.min(rgb.width())).step_by(step as usize) {
-                let q = rgb.get_pixel(x, y).0;
+                let q = px.get(x as usize, y as usize);
                 let v =
                     (0.299 * f64::from(q[0]) + 0.587 * f64::from(q[1]) + 0.114 * f64::from(q[2]))
                         / 255.0;
@@ -333,6 +434,7 @@ pub fn frame_batch(
         }
         // The sweep's points in the box frustum.
         let (cx, cy) = ((x1 + x2) / 2.0, (y1 + y2) / 2.0);
+        let fx = cam.pinhole.intrinsic[(0, 0)].max(1e-6);
         let seen = sweep_in[p.camera].get_or_insert_with(|| {
             points
                 .iter()
@@ -350,32 +452,36 @@ pub fn frame_batch(
                 })
                 .collect()
         });
-        let inside: Vec<([f32; POINT_FEATS], [f32; 3])> = seen
+        let mut inside: Vec<([f32; POINT_FEATS], [f32; 3])> = seen
             .iter()
             .filter(|(u, v, ..)| *u >= x1 && *u <= x2 && *v >= y1 && *v <= y2)
             .map(|&(u, v, depth, e, intensity)| {
                 let n = normalise([e.x, e.y, e.z]);
                 (
                     [
-                        n[0],
-                        n[1],
-                        n[2],
+                        (e.x / 10.0) as f32,
+                        (e.y / 10.0) as f32,
+                        (e.z / 2.0) as f32,
                         intensity / 255.0,
-                        (depth / 60.0) as f32,
+                        (depth / 10.0) as f32,
                         ((u - cx) / bw) as f32,
                         ((v - cy) / bh) as f32,
-                        (e.z / 3.0) as f32,
+                        ((u - cx) * depth / fx) as f32,
                     ],
                     n,
                 )
             })
             .collect();
+        // The points nearest the box centre (in box sizes) first: the object
+        // fills the middle of its box, the ground and what is behind it the edges.
+        let off = |f: &[f32; POINT_FEATS]| f[5] * f[5] + f[6] * f[6];
+        inside.sort_by(|a, b| off(&a.0).total_cmp(&off(&b.0)));
         for i in 0..POINTS_PER_PROMPT {
             let (f, n) = if inside.is_empty() {
                 let far = normalise(ray[ray.len() - 1]);
                 ([0.0; POINT_FEATS], far)
             } else {
-                inside[i * inside.len() / POINTS_PER_PROMPT % inside.len()]
+                inside[i % inside.len()]
             };
             pts.extend(f);
             xyz.extend(n);
@@ -410,8 +516,25 @@ pub struct GroundingOutputs {
     pub yaw2: Tensor,
 }
 
+/// How the model's LiDAR points reach its queries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fusion {
+    /// Through the Gradual Fusion Q-Former's own gated cross-attention.
+    Gated(GateMode),
+    /// Through a second Q-Former (`qformer_points`) that attends to the
+    /// points only (its keys the point features, each key's frustum its
+    /// position repeated per depth bin), run on the same prompt queries.
+    /// Each query's token from it is projected (`point_tokens`) and added to
+    /// that query's token from the image Q-Former before the heads: the
+    /// tokens concatenated and projected back to the model's width, with the
+    /// image half kept as it is. Without points the model is the image
+    /// Q-Former alone.
+    TwoQFormers,
+}
+
 /// The model: feature projections, the prompt MLP, the depth embeddings,
-/// the Gradual Fusion Q-Former and a score head.
+/// the Gradual Fusion Q-Former and a score head (and for
+/// [`Fusion::TwoQFormers`] the points' Q-Former and its token projection).
 pub struct GroundingNet {
     img: Linear,
     pts: Linear,
@@ -421,6 +544,7 @@ pub struct GroundingNet {
     score: Linear,
     /// The Gradual Fusion Q-Former.
     pub qf: QFormer,
+    points_qf: Option<(QFormer, Linear)>,
 }
 
 /// The Q-Former configuration of the grounding model.
@@ -444,8 +568,26 @@ pub fn config() -> QFormerConfig {
 impl GroundingNet {
     /// The model with Q-Former `cfg` gated by `gate`, weights under `vb`.
     pub fn new(cfg: QFormerConfig, gate: GateMode, vb: VarBuilder) -> CResult<Self> {
+        Self::with_fusion(cfg, Fusion::Gated(gate), vb)
+    }
+
+    /// The model with Q-Former `cfg` whose points reach it by `fusion`.
+    pub fn with_fusion(cfg: QFormerConfig, fusion: Fusion, vb: VarBuilder) -> CResult<Self> {
         let d = cfg.d_model;
+        let gate = match fusion {
+            Fusion::Gated(gate) => gate,
+            // The image Q-Former never gets points: its gates stay shut.
+            Fusion::TwoQFormers => GateMode::PerHead,
+        };
+        let points_qf = match fusion {
+            Fusion::Gated(_) => None,
+            Fusion::TwoQFormers => Some((
+                QFormer::with_gate(cfg, GateMode::PerHead, vb.pp("qformer_points"))?,
+                linear(d, d, vb.pp("point_tokens"))?,
+            )),
+        };
         Ok(GroundingNet {
+            points_qf,
             img: linear(IMAGE_FEATS, d, vb.pp("image_proj"))?,
             pts: linear(POINT_FEATS, d, vb.pp("point_proj"))?,
             prompt1: linear(PROMPT_FEATS, d, vb.pp("prompt1"))?,
@@ -475,22 +617,48 @@ impl GroundingNet {
             .unsqueeze(1)?
             .broadcast_add(&self.depth_embed.unsqueeze(0)?)?
             .contiguous()?;
+        let gated = self.points_qf.is_none();
         let out = self.qf.forward(&QFormerInputs {
             image_feats: &image,
             image_frustum: &f.frustum,
-            points: with_points.then_some((&points, &f.xyz)),
+            points: (with_points && gated).then_some((&points, &f.xyz)),
             memory: None,
             propagated: Some((&content, &f.refs)),
         })?;
         let n = self.qf.cfg.n_instance;
-        let tokens = out.instances.narrow(1, n, k)?;
+        let (instances, det) = match &self.points_qf {
+            Some((qf, proj)) if with_points => {
+                let bins = self.qf.cfg.depth_bins;
+                let frustum = Tensor::cat(&vec![&f.xyz; bins], 2)?;
+                let from_points = qf.forward(&QFormerInputs {
+                    image_feats: &points,
+                    image_frustum: &frustum,
+                    points: None,
+                    memory: None,
+                    propagated: Some((&content, &f.refs)),
+                })?;
+                let fused = (&out.instances + proj.forward(&from_points.instances)?)?;
+                let det = self.qf.heads(&fused, &out.reference_points)?;
+                (fused, det)
+            }
+            _ => (
+                out.instances.clone(),
+                Detections {
+                    class_logits: out.class_logits,
+                    centers: out.centers,
+                    sizes: out.sizes,
+                    yaw_sin_cos: out.yaw_sin_cos,
+                },
+            ),
+        };
+        let tokens = instances.narrow(1, n, k)?;
         let scores = self.score.forward(&tokens)?.reshape((b, k))?;
         Ok(GroundingOutputs {
             scores,
-            class_logits: out.class_logits.narrow(1, n, k)?,
-            centers: out.centers.narrow(1, n, k)?,
-            sizes: out.sizes.narrow(1, n, k)?,
-            yaw2: out.yaw_sin_cos.narrow(1, n, k)?,
+            class_logits: det.class_logits.narrow(1, n, k)?,
+            centers: det.centers.narrow(1, n, k)?,
+            sizes: det.sizes.narrow(1, n, k)?,
+            yaw2: det.yaw_sin_cos.narrow(1, n, k)?,
         })
     }
 }

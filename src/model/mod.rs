@@ -30,4 +30,4 @@ pub use config::QFormerConfig;
 pub use memory::{MemoryBank, MemoryEntry};
 pub use norm::LayerNorm;
 pub use pe::{PositionEmbedding, frustum_points, sine_encode};
-pub use qformer::{QFormer, QFormerInputs, QFormerOutputs};
+pub use qformer::{Detections, QFormer, QFormerInputs, QFormerOutputs};

@@ -47,6 +47,18 @@ pub struct QFormerOutputs {
     pub reference_points: Tensor,
 }
 
+/// The detection heads' outputs for `N` instance tokens. `B` is the batch.
+pub struct Detections {
+    /// `[B, N, n_classes]`.
+    pub class_logits: Tensor,
+    /// Normalised box centres `[B, N, 3]`.
+    pub centers: Tensor,
+    /// Box sizes (metres, l w h) `[B, N, 3]`.
+    pub sizes: Tensor,
+    /// (sin, cos) of the yaw, `[B, N, 2]`.
+    pub yaw_sin_cos: Tensor,
+}
+
 fn sigmoid(x: &Tensor) -> Result<Tensor> {
     (x.neg()?.exp()? + 1.0)?.recip()
 }
@@ -197,20 +209,31 @@ impl QFormer {
         }
         let carrier = h.narrow(1, 0, nc)?;
         let instances = h.narrow(1, nc, nq - nc)?;
-        let raw = self.boxes.forward(&instances)?;
-        let logit_ref = (refs.clamp(1e-4, 1.0 - 1e-4)?.log()?
-            - (refs.affine(-1.0, 1.0)?.clamp(1e-4, 1.0)?).log()?)?;
-        let centers = sigmoid(&(logit_ref + raw.narrow(2, 0, 3)?)?)?;
-        let sizes = raw.narrow(2, 3, 3)?.clamp(-5.0, 5.0)?.exp()?;
+        let det = self.heads(&instances, &refs)?;
         Ok(QFormerOutputs {
             llm_tokens: self.carrier_proj.forward(&carrier)?,
-            class_logits: self.cls.forward(&instances)?,
-            centers,
-            sizes,
-            yaw_sin_cos: raw.narrow(2, 6, 2)?,
+            class_logits: det.class_logits,
+            centers: det.centers,
+            sizes: det.sizes,
+            yaw_sin_cos: det.yaw_sin_cos,
             reference_points: refs,
             instances,
             carrier,
+        })
+    }
+
+    /// The class and box heads on instance tokens `[B, N, d]` whose
+    /// normalised reference points are `refs` `[B, N, 3]` (the centre is an
+    /// offset from the reference point in logit space).
+    pub fn heads(&self, instances: &Tensor, refs: &Tensor) -> Result<Detections> {
+        let raw = self.boxes.forward(instances)?;
+        let logit_ref = (refs.clamp(1e-4, 1.0 - 1e-4)?.log()?
+            - (refs.affine(-1.0, 1.0)?.clamp(1e-4, 1.0)?).log()?)?;
+        Ok(Detections {
+            class_logits: self.cls.forward(instances)?,
+            centers: sigmoid(&(logit_ref + raw.narrow(2, 0, 3)?)?)?,
+            sizes: raw.narrow(2, 3, 3)?.clamp(-5.0, 5.0)?.exp()?,
+            yaw_sin_cos: raw.narrow(2, 6, 2)?,
         })
     }
 

@@ -7,6 +7,8 @@
 #[path = "../../../tests/common/mod.rs"]
 mod common;
 
+use saqa::model::GateMode;
+use saqa::model::grounding::{Fusion, PromptImage};
 use saqa_cli::train;
 
 /// A demo world of one train and one val scene, written once for these tests.
@@ -38,8 +40,9 @@ fn base_config(epochs: usize) -> train::ablation::RunConfig {
         seed: 5,
         epochs,
         lr: 1e-3,
+        gate_lr_scale: 1.0,
         qformer: saqa::model::grounding::config(),
-        gate: saqa::model::GateMode::PerHead,
+        fusion: Fusion::Gated(GateMode::PerHead),
         lidar_from_epoch: None,
     }
 }
@@ -48,12 +51,17 @@ fn base_config(epochs: usize) -> train::ablation::RunConfig {
 fn one_training_step_on_the_demo_world_decreases_the_loss() {
     use saqa::model::grounding::loss;
     let db = demo_world();
-    let frames =
-        train::ablation::training_frames(db, &common::samples_of(db, "demo-0001")[..2], 4).unwrap();
+    let frames = train::ablation::training_frames(
+        db,
+        &common::samples_of(db, "demo-0001")[..2],
+        4,
+        PromptImage::Plain,
+    )
+    .unwrap();
     assert!(frames[0].len() >= 3, "a demo frame has several prompts");
     let (_vm, net, mut opt) = train::ablation::model(&base_config(1)).unwrap();
     let before = loss(&net, &frames[0], false).unwrap();
-    candle_nn::Optimizer::backward_step(&mut opt, &before).unwrap();
+    opt.backward_step(&before).unwrap();
     let after = loss(&net, &frames[0], false).unwrap();
     let (b, a) = (
         before.to_scalar::<f32>().unwrap(),
@@ -66,8 +74,13 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
 fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
     use train::ablation::{Row, train_run};
     let db = demo_world();
-    let frames =
-        train::ablation::training_frames(db, &common::samples_of(db, "demo-0001")[..3], 4).unwrap();
+    let frames = train::ablation::training_frames(
+        db,
+        &common::samples_of(db, "demo-0001")[..3],
+        4,
+        PromptImage::Plain,
+    )
+    .unwrap();
     let base = base_config(2);
     let run = |row: Row| train_run(&row.run_config(&base), &frames, &|_| {}).unwrap();
     let image_only = run(Row::ImageOnly);
@@ -94,6 +107,15 @@ fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
             "{row:?}: gates open with LiDAR"
         );
     }
+    // Two Q-Formers: the image half is the image-only run, and the points'
+    // Q-Former's tokens change the loss at once (nothing gates them).
+    let two = run(Row::TwoQFormers);
+    assert_eq!(
+        two.loss_curve[0].to_bits(),
+        image_only.loss_curve[0].to_bits(),
+        "two Q-Formers: the image-only half is the image-only run"
+    );
+    assert_ne!(two.loss_before_injection, two.loss_after_injection);
     let open = run(Row::NoGate);
     assert_ne!(
         open.loss_before_injection.unwrap(),
@@ -105,21 +127,21 @@ fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
 
 #[test]
 fn ablation_rows_differ_only_in_what_the_row_names() {
-    use saqa::model::GateMode;
     use train::ablation::Row;
     let base = base_config(10);
     let expect = |row: Row| match row {
-        Row::ImageOnly => (GateMode::PerHead, None),
-        Row::NoGate => (GateMode::Open, Some(5)),
-        Row::SingleGate => (GateMode::Single, Some(5)),
-        Row::MultiHeadGate => (GateMode::PerHead, Some(5)),
+        Row::ImageOnly => (Fusion::Gated(GateMode::PerHead), None),
+        Row::NoGate => (Fusion::Gated(GateMode::Open), Some(5)),
+        Row::SingleGate => (Fusion::Gated(GateMode::Single), Some(5)),
+        Row::MultiHeadGate => (Fusion::Gated(GateMode::PerHead), Some(5)),
+        Row::TwoQFormers => (Fusion::TwoQFormers, Some(5)),
     };
     for row in Row::ALL {
         let rc = row.run_config(&base);
-        assert_eq!((rc.gate, rc.lidar_from_epoch), expect(row), "{row:?}");
+        assert_eq!((rc.fusion, rc.lidar_from_epoch), expect(row), "{row:?}");
         // Everything else is the shared configuration.
         let shared = train::ablation::RunConfig {
-            gate: base.gate,
+            fusion: base.fusion,
             lidar_from_epoch: base.lidar_from_epoch,
             ..rc.clone()
         };
@@ -128,8 +150,139 @@ fn ablation_rows_differ_only_in_what_the_row_names() {
     let names: Vec<&str> = Row::ALL.iter().map(|r| r.name()).collect();
     assert_eq!(
         names,
-        ["image_only", "no_gate", "single_gate", "multi_head_gate"]
+        [
+            "image_only",
+            "no_gate",
+            "single_gate",
+            "multi_head_gate",
+            "two_qformers"
+        ]
     );
+}
+
+#[test]
+fn masked_prompts_are_the_plain_prompts_of_the_image_with_the_box_filled() {
+    // The masked view computes only the prompt's window of the filled image;
+    // it must equal the plain view of that image with the box filled grey as
+    // SP-04 fills it, and differ from the unmasked image only in what the
+    // image path reads (the points are the same).
+    use saqa::model::grounding::{Prompt, frame_batch};
+    let db = demo_world();
+    let token = &common::samples_of(db, "demo-0001")[0];
+    let scene = db
+        .build_keyframe(token, saqa::nuscenes::KeyframeOptions { load_points: true })
+        .unwrap();
+    let images: Vec<image::RgbImage> = scene
+        .cameras
+        .iter()
+        .map(|c| {
+            saqa::render::read_camera_image(&c.image_path, c.pinhole.width_px, c.pinhole.height_px)
+                .unwrap()
+        })
+        .collect();
+    let prompts: Vec<Prompt> = saqa::tasks::candidates(&scene, &saqa::tasks::TaskConfig::default())
+        .iter()
+        .map(|c| Prompt {
+            camera: scene
+                .cameras
+                .iter()
+                .position(|v| v.channel == c.camera)
+                .unwrap(),
+            box_2d: c.box_2d.to_array(),
+        })
+        .collect();
+    assert!(prompts.len() >= 3, "a demo frame has several prompts");
+    let batch = |images: &[image::RgbImage], prompts: Vec<Prompt>, view| {
+        frame_batch(&scene, images, prompts, Vec::new(), 4, view).unwrap()
+    };
+    let rows = |t: &candle_core::Tensor, i: usize| -> Vec<u32> {
+        t.get(i)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap()
+            .iter()
+            .map(|v| v.to_bits())
+            .collect()
+    };
+    let masked = batch(&images, prompts.clone(), PromptImage::Masked);
+    let plain = batch(&images, prompts.clone(), PromptImage::Plain);
+    for (i, p) in prompts.iter().enumerate() {
+        let mut filled = images.clone();
+        let [x1, y1, x2, y2] = p.box_2d;
+        saqa::render::fill_box(
+            &mut filled[p.camera],
+            &saqa::geometry::Rect { x1, y1, x2, y2 },
+            saqa::render::MASK_RGB,
+        );
+        let one = batch(&filled, vec![p.clone()], PromptImage::Plain);
+        for (k, (a, b)) in masked.tensors().iter().zip(one.tensors()).enumerate() {
+            assert_eq!(rows(a, i), rows(b, 0), "prompt {i}, tensor {k}");
+        }
+        let (m, u) = (masked.tensors(), plain.tensors());
+        assert_ne!(
+            rows(m[0], i),
+            rows(u[0], i),
+            "prompt {i}: the window changes"
+        );
+        assert_ne!(
+            rows(m[2], i),
+            rows(u[2], i),
+            "prompt {i}: the colour inside changes"
+        );
+        for k in [1, 3, 4, 5] {
+            assert_eq!(
+                rows(m[k], i),
+                rows(u[k], i),
+                "prompt {i}: tensor {k} is kept"
+            );
+        }
+    }
+}
+
+#[test]
+fn summary_and_target_follow_the_runs() {
+    use train::ablation::{Row, RowReport, summarise, target};
+    let run = |row: Row, seed: u64, miou: f64| RowReport {
+        row,
+        seed,
+        heldout_miou: miou,
+        heldout_ranges: Default::default(),
+        class_accuracy: 0.5,
+        heldout_records: 10,
+        final_train_loss: 1.0,
+        loss_curve: vec![1.0],
+        loss_before_injection: None,
+        loss_after_injection: None,
+        lidar_from_epoch: None,
+        gates: Vec::new(),
+        seconds: 1.0,
+        predictions: String::new(),
+    };
+    let rows = vec![
+        run(Row::ImageOnly, 0, 0.10),
+        run(Row::MultiHeadGate, 0, 0.20),
+        run(Row::NoGate, 0, 0.15),
+        run(Row::ImageOnly, 1, 0.14),
+        run(Row::MultiHeadGate, 1, 0.22),
+        run(Row::NoGate, 1, 0.21),
+    ];
+    let s = summarise(&rows);
+    let names: Vec<Row> = s.iter().map(|r| r.row).collect();
+    assert_eq!(names, [Row::ImageOnly, Row::NoGate, Row::MultiHeadGate]);
+    assert!((s[0].miou_mean - 0.12).abs() < 1e-12);
+    assert!((s[0].miou_spread - 0.04).abs() < 1e-12);
+    // Sample standard deviation of 0.10 and 0.14.
+    assert!((s[0].miou_std - 0.02 * 2f64.sqrt()).abs() < 1e-12);
+    assert_eq!(s[0].seeds, [0, 1]);
+    let t = target(&s).unwrap();
+    assert!((t.ratio_to_image_only - 0.21 / 0.12).abs() < 1e-12);
+    // 0.21 - 0.12 = 0.09 > 0.04 (image only's spread); 0.21 - 0.18 = 0.03 < 0.06 (no gate's).
+    assert!(t.margins[0].beaten);
+    assert!(!t.margins[1].beaten, "{:?}", t.margins[1]);
+    assert!(!t.met);
+    assert!(target(&s[..2]).is_none(), "no multi-head row, no target");
 }
 
 #[test]
@@ -144,7 +297,9 @@ fn training_demo_runs_and_reports() {
         seeds: vec![3],
         epochs: 2,
         lr: 1e-3,
+        gate_lr_scale: 1.0,
         rows: vec![Row::ImageOnly, Row::MultiHeadGate],
+        prompt_image: PromptImage::Plain,
         out: tmp.path().to_path_buf(),
     };
     let r = train(

@@ -6,11 +6,13 @@
 //! every observable object of every training frame (each object-camera
 //! candidate is one training prompt), one frame's prompts a step. Each row of
 //! the ablation ([`Row`]) is trained from the same seed: `image_only` never
-//! sees the points; `no_gate`, `single_gate` and `multi_head_gate` train
-//! image only for the first half of the epochs and get the LiDAR points from
-//! the middle on (the paper's schedule), through no gate (full strength), one
-//! zero-initialised gate shared by the heads, or one per head. The rows
-//! differ in nothing else ([`Row::run_config`]).
+//! sees the points; `no_gate`, `single_gate`, `multi_head_gate` and
+//! `two_qformers` train image only for the first half of the epochs and get
+//! the LiDAR points from the middle on (the paper's schedule), through no
+//! gate (full strength), one zero-initialised gate shared by the heads, one
+//! per head, or a second Q-Former of their own. The rows differ in nothing
+//! else ([`Row::run_config`]). With masked prompts ([`PromptImage::Masked`])
+//! every row's image path sees each prompt's box filled grey.
 //!
 //! Held out: the grounding benchmark of the held-out scenes, exactly as
 //! `saqa bench grounding` builds it (`DIR/heldout_bench.jsonl`). Each run's
@@ -34,7 +36,7 @@ use saqa::bench::grounding::{GroundingRecord, frame_records};
 use saqa::eval::grounding::RangeScore;
 use saqa::eval::input::JsonLines;
 use saqa::model::GateMode;
-use saqa::model::grounding::{self, FrameBatch, GroundingNet, Prompt, Truth};
+use saqa::model::grounding::{self, FrameBatch, Fusion, GroundingNet, Prompt, PromptImage, Truth};
 
 type Result<T, E = TrainError> = std::result::Result<T, E>;
 use saqa::nuscenes::{KeyframeOptions, NuScenes};
@@ -110,15 +112,19 @@ pub enum Row {
     SingleGate,
     /// The points from the middle epoch on, through one zero-initialised gate per head.
     MultiHeadGate,
+    /// The points from the middle epoch on, through a second Q-Former of
+    /// their own ([`Fusion::TwoQFormers`]).
+    TwoQFormers,
 }
 
 impl Row {
     /// Every row, in the table's order.
-    pub const ALL: [Row; 4] = [
+    pub const ALL: [Row; 5] = [
         Row::ImageOnly,
         Row::NoGate,
         Row::SingleGate,
         Row::MultiHeadGate,
+        Row::TwoQFormers,
     ];
 
     /// The row's name in `report.json` and file names.
@@ -128,21 +134,23 @@ impl Row {
             Row::NoGate => "no_gate",
             Row::SingleGate => "single_gate",
             Row::MultiHeadGate => "multi_head_gate",
+            Row::TwoQFormers => "two_qformers",
         }
     }
 
-    /// What this row trains: the shared settings, with the gate and the
+    /// What this row trains: the shared settings, with the fusion and the
     /// LiDAR schedule of the row (points from the middle epoch on).
     pub fn run_config(self, base: &RunConfig) -> RunConfig {
         let mid = base.epochs / 2;
-        let (gate, lidar_from_epoch) = match self {
-            Row::ImageOnly => (GateMode::PerHead, None),
-            Row::NoGate => (GateMode::Open, Some(mid)),
-            Row::SingleGate => (GateMode::Single, Some(mid)),
-            Row::MultiHeadGate => (GateMode::PerHead, Some(mid)),
+        let (fusion, lidar_from_epoch) = match self {
+            Row::ImageOnly => (Fusion::Gated(GateMode::PerHead), None),
+            Row::NoGate => (Fusion::Gated(GateMode::Open), Some(mid)),
+            Row::SingleGate => (Fusion::Gated(GateMode::Single), Some(mid)),
+            Row::MultiHeadGate => (Fusion::Gated(GateMode::PerHead), Some(mid)),
+            Row::TwoQFormers => (Fusion::TwoQFormers, Some(mid)),
         };
         RunConfig {
-            gate,
+            fusion,
             lidar_from_epoch,
             ..base.clone()
         }
@@ -158,10 +166,12 @@ pub struct RunConfig {
     pub epochs: usize,
     /// AdamW learning rate.
     pub lr: f64,
+    /// The gates' learning rate over `lr`.
+    pub gate_lr_scale: f64,
     /// The Q-Former's sizes.
     pub qformer: saqa::model::QFormerConfig,
-    /// How the LiDAR cross-attention is gated.
-    pub gate: GateMode,
+    /// How the LiDAR points reach the queries.
+    pub fusion: Fusion,
     /// The first epoch fed the LiDAR points (`None`: never).
     pub lidar_from_epoch: Option<usize>,
 }
@@ -175,8 +185,12 @@ pub struct TrainConfig {
     pub epochs: usize,
     /// AdamW learning rate.
     pub lr: f64,
+    /// The gates' learning rate over `lr`.
+    pub gate_lr_scale: f64,
     /// The ablation rows to train.
     pub rows: Vec<Row>,
+    /// What the image path sees of each prompt's object.
+    pub prompt_image: PromptImage,
     /// The output folder.
     pub out: PathBuf,
 }
@@ -216,6 +230,121 @@ pub struct RowReport {
     pub predictions: String,
 }
 
+/// A row's held-out mIoU over its seeds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RowSummary {
+    /// The ablation row.
+    pub row: Row,
+    /// Its runs' seeds.
+    pub seeds: Vec<u64>,
+    /// Mean held-out mIoU over the seeds.
+    pub miou_mean: f64,
+    /// Standard deviation of the held-out mIoU over the seeds (n - 1 in the
+    /// denominator; 0 for one seed).
+    pub miou_std: f64,
+    /// Lowest and highest held-out mIoU of a seed.
+    pub miou_min: f64,
+    /// See `miou_min`.
+    pub miou_max: f64,
+    /// The seed spread: `miou_max - miou_min`.
+    pub miou_spread: f64,
+    /// Mean class accuracy over the seeds.
+    pub class_accuracy_mean: f64,
+}
+
+/// How the multi-head gate fares against another row.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Margin {
+    /// The other row.
+    pub row: Row,
+    /// `multi_head_gate`'s mean held-out mIoU minus this row's.
+    pub margin: f64,
+    /// This row's seed spread.
+    pub spread: f64,
+    /// Whether the margin exceeds the spread.
+    pub beaten: bool,
+}
+
+/// The ablation's target: the multi-head gate at least [`WANTED_RATIO`]
+/// times image only, and its mean above every other row's by more than that
+/// row's seed spread.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Target {
+    /// `multi_head_gate`'s mean held-out mIoU over `image_only`'s.
+    pub ratio_to_image_only: f64,
+    /// The ratio wanted.
+    pub wanted_ratio: f64,
+    /// Against every other row trained.
+    pub margins: Vec<Margin>,
+    /// Both parts hold.
+    pub met: bool,
+}
+
+/// The multi-head gate's wanted held-out mIoU over image only's.
+pub const WANTED_RATIO: f64 = 1.5;
+
+/// Each row's summary over its seeds, in the table's order.
+pub fn summarise(rows: &[RowReport]) -> Vec<RowSummary> {
+    let mut names: Vec<Row> = rows.iter().map(|r| r.row).collect();
+    names.sort();
+    names.dedup();
+    names
+        .into_iter()
+        .map(|row| {
+            let runs: Vec<&RowReport> = rows.iter().filter(|r| r.row == row).collect();
+            let n = runs.len() as f64;
+            let v: Vec<f64> = runs.iter().map(|r| r.heldout_miou).collect();
+            let mean = v.iter().sum::<f64>() / n;
+            let var = if runs.len() > 1 {
+                v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)
+            } else {
+                0.0
+            };
+            let (lo, hi) = v
+                .iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| {
+                    (lo.min(*x), hi.max(*x))
+                });
+            RowSummary {
+                row,
+                seeds: runs.iter().map(|r| r.seed).collect(),
+                miou_mean: mean,
+                miou_std: var.sqrt(),
+                miou_min: lo,
+                miou_max: hi,
+                miou_spread: hi - lo,
+                class_accuracy_mean: runs.iter().map(|r| r.class_accuracy).sum::<f64>() / n,
+            }
+        })
+        .collect()
+}
+
+/// The target of `summary`, when it has both `image_only` and `multi_head_gate`.
+pub fn target(summary: &[RowSummary]) -> Option<Target> {
+    let get = |row| summary.iter().find(|s| s.row == row);
+    let (image, multi) = (get(Row::ImageOnly)?, get(Row::MultiHeadGate)?);
+    let margins: Vec<Margin> = summary
+        .iter()
+        .filter(|s| s.row != Row::MultiHeadGate)
+        .map(|s| {
+            let margin = multi.miou_mean - s.miou_mean;
+            Margin {
+                row: s.row,
+                margin,
+                spread: s.miou_spread,
+                beaten: margin > s.miou_spread,
+            }
+        })
+        .collect();
+    let ratio = multi.miou_mean / image.miou_mean;
+    Some(Target {
+        ratio_to_image_only: ratio,
+        wanted_ratio: WANTED_RATIO,
+        met: ratio >= WANTED_RATIO && margins.iter().all(|m| m.beaten),
+        margins,
+    })
+}
+
 /// `report.json`: the settings and every run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainReport {
@@ -223,6 +352,12 @@ pub struct TrainReport {
     pub epochs: usize,
     /// AdamW learning rate.
     pub lr: f64,
+    /// The gates' learning rate over `lr`.
+    #[serde(default = "one")]
+    pub gate_lr_scale: f64,
+    /// What the image path saw of each prompt's object.
+    #[serde(default)]
+    pub prompt_image: PromptImage,
     /// Scene names trained on.
     pub train_scenes: Vec<String>,
     /// Scene names of the held-out benchmark.
@@ -235,8 +370,18 @@ pub struct TrainReport {
     pub heldout_records: usize,
     /// One line per (seed, row), seeds outer.
     pub rows: Vec<RowReport>,
+    /// Each row over its seeds.
+    #[serde(default)]
+    pub summary: Vec<RowSummary>,
+    /// The multi-head gate against the other rows (with both it and image only trained).
+    #[serde(default)]
+    pub target: Option<Target>,
     /// Wall-clock seconds of the whole command.
     pub seconds: f64,
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A frame's cameras decoded, in `scene.cameras` order.
@@ -256,6 +401,7 @@ pub fn training_frames(
     db: &NuScenes,
     samples: &[String],
     depth_bins: usize,
+    view: PromptImage,
 ) -> Result<Vec<FrameBatch>> {
     let frames = samples
         .par_iter()
@@ -289,7 +435,7 @@ pub fn training_frames(
             }
             let images = camera_images(&scene)?;
             Ok(Some(grounding::frame_batch(
-                &scene, &images, prompts, truths, depth_bins,
+                &scene, &images, prompts, truths, depth_bins, view,
             )?))
         })
         .collect::<Result<Vec<_>>>()?;
@@ -304,6 +450,7 @@ pub fn heldout_frames(
     seed: u64,
     templates: &Templates,
     depth_bins: usize,
+    view: PromptImage,
 ) -> Result<Vec<(FrameBatch, Vec<GroundingRecord>)>> {
     let frames = samples
         .par_iter()
@@ -331,7 +478,8 @@ pub fn heldout_frames(
                 return Ok(None);
             }
             let images = camera_images(&scene)?;
-            let batch = grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins)?;
+            let batch =
+                grounding::frame_batch(&scene, &images, prompts, Vec::new(), depth_bins, view)?;
             Ok(Some((batch, records)))
         })
         .collect::<Result<Vec<_>>>()?;
@@ -384,34 +532,64 @@ pub fn reinit(vm: &VarMap, seed: u64) -> CResult<()> {
     Ok(())
 }
 
-/// Vars in name order, so the optimizer's updates run in a fixed order.
-pub fn sorted_vars(vm: &VarMap) -> Vec<candle_core::Var> {
+/// Vars in name order, so the optimizer's updates run in a fixed order:
+/// those whose name `pick` takes.
+pub fn sorted_vars(vm: &VarMap, pick: impl Fn(&str) -> bool) -> Vec<candle_core::Var> {
     let data = vm.data().lock().map(|d| {
-        let mut v: Vec<(String, candle_core::Var)> =
-            d.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+        let mut v: Vec<(String, candle_core::Var)> = d
+            .iter()
+            .filter(|(k, _)| pick(k))
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
         v.sort_by(|a, b| a.0.cmp(&b.0));
         v.into_iter().map(|(_, v)| v).collect()
     });
     data.unwrap_or_default()
 }
 
+/// Whether a parameter is a cross-attention gate.
+fn is_gate(name: &str) -> bool {
+    name.ends_with(".gate")
+}
+
+/// The optimizer of a run: AdamW, the gates at `lr * gate_lr_scale`.
+pub struct Optim {
+    rest: candle_nn::AdamW,
+    gates: candle_nn::AdamW,
+}
+
+impl Optim {
+    /// One step down the gradient of `loss`.
+    pub fn backward_step(&mut self, loss: &Tensor) -> CResult<()> {
+        let grads = loss.backward()?;
+        self.rest.step(&grads)?;
+        self.gates.step(&grads)
+    }
+}
+
 /// A model of `rc`'s configuration, initialised from its seed, and its optimizer.
-pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, candle_nn::AdamW)> {
+pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, Optim)> {
     let vm = VarMap::new();
-    let net = GroundingNet::new(
+    let net = GroundingNet::with_fusion(
         rc.qformer,
-        rc.gate,
+        rc.fusion,
         VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu),
     )?;
     reinit(&vm, rc.seed)?;
-    let opt = candle_nn::AdamW::new(
-        sorted_vars(&vm),
-        candle_nn::ParamsAdamW {
-            lr: rc.lr,
-            weight_decay: 1e-4,
-            ..Default::default()
-        },
-    )?;
+    let adamw = |vars, lr| {
+        candle_nn::AdamW::new(
+            vars,
+            candle_nn::ParamsAdamW {
+                lr,
+                weight_decay: 1e-4,
+                ..Default::default()
+            },
+        )
+    };
+    let opt = Optim {
+        rest: adamw(sorted_vars(&vm, |n| !is_gate(n)), rc.lr)?,
+        gates: adamw(sorted_vars(&vm, is_gate), rc.lr * rc.gate_lr_scale)?,
+    };
     Ok((vm, net, opt))
 }
 
@@ -528,13 +706,14 @@ pub fn train(
         saqa::source::split_samples(db, heldout_scenes, saqa::source::Shard::ALL).samples;
     // The benchmark's seed: the first run seed (its records do not depend on the model).
     let bench_seed = tc.seeds.first().copied().unwrap_or(0);
-    let train = training_frames(db, &train_samples, qformer.depth_bins)?;
+    let train = training_frames(db, &train_samples, qformer.depth_bins, tc.prompt_image)?;
     let heldout = heldout_frames(
         db,
         &heldout_samples,
         bench_seed,
         &templates,
         qformer.depth_bins,
+        tc.prompt_image,
     )?;
     if train.is_empty() {
         return Err(TrainError::NoPrompts {
@@ -578,8 +757,9 @@ pub fn train(
             seed,
             epochs: tc.epochs,
             lr: tc.lr,
+            gate_lr_scale: tc.gate_lr_scale,
             qformer,
-            gate: GateMode::PerHead,
+            fusion: Fusion::Gated(GateMode::PerHead),
             lidar_from_epoch: None,
         };
         for &row in &tc.rows {
@@ -631,9 +811,14 @@ pub fn train(
             });
         }
     }
+    let summary = summarise(&rows);
     let report = TrainReport {
         epochs: tc.epochs,
         lr: tc.lr,
+        gate_lr_scale: tc.gate_lr_scale,
+        prompt_image: tc.prompt_image,
+        target: target(&summary),
+        summary,
         train_scenes: train_scenes.to_vec(),
         heldout_scenes: heldout_scenes.to_vec(),
         train_frames: train.len(),

@@ -32,14 +32,23 @@ pub struct Args {
     /// The headline run's seed (image only vs the multi-head gate).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// All rows of the gate ablation (image only, no gate, one gate, one per
-    /// head), each over `--seeds`.
+    /// All rows of the ablation (image only, no gate, one gate, one per
+    /// head, two separate Q-Formers), each over `--seeds`.
     #[arg(long)]
     ablation: bool,
-    #[arg(long, value_delimiter = ',', default_value = "0,1")]
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     seeds: Vec<u64>,
+    /// Fill each prompt's 2D box grey (as SP-04 fills it) in what the image
+    /// path sees, so the object's appearance is hidden from it and its class,
+    /// size and heading must come from the box's shape and the LiDAR points.
+    #[arg(long)]
+    masked_prompts: bool,
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
+    /// The cross-attention gates' learning rate over `--lr`: a gate starts at
+    /// zero and has only the second half of the epochs to open.
+    #[arg(long, default_value_t = 10.0)]
+    gate_lr_scale: f64,
     /// Tune without the held-out scenes: hold out the last 4 training scenes
     /// instead and train on the rest.
     #[arg(long)]
@@ -112,7 +121,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         seeds,
         epochs: args.epochs,
         lr: args.lr,
+        gate_lr_scale: args.gate_lr_scale,
         rows,
+        prompt_image: if args.masked_prompts {
+            saqa::model::grounding::PromptImage::Masked
+        } else {
+            saqa::model::grounding::PromptImage::Plain
+        },
         out: args.out.clone(),
     };
     let report = train(&source.db, &train_scenes, &heldout, &tc, &|m| {
@@ -135,6 +150,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             r.heldout_miou,
             r.class_accuracy,
             r.final_train_loss
+        );
+    }
+    if report.summary.iter().any(|s| s.seeds.len() > 1) {
+        println!("row               seeds  mean mIoU  std     min     max");
+        for s in &report.summary {
+            println!(
+                "{:<17} {:>5}  {:>9.4}  {:.4}  {:.4}  {:.4}",
+                s.row.name(),
+                s.seeds.len(),
+                s.miou_mean,
+                s.miou_std,
+                s.miou_min,
+                s.miou_max
+            );
+        }
+    }
+    if let Some(t) = &report.target {
+        println!(
+            "multi_head_gate / image_only: {:.3}x (wanted {:.1}x); {}",
+            t.ratio_to_image_only,
+            t.wanted_ratio,
+            t.margins
+                .iter()
+                .map(|m| format!(
+                    "{} {:+.4} (spread {:.4}{})",
+                    m.row.name(),
+                    m.margin,
+                    m.spread,
+                    if m.beaten { "" } else { ", not beaten" }
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
         );
     }
     Ok(())

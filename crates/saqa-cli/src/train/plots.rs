@@ -43,6 +43,7 @@ fn row_colour(row: Row) -> [u8; 3] {
         Row::NoGate => PALETTE[1],
         Row::SingleGate => PALETTE[3],
         Row::MultiHeadGate => PALETTE[2],
+        Row::TwoQFormers => PALETTE[4],
     }
 }
 
@@ -359,16 +360,18 @@ pub fn gate_openings(report: &TrainReport) -> RgbImage {
     f.img
 }
 
-/// Held-out mIoU per distance group (and overall), one bar per row (the mean over its seeds).
+/// Held-out mIoU per distance group (and overall), one bar per row (the
+/// mean over its seeds) with a whisker from its lowest to its highest seed.
 pub fn miou_by_range(report: &TrainReport) -> RgbImage {
     let groups = ["0-15", "15-30", "30-45", "45-inf", "all"];
     let mut rows: Vec<Row> = report.rows.iter().map(|r| r.row).collect();
     rows.sort();
     rows.dedup();
-    let mean = |row: Row, g: &str| -> f64 {
-        let rs: Vec<_> = report.rows.iter().filter(|r| r.row == row).collect();
-        let v: f64 = rs
+    let values = |row: Row, g: &str| -> Vec<f64> {
+        report
+            .rows
             .iter()
+            .filter(|r| r.row == row)
             .map(|r| {
                 if g == "all" {
                     r.heldout_miou
@@ -379,15 +382,18 @@ pub fn miou_by_range(report: &TrainReport) -> RgbImage {
                         .map_or(0.0, |s| s.miou)
                 }
             })
-            .sum();
-        v / rs.len().max(1) as f64
+            .collect()
+    };
+    let mean = |row: Row, g: &str| -> f64 {
+        let v = values(row, g);
+        v.iter().sum::<f64>() / v.len().max(1) as f64
     };
     let top = rows
         .iter()
-        .flat_map(|r| groups.iter().map(move |g| mean(*r, g)))
+        .flat_map(|r| groups.iter().flat_map(move |g| values(*r, g)))
         .fold(0.0f64, f64::max);
     let mut f = Frame::new(
-        "held-out grounding miou by distance (m) - mean over seeds",
+        "held-out grounding miou by distance (m) - mean over seeds, whiskers min to max",
         "distance group (m)",
         "miou",
         (0.0, groups.len() as f64),
@@ -404,6 +410,18 @@ pub fn miou_by_range(report: &TrainReport) -> RgbImage {
             if y1 - y0 >= 1.0 && x1 > x0 {
                 let r = Rect::at(x0 as i32, y0 as i32).of_size((x1 - x0) as u32, (y1 - y0) as u32);
                 draw_filled_rect_mut(&mut f.img, r, Rgb(row_colour(*row)));
+            }
+            let v = values(*row, g);
+            if v.len() > 1 {
+                let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let cx = (x0 + x1) / 2.0;
+                let w = ((x1 - x0) / 4.0).max(1.0);
+                let (ylo, yhi) = (f.py(lo), f.py(hi));
+                draw_line_segment_mut(&mut f.img, (cx, ylo), (cx, yhi), Rgb(TEXT));
+                for y in [ylo, yhi] {
+                    draw_line_segment_mut(&mut f.img, (cx - w, y), (cx + w, y), Rgb(TEXT));
+                }
             }
         }
         let cx = f.px(gi as f64 + 0.5) as i64;
