@@ -26,8 +26,9 @@
 //!   image, and the colour inside the box is the fill's. What is left to the
 //!   image path is the box's place and shape and the scene around it.
 //! - **Point features.** The LIDAR_TOP points inside the prompt's box frustum
-//!   (projected into the box, in front of the camera): [`POINTS_PER_PROMPT`]
-//!   of them by a fixed stride (repeated when fewer), each its ego position
+//!   (projected into the box, in front of the camera): the
+//!   [`POINTS_PER_PROMPT`] nearest the box centre in box sizes (the object
+//!   fills the middle of its box; repeated when fewer), each its ego position
 //!   (x and y in tens of metres, z in metres / 2), intensity, depth (tens of
 //!   metres), position in the box (in box sizes) and offset from the box's
 //!   central ray (metres) (8 numbers), projected by a learned linear layer;

@@ -161,6 +161,16 @@ fn ablation_rows_differ_only_in_what_the_row_names() {
 }
 
 #[test]
+fn a_rows_name_in_report_json_is_its_file_name() {
+    use train::ablation::Row;
+    for row in Row::ALL {
+        let json = serde_json::to_string(&row).unwrap();
+        assert_eq!(json, format!("\"{}\"", row.name()), "{row:?}");
+        assert_eq!(serde_json::from_str::<Row>(&json).unwrap(), row);
+    }
+}
+
+#[test]
 fn masked_prompts_are_the_plain_prompts_of_the_image_with_the_box_filled() {
     // The masked view computes only the prompt's window of the filled image;
     // it must equal the plain view of that image with the box filled grey as

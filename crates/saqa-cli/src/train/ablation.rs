@@ -114,6 +114,7 @@ pub enum Row {
     MultiHeadGate,
     /// The points from the middle epoch on, through a second Q-Former of
     /// their own ([`Fusion::TwoQFormers`]).
+    #[serde(rename = "two_qformers")]
     TwoQFormers,
 }
 

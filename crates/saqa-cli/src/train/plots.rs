@@ -393,7 +393,7 @@ pub fn miou_by_range(report: &TrainReport) -> RgbImage {
         .flat_map(|r| groups.iter().flat_map(move |g| values(*r, g)))
         .fold(0.0f64, f64::max);
     let mut f = Frame::new(
-        "held-out grounding miou by distance (m) - mean over seeds, whiskers min to max",
+        "held-out miou by distance (m): seed mean and min to max",
         "distance group (m)",
         "miou",
         (0.0, groups.len() as f64),
