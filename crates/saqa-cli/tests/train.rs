@@ -293,6 +293,11 @@ fn summary_and_target_follow_the_runs() {
     assert!(!t.margins[1].beaten, "{:?}", t.margins[1]);
     assert!(!t.met);
     assert!(target(&s[..2]).is_none(), "no multi-head row, no target");
+    let one_seed = summarise(&rows[..3]);
+    assert!(
+        target(&one_seed).is_none(),
+        "one seed has no spread to beat"
+    );
 }
 
 #[test]

@@ -320,8 +320,13 @@ pub fn summarise(rows: &[RowReport]) -> Vec<RowSummary> {
         .collect()
 }
 
-/// The target of `summary`, when it has both `image_only` and `multi_head_gate`.
+/// The target of `summary`, when it has both `image_only` and
+/// `multi_head_gate` and every row has at least two seeds (one seed has no
+/// spread to beat).
 pub fn target(summary: &[RowSummary]) -> Option<Target> {
+    if summary.iter().any(|s| s.seeds.len() < 2) {
+        return None;
+    }
     let get = |row| summary.iter().find(|s| s.row == row);
     let (image, multi) = (get(Row::ImageOnly)?, get(Row::MultiHeadGate)?);
     let margins: Vec<Margin> = summary
@@ -374,7 +379,8 @@ pub struct TrainReport {
     /// Each row over its seeds.
     #[serde(default)]
     pub summary: Vec<RowSummary>,
-    /// The multi-head gate against the other rows (with both it and image only trained).
+    /// The multi-head gate against the other rows (with both it and image only
+    /// trained, over at least two seeds each).
     #[serde(default)]
     pub target: Option<Target>,
     /// Wall-clock seconds of the whole command.
