@@ -20,18 +20,6 @@ fn randn(shape: &[usize], seed: u64, dtype: DType) -> Tensor {
         .unwrap()
 }
 
-fn bits(t: &Tensor) -> Vec<u32> {
-    t.flatten_all()
-        .unwrap()
-        .to_dtype(DType::F32)
-        .unwrap()
-        .to_vec1::<f32>()
-        .unwrap()
-        .iter()
-        .map(|v| v.to_bits())
-        .collect()
-}
-
 fn tiny() -> QFormerConfig {
     QFormerConfig {
         d_model: 16,
@@ -138,7 +126,7 @@ fn zero_gate_block_equals_image_only() {
     };
     let fused = block.forward(&l, &l_pe, &ctx(Some((&fp, &pp)))).unwrap();
     let image_only = block.forward(&l, &l_pe, &ctx(None)).unwrap();
-    assert_eq!(bits(&fused), bits(&image_only));
+    assert_eq!(common::bits(&fused), common::bits(&image_only));
 }
 
 #[test]
@@ -148,8 +136,14 @@ fn zero_gate_model_equals_image_only() {
     let w = world(&cfg, DType::F32);
     let fused = m.forward(&inputs(&w, true)).unwrap();
     let image_only = m.forward(&inputs(&w, false)).unwrap();
-    assert_eq!(bits(&fused.instances), bits(&image_only.instances));
-    assert_eq!(bits(&fused.llm_tokens), bits(&image_only.llm_tokens));
+    assert_eq!(
+        common::bits(&fused.instances),
+        common::bits(&image_only.instances)
+    );
+    assert_eq!(
+        common::bits(&fused.llm_tokens),
+        common::bits(&image_only.llm_tokens)
+    );
     assert_eq!(
         fused.instances.dims(),
         &[2, cfg.n_instance + cfg.n_propagated, 16]
@@ -254,9 +248,9 @@ fn opening_one_gate_changes_only_that_head() {
             after.narrow(1, h, 1).unwrap(),
         );
         if h == 2 {
-            assert_ne!(bits(&b), bits(&a));
+            assert_ne!(common::bits(&b), common::bits(&a));
         } else {
-            assert_eq!(bits(&b), bits(&a), "head {h} changed");
+            assert_eq!(common::bits(&b), common::bits(&a), "head {h} changed");
         }
     }
 }
@@ -448,8 +442,11 @@ fn carrier_tokens_cannot_change_instance_outputs() {
             .unwrap(),
     );
     let after = m.forward(&inputs(&w, true)).unwrap();
-    assert_eq!(bits(&before.instances), bits(&after.instances));
-    assert_ne!(bits(&before.carrier), bits(&after.carrier));
+    assert_eq!(
+        common::bits(&before.instances),
+        common::bits(&after.instances)
+    );
+    assert_ne!(common::bits(&before.carrier), common::bits(&after.carrier));
 }
 
 #[test]
@@ -504,8 +501,14 @@ fn safetensors_round_trip_gives_identical_outputs() {
     vm2.load(&path).unwrap();
     let m2 = QFormer::new(cfg, VarBuilder::from_varmap(&vm2, DType::F32, &Device::Cpu)).unwrap();
     let after = m2.forward(&inputs(&w, true)).unwrap();
-    assert_eq!(bits(&before.instances), bits(&after.instances));
-    assert_eq!(bits(&before.llm_tokens), bits(&after.llm_tokens));
+    assert_eq!(
+        common::bits(&before.instances),
+        common::bits(&after.instances)
+    );
+    assert_eq!(
+        common::bits(&before.llm_tokens),
+        common::bits(&after.llm_tokens)
+    );
 }
 
 #[test]

@@ -526,10 +526,8 @@ pub enum Fusion {
     /// points only (its keys the point features, each key's frustum its
     /// position repeated per depth bin), run on the same prompt queries.
     /// Each query's token from it is projected (`point_tokens`) and added to
-    /// that query's token from the image Q-Former before the heads: the
-    /// tokens concatenated and projected back to the model's width, with the
-    /// image half kept as it is. Without points the model is the image
-    /// Q-Former alone.
+    /// that query's token from the image Q-Former before the heads. Without
+    /// points the model is the image Q-Former alone.
     TwoQFormers,
 }
 

@@ -189,3 +189,17 @@ pub fn uniform_values(n: usize, seed: u64) -> Vec<f64> {
         })
         .collect()
 }
+
+/// A tensor's values as f32 bit patterns, row-major: what "bitwise equal" compares.
+#[cfg(feature = "model")]
+pub fn bits(t: &candle_core::Tensor) -> Vec<u32> {
+    t.flatten_all()
+        .unwrap()
+        .to_dtype(candle_core::DType::F32)
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}

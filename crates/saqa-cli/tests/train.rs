@@ -205,17 +205,7 @@ fn masked_prompts_are_the_plain_prompts_of_the_image_with_the_box_filled() {
     let batch = |images: &[image::RgbImage], prompts: Vec<Prompt>, view| {
         frame_batch(&scene, images, prompts, Vec::new(), 4, view).unwrap()
     };
-    let rows = |t: &candle_core::Tensor, i: usize| -> Vec<u32> {
-        t.get(i)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap()
-            .iter()
-            .map(|v| v.to_bits())
-            .collect()
-    };
+    let rows = |t: &candle_core::Tensor, i: usize| common::bits(&t.get(i).unwrap());
     let masked = batch(&images, prompts.clone(), PromptImage::Masked);
     let plain = batch(&images, prompts.clone(), PromptImage::Plain);
     for (i, p) in prompts.iter().enumerate() {
