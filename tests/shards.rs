@@ -165,23 +165,161 @@ fn export_packs_a_loose_run_into_the_shards_generate_writes() {
     let s = export_shards(
         &loose.join("qa.jsonl"),
         &dataroot,
+        None,
         Format::Webdataset,
         &exported,
         false,
         3_000_000,
     )
     .unwrap();
-    let (a, b) = (index_of(&shards), index_of(&exported));
-    assert_eq!(s.records, a.samples);
-    assert_eq!(a.shards, b.shards);
-    assert_eq!(b.summary, None, "export has no run summary");
-    for e in &a.shards {
+    assert_eq!(s.records, index_of(&shards).samples);
+    // Every file: the shards, the index with the run's summary, qa.jsonl,
+    // summary.json and the run record (so the folder combines as generate's).
+    let visible = |dir: &Path| {
+        let mut files = common::files_under(dir);
+        files.retain(|k, _| !k.to_string_lossy().starts_with('.'));
+        files
+    };
+    let (a, b) = (visible(&shards), visible(&exported));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(*bytes == b[name], "{}", name.display());
+    }
+}
+
+#[test]
+fn exported_shard_parts_combine_as_generated_ones() {
+    let tmp = tempfile::tempdir().unwrap();
+    let loose = sharded(tmp.path(), Format::Jsonl, 2);
+    let dataroot = common::fixtures().join("nuscenes");
+    let exported: Vec<PathBuf> = loose
+        .iter()
+        .enumerate()
+        .map(|(k, part)| {
+            let out = tmp.path().join(format!("exported-{k}"));
+            export_shards(
+                &part.join("qa.jsonl"),
+                &dataroot,
+                None,
+                Format::Webdataset,
+                &out,
+                false,
+                3_000_000,
+            )
+            .unwrap();
+            out
+        })
+        .collect();
+    let out = tmp.path().join("combined");
+    let c = combine(&exported, &out, false).unwrap();
+    let whole = tmp.path().join("whole");
+    common::generate_on_fixtures(&config(&whole, Format::Webdataset));
+    assert_eq!(c.records, index_of(&whole).samples);
+    assert!(members(&out) == members(&whole));
+}
+
+/// A loose run of the example data whose `qa.jsonl` or images are edited.
+fn loose_run_edited(dir: &Path, edit: impl FnOnce(&Path)) -> PathBuf {
+    let run = dir.join("run");
+    let mut c = config(&run, Format::Jsonl);
+    c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sp03];
+    common::generate_on_fixtures(&c);
+    edit(&run);
+    run
+}
+
+#[test]
+fn export_refuses_camera_files_that_generate_refuses() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("nuscenes");
+    common::copy_tree(&common::fixtures().join("nuscenes"), &root);
+    let run = loose_run_edited(tmp.path(), |_| {});
+    let first: QaRecord = common::read_records(&run.join("qa.jsonl")).remove(0);
+    let original = first.images.iter().find(|i| !i.rendered).unwrap();
+    let file = root.join(&original.path);
+    let good = std::fs::read(&file).unwrap();
+    let mut wrong_size = Vec::new();
+    image::RgbImage::from_pixel(800, 450, image::Rgb([9, 9, 9]))
+        .write_to(
+            &mut std::io::Cursor::new(&mut wrong_size),
+            image::ImageFormat::Jpeg,
+        )
+        .unwrap();
+    let cases: [(&str, Vec<u8>, &str); 3] = [
+        ("text", b"not a picture".to_vec(), "unreadable image header"),
+        (
+            "truncated",
+            good[..good.len() * 2 / 3].to_vec(),
+            "truncated",
+        ),
+        (
+            "size",
+            wrong_size,
+            "is 800 x 450 pixels, but sample_data gives",
+        ),
+    ];
+    for (name, bytes, want) in cases {
+        std::fs::write(&file, &bytes).unwrap();
+        let out = tmp.path().join(format!("out-{name}"));
+        let e = export_shards(
+            &run.join("qa.jsonl"),
+            &root,
+            None,
+            Format::Webdataset,
+            &out,
+            false,
+            3_000_000,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(
-            std::fs::read(shards.join(&e.file)).unwrap()
-                == std::fs::read(exported.join(&e.file)).unwrap(),
-            "{}",
-            e.file
+            e.contains(want) && e.contains(&original.path),
+            "{name}: {e}"
         );
+        assert!(!out.exists());
+    }
+    std::fs::write(&file, &good).unwrap();
+}
+
+#[test]
+fn export_refuses_an_empty_or_repeated_id_as_a_shard_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataroot = common::fixtures().join("nuscenes");
+    for (name, want) in [
+        ("empty", "id is empty"),
+        ("repeated", "repeats the record on line 1"),
+    ] {
+        let run = loose_run_edited(&tmp.path().join(name), |run| {
+            let qa = run.join("qa.jsonl");
+            let mut records = common::read_records(&qa);
+            if name == "empty" {
+                records[1].id.clear();
+            } else {
+                records[1].id = records[0].id.clone();
+            }
+            let text: String = records
+                .iter()
+                .map(|r| serde_json::to_string(r).unwrap() + "\n")
+                .collect();
+            std::fs::write(&qa, text).unwrap();
+        });
+        let out = tmp.path().join(format!("out-{name}"));
+        let e = export_shards(
+            &run.join("qa.jsonl"),
+            &dataroot,
+            None,
+            Format::Webdataset,
+            &out,
+            false,
+            3_000_000,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("qa.jsonl:2: ") && e.contains(want),
+            "{name}: {e}"
+        );
+        assert!(!out.exists());
     }
 }
 
@@ -209,7 +347,7 @@ fn sharded(dir: &Path, format: Format, n: usize) -> Vec<PathBuf> {
 #[test]
 fn combined_parts_are_the_unsharded_run() {
     let tmp = tempfile::tempdir().unwrap();
-    for format in [Format::Webdataset, Format::Jsonl] {
+    for format in [Format::Webdataset, Format::Jsonl, Format::Sharegpt] {
         let dir = tmp.path().join(format.name());
         let whole = dir.join("whole");
         let summary = common::generate_on_fixtures(&config(&whole, format));
@@ -219,7 +357,11 @@ fn combined_parts_are_the_unsharded_run() {
         assert_eq!(c.summary, summary);
         assert_eq!(c.parts, 3);
         assert_eq!(c.copied, 0, "one file system: hard links");
-        for file in ["qa.jsonl", "summary.json"] {
+        let mut same = vec!["qa.jsonl", "summary.json", "saqa-run.json"];
+        if format == Format::Sharegpt {
+            same.extend(["sharegpt.json", "dataset_info.json"]);
+        }
+        for file in same {
             assert_eq!(
                 std::fs::read(out.join(file)).unwrap(),
                 std::fs::read(whole.join(file)).unwrap(),
@@ -272,12 +414,11 @@ fn combine_refuses_parts_out_of_order_twice_or_missing() {
         assert!(e.contains(want), "{e}");
         assert!(!out.exists(), "nothing written");
     }
-    // Loose parts carry no part names: their scenes give the order away.
+    // Loose parts name their scene shard as shard parts do.
     let loose = sharded(&tmp.path().join("loose"), Format::Jsonl, 2);
     let e = combine(&[loose[1].clone(), loose[0].clone()], &out, false).unwrap_err();
     assert!(
-        e.to_string()
-            .contains("give the parts in shard order, each once"),
+        e.to_string().contains("scene shard 1/2, expected 0/2"),
         "{e}"
     );
     let e = combine(&[parts[0].clone(), loose[1].clone()], &out, false).unwrap_err();
@@ -291,11 +432,201 @@ fn combine_refuses_parts_out_of_order_twice_or_missing() {
         Err(CombineError::NoParts)
     ));
     // A part inside the output would be deleted with it.
-    let inside = parts[0].join("sub");
-    let e = combine(&parts, &parts[0], false).unwrap_err();
+    let e = combine(&parts, tmp.path(), false).unwrap_err();
     assert!(matches!(e, CombineError::Folder(_)), "{e}");
-    assert!(!inside.exists());
+    let e = combine(&parts, &parts[0], false).unwrap_err();
+    assert!(e.to_string().contains("is the part"), "{e}");
     assert!(parts[0].join("qa.jsonl").is_file(), "the part is as it was");
+}
+
+#[test]
+fn loose_parts_name_their_scene_shard_so_an_incomplete_set_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let loose = sharded(tmp.path(), Format::Jsonl, 2);
+    let out = tmp.path().join("combined");
+    let e = combine(&loose[1..], &out, false).unwrap_err().to_string();
+    assert!(e.contains("scene shard 1/2, expected 0/1"), "{e}");
+    let e = combine(&loose[..1], &out, false).unwrap_err().to_string();
+    assert!(e.contains("scene shard 0/2, expected 0/1"), "{e}");
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_out_inside_a_part_is_refused_so_rerunning_the_part_cannot_delete_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let parts = sharded(tmp.path(), Format::Jsonl, 2);
+    let out = parts[1].join("combined");
+    let e = combine(&parts, &out, false).unwrap_err().to_string();
+    assert!(e.contains("is inside the part"), "{e}");
+    assert!(!out.exists());
+}
+
+/// A part's files edited after `generate` wrote them, and what combine must say.
+fn tampered(dir: &Path, name: &str, edit: impl FnOnce(&Path)) -> (Vec<PathBuf>, PathBuf) {
+    let parts = sharded(&dir.join(name), Format::Webdataset, 2);
+    edit(&parts[1]);
+    (parts, dir.join(name).join("combined"))
+}
+
+fn edit_index(part: &Path, f: impl FnOnce(&mut serde_json::Value)) {
+    let path = part.join("saqa-index.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    f(&mut v);
+    std::fs::write(&path, serde_json::to_vec_pretty(&v).unwrap()).unwrap();
+}
+
+#[test]
+fn combine_refuses_an_index_naming_files_outside_the_part() {
+    let tmp = tempfile::tempdir().unwrap();
+    let secret = tmp.path().join("secret.txt");
+    std::fs::write(&secret, "not a shard").unwrap();
+    let secret_abs = secret.to_string_lossy().into_owned();
+    for (name, file) in [("rel", "../../secret.txt".to_string()), ("abs", secret_abs)] {
+        let (parts, out) = tampered(tmp.path(), name, |p| {
+            edit_index(p, |v| v["shards"][0]["file"] = file.clone().into())
+        });
+        let e = combine(&parts, &out, false).unwrap_err().to_string();
+        assert!(
+            e.contains("generate names it \"saqa-000000.tar\""),
+            "{name}: {e}"
+        );
+        assert!(!out.exists(), "{name}: nothing written");
+    }
+}
+
+#[test]
+fn combine_refuses_a_truncated_or_linked_shard_and_a_shortened_qa_jsonl() {
+    let tmp = tempfile::tempdir().unwrap();
+    // A tar cut short, its index still listing the old size.
+    let (parts, out) = tampered(tmp.path(), "cut", |p| {
+        let tar = p.join("saqa-000000.tar");
+        let bytes = std::fs::read(&tar).unwrap();
+        std::fs::write(&tar, &bytes[..bytes.len() - 4096]).unwrap();
+    });
+    let e = combine(&parts, &out, false).unwrap_err().to_string();
+    assert!(
+        e.contains("saqa-000000.tar is") && e.contains("cut short"),
+        "{e}"
+    );
+    // The index rewritten to the cut size: the walk finds the missing end.
+    edit_index(&parts[1], |v| {
+        let len = std::fs::metadata(parts[1].join("saqa-000000.tar"))
+            .unwrap()
+            .len();
+        v["shards"][0]["bytes"] = len.into();
+    });
+    let e = combine(&parts, &out, false).unwrap_err().to_string();
+    assert!(e.contains("truncated"), "{e}");
+    // A shard that is a symbolic link to a copy of itself.
+    let (parts, out) = tampered(tmp.path(), "link", |p| {
+        let tar = p.join("saqa-000000.tar");
+        let copy = p.with_extension("copy.tar");
+        std::fs::rename(&tar, &copy).unwrap();
+        std::os::unix::fs::symlink(&copy, &tar).unwrap();
+    });
+    let e = combine(&parts, &out, false).unwrap_err().to_string();
+    assert!(e.contains("saqa-000000.tar is a symbolic link"), "{e}");
+    // qa.jsonl without its last record.
+    let (parts, out) = tampered(tmp.path(), "short", |p| {
+        let qa = p.join("qa.jsonl");
+        let text = std::fs::read_to_string(&qa).unwrap();
+        let cut = text.trim_end().rfind('\n').unwrap() + 1;
+        std::fs::write(&qa, &text[..cut]).unwrap();
+    });
+    let e = combine(&parts, &out, false).unwrap_err().to_string();
+    assert!(
+        e.contains("qa.jsonl is") && e.contains("cut short or changed"),
+        "{e}"
+    );
+    assert!(!out.exists());
+    // A loose part missing a rendered image its records name.
+    let loose = sharded(&tmp.path().join("loose"), Format::Jsonl, 2);
+    let images = loose[1].join("images");
+    let gone = common::files_under(&images).into_keys().next().unwrap();
+    std::fs::remove_file(images.join(&gone)).unwrap();
+    let e = combine(&loose, &tmp.path().join("loose-out"), false)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&format!("images/{} is missing", gone.display())),
+        "{e}"
+    );
+}
+
+#[test]
+fn combine_refuses_parts_made_with_other_settings_naming_the_setting() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = |out: &Path, k: usize| {
+        let mut c = config(out, Format::Jsonl);
+        c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sp03];
+        c.shard = Shard::new(k, 2).unwrap();
+        c
+    };
+    let first = tmp.path().join("part-0");
+    common::generate_on_fixtures(&base(&first, 0));
+    type Edit = fn(&mut GenerateConfig);
+    let cases: [(&str, Edit, Format); 10] = [
+        ("seed", |c| c.seed += 1, Format::Jsonl),
+        ("blind", |c| c.blind = true, Format::Jsonl),
+        ("images", |c| c.images = false, Format::Jsonl),
+        ("per_sample", |c| c.per_sample = 2, Format::Jsonl),
+        (
+            "tasks",
+            |c| {
+                c.tasks.pop();
+            },
+            Format::Jsonl,
+        ),
+        (
+            "sp01_yes",
+            |c| c.task_config.sp01_yes = Some(0.5),
+            Format::Jsonl,
+        ),
+        (
+            "balance_targets",
+            |c| c.task_config.balance = saqa::tasks::TargetBalance::Class,
+            Format::Jsonl,
+        ),
+        ("jpeg_quality", |c| c.jpeg_quality = 70, Format::Jsonl),
+        (
+            "per_task",
+            |c| {
+                c.per_task.insert(saqa::tasks::TaskId::Sp02, 3);
+            },
+            Format::Jsonl,
+        ),
+        ("format", |_| {}, Format::Sharegpt),
+    ];
+    for (name, edit, format) in cases {
+        let second = tmp.path().join(format!("part-1-{name}"));
+        let mut c = base(&second, 1);
+        c.format = format;
+        edit(&mut c);
+        common::generate_on_fixtures(&c);
+        let out = tmp.path().join("combined");
+        let e = combine(&[first.clone(), second], &out, false)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&format!("made with {name} ")) || e.contains("format sharegpt, but"),
+            "{name}: {e}"
+        );
+        assert!(!out.exists());
+    }
+    // The shard size of a shard format.
+    let a = tmp.path().join("wds-0");
+    let b = tmp.path().join("wds-1");
+    let mut c = base(&a, 0);
+    c.format = Format::Webdataset;
+    common::generate_on_fixtures(&c);
+    let mut c = base(&b, 1);
+    c.format = Format::Webdataset;
+    c.shard_bytes = 2_000_000;
+    common::generate_on_fixtures(&c);
+    let e = combine(&[a, b], &tmp.path().join("combined"), false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("made with shard_size 2000000"), "{e}");
 }
 
 #[test]

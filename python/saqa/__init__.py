@@ -330,23 +330,26 @@ def export(
     force: bool = False,
     allow_unresolved: bool = False,
     shard_size: int | str | None = None,
+    version: str | None = None,
 ) -> dict:
     """`saqa export`: the run `qa` (a qa.jsonl) in a trainer's layout ("llava",
     "sharegpt", "internvl" or "qwen"), or packed with its images into shards
     ("webdataset", "parquet"; at most `shard_size` each, None: 1G), in the folder
     `out`; `dataroot` is the dataroot the run read (None: the bundled example
-    data). Image paths that do not resolve to their file from the image root
-    are an error unless `allow_unresolved`. Returns {"records": n, "files":
-    [...], "unresolved": n}."""
+    data), `version` its table folder (None: the only one there; the shard
+    formats read the cameras' sizes from it). Image paths that do not resolve
+    to their file from the image root are an error unless `allow_unresolved`.
+    Returns {"records": n, "files": [...], "unresolved": n}."""
     return _saqa.export(
         os.fspath(qa),
-        format,
+        str(format),
         os.fspath(out),
         _path(dataroot),
         None if image_root is None else os.fspath(image_root),
-        force,
-        allow_unresolved,
+        _flag("force", force),
+        _flag("allow_unresolved", allow_unresolved),
         _byte_count("shard_size", shard_size),
+        None if version is None else str(version),
     )
 
 

@@ -894,7 +894,7 @@ fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generat
 
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
 #[pyfunction]
-#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false, shard_size=None))]
+#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false, shard_size=None, version=None))]
 #[allow(clippy::too_many_arguments)]
 fn export<'py>(
     py: Python<'py>,
@@ -906,8 +906,15 @@ fn export<'py>(
     force: bool,
     allow_unresolved: bool,
     shard_size: Option<ShardSize>,
+    version: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let format = parse_format(format)?;
+    saqa::generate::trainer::check_export_options(
+        format,
+        image_root.is_some(),
+        shard_size.is_some(),
+    )
+    .map_err(SaqaError::new_err)?;
     let image_root = parse_image_root(image_root)?;
     let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
     let size = match shard_size {
@@ -917,7 +924,13 @@ fn export<'py>(
     let r = native(py, || {
         if format.is_shards() {
             return saqa::generate::shards::export_shards(
-                &qa, &dataroot, format, &out, force, size,
+                &qa,
+                &dataroot,
+                version.as_deref(),
+                format,
+                &out,
+                force,
+                size,
             )
             .map_err(|e| message(&e));
         }

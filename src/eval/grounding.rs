@@ -432,6 +432,39 @@ mod tests {
     }
 
     #[test]
+    fn a_negative_size_is_unparsed_for_miou_and_the_detection_errors_alike() {
+        let record = |id: &str, prediction: &str| {
+            serde_json::json!({
+                "id": id, "sample_token": "s", "annotation_token": "a", "camera": "CAM_FRONT",
+                "box_2d": [0.0, 0.0, 10.0, 10.0], "range": "0-15", "question": "q", "answer": "a",
+                "target": {"class": "car", "center": [5.0, 0.0, 0.0], "size_lwh": [4.0, 2.0, 1.5],
+                           "yaw_deg": 0.0},
+                "prediction": prediction,
+            })
+        };
+        let answer = |l: &str| {
+            format!(
+                "The object is a car in the CAM_FRONT, location: (+5.0, +0.0), length: {l}, width: 2.0, height: 1.5, angles in degree: 0.0."
+            )
+        };
+        let lines = JsonLines::from_values(
+            "bench.jsonl",
+            vec![
+                record("GR-1", &answer("4.0")),
+                record("GR-2", &answer("-4.0")),
+                record("GR-3", &answer("0.0")),
+            ],
+        )
+        .unwrap();
+        let r = evaluate_lines(&lines, None);
+        assert_eq!((r.n, r.n_unparsed), (3, 2), "{r:?}");
+        assert!((r.miou - 1.0 / 3.0).abs() < 1e-12, "{r:?}");
+        let o = &r.detection.overall;
+        assert_eq!(o.n_matched, 1, "{o:?}");
+        assert_eq!(o.scale_err, Some(0.0));
+    }
+
+    #[test]
     fn spec_miou_example() {
         let d = [3.0, 14.99, 15.0, 29.0, 31.0, 44.0, 60.0];
         let iou = [0.8, 0.6, 0.5, 0.3, 0.2, 0.0, 0.1];

@@ -274,11 +274,16 @@ pub fn parse_objects(text: &str) -> Vec<ParsedObject> {
         });
         // Positions and sizes beyond MAX_METRES cannot be a driving scene's,
         // and overflow areas into inf / NaN IoUs: such an object is unparsed.
+        // A size of zero or less is no box: unparsed, for mIoU and the
+        // detection errors alike.
         let sane = |v: f64| v.abs() <= MAX_METRES;
+        let size = |v: f64| v > 0.0 && v <= MAX_METRES;
         if let (Some(length), Some(width), Some(yaw_deg)) = (length, width, yaw)
-            && [xy[0], xy[1], length, width, height.unwrap_or(0.0)]
-                .into_iter()
-                .all(sane)
+            && sane(xy[0])
+            && sane(xy[1])
+            && size(length)
+            && size(width)
+            && height.is_none_or(size)
             && yaw_deg.abs() <= MAX_METRES
         {
             out.push(ParsedObject {

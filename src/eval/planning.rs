@@ -333,6 +333,11 @@ pub fn score_sample(
     })
 }
 
+/// The largest waypoint coordinate (metres, either axis) a prediction may
+/// give; one beyond it is unparsed (no planner's 3 s reach is near it, and
+/// far larger values overflow the L2 means into inf).
+pub const MAX_WAYPOINT_M: f64 = 1e4;
+
 /// Waypoints from an OmniDrive answer: `[PT, (x1, y1), (x2, y2), ...]`, every
 /// number with a decimal point; fewer than 6 points is unparsed, more use the first 6.
 pub fn parse_waypoints(text: &str) -> Option<Vec<[f64; 2]>> {
@@ -475,6 +480,16 @@ pub fn evaluate_lines(pred_lines: &JsonLines, gt_lines: &JsonLines) -> PlanningR
                 Err("needs `trajectory` or `prediction`".to_string())
             };
             traj.and_then(|t| {
+                if let Some((i, xy)) = t
+                    .iter()
+                    .enumerate()
+                    .find(|(_, xy)| xy.iter().any(|v| v.abs() > MAX_WAYPOINT_M))
+                {
+                    return Err(format!(
+                        "waypoint {i} ({}, {}) is beyond +-{MAX_WAYPOINT_M:e} m of the ego",
+                        xy[0], xy[1]
+                    ));
+                }
                 <[[f64; 2]; STEPS]>::try_from(t)
                     .map_err(|t| format!("{} waypoints, needs {STEPS}", t.len()))
             })
@@ -629,6 +644,39 @@ mod tests {
             .zip(want)
             .all(|(v, w)| (v - w).abs() < 1e-12)
             && (h.avg - want.iter().sum::<f64>() / 3.0).abs() < 1e-12
+    }
+
+    #[test]
+    fn a_waypoint_beyond_ten_km_is_unparsed_and_never_scored() {
+        let g = gt(None);
+        for far in [1e308, -2e4, 10_000.5] {
+            let mut pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [2.0 * (i + 1) as f64, 0.0]);
+            pred[2] = [far, 0.0];
+            let r = report_of(&g, pred);
+            assert_eq!((r.n_valid, r.n_unparsed), (0, 1), "{far}: {r:?}");
+            assert_eq!(r.l2, None);
+            assert!(r.problems[0].message.contains("waypoint 2"), "{r:?}");
+            // The same waypoint as OmniDrive text.
+            let text = format!(
+                "[PT, (2.0, 0.0), (4.0, 0.0), ({far:.1}, 0.0), (8.0, 0.0), (10.0, 0.0), (12.0, 0.0)]"
+            );
+            let gt_lines =
+                JsonLines::from_parsed("gt.jsonl", vec![Ok(serde_json::to_value(&g).unwrap())])
+                    .unwrap();
+            let pred_lines = JsonLines::from_parsed(
+                "pred.jsonl",
+                vec![Ok(
+                    serde_json::json!({"sample_token": "s", "prediction": text}),
+                )],
+            )
+            .unwrap();
+            let r = evaluate_lines(&pred_lines, &gt_lines);
+            assert_eq!((r.n_valid, r.n_unparsed), (0, 1), "{far}: {r:?}");
+        }
+        // The bound itself is scored.
+        let mut pred: [[f64; 2]; STEPS] = std::array::from_fn(|i| [2.0 * (i + 1) as f64, 0.0]);
+        pred[5] = [MAX_WAYPOINT_M, -MAX_WAYPOINT_M];
+        assert_eq!(report_of(&g, pred).n_valid, 1);
     }
 
     #[test]

@@ -3,26 +3,37 @@
 //! run.
 //!
 //! The parts are given in shard order. The result holds `qa.jsonl`, the
-//! parts' files concatenated (byte for byte the unsharded run's), and
+//! parts' files concatenated (byte for byte the unsharded run's),
 //! `summary.json`, the parts' counts added (the unsharded run's, but that a
-//! `blind` run counts each part's own blank images). Its images are the
-//! parts' own files, hard-linked where the file system allows and copied
-//! where it does not: for `jsonl` their `images/` folders, for `webdataset`
-//! and `parquet` their shards, numbered on across the parts, with one
-//! `saqa-index.json` listing them all (for `parquet` also
-//! `dataset_info.json`). Read in the index's order, the shards give the
-//! unsharded run's samples, each member byte for byte; only where one shard
-//! ends and the next begins differs.
+//! `blind` run counts each part's own blank images), and `saqa-run.json`.
+//! Its images are the parts' own files, hard-linked where the file system
+//! allows and copied where it does not: for a loose run the rendered images
+//! its records name, for `webdataset` and `parquet` their shards, numbered
+//! on across the parts, with one `saqa-index.json` listing them all (for
+//! `parquet` also `dataset_info.json`). A trainer layout (`llava`,
+//! `sharegpt`, `internvl`, `qwen`) is written anew from the combined records,
+//! as the unsharded run writes it. Read in the index's order, the shards give
+//! the unsharded run's samples, each member byte for byte; only where one
+//! shard ends and the next begins differs.
 //!
-//! Records are written in scene-name order and shards are contiguous
-//! ranges of the name-sorted scene list, so parts out of order (or one part
-//! twice) are caught: each part's first scene must come after the previous
-//! part's last. A shard format's index also names its part (`K/N`); those
-//! must be 0/N, 1/N, ... N-1/N, all of them.
+//! Nothing a part says is taken on trust. Each part must be a folder that
+//! `generate` wrote, with its `saqa-run.json`; its `qa.jsonl` must have the
+//! record count, size and content hash that file gives, and its summary the
+//! same count; a shard part's index must name exactly the files `generate`
+//! names (`saqa-000000.tar`, ...: never a path out of the part), each a
+//! regular file (not a link) of the size listed, every tar walked to its end
+//! with the samples listed; a loose part's every rendered image must be a
+//! regular file in its `images/`. The parts must share every setting of
+//! `saqa-run.json` (format, split, tasks, draws, seed, rules, images,
+//! blindness, JPEG quality, shard size, image root) and be scene shards
+//! 0/N, 1/N, ... N-1/N of one N, each part's scenes after the previous
+//! part's. What does not hold is refused, naming the part and what.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use super::Format;
+use super::run::{ContentHash, RUN_FILE, RunRecord};
 use super::shards::{INDEX_FILE, ShardEntry, ShardIndex};
 use crate::output::{FolderKind, OutputFolder};
 
@@ -40,6 +51,14 @@ pub enum CombineError {
         /// What is wrong with it.
         problem: String,
     },
+    /// The output folder is one of the parts, or inside one.
+    #[error("{}: {problem}; write the combined run to a folder outside every part", out.display())]
+    Out {
+        /// The output folder given.
+        out: PathBuf,
+        /// How it meets a part.
+        problem: String,
+    },
     /// A part's file could not be read.
     #[error("{}: {source}", path.display())]
     Read {
@@ -48,6 +67,9 @@ pub enum CombineError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// The run's trainer layout could not be written.
+    #[error(transparent)]
+    Layout(#[from] super::trainer::ExportError),
     /// The output folder cannot be used, locked or replaced.
     #[error(transparent)]
     Folder(#[from] crate::output::FolderError),
@@ -63,7 +85,7 @@ pub struct CombineSummary {
     pub parts: usize,
     /// Records in the combined `qa.jsonl`.
     pub records: usize,
-    /// The format of the parts: `jsonl` (loose images) or a shard format.
+    /// The format of the parts (`jsonl`, a trainer layout or a shard format).
     pub format: String,
     /// Image files (loose) or shards brought in.
     pub files: usize,
@@ -73,129 +95,293 @@ pub struct CombineSummary {
     pub summary: super::Summary,
 }
 
-/// One part as read: its records file, summary, index and scene range.
+/// One part as read and checked.
 struct Part {
     dir: PathBuf,
+    run: RunRecord,
+    format: Format,
     summary: super::Summary,
     index: Option<ShardIndex>,
+    /// A loose part's rendered images, by their path in the records (`images/NAME`).
+    rendered: BTreeSet<String>,
     first_scene: Option<String>,
     last_scene: Option<String>,
-    records: usize,
 }
 
 /// Combine `parts` (the output folders of one run's scene shards, in shard
 /// order) into the folder `out`, replaced as a whole as `generate` replaces
-/// its output (`force` as there). `out` may not hold a part.
+/// its output (`force` as there). `out` may not be a part, lie inside one,
+/// or hold one.
 pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSummary, CombineError> {
     if parts.is_empty() {
         return Err(CombineError::NoParts);
     }
+    refuse_out_in_parts(out, parts)?;
     let read: Vec<Part> = parts
         .iter()
         .map(|p| read_part(p))
         .collect::<Result<_, _>>()?;
-    check_order(&read)?;
+    check_parts(&read)?;
     let held: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
     crate::output::refuse_holding_inputs(out, &held)?;
     let folder = OutputFolder::begin(out, FolderKind::Generated, force)?;
     let staging = folder.path().to_path_buf();
+    let format = read[0].format;
 
-    let mut qa = crate::output::AtomicFile::create(&staging.join("qa.jsonl"))?;
-    let mut records = 0;
+    let qa_path = staging.join("qa.jsonl");
+    let mut qa = crate::output::AtomicFile::create(&qa_path)?;
+    let mut hash = ContentHash::default();
     for part in &read {
         let path = part.dir.join("qa.jsonl");
-        let bytes = std::fs::read(&path).map_err(|source| CombineError::Read { path, source })?;
+        let bytes = std::fs::read(&path).map_err(|source| CombineError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        let mut own = ContentHash::default();
+        own.update(&bytes);
+        if own.hex() != part.run.qa_hash {
+            return Err(part_problem(
+                part,
+                "qa.jsonl changed while it was combined".to_string(),
+            ));
+        }
+        hash.update(&bytes);
         qa.write(&bytes)?;
-        records += part.records;
     }
     qa.commit()?;
+    let records: usize = read.iter().map(|p| p.run.records).sum();
 
     let mut summary = super::Summary::default();
     for part in &read {
         summary.add(&part.summary);
     }
     let (mut files, mut copied) = (0, 0);
-    let format = match &read[0].index {
-        None => {
-            let images = staging.join("images");
-            for part in &read {
-                let from = part.dir.join("images");
-                if !from.is_dir() {
+    if format.is_shards() {
+        let mut shards = Vec::new();
+        if format == Format::Parquet {
+            let dir = staging.join(super::shards::PARQUET_DIR);
+            std::fs::create_dir(&dir).map_err(|source| write_err(&dir, source))?;
+        }
+        for part in &read {
+            let index = part
+                .index
+                .as_ref()
+                .expect("checked: a shard part has an index");
+            for entry in &index.shards {
+                let file = super::shards::shard_file(format, shards.len());
+                let from = part.dir.join(&entry.file);
+                copied += usize::from(link_or_copy(&from, &staging.join(&file))?);
+                files += 1;
+                shards.push(ShardEntry {
+                    file,
+                    samples: entry.samples,
+                    bytes: entry.bytes,
+                });
+            }
+        }
+        let index = ShardIndex {
+            format: format.name().to_string(),
+            samples: shards.iter().map(|s| s.samples).sum(),
+            shards,
+            scene_shard: Some(crate::source::Shard::ALL.to_string()),
+            summary: Some(
+                serde_json::to_value(&summary)
+                    .map_err(|e| write_err(&staging.join(INDEX_FILE), e.into()))?,
+            ),
+        };
+        write_json(&staging.join(INDEX_FILE), &index)?;
+        if format == Format::Parquet {
+            // Every part registers the same name and folder.
+            let reg = super::shards::REGISTRATION_FILE;
+            let from = read[0].dir.join(reg);
+            if from.is_file() {
+                link_or_copy(&from, &staging.join(reg))?;
+            }
+        }
+    } else {
+        let images = staging.join("images");
+        for part in &read {
+            for path in &part.rendered {
+                let to = staging.join(path);
+                if to.exists() {
+                    // The blank image of a blind run: the same bytes in every part
+                    // (same JPEG quality, checked).
                     continue;
                 }
                 if !images.is_dir() {
                     std::fs::create_dir(&images).map_err(|source| write_err(&images, source))?;
                 }
-                let mut names = read_dir_sorted(&from)?;
-                names.retain(|n| !n.starts_with('.'));
-                for name in names {
-                    let to = images.join(&name);
-                    if to.exists() {
-                        // The blank image of a blind run: the same bytes in every part.
-                        continue;
-                    }
-                    copied += usize::from(link_or_copy(&from.join(&name), &to)?);
-                    files += 1;
-                }
+                copied += usize::from(link_or_copy(&part.dir.join(path), &to)?);
+                files += 1;
             }
-            Format::Jsonl.name().to_string()
         }
-        Some(first) => {
-            let format = shard_format(&first.format).expect("checked when the part was read");
-            let mut shards = Vec::new();
-            if format == Format::Parquet {
-                let dir = staging.join(super::shards::PARQUET_DIR);
-                std::fs::create_dir(&dir).map_err(|source| write_err(&dir, source))?;
-            }
-            for part in &read {
-                let index = part
-                    .index
-                    .as_ref()
-                    .expect("checked: every part has an index");
-                for entry in &index.shards {
-                    let file = super::shards::shard_file(format, shards.len());
-                    let from = part.dir.join(&entry.file);
-                    copied += usize::from(link_or_copy(&from, &staging.join(&file))?);
-                    files += 1;
-                    shards.push(ShardEntry {
-                        file,
-                        samples: entry.samples,
-                        bytes: entry.bytes,
-                    });
-                }
-            }
-            let index = ShardIndex {
-                format: format.name().to_string(),
-                samples: shards.iter().map(|s| s.samples).sum(),
-                shards,
-                scene_shard: Some(crate::source::Shard::ALL.to_string()),
-                summary: Some(
-                    serde_json::to_value(&summary)
-                        .map_err(|e| write_err(&staging.join(INDEX_FILE), e.into()))?,
-                ),
-            };
-            write_json(&staging.join(INDEX_FILE), &index)?;
-            if format == Format::Parquet {
-                // Every part registers the same name and folder.
-                let reg = super::shards::REGISTRATION_FILE;
-                let from = read[0].dir.join(reg);
-                if from.is_file() {
-                    link_or_copy(&from, &staging.join(reg))?;
-                }
-            }
-            format.name().to_string()
+        if let Some((name, lines)) = super::trainer::records_file(format) {
+            write_layout(
+                &read[0], format, out, &staging, &qa_path, name, lines, records,
+            )?;
         }
+    }
+    let run = RunRecord {
+        saqa_version: env!("CARGO_PKG_VERSION").to_string(),
+        scene_shard: crate::source::Shard::ALL.to_string(),
+        settings: read[0].run.settings.clone(),
+        dataroot: read[0].run.dataroot.clone(),
+        records,
+        qa_bytes: hash.len(),
+        qa_hash: hash.hex(),
     };
+    write_json(&staging.join(RUN_FILE), &run)?;
     write_json(&staging.join("summary.json"), &summary)?;
     folder.commit()?;
     Ok(CombineSummary {
         parts: read.len(),
         records,
-        format,
+        format: format.name().to_string(),
         files,
         copied,
         summary,
     })
+}
+
+/// The trainer layout of the combined records, as the unsharded run writes
+/// it: image paths rooted as the run's were, originals under its dataroot.
+#[allow(clippy::too_many_arguments)]
+fn write_layout(
+    first: &Part,
+    format: Format,
+    out: &Path,
+    staging: &Path,
+    qa: &Path,
+    name: &str,
+    lines: bool,
+    records: usize,
+) -> Result<(), CombineError> {
+    use super::trainer::{ExportError, ImageRoot, PathMap, TrainerFile};
+    let dataroot = PathBuf::from(&first.run.dataroot);
+    let image_root: Option<ImageRoot> = match first.run.settings.get("image_root") {
+        Some(serde_json::Value::String(s)) if s == "out" => Some(ImageRoot::Out),
+        Some(serde_json::Value::String(s)) => {
+            Some(s.parse().map_err(|e: String| part_problem(first, e))?)
+        }
+        _ => None,
+    };
+    let allow_unresolved = first.run.settings.get("allow_unresolved") == Some(&true.into());
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| ExportError::Io { path, source }
+    };
+    let paths = PathMap::new(out, out, &dataroot, image_root.as_ref()).map_err(io(out))?;
+    let mut file = TrainerFile::create(&staging.join(name), lines)?;
+    let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
+    for record in super::stats::qa_records(qa).map_err(ExportError::from)? {
+        let (_, r) = record.map_err(ExportError::from)?;
+        let mut sizes = Vec::with_capacity(r.images.len());
+        if format == Format::Internvl {
+            for img in &r.images {
+                let file = if img.rendered {
+                    staging.join(&img.path)
+                } else {
+                    dataroot.join(&img.path)
+                };
+                let size = match sizes_of.get(&file) {
+                    Some(s) => *s,
+                    None => {
+                        let s = super::trainer::image_size(&file).map_err(|message| {
+                            ExportError::Image {
+                                path: file.clone(),
+                                id: r.id.clone(),
+                                message,
+                            }
+                        })?;
+                        sizes_of.insert(file, s);
+                        s
+                    }
+                };
+                sizes.push(size);
+            }
+        }
+        let Some(v) = super::trainer::item(format, &r, &paths, &sizes) else {
+            continue;
+        };
+        if !allow_unresolved {
+            for (img, written) in r.images.iter().zip(paths.written(format, &r)) {
+                let physical = paths.physical(format, &written, img.rendered, &img.path, staging);
+                if !physical.is_file() {
+                    return Err(ExportError::Unresolved {
+                        count: 1,
+                        root: paths.root_absolute(),
+                        first: format!(
+                            "record {}: {written:?} (is {}, no such file; is the run's dataroot \
+                             {} on this machine?)",
+                            r.id,
+                            physical.display(),
+                            dataroot.display()
+                        ),
+                    }
+                    .into());
+                }
+            }
+        }
+        let bytes = serde_json::to_vec(&v).map_err(|e| write_err(&staging.join(name), e.into()))?;
+        file.write(&bytes)?;
+    }
+    file.commit()?;
+    if let Some((reg, value)) =
+        super::trainer::registration(format, out, &paths, records).map_err(io(out))?
+    {
+        write_json(&staging.join(reg), &value)?;
+    }
+    Ok(())
+}
+
+/// An output folder that is a part or inside one: rerunning that part
+/// would delete the combined run.
+fn refuse_out_in_parts(out: &Path, parts: &[PathBuf]) -> Result<(), CombineError> {
+    let Some(o) = crate::output::resolved(out) else {
+        return Ok(());
+    };
+    for part in parts {
+        let Some(p) = crate::output::resolved(part) else {
+            continue;
+        };
+        if o == p {
+            return Err(CombineError::Out {
+                out: out.to_path_buf(),
+                problem: format!("is the part {}", part.display()),
+            });
+        }
+        if o.starts_with(&p) {
+            return Err(CombineError::Out {
+                out: out.to_path_buf(),
+                problem: format!(
+                    "is inside the part {} (rerunning that part would delete it)",
+                    part.display()
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn part_problem(part: &Part, problem: String) -> CombineError {
+    CombineError::Part {
+        part: part.dir.clone(),
+        problem,
+    }
+}
+
+/// A regular file of the part, not a symbolic link (a link could lead anywhere).
+fn own_file(dir: &Path, name: &str) -> Result<std::fs::Metadata, String> {
+    let path = dir.join(name);
+    match std::fs::symlink_metadata(&path) {
+        Ok(m) if m.file_type().is_symlink() => Err(format!(
+            "{name} is a symbolic link; a part's files are its own (combine links or copies them)"
+        )),
+        Ok(m) if m.is_file() => Ok(m),
+        Ok(_) => Err(format!("{name} is not a regular file")),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(format!("{name} is missing")),
+        Err(e) => Err(format!("{name}: {e}")),
+    }
 }
 
 fn read_part(dir: &Path) -> Result<Part, CombineError> {
@@ -203,10 +389,18 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         part: dir.to_path_buf(),
         problem,
     };
-    if !dir.is_dir() {
-        return Err(problem(
-            "no such folder (give the output folders of the run's parts)".to_string(),
-        ));
+    match std::fs::metadata(dir) {
+        Ok(m) if m.is_dir() => {}
+        Ok(_) => {
+            return Err(problem(
+                "is a file, not a folder (give the output folders of the run's parts)".to_string(),
+            ));
+        }
+        Err(_) => {
+            return Err(problem(
+                "no such folder (give the output folders of the run's parts)".to_string(),
+            ));
+        }
     }
     if !dir.join(FolderKind::Generated.marker()).is_file() {
         return Err(problem(format!(
@@ -215,101 +409,241 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         )));
     }
     let json = |name: &str| -> Result<serde_json::Value, CombineError> {
+        own_file(dir, name).map_err(&problem)?;
         let path = dir.join(name);
         let bytes = std::fs::read(&path).map_err(|source| CombineError::Read {
             path: path.clone(),
             source,
         })?;
-        serde_json::from_slice(&bytes).map_err(|e| CombineError::Part {
-            part: dir.to_path_buf(),
-            problem: format!("{name}: not JSON ({e})"),
-        })
+        serde_json::from_slice(&bytes).map_err(|e| problem(format!("{name}: not JSON ({e})")))
     };
-    let summary = serde_json::from_value(json("summary.json")?)
+    if own_file(dir, RUN_FILE).is_err_and(|e| e.ends_with("is missing")) {
+        return Err(problem(format!(
+            "{RUN_FILE} is missing: the part was not written by this saqa's generate (make it \
+             again with `saqa generate --shard K/N`)"
+        )));
+    }
+    let run: RunRecord = serde_json::from_value(json(RUN_FILE)?)
+        .map_err(|e| problem(format!("{RUN_FILE}: not a run record ({e})")))?;
+    let format = run
+        .settings
+        .get("format")
+        .and_then(|v| v.as_str())
+        .and_then(Format::from_name)
+        .ok_or_else(|| problem(format!("{RUN_FILE}: names no format saqa writes")))?;
+    let summary: super::Summary = serde_json::from_value(json("summary.json")?)
         .map_err(|e| problem(format!("summary.json: not a generate summary ({e})")))?;
-    let index = if dir.join(INDEX_FILE).is_file() {
-        let v = json(INDEX_FILE)?;
-        let index = serde_json::from_value::<ShardIndex>(v)
-            .map_err(|e| problem(format!("{INDEX_FILE}: not a shard index ({e})")))?;
-        if shard_format(&index.format).is_none() {
-            return Err(problem(format!(
-                "{INDEX_FILE}: format {:?} is not a shard format (webdataset, parquet)",
-                index.format
-            )));
-        }
-        Some(index)
-    } else {
-        None
-    };
+
+    // qa.jsonl: the size, hash and record count the run record gives.
+    let qa_meta = own_file(dir, "qa.jsonl").map_err(&problem)?;
+    let qa_path = dir.join("qa.jsonl");
+    let hash = ContentHash::of_file(&qa_path).map_err(|source| CombineError::Read {
+        path: qa_path.clone(),
+        source,
+    })?;
+    if qa_meta.len() != run.qa_bytes || hash.hex() != run.qa_hash {
+        return Err(problem(format!(
+            "qa.jsonl is {} bytes with hash {}, but {RUN_FILE} says {} bytes with hash {}: the \
+             file was cut short or changed after generate wrote it",
+            qa_meta.len(),
+            hash.hex(),
+            run.qa_bytes,
+            run.qa_hash
+        )));
+    }
     let (mut first_scene, mut last_scene, mut records) = (None, None, 0);
-    for r in super::stats::qa_records(&dir.join("qa.jsonl")).map_err(|e| problem(e.to_string()))? {
+    let mut rendered = BTreeSet::new();
+    for r in super::stats::qa_records(&qa_path).map_err(|e| problem(e.to_string()))? {
         let (_, r) = r.map_err(|e| problem(e.to_string()))?;
         if first_scene.is_none() {
             first_scene = Some(r.scene.clone());
         }
+        if !format.is_shards() {
+            for img in r.images.iter().filter(|i| i.rendered) {
+                rendered.insert(img.path.clone());
+            }
+        }
         last_scene = Some(r.scene);
         records += 1;
     }
+    if records != run.records || records != summary.records {
+        return Err(problem(format!(
+            "qa.jsonl holds {records} records, but {RUN_FILE} says {} and summary.json {}",
+            run.records, summary.records
+        )));
+    }
+    for path in &rendered {
+        let name = path
+            .strip_prefix("images/")
+            .filter(|n| !n.is_empty() && !n.contains(['/', '\\']) && *n != "." && *n != "..");
+        let Some(name) = name else {
+            return Err(problem(format!(
+                "qa.jsonl names the rendered image {path:?}, not a file in images/"
+            )));
+        };
+        own_file(&dir.join("images"), name).map_err(|e| problem(format!("images/{e}")))?;
+    }
+
+    let has_index = std::fs::symlink_metadata(dir.join(INDEX_FILE)).is_ok();
+    let index = match (format.is_shards(), has_index) {
+        (true, true) => {
+            let index = serde_json::from_value::<ShardIndex>(json(INDEX_FILE)?)
+                .map_err(|e| problem(format!("{INDEX_FILE}: not a shard index ({e})")))?;
+            check_index(dir, format, &run, &index).map_err(&problem)?;
+            Some(index)
+        }
+        (true, false) => {
+            return Err(problem(format!(
+                "{INDEX_FILE} is missing, but {RUN_FILE} says format {}",
+                format.name()
+            )));
+        }
+        (false, true) => {
+            return Err(problem(format!(
+                "holds a {INDEX_FILE}, but {RUN_FILE} says format {}, which has no shards",
+                format.name()
+            )));
+        }
+        (false, false) => None,
+    };
     Ok(Part {
         dir: dir.to_path_buf(),
+        run,
+        format,
         summary,
         index,
+        rendered,
         first_scene,
         last_scene,
-        records,
     })
 }
 
-/// The parts are of one format, each shard format's part named in order, and their scenes ascending.
-fn check_order(parts: &[Part]) -> Result<(), CombineError> {
-    let problem = |p: &Part, problem: String| CombineError::Part {
-        part: p.dir.clone(),
-        problem,
-    };
-    let format = |p: &Part| {
-        p.index
-            .as_ref()
-            .map_or(Format::Jsonl.name(), |i| i.format.as_str())
-            .to_string()
-    };
-    let first = format(&parts[0]);
-    for p in parts {
-        if format(p) != first {
-            return Err(problem(
+/// A shard part's index against its files: the names `generate` gives, in
+/// order; each a regular file of the listed size; a tar's samples counted
+/// by walking it, a Parquet file's magic at both ends; the samples adding
+/// up to the records.
+fn check_index(
+    dir: &Path,
+    format: Format,
+    run: &RunRecord,
+    index: &ShardIndex,
+) -> Result<(), String> {
+    if index.format != format.name() {
+        return Err(format!(
+            "{INDEX_FILE} says format {:?}, but {RUN_FILE} says {}",
+            index.format,
+            format.name()
+        ));
+    }
+    if index.scene_shard.as_deref() != Some(run.scene_shard.as_str()) {
+        return Err(format!(
+            "{INDEX_FILE} names scene shard {:?}, but {RUN_FILE} says {}",
+            index.scene_shard, run.scene_shard
+        ));
+    }
+    for (n, entry) in index.shards.iter().enumerate() {
+        let want = super::shards::shard_file(format, n);
+        if entry.file != want {
+            return Err(format!(
+                "{INDEX_FILE} lists shard {n} as {:?}; generate names it {want:?} (an index \
+                 naming other files is not one generate wrote)",
+                entry.file
+            ));
+        }
+        let meta = own_file(dir, &entry.file)?;
+        if meta.len() != entry.bytes {
+            return Err(format!(
+                "{} is {} bytes, but {INDEX_FILE} lists {} (cut short or changed?)",
+                entry.file,
+                meta.len(),
+                entry.bytes
+            ));
+        }
+        let path = dir.join(&entry.file);
+        match format {
+            Format::Webdataset => {
+                let samples = super::shards::tar_sample_count(&path)
+                    .map_err(|e| format!("{}: {e}", entry.file))?;
+                if samples != entry.samples {
+                    return Err(format!(
+                        "{} holds {samples} samples, but {INDEX_FILE} lists {}",
+                        entry.file, entry.samples
+                    ));
+                }
+            }
+            _ => parquet_magic(&path).map_err(|e| format!("{}: {e}", entry.file))?,
+        }
+    }
+    let samples: usize = index.shards.iter().map(|s| s.samples).sum();
+    if samples != index.samples || samples != run.records {
+        return Err(format!(
+            "the shards hold {samples} samples, but {INDEX_FILE} says {} and qa.jsonl holds {} \
+             records",
+            index.samples, run.records
+        ));
+    }
+    Ok(())
+}
+
+/// A Parquet file begins and ends with `PAR1`.
+fn parquet_magic(path: &Path) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let (mut head, mut tail) = ([0u8; 4], [0u8; 4]);
+    let ok = f.read_exact(&mut head).is_ok()
+        && f.seek(SeekFrom::End(-4)).is_ok()
+        && f.read_exact(&mut tail).is_ok();
+    if ok && &head == b"PAR1" && &tail == b"PAR1" {
+        Ok(())
+    } else {
+        Err("not a whole Parquet file (no PAR1 at its start and end: truncated?)".to_string())
+    }
+}
+
+/// The parts are of one run: the same settings, scene shards 0/N .. N-1/N
+/// in order, their scenes ascending.
+fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
+    let first = &parts[0];
+    for p in &parts[1..] {
+        if p.format != first.format {
+            return Err(part_problem(
                 p,
                 format!(
-                    "format {}, but the first part's is {first}: parts of one run share its format",
-                    format(p)
+                    "format {}, but the first part's is {}: parts of one run share its format",
+                    p.format.name(),
+                    first.format.name()
+                ),
+            ));
+        }
+        if let Some((name, mine, theirs)) =
+            super::run::first_difference(&first.run.settings, &p.run.settings)
+        {
+            return Err(part_problem(
+                p,
+                format!(
+                    "made with {name} {theirs}, but the first part ({}) with {name} {mine}: \
+                     parts of one run share every setting",
+                    first.dir.display()
                 ),
             ));
         }
     }
     for (k, p) in parts.iter().enumerate() {
-        if let Some(index) = &p.index {
-            let want = crate::source::Shard {
-                index: k,
-                count: parts.len(),
-            }
-            .to_string();
-            match &index.scene_shard {
-                Some(s) if *s == want => {}
-                Some(s) => {
-                    return Err(problem(
-                        p,
-                        format!(
-                            "part {} of those given is scene shard {s}, expected {want} (give all \
-                             N parts of the run, in shard order)",
-                            k + 1
-                        ),
-                    ));
-                }
-                None => {
-                    return Err(problem(
-                        p,
-                        format!("{INDEX_FILE} names no scene shard: not written by generate"),
-                    ));
-                }
-            }
+        let want = crate::source::Shard {
+            index: k,
+            count: parts.len(),
+        }
+        .to_string();
+        if p.run.scene_shard != want {
+            return Err(part_problem(
+                p,
+                format!(
+                    "part {} of those given is scene shard {}, expected {want} (give all N parts \
+                     of the run, in shard order)",
+                    k + 1,
+                    p.run.scene_shard
+                ),
+            ));
         }
     }
     let mut last: Option<(&Part, &String)> = None;
@@ -317,7 +651,7 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
         if let (Some((prev, prev_last)), Some(first)) = (last, &p.first_scene)
             && first <= prev_last
         {
-            return Err(problem(
+            return Err(part_problem(
                 p,
                 format!(
                     "its first scene {first} does not come after {prev_last}, the last of {}: \
@@ -333,11 +667,6 @@ fn check_order(parts: &[Part]) -> Result<(), CombineError> {
     Ok(())
 }
 
-/// The shard format named `name`.
-fn shard_format(name: &str) -> Option<Format> {
-    Format::from_name(name).filter(|f| f.is_shards())
-}
-
 /// Hard-link `from` to `to`, or copy it where a link is not possible; `true` when copied.
 fn link_or_copy(from: &Path, to: &Path) -> Result<bool, CombineError> {
     if std::fs::hard_link(from, to).is_ok() {
@@ -348,20 +677,6 @@ fn link_or_copy(from: &Path, to: &Path) -> Result<bool, CombineError> {
         source,
     })?;
     Ok(true)
-}
-
-fn read_dir_sorted(dir: &Path) -> Result<Vec<String>, CombineError> {
-    let err = |source| CombineError::Read {
-        path: dir.to_path_buf(),
-        source,
-    };
-    let mut names = Vec::new();
-    for e in std::fs::read_dir(dir).map_err(err)? {
-        let e = e.map_err(err)?;
-        names.push(e.file_name().to_string_lossy().into_owned());
-    }
-    names.sort();
-    Ok(names)
 }
 
 fn write_err(path: &Path, source: std::io::Error) -> CombineError {

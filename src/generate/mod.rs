@@ -13,6 +13,7 @@
 
 pub mod combine;
 mod record;
+pub mod run;
 pub mod shards;
 pub mod stats;
 pub mod trainer;
@@ -496,6 +497,7 @@ pub fn generate(
         std::fs::create_dir(&images_dir).map_err(|source| io_err(&images_dir, source))?;
     }
     let mut qa = AtomicFile::create(&out.join("qa.jsonl"))?;
+    let mut qa_hash = run::ContentHash::default();
     let paths = trainer::PathMap::new(
         &config.out,
         &config.out,
@@ -574,6 +576,7 @@ pub fn generate(
                 summary.per_task.entry(r.task).or_default().made += 1;
                 summary.records += 1;
                 qa.write(&r.line)?;
+                qa_hash.update(&r.line);
                 if let (Some(f), Some(item)) = (&mut trainer_file, r.item) {
                     f.write(&item)?;
                 }
@@ -607,6 +610,22 @@ pub fn generate(
         .map_err(|e| io_err(&out.join("summary.json"), e.into()))?;
     s.push(b'\n');
     write_atomic(&out.join("summary.json"), &s)?;
+    let record = run::RunRecord {
+        saqa_version: env!("CARGO_PKG_VERSION").to_string(),
+        scene_shard: config.shard.to_string(),
+        settings: run::settings(config),
+        dataroot: crate::files::lexical_absolute(&db.dataroot)
+            .map_err(|source| io_err(&db.dataroot, source))?
+            .to_string_lossy()
+            .into_owned(),
+        records: summary.records,
+        qa_bytes: qa_hash.len(),
+        qa_hash: qa_hash.hex(),
+    };
+    let path = out.join(run::RUN_FILE);
+    let mut bytes = serde_json::to_vec_pretty(&record).map_err(|e| io_err(&path, e.into()))?;
+    bytes.push(b'\n');
+    write_atomic(&path, &bytes)?;
     folder.commit()?;
     Ok(summary)
 }
@@ -772,12 +791,21 @@ impl ShardFiles {
                 out.push(bytes.clone());
                 continue;
             }
-            let bytes: std::sync::Arc<[u8]> = std::fs::read(&camera.image_path)
-                .map_err(|e| GenerateError::Image {
-                    path: camera.image_path.clone(),
-                    message: e.to_string(),
-                })?
-                .into();
+            // Packed as they are, so checked as a rendered camera's are read:
+            // a whole image of the camera's size.
+            let image_err = |e: crate::render::CameraImageError| GenerateError::Image {
+                path: e.path,
+                message: e.message,
+            };
+            let bytes = crate::render::read_regular_file(&camera.image_path).map_err(image_err)?;
+            crate::render::check_camera_bytes(
+                &camera.image_path,
+                &bytes,
+                camera.pinhole.width_px,
+                camera.pinhole.height_px,
+            )
+            .map_err(image_err)?;
+            let bytes: std::sync::Arc<[u8]> = bytes.into();
             self.originals.insert(img.path.clone(), bytes.clone());
             out.push(bytes);
         }

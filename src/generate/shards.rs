@@ -326,11 +326,20 @@ impl ShardWriter {
 /// with their images (rendered ones relative to the folder holding `qa`,
 /// originals under `dataroot`) packed into shards of at most `shard_bytes`
 /// in the folder `out` (replaced as a whole, as `generate` does; `force` as
-/// there). `out` may not hold an input. One record is held at a time, with
-/// the originals of its sample.
+/// there), beside a copy of `qa.jsonl`. `out` may not hold an input. One
+/// record is held at a time, with the originals of its sample.
+///
+/// The dataroot's tables (`version`, or the only version there) give each
+/// camera's size: every image packed must be a whole image of that size, as
+/// `generate` requires. Every record's id must be non-empty and unique (it
+/// is the sample's key). When the run's `summary.json` and `saqa-run.json`
+/// are beside `qa`, they are carried over (the run record with this format
+/// and shard size), so the folder is what `generate` writes in this format
+/// and can be combined.
 pub fn export_shards(
     qa: &Path,
     dataroot: &Path,
+    version: Option<&str>,
     format: super::Format,
     out: &Path,
     force: bool,
@@ -340,40 +349,96 @@ pub fn export_shards(
     if let Some(why) = format.unavailable() {
         return Err(ExportError::Settings(why));
     }
+    if !format.is_shards() {
+        return Err(ExportError::NotATrainerFormat);
+    }
     if shard_bytes < MIN_SHARD_BYTES {
         return Err(ExportError::Settings(format!(
             "shard size {shard_bytes} bytes: expected at least {MIN_SHARD_BYTES} (64 KiB)"
         )));
     }
     let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
+    let version = match version {
+        Some(v) => v.to_string(),
+        None => crate::source::resolve_version(dataroot)
+            .map_err(|e| ExportError::Settings(format!("{e} (pass the version)")))?,
+    };
+    let db = crate::nuscenes::NuScenes::load(dataroot, &version).map_err(|e| {
+        ExportError::Settings(format!(
+            "the dataroot's tables give the cameras' sizes: {e}"
+        ))
+    })?;
+    let qa_dir = crate::files::folder_of(qa);
+    let run = read_run_files(qa_dir)?;
     let records = super::stats::qa_records(qa)?;
     let folder =
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
-    let Some(mut writer) = ShardWriter::create(folder.path(), format, shard_bytes)? else {
+    let staging = folder.path().to_path_buf();
+    let Some(mut writer) = ShardWriter::create(&staging, format, shard_bytes)? else {
         return Err(ExportError::NotATrainerFormat);
     };
+    let mut qa_copy = AtomicFile::create(&staging.join("qa.jsonl"))?;
+    let mut qa_hash = super::run::ContentHash::default();
+    let mut ids: std::collections::HashMap<String, usize> = Default::default();
     // The originals of the sample at hand: records of one sample share them.
     let mut sample = String::new();
     let mut originals: std::collections::HashMap<PathBuf, Arc<[u8]>> = Default::default();
     for record in records {
         let (line, record) = record?;
+        let bad = |message: String| ExportError::Record {
+            file: qa.to_path_buf(),
+            line,
+            message,
+        };
+        if record.id.is_empty() {
+            return Err(bad(
+                "the record's id is empty: a shard sample's key is its record's id".to_string(),
+            ));
+        }
+        if let Some(first) = ids.insert(record.id.clone(), line) {
+            return Err(bad(format!(
+                "id {:?} repeats the record on line {first}: a shard sample's key is its \
+                 record's id, so ids must be unique",
+                record.id
+            )));
+        }
         if record.sample_token != sample {
             sample.clone_from(&record.sample_token);
             originals.clear();
         }
+        let sample_index = db
+            .sample
+            .index_of_str(&record.sample_token)
+            .ok_or_else(|| {
+                bad(format!(
+                    "sample {:?} is not in the tables of {} ({version}): is this the dataroot the \
+                 run read?",
+                    record.sample_token,
+                    dataroot.display()
+                ))
+            })?;
         let mut images = Vec::with_capacity(record.images.len());
         for img in &record.images {
             let file = super::trainer::export_image_file(qa, line, img, &inputs, dataroot)?;
+            let row = db
+                .keyframe(sample_index, img.camera.name())
+                .ok_or_else(|| {
+                    bad(format!(
+                        "sample {:?} has no {} keyframe in the tables",
+                        record.sample_token,
+                        img.camera.name()
+                    ))
+                })?;
             let read = |file: &Path| {
-                crate::files::regular_file(file)
-                    .map_err(|p| p.to_string())
-                    .and_then(|()| std::fs::read(file).map_err(|e| e.to_string()))
-                    .map(Arc::<[u8]>::from)
-                    .map_err(|message| ExportError::Image {
-                        path: file.to_path_buf(),
-                        id: record.id.clone(),
-                        message,
-                    })
+                let image_err = |e: crate::render::CameraImageError| ExportError::Image {
+                    path: e.path,
+                    id: record.id.clone(),
+                    message: e.message,
+                };
+                let bytes = crate::render::read_regular_file(file).map_err(image_err)?;
+                crate::render::check_camera_bytes(file, &bytes, row.width, row.height)
+                    .map_err(image_err)?;
+                Ok::<_, ExportError>(Arc::<[u8]>::from(bytes))
             };
             let bytes = if img.rendered {
                 read(&file)?
@@ -386,13 +451,58 @@ pub fn export_shards(
             };
             images.push(bytes);
         }
+        let mut text = serde_json::to_vec(&record).map_err(|e| ExportError::Io {
+            path: staging.join("qa.jsonl"),
+            source: e.into(),
+        })?;
+        text.push(b'\n');
+        qa_copy.write(&text)?;
+        qa_hash.update(&text);
         writer.write(ShardSample { record, images })?;
     }
-    let index = writer.finish(None, None)?;
+    qa_copy.commit()?;
+    let summary = run
+        .as_ref()
+        .map(|(s, _)| serde_json::from_slice::<serde_json::Value>(s))
+        .transpose()
+        .map_err(|e| {
+            ExportError::Settings(format!("{}: {e}", qa_dir.join("summary.json").display()))
+        })?;
+    let scene_shard = run.as_ref().map(|(_, r)| r.scene_shard.clone());
+    let index = writer.finish(summary, scene_shard)?;
     let mut files: Vec<String> = index.shards.iter().map(|s| s.file.clone()).collect();
-    files.push(INDEX_FILE.to_string());
+    files.extend([INDEX_FILE.to_string(), "qa.jsonl".to_string()]);
     if format == super::Format::Parquet {
         files.push(REGISTRATION_FILE.to_string());
+    }
+    if let Some((summary, mut record)) = run {
+        crate::output::write_atomic(&staging.join("summary.json"), &summary)?;
+        record
+            .settings
+            .insert("format".into(), format.name().into());
+        record
+            .settings
+            .insert("shard_size".into(), shard_bytes.into());
+        record
+            .settings
+            .insert("image_root".into(), serde_json::Value::Null);
+        record.dataroot = crate::files::lexical_absolute(dataroot)
+            .map_err(|source| ExportError::Io {
+                path: dataroot.to_path_buf(),
+                source,
+            })?
+            .to_string_lossy()
+            .into_owned();
+        record.records = index.samples;
+        record.qa_bytes = qa_hash.len();
+        record.qa_hash = qa_hash.hex();
+        let mut bytes = serde_json::to_vec_pretty(&record).map_err(|e| ExportError::Io {
+            path: staging.join(super::run::RUN_FILE),
+            source: e.into(),
+        })?;
+        bytes.push(b'\n');
+        crate::output::write_atomic(&staging.join(super::run::RUN_FILE), &bytes)?;
+        files.extend(["summary.json".to_string(), super::run::RUN_FILE.to_string()]);
     }
     folder.commit()?;
     Ok(super::trainer::ExportSummary {
@@ -400,6 +510,110 @@ pub fn export_shards(
         files,
         unresolved: 0,
     })
+}
+
+/// The run's `summary.json` (its bytes) and `saqa-run.json` beside its
+/// `qa.jsonl`, when both are there and the run record reads.
+fn read_run_files(
+    qa_dir: &Path,
+) -> Result<Option<(Vec<u8>, super::run::RunRecord)>, super::trainer::ExportError> {
+    let (summary, run) = (
+        qa_dir.join("summary.json"),
+        qa_dir.join(super::run::RUN_FILE),
+    );
+    if !(summary.is_file() && run.is_file()) {
+        return Ok(None);
+    }
+    let read = |p: &Path| {
+        std::fs::read(p).map_err(|source| super::trainer::ExportError::Io {
+            path: p.to_path_buf(),
+            source,
+        })
+    };
+    let record = serde_json::from_slice(&read(&run)?).map_err(|e| {
+        super::trainer::ExportError::Settings(format!("{}: not a run record ({e})", run.display()))
+    })?;
+    Ok(Some((read(&summary)?, record)))
+}
+
+/// The samples of a WebDataset tar that saqa wrote, counted by walking its
+/// headers (the data is skipped, not read): every header's checksum must
+/// hold, every member fit in the file, and the file end with the two zero
+/// blocks and nothing after. A sample is its one `KEY.json` member.
+pub fn tar_sample_count(path: &Path) -> Result<usize, String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let len = f.metadata().map_err(|e| e.to_string())?.len();
+    let (mut at, mut samples, mut long_name) = (0u64, 0usize, None::<String>);
+    let mut h = [0u8; 512];
+    loop {
+        if at + BLOCK > len {
+            return Err(format!(
+                "ends at byte {len} inside a header, without the tar's end (truncated?)"
+            ));
+        }
+        f.seek(SeekFrom::Start(at)).map_err(|e| e.to_string())?;
+        f.read_exact(&mut h).map_err(|e| e.to_string())?;
+        if h.iter().all(|&b| b == 0) {
+            if len != at + TAR_END {
+                return Err(format!(
+                    "the tar's end at byte {at} is not followed by one more zero block and the \
+                     file's end ({len} bytes)"
+                ));
+            }
+            let mut rest = [0u8; 512];
+            f.read_exact(&mut rest).map_err(|e| e.to_string())?;
+            if rest.iter().any(|&b| b != 0) {
+                return Err(format!(
+                    "the tar's last block at byte {} is not zero",
+                    at + BLOCK
+                ));
+            }
+            return Ok(samples);
+        }
+        let mut blank = h;
+        blank[148..156].copy_from_slice(b"        ");
+        let sum: u32 = blank.iter().map(|&b| u32::from(b)).sum();
+        let field = |a: usize, b: usize| {
+            let f = &h[a..b];
+            let end = f.iter().position(|&c| c == 0).unwrap_or(f.len());
+            String::from_utf8_lossy(&f[..end]).trim().to_string()
+        };
+        let bad = || format!("no tar header at byte {at} (truncated or not a tar saqa wrote)");
+        if u32::from_str_radix(&field(148, 154), 8).ok() != Some(sum) {
+            return Err(bad());
+        }
+        let size = u64::from_str_radix(&field(124, 136), 8).map_err(|_| bad())?;
+        let data_at = at + BLOCK;
+        if data_at + padded(size) > len {
+            return Err(format!(
+                "the member at byte {at} needs {size} bytes, past the file's end (truncated?)"
+            ));
+        }
+        match h[156] {
+            b'x' => {
+                let mut data = vec![0u8; size as usize];
+                f.read_exact(&mut data).map_err(|e| e.to_string())?;
+                let text = String::from_utf8_lossy(&data);
+                long_name = text
+                    .split_once(" path=")
+                    .map(|(_, v)| v.trim_end_matches('\n').to_string());
+            }
+            b'0' => {
+                let name = long_name.take().unwrap_or_else(|| field(0, 100));
+                if name.split('.').count() == 2 && name.ends_with(".json") {
+                    samples += 1;
+                }
+            }
+            t => {
+                return Err(format!(
+                    "member type {:?} at byte {at}: not a tar saqa wrote",
+                    t as char
+                ));
+            }
+        }
+        at = data_at + padded(size);
+    }
 }
 
 /// A tar's end: two zero blocks.

@@ -363,6 +363,16 @@ pub enum ExportError {
         /// What is wrong with it.
         problem: crate::files::PathProblem,
     },
+    /// A record cannot be exported as it is (an empty or repeated id, a sample not in the tables).
+    #[error("{}:{line}: {message}", file.display())]
+    Record {
+        /// The `qa.jsonl` read.
+        file: PathBuf,
+        /// 1-based line of the record.
+        line: usize,
+        /// What is wrong with it.
+        message: String,
+    },
     /// An image's size could not be read (InternVL needs it).
     #[error("{}: {message} (record {id})", path.display())]
     Image {
@@ -429,6 +439,44 @@ pub struct ExportSummary {
     pub unresolved: usize,
 }
 
+/// The layouts `export` writes: every format but `jsonl` (which is
+/// `qa.jsonl` itself), in `--format` order.
+pub const EXPORT_FORMATS: [&str; 6] = [
+    "llava",
+    "sharegpt",
+    "internvl",
+    "qwen",
+    "webdataset",
+    "parquet",
+];
+
+/// The rules of `export`'s options, as one message: `jsonl` is no layout to
+/// export to, an image root is for a trainer layout's paths (a shard format
+/// holds the images), and a shard size is for a shard format.
+pub fn check_export_options(
+    format: super::Format,
+    image_root_given: bool,
+    shard_size_given: bool,
+) -> Result<(), String> {
+    if format == super::Format::Jsonl {
+        return Err(ExportError::NotATrainerFormat.to_string());
+    }
+    if format.is_shards() && image_root_given {
+        return Err(format!(
+            "image root: format {} holds the images in its shards, so there are no image paths \
+             to root",
+            format.name()
+        ));
+    }
+    if !format.is_shards() && shard_size_given {
+        return Err(format!(
+            "shard size: format {} writes no shards (webdataset and parquet do)",
+            format.name()
+        ));
+    }
+    Ok(())
+}
+
 /// `saqa export`: the records of `qa` (a `qa.jsonl`) in a trainer's layout,
 /// written into the folder `out` (replaced as a whole, as `generate` does;
 /// `force` as there). Rendered images stay where they are (relative to the
@@ -454,7 +502,7 @@ pub fn export(
 ) -> Result<ExportSummary, ExportError> {
     if format.is_shards() {
         let size = super::shards::DEFAULT_SHARD_BYTES;
-        return super::shards::export_shards(qa, dataroot, format, out, force, size);
+        return super::shards::export_shards(qa, dataroot, None, format, out, force, size);
     }
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);
@@ -587,7 +635,7 @@ impl Unresolved {
 }
 
 /// (width, height) from an image file's header.
-fn image_size(path: &Path) -> Result<(u32, u32), String> {
+pub(crate) fn image_size(path: &Path) -> Result<(u32, u32), String> {
     crate::files::regular_file(path).map_err(|p| p.to_string())?;
     image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())

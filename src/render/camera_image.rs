@@ -53,7 +53,7 @@ pub fn read_camera_image(
     height: u32,
 ) -> Result<RgbImage, CameraImageError> {
     let bytes = read_regular_file(path)?;
-    check(path, &bytes, width, height)?;
+    check_camera_bytes(path, &bytes, width, height)?;
     let img = image::load_from_memory(&bytes).map_err(|e| fail(path, e.to_string()))?;
     Ok(img.to_rgb8())
 }
@@ -69,7 +69,7 @@ pub fn read_camera_image_into(
 ) -> Result<(), CameraImageError> {
     use image::ImageDecoder;
     let bytes = read_regular_file(path)?;
-    check(path, &bytes, width, height)?;
+    check_camera_bytes(path, &bytes, width, height)?;
     if out.len() != width as usize * height as usize * 3 {
         return Err(fail(
             path,
@@ -93,7 +93,15 @@ pub fn read_camera_image_into(
     Ok(())
 }
 
-fn check(path: &Path, bytes: &[u8], width: u32, height: u32) -> Result<(), CameraImageError> {
+/// The bytes of a camera image file (`path`, for messages) checked as
+/// [`read_camera_image`] checks them, without decoding: an image whose header
+/// gives `width` x `height`, and a JPEG whole (its end-of-image marker there).
+pub fn check_camera_bytes(
+    path: &Path,
+    bytes: &[u8],
+    width: u32,
+    height: u32,
+) -> Result<(), CameraImageError> {
     let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| fail(path, e.to_string()))?;
@@ -122,7 +130,7 @@ pub fn read_camera_image_resized(
     target: (u32, u32),
 ) -> Result<RgbImage, CameraImageError> {
     let bytes = read_regular_file(path)?;
-    check(path, &bytes, width, height)?;
+    check_camera_bytes(path, &bytes, width, height)?;
     let src = if is_jpeg(&bytes) {
         let mut decoder = jpeg_decoder::Decoder::new(std::io::Cursor::new(&bytes));
         let clamp = |v: u32| u16::try_from(v).unwrap_or(u16::MAX);

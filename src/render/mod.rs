@@ -11,8 +11,8 @@ mod prompts;
 
 pub use arrow::{Arrow, ArrowStyle, draw_arrow, layout_arrow};
 pub use camera_image::{
-    CameraImageError, read_camera_image, read_camera_image_into, read_camera_image_resized,
-    read_regular_file, resize,
+    CameraImageError, check_camera_bytes, read_camera_image, read_camera_image_into,
+    read_camera_image_resized, read_regular_file, resize,
 };
 pub use mask::{MASK_RGB, PixelRect, fill_box, pixel_rect};
 

@@ -103,6 +103,9 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 .as_deref()
                 .map(|p| grounding::evaluate(p, Some(bench.as_deref().unwrap_or(&predictions))))
                 .transpose()?;
+            if let (Some(path), Some(b)) = (&baseline, &b) {
+                check_baseline(path, b.n, b.n_missing, &b.problems, "--grounding")?;
+            }
             if json {
                 return print_json_with_baseline(&r, b.as_ref());
             }
@@ -301,6 +304,9 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                 .as_deref()
                 .map(|p| qa::evaluate(p, Some(qa_file.as_deref().unwrap_or(&predictions))))
                 .transpose()?;
+            if let (Some(path), Some(b)) = (&baseline, &b) {
+                check_baseline(path, b.n, b.n_missing, &b.problems, "--qa")?;
+            }
             if json {
                 return print_json_with_baseline(&r, b.as_ref());
             }
@@ -344,6 +350,41 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A baseline column is the baseline's score on the records evaluated, so
+/// the baseline must answer every one of them, each on a usable line: one
+/// made for another split or file (or cut short, or with lines lacking `id`
+/// or `prediction`) would print a column of zeros that reads as a score.
+fn check_baseline(
+    path: &std::path::Path,
+    n: usize,
+    n_missing: usize,
+    problems: &[Problem],
+    records_flag: &str,
+) -> anyhow::Result<()> {
+    let file = path.display().to_string();
+    let own: Vec<&Problem> = problems.iter().filter(|p| p.file == file).collect();
+    if n_missing == 0 && own.is_empty() {
+        return Ok(());
+    }
+    let mut why = format!(
+        "baseline {file}: it answers {} of the {n} records evaluated ({n_missing} missing)",
+        n - n_missing
+    );
+    if let Some(first) = own.first() {
+        why.push_str(&format!(
+            ", and {} of its lines could not be used (first: line {}: {})",
+            own.len(),
+            first.line,
+            first.message
+        ));
+    }
+    why.push_str(&format!(
+        "; a baseline must answer every record of the same file: make it with `saqa bench \
+         baseline {records_flag} FILE` from the file evaluated (was it made for another split?)"
+    ));
+    anyhow::bail!(why)
 }
 
 /// A planning evaluation that scored no sample has no L2 or collision rate;

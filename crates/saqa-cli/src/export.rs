@@ -12,11 +12,13 @@ pub struct Args {
     qa: PathBuf,
     /// The layout: llava, sharegpt (LLaMA-Factory), internvl or qwen; or
     /// shards holding the images: webdataset or parquet.
-    #[arg(long, value_parser = crate::named::<Format>(&Format::NAMES))]
+    #[arg(long, value_parser = crate::named::<Format>(&saqa::generate::trainer::EXPORT_FORMATS))]
     format: Format,
-    /// The size a shard may reach (webdataset, parquet): 1G, 500M, 64MiB, ...
-    #[arg(long, default_value = "1G", value_parser = saqa::generate::shards::parse_size)]
-    shard_size: u64,
+    /// The size a shard may reach (webdataset, parquet only; default 1G):
+    /// a byte count with an optional unit, K/M/G/T in powers of 1000 (64K =
+    /// 64000 bytes) or KiB/MiB/GiB/TiB in powers of 1024; at least 64 KiB.
+    #[arg(long, value_parser = saqa::generate::shards::parse_size)]
+    shard_size: Option<u64>,
     /// Output folder for the layout's files, replaced as a whole (as
     /// `generate --out`); it must not hold the run or the dataroot.
     #[arg(long)]
@@ -25,8 +27,12 @@ pub struct Args {
     /// Default: the bundled example data, fixtures/nuscenes.
     #[arg(long)]
     dataroot: Option<PathBuf>,
-    /// Where the written image paths are rooted: OUT (default), a folder, or
-    /// `absolute`.
+    /// The dataroot's table folder, e.g. v1.0-trainval (a shard format reads
+    /// the cameras' sizes from it). Default: the only one there.
+    #[arg(long)]
+    version: Option<String>,
+    /// Where the written image paths are rooted (trainer layouts only): OUT
+    /// (default), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
     image_root: Option<ImageRoot>,
     /// Replace OUT even when it is a non-empty folder saqa did not write.
@@ -44,14 +50,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .dataroot
         .clone()
         .unwrap_or_else(saqa::source::bundled_dataroot);
+    saqa::generate::trainer::check_export_options(
+        args.format,
+        args.image_root.is_some(),
+        args.shard_size.is_some(),
+    )
+    .map_err(anyhow::Error::msg)?;
     let summary = if args.format.is_shards() {
         saqa::generate::shards::export_shards(
             &args.qa,
             &dataroot,
+            args.version.as_deref(),
             args.format,
             &args.out,
             args.force,
-            args.shard_size,
+            args.shard_size
+                .unwrap_or(saqa::generate::shards::DEFAULT_SHARD_BYTES),
         )
     } else {
         export(

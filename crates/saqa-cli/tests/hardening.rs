@@ -223,7 +223,7 @@ fn planning_needs_exactly_six_waypoints_and_a_finite_l2() {
     assert!(
         r.problems
             .iter()
-            .any(|p| p.line == 2 && p.message.contains("not finite")),
+            .any(|p| p.line == 2 && p.message.contains("is beyond +-1e4 m")),
         "{:?}",
         r.problems
     );

@@ -1,0 +1,197 @@
+//! `saqa-run.json`: what made a run's output folder, written by `generate`
+//! beside `qa.jsonl` (every format), so that `combine` can tell the parts of
+//! one run from parts of different runs and check each part against its own
+//! files.
+//!
+//! It holds the part's scene shard (`K/N`), every setting that changes the
+//! records or the files (`settings`), and what `qa.jsonl` must be: its record
+//! count, its size in bytes and a 64-bit content hash ([`ContentHash`]).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Value, json};
+
+/// The run record's file, in the output folder.
+pub const RUN_FILE: &str = "saqa-run.json";
+
+/// `saqa-run.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunRecord {
+    /// The saqa that wrote the run.
+    pub saqa_version: String,
+    /// The part of the split's scenes the run covered (`K/N` of `--shard`; `0/1`: all).
+    pub scene_shard: String,
+    /// Every setting that changes the records or the files, by name (see [`settings`]).
+    pub settings: BTreeMap<String, Value>,
+    /// The dataroot the run read, absolute (a trainer layout's image paths lead into it).
+    pub dataroot: String,
+    /// Records in `qa.jsonl`.
+    pub records: usize,
+    /// `qa.jsonl`'s size in bytes.
+    pub qa_bytes: u64,
+    /// `qa.jsonl`'s [`ContentHash`], 16 hex digits.
+    pub qa_hash: String,
+}
+
+/// The settings of a run that its parts must share, by name: the format, the
+/// split's scenes (their count and a hash of their names), the tasks and their
+/// draws, the seed, the task rules, the images (rendered or not, blind, JPEG
+/// quality), the shard size of a shard format and the image root of a trainer
+/// layout (and whether its unresolved paths were allowed). Not the scene
+/// shard (each part's own) nor where OUT is.
+pub fn settings(config: &super::GenerateConfig) -> BTreeMap<String, Value> {
+    let names: Vec<&str> = config.split_scenes.iter().map(String::as_str).collect();
+    let tc = &config.task_config;
+    let per_task: BTreeMap<&str, usize> = config
+        .per_task
+        .iter()
+        .map(|(t, n)| (t.code(), *n))
+        .collect();
+    let mut s = BTreeMap::new();
+    let mut put = |k: &str, v: Value| {
+        s.insert(k.to_string(), v);
+    };
+    put("format", json!(config.format.name()));
+    put("split_scenes", json!(names.len()));
+    put(
+        "split_scenes_hash",
+        json!(format!("{:016x}", crate::seed::hash64(&names))),
+    );
+    put(
+        "tasks",
+        json!(config.tasks.iter().map(|t| t.code()).collect::<Vec<_>>()),
+    );
+    put("per_sample", json!(config.per_sample));
+    put("per_task", json!(per_task));
+    put("seed", json!(config.seed));
+    put("min_box_px", json!(tc.min_box_px));
+    put("min_lidar_pts_masked", json!(tc.min_lidar_pts_masked));
+    put("lane_half_width_m", json!(tc.lane_half_width_m));
+    put("max_future_steps", json!(tc.max_future_steps));
+    put(
+        "cross_camera_probability",
+        json!(tc.cross_camera_probability),
+    );
+    put("sp01_yes", json!(tc.sp01_yes));
+    put("balance_targets", json!(tc.balance));
+    put("images", json!(config.images));
+    put("blind", json!(config.blind));
+    put("jpeg_quality", json!(config.jpeg_quality));
+    put(
+        "shard_size",
+        json!(config.format.is_shards().then_some(config.shard_bytes)),
+    );
+    put(
+        "image_root",
+        json!(config.image_root.as_ref().map(|r| match r {
+            super::ImageRoot::Out => "out".to_string(),
+            super::ImageRoot::Absolute => "absolute".to_string(),
+            super::ImageRoot::Dir(d) => d.to_string_lossy().into_owned(),
+        })),
+    );
+    put("allow_unresolved", json!(config.allow_unresolved));
+    s
+}
+
+/// The first setting in which `b` differs from `a`: its name and both values
+/// (`null` where one lacks it).
+pub fn first_difference(
+    a: &BTreeMap<String, Value>,
+    b: &BTreeMap<String, Value>,
+) -> Option<(String, Value, Value)> {
+    let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    keys.into_iter().find_map(|k| {
+        let (x, y) = (
+            a.get(k).cloned().unwrap_or(Value::Null),
+            b.get(k).cloned().unwrap_or(Value::Null),
+        );
+        (x != y).then(|| (k.clone(), x, y))
+    })
+}
+
+/// A 64-bit content hash of a byte stream, fed in any pieces: FNV-1a over
+/// the bytes, then the splitmix64 finaliser (as [`crate::seed::hash64`], a
+/// check against truncation and edits, not a cryptographic digest).
+#[derive(Debug, Clone, Copy)]
+pub struct ContentHash {
+    h: u64,
+    bytes: u64,
+}
+
+impl Default for ContentHash {
+    fn default() -> Self {
+        ContentHash {
+            h: 0xcbf2_9ce4_8422_2325,
+            bytes: 0,
+        }
+    }
+}
+
+impl ContentHash {
+    /// Feed more bytes.
+    pub fn update(&mut self, bytes: &[u8]) {
+        let mut h = self.h;
+        for &b in bytes {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+        self.h = h;
+        self.bytes += bytes.len() as u64;
+    }
+
+    /// Bytes fed so far.
+    pub fn len(&self) -> u64 {
+        self.bytes
+    }
+
+    /// Whether nothing was fed.
+    pub fn is_empty(&self) -> bool {
+        self.bytes == 0
+    }
+
+    /// The hash as 16 hex digits.
+    pub fn hex(&self) -> String {
+        let mut h = self.h;
+        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        format!("{:016x}", h ^ (h >> 31))
+    }
+
+    /// The hash of a whole file, read in pieces.
+    pub fn of_file(path: &Path) -> std::io::Result<ContentHash> {
+        use std::io::Read;
+        let mut f = std::fs::File::open(path)?;
+        let mut hash = ContentHash::default();
+        let mut buf = vec![0u8; 1 << 16];
+        loop {
+            let n = f.read(&mut buf)?;
+            if n == 0 {
+                return Ok(hash);
+            }
+            hash.update(&buf[..n]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_content_hash_is_the_same_in_any_pieces_and_tells_a_cut() {
+        let text = b"{\"id\": \"SP-01-a-0\"}\n{\"id\": \"SP-01-b-0\"}\n";
+        let mut whole = ContentHash::default();
+        whole.update(text);
+        let mut pieces = ContentHash::default();
+        for chunk in text.chunks(7) {
+            pieces.update(chunk);
+        }
+        assert_eq!(whole.hex(), pieces.hex());
+        assert_eq!(whole.len(), text.len() as u64);
+        let mut cut = ContentHash::default();
+        cut.update(&text[..text.len() - 1]);
+        assert_ne!(cut.hex(), whole.hex());
+    }
+}
