@@ -432,3 +432,56 @@ fn per_task_draws_set_an_epochs_mix_and_keep_the_uniform_layout() {
         .count();
     assert!(sp02 > 2 * sp03, "{sp02} SP-02 items, {sp03} SP-03");
 }
+
+#[test]
+fn draws_past_a_samples_choices_are_capped_and_counted_not_padded_with_repeats() {
+    let ds = dataset(LoaderConfig {
+        tasks: vec![TaskId::Sp02, TaskId::Sr02],
+        per_task: [(TaskId::Sp02, 1000), (TaskId::Sr02, 1000)]
+            .into_iter()
+            .collect(),
+        load_points: false,
+        ..LoaderConfig::default()
+    });
+    let samples = ds.samples().len();
+    assert!(ds.capped_draws() > 0);
+    assert_eq!(ds.total_slots() + ds.capped_draws(), samples * 2000);
+    // The slots left are the samples' distinct choices: generate's pairs of
+    // the same draws (which skips the rest as exhausted), up to the few
+    // slots that skip for another reason.
+    let tmp = tempfile::tempdir().unwrap();
+    let mut c = common::gen_config(
+        &["synth-0001", "synth-0003"],
+        &tmp.path().join("o"),
+        1000,
+        0,
+    );
+    c.tasks = vec![TaskId::Sp02, TaskId::Sr02];
+    c.images = false;
+    let summary = common::generate_on_fixtures(&c);
+    let exhausted: usize = summary
+        .per_task
+        .values()
+        .map(|t| {
+            t.skipped
+                .get(&saqa::tasks::Skip::Exhausted)
+                .copied()
+                .unwrap_or(0)
+        })
+        .sum();
+    assert_eq!(ds.capped_draws(), exhausted);
+    // Every index is served, each id at most a few times.
+    let mut served = std::collections::BTreeMap::<String, usize>::new();
+    for i in 0..ds.len() {
+        *served
+            .entry(ds.prepare(0, i).unwrap().id().to_string())
+            .or_default() += 1;
+    }
+    let most = served.values().max().copied().unwrap_or(0);
+    assert!(
+        served.len() * 10 >= ds.len() * 9 && most <= 3,
+        "{} distinct of {} items, one served {most} times",
+        served.len(),
+        ds.len()
+    );
+}

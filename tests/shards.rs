@@ -687,6 +687,16 @@ fn shard_formats_refuse_an_image_root_and_a_tiny_shard_size() {
 }
 
 #[test]
+fn a_shard_run_without_rendered_images_is_refused_not_packed_without_its_prompts() {
+    let tmp = tempfile::tempdir().unwrap();
+    // (Parquet too, in a build with it; without, its absence is said first.)
+    let mut c = config(&tmp.path().join("o"), Format::Webdataset);
+    c.images = false;
+    let e = c.check().unwrap_err();
+    assert!(e.contains("without their arrows and masks"), "{e}");
+}
+
+#[test]
 fn a_member_name_over_100_bytes_is_written_with_a_pax_path_record() {
     let tmp = tempfile::tempdir().unwrap();
     let loose = tmp.path().join("loose");

@@ -33,13 +33,29 @@ def _path(p: Any) -> str | None:
 # the values themselves are the library's).
 
 
+# The largest whole number the library takes (its counts are 64-bit).
+_MAX_WHOLE = 2**64 - 1
+
+
 def _whole(name: str, value: Any) -> int:
     """A whole number >= 0 (an int or numpy integer, not a bool, float or str)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise SaqaError(f"{name} {value!r}: expected a whole number >= 0, not {type(value).__name__}")
     if value < 0:
         raise SaqaError(f"{name} {value}: expected a whole number >= 0")
+    if value > _MAX_WHOLE:
+        raise SaqaError(f"{name} {value}: over the largest whole number saqa takes (2**64 - 1)")
     return int(value)
+
+
+def _flag(name: str, value: Any) -> bool:
+    """True or False (a bool or numpy bool), never another value made one:
+    `blind="false"` would be a blind run."""
+    if isinstance(value, bool):
+        return value
+    if type(value).__module__ == "numpy" and type(value).__name__ in ("bool", "bool_"):
+        return bool(value)
+    raise SaqaError(f"{name} {value!r}: expected True or False, not {type(value).__name__}")
 
 
 def _byte_count(name: str, value: Any) -> int | str | None:
@@ -167,7 +183,8 @@ class SaqaDataset:
     exactly as the Rust loader's `SaqaDataset::item`. Every index yields an
     item: a slot whose pair cannot be made (no lanes, no candidate, no arrow
     fits) is served by the next makeable slot of the same rank, so an epoch's
-    items are the makeable pairs, a few served twice. `image_size=(w, h)`
+    items are the makeable pairs, a few served twice; draws past a sample's
+    distinct choices are no slots (see `capped_draws`). `image_size=(w, h)`
     resizes the images for a VLM (reduced-scale JPEG decode, then resize);
     prompts are laid out at full size and drawn scaled. `blind=True` blanks
     the sensors (grey images with the prompts still drawn, no points: an
@@ -203,8 +220,8 @@ class SaqaDataset:
             image_size=_size(image_size),
             rank=_whole("rank", rank),
             world_size=_whole("world_size", world_size),
-            load_points=bool(load_points),
-            blind=bool(blind),
+            load_points=_flag("load_points", load_points),
+            blind=_flag("blind", blind),
             sp01_yes=_fraction("sp01_yes", sp01_yes),
             per_task=_per_task(per_task),
             balance_targets=str(balance_targets),
@@ -224,8 +241,15 @@ class SaqaDataset:
 
     @property
     def total_slots(self) -> int:
-        """Slots of one epoch over all ranks (samples x tasks x per_sample)."""
+        """Slots of one epoch over all ranks (samples x tasks x per_sample, less `capped_draws`)."""
         return self._native.total_slots()
+
+    @property
+    def capped_draws(self) -> int:
+        """Draws asked for that no slot holds, because their sample has fewer distinct
+        choices of the task (SP-02, SR-01, SR-02, SR-04 with more than one draw per
+        sample): the epoch is that much shorter instead of padded with repeats."""
+        return self._native.capped_draws()
 
     def set_epoch(self, epoch: int) -> None:
         """Items of `ds[i]` come from this epoch from now on."""
@@ -304,13 +328,13 @@ def generate(
         _tasks(tasks),
         _whole("seed", seed),
         _pair("shard", shard, "k", "n"),
-        format,
-        bool(images),
+        str(format),
+        _flag("images", images),
         _whole("per_sample", per_sample),
-        force,
+        _flag("force", force),
         None if image_root is None else os.fspath(image_root),
-        allow_unresolved,
-        bool(blind),
+        _flag("allow_unresolved", allow_unresolved),
+        _flag("blind", blind),
         _fraction("sp01_yes", sp01_yes),
         _per_task(per_task),
         str(balance_targets),
@@ -362,7 +386,7 @@ def combine(parts: Sequence[Any], out, force: bool = False) -> dict:
     "records", "format", "files", "copied", "summary"}."""
     if isinstance(parts, (str, bytes, os.PathLike)):
         raise SaqaError("parts: expected a list of the parts' folders, not one path")
-    return _saqa.combine([os.fspath(p) for p in parts], os.fspath(out), force)
+    return _saqa.combine([os.fspath(p) for p in parts], os.fspath(out), _flag("force", force))
 
 
 def sample_key(id: str) -> str:
@@ -383,5 +407,10 @@ def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int =
     if db is None:
         db = NuScenes()
     return _saqa.gallery(
-        os.fspath(qa), os.fspath(out), _db(db)._native, _whole("per_task", per_task), _whole("seed", seed), force
+        os.fspath(qa),
+        os.fspath(out),
+        _db(db)._native,
+        _whole("per_task", per_task),
+        _whole("seed", seed),
+        _flag("force", force),
     )

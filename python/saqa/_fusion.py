@@ -10,6 +10,8 @@ Import it from `saqa.torch`.
 
 from __future__ import annotations
 
+import os
+
 import dataclasses
 import math
 from typing import Any
@@ -44,6 +46,20 @@ class QFormerConfig:
     llm_dim: int
     pe_freqs: int
     depth_bins: int
+
+    def __post_init__(self):
+        # The rules of `QFormerConfig::check` in Rust, in its words.
+        optional = ("n_instance", "n_propagated", "n_memory")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if f.name in optional else 1):
+                least = 0 if f.name in optional else 1
+                raise ValueError(f"QFormerConfig {f.name} {v!r}: expected a whole number of at least {least}")
+        if self.d_model % self.n_heads != 0:
+            raise ValueError(
+                f"QFormerConfig d_model {self.d_model} with n_heads {self.n_heads}: d_model must be a multiple "
+                "of n_heads (each head takes d_model / n_heads of every token)"
+            )
 
     @staticmethod
     def paper() -> QFormerConfig:
@@ -341,7 +357,31 @@ def load_safetensors(module: nn.Module, path) -> nn.Module:
     `module`: every parameter by its candle name, every name used, shapes equal."""
     from safetensors.torch import load_file
 
-    tensors = load_file(str(path))
+    p = os.fspath(path)
+    if os.path.isdir(p):
+        raise ValueError(f"{p}: is a folder; give the safetensors file (e.g. model.safetensors)")
+    if not os.path.isfile(p):
+        raise FileNotFoundError(f"{p}: no such file")
+    tensors = load_file(p)
+    # Every name and shape checked before any parameter is written: a refused
+    # file leaves the module exactly as it was.
+    own = module.state_dict()
+    missing = sorted(set(own) - set(tensors))
+    unexpected = sorted(set(tensors) - set(own))
+    wrong = sorted(k for k in set(own) & set(tensors) if tuple(own[k].shape) != tuple(tensors[k].shape))
+    if missing or unexpected or wrong:
+        parts = []
+        if missing:
+            parts.append(f"{len(missing)} parameters missing (first: {missing[0]})")
+        if unexpected:
+            parts.append(f"{len(unexpected)} names the module lacks (first: {unexpected[0]})")
+        if wrong:
+            k = wrong[0]
+            parts.append(
+                f"{len(wrong)} of another shape (first: {k} is {tuple(tensors[k].shape)}, the module's "
+                f"{tuple(own[k].shape)})"
+            )
+        raise ValueError(f"{p}: not this module's parameters: " + "; ".join(parts) + "; nothing was loaded")
     module.load_state_dict(tensors, strict=True)
     return module
 

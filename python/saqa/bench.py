@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from . import _saqa, _db, _whole
+from . import _saqa, _db, _flag, _whole
 from ._saqa import SaqaError
 
 
@@ -36,5 +36,5 @@ def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool | No
     if map is False and map_dir is not None:
         raise SaqaError("map_dir is given but map=False: the map would be read from map_dir; drop one of them")
     return _saqa.bench_planning(
-        _db(db)._native, split, protocol, bool(map) or map_dir is not None, None if map_dir is None else os.fspath(map_dir)
+        _db(db)._native, split, protocol, (map is not None and _flag("map", map)) or map_dir is not None, None if map_dir is None else os.fspath(map_dir)
     )

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import os
 
-from . import _saqa
+from . import _flag, _saqa
 from ._saqa import SaqaError
 
 
@@ -50,7 +50,7 @@ def planning(predictions, gt, protocol: str = "omnidrive") -> dict:
 
 def language(predictions, pretokenized: bool = False) -> dict:
     """`saqa eval language`: BLEU-1..4, ROUGE-L, CIDEr (pycocoevalcap's numbers)."""
-    return _saqa.eval_language(_input(predictions, "predictions"), pretokenized)
+    return _saqa.eval_language(_input(predictions, "predictions"), _flag("pretokenized", pretokenized))
 
 
 def qa(predictions, qa=None) -> dict:

@@ -50,7 +50,7 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import NuScenes, SaqaDataset as _Native, SaqaError, _whole
+from . import NuScenes, SaqaDataset as _Native, SaqaError, _flag, _whole
 from ._fusion import (  # noqa: F401  (the fusion model, exported here)
     GradualFusionQFormer,
     GroundingNet,
@@ -99,7 +99,7 @@ class SaqaDataset(torch.utils.data.Dataset):
                 world_size = 1 if world_size is None else world_size
         if even is None:
             even = distributed  # DDP needs equal lengths on every rank
-        self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), bool(even)
+        self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), _flag("even", even)
         self.dataset = _Native(
             NuScenes() if db is None else db,
             split=split,

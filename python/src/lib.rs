@@ -302,6 +302,11 @@ impl Dataset {
         self.inner.total_slots()
     }
 
+    /// Draws asked for that no slot holds: their sample has fewer distinct choices.
+    fn capped_draws(&self) -> usize {
+        self.inner.capped_draws()
+    }
+
     /// Samples of the split.
     fn num_samples(&self) -> usize {
         self.inner.samples().len()
@@ -831,10 +836,12 @@ fn generate<'py>(
     shard_size: Option<ShardSize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
-    if let Some(s) = shard_size {
-        config.shard_bytes = s.bytes()?;
-    }
     config.format = parse_format(format)?;
+    config.shard_bytes = saqa::generate::shards::shard_size_for(
+        config.format,
+        shard_size.map(ShardSize::bytes).transpose()?,
+    )
+    .map_err(SaqaError::new_err)?;
     config.image_root = parse_image_root(image_root)?;
     config.shard = saqa::source::Shard::new(shard.0, shard.1).map_err(SaqaError::new_err)?;
     config.tasks = tasks_of(tasks)?;
@@ -909,18 +916,14 @@ fn export<'py>(
     version: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let format = parse_format(format)?;
-    saqa::generate::trainer::check_export_options(
+    let size = saqa::generate::trainer::check_export_options(
         format,
         image_root.is_some(),
-        shard_size.is_some(),
+        shard_size.map(ShardSize::bytes).transpose()?,
     )
     .map_err(SaqaError::new_err)?;
     let image_root = parse_image_root(image_root)?;
     let dataroot = dataroot.unwrap_or_else(saqa::source::bundled_dataroot);
-    let size = match shard_size {
-        Some(s) => s.bytes()?,
-        None => saqa::generate::shards::DEFAULT_SHARD_BYTES,
-    };
     let r = native(py, || {
         if format.is_shards() {
             return saqa::generate::shards::export_shards(

@@ -145,3 +145,38 @@ def test_a_version_that_is_a_path_alike(version, saqa_bin, tmp_path):
     assert f"version {json.dumps(version)}: give the name of a version folder" in message, message
     err = cli_error(saqa_bin, ["inspect", "--version", version], tmp_path)
     assert message in err, err
+
+
+# Flags and counts of the Python front end: a value of another type is
+# refused with the argument's name, never made a bool or cut to 64 bits.
+FLAG_CASES = [
+    ("blind as text", lambda db, out: saqa.generate(out, db=db, blind="false"), "blind 'false': expected True or False"),
+    ("images as text", lambda db, out: saqa.generate(out, db=db, images="no"), "images 'no': expected True or False"),
+    ("force as a number", lambda db, out: saqa.generate(out, db=db, force=1), "force 1: expected True or False"),
+    ("loader blind as text", lambda db, out: saqa.SaqaDataset(db, blind="no"), "blind 'no': expected True or False"),
+    ("load_points as None", lambda db, out: saqa.SaqaDataset(db, load_points=None), "load_points None"),
+    ("shard size past 64 bits", lambda db, out: saqa.generate(out, db=db, format="webdataset", shard_size=2**64), "shard_size 18446744073709551616: over the largest"),
+    ("draws past 64 bits", lambda db, out: saqa.generate(out, db=db, per_task={"SP-02": 2**70}), "per_task SP-02 1180591620717411303424: over the largest"),
+]
+
+
+@pytest.mark.parametrize("name,call,words", FLAG_CASES, ids=[c[0] for c in FLAG_CASES])
+def test_flags_and_counts_are_never_coerced(name, call, words, db, tmp_path):
+    message = python_error(lambda: call(db, tmp_path / "o"))
+    assert words in message, f"{name}: {message!r}"
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_shard_size_without_a_shard_format_is_refused_alike(db, saqa_bin, tmp_path):
+    message = python_error(lambda: saqa.generate(tmp_path / "o", db=db, shard_size="1G"))
+    err = cli_error(saqa_bin, ["generate", "--split", "train", "--shard-size", "1G", "--out", tmp_path / "o"], tmp_path)
+    assert "writes no shard files" in message and message in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_sp01_yes_without_sp01_is_refused_alike(db, saqa_bin, tmp_path):
+    message = python_error(lambda: saqa.generate(tmp_path / "o", db=db, tasks=["SP-02"], sp01_yes=0.5))
+    err = cli_error(saqa_bin, ["generate", "--tasks", "SP-02", "--sp01-yes", "0.5", "--out", tmp_path / "o"], tmp_path)
+    assert "SP-01 is not among the tasks" in message and message in err, err
+    loader = python_error(lambda: saqa.SaqaDataset(db, tasks=["SP-02"], sp01_yes=0.5))
+    assert loader == message

@@ -132,3 +132,32 @@ def test_the_memory_bank_keeps_the_newest_top_scores_and_moves_them():
 def test_an_unknown_gate_is_refused():
     with pytest.raises(ValueError, match="expected one of per_head, single, open"):
         st.GradualFusionQFormer(st.QFormerConfig.demo(), gate="half")
+
+
+def test_a_refused_safetensors_file_leaves_the_module_as_it_was(tmp_path):
+    torch.manual_seed(0)
+    model = st.GradualFusionQFormer(st.QFormerConfig.demo())
+    path = tmp_path / "model.safetensors"
+    st.save_safetensors(model, path)
+    tensors = safetensors.load_file(str(path))
+    name = sorted(tensors)[-1]
+    del tensors[name]
+    cut = tmp_path / "cut.safetensors"
+    safetensors.save_file({k: v * 2 for k, v in tensors.items()}, str(cut))
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    with pytest.raises(ValueError, match=f"1 parameters missing \\(first: {name}\\); nothing was loaded"):
+        st.load_safetensors(model, cut)
+    assert all(torch.equal(before[k], v) for k, v in model.state_dict().items()), "nothing written"
+    with pytest.raises(ValueError, match="is a folder"):
+        st.load_safetensors(model, tmp_path)
+    with pytest.raises(FileNotFoundError, match="no such file"):
+        st.load_safetensors(model, tmp_path / "absent.safetensors")
+
+
+def test_a_qformer_config_whose_width_the_heads_do_not_divide_is_refused():
+    import dataclasses
+
+    with pytest.raises(ValueError, match="d_model 30 with n_heads 4: d_model must be a multiple of n_heads"):
+        dataclasses.replace(st.QFormerConfig.demo(), d_model=30)
+    with pytest.raises(ValueError, match="n_layers 0: expected a whole number of at least 1"):
+        dataclasses.replace(st.QFormerConfig.demo(), n_layers=0)

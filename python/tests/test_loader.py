@@ -215,3 +215,11 @@ def test_balance_targets_equals_the_cli(db, tmp_path, saqa_bin):
     assert len(ds) > 0
     with pytest.raises(saqa.SaqaError, match="balance"):
         saqa.SaqaDataset(db, "val", balance_targets="sizes")
+
+
+def test_draws_past_the_candidates_are_capped_with_a_count_not_padded(db):
+    ds = saqa.SaqaDataset(db, split="train", tasks=["SP-02"], per_task={"SP-02": 1000}, load_points=False, image_size=(32, 18))
+    assert ds.capped_draws > 0
+    assert ds.total_slots + ds.capped_draws == len(db.sample_tokens("train")) * 1000
+    ids = [item["id"] for item in ds.get_many(0, range(len(ds)))]
+    assert len(set(ids)) * 10 >= len(ids) * 9, f"{len(set(ids))} distinct of {len(ids)}"

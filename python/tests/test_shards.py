@@ -68,11 +68,11 @@ def test_webdataset_reads_every_sample_and_image(loose, wds):
 def test_hugging_face_datasets_reads_the_webdataset_shards(loose, wds):
     datasets = pytest.importorskip("datasets")
     want = records(loose)
-    # datasets too names a field in lower case.
-    cameras = [f"{i['camera'].lower()}.jpg" for i in want[0]["images"]]
-    ds = datasets.load_dataset(
-        "webdataset", data_files={"train": shard_files(wds)}, split="train", features=webdataset_features(wds)
-    )
+    features = webdataset_features(wds)
+    cameras = [k for k in features if k.lower().endswith(".jpg")]
+    # The member names' case, as this datasets keeps it or not (4.x: lower case, 5.x: as written).
+    assert [c.lower() for c in cameras] == [f"{i['camera'].lower()}.jpg" for i in want[0]["images"]]
+    ds = datasets.load_dataset("webdataset", data_files={"train": shard_files(wds)}, split="train", features=features)
     assert len(ds) == len(want)
     assert all(isinstance(ds.features[c], datasets.Image) for c in cameras), ds.features
     assert ds[0][cameras[0]].size[0] > 0, "images decode"
@@ -90,15 +90,19 @@ def test_hugging_face_datasets_reads_the_webdataset_shards(loose, wds):
 def webdataset_features(out: pathlib.Path):
     """The features of saqa's WebDataset samples for `datasets` (the book's recipe): datasets
     infers a JSON member's type from the first five samples, and the records' targets differ
-    by task, so the type of every record of the run, as pyarrow unifies them, is given."""
+    by task, so the type of every record of the run, as pyarrow unifies them, is given; the
+    image fields are named as one streamed sample names them (datasets 4 lower-cases a
+    member's field, datasets 5 keeps its case)."""
     import datasets
     import pyarrow as pa
 
-    first = json.loads((out / "qa.jsonl").open().readline())
+    urls = shard_files(out)
+    probe = datasets.load_dataset("webdataset", data_files={"train": urls[:1]}, split="train", streaming=True)
+    cameras = [k for k in next(iter(probe)) if k.lower().endswith(".jpg")]
     record = datasets.Features.from_arrow_schema(pa.Table.from_pylist(records(out)).schema)
     features = {"__key__": datasets.Value("string"), "__url__": datasets.Value("string"), "json": dict(record)}
-    for image in first["images"]:
-        features[f"{image['camera'].lower()}.jpg"] = datasets.Image()
+    for c in cameras:
+        features[c] = datasets.Image()
     return datasets.Features(features)
 
 
@@ -186,3 +190,23 @@ def test_a_shard_size_that_is_not_a_size_is_refused(db, tmp_path):
     with pytest.raises(saqa.SaqaError, match="shard_size"):
         saqa.generate(tmp_path / "o", db=db, format="webdataset", shard_size=1.5)
     assert not (tmp_path / "o").exists()
+
+
+def test_parquet_files_stay_within_the_shard_size_footer_included(db, tmp_path):
+    for size in (600_000, 1_000_000, 2_500_000):
+        out = tmp_path / f"pq-{size}"
+        saqa.generate(out, db=db, seed=3, tasks=["SP-02", "SP-03", "SR-03"], format="parquet", shard_size=size)
+        index = json.loads((out / "saqa-index.json").read_text())
+        assert len(index["shards"]) > 1, size
+        for s in index["shards"]:
+            real = (out / s["file"]).stat().st_size
+            assert real == s["bytes"]
+            # A lone sample larger than the size is the one file allowed over it.
+            assert real <= size or s["samples"] == 1, (size, s)
+
+
+def test_an_exported_shard_folder_holds_the_runs_qa_jsonl_and_summary(loose, wds, tmp_path):
+    out = tmp_path / "exported"
+    s = saqa.export(loose / "qa.jsonl", "webdataset", out, shard_size="4M")
+    for f in ("qa.jsonl", "summary.json", "saqa-run.json", "saqa-index.json"):
+        assert f in s["files"] and (out / f).read_bytes() == (wds / f).read_bytes(), f

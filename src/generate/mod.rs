@@ -274,6 +274,7 @@ impl GenerateConfig {
     pub fn check(&self) -> Result<(), String> {
         crate::tasks::check_task_list(&self.tasks)?;
         self.task_config.check()?;
+        crate::tasks::check_sp01_yes(&self.tasks, &self.task_config)?;
         crate::tasks::check_per_sample(self.per_sample)?;
         crate::tasks::check_per_task(&self.tasks, &self.per_task)?;
         Shard::new(self.shard.index, self.shard.count)?;
@@ -302,6 +303,15 @@ impl GenerateConfig {
         }
         if self.chunk == 0 {
             return Err("chunk 0: a chunk holds at least one sample".to_string());
+        }
+        if self.format.is_shards() && !self.images {
+            return Err(format!(
+                "no images: format {} packs the images the model sees, and without rendering \
+                 (--no-images, images=False) the prompted cameras would be packed without their \
+                 arrows and masks; drop --no-images, or write a loose run (jsonl or a trainer \
+                 layout) whose records carry the prompts to draw",
+                self.format.name()
+            ));
         }
         if self.blind && !self.images {
             return Err(

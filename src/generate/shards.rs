@@ -53,6 +53,21 @@ pub const REGISTRATION_FILE: &str = "dataset_info.json";
 #[cfg(feature = "parquet")]
 mod parquet;
 
+/// The shard size of a run or export of `format`: `given`, else
+/// [`DEFAULT_SHARD_BYTES`]; a size given for a format that writes no shard
+/// files is refused (it would be ignored without a word).
+pub fn shard_size_for(format: super::Format, given: Option<u64>) -> Result<u64, String> {
+    match given {
+        Some(_) if !format.is_shards() => Err(format!(
+            "shard size: format {} writes no shard files (webdataset and parquet do; the scene \
+             shard of a multi-job run is --shard K/N, shard=(k, n))",
+            format.name()
+        )),
+        Some(n) => Ok(n),
+        None => Ok(DEFAULT_SHARD_BYTES),
+    }
+}
+
 /// A byte count as `--shard-size` takes it: digits, then optionally `K`,
 /// `M`, `G` or `T` (powers of 1000; `B` may follow) or `KiB`, `MiB`, `GiB`,
 /// `TiB` (powers of 1024), in either case: `1G`, `500MB`, `64KiB`, `1000000`.
@@ -262,7 +277,7 @@ impl ShardWriter {
                 let size = parquet::sample_size(&sample);
                 if let Some(shard) = current
                     && shard.samples() > 0
-                    && shard.bytes() + size > limit
+                    && shard.bytes_with(size) > limit
                 {
                     self.done
                         .push(current.take().expect("a shard is open").close()?);

@@ -162,6 +162,30 @@ impl Balance {
         Ok(b)
     }
 
+    /// SP-01's answers: (Yes, No).
+    pub fn sp01_answers(&self) -> (usize, usize) {
+        (self.sp01_yes, self.sp01_no)
+    }
+
+    /// A note when a run asked SP-01 for a fraction of Yes (`wanted`) and
+    /// its answers are more than 5 points away from it: each pair draws its
+    /// wanted answer by chance, and samples without it are skipped, so a
+    /// small run lands near the fraction, not on it.
+    pub fn sp01_note(&self, wanted: Option<f64>) -> Option<String> {
+        let p = wanted?;
+        let total = self.sp01_yes + self.sp01_no;
+        let share = self.sp01_yes as f64 / total.max(1) as f64;
+        (total > 0 && (share - p).abs() > 0.05).then(|| {
+            format!(
+                "SP-01 answers are {:.1} % Yes ({} of {total}) with --sp01-yes {p}: each pair \
+                 draws its wanted answer by chance and samples without it are skipped, so a run \
+                 of {total} pairs lands near the fraction, not on it",
+                100.0 * share,
+                self.sp01_yes
+            )
+        })
+    }
+
     /// What is lopsided, each with the option that fixes it: SP-01's
     /// answers more than 80 % one way, a task with under 1 % of the largest
     /// task's pairs.
@@ -188,9 +212,11 @@ impl Balance {
                 if (n as f64) < LOPSIDED_TASK * most as f64 {
                     out.push(format!(
                         "{} has {n} pairs, under 1 % of {}'s {most}: generate it in a run of its \
-                         own (--tasks {}) with a larger --per-sample",
+                         own (--tasks {}); more draws per sample (--per-sample {}=N) add pairs \
+                         only where its samples have distinct choices left (see its skips)",
                         t.code(),
                         big.code(),
+                        t.code(),
                         t.code()
                     ));
                 }

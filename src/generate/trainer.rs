@@ -452,12 +452,13 @@ pub const EXPORT_FORMATS: [&str; 6] = [
 
 /// The rules of `export`'s options, as one message: `jsonl` is no layout to
 /// export to, an image root is for a trainer layout's paths (a shard format
-/// holds the images), and a shard size is for a shard format.
+/// holds the images), and a shard size is for a shard format (see
+/// [`shard_size_for`](super::shards::shard_size_for)). Returns the shard size.
 pub fn check_export_options(
     format: super::Format,
     image_root_given: bool,
-    shard_size_given: bool,
-) -> Result<(), String> {
+    shard_size: Option<u64>,
+) -> Result<u64, String> {
     if format == super::Format::Jsonl {
         return Err(ExportError::NotATrainerFormat.to_string());
     }
@@ -468,13 +469,7 @@ pub fn check_export_options(
             format.name()
         ));
     }
-    if !format.is_shards() && shard_size_given {
-        return Err(format!(
-            "shard size: format {} writes no shards (webdataset and parquet do)",
-            format.name()
-        ));
-    }
-    Ok(())
+    super::shards::shard_size_for(format, shard_size)
 }
 
 /// `saqa export`: the records of `qa` (a `qa.jsonl`) in a trainer's layout,

@@ -17,7 +17,11 @@
 //! [`SaqaDataset::epoch`]. [`SaqaDataset::item`], for map-style datasets
 //! where every index must yield an item, serves such an index with the next
 //! makeable slot of the same rank (wrapping): an epoch's items are then the
-//! makeable pairs, each rank's a disjoint subset, a few served twice.
+//! makeable pairs, each rank's a disjoint subset, a few served twice. Draws
+//! past a sample's distinct choices of a task (SP-02, SR-01, SR-02, SR-04
+//! drawn more than once a sample) are no slots at all: the loader counts each
+//! sample's choices when it is made and the epoch is shorter by
+//! [`SaqaDataset::capped_draws`], rather than padded with repeats.
 //!
 //! ```no_run
 //! use saqa::loader::{LoaderConfig, SaqaDataset};
@@ -149,6 +153,7 @@ impl LoaderConfig {
         Partition::new(self.partition.rank, self.partition.world_size)?;
         crate::tasks::check_task_list(&self.tasks)?;
         self.task_config.check()?;
+        crate::tasks::check_sp01_yes(&self.tasks, &self.task_config)?;
         crate::tasks::check_per_sample(self.per_sample)?;
         crate::tasks::check_per_task(&self.tasks, &self.per_task)?;
         if let Some((w, h)) = self.image_size
@@ -198,6 +203,14 @@ pub enum LoaderError {
         /// The tasks asked for.
         tasks: String,
     },
+}
+
+/// Each sample's slots per task (its draws capped at its distinct choices),
+/// and where each sample's slots begin in the epoch's unshuffled order.
+#[derive(Debug, Clone)]
+struct Caps {
+    per_sample: Vec<Vec<usize>>,
+    offsets: Vec<usize>,
 }
 
 /// What one slot of an epoch gives.
@@ -259,6 +272,10 @@ pub struct SaqaDataset {
     templates: Arc<Templates>,
     samples: Vec<String>,
     config: LoaderConfig,
+    /// Each sample's slots per task, in task order, where some task draws
+    /// more than one of its distinct choices (else every sample has the
+    /// configured draws); see [`SaqaDataset::capped_draws`].
+    caps: Option<Caps>,
     /// The last epoch's slot order, so random access does not reshuffle per item.
     order_cache: std::sync::Mutex<Option<(u64, Arc<Vec<usize>>)>>,
 }
@@ -276,14 +293,95 @@ impl SaqaDataset {
     ) -> Result<Self, LoaderError> {
         config.check().map_err(LoaderError::Config)?;
         let samples = crate::source::split_samples(&db, scenes, crate::source::Shard::ALL).samples;
-        Ok(SaqaDataset {
+        let mut ds = SaqaDataset {
             db,
             openlane,
             templates,
             samples,
             config,
+            caps: None,
             order_cache: std::sync::Mutex::new(None),
+        };
+        let capped = ds
+            .config
+            .tasks
+            .iter()
+            .any(|t| t.has_distinct_choices() && ds.draws(*t) > 1);
+        if capped {
+            ds.caps = Some(ds.count_caps()?);
+        }
+        Ok(ds)
+    }
+
+    /// Each sample's draws of each task, capped at its distinct choices:
+    /// the first k whose draw is exhausted, found by bisection (draw 0 is
+    /// always a slot, made or skipped for its own reason; a sample whose
+    /// draws all skip before choosing keeps only it). Text only, in parallel.
+    fn count_caps(&self) -> Result<Caps, LoaderError> {
+        let options = crate::nuscenes::KeyframeOptions { load_points: false };
+        let per_sample: Vec<Vec<usize>> = self
+            .samples
+            .par_iter()
+            .map(|token| -> Result<Vec<usize>, LoaderError> {
+                let scene =
+                    keyframe_with_lanes(&self.db, self.openlane.as_deref(), token, options)?;
+                let exhausted = |t: TaskId, k: usize| {
+                    let input = TaskInput {
+                        scene: &scene,
+                        config: &self.config.task_config,
+                        seed: self.config.seed,
+                        k,
+                    };
+                    matches!(
+                        make_pair(task(t), &input, &self.templates),
+                        Err(Skip::Exhausted)
+                    )
+                };
+                Ok(self
+                    .config
+                    .tasks
+                    .iter()
+                    .map(|&t| {
+                        let draws = self.draws(t);
+                        if !t.has_distinct_choices() || draws <= 1 {
+                            return draws;
+                        }
+                        if !exhausted(t, usize::MAX) {
+                            // Every draw skips before it chooses.
+                            return 1;
+                        }
+                        // The first exhausted k in 1..=draws (draws: none is).
+                        let (mut lo, mut hi) = (1, draws);
+                        while lo < hi {
+                            let mid = lo + (hi - lo) / 2;
+                            if exhausted(t, mid) {
+                                hi = mid;
+                            } else {
+                                lo = mid + 1;
+                            }
+                        }
+                        lo
+                    })
+                    .collect())
+            })
+            .collect::<Result<_, _>>()?;
+        let mut offsets = Vec::with_capacity(per_sample.len() + 1);
+        offsets.push(0);
+        for caps in &per_sample {
+            offsets.push(offsets.last().copied().unwrap_or(0) + caps.iter().sum::<usize>());
+        }
+        Ok(Caps {
+            per_sample,
+            offsets,
         })
+    }
+
+    /// Draws asked for that no slot holds because their sample has fewer
+    /// distinct choices of the task (SP-02, SR-01, SR-02, SR-04 with more
+    /// than one draw per sample): the epoch has that many fewer slots rather
+    /// than that many padded with repeats.
+    pub fn capped_draws(&self) -> usize {
+        self.samples.len() * self.slots_per_sample() - self.total_slots()
     }
 
     /// Indices in one epoch for this rank: (samples x tasks) / world size, rounded up for low ranks.
@@ -298,9 +396,13 @@ impl SaqaDataset {
         self.len() == 0
     }
 
-    /// Slots in one epoch over all ranks: samples x the draws of every task on a sample.
+    /// Slots in one epoch over all ranks: samples x the draws of every task on
+    /// a sample, less the [capped draws](SaqaDataset::capped_draws).
     pub fn total_slots(&self) -> usize {
-        self.samples.len() * self.slots_per_sample()
+        match &self.caps {
+            Some(c) => c.offsets.last().copied().unwrap_or(0),
+            None => self.samples.len() * self.slots_per_sample(),
+        }
     }
 
     /// Draws per sample of task `t`: its own count, else `per_sample`.
@@ -414,15 +516,25 @@ impl SaqaDataset {
     fn prepare_slot(&self, epoch: u64, index: usize, slot: usize) -> Result<Planned, LoaderError> {
         // A sample's slots are its tasks' draws in task order: (sample, task,
         // k) as sample x tasks x per_sample when every task draws alike.
-        let per_sample = self.slots_per_sample();
-        let sample = &self.samples[slot / per_sample];
-        let (mut id, mut k) = (self.config.tasks[0], slot % per_sample);
-        for &t in &self.config.tasks {
+        let (sample, mut k, draws): (usize, usize, &[usize]) = match &self.caps {
+            Some(c) => {
+                let s = c.offsets.partition_point(|&o| o <= slot) - 1;
+                (s, slot - c.offsets[s], &c.per_sample[s])
+            }
+            None => {
+                let per_sample = self.slots_per_sample();
+                (slot / per_sample, slot % per_sample, &[])
+            }
+        };
+        let sample = &self.samples[sample];
+        let mut id = self.config.tasks[0];
+        for (i, &t) in self.config.tasks.iter().enumerate() {
             id = t;
-            if k < self.draws(t) {
+            let n = draws.get(i).copied().unwrap_or_else(|| self.draws(t));
+            if k < n {
                 break;
             }
-            k -= self.draws(t);
+            k -= n;
         }
         let options = crate::nuscenes::KeyframeOptions {
             load_points: self.config.load_points && !self.config.blind,

@@ -71,4 +71,32 @@ impl QFormerConfig {
     pub fn head_dim(&self) -> usize {
         self.d_model / self.n_heads
     }
+
+    /// The sizes' rules, as one message: every size but the optional token
+    /// counts (`n_instance`, `n_propagated`, `n_memory`) at least 1, and
+    /// `d_model` a multiple of `n_heads` (each head takes an equal slice).
+    pub fn check(&self) -> Result<(), String> {
+        let sizes = [
+            ("d_model", self.d_model),
+            ("n_heads", self.n_heads),
+            ("n_layers", self.n_layers),
+            ("n_carrier", self.n_carrier),
+            ("ffn_dim", self.ffn_dim),
+            ("n_classes", self.n_classes),
+            ("llm_dim", self.llm_dim),
+            ("pe_freqs", self.pe_freqs),
+            ("depth_bins", self.depth_bins),
+        ];
+        if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("QFormerConfig {name} 0: expected at least 1"));
+        }
+        if self.d_model % self.n_heads != 0 {
+            return Err(format!(
+                "QFormerConfig d_model {} with n_heads {}: d_model must be a multiple of n_heads \
+                 (each head takes d_model / n_heads of every token)",
+                self.d_model, self.n_heads
+            ));
+        }
+        Ok(())
+    }
 }

@@ -91,6 +91,7 @@ impl QFormer {
 
     /// The Q-Former with its cross-attention gates of `gate`'s kind.
     pub fn with_gate(cfg: QFormerConfig, gate: GateMode, vb: VarBuilder) -> Result<Self> {
+        cfg.check().map_err(candle_core::Error::msg)?;
         let d = cfg.d_model;
         let init = candle_nn::Init::Randn {
             mean: 0.0,

@@ -55,6 +55,17 @@ impl TaskId {
         matches!(self, TaskId::Sp01 | TaskId::Sr01)
     }
 
+    /// SP-02, SR-01, SR-02 and SR-04 take draw k as the k-th of a sample's
+    /// distinct choices (objects, lanes, sectors, object and horizon), so a
+    /// sample runs out of them ([`Skip::Exhausted`]); the others draw anew
+    /// for every k.
+    pub fn has_distinct_choices(self) -> bool {
+        matches!(
+            self,
+            TaskId::Sp02 | TaskId::Sr01 | TaskId::Sr02 | TaskId::Sr04
+        )
+    }
+
     /// Accepts `SP-01`, `sp01`, `SP01`.
     pub fn from_code(code: &str) -> Option<TaskId> {
         let norm: String = code
@@ -82,6 +93,18 @@ pub fn check_per_sample(per_sample: usize) -> Result<(), String> {
             "per_sample {per_sample}: expected 1 to {MAX_PER_SAMPLE} (no keyframe offers more \
              distinct draws; draws past a sample's choices are skipped as exhausted)"
         ))
+    }
+}
+
+/// A wanted fraction of SP-01 Yes answers (`sp01_yes`) needs SP-01 among
+/// the tasks: without it the setting would be ignored without a word.
+pub fn check_sp01_yes(tasks: &[TaskId], config: &TaskConfig) -> Result<(), String> {
+    match config.sp01_yes {
+        Some(p) if !tasks.contains(&TaskId::Sp01) => Err(format!(
+            "sp01_yes {p}: SP-01 is not among the tasks, so there is no Yes fraction to set \
+             (add SP-01, or drop --sp01-yes / sp01_yes)"
+        )),
+        _ => Ok(()),
     }
 }
 

@@ -50,10 +50,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .dataroot
         .clone()
         .unwrap_or_else(saqa::source::bundled_dataroot);
-    saqa::generate::trainer::check_export_options(
+    let shard_size = saqa::generate::trainer::check_export_options(
         args.format,
         args.image_root.is_some(),
-        args.shard_size.is_some(),
+        args.shard_size,
     )
     .map_err(anyhow::Error::msg)?;
     let summary = if args.format.is_shards() {
@@ -64,8 +64,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.format,
             &args.out,
             args.force,
-            args.shard_size
-                .unwrap_or(saqa::generate::shards::DEFAULT_SHARD_BYTES),
+            shard_size,
         )
     } else {
         export(

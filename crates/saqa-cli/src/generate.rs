@@ -31,9 +31,11 @@ pub struct Args {
     per_sample: String,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Keep the K-th of N contiguous ranges of the split's scenes (0 <= K < N, by
-    /// sorted scene name): shards concatenated in order equal the unsharded run.
-    #[arg(long, default_value = "0/1")]
+    /// Scene shard of a multi-job run: keep the K-th of N contiguous ranges of
+    /// the split's scenes (0 <= K < N, by sorted scene name); `saqa combine`
+    /// makes the N parts the unsharded run. (Not --shard-size, the size of
+    /// the output files of a shard format.)
+    #[arg(long, default_value = "0/1", value_name = "K/N")]
     shard: Shard,
     /// Output folder, replaced as a whole when the run is complete. It must be
     /// absent, empty or an earlier saqa generate output (a .saqa-output marker).
@@ -43,16 +45,19 @@ pub struct Args {
     /// contents are deleted). A file or symbolic link is never replaced.
     #[arg(long)]
     force: bool,
-    /// Also write the records in a trainer's layout: llava (llava.json),
+    /// Beside qa.jsonl, the records in a trainer's layout: llava (llava.json),
     /// sharegpt (LLaMA-Factory: sharegpt.json + dataset_info.json), internvl
-    /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json).
-    /// or streaming shards holding the images: webdataset (saqa-NNNNNN.tar)
-    /// or parquet (data/saqa-NNNNNN.parquet); both with saqa-index.json.
+    /// (internvl.jsonl + internvl_meta.json) or qwen (qwen.json); or in
+    /// streaming shards holding the images: webdataset (saqa-NNNNNN.tar) or
+    /// parquet (data/saqa-NNNNNN.parquet), both with saqa-index.json.
     #[arg(long, default_value = "jsonl", value_parser = crate::named::<Format>(&Format::NAMES))]
     format: Format,
-    /// The size a shard may reach (webdataset, parquet): 1G, 500M, 64MiB, ...
-    #[arg(long, default_value = "1G", value_parser = saqa::generate::shards::parse_size)]
-    shard_size: u64,
+    /// The size one output file of a shard format (webdataset, parquet) may
+    /// reach: a byte count with an optional unit, K/M/G/T in powers of 1000
+    /// (64K = 64000 bytes) or KiB/MiB/GiB/TiB in powers of 1024; at least
+    /// 64 KiB. (Not --shard, the scene shard of a multi-job run.)
+    #[arg(long, value_parser = saqa::generate::shards::parse_size)]
+    shard_size: Option<u64>,
     /// Where the trainer layouts' image paths are rooted: OUT (the default;
     /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
@@ -74,7 +79,8 @@ pub struct Args {
     #[arg(long, default_value_t = saqa::generate::DEFAULT_JPEG_QUALITY)]
     jpeg_quality: u8,
     /// Text only: write no images; records of SP-03, SP-04 and SR-03 point at
-    /// the original camera images and carry the prompt geometry to draw.
+    /// the original camera images and carry the prompt geometry to draw
+    /// (refused with a shard format, which packs the images the model sees).
     #[arg(long)]
     no_images: bool,
     /// SP-01: the wanted fraction of "Yes" answers, 0 to 1 (each pair draws
@@ -126,7 +132,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.image_root = args.image_root.clone();
     config.allow_unresolved = args.allow_unresolved;
     config.blind = args.blind;
-    config.shard_bytes = args.shard_size;
+    config.shard_bytes = saqa::generate::shards::shard_size_for(args.format, args.shard_size)
+        .map_err(anyhow::Error::msg)?;
     config.check().map_err(anyhow::Error::msg)?;
     let mut options = args.dataset.open_options();
     options.version = Some(ds.version.clone());
@@ -216,6 +223,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let balance = saqa::generate::stats::Balance::of_file(&args.out.join("qa.jsonl"))?;
     for w in balance.warnings() {
         eprintln!("warning: {w}");
+    }
+    if let Some(note) = balance.sp01_note(config.task_config.sp01_yes) {
+        eprintln!("note: {note}");
     }
     Ok(())
 }

@@ -31,12 +31,35 @@ pub const ROWS_PER_GROUP: usize = 100;
 /// A row group is closed once its rows hold this many bytes.
 pub const GROUP_BYTES: u64 = 128 * 1024 * 1024;
 
-/// Bytes a sample adds to a file: its images and texts.
+/// Bytes a sample adds to a file, at most: every byte of its values (the
+/// images, the texts, the target and the record as JSON, the ShareGPT turns)
+/// with PLAIN encoding's 4-byte length of each, and room for its levels.
 pub fn sample_size(s: &ShardSample) -> u64 {
     let r = &s.record;
-    let images: usize = s.images.iter().map(|b| b.len()).sum();
-    let paths: usize = r.images.iter().map(|i| i.path.len()).sum();
-    (images + paths + 2 * (r.question.len() + r.answer.len()) + 4 * r.id.len() + 1024) as u64
+    let images: usize = s.images.iter().map(|b| b.len() + 4).sum();
+    let paths: usize = r.images.iter().map(|i| i.path.len() + 4).sum();
+    let target = serde_json::to_string(&r.target).map_or(0, |t| t.len());
+    let record = serde_json::to_string(r).map_or(0, |t| t.len());
+    let turns: usize = super::super::trainer::sharegpt_messages(r)
+        .iter()
+        .map(|(role, content)| role.len() + content.len() + 8)
+        .sum();
+    let texts = r.id.len()
+        + r.task.code().len()
+        + r.sample_token.len()
+        + r.scene.len()
+        + r.question.len()
+        + r.answer.len()
+        + target
+        + record;
+    (images + paths + turns + texts + 9 * 4 + 8 + 256) as u64
+}
+
+/// Room kept for what a file holds beyond its rows, at most: the footer
+/// (the schema with its metadata, and each row group's column chunks) and
+/// the page headers, for a file of `groups` row groups.
+pub fn overhead_size(groups: usize) -> u64 {
+    16 * 1024 + 4 * 1024 * groups as u64
 }
 
 /// Every field is nullable, as `datasets` declares its features (none is null).
@@ -126,7 +149,6 @@ pub struct ParquetShard {
     file: String,
     rows: Vec<Row>,
     row_bytes: u64,
-    bytes: u64,
     samples: usize,
 }
 
@@ -154,7 +176,6 @@ impl ParquetShard {
             file,
             rows: Vec::new(),
             row_bytes: 0,
-            bytes: 0,
             samples: 0,
         })
     }
@@ -164,9 +185,14 @@ impl ParquetShard {
         self.samples
     }
 
-    /// Bytes of the samples written to this file (see [`sample_size`]).
-    pub fn bytes(&self) -> u64 {
-        self.bytes
+    /// The most bytes this file takes if closed after one more sample of
+    /// `size` bytes ([`sample_size`]): what is written, the rows held for
+    /// the next row group with the new one, and the room for the footer of
+    /// its row groups ([`overhead_size`]).
+    pub fn bytes_with(&self, size: u64) -> u64 {
+        // The rows held and the new one are at most one more row group.
+        let groups = self.writer.flushed_row_groups().len() + 1;
+        self.writer.bytes_written() as u64 + self.row_bytes + size + overhead_size(groups)
     }
 
     fn path(&self) -> &Path {
@@ -186,7 +212,6 @@ impl ParquetShard {
             record,
         });
         self.row_bytes += size;
-        self.bytes += size;
         self.samples += 1;
         if self.rows.len() >= ROWS_PER_GROUP || self.row_bytes >= GROUP_BYTES {
             self.write_group()?;
