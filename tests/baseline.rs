@@ -145,4 +145,24 @@ fn blind_answers_are_the_training_statistics_and_score_as_they_imply() {
     let answers = stats.answer_records(&db, &lines, RecordKind::Grounding, &templates);
     assert!(answers.problems.is_empty(), "{:?}", answers.problems);
     assert_eq!(answers.answers.len(), bench.len());
+
+    // A record of a sample the tables lack: said so, and given the empty
+    // answer (scored as unparsed), so the file still answers every record.
+    let mut stranger = serde_json::to_value(&bench[0]).unwrap();
+    stranger["id"] = "GR-stranger-0-15".into();
+    stranger["sample_token"] = "not-a-sample".into();
+    let lines = saqa::eval::input::JsonLines::from_values("bench", vec![stranger]).unwrap();
+    let answers = stats.answer_records(&db, &lines, RecordKind::Grounding, &templates);
+    assert_eq!(
+        answers.answers,
+        vec![("GR-stranger-0-15".to_string(), String::new())]
+    );
+    assert_eq!(answers.unanswered, 1);
+    assert!(
+        answers.problems[0]
+            .message
+            .contains("sample \"not-a-sample\" is not in the tables"),
+        "{:?}",
+        answers.problems
+    );
 }

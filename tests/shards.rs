@@ -579,7 +579,11 @@ fn combine_refuses_parts_made_with_other_settings_naming_the_setting() {
         ),
         (
             "sp01_yes",
-            |c| c.task_config.sp01_yes = Some(0.5),
+            |c| {
+                // (SP-01 drawn too: the fraction needs it; sp01_yes is named first.)
+                c.tasks.insert(0, saqa::tasks::TaskId::Sp01);
+                c.task_config.sp01_yes = Some(0.5);
+            },
             Format::Jsonl,
         ),
         (

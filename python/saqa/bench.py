@@ -17,8 +17,11 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0) -
     """`saqa bench baseline`: the sensor-blind answers to the records of a generated
     qa.jsonl (`qa`) or a grounding benchmark (`grounding`), each a path or a list of
     dicts, from `split`'s statistics. Returns `{"predictions": [{"id", "prediction"}, ...],
-    "problems": [...]}` (records that got no answer, and why); score the predictions with
-    `saqa.eval.qa` / `saqa.eval.grounding` beside a model's."""
+    "problems": [...], "warnings": [...]}`: a prediction for every record (the empty one,
+    scored as unparsed, where the statistics have nothing to answer from, with the reason in
+    `problems`), and a warning when the records are of `split`'s own samples; score the
+    predictions with `saqa.eval.qa` / `saqa.eval.grounding` beside a model's. A file that
+    holds no record of the kind given is refused."""
     from .eval import _input
 
     return _saqa.bench_baseline(

@@ -778,12 +778,20 @@ fn bench_baseline<'py>(
         .map_err(|e| message(&e))?;
         let lines = input.read(name)?;
         let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+        if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
+            return Err(why);
+        }
+        let warnings = saqa::eval::baseline::warnings(&lines, split, &samples);
         let predictions: Vec<serde_json::Value> = answers
             .answers
             .iter()
             .map(|(id, p)| serde_json::json!({"id": id, "prediction": p}))
             .collect();
-        Ok(serde_json::json!({"predictions": predictions, "problems": answers.problems}))
+        Ok(serde_json::json!({
+            "predictions": predictions,
+            "problems": answers.problems,
+            "warnings": warnings,
+        }))
     })?;
     report(py, r)
 }

@@ -125,7 +125,10 @@ pub enum NoAnswer {
     /// The training split had no pair of the record's task (or sector).
     #[error("the training split has no {0} pair to take statistics from")]
     NoStatistics(String),
-    /// The record's sample or camera is not in the tables.
+    /// The record's sample is not in the tables.
+    #[error("sample {0:?} is not in the tables (a record of another dataset or version?)")]
+    UnknownSample(String),
+    /// The record's camera is not in the tables.
     #[error("sample {sample:?} has no camera {camera} in the tables")]
     NoCamera {
         /// The record's sample.
@@ -376,8 +379,13 @@ pub enum RecordKind {
 /// The blind answers to a file's records.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Answers {
-    /// `(id, prediction)` in file order.
+    /// `(id, prediction)` in file order, one for every record read: a record
+    /// that cannot be answered gets the empty answer (scored as unparsed).
     pub answers: Vec<(String, String)>,
+    /// Of those, the empty answers of records that could not be answered.
+    pub unanswered: usize,
+    /// Records of the file: lines that are records of the kind asked for.
+    pub records: usize,
     /// Lines that are not records, and records left without an answer, and why.
     pub problems: Vec<Problem>,
 }
@@ -425,11 +433,12 @@ impl Baseline {
                         _ => None,
                     };
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
-                    results.push((
-                        r.id.clone(),
-                        line,
-                        self.answer(r, camera.as_ref(), templates),
-                    ));
+                    let answer = if db.sample.index_of_str(&r.sample_token).is_none() {
+                        Err(NoAnswer::UnknownSample(r.sample_token.clone()))
+                    } else {
+                        self.answer(r, camera.as_ref(), templates)
+                    };
+                    results.push((r.id.clone(), line, answer));
                 }
             }
             RecordKind::Grounding => {
@@ -443,24 +452,89 @@ impl Baseline {
                 for r in &records {
                     let camera = geometry(&r.sample_token, Some(r.camera));
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
-                    let a = self.grounding_answer(r, camera.as_ref(), templates);
+                    let a = if db.sample.index_of_str(&r.sample_token).is_none() {
+                        Err(NoAnswer::UnknownSample(r.sample_token.clone()))
+                    } else {
+                        self.grounding_answer(r, camera.as_ref(), templates)
+                    };
                     results.push((r.id.clone(), line, a));
                 }
             }
         }
-        let mut answers = Vec::new();
+        let (mut answers, mut unanswered, records) = (Vec::new(), 0, results.len());
         for (id, line, result) in results {
             match result {
                 Ok(a) => answers.push((id, a)),
-                Err(e) => problems.push(Problem {
-                    file: lines.file.clone(),
-                    line,
-                    message: format!("record {id:?}: {e}; no baseline answer"),
-                }),
+                Err(e) => {
+                    problems.push(Problem {
+                        file: lines.file.clone(),
+                        line,
+                        message: format!(
+                            "record {id:?}: {e}; the baseline gives it the empty answer (scored \
+                             as unparsed)"
+                        ),
+                    });
+                    unanswered += 1;
+                    answers.push((id, String::new()));
+                }
             }
         }
-        Answers { answers, problems }
+        Answers {
+            answers,
+            unanswered,
+            records,
+            problems,
+        }
     }
+}
+
+/// Why a baseline's answers would not be worth publishing, as warnings: the
+/// records answered are of samples whose pairs the statistics came from
+/// (`split`, `samples`: the statistics' split and its samples), so the
+/// baseline has seen their answers.
+pub fn warnings(lines: &JsonLines, split: &str, samples: &[String]) -> Vec<String> {
+    let seen: std::collections::HashSet<&str> = samples.iter().map(String::as_str).collect();
+    let tokens: Vec<&str> = lines
+        .records
+        .iter()
+        .filter_map(|(_, m)| m.get("sample_token").and_then(|v| v.as_str()))
+        .collect();
+    let inside = tokens.iter().filter(|t| seen.contains(*t)).count();
+    if inside == 0 {
+        return Vec::new();
+    }
+    vec![format!(
+        "{inside} of the {} records are of samples of split {split:?}, whose pairs the statistics \
+         came from: the baseline has seen their answers; take the statistics from the training \
+         split and answer another split's records",
+        tokens.len()
+    )]
+}
+
+/// Why a file of records gave no baseline answer at all: none of its lines
+/// is a record of `kind` (the other kind's file, say), with what the first
+/// line was.
+pub fn no_records(lines: &JsonLines, kind: RecordKind, answers: &Answers) -> Option<String> {
+    if answers.records > 0 {
+        return None;
+    }
+    let (what, other) = match kind {
+        RecordKind::Qa => (
+            "QA records (a generated qa.jsonl)",
+            "--grounding (grounding=)",
+        ),
+        RecordKind::Grounding => (
+            "grounding benchmark records (saqa bench grounding)",
+            "--qa (qa=)",
+        ),
+    };
+    let first = answers.problems.first().map_or(String::new(), |p| {
+        format!(" (line {}: {})", p.line, p.message)
+    });
+    Some(format!(
+        "{}: holds no {what}{first}; if it holds the other kind, give it as {other}",
+        lines.file
+    ))
 }
 
 fn no_camera(record: &QaRecord, camera: Option<CameraChannel>) -> NoAnswer {

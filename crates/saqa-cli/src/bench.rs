@@ -205,11 +205,17 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
     )?;
     let lines = saqa::eval::input::read_jsonl(&input)?;
     let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+    if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
+        anyhow::bail!(why);
+    }
     if !answers.problems.is_empty() {
         eprintln!("{} input problems:", answers.problems.len());
         for p in answers.problems.iter().take(20) {
             eprintln!("  {p}");
         }
+    }
+    for w in saqa::eval::baseline::warnings(&lines, &a.split, &split.samples) {
+        eprintln!("warning: {w}");
     }
     let mut out = AtomicFile::create(&a.out)?;
     for (id, prediction) in &answers.answers {
@@ -226,12 +232,12 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
         a.out.display(),
         a.split,
         split.samples.len(),
-        if answers.problems.is_empty() {
+        if answers.unanswered == 0 {
             String::new()
         } else {
             format!(
-                "; {} records or lines without an answer",
-                answers.problems.len()
+                "; {} of them empty (no statistics to answer from: scored as unparsed)",
+                answers.unanswered
             )
         }
     );

@@ -115,7 +115,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                     println!("| range (m) | count | mIoU |");
                     println!("|---|---|---|");
                     for (name, s) in &r.ranges {
-                        println!("| {name} | {} | {:.4} |", s.count, s.miou);
+                        println!("| {name} | {} | {} |", s.count, group_miou(s));
                     }
                     println!("| **all** | {} | **{:.4}** |", r.n, r.miou);
                 }
@@ -123,8 +123,8 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                     println!("| range (m) | count | mIoU | blind baseline mIoU |");
                     println!("|---|---|---|---|");
                     for (name, s) in &r.ranges {
-                        let base = b.ranges.get(name).map_or(0.0, |x| x.miou);
-                        println!("| {name} | {} | {:.4} | {base:.4} |", s.count, s.miou);
+                        let base = b.ranges.get(name).map_or("-".to_string(), group_miou);
+                        println!("| {name} | {} | {} | {base} |", s.count, group_miou(s));
                     }
                     println!("| **all** | {} | **{:.4}** | {:.4} |", r.n, r.miou, b.miou);
                 }
@@ -144,9 +144,13 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             println!("|---|---|---|---|---|---|---|---|---|---|");
             let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.4}"));
             let row = |name: &str, d: &grounding::DetectionScore| {
-                let p = |t: &str| 100.0 * d.precision.get(t).copied().unwrap_or(0.0);
+                // An empty group has no precision: "-", as its errors.
+                let p = |t: &str| match d.precision.get(t) {
+                    Some(v) if d.count > 0 => format!("{:.2} %", 100.0 * v),
+                    _ => "-".to_string(),
+                };
                 println!(
-                    "| {name} | {} | {:.2} % | {:.2} % | {:.2} % | {:.2} % | {} | {} | {} | {} |",
+                    "| {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                     d.count,
                     p("0.5"),
                     p("1"),
@@ -350,6 +354,15 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A distance group's mIoU in the table: `-` for a group without records.
+fn group_miou(s: &grounding::RangeScore) -> String {
+    if s.count == 0 {
+        "-".to_string()
+    } else {
+        format!("{:.4}", s.miou)
+    }
 }
 
 /// A baseline column is the baseline's score on the records evaluated, so

@@ -779,3 +779,203 @@ fn a_version_that_is_a_path_is_refused_and_no_cache_is_written_outside_the_datar
     }
     assert_eq!(files_under(tmp.path()), before);
 }
+
+/// `saqa ARGS` in `dir`: (exit code, stdout, stderr).
+fn saqa_in(dir: &Path, args: &[&str]) -> (i32, String, String) {
+    let out = saqa().args(args).current_dir(dir).output().unwrap();
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into_owned(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn a_baseline_that_does_not_answer_every_evaluated_record_is_refused_not_printed_as_zeros() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let ok = |args: &[&str]| {
+        let (code, out, err) = saqa_in(d, args);
+        assert_eq!(code, 0, "saqa {args:?}: {out}{err}");
+    };
+    ok(&["bench", "grounding", "--split", "val", "--out", "val.jsonl"]);
+    ok(&[
+        "bench",
+        "grounding",
+        "--split",
+        "train",
+        "--out",
+        "train.jsonl",
+    ]);
+    for (name, bench) in [
+        ("blind-val.jsonl", "val.jsonl"),
+        ("blind-train.jsonl", "train.jsonl"),
+    ] {
+        ok(&[
+            "bench",
+            "baseline",
+            "--split",
+            "train",
+            "--grounding",
+            bench,
+            "--out",
+            name,
+        ]);
+    }
+    let full = std::fs::read_to_string(d.join("blind-val.jsonl")).unwrap();
+    let lines: Vec<&str> = full.lines().collect();
+    assert!(lines.len() >= 4, "{full}");
+    write(
+        d,
+        "half.jsonl",
+        &(lines[..lines.len() / 2].join("\n") + "\n"),
+    );
+    write(
+        d,
+        "no-prediction.jsonl",
+        &format!("{full}{{\"id\": \"GR-x\"}}\n"),
+    );
+    // The baseline against itself is whole: accepted.
+    ok(&[
+        "eval",
+        "grounding",
+        "blind-val.jsonl",
+        "--bench",
+        "val.jsonl",
+        "--baseline",
+        "blind-val.jsonl",
+    ]);
+    for (baseline, want) in [
+        (
+            "blind-train.jsonl",
+            format!("it answers 0 of the {} records evaluated", lines.len()),
+        ),
+        (
+            "half.jsonl",
+            format!("it answers {} of the {}", lines.len() / 2, lines.len()),
+        ),
+        (
+            "no-prediction.jsonl",
+            "could not be used (first: line".to_string(),
+        ),
+    ] {
+        for json in [false, true] {
+            let mut args = vec![
+                "eval",
+                "grounding",
+                "blind-val.jsonl",
+                "--bench",
+                "val.jsonl",
+                "--baseline",
+                baseline,
+            ];
+            if json {
+                args.push("--json");
+            }
+            let (code, out, err) = saqa_in(d, &args);
+            assert_ne!(code, 0, "{baseline}: {out}");
+            assert!(
+                err.contains(baseline) && err.contains(&want),
+                "{baseline}: {err}"
+            );
+            assert!(
+                !out.contains("| **all**"),
+                "no table with a baseline column: {out}"
+            );
+        }
+    }
+    // The same rule for SA-QA answers.
+    ok(&[
+        "generate",
+        "--split",
+        "val",
+        "--no-images",
+        "--out",
+        "qa-val",
+    ]);
+    ok(&[
+        "bench",
+        "baseline",
+        "--split",
+        "train",
+        "--qa",
+        "qa-val/qa.jsonl",
+        "--out",
+        "blind-qa.jsonl",
+    ]);
+    let qa = std::fs::read_to_string(d.join("blind-qa.jsonl")).unwrap();
+    let first: Vec<&str> = qa.lines().take(3).collect();
+    write(d, "blind-qa-cut.jsonl", &(first.join("\n") + "\n"));
+    ok(&[
+        "eval",
+        "qa",
+        "blind-qa.jsonl",
+        "--qa",
+        "qa-val/qa.jsonl",
+        "--baseline",
+        "blind-qa.jsonl",
+    ]);
+    let (code, _, err) = saqa_in(
+        d,
+        &[
+            "eval",
+            "qa",
+            "blind-qa.jsonl",
+            "--qa",
+            "qa-val/qa.jsonl",
+            "--baseline",
+            "blind-qa-cut.jsonl",
+        ],
+    );
+    assert_ne!(code, 0);
+    assert!(err.contains("it answers 3 of the"), "{err}");
+}
+
+#[test]
+fn bench_baseline_refuses_a_file_of_the_other_kind_and_warns_on_its_own_split() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let (code, _, err) = saqa_in(
+        d,
+        &["bench", "grounding", "--split", "val", "--out", "val.jsonl"],
+    );
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = saqa_in(
+        d,
+        &[
+            "bench",
+            "baseline",
+            "--split",
+            "train",
+            "--qa",
+            "val.jsonl",
+            "--out",
+            "b.jsonl",
+        ],
+    );
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("holds no QA records") && err.contains("--grounding"),
+        "{err}"
+    );
+    assert!(!d.join("b.jsonl").exists(), "no empty predictions file");
+    // Statistics of the split whose records it answers: said.
+    let (code, _, err) = saqa_in(
+        d,
+        &[
+            "bench",
+            "baseline",
+            "--split",
+            "val",
+            "--grounding",
+            "val.jsonl",
+            "--out",
+            "b.jsonl",
+        ],
+    );
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        err.contains("whose pairs the statistics came from"),
+        "{err}"
+    );
+}
