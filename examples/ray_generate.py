@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--per-sample", type=int, default=1)
     ap.add_argument("--format", default="webdataset", help="jsonl, webdataset or parquet")
-    ap.add_argument("--shard-size", default="1G")
+    ap.add_argument("--shard-size", default=None, help="the size of one shard file (webdataset, parquet); default 1G")
     ap.add_argument("--resume", action="store_true", help="keep parts an earlier run finished")
     args = ap.parse_args(argv)
 

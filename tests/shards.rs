@@ -753,3 +753,332 @@ fn a_blind_webdataset_run_packs_the_blind_loose_runs_images() {
         }
     }
 }
+
+/// Make a part's `saqa-run.json` and `summary.json` agree with its
+/// `qa.jsonl` again after an edit (the consistent lie a careless script tells).
+fn restate(part: &Path) {
+    use saqa::generate::run::{ContentHash, RunRecord};
+    let qa = part.join("qa.jsonl");
+    let text = std::fs::read_to_string(&qa).unwrap();
+    let records = text.lines().filter(|l| !l.trim().is_empty()).count();
+    let path = part.join("saqa-run.json");
+    let mut run: RunRecord = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    let hash = ContentHash::of_file(&qa).unwrap();
+    (run.records, run.qa_bytes, run.qa_hash) = (records, hash.len(), hash.hex());
+    std::fs::write(&path, serde_json::to_vec_pretty(&run).unwrap()).unwrap();
+    let path = part.join("summary.json");
+    let mut summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    summary["records"] = records.into();
+    std::fs::write(&path, serde_json::to_vec_pretty(&summary).unwrap()).unwrap();
+}
+
+fn combine_error(parts: &[PathBuf], out: &Path) -> String {
+    let e = combine(parts, out, false).unwrap_err().to_string();
+    assert!(!out.exists(), "nothing written: {e}");
+    e
+}
+
+#[test]
+fn combine_checks_each_tar_member_against_the_records_in_order() {
+    let tmp = tempfile::tempdir().unwrap();
+    let parts = sharded(tmp.path(), Format::Webdataset, 2);
+    // Part 0's first shard replaced by part 1's, its index listing the new size.
+    let (a, b) = (
+        parts[0].join("saqa-000000.tar"),
+        parts[1].join("saqa-000000.tar"),
+    );
+    std::fs::remove_file(&a).unwrap();
+    std::fs::hard_link(&b, &a).unwrap();
+    let size = std::fs::metadata(&a).unwrap().len();
+    let samples = index_of(&parts[1]).shards[0].samples;
+    edit_index(&parts[0], |v| {
+        v["shards"][0]["bytes"] = size.into();
+        v["shards"][0]["samples"] = samples.into();
+    });
+    let e = combine_error(&parts, &tmp.path().join("out"));
+    assert!(e.contains("where qa.jsonl's records give"), "{e}");
+}
+
+#[test]
+fn combine_refuses_a_part_whose_files_were_edited_and_restated() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    type Edit = fn(&Path);
+    let cases: [(&str, Edit, &str); 6] = [
+        (
+            "no final newline",
+            |p| {
+                let qa = p.join("qa.jsonl");
+                let text = std::fs::read_to_string(&qa).unwrap();
+                std::fs::write(&qa, text.trim_end()).unwrap();
+            },
+            "the last line has no newline",
+        ),
+        (
+            "CR LF",
+            |p| {
+                let qa = p.join("qa.jsonl");
+                let text = std::fs::read_to_string(&qa).unwrap();
+                std::fs::write(&qa, text.replace('\n', "\r\n")).unwrap();
+            },
+            "not the line generate writes",
+        ),
+        (
+            "a record twice",
+            |p| {
+                let qa = p.join("qa.jsonl");
+                let text = std::fs::read_to_string(&qa).unwrap();
+                let first = text.lines().next().unwrap().to_string();
+                std::fs::write(&qa, format!("{first}\n{text}")).unwrap();
+            },
+            "summary.json says",
+        ),
+        (
+            "an original outside the dataroot",
+            |p| {
+                let qa = p.join("qa.jsonl");
+                let text = std::fs::read_to_string(&qa).unwrap();
+                let mut records: Vec<QaRecord> = text
+                    .lines()
+                    .map(|l| serde_json::from_str(l).unwrap())
+                    .collect();
+                let img = records[0].images.iter_mut().find(|i| !i.rendered).unwrap();
+                img.path = "../../../etc/passwd".into();
+                let lines: String = records
+                    .iter()
+                    .map(|r| serde_json::to_string(r).unwrap() + "\n")
+                    .collect();
+                std::fs::write(&qa, lines).unwrap();
+            },
+            "\"../../../etc/passwd\"",
+        ),
+        (
+            "a task's count",
+            |p| {
+                let path = p.join("summary.json");
+                let mut v: serde_json::Value =
+                    serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+                v["per_task"]["SP-02"]["made"] = 999.into();
+                std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+            },
+            "summary.json says SP-02 made 999",
+        ),
+        (
+            "the scene shard",
+            |p| {
+                let path = p.join("saqa-run.json");
+                let text = std::fs::read_to_string(&path).unwrap();
+                std::fs::write(&path, text.replace("\"1/2\"", "\"0/1\"")).unwrap();
+            },
+            "scenes, but scene shard 0/1 of the split's 3 scenes has 3",
+        ),
+    ];
+    for (name, edit, want) in cases {
+        let parts = sharded(&tmp.path().join(name), Format::Jsonl, 2);
+        edit(&parts[1]);
+        restate(&parts[1]);
+        let given = if name == "the scene shard" {
+            &parts[1..]
+        } else {
+            &parts[..]
+        };
+        let e = combine_error(given, &out);
+        assert!(e.contains(want), "{name}: {e}");
+    }
+    // The same record in two parts.
+    let parts = sharded(&tmp.path().join("twice"), Format::Jsonl, 2);
+    let first = std::fs::read_to_string(parts[0].join("qa.jsonl")).unwrap();
+    let line = first.lines().last().unwrap();
+    let qa = parts[1].join("qa.jsonl");
+    let text = std::fs::read_to_string(&qa).unwrap();
+    std::fs::write(&qa, format!("{line}\n{text}")).unwrap();
+    restate(&parts[1]);
+    let e = combine_error(&parts, &out);
+    assert!(
+        e.contains("summary.json says") || e.contains("is also in"),
+        "{e}"
+    );
+}
+
+#[test]
+fn combine_refuses_linked_folders_empty_images_and_blank_images_that_differ() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    // images/ a symbolic link to a folder outside the part.
+    let parts = sharded(&tmp.path().join("link"), Format::Jsonl, 2);
+    let outside = tmp.path().join("outside");
+    std::fs::rename(parts[0].join("images"), &outside).unwrap();
+    std::os::unix::fs::symlink(&outside, parts[0].join("images")).unwrap();
+    assert!(combine_error(&parts, &out).contains("images/ is a symbolic link"));
+    // An empty rendered image.
+    let parts = sharded(&tmp.path().join("empty"), Format::Jsonl, 2);
+    let name = common::files_under(&parts[1].join("images"))
+        .into_keys()
+        .next()
+        .unwrap();
+    std::fs::write(parts[1].join("images").join(&name), b"").unwrap();
+    assert!(combine_error(&parts, &out).contains("0 bytes: not a JPEG"));
+    // Blind parts whose shared blank images differ.
+    let blind: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let dir = tmp.path().join(format!("blind-{k}"));
+            let mut c = config(&dir, Format::Jsonl);
+            c.blind = true;
+            c.shard = Shard::new(k, 2).unwrap();
+            common::generate_on_fixtures(&c);
+            dir
+        })
+        .collect();
+    let blank = common::files_under(&blind[1].join("images"))
+        .into_keys()
+        .find(|k| k.to_string_lossy().starts_with("blind_"))
+        .unwrap();
+    let path = blind[1].join("images").join(&blank);
+    let mut bytes = std::fs::read(&path).unwrap();
+    bytes[100] ^= 0xFF;
+    std::fs::write(&path, bytes).unwrap();
+    let e = combine(&blind, &out, false).unwrap_err().to_string();
+    assert!(
+        e.contains("differs from the one an earlier part holds"),
+        "{e}"
+    );
+}
+
+#[test]
+fn combine_never_replaces_a_folder_holding_the_runs_dataroot_even_forced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let holder = tmp.path().join("holder");
+    let root = holder.join("data");
+    common::copy_tree(&common::fixtures().join("nuscenes"), &root);
+    let db = saqa::nuscenes::NuScenes::load(&root, "v1.0-mini").unwrap();
+    let templates = saqa::tasks::Templates::bundled().unwrap();
+    let parts: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let dir = tmp.path().join(format!("p{k}"));
+            let mut c = config(&dir, Format::Sharegpt);
+            c.tasks = vec![saqa::tasks::TaskId::Sp02];
+            c.shard = Shard::new(k, 2).unwrap();
+            c.allow_unresolved = true;
+            saqa::generate::generate(&db, None, &templates, &c, &|_, _| {}).unwrap();
+            dir
+        })
+        .collect();
+    let e = combine(&parts, &holder, true).unwrap_err().to_string();
+    assert!(e.contains("which this run reads"), "{e}");
+    assert!(root.join("v1.0-mini").is_dir(), "the dataroot is as it was");
+}
+
+#[test]
+fn export_into_shards_refuses_a_no_images_run_and_a_camera_of_another_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataroot = common::fixtures().join("nuscenes");
+    let run = tmp.path().join("run");
+    let mut c = config(&run, Format::Jsonl);
+    c.images = false;
+    common::generate_on_fixtures(&c);
+    let out = tmp.path().join("out");
+    let e = export_shards(
+        &run.join("qa.jsonl"),
+        &dataroot,
+        None,
+        Format::Webdataset,
+        &out,
+        false,
+        3_000_000,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("has prompts to draw on an original image"),
+        "{e}"
+    );
+    // A record whose CAM_FRONT names another camera's file.
+    let run = loose_run_edited(&tmp.path().join("swap"), |run| {
+        let qa = run.join("qa.jsonl");
+        let mut records = common::read_records(&qa);
+        let other = records[0]
+            .images
+            .iter()
+            .find(|i| !i.rendered && i.camera.name() != "CAM_FRONT")
+            .unwrap()
+            .path
+            .clone();
+        let front = records[0]
+            .images
+            .iter_mut()
+            .find(|i| i.camera.name() == "CAM_FRONT")
+            .unwrap();
+        front.path = other;
+        front.rendered = false;
+        front.prompts.clear();
+        let text: String = records
+            .iter()
+            .map(|r| serde_json::to_string(r).unwrap() + "\n")
+            .collect();
+        std::fs::write(&qa, text).unwrap();
+    });
+    let e = export_shards(
+        &run.join("qa.jsonl"),
+        &dataroot,
+        None,
+        Format::Webdataset,
+        &out,
+        false,
+        3_000_000,
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("CAM_FRONT names the original") && e.contains("the tables give"),
+        "{e}"
+    );
+    assert!(!out.exists());
+}
+
+#[test]
+fn an_export_of_an_edited_qa_jsonl_carries_no_run_files_over_and_says_so() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataroot = common::fixtures().join("nuscenes");
+    let run = loose_run_edited(tmp.path(), |run| {
+        let qa = run.join("qa.jsonl");
+        let text = std::fs::read_to_string(&qa).unwrap();
+        let kept: String = text.lines().skip(3).map(|l| format!("{l}\n")).collect();
+        std::fs::write(&qa, kept).unwrap();
+    });
+    let out = tmp.path().join("out");
+    let s = export_shards(
+        &run.join("qa.jsonl"),
+        &dataroot,
+        None,
+        Format::Webdataset,
+        &out,
+        false,
+        3_000_000,
+    )
+    .unwrap();
+    assert!(
+        s.notes[0].contains("is not the qa.jsonl its run wrote"),
+        "{:?}",
+        s.notes
+    );
+    assert!(!out.join("summary.json").exists() && !out.join("saqa-run.json").exists());
+    assert!(out.join("qa.jsonl").is_file());
+}
+
+#[test]
+fn a_relative_image_root_is_recorded_as_the_folder_it_names() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("run");
+    let mut c = config(&out, Format::Sharegpt);
+    c.tasks = vec![saqa::tasks::TaskId::Sp02];
+    c.image_root = Some(saqa::generate::ImageRoot::Dir(PathBuf::from(
+        "some/../root",
+    )));
+    c.allow_unresolved = true;
+    common::generate_on_fixtures(&c);
+    let run: saqa::generate::run::RunRecord =
+        serde_json::from_slice(&std::fs::read(out.join("saqa-run.json")).unwrap()).unwrap();
+    let want = std::env::current_dir().unwrap().join("root");
+    assert_eq!(run.settings["image_root"], want.to_string_lossy().as_ref());
+}

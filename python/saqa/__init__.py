@@ -41,11 +41,12 @@ def _whole(name: str, value: Any) -> int:
     """A whole number >= 0 (an int or numpy integer, not a bool, float or str)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise SaqaError(f"{name} {value!r}: expected a whole number >= 0, not {type(value).__name__}")
-    if value < 0:
-        raise SaqaError(f"{name} {value}: expected a whole number >= 0")
-    if value > _MAX_WHOLE:
-        raise SaqaError(f"{name} {value}: over the largest whole number saqa takes (2**64 - 1)")
-    return int(value)
+    n = int(value)
+    if n < 0:
+        raise SaqaError(f"{name} {n}: expected a whole number >= 0")
+    if n > _MAX_WHOLE:
+        raise SaqaError(f"{name} {n}: over the largest whole number saqa takes (2**64 - 1)")
+    return n
 
 
 def _flag(name: str, value: Any) -> bool:

@@ -150,9 +150,10 @@ def test_generation_on_ray_equals_the_single_process_run(loose, wds, tmp_path):
     pytest.importorskip("ray")
     for fmt, whole in [("jsonl", loose), ("webdataset", wds)]:
         out = tmp_path / fmt
+        size = ["--shard-size", "4M"] if fmt == "webdataset" else []
         p = subprocess.run(
             [sys.executable, str(ROOT / "examples" / "ray_generate.py"), "--parts", "3", "--cpus", "2",
-             "--format", fmt, "--shard-size", "4M", "--seed", "3", "--out", str(out)],
+             "--format", fmt, *size, "--seed", "3", "--out", str(out)],
             capture_output=True, text=True, timeout=600,
         )
         assert p.returncode == 0, p.stdout + p.stderr

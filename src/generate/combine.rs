@@ -70,6 +70,23 @@ pub enum CombineError {
     /// The run's trainer layout could not be written.
     #[error(transparent)]
     Layout(#[from] super::trainer::ExportError),
+    /// A trainer layout's image path does not lead to its file.
+    #[error(
+        "record {id}: the image path {written:?} of the run's layout does not resolve (it is {}, \
+         no such file); is the run's dataroot {} on this machine?",
+        physical.display(),
+        dataroot.display()
+    )]
+    Unresolved {
+        /// The record.
+        id: String,
+        /// The path as the layout writes it.
+        written: String,
+        /// Where it leads.
+        physical: PathBuf,
+        /// The dataroot the run read.
+        dataroot: PathBuf,
+    },
     /// The output folder cannot be used, locked or replaced.
     #[error(transparent)]
     Folder(#[from] crate::output::FolderError),
@@ -102,8 +119,10 @@ struct Part {
     format: Format,
     summary: super::Summary,
     index: Option<ShardIndex>,
-    /// A loose part's rendered images, by their path in the records (`images/NAME`).
+    /// The rendered images its records name, by their path (`images/NAME`).
     rendered: BTreeSet<String>,
+    /// Its records' ids, in order.
+    ids: Vec<String>,
     first_scene: Option<String>,
     last_scene: Option<String>,
 }
@@ -122,8 +141,12 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
         .map(|p| read_part(p))
         .collect::<Result<_, _>>()?;
     check_parts(&read)?;
-    let held: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    // The dataroot the run read is an input too: `--force` must never delete it.
+    let dataroot = PathBuf::from(&read[0].run.dataroot);
+    let mut held: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
+    held.push(&dataroot);
     crate::output::refuse_holding_inputs(out, &held)?;
+    crate::output::refuse_inside(out, &dataroot)?;
     let folder = OutputFolder::begin(out, FolderKind::Generated, force)?;
     let staging = folder.path().to_path_buf();
     let format = read[0].format;
@@ -205,7 +228,19 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                 let to = staging.join(path);
                 if to.exists() {
                     // The blank image of a blind run: the same bytes in every part
-                    // (same JPEG quality, checked).
+                    // (the same JPEG quality), which is checked, not assumed.
+                    let read = |p: &Path| {
+                        std::fs::read(p).map_err(|source| CombineError::Read {
+                            path: p.to_path_buf(),
+                            source,
+                        })
+                    };
+                    if read(&part.dir.join(path))? != read(&to)? {
+                        return Err(part_problem(
+                            part,
+                            format!("{path} differs from the one an earlier part holds"),
+                        ));
+                    }
                     continue;
                 }
                 if !images.is_dir() {
@@ -307,18 +342,15 @@ fn write_layout(
             for (img, written) in r.images.iter().zip(paths.written(format, &r)) {
                 let physical = paths.physical(format, &written, img.rendered, &img.path, staging);
                 if !physical.is_file() {
-                    return Err(ExportError::Unresolved {
-                        count: 1,
-                        root: paths.root_absolute(),
-                        first: format!(
-                            "record {}: {written:?} (is {}, no such file; is the run's dataroot \
-                             {} on this machine?)",
-                            r.id,
-                            physical.display(),
-                            dataroot.display()
-                        ),
-                    }
-                    .into());
+                    let shown = physical
+                        .strip_prefix(staging)
+                        .map_or(physical.clone(), |rest| out.join(rest));
+                    return Err(CombineError::Unresolved {
+                        id: r.id.clone(),
+                        written,
+                        physical: shown,
+                        dataroot: dataroot.clone(),
+                    });
                 }
             }
         }
@@ -451,37 +483,143 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
             run.qa_hash
         )));
     }
-    let (mut first_scene, mut last_scene, mut records) = (None, None, 0);
+    // Every line the record `generate` writes, byte for byte: a final
+    // newline, no blank line, the canonical JSON.
+    let (mut first_scene, mut last_scene) = (None, None);
     let mut rendered = BTreeSet::new();
-    for r in super::stats::qa_records(&qa_path).map_err(|e| problem(e.to_string()))? {
-        let (_, r) = r.map_err(|e| problem(e.to_string()))?;
-        if first_scene.is_none() {
-            first_scene = Some(r.scene.clone());
-        }
-        if !format.is_shards() {
-            for img in r.images.iter().filter(|i| i.rendered) {
-                rendered.insert(img.path.clone());
+    let mut ids = Vec::new();
+    let mut made: std::collections::BTreeMap<crate::tasks::TaskId, usize> = Default::default();
+    let mut members: Vec<String> = Vec::new();
+    let dataroot = PathBuf::from(&run.dataroot);
+    {
+        use std::io::BufRead;
+        let file = std::fs::File::open(&qa_path).map_err(|source| CombineError::Read {
+            path: qa_path.clone(),
+            source,
+        })?;
+        let mut reader = std::io::BufReader::new(file);
+        let mut line = Vec::new();
+        let mut n = 0;
+        loop {
+            line.clear();
+            let read =
+                reader
+                    .read_until(b'\n', &mut line)
+                    .map_err(|source| CombineError::Read {
+                        path: qa_path.clone(),
+                        source,
+                    })?;
+            if read == 0 {
+                break;
             }
+            n += 1;
+            let bad = |what: String| problem(format!("qa.jsonl:{n}: {what}"));
+            let Some(text) = line.strip_suffix(b"\n") else {
+                return Err(bad(
+                    "the last line has no newline (the file was cut short)".into()
+                ));
+            };
+            let r: super::QaRecord =
+                serde_json::from_slice(text).map_err(|e| bad(format!("not a QA record ({e})")))?;
+            let canonical = serde_json::to_vec(&r).map_err(|e| bad(e.to_string()))?;
+            if canonical != text {
+                return Err(bad(
+                    "not the line generate writes for its record (edited, re-encoded, or a \
+                     blank line or a CR LF ending)"
+                        .into(),
+                ));
+            }
+            for img in &r.images {
+                img.file(dir, &dataroot)
+                    .map_err(|p| bad(format!("record {}: image {:?} {p}", r.id, img.path)))?;
+                if img.rendered {
+                    rendered.insert(img.path.clone());
+                } else if !img.prompts.is_empty() && format.is_shards() {
+                    return Err(bad(format!(
+                        "record {}: {} has prompts to draw on an image that was not rendered",
+                        r.id,
+                        img.camera.name()
+                    )));
+                }
+            }
+            if format.is_shards() {
+                let (json, images) = super::shards::member_names(&r);
+                members.push(json);
+                members.extend(images);
+            }
+            *made.entry(r.task).or_default() += 1;
+            if first_scene.is_none() {
+                first_scene = Some(r.scene.clone());
+            }
+            last_scene = Some(r.scene);
+            ids.push(r.id);
         }
-        last_scene = Some(r.scene);
-        records += 1;
     }
+    let records = ids.len();
     if records != run.records || records != summary.records {
         return Err(problem(format!(
             "qa.jsonl holds {records} records, but {RUN_FILE} says {} and summary.json {}",
             run.records, summary.records
         )));
     }
-    for path in &rendered {
-        let name = path
-            .strip_prefix("images/")
-            .filter(|n| !n.is_empty() && !n.contains(['/', '\\']) && *n != "." && *n != "..");
-        let Some(name) = name else {
+    for (t, counts) in &summary.per_task {
+        let have = made.get(t).copied().unwrap_or(0);
+        if counts.made != have {
             return Err(problem(format!(
-                "qa.jsonl names the rendered image {path:?}, not a file in images/"
+                "summary.json says {} made {}, but qa.jsonl holds {have} of its records",
+                t.code(),
+                counts.made
             )));
-        };
-        own_file(&dir.join("images"), name).map_err(|e| problem(format!("images/{e}")))?;
+        }
+    }
+    if let Some(t) = made.keys().find(|t| !summary.per_task.contains_key(t)) {
+        return Err(problem(format!(
+            "qa.jsonl holds {} records, a task summary.json does not count",
+            t.code()
+        )));
+    }
+    if summary.images_rendered != rendered.len() {
+        return Err(problem(format!(
+            "summary.json counts {} rendered images, but the records name {}",
+            summary.images_rendered,
+            rendered.len()
+        )));
+    }
+    if let Some(want) = scenes_of_shard(&run) {
+        let have = summary.scenes + summary.scenes_not_in_tables;
+        if have != want {
+            return Err(problem(format!(
+                "summary.json counts {have} scenes, but scene shard {} of the split's {} scenes \
+                 has {want}",
+                run.scene_shard,
+                run.settings
+                    .get("split_scenes")
+                    .map_or("?".to_string(), ToString::to_string)
+            )));
+        }
+    }
+    if format.is_shards() && run.settings.get("images") == Some(&false.into()) {
+        return Err(problem(
+            "a shard part made without rendered images: its shards would hold the prompted \
+             cameras without their prompts"
+                .to_string(),
+        ));
+    }
+    if !format.is_shards() && !rendered.is_empty() {
+        own_folder(dir, "images").map_err(&problem)?;
+        for path in &rendered {
+            let name = path
+                .strip_prefix("images/")
+                .filter(|n| !n.is_empty() && !n.contains(['/', '\\']) && *n != "." && *n != "..");
+            let Some(name) = name else {
+                return Err(problem(format!(
+                    "qa.jsonl names the rendered image {path:?}, not a file in images/"
+                )));
+            };
+            let meta =
+                own_file(&dir.join("images"), name).map_err(|e| problem(format!("images/{e}")))?;
+            whole_jpeg(&dir.join(path), meta.len()).map_err(|e| problem(format!("{path}: {e}")))?;
+        }
     }
 
     let has_index = std::fs::symlink_metadata(dir.join(INDEX_FILE)).is_ok();
@@ -489,7 +627,7 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         (true, true) => {
             let index = serde_json::from_value::<ShardIndex>(json(INDEX_FILE)?)
                 .map_err(|e| problem(format!("{INDEX_FILE}: not a shard index ({e})")))?;
-            check_index(dir, format, &run, &index).map_err(&problem)?;
+            check_index(dir, format, &run, &index, &members).map_err(&problem)?;
             Some(index)
         }
         (true, false) => {
@@ -513,9 +651,52 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         summary,
         index,
         rendered,
+        ids,
         first_scene,
         last_scene,
     })
+}
+
+/// How many of the split's scenes the run record's scene shard holds (as
+/// `generate --shard K/N` cuts them), when the record says.
+fn scenes_of_shard(run: &RunRecord) -> Option<usize> {
+    let n = run.settings.get("split_scenes")?.as_u64()? as usize;
+    let shard: crate::source::Shard = run.scene_shard.parse().ok()?;
+    let (k, parts) = (shard.index, shard.count);
+    Some((k + 1) * n / parts - k * n / parts)
+}
+
+/// A folder of the part, not a symbolic link (which could lead anywhere).
+fn own_folder(dir: &Path, name: &str) -> Result<(), String> {
+    match std::fs::symlink_metadata(dir.join(name)) {
+        Ok(m) if m.file_type().is_symlink() => Err(format!(
+            "{name}/ is a symbolic link; a part's files are its own (combine links or copies them)"
+        )),
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(_) => Err(format!("{name} is not a folder")),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(format!("{name}/ is missing")),
+        Err(e) => Err(format!("{name}/: {e}")),
+    }
+}
+
+/// A rendered image is a whole JPEG: not empty, its start-of-image and
+/// end-of-image markers at its two ends (read there, not decoded).
+fn whole_jpeg(path: &Path, len: u64) -> Result<(), String> {
+    use std::io::{Read, Seek, SeekFrom};
+    if len < 4 {
+        return Err(format!("{len} bytes: not a JPEG"));
+    }
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let (mut head, mut tail) = ([0u8; 2], [0u8; 2]);
+    f.read_exact(&mut head).map_err(|e| e.to_string())?;
+    f.seek(SeekFrom::End(-2)).map_err(|e| e.to_string())?;
+    f.read_exact(&mut tail).map_err(|e| e.to_string())?;
+    if head != [0xFF, 0xD8] || tail != [0xFF, 0xD9] {
+        return Err(
+            "not a whole JPEG (no start- and end-of-image markers at its ends)".to_string(),
+        );
+    }
+    Ok(())
 }
 
 /// A shard part's index against its files: the names `generate` gives, in
@@ -527,6 +708,7 @@ fn check_index(
     format: Format,
     run: &RunRecord,
     index: &ShardIndex,
+    members: &[String],
 ) -> Result<(), String> {
     if index.format != format.name() {
         return Err(format!(
@@ -537,10 +719,19 @@ fn check_index(
     }
     if index.scene_shard.as_deref() != Some(run.scene_shard.as_str()) {
         return Err(format!(
-            "{INDEX_FILE} names scene shard {:?}, but {RUN_FILE} says {}",
-            index.scene_shard, run.scene_shard
+            "{INDEX_FILE} names {}, but {RUN_FILE} says scene shard {}",
+            index
+                .scene_shard
+                .as_ref()
+                .map_or("no scene shard".to_string(), |s| format!("scene shard {s}")),
+            run.scene_shard
         ));
     }
+    if format == Format::Parquet {
+        own_folder(dir, super::shards::PARQUET_DIR)?;
+    }
+    // The members the records give, in order, shard after shard.
+    let mut expected = members.iter();
     for (n, entry) in index.shards.iter().enumerate() {
         let want = super::shards::shard_file(format, n);
         if entry.file != want {
@@ -562,17 +753,43 @@ fn check_index(
         let path = dir.join(&entry.file);
         match format {
             Format::Webdataset => {
-                let samples = super::shards::tar_sample_count(&path)
+                let names = super::shards::tar_member_names(&path)
                     .map_err(|e| format!("{}: {e}", entry.file))?;
+                let samples = names.iter().filter(|n| n.ends_with(".json")).count();
                 if samples != entry.samples {
                     return Err(format!(
                         "{} holds {samples} samples, but {INDEX_FILE} lists {}",
                         entry.file, entry.samples
                     ));
                 }
+                for name in &names {
+                    match expected.next() {
+                        Some(want) if want == name => {}
+                        Some(want) => {
+                            return Err(format!(
+                                "{}: member {name:?} where qa.jsonl's records give {want:?} (the \
+                                 shards do not hold qa.jsonl's records in its order)",
+                                entry.file
+                            ));
+                        }
+                        None => {
+                            return Err(format!(
+                                "{}: member {name:?} past the members of qa.jsonl's records",
+                                entry.file
+                            ));
+                        }
+                    }
+                }
             }
             _ => parquet_magic(&path).map_err(|e| format!("{}: {e}", entry.file))?,
         }
+    }
+    if format == Format::Webdataset
+        && let Some(want) = expected.next()
+    {
+        return Err(format!(
+            "the shards end before the member {want:?} of qa.jsonl's records"
+        ));
     }
     let samples: usize = index.shards.iter().map(|s| s.samples).sum();
     if samples != index.samples || samples != run.records {
@@ -618,12 +835,43 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
         if let Some((name, mine, theirs)) =
             super::run::first_difference(&first.run.settings, &p.run.settings)
         {
+            let with = |v: &serde_json::Value, run: &RunRecord| {
+                if v.is_null() && !run.settings.contains_key(&name) {
+                    format!("no {name} setting")
+                } else {
+                    format!("{name} {v}")
+                }
+            };
             return Err(part_problem(
                 p,
                 format!(
-                    "made with {name} {theirs}, but the first part ({}) with {name} {mine}: \
-                     parts of one run share every setting",
-                    first.dir.display()
+                    "made with {}, but the first part ({}) with {}: parts of one run share every \
+                     setting",
+                    with(&theirs, &p.run),
+                    first.dir.display(),
+                    with(&mine, &first.run)
+                ),
+            ));
+        }
+        if p.run.saqa_version != first.run.saqa_version {
+            return Err(part_problem(
+                p,
+                format!(
+                    "made by saqa {}, but the first part by saqa {}: parts of one run are made \
+                     by one saqa",
+                    p.run.saqa_version, first.run.saqa_version
+                ),
+            ));
+        }
+        if super::trainer::records_file(first.format).is_some()
+            && p.run.dataroot != first.run.dataroot
+        {
+            return Err(part_problem(
+                p,
+                format!(
+                    "read the dataroot {}, but the first part {}: the layout's image paths lead \
+                     into one dataroot",
+                    p.run.dataroot, first.run.dataroot
                 ),
             ));
         }
@@ -664,6 +912,21 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
             last = Some((p, l));
         }
     }
+    let mut seen: std::collections::HashMap<&str, &Path> = Default::default();
+    for p in parts {
+        for id in &p.ids {
+            if let Some(other) = seen.insert(id, &p.dir) {
+                return Err(part_problem(
+                    p,
+                    format!(
+                        "record {id} is also in {}: a record is in one part",
+                        other.display()
+                    ),
+                ));
+            }
+        }
+    }
+
     Ok(())
 }
 

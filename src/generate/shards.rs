@@ -384,7 +384,7 @@ pub fn export_shards(
         ))
     })?;
     let qa_dir = crate::files::folder_of(qa);
-    let run = read_run_files(qa_dir)?;
+    let mut run = read_run_files(qa_dir)?;
     let records = super::stats::qa_records(qa)?;
     let folder =
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
@@ -444,6 +444,22 @@ pub fn export_shards(
                         img.camera.name()
                     ))
                 })?;
+            if !img.rendered && !img.prompts.is_empty() {
+                return Err(bad(format!(
+                    "{} has prompts to draw on an original image (a --no-images run): a shard \
+                     holds the images the model sees, so export a run with rendered images",
+                    img.camera.name()
+                )));
+            }
+            if !img.rendered && img.path != row.filename {
+                return Err(bad(format!(
+                    "{} names the original {:?}, but the tables give {:?} for that camera of \
+                     the sample",
+                    img.camera.name(),
+                    img.path,
+                    row.filename
+                )));
+            }
             let read = |file: &Path| {
                 let image_err = |e: crate::render::CameraImageError| ExportError::Image {
                     path: e.path,
@@ -476,6 +492,36 @@ pub fn export_shards(
         writer.write(ShardSample { record, images })?;
     }
     qa_copy.commit()?;
+    // The run's files describe its qa.jsonl only while it is the file the
+    // run wrote: otherwise neither is carried over, and the summary says so.
+    let mut notes = Vec::new();
+    if let Some((_, record)) = &run {
+        let (bytes, hash) = super::run::ContentHash::of_file(qa)
+            .map(|h| (h.len(), h.hex()))
+            .map_err(|source| ExportError::Io {
+                path: qa.to_path_buf(),
+                source,
+            })?;
+        if bytes != record.qa_bytes || hash != record.qa_hash {
+            notes.push(format!(
+                "{} is not the qa.jsonl its run wrote ({} bytes with hash {hash}; {} says {} \
+                 bytes with hash {}): its summary.json and run record are not carried over, so \
+                 the folder cannot be combined",
+                qa.display(),
+                bytes,
+                super::run::RUN_FILE,
+                record.qa_bytes,
+                record.qa_hash
+            ));
+            run = None;
+        }
+    } else {
+        notes.push(format!(
+            "no summary.json and {} beside {}: none is written, so the folder cannot be combined",
+            super::run::RUN_FILE,
+            qa.display()
+        ));
+    }
     let summary = run
         .as_ref()
         .map(|(s, _)| serde_json::from_slice::<serde_json::Value>(s))
@@ -524,6 +570,7 @@ pub fn export_shards(
         records: index.samples,
         files,
         unresolved: 0,
+        notes,
     })
 }
 
@@ -551,15 +598,15 @@ fn read_run_files(
     Ok(Some((read(&summary)?, record)))
 }
 
-/// The samples of a WebDataset tar that saqa wrote, counted by walking its
-/// headers (the data is skipped, not read): every header's checksum must
-/// hold, every member fit in the file, and the file end with the two zero
-/// blocks and nothing after. A sample is its one `KEY.json` member.
-pub fn tar_sample_count(path: &Path) -> Result<usize, String> {
+/// The member names of a WebDataset tar that saqa wrote, in order, found by
+/// walking its headers (the data is skipped, not read; a pax `path` record
+/// is applied): every header's checksum must hold, every member fit in the
+/// file, and the file end with the two zero blocks and nothing after.
+pub fn tar_member_names(path: &Path) -> Result<Vec<String>, String> {
     use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
     let len = f.metadata().map_err(|e| e.to_string())?.len();
-    let (mut at, mut samples, mut long_name) = (0u64, 0usize, None::<String>);
+    let (mut at, mut names, mut long_name) = (0u64, Vec::new(), None::<String>);
     let mut h = [0u8; 512];
     loop {
         if at + BLOCK > len {
@@ -584,7 +631,7 @@ pub fn tar_sample_count(path: &Path) -> Result<usize, String> {
                     at + BLOCK
                 ));
             }
-            return Ok(samples);
+            return Ok(names);
         }
         let mut blank = h;
         blank[148..156].copy_from_slice(b"        ");
@@ -614,12 +661,7 @@ pub fn tar_sample_count(path: &Path) -> Result<usize, String> {
                     .split_once(" path=")
                     .map(|(_, v)| v.trim_end_matches('\n').to_string());
             }
-            b'0' => {
-                let name = long_name.take().unwrap_or_else(|| field(0, 100));
-                if name.split('.').count() == 2 && name.ends_with(".json") {
-                    samples += 1;
-                }
-            }
+            b'0' => names.push(long_name.take().unwrap_or_else(|| field(0, 100))),
             t => {
                 return Err(format!(
                     "member type {:?} at byte {at}: not a tar saqa wrote",

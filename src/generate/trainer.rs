@@ -437,6 +437,9 @@ pub struct ExportSummary {
     /// Written image paths that do not resolve to their file (0 unless
     /// `allow_unresolved`).
     pub unresolved: usize,
+    /// What the user should know of the result (a shard export that did not
+    /// carry the run's summary and run record over, and why).
+    pub notes: Vec<String>,
 }
 
 /// The layouts `export` writes: every format but `jsonl` (which is
@@ -583,6 +586,7 @@ pub fn export(
         records: n,
         files,
         unresolved: unresolved.count,
+        notes: Vec::new(),
     })
 }
 

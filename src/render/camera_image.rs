@@ -115,7 +115,10 @@ pub fn check_camera_bytes(
         ));
     }
     if is_jpeg(bytes) && !has_eoi(bytes) {
-        return Err(fail(path, "JPEG is truncated (no end-of-image marker)"));
+        return Err(fail(
+            path,
+            "JPEG is truncated (no end-of-image marker at its end; or bytes follow it)",
+        ));
     }
     Ok(())
 }

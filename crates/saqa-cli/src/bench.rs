@@ -208,6 +208,15 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
     if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
         anyhow::bail!(why);
     }
+    let mut out = AtomicFile::create(&a.out)?;
+    for (id, prediction) in &answers.answers {
+        let mut line =
+            serde_json::to_vec(&serde_json::json!({"id": id, "prediction": prediction}))?;
+        line.push(b'\n');
+        out.write(&line)?;
+    }
+    out.commit()?;
+    // Said once the file is written (a closed stderr cannot cost the file).
     if !answers.problems.is_empty() {
         eprintln!("{} input problems:", answers.problems.len());
         for p in answers.problems.iter().take(20) {
@@ -217,14 +226,6 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
     for w in saqa::eval::baseline::warnings(&lines, &a.split, &split.samples) {
         eprintln!("warning: {w}");
     }
-    let mut out = AtomicFile::create(&a.out)?;
-    for (id, prediction) in &answers.answers {
-        let mut line =
-            serde_json::to_vec(&serde_json::json!({"id": id, "prediction": prediction}))?;
-        line.push(b'\n');
-        out.write(&line)?;
-    }
-    out.commit()?;
     let pairs: usize = stats.pairs.values().sum();
     println!(
         "{} blind answers in {} (statistics of {pairs} pairs of split {:?}, {} samples){}",

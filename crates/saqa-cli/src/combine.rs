@@ -24,11 +24,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         CombineError::Folder(f) => super::force_advice(f).unwrap_or(e.into()),
         _ => e.into(),
     })?;
-    let what = if summary.format == "jsonl" {
-        "images"
-    } else {
-        "shards"
-    };
+    let shards = saqa::generate::Format::from_name(&summary.format).is_some_and(|f| f.is_shards());
+    let what = if shards { "shards" } else { "images" };
     println!(
         "{} parts ({}): {} records, {} {what} in {}",
         summary.parts,

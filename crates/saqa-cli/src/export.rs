@@ -88,6 +88,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.files.join(", "),
         args.out.display()
     );
+    for note in &summary.notes {
+        eprintln!("note: {note}");
+    }
     if summary.unresolved > 0 {
         eprintln!(
             "warning: {} image paths do not resolve to their file from the image root (written as asked)",

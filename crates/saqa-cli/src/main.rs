@@ -139,9 +139,9 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-/// `saqa stats qa.jsonl | head`: when the reader of stdout goes away, stop
-/// as `cat` does (the status a shell gives a command SIGPIPE ended, 141)
-/// instead of panicking with a backtrace inside `println!`.
+/// `saqa stats qa.jsonl | head`: when the reader of stdout (or stderr) goes
+/// away, stop as `cat` does (the status a shell gives a command SIGPIPE
+/// ended, 141) instead of panicking with a backtrace inside `println!`.
 fn exit_quietly_on_a_closed_stdout() {
     let default = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
@@ -151,7 +151,9 @@ fn exit_quietly_on_a_closed_stdout() {
             .map(String::as_str)
             .or_else(|| payload.downcast_ref::<&str>().copied())
             .unwrap_or_default();
-        if text.starts_with("failed printing to stdout") && text.contains("Broken pipe") {
+        let printing = text.starts_with("failed printing to stdout")
+            || text.starts_with("failed printing to stderr");
+        if printing && text.contains("Broken pipe") {
             std::process::exit(141);
         }
         default(info);

@@ -979,3 +979,19 @@ fn bench_baseline_refuses_a_file_of_the_other_kind_and_warns_on_its_own_split() 
         "{err}"
     );
 }
+
+#[test]
+fn a_closed_stderr_ends_a_command_as_sigpipe_would_not_with_a_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let preds = write(tmp.path(), "p.jsonl", "not json\n{\"id\": 3}\n");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let status = saqa()
+        .args(["eval", "language"])
+        .arg(&preds)
+        .stdout(std::process::Stdio::null())
+        .stderr(writer)
+        .status()
+        .unwrap();
+    assert_eq!(status.code(), Some(141), "{status:?}");
+}
