@@ -364,7 +364,8 @@ def export(
     data), `version` its table folder (None: the only one there; the shard
     formats read the cameras' sizes from it). Image paths that do not resolve
     to their file from the image root are an error unless `allow_unresolved`.
-    Returns {"records": n, "files": [...], "unresolved": n}."""
+    Returns {"records": n, "files": [...], "unresolved": n, "notes": [...]} (notes: what a
+    shard export could not carry over from the run, and why)."""
     return _saqa.export(
         os.fspath(qa),
         str(format),

@@ -182,7 +182,7 @@ def test_export_and_generate_format_write_the_cli_files(work, db, saqa_bin):
     summary = saqa.export(d / "out/qa.jsonl", "sharegpt", d / "exp", image_root="absolute")
     run([saqa_bin, "export", d / "out/qa.jsonl", "--format", "sharegpt", "--out", d / "cli-exp",
          "--image-root", "absolute"], cwd=ROOT)
-    assert summary == {"records": len(read_jsonl(d / "out/qa.jsonl")), "files": ["sharegpt.json", "dataset_info.json"], "unresolved": 0}
+    assert summary == {"records": len(read_jsonl(d / "out/qa.jsonl")), "files": ["sharegpt.json", "dataset_info.json"], "unresolved": 0, "notes": []}
     for f in summary["files"]:
         assert (d / "exp" / f).read_bytes() == (d / "cli-exp" / f).read_bytes()
     saqa.generate(d / "gen-qwen", split="val", db=db, images=False, format="qwen")
