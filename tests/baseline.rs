@@ -166,3 +166,78 @@ fn blind_answers_are_the_training_statistics_and_score_as_they_imply() {
         answers.problems
     );
 }
+
+#[test]
+fn the_lidar_readout_reads_the_sweep_and_beats_the_blind_answers() {
+    use saqa::eval::baseline::Readout;
+    let (db, index) = fixture_world();
+    let templates = Templates::bundled().unwrap();
+    let train: Vec<String> = ["synth-0001", "synth-0002"]
+        .iter()
+        .flat_map(|s| samples_of(&db, s))
+        .collect();
+    let stats = Baseline::of_split(
+        &db,
+        Some(&index),
+        &train,
+        &templates,
+        &TaskConfig::default(),
+        0,
+    )
+    .unwrap();
+    let bench = saqa::bench::grounding::benchmark(
+        &db,
+        &samples_of(&db, "synth-0003"),
+        0,
+        &templates,
+        &TaskConfig::default(),
+    )
+    .unwrap();
+    let records: Vec<serde_json::Value> = bench
+        .iter()
+        .map(|r| serde_json::to_value(r).unwrap())
+        .collect();
+    let lines = saqa::eval::input::JsonLines::from_values("bench", records.clone()).unwrap();
+    let score = |readout| {
+        let a = stats.answer_records_with(&db, &lines, RecordKind::Grounding, &templates, readout);
+        assert!(a.problems.is_empty(), "{:?}", a.problems);
+        assert_eq!(a.answers.len(), bench.len());
+        let with: Vec<serde_json::Value> = records
+            .iter()
+            .zip(&a.answers)
+            .map(|(r, (id, p))| {
+                assert_eq!(r["id"], id.as_str());
+                let mut r = r.clone();
+                r["prediction"] = p.clone().into();
+                r
+            })
+            .collect();
+        let l = saqa::eval::input::JsonLines::from_values("pred", with).unwrap();
+        (
+            saqa::eval::grounding::evaluate_lines(&l, None),
+            a.lidar_fallbacks,
+        )
+    };
+    let (blind, none) = score(Readout::Blind);
+    let (lidar, fallbacks) = score(Readout::Lidar);
+    assert_eq!(none, 0);
+    assert!(
+        fallbacks < bench.len() / 2,
+        "{fallbacks} of {} boxes without a point",
+        bench.len()
+    );
+    // The same class and size, nearer the truth: a higher mIoU and closer centres.
+    assert_eq!(blind.class_accuracy, lidar.class_accuracy);
+    assert!(
+        lidar.miou > blind.miou + 0.05,
+        "LiDAR {} vs blind {}",
+        lidar.miou,
+        blind.miou
+    );
+    assert!(
+        lidar.detection.overall.precision["2"] > blind.detection.overall.precision["2"],
+        "{:?} vs {:?}",
+        lidar.detection.overall,
+        blind.detection.overall
+    );
+}

@@ -13,7 +13,7 @@ def grounding(db, split: str = "val", seed: int = 0) -> list[dict]:
     return _saqa.bench_grounding(_db(db)._native, split, _whole("seed", seed))
 
 
-def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0) -> dict:
+def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, lidar: bool = False) -> dict:
     """`saqa bench baseline`: the sensor-blind answers to the records of a generated
     qa.jsonl (`qa`) or a grounding benchmark (`grounding`), each a path or a list of
     dicts, from `split`'s statistics. Returns `{"predictions": [{"id", "prediction"}, ...],
@@ -21,7 +21,9 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0) -
     scored as unparsed, where the statistics have nothing to answer from, with the reason in
     `problems`), and a warning when the records are of `split`'s own samples; score the
     predictions with `saqa.eval.qa` / `saqa.eval.grounding` beside a model's. A file that
-    holds no record of the kind given is refused."""
+    holds no record of the kind given is refused. `lidar=True` answers the grounding
+    records from the LIDAR_TOP sweep (`saqa bench baseline --lidar`; "lidar_fallbacks"
+    counts the boxes without a point, answered blind)."""
     from .eval import _input
 
     return _saqa.bench_baseline(
@@ -30,6 +32,7 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0) -
         None if qa is None else _input(qa, "qa"),
         None if grounding is None else _input(grounding, "grounding"),
         _whole("seed", seed),
+        _flag("lidar", lidar),
     )
 
 

@@ -744,7 +744,7 @@ fn bench_grounding<'py>(
 /// `saqa bench baseline`: blind answers to the records of a qa.jsonl (`qa`)
 /// or a grounding benchmark (`grounding`), from `split`'s statistics.
 #[pyfunction]
-#[pyo3(signature = (db, split="train", qa=None, grounding=None, seed=0))]
+#[pyo3(signature = (db, split="train", qa=None, grounding=None, seed=0, lidar=false))]
 fn bench_baseline<'py>(
     py: Python<'py>,
     db: &NuScenes,
@@ -752,8 +752,19 @@ fn bench_baseline<'py>(
     qa: Option<Input>,
     grounding: Option<Input>,
     seed: u64,
+    lidar: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
-    use saqa::eval::baseline::{Baseline, RecordKind};
+    use saqa::eval::baseline::{Baseline, Readout, RecordKind};
+    if lidar && qa.is_some() {
+        return Err(SaqaError::new_err(
+            "lidar: the LiDAR readout answers the grounding benchmark's records (grounding=...)",
+        ));
+    }
+    let readout = if lidar {
+        Readout::Lidar
+    } else {
+        Readout::Blind
+    };
     let (input, kind, name) = match (qa, grounding) {
         (Some(q), None) => (q, RecordKind::Qa, "qa"),
         (None, Some(g)) => (g, RecordKind::Grounding, "grounding"),
@@ -777,7 +788,7 @@ fn bench_baseline<'py>(
         )
         .map_err(|e| message(&e))?;
         let lines = input.read(name)?;
-        let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+        let answers = stats.answer_records_with(&source.db, &lines, kind, &templates, readout);
         if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
             return Err(why);
         }
@@ -791,6 +802,7 @@ fn bench_baseline<'py>(
             "predictions": predictions,
             "problems": answers.problems,
             "warnings": warnings,
+            "lidar_fallbacks": answers.lidar_fallbacks,
         }))
     })?;
     report(py, r)

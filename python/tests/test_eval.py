@@ -111,6 +111,16 @@ def test_bench_baseline_equals_the_cli(work, db, saqa_bin, tmp_path):
     assert len(g["predictions"]) == len(read_jsonl(d / "bench.jsonl"))
     with pytest.raises(saqa.SaqaError, match="qa=... or grounding="):
         saqa.bench.baseline(db, "train")
+    # The LiDAR readout: the CLI's file, scored above the blind answers.
+    lidar_file = tmp_path / "lidar.jsonl"
+    run([saqa_bin, "bench", "baseline", "--split", "train", "--grounding", d / "bench.jsonl", "--lidar",
+         "--out", lidar_file], cwd=ROOT)
+    lidar = saqa.bench.baseline(db, "train", grounding=d / "bench.jsonl", lidar=True)
+    assert lidar["predictions"] == read_jsonl(lidar_file)
+    score = lambda p: saqa.eval.grounding(p, bench=d / "bench.jsonl")["miou"]  # noqa: E731
+    assert score(lidar["predictions"]) > score(g["predictions"])
+    with pytest.raises(saqa.SaqaError, match="LiDAR readout answers the grounding"):
+        saqa.bench.baseline(db, "train", qa=qa, lidar=True)
 
 
 def test_eval_planning(work, saqa_bin):

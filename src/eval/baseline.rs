@@ -14,6 +14,14 @@
 //! per sector the most frequent class of the nearest object at its mean
 //! position; SR-03 the mean distance; SR-04 the object's position now (the
 //! question's), as if it did not move.
+//!
+//! The LiDAR readout of the grounding benchmark ([`Readout::Lidar`], `bench
+//! baseline --lidar`) learns nothing either: the blind answer's class, size
+//! and yaw, placed on the camera ray through the box's centre at the median
+//! camera depth of the LIDAR_TOP points that project into the central half
+//! of the box, plus half the class's mean length (the step from the visible
+//! surface to the box's centre); a box with no point there keeps the blind
+//! answer. It tells how much a model learned beyond reading the sweep.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -367,6 +375,88 @@ impl Baseline {
     }
 }
 
+/// What a baseline reads besides the question.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Readout {
+    /// Nothing: the sensor-blind answers.
+    #[default]
+    Blind,
+    /// The keyframe's LIDAR_TOP sweep, for the grounding benchmark's records
+    /// (see the module's documentation).
+    Lidar,
+}
+
+/// The points of the central half of a 2D box (`[x1, y1, x2, y2]`, pixels)
+/// the sweep gives in `camera`: the median camera depth (metres; the middle
+/// one of the sorted depths, the upper of the two middle ones for an even
+/// count) of the LIDAR_TOP points in front of the camera that project into
+/// the box's central half (half its width and height, about its centre),
+/// and how many points that is; `None` when none does.
+pub fn box_depth(
+    points: &[crate::scene::LidarPoint],
+    camera: &CameraView,
+    box_2d: [f64; 4],
+) -> Option<(f64, usize)> {
+    let (cx, cy) = ((box_2d[0] + box_2d[2]) / 2.0, (box_2d[1] + box_2d[3]) / 2.0);
+    let (hw, hh) = ((box_2d[2] - box_2d[0]) / 4.0, (box_2d[3] - box_2d[1]) / 4.0);
+    let mut depths: Vec<f64> = points
+        .iter()
+        .filter_map(|p| {
+            let [x, y, z] = p.xyz_in_ego.map(f64::from);
+            let in_camera = camera.camera_from_ego * nalgebra::Point3::new(x, y, z);
+            if in_camera.z <= 0.0 {
+                return None;
+            }
+            let [u, v] = camera.pinhole.project(&in_camera);
+            ((u - cx).abs() <= hw && (v - cy).abs() <= hh).then_some(in_camera.z)
+        })
+        .collect();
+    if depths.is_empty() {
+        return None;
+    }
+    depths.sort_by(f64::total_cmp);
+    Some((depths[depths.len() / 2], depths.len()))
+}
+
+impl Baseline {
+    /// The LiDAR readout's answer to a grounding record (see [`Readout::Lidar`]),
+    /// and whether the sweep was read (`false`: no point in the box's central
+    /// half, so the blind answer).
+    pub fn grounding_lidar_answer(
+        &self,
+        record: &GroundingRecord,
+        camera: Option<&CameraView>,
+        points: Option<&[crate::scene::LidarPoint]>,
+        templates: &Templates,
+    ) -> Result<(String, bool), NoAnswer> {
+        let means = self
+            .object_means(TaskId::Sp02)
+            .ok_or_else(|| NoAnswer::NoStatistics("SP-02".to_string()))?;
+        let camera = camera.ok_or_else(|| NoAnswer::NoCamera {
+            sample: record.sample_token.clone(),
+            camera: record.camera.name().to_string(),
+        })?;
+        let b = record.box_2d;
+        let pixel = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
+        let Some((depth, _)) = points.and_then(|p| box_depth(p, camera, b)) else {
+            return Ok((object_answer(&means, camera, pixel, templates)?, false));
+        };
+        let (origin, dir) = camera.ray(pixel).ok_or(NoAnswer::NoRayPoint)?;
+        // `dir` has camera depth 1: the point at the surface's depth, then
+        // half the class's length further to its centre.
+        let p = origin + dir * (depth + means.size_lwh[0] / 2.0);
+        let answer = crate::tasks::sp02_answer(
+            templates,
+            camera.channel.name(),
+            means.class,
+            [p.x, p.y, p.z],
+            means.size_lwh,
+            means.yaw_deg,
+        );
+        Ok((answer, true))
+    }
+}
+
 /// Which records a file holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RecordKind {
@@ -388,6 +478,9 @@ pub struct Answers {
     pub records: usize,
     /// Lines that are not records, and records left without an answer, and why.
     pub problems: Vec<Problem>,
+    /// With [`Readout::Lidar`]: the records whose box held no LIDAR_TOP
+    /// point, answered blind.
+    pub lidar_fallbacks: usize,
 }
 
 impl Baseline {
@@ -401,7 +494,24 @@ impl Baseline {
         kind: RecordKind,
         templates: &Templates,
     ) -> Answers {
+        self.answer_records_with(db, lines, kind, templates, Readout::Blind)
+    }
+
+    /// [`Baseline::answer_records`] reading what `readout` names: with
+    /// [`Readout::Lidar`] the grounding records are answered from the sweep
+    /// (a file of QA records keeps the blind answers). The sweep of one
+    /// sample is held at a time (the records of a sample are together).
+    pub fn answer_records_with(
+        &self,
+        db: &NuScenes,
+        lines: &JsonLines,
+        kind: RecordKind,
+        templates: &Templates,
+        readout: Readout,
+    ) -> Answers {
         let mut problems = lines.problems.clone();
+        let mut lidar_fallbacks = 0;
+        let mut sweep: Option<(String, Option<Vec<crate::scene::LidarPoint>>)> = None;
         // Each sample's cameras, built once (records of a sample share them).
         let mut cameras: HashMap<String, Option<Vec<CameraView>>> = HashMap::new();
         let mut geometry = |sample: &str, channel: Option<CameraChannel>| {
@@ -454,6 +564,23 @@ impl Baseline {
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
                     let a = if db.sample.index_of_str(&r.sample_token).is_none() {
                         Err(NoAnswer::UnknownSample(r.sample_token.clone()))
+                    } else if readout == Readout::Lidar {
+                        if sweep.as_ref().is_none_or(|(s, _)| *s != r.sample_token) {
+                            let points = db
+                                .build_keyframe(
+                                    &r.sample_token,
+                                    KeyframeOptions { load_points: true },
+                                )
+                                .ok()
+                                .and_then(|k| k.lidar.points);
+                            sweep = Some((r.sample_token.clone(), points));
+                        }
+                        let points = sweep.as_ref().and_then(|(_, p)| p.as_deref());
+                        self.grounding_lidar_answer(r, camera.as_ref(), points, templates)
+                            .map(|(answer, read)| {
+                                lidar_fallbacks += usize::from(!read);
+                                answer
+                            })
                     } else {
                         self.grounding_answer(r, camera.as_ref(), templates)
                     };
@@ -484,6 +611,7 @@ impl Baseline {
             unanswered,
             records,
             problems,
+            lidar_fallbacks,
         }
     }
 }
@@ -642,6 +770,62 @@ mod tests {
         t.add(&object(DetectionClass::Pedestrian, 1.0, 0.0, 0.5, 0.0));
         t.add(&object(DetectionClass::Car, 3.0, 4.0, 4.0, 0.0));
         assert_eq!(t.means().unwrap().class, DetectionClass::Car);
+    }
+
+    /// A front camera 1.5 m up at x = 1, looking along +x (camera z), x
+    /// right (ego -y), y down (ego -z); K with f = 1000 and centre (800, 450).
+    fn front_camera() -> CameraView {
+        let k = Matrix3::new(1000.0, 0.0, 800.0, 0.0, 1000.0, 450.0, 0.0, 0.0, 1.0);
+        let ego_from_camera_rot = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
+        let rot = UnitQuaternion::from_matrix(&ego_from_camera_rot);
+        let ego_from_camera = Isometry3::from_parts(Translation3::new(1.0, 0.0, 1.5), rot);
+        CameraView {
+            channel: CameraChannel::Front,
+            pinhole: crate::geometry::Pinhole {
+                intrinsic: k,
+                width_px: 1600,
+                height_px: 900,
+            },
+            image_path: Default::default(),
+            image_file: String::new(),
+            timestamp_us: 0,
+            camera_from_ego: ego_from_camera.inverse(),
+        }
+    }
+
+    fn point(x: f64, y: f64, z: f64) -> crate::scene::LidarPoint {
+        crate::scene::LidarPoint {
+            xyz_in_ego: [x as f32, y as f32, z as f32],
+            intensity: 0.0,
+            ring: 0.0,
+        }
+    }
+
+    #[test]
+    fn the_box_depth_is_the_median_camera_depth_of_the_points_in_its_central_half() {
+        let camera = front_camera();
+        // A box about the principal point, 200 x 100 px: its central half is
+        // 750..850 x 425..475, i.e. +-0.05 m across and +-0.025 m up per metre.
+        let b = [700.0, 400.0, 900.0, 500.0];
+        let points = [
+            point(11.0, 0.0, 1.5),  // depth 10, centre
+            point(13.0, 0.2, 1.5),  // depth 12, 0.2/12 = 0.017 across: inside
+            point(16.0, -0.1, 1.5), // depth 15, inside
+            point(9.0, 0.3, 1.5),   // depth 8, 0.3/8 = 0.0375 across: inside
+            point(21.0, 0.0, 1.5),  // depth 20, inside
+            point(11.0, 0.8, 1.5),  // 0.08 across: in the box, not its central half
+            point(11.0, 0.0, 1.0),  // 0.05 down: outside the central half
+            point(-5.0, 0.0, 1.5),  // behind the camera
+        ];
+        let (depth, n) = box_depth(&points, &camera, b).unwrap();
+        // Depths 8, 10, 12, 15, 20: the median is 12.
+        assert_eq!(n, 5);
+        assert!((depth - 12.0).abs() < 1e-5, "{depth}");
+        // An even count takes the upper of the middle two: 8, 10, 12, 15 -> 12.
+        let (depth, n) = box_depth(&points[..4], &camera, b).unwrap();
+        assert_eq!(n, 4);
+        assert!((depth - 12.0).abs() < 1e-5, "{depth}");
+        assert_eq!(box_depth(&points[5..], &camera, b), None);
     }
 
     #[test]

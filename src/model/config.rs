@@ -90,7 +90,7 @@ impl QFormerConfig {
         if let Some((name, _)) = sizes.iter().find(|(_, v)| *v == 0) {
             return Err(format!("QFormerConfig {name} 0: expected at least 1"));
         }
-        if self.d_model % self.n_heads != 0 {
+        if !self.d_model.is_multiple_of(self.n_heads) {
             return Err(format!(
                 "QFormerConfig d_model {} with n_heads {}: d_model must be a multiple of n_heads \
                  (each head takes d_model / n_heads of every token)",

@@ -50,6 +50,12 @@ pub struct BaselineArgs {
     /// The seed of the training pairs drawn (draw 0 of every task on every sample).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Answer the grounding records from the LIDAR_TOP sweep instead of
+    /// blind: the blind class, size and yaw on the ray through the box's
+    /// centre, at the median camera depth of the points in the box's central
+    /// half plus half the class's length (a box without a point: blind).
+    #[arg(long, requires = "grounding")]
+    lidar: bool,
     /// The predictions file written: `{id, prediction}` per record.
     #[arg(long)]
     out: PathBuf,
@@ -204,7 +210,12 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
         a.seed,
     )?;
     let lines = saqa::eval::input::read_jsonl(&input)?;
-    let answers = stats.answer_records(&source.db, &lines, kind, &templates);
+    let readout = if a.lidar {
+        saqa::eval::baseline::Readout::Lidar
+    } else {
+        saqa::eval::baseline::Readout::Blind
+    };
+    let answers = stats.answer_records_with(&source.db, &lines, kind, &templates, readout);
     if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
         anyhow::bail!(why);
     }
@@ -228,8 +239,9 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
     }
     let pairs: usize = stats.pairs.values().sum();
     println!(
-        "{} blind answers in {} (statistics of {pairs} pairs of split {:?}, {} samples){}",
+        "{} {} answers in {} (statistics of {pairs} pairs of split {:?}, {} samples){}{}",
         answers.answers.len(),
+        if a.lidar { "LiDAR readout" } else { "blind" },
         a.out.display(),
         a.split,
         split.samples.len(),
@@ -240,6 +252,14 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
                 "; {} of them empty (no statistics to answer from: scored as unparsed)",
                 answers.unanswered
             )
+        },
+        if a.lidar {
+            format!(
+                "; {} boxes without a LIDAR_TOP point in their central half answered blind",
+                answers.lidar_fallbacks
+            )
+        } else {
+            String::new()
         }
     );
     Ok(())

@@ -17,7 +17,7 @@ pub enum Which {
         #[arg(long)]
         bench: Option<PathBuf>,
         /// A second predictions file scored the same way and shown beside
-        /// (`saqa bench baseline`'s blind answers: the number to beat).
+        /// (`saqa bench baseline`'s answers, blind or `--lidar`: the number to beat).
         #[arg(long)]
         baseline: Option<PathBuf>,
         #[arg(long)]
@@ -50,7 +50,7 @@ pub enum Which {
         #[arg(long)]
         qa: Option<PathBuf>,
         /// A second predictions file scored the same way and shown beside
-        /// (`saqa bench baseline`'s blind answers: the number to beat).
+        /// (`saqa bench baseline`'s answers, blind or `--lidar`: the number to beat).
         #[arg(long)]
         baseline: Option<PathBuf>,
         #[arg(long)]
@@ -120,7 +120,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                     println!("| **all** | {} | **{:.4}** |", r.n, r.miou);
                 }
                 Some(b) => {
-                    println!("| range (m) | count | mIoU | blind baseline mIoU |");
+                    println!("| range (m) | count | mIoU | baseline mIoU |");
                     println!("|---|---|---|---|");
                     for (name, s) in &r.ranges {
                         let base = b.ranges.get(name).map_or("-".to_string(), group_miou);
@@ -328,7 +328,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
                     println!("|---|---|---|---|");
                 }
                 Some(_) => {
-                    println!("| task | n | unparsed | scores | blind baseline |");
+                    println!("| task | n | unparsed | scores | baseline |");
                     println!("|---|---|---|---|---|");
                 }
             }

@@ -339,7 +339,7 @@ fn the_blind_baseline_is_scored_beside_the_model() {
         "--baseline",
         "blind.jsonl",
     ]);
-    assert!(table.contains("| blind baseline |"), "{table}");
+    assert!(table.contains("| baseline |"), "{table}");
     let json = ok(&[
         "eval",
         "qa",
