@@ -175,6 +175,15 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), OutputError> {
     written
 }
 
+/// Write `value` as pretty JSON with a final newline, atomically (see
+/// [`write_atomic`]): every JSON file saqa writes whole (summaries, run
+/// records, indexes, registrations, reports) goes through here.
+pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), OutputError> {
+    let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| write_err(path, e.into()))?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)
+}
+
 /// Which saqa command owns a folder: the marker file it leaves inside, so a
 /// later run knows the folder is its own to replace.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -207,7 +207,7 @@ class _Segments:
       through torch's multiprocessing pickler (whatever carries it: a tensor,
       a view, a tensor subclass, a storage, in any structure a collate_fn
       builds) `_reduce_storage` sends the segment's own storage instead and
-      counts it in `counts[0, k]`, and the receiver's `_rebuild_leased`
+      counts it in `counts[0, k]`, and the receiver's `_rebuild_sent`
       counts it in `counts[1, k]` once the storage it rebuilt is freed (with
       every tensor, view, numpy array or pinned source on it). The segment is
       free when the two are equal. Each row has one writer (the worker, the

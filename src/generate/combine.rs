@@ -950,8 +950,5 @@ fn write_err(path: &Path, source: std::io::Error) -> CombineError {
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), CombineError> {
-    let mut bytes = serde_json::to_vec_pretty(value).map_err(|e| write_err(path, e.into()))?;
-    bytes.push(b'\n');
-    crate::output::write_atomic(path, &bytes)?;
-    Ok(())
+    Ok(crate::output::write_json(path, value)?)
 }

@@ -610,16 +610,10 @@ pub fn generate(
         trainer::registration(config.format, &config.out, &paths, summary.records)
             .map_err(|source| io_err(&config.out, source))?
     {
-        let mut bytes =
-            serde_json::to_vec_pretty(&value).map_err(|e| io_err(&out.join(name), e.into()))?;
-        bytes.push(b'\n');
-        write_atomic(&out.join(name), &bytes)?;
+        crate::output::write_json(&out.join(name), &value)?;
     }
     qa.commit()?;
-    let mut s = serde_json::to_vec_pretty(&summary)
-        .map_err(|e| io_err(&out.join("summary.json"), e.into()))?;
-    s.push(b'\n');
-    write_atomic(&out.join("summary.json"), &s)?;
+    crate::output::write_json(&out.join("summary.json"), &summary)?;
     let record = run::RunRecord {
         saqa_version: env!("CARGO_PKG_VERSION").to_string(),
         scene_shard: config.shard.to_string(),
@@ -632,10 +626,7 @@ pub fn generate(
         qa_bytes: qa_hash.len(),
         qa_hash: qa_hash.hex(),
     };
-    let path = out.join(run::RUN_FILE);
-    let mut bytes = serde_json::to_vec_pretty(&record).map_err(|e| io_err(&path, e.into()))?;
-    bytes.push(b'\n');
-    write_atomic(&path, &bytes)?;
+    crate::output::write_json(&out.join(run::RUN_FILE), &record)?;
     folder.commit()?;
     Ok(summary)
 }

@@ -326,13 +326,7 @@ impl ShardWriter {
             scene_shard,
             summary,
         };
-        let path = self.dir.join(INDEX_FILE);
-        let mut bytes = serde_json::to_vec_pretty(&index).map_err(|e| OutputError {
-            path: path.clone(),
-            source: e.into(),
-        })?;
-        bytes.push(b'\n');
-        crate::output::write_atomic(&path, &bytes)?;
+        crate::output::write_json(&self.dir.join(INDEX_FILE), &index)?;
         Ok(index)
     }
 }
@@ -557,12 +551,7 @@ pub fn export_shards(
         record.records = index.samples;
         record.qa_bytes = qa_hash.len();
         record.qa_hash = qa_hash.hex();
-        let mut bytes = serde_json::to_vec_pretty(&record).map_err(|e| ExportError::Io {
-            path: staging.join(super::run::RUN_FILE),
-            source: e.into(),
-        })?;
-        bytes.push(b'\n');
-        crate::output::write_atomic(&staging.join(super::run::RUN_FILE), &bytes)?;
+        crate::output::write_json(&staging.join(super::run::RUN_FILE), &record)?;
         files.extend(["summary.json".to_string(), super::run::RUN_FILE.to_string()]);
     }
     folder.commit()?;

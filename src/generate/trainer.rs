@@ -573,12 +573,7 @@ pub fn export(
     file.commit()?;
     let mut files = vec![name.to_string()];
     if let Some((reg, value)) = registration(format, out, &paths, n).map_err(io(out))? {
-        let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| ExportError::Io {
-            path: out.join(reg),
-            source: e.into(),
-        })?;
-        bytes.push(b'\n');
-        crate::output::write_atomic(&staging.join(reg), &bytes)?;
+        crate::output::write_json(&staging.join(reg), &value)?;
         files.push(reg.to_string());
     }
     folder.commit()?;

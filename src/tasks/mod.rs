@@ -428,15 +428,16 @@ impl TaskInput<'_> {
         ]))
     }
 
-    /// A generator shared by all draws of this (seed, sample, task): used to
-    /// order choices once so that draws 0, 1, 2 ... take distinct ones.
-    pub fn shared_rng(&self, task: TaskId) -> Pcg64 {
+    /// A generator shared by all draws of this (seed, sample, task), for
+    /// `purpose`: used to order choices once so that draws 0, 1, 2 ... take
+    /// distinct ones.
+    pub fn shared_rng(&self, task: TaskId, purpose: &str) -> Pcg64 {
         let seed = self.seed.to_string();
         Pcg64::seed_from_u64(crate::seed::hash64(&[
             &seed,
             &self.scene.sample_token,
             task.code(),
-            "order",
+            purpose,
         ]))
     }
 
@@ -460,7 +461,7 @@ impl TaskInput<'_> {
         for (i, g) in groups.iter().enumerate() {
             members.entry(g.unwrap_or(0)).or_default().push(i);
         }
-        let mut rng = self.rng_shared(task, "balanced order");
+        let mut rng = self.shared_rng(task, "balanced order");
         let mut lists: Vec<Vec<usize>> = members.into_values().collect();
         for l in &mut lists {
             rand::seq::SliceRandom::shuffle(l.as_mut_slice(), &mut rng);
@@ -477,23 +478,13 @@ impl TaskInput<'_> {
         Ok(order[self.k])
     }
 
-    fn rng_shared(&self, task: TaskId, purpose: &str) -> Pcg64 {
-        let seed = self.seed.to_string();
-        Pcg64::seed_from_u64(crate::seed::hash64(&[
-            &seed,
-            &self.scene.sample_token,
-            task.code(),
-            purpose,
-        ]))
-    }
-
     /// Choice k of `n`, without repeats across k (a seeded permutation).
     pub fn kth_choice(&self, task: TaskId, n: usize) -> Result<usize, Skip> {
         if self.k >= n {
             return Err(Skip::Exhausted);
         }
         let mut order: Vec<usize> = (0..n).collect();
-        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut self.shared_rng(task));
+        rand::seq::SliceRandom::shuffle(order.as_mut_slice(), &mut self.shared_rng(task, "order"));
         Ok(order[self.k])
     }
 }

@@ -24,7 +24,7 @@ pub const README: &str = "# Fusion-model training world (generated)\n\n\
 Written by `saqa synth --preset demo` for `saqa train`: procedurally laid out scenes of 10 \
 keyframes (the first ones `train`, the rest `val` in `nuscenes/splits.json`), in the same \
 formats as the bundled example data (`nuscenes/` a nuScenes dataroot with 800 x 450 camera \
-JPEGs and LIDAR_TOP sweeps, `openlane/` an OpenLane-V2 subset_B root). See `src/synth/demo.rs`.\n";
+JPEGs and LIDAR_TOP sweeps, `openlane/` an OpenLane-V2 subset_B root). See `crates/saqa-synth/src/demo.rs`.\n";
 
 const VEHICLES: [(Kind, u32); 8] = [
     (world::CAR, 20),

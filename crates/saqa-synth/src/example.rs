@@ -68,7 +68,7 @@ a test regenerates it and compares every byte. It is a small synthetic world in 
 formats: `nuscenes/` is a nuScenes dataroot (`v1.0-mini` tables, `samples/` camera JPEGs \
 and LIDAR_TOP `.pcd.bin` sweeps, `maps/` with a map-expansion JSON, `splits.json`), and \
 `openlane/` an OpenLane-V2 subset_B root (`data_dict_subset_B.json` and per-frame \
-`info/<timestamp>.json` files with lane centerlines). See `src/synth/` for what the world holds.\n";
+`info/<timestamp>.json` files with lane centerlines). See `crates/saqa-synth/src/` for what the world holds.\n";
 
 /// Per-sample values the scene loop produces for the tables.
 pub(super) struct SampleOut {

@@ -330,7 +330,5 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
 pub fn write_registration(dir: &Path) -> Result<(), OutputError> {
     let path = dir.join(super::REGISTRATION_FILE);
     let value = super::super::trainer::sharegpt_registration(PARQUET_DIR);
-    let mut bytes = serde_json::to_vec_pretty(&value).map_err(|e| parquet_err(&path, e))?;
-    bytes.push(b'\n');
-    crate::output::write_atomic(&path, &bytes)
+    crate::output::write_json(&path, &value)
 }

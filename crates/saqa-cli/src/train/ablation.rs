@@ -834,9 +834,7 @@ pub fn train(
         rows,
         seconds: t0.elapsed().as_secs_f64(),
     };
-    let mut bytes = serde_json::to_vec_pretty(&report)?;
-    bytes.push(b'\n');
-    saqa::output::write_atomic(&tc.out.join("report.json"), &bytes)?;
+    saqa::output::write_json(&tc.out.join("report.json"), &report)?;
     super::plots::write_all(&report, &tc.out)?;
     Ok(report)
 }
