@@ -402,7 +402,7 @@ fn combine_refuses_parts_out_of_order_twice_or_missing() {
         ),
         (
             vec![parts[0].clone(), parts[1].clone()],
-            "scene shard 0/3, expected 0/2",
+            "2 parts were given, but they are scene shards of a run of 3",
         ),
         (
             vec![parts[0].clone(), parts[0].clone(), parts[2].clone()],
@@ -445,9 +445,12 @@ fn loose_parts_name_their_scene_shard_so_an_incomplete_set_is_refused() {
     let loose = sharded(tmp.path(), Format::Jsonl, 2);
     let out = tmp.path().join("combined");
     let e = combine(&loose[1..], &out, false).unwrap_err().to_string();
-    assert!(e.contains("scene shard 1/2, expected 0/1"), "{e}");
+    assert!(
+        e.contains("1 parts were given, but they are scene shards of a run of 2"),
+        "{e}"
+    );
     let e = combine(&loose[..1], &out, false).unwrap_err().to_string();
-    assert!(e.contains("scene shard 0/2, expected 0/1"), "{e}");
+    assert!(e.contains("of a run of 2"), "{e}");
     assert!(!out.exists());
 }
 
@@ -1081,4 +1084,154 @@ fn a_relative_image_root_is_recorded_as_the_folder_it_names() {
         serde_json::from_slice(&std::fs::read(out.join("saqa-run.json")).unwrap()).unwrap();
     let want = std::env::current_dir().unwrap().join("root");
     assert_eq!(run.settings["image_root"], want.to_string_lossy().as_ref());
+}
+
+#[test]
+fn combine_never_replaces_a_folder_holding_any_parts_dataroot() {
+    let tmp = tempfile::tempdir().unwrap();
+    let holder = tmp.path().join("holder");
+    let root = holder.join("nuscenes");
+    common::copy_tree(&common::fixtures().join("nuscenes"), &root);
+    let (fixture_db, index) = common::fixture_world();
+    let db = saqa::nuscenes::NuScenes::load(&root, "v1.0-mini").unwrap();
+    let templates = saqa::tasks::Templates::bundled().unwrap();
+    let parts: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let dir = tmp.path().join(format!("p{k}"));
+            let mut c = config(&dir, Format::Jsonl);
+            c.shard = Shard::new(k, 2).unwrap();
+            // Part 0 reads the bundled data, part 1 the copy inside OUT.
+            let db = if k == 0 { &fixture_db } else { &db };
+            saqa::generate::generate(db, Some(&index), &templates, &c, &|_, _| {}).unwrap();
+            dir
+        })
+        .collect();
+    let e = combine(&parts, &holder, true).unwrap_err().to_string();
+    assert!(e.contains("which this run reads"), "{e}");
+    let e = combine(&parts, &root.join("x"), true)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("which this run only reads"), "{e}");
+    assert!(root.join("v1.0-mini").is_dir(), "the dataroot is as it was");
+}
+
+#[test]
+fn combine_compares_each_samples_record_member_with_qa_jsonl() {
+    let tmp = tempfile::tempdir().unwrap();
+    let parts = sharded(tmp.path(), Format::Webdataset, 2);
+    // The same scene shard of another seed: the same ids, other pairs.
+    let other = tmp.path().join("other");
+    let mut c = config(&other, Format::Webdataset);
+    c.shard = Shard::new(0, 2).unwrap();
+    c.seed += 1;
+    common::generate_on_fixtures(&c);
+    let (mine, theirs) = (index_of(&parts[0]), index_of(&other));
+    assert_eq!(
+        mine.shards[0].samples, theirs.shards[0].samples,
+        "same ids, same split"
+    );
+    let tar = parts[0].join("saqa-000000.tar");
+    std::fs::remove_file(&tar).unwrap();
+    std::fs::copy(other.join("saqa-000000.tar"), &tar).unwrap();
+    let size = std::fs::metadata(&tar).unwrap().len();
+    edit_index(&parts[0], |v| v["shards"][0]["bytes"] = size.into());
+    let e = combine_error(&parts, &tmp.path().join("out"));
+    assert!(e.contains("is not the record qa.jsonl holds for it"), "{e}");
+}
+
+#[test]
+fn combine_reads_tar_names_as_tar_readers_do() {
+    let tmp = tempfile::tempdir().unwrap();
+    for (name, at, byte) in [("prefix", 345, b'e'), ("trailing space", 0, b' ')] {
+        let parts = sharded(&tmp.path().join(name), Format::Webdataset, 2);
+        let tar = parts[0].join("saqa-000000.tar");
+        let mut b = std::fs::read(&tar).unwrap();
+        let at = if at == 0 {
+            // Just after the first member's name.
+            b[..100].iter().position(|&c| c == 0).unwrap()
+        } else {
+            at
+        };
+        b[at] = byte;
+        b[148..156].copy_from_slice(b"        ");
+        let sum: u32 = b[..512].iter().map(|&c| u32::from(c)).sum();
+        b[148..156].copy_from_slice(format!("{sum:06o}\0 ").as_bytes());
+        std::fs::write(&tar, b).unwrap();
+        let e = combine_error(&parts, &tmp.path().join("out"));
+        // (A name with a trailing space is no `.json` member: the sample is missing.)
+        let refused = ["prefix", "where qa.jsonl's records give", "samples, but"];
+        assert!(refused.iter().any(|w| e.contains(w)), "{name}: {e}");
+    }
+}
+
+#[test]
+fn combine_refuses_a_summary_whose_draws_do_not_add_up_and_an_empty_listed_shard() {
+    let tmp = tempfile::tempdir().unwrap();
+    let parts = sharded(&tmp.path().join("samples"), Format::Jsonl, 2);
+    let path = parts[1].join("summary.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    v["samples"] = 1000.into();
+    std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+    let e = combine_error(&parts, &tmp.path().join("out"));
+    assert!(
+        e.contains("samples with 1 draws each are 1000 draws"),
+        "{e}"
+    );
+    // A hand-added empty tar in the index.
+    let parts = sharded(&tmp.path().join("empty"), Format::Webdataset, 2);
+    let n = index_of(&parts[1]).shards.len();
+    std::fs::write(parts[1].join(format!("saqa-{n:06}.tar")), [0u8; 1024]).unwrap();
+    edit_index(&parts[1], |v| {
+        v["shards"].as_array_mut().unwrap().push(serde_json::json!(
+            {"file": format!("saqa-{n:06}.tar"), "samples": 0, "bytes": 1024}
+        ))
+    });
+    let e = combine_error(&parts, &tmp.path().join("out"));
+    assert!(e.contains("with no sample"), "{e}");
+}
+
+#[test]
+fn combine_keeps_the_parts_saqa_version_and_names_a_record_twice_in_one_part() {
+    let tmp = tempfile::tempdir().unwrap();
+    let parts = sharded(&tmp.path().join("version"), Format::Jsonl, 2);
+    for p in &parts {
+        let path = p.join("saqa-run.json");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let v = format!("\"saqa_version\": \"{}\"", env!("CARGO_PKG_VERSION"));
+        std::fs::write(&path, text.replace(&v, "\"saqa_version\": \"0.0.9\"")).unwrap();
+    }
+    let out = tmp.path().join("out");
+    combine(&parts, &out, false).unwrap();
+    let run: saqa::generate::run::RunRecord =
+        serde_json::from_slice(&std::fs::read(out.join("saqa-run.json")).unwrap()).unwrap();
+    assert_eq!(run.saqa_version, "0.0.9");
+}
+
+#[test]
+fn exported_parts_of_a_text_only_run_without_prompts_combine() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dataroot = common::fixtures().join("nuscenes");
+    let exported: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let run = tmp.path().join(format!("n{k}"));
+            let mut c = config(&run, Format::Jsonl);
+            c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sr02];
+            c.images = false;
+            c.shard = Shard::new(k, 2).unwrap();
+            common::generate_on_fixtures(&c);
+            let out = tmp.path().join(format!("x{k}"));
+            export_shards(
+                &run.join("qa.jsonl"),
+                &dataroot,
+                None,
+                Format::Webdataset,
+                &out,
+                false,
+                3_000_000,
+            )
+            .unwrap();
+            out
+        })
+        .collect();
+    combine(&exported, &tmp.path().join("out"), false).unwrap();
 }

@@ -792,6 +792,9 @@ fn bench_baseline<'py>(
         if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
             return Err(why);
         }
+        if let Some(why) = saqa::eval::baseline::unread_sweeps(&answers) {
+            return Err(why);
+        }
         let warnings = saqa::eval::baseline::warnings(&lines, split, &samples);
         let predictions: Vec<serde_json::Value> = answers
             .answers

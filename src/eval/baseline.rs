@@ -136,6 +136,12 @@ pub enum NoAnswer {
     /// The record's sample is not in the tables.
     #[error("sample {0:?} is not in the tables (a record of another dataset or version?)")]
     UnknownSample(String),
+    /// The record's keyframe could not be built from the tables.
+    #[error("its keyframe could not be built: {0}")]
+    Keyframe(String),
+    /// The LiDAR readout could not read the keyframe's sweep.
+    #[error("its LIDAR_TOP sweep could not be read: {0}")]
+    Sweep(String),
     /// The record's camera is not in the tables.
     #[error("sample {sample:?} has no camera {camera} in the tables")]
     NoCamera {
@@ -481,6 +487,9 @@ pub struct Answers {
     /// With [`Readout::Lidar`]: the records whose box held no LIDAR_TOP
     /// point, answered blind.
     pub lidar_fallbacks: usize,
+    /// With [`Readout::Lidar`]: the records whose sweep could not be read
+    /// (each listed in `problems`; the front ends refuse such a readout).
+    pub sweep_errors: usize,
 }
 
 impl Baseline {
@@ -510,22 +519,21 @@ impl Baseline {
         readout: Readout,
     ) -> Answers {
         let mut problems = lines.problems.clone();
-        let mut lidar_fallbacks = 0;
-        let mut sweep: Option<(String, Option<Vec<crate::scene::LidarPoint>>)> = None;
-        // Each sample's cameras, built once (records of a sample share them).
-        let mut cameras: HashMap<String, Option<Vec<CameraView>>> = HashMap::new();
-        let mut geometry = |sample: &str, channel: Option<CameraChannel>| {
+        let (mut lidar_fallbacks, mut sweep_errors) = (0, 0);
+        let mut sweep: Option<(String, Result<Vec<crate::scene::LidarPoint>, String>)> = None;
+        // Each sample's cameras, built once (records of a sample share them);
+        // a keyframe that cannot be built is the record's reason.
+        let mut cameras: HashMap<String, Result<Vec<CameraView>, String>> = HashMap::new();
+        let mut geometry = |sample: &str,
+                            channel: Option<CameraChannel>|
+         -> Result<Option<CameraView>, NoAnswer> {
             let views = cameras.entry(sample.to_string()).or_insert_with(|| {
                 db.build_keyframe(sample, KeyframeOptions { load_points: false })
-                    .ok()
                     .map(|k| k.cameras)
+                    .map_err(|e| e.to_string())
             });
-            let channel = channel?;
-            views
-                .as_ref()?
-                .iter()
-                .find(|c| c.channel == channel)
-                .cloned()
+            let views = views.as_ref().map_err(|e| NoAnswer::Keyframe(e.clone()))?;
+            Ok(channel.and_then(|c| views.iter().find(|v| v.channel == c).cloned()))
         };
         let mut results: Vec<(String, usize, Result<String, NoAnswer>)> = Vec::new();
         match kind {
@@ -538,15 +546,15 @@ impl Baseline {
                     &mut problems,
                 );
                 for r in &records {
-                    let camera = match &r.target {
-                        Target::Object { object } => geometry(&r.sample_token, object.camera),
-                        _ => None,
-                    };
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
                     let answer = if db.sample.index_of_str(&r.sample_token).is_none() {
                         Err(NoAnswer::UnknownSample(r.sample_token.clone()))
                     } else {
-                        self.answer(r, camera.as_ref(), templates)
+                        let camera = match &r.target {
+                            Target::Object { object } => geometry(&r.sample_token, object.camera),
+                            _ => Ok(None),
+                        };
+                        camera.and_then(|c| self.answer(r, c.as_ref(), templates))
                     };
                     results.push((r.id.clone(), line, answer));
                 }
@@ -560,29 +568,50 @@ impl Baseline {
                     &mut problems,
                 );
                 for r in &records {
-                    let camera = geometry(&r.sample_token, Some(r.camera));
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
                     let a = if db.sample.index_of_str(&r.sample_token).is_none() {
                         Err(NoAnswer::UnknownSample(r.sample_token.clone()))
-                    } else if readout == Readout::Lidar {
-                        if sweep.as_ref().is_none_or(|(s, _)| *s != r.sample_token) {
-                            let points = db
-                                .build_keyframe(
-                                    &r.sample_token,
-                                    KeyframeOptions { load_points: true },
-                                )
-                                .ok()
-                                .and_then(|k| k.lidar.points);
-                            sweep = Some((r.sample_token.clone(), points));
-                        }
-                        let points = sweep.as_ref().and_then(|(_, p)| p.as_deref());
-                        self.grounding_lidar_answer(r, camera.as_ref(), points, templates)
-                            .map(|(answer, read)| {
-                                lidar_fallbacks += usize::from(!read);
-                                answer
-                            })
                     } else {
-                        self.grounding_answer(r, camera.as_ref(), templates)
+                        match geometry(&r.sample_token, Some(r.camera)) {
+                            Err(e) => Err(e),
+                            Ok(camera) if readout == Readout::Lidar => {
+                                if sweep.as_ref().is_none_or(|(s, _)| *s != r.sample_token) {
+                                    let points = db
+                                        .build_keyframe(
+                                            &r.sample_token,
+                                            KeyframeOptions { load_points: true },
+                                        )
+                                        .map_err(|e| e.to_string())
+                                        .and_then(|k| {
+                                            let path = k.lidar.path.display().to_string();
+                                            match k.lidar.points {
+                                                Some(p) if !p.is_empty() => Ok(p),
+                                                _ => Err(format!("{path}: holds no point")),
+                                            }
+                                        });
+                                    sweep = Some((r.sample_token.clone(), points));
+                                }
+                                match sweep.as_ref().map(|(_, p)| p) {
+                                    Some(Ok(points)) => self
+                                        .grounding_lidar_answer(
+                                            r,
+                                            camera.as_ref(),
+                                            Some(points),
+                                            templates,
+                                        )
+                                        .map(|(answer, read)| {
+                                            lidar_fallbacks += usize::from(!read);
+                                            answer
+                                        }),
+                                    Some(Err(e)) => {
+                                        sweep_errors += 1;
+                                        Err(NoAnswer::Sweep(e.clone()))
+                                    }
+                                    None => Err(NoAnswer::Sweep("not read".to_string())),
+                                }
+                            }
+                            Ok(camera) => self.grounding_answer(r, camera.as_ref(), templates),
+                        }
                     };
                     results.push((r.id.clone(), line, a));
                 }
@@ -612,6 +641,7 @@ impl Baseline {
             records,
             problems,
             lidar_fallbacks,
+            sweep_errors,
         }
     }
 }
@@ -637,6 +667,23 @@ pub fn warnings(lines: &JsonLines, split: &str, samples: &[String]) -> Vec<Strin
          split and answer another split's records",
         tokens.len()
     )]
+}
+
+/// Why a LiDAR readout is not one: sweeps that could not be read (its
+/// answers would be the blind ones, under the readout's name).
+pub fn unread_sweeps(answers: &Answers) -> Option<String> {
+    if answers.sweep_errors == 0 {
+        return None;
+    }
+    let first = answers
+        .problems
+        .iter()
+        .find(|p| p.message.contains("LIDAR_TOP sweep could not be read"))
+        .map_or(String::new(), |p| format!(" (first: {p})"));
+    Some(format!(
+        "the LiDAR readout could not read the sweep of {} records{first}; nothing was written",
+        answers.sweep_errors
+    ))
 }
 
 /// Why a file of records gave no baseline answer at all: none of its lines

@@ -141,12 +141,17 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
         .map(|p| read_part(p))
         .collect::<Result<_, _>>()?;
     check_parts(&read)?;
-    // The dataroot the run read is an input too: `--force` must never delete it.
-    let dataroot = PathBuf::from(&read[0].run.dataroot);
+    // The dataroots the parts read are inputs too: `--force` must never delete one.
+    let dataroots: Vec<PathBuf> = read
+        .iter()
+        .map(|p| PathBuf::from(&p.run.dataroot))
+        .collect();
     let mut held: Vec<&Path> = parts.iter().map(PathBuf::as_path).collect();
-    held.push(&dataroot);
+    held.extend(dataroots.iter().map(PathBuf::as_path));
     crate::output::refuse_holding_inputs(out, &held)?;
-    crate::output::refuse_inside(out, &dataroot)?;
+    for d in &dataroots {
+        crate::output::refuse_inside(out, d)?;
+    }
     let folder = OutputFolder::begin(out, FolderKind::Generated, force)?;
     let staging = folder.path().to_path_buf();
     let format = read[0].format;
@@ -257,7 +262,8 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
         }
     }
     let run = RunRecord {
-        saqa_version: env!("CARGO_PKG_VERSION").to_string(),
+        // The saqa that made the records (every part's, checked).
+        saqa_version: read[0].run.saqa_version.clone(),
         scene_shard: crate::source::Shard::ALL.to_string(),
         settings: read[0].run.settings.clone(),
         dataroot: read[0].run.dataroot.clone(),
@@ -489,7 +495,7 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
     let mut rendered = BTreeSet::new();
     let mut ids = Vec::new();
     let mut made: std::collections::BTreeMap<crate::tasks::TaskId, usize> = Default::default();
-    let mut members: Vec<String> = Vec::new();
+    let mut members: Vec<(String, Option<Vec<u8>>)> = Vec::new();
     let dataroot = PathBuf::from(&run.dataroot);
     {
         use std::io::BufRead;
@@ -544,8 +550,11 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
             }
             if format.is_shards() {
                 let (json, images) = super::shards::member_names(&r);
-                members.push(json);
-                members.extend(images);
+                let mut bytes = serde_json::to_vec(&super::shards::member_record(&r))
+                    .map_err(|e| bad(e.to_string()))?;
+                bytes.push(b'\n');
+                members.push((json, Some(bytes)));
+                members.extend(images.into_iter().map(|n| (n, None)));
             }
             *made.entry(r.task).or_default() += 1;
             if first_scene.is_none() {
@@ -570,6 +579,20 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
                 t.code(),
                 counts.made
             )));
+        }
+        // Every draw of the task on every sample is made or skipped, once.
+        if let Some(draws) = draws_of(&run, *t) {
+            let skipped: usize = counts.skipped.values().sum();
+            if counts.made + skipped != summary.samples * draws {
+                return Err(problem(format!(
+                    "summary.json says {} made {} and skipped {skipped}, but its {} samples \
+                     with {draws} draws each are {} draws",
+                    t.code(),
+                    counts.made,
+                    summary.samples,
+                    summary.samples * draws
+                )));
+            }
         }
     }
     if let Some(t) = made.keys().find(|t| !summary.per_task.contains_key(t)) {
@@ -657,6 +680,16 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
     })
 }
 
+/// The draws of task `t` on each sample, as the run record's settings give them.
+fn draws_of(run: &RunRecord, t: crate::tasks::TaskId) -> Option<usize> {
+    let own = run.settings.get("per_task")?.get(t.code());
+    let n = match own {
+        Some(v) => v.as_u64()?,
+        None => run.settings.get("per_sample")?.as_u64()?,
+    };
+    usize::try_from(n).ok()
+}
+
 /// How many of the split's scenes the run record's scene shard holds (as
 /// `generate --shard K/N` cuts them), when the record says.
 fn scenes_of_shard(run: &RunRecord) -> Option<usize> {
@@ -708,7 +741,7 @@ fn check_index(
     format: Format,
     run: &RunRecord,
     index: &ShardIndex,
-    members: &[String],
+    members: &[(String, Option<Vec<u8>>)],
 ) -> Result<(), String> {
     if index.format != format.name() {
         return Err(format!(
@@ -733,6 +766,11 @@ fn check_index(
     // The members the records give, in order, shard after shard.
     let mut expected = members.iter();
     for (n, entry) in index.shards.iter().enumerate() {
+        if entry.samples == 0 {
+            return Err(format!(
+                "{INDEX_FILE} lists shard {n} with no sample: generate writes no empty shard"
+            ));
+        }
         let want = super::shards::shard_file(format, n);
         if entry.file != want {
             return Err(format!(
@@ -753,19 +791,34 @@ fn check_index(
         let path = dir.join(&entry.file);
         match format {
             Format::Webdataset => {
-                let names = super::shards::tar_member_names(&path)
+                let found = super::shards::read_tar_members(&path)
                     .map_err(|e| format!("{}: {e}", entry.file))?;
-                let samples = names.iter().filter(|n| n.ends_with(".json")).count();
+                let samples = found.iter().filter(|m| m.name.ends_with(".json")).count();
                 if samples != entry.samples {
                     return Err(format!(
                         "{} holds {samples} samples, but {INDEX_FILE} lists {}",
                         entry.file, entry.samples
                     ));
                 }
-                for name in &names {
+                for member in &found {
+                    let name = &member.name;
                     match expected.next() {
-                        Some(want) if want == name => {}
-                        Some(want) => {
+                        Some((want, json)) if want == name => {
+                            // A sample's record, compared byte for byte (it
+                            // is small); the images are checked by size.
+                            if let Some(json) = json {
+                                let got = read_at(&path, member.offset, member.size)
+                                    .map_err(|e| format!("{}: {e}", entry.file))?;
+                                if got != *json {
+                                    return Err(format!(
+                                        "{}: member {name} is not the record qa.jsonl holds \
+                                         for it (a shard of another run or an edited one)",
+                                        entry.file
+                                    ));
+                                }
+                            }
+                        }
+                        Some((want, _)) => {
                             return Err(format!(
                                 "{}: member {name:?} where qa.jsonl's records give {want:?} (the \
                                  shards do not hold qa.jsonl's records in its order)",
@@ -785,7 +838,7 @@ fn check_index(
         }
     }
     if format == Format::Webdataset
-        && let Some(want) = expected.next()
+        && let Some((want, _)) = expected.next()
     {
         return Err(format!(
             "the shards end before the member {want:?} of qa.jsonl's records"
@@ -800,6 +853,16 @@ fn check_index(
         ));
     }
     Ok(())
+}
+
+/// `size` bytes of `path` from `offset`.
+fn read_at(path: &Path, offset: u64, size: u64) -> Result<Vec<u8>, String> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    f.seek(SeekFrom::Start(offset)).map_err(|e| e.to_string())?;
+    let mut data = vec![0u8; size as usize];
+    f.read_exact(&mut data).map_err(|e| e.to_string())?;
+    Ok(data)
 }
 
 /// A Parquet file begins and ends with `PAR1`.
@@ -863,8 +926,13 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
                 ),
             ));
         }
+        let same_folder = |a: &str, b: &str| {
+            a == b
+                || crate::output::resolved(Path::new(a))
+                    .is_some_and(|x| crate::output::resolved(Path::new(b)).is_some_and(|y| x == y))
+        };
         if super::trainer::records_file(first.format).is_some()
-            && p.run.dataroot != first.run.dataroot
+            && !same_folder(&p.run.dataroot, &first.run.dataroot)
         {
             return Err(part_problem(
                 p,
@@ -875,6 +943,22 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
                 ),
             ));
         }
+    }
+    if let Ok(shard) = first.run.scene_shard.parse::<crate::source::Shard>()
+        && shard.count != parts.len()
+    {
+        return Err(part_problem(
+            first,
+            format!(
+                "{} parts were given, but they are scene shards of a run of {} ({} is {}): give \
+                 all {} parts of the run, each once, in shard order",
+                parts.len(),
+                shard.count,
+                first.dir.display(),
+                first.run.scene_shard,
+                shard.count
+            ),
+        ));
     }
     for (k, p) in parts.iter().enumerate() {
         let want = crate::source::Shard {
@@ -916,12 +1000,14 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
     for p in parts {
         for id in &p.ids {
             if let Some(other) = seen.insert(id, &p.dir) {
+                let where_ = if other == p.dir.as_path() {
+                    "twice in its qa.jsonl".to_string()
+                } else {
+                    format!("also in {}", other.display())
+                };
                 return Err(part_problem(
                     p,
-                    format!(
-                        "record {id} is also in {}: a record is in one part",
-                        other.display()
-                    ),
+                    format!("record {id} is {where_}: a record is in one part, once"),
                 ));
             }
         }

@@ -541,6 +541,9 @@ pub fn export_shards(
         record
             .settings
             .insert("image_root".into(), serde_json::Value::Null);
+        // Every image of the shards is final (prompts on an original are
+        // refused above), as in a run that renders them.
+        record.settings.insert("images".into(), true.into());
         record.dataroot = crate::files::lexical_absolute(dataroot)
             .map_err(|source| ExportError::Io {
                 path: dataroot.to_path_buf(),
@@ -587,15 +590,27 @@ fn read_run_files(
     Ok(Some((read(&summary)?, record)))
 }
 
-/// The member names of a WebDataset tar that saqa wrote, in order, found by
+/// A member of a tar file: its name and where its data is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TarMember {
+    /// Its name, as a tar reader sees it (a pax `path` record applied).
+    pub name: String,
+    /// The byte where its data starts.
+    pub offset: u64,
+    /// Its size in bytes.
+    pub size: u64,
+}
+
+/// The members of a WebDataset tar that saqa wrote, in order, found by
 /// walking its headers (the data is skipped, not read; a pax `path` record
-/// is applied): every header's checksum must hold, every member fit in the
-/// file, and the file end with the two zero blocks and nothing after.
-pub fn tar_member_names(path: &Path) -> Result<Vec<String>, String> {
+/// is applied): every header's checksum must hold, its name be the name
+/// field as written (no ustar prefix, nothing trimmed), every member fit in
+/// the file, and the file end with the two zero blocks and nothing after.
+pub fn read_tar_members(path: &Path) -> Result<Vec<TarMember>, String> {
     use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
     let len = f.metadata().map_err(|e| e.to_string())?.len();
-    let (mut at, mut names, mut long_name) = (0u64, Vec::new(), None::<String>);
+    let (mut at, mut members, mut long_name) = (0u64, Vec::new(), None::<String>);
     let mut h = [0u8; 512];
     loop {
         if at + BLOCK > len {
@@ -620,21 +635,27 @@ pub fn tar_member_names(path: &Path) -> Result<Vec<String>, String> {
                     at + BLOCK
                 ));
             }
-            return Ok(names);
+            return Ok(members);
         }
         let mut blank = h;
         blank[148..156].copy_from_slice(b"        ");
         let sum: u32 = blank.iter().map(|&b| u32::from(b)).sum();
-        let field = |a: usize, b: usize| {
+        let raw = |a: usize, b: usize| {
             let f = &h[a..b];
             let end = f.iter().position(|&c| c == 0).unwrap_or(f.len());
-            String::from_utf8_lossy(&f[..end]).trim().to_string()
+            String::from_utf8_lossy(&f[..end]).into_owned()
         };
+        let number = |a: usize, b: usize| raw(a, b).trim().to_string();
         let bad = || format!("no tar header at byte {at} (truncated or not a tar saqa wrote)");
-        if u32::from_str_radix(&field(148, 154), 8).ok() != Some(sum) {
+        if u32::from_str_radix(&number(148, 154), 8).ok() != Some(sum) {
             return Err(bad());
         }
-        let size = u64::from_str_radix(&field(124, 136), 8).map_err(|_| bad())?;
+        if h[345..500].iter().any(|&b| b != 0) {
+            return Err(format!(
+                "the header at byte {at} has a ustar name prefix: not a tar saqa wrote"
+            ));
+        }
+        let size = u64::from_str_radix(&number(124, 136), 8).map_err(|_| bad())?;
         let data_at = at + BLOCK;
         if data_at + padded(size) > len {
             return Err(format!(
@@ -648,9 +669,13 @@ pub fn tar_member_names(path: &Path) -> Result<Vec<String>, String> {
                 let text = String::from_utf8_lossy(&data);
                 long_name = text
                     .split_once(" path=")
-                    .map(|(_, v)| v.trim_end_matches('\n').to_string());
+                    .map(|(_, v)| v.strip_suffix('\n').unwrap_or(v).to_string());
             }
-            b'0' => names.push(long_name.take().unwrap_or_else(|| field(0, 100))),
+            b'0' => members.push(TarMember {
+                name: long_name.take().unwrap_or_else(|| raw(0, 100)),
+                offset: data_at,
+                size,
+            }),
             t => {
                 return Err(format!(
                     "member type {:?} at byte {at}: not a tar saqa wrote",

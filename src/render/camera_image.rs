@@ -114,6 +114,16 @@ pub fn check_camera_bytes(
             format!("is {w} x {h} pixels, but sample_data gives {width} x {height}"),
         ));
     }
+    let named_jpeg = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("jpg") || e.eq_ignore_ascii_case("jpeg"));
+    if named_jpeg && !is_jpeg(bytes) {
+        return Err(fail(
+            path,
+            "is not a JPEG, though its name says so (another format under a .jpg name)",
+        ));
+    }
     if is_jpeg(bytes) && !has_eoi(bytes) {
         return Err(fail(
             path,

@@ -54,7 +54,7 @@ pub struct BaselineArgs {
     /// blind: the blind class, size and yaw on the ray through the box's
     /// centre, at the median camera depth of the points in the box's central
     /// half plus half the class's length (a box without a point: blind).
-    #[arg(long, requires = "grounding")]
+    #[arg(long)]
     lidar: bool,
     /// The predictions file written: `{id, prediction}` per record.
     #[arg(long)]
@@ -210,6 +210,11 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
         a.seed,
     )?;
     let lines = saqa::eval::input::read_jsonl(&input)?;
+    if a.lidar && kind != RecordKind::Grounding {
+        anyhow::bail!(
+            "--lidar: the LiDAR readout answers the grounding benchmark's records (--grounding FILE)"
+        );
+    }
     let readout = if a.lidar {
         saqa::eval::baseline::Readout::Lidar
     } else {
@@ -217,6 +222,9 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
     };
     let answers = stats.answer_records_with(&source.db, &lines, kind, &templates, readout);
     if let Some(why) = saqa::eval::baseline::no_records(&lines, kind, &answers) {
+        anyhow::bail!(why);
+    }
+    if let Some(why) = saqa::eval::baseline::unread_sweeps(&answers) {
         anyhow::bail!(why);
     }
     let mut out = AtomicFile::create(&a.out)?;
@@ -249,7 +257,8 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
             String::new()
         } else {
             format!(
-                "; {} of them empty (no statistics to answer from: scored as unparsed)",
+                "; {} of them empty (records that could not be answered, listed above: scored as \
+                 unparsed)",
                 answers.unanswered
             )
         },

@@ -97,6 +97,16 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             json,
         } => {
             let r = grounding::evaluate(&predictions, bench.as_deref())?;
+            if r.n == 0 {
+                return nothing_to_score(
+                    &r,
+                    &r.problems,
+                    json,
+                    bench.as_deref().unwrap_or(&predictions),
+                    "grounding benchmark records (with {id, prediction} answers give the benchmark \
+                     as --bench)",
+                );
+            }
             // The baseline's answers are `{id, prediction}` records of the
             // same benchmark (the predictions file itself when it holds them).
             let b = baseline
@@ -304,6 +314,15 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             json,
         } => {
             let r = qa::evaluate(&predictions, qa_file.as_deref())?;
+            if r.n == 0 {
+                return nothing_to_score(
+                    &r,
+                    &r.problems,
+                    json,
+                    qa_file.as_deref().unwrap_or(&predictions),
+                    "QA records (a generated qa.jsonl; with {id, prediction} answers give it as --qa)",
+                );
+            }
             let b = baseline
                 .as_deref()
                 .map(|p| qa::evaluate(p, Some(qa_file.as_deref().unwrap_or(&predictions))))
@@ -356,6 +375,23 @@ pub fn run(which: Which) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// An evaluation of no record: its report (JSON) or its problems, then an
+/// error, so that a script never reads an empty table as a score.
+fn nothing_to_score(
+    report: &impl Serialize,
+    problems: &[Problem],
+    json: bool,
+    records: &std::path::Path,
+    what: &str,
+) -> anyhow::Result<()> {
+    if json {
+        print_json(report)?;
+    } else {
+        print_problems(problems);
+    }
+    anyhow::bail!("nothing to score: {} holds no {what}", records.display())
+}
+
 /// A distance group's mIoU in the table: `-` for a group without records.
 fn group_miou(s: &grounding::RangeScore) -> String {
     if s.count == 0 {
@@ -381,18 +417,21 @@ fn check_baseline(
     if n_missing == 0 && own.is_empty() {
         return Ok(());
     }
-    let mut why = format!(
-        "baseline {file}: it answers {} of the {n} records evaluated ({n_missing} missing)",
-        n - n_missing
-    );
+    // A file read twice (the baseline as its own records file) lists a line twice.
+    let lines: std::collections::BTreeSet<usize> = own.iter().map(|p| p.line).collect();
+    let mut why = format!("baseline {file}: ");
     if let Some(first) = own.first() {
         why.push_str(&format!(
-            ", and {} of its lines could not be used (first: line {}: {})",
-            own.len(),
+            "{} of its lines could not be used (first: line {}: {}), and ",
+            lines.len(),
             first.line,
             first.message
         ));
     }
+    why.push_str(&format!(
+        "it has a line for {} of the {n} records evaluated ({n_missing} without one)",
+        n - n_missing
+    ));
     why.push_str(&format!(
         "; a baseline must answer every record of the same file: make it with `saqa bench \
          baseline {records_flag} FILE` from the file evaluated (was it made for another split?)"

@@ -848,11 +848,18 @@ fn a_baseline_that_does_not_answer_every_evaluated_record_is_refused_not_printed
     for (baseline, want) in [
         (
             "blind-train.jsonl",
-            format!("it answers 0 of the {} records evaluated", lines.len()),
+            format!(
+                "it has a line for 0 of the {} records evaluated",
+                lines.len()
+            ),
         ),
         (
             "half.jsonl",
-            format!("it answers {} of the {}", lines.len() / 2, lines.len()),
+            format!(
+                "it has a line for {} of the {}",
+                lines.len() / 2,
+                lines.len()
+            ),
         ),
         (
             "no-prediction.jsonl",
@@ -928,7 +935,7 @@ fn a_baseline_that_does_not_answer_every_evaluated_record_is_refused_not_printed
         ],
     );
     assert_ne!(code, 0);
-    assert!(err.contains("it answers 3 of the"), "{err}");
+    assert!(err.contains("it has a line for 3 of the"), "{err}");
 }
 
 #[test]
@@ -994,4 +1001,87 @@ fn a_closed_stderr_ends_a_command_as_sigpipe_would_not_with_a_panic() {
         .status()
         .unwrap();
     assert_eq!(status.code(), Some(141), "{status:?}");
+}
+
+#[test]
+fn the_lidar_readout_is_refused_for_qa_records_and_for_sweeps_it_cannot_read() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let root = copy_fixtures(d);
+    let ok = |args: &[&str]| {
+        let (code, out, err) = saqa_in(d, args);
+        assert_eq!(code, 0, "saqa {args:?}: {out}{err}");
+    };
+    ok(&[
+        "generate",
+        "--split",
+        "val",
+        "--no-images",
+        "--out",
+        "qa-val",
+    ]);
+    ok(&["bench", "grounding", "--split", "val", "--out", "val.jsonl"]);
+    let (code, _, err) = saqa_in(
+        d,
+        &[
+            "bench",
+            "baseline",
+            "--split",
+            "train",
+            "--qa",
+            "qa-val/qa.jsonl",
+            "--lidar",
+            "--out",
+            "l.jsonl",
+        ],
+    );
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("--lidar: the LiDAR readout answers the grounding"),
+        "{err}"
+    );
+    assert!(!d.join("l.jsonl").exists());
+    // The sweeps gone: no readout, rather than the blind answers under its name.
+    std::fs::remove_dir_all(root.join("samples/LIDAR_TOP")).unwrap();
+    let dataroot = root.to_string_lossy().into_owned();
+    let (code, _, err) = saqa_in(
+        d,
+        &[
+            "bench",
+            "baseline",
+            "--dataroot",
+            &dataroot,
+            "--openlane",
+            &common::fixtures().join("openlane").to_string_lossy(),
+            "--split",
+            "train",
+            "--grounding",
+            "val.jsonl",
+            "--lidar",
+            "--out",
+            "l.jsonl",
+        ],
+    );
+    assert_ne!(code, 0);
+    assert!(err.contains("could not read the sweep of"), "{err}");
+    assert!(!d.join("l.jsonl").exists());
+}
+
+#[test]
+fn eval_of_a_file_without_records_fails_rather_than_print_an_empty_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let preds = write(
+        tmp.path(),
+        "p.jsonl",
+        "{\"id\": \"SP-01-x-0\", \"prediction\": \"Yes\"}\n",
+    );
+    for which in ["qa", "grounding"] {
+        let (code, out, err) = saqa_in(tmp.path(), &["eval", which, "p.jsonl"]);
+        assert_ne!(code, 0, "{which}: {out}");
+        assert!(
+            err.contains("nothing to score") && err.contains("p.jsonl holds no"),
+            "{which}: {err}"
+        );
+    }
+    let _ = preds;
 }
