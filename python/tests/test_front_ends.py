@@ -180,3 +180,16 @@ def test_sp01_yes_without_sp01_is_refused_alike(db, saqa_bin, tmp_path):
     assert "SP-01 is not among the tasks" in message and message in err, err
     loader = python_error(lambda: saqa.SaqaDataset(db, tasks=["SP-02"], sp01_yes=0.5))
     assert loader == message
+
+
+def test_a_dataroot_without_splits_falls_back_to_the_openlane_index_alike(saqa_bin, tmp_path):
+    root = tmp_path / "nuscenes"
+    shutil.copytree(FIXTURES / "nuscenes", root, ignore=shutil.ignore_patterns(".saqa-cache"))
+    (root / "splits.json").unlink()
+    lanes = FIXTURES / "openlane"
+    db = saqa.NuScenes(dataroot=root, openlane=lanes)
+    want = saqa.bench.grounding(db, "val")
+    assert want, "the OpenLane-V2 index's val split has records"
+    out = tmp_path / "b.jsonl"
+    run([saqa_bin, "bench", "grounding", "--dataroot", root, "--openlane", lanes, "--split", "val", "--out", out], cwd=tmp_path)
+    assert [json.loads(line) for line in out.read_text().splitlines()] == want

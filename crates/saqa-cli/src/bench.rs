@@ -2,14 +2,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 
 use super::dataset::DatasetArgs;
 use saqa::bench::{grounding, planning};
 use saqa::eval::planning::Protocol;
-use saqa::nuscenes::NuScenes;
 use saqa::output::AtomicFile;
-use saqa::splits::{Splits, default_path};
 use saqa::tasks::{TaskConfig, Templates};
 
 #[derive(Debug, clap::Subcommand)]
@@ -67,7 +64,13 @@ pub struct Common {
     dataset: DatasetArgs,
     #[arg(long, default_value = "val")]
     split: String,
-    /// Splits JSON (default: DATAROOT/splits.json).
+    /// OpenLane-V2 subset_B root: its index gives the splits where the
+    /// dataroot has no splits.json (as for generate). Default: the bundled
+    /// fixtures/openlane when reading the bundled example data.
+    #[arg(long)]
+    openlane: Option<PathBuf>,
+    /// Splits JSON. Default: DATAROOT/splits.json, else the OpenLane-V2
+    /// index when --openlane is given.
     #[arg(long)]
     splits: Option<PathBuf>,
     #[arg(long)]
@@ -96,34 +99,33 @@ pub struct PlanningArgs {
     protocol: Protocol,
 }
 
-fn samples(c: &Common) -> anyhow::Result<(NuScenes, Vec<String>)> {
+/// The dataset and the split's samples, opened as every subcommand and the
+/// Python package open them ([`saqa::source::Source::open`]).
+fn samples(c: &Common) -> anyhow::Result<(saqa::source::Source, Vec<String>)> {
     let ds = c.dataset.resolve()?;
-    let db = NuScenes::load(&ds.dataroot, &ds.version)
-        .with_context(|| format!("loading {}/{}", ds.dataroot.display(), ds.version))?;
-    let splits = Splits::load(
-        &c.splits
-            .clone()
-            .unwrap_or_else(|| default_path(&ds.dataroot)),
-    )?;
-    let split =
-        saqa::source::split_samples(&db, splits.scenes(&c.split)?, saqa::source::Shard::ALL);
+    let mut options = c.dataset.open_options();
+    options.version = Some(ds.version.clone());
+    options.openlane = c.openlane.clone();
+    options.splits = c.splits.clone();
+    let source = saqa::source::Source::open(&options)?;
+    let split = source.split_samples(&c.split)?;
     if split.scenes_not_in_tables > 0 {
         eprintln!(
             "note: {} scenes of split {:?} are not in the tables",
             split.scenes_not_in_tables, c.split
         );
     }
-    let tokens = split.samples;
-    Ok((db, tokens))
+    Ok((source, split.samples))
 }
 
 pub fn run(which: Which) -> anyhow::Result<()> {
     match which {
         Which::Grounding(a) => {
-            let (db, tokens) = samples(&a.common)?;
+            let (source, tokens) = samples(&a.common)?;
+            let db = &source.db;
             let templates = Templates::bundled()?;
             let config = TaskConfig::default();
-            let records = grounding::benchmark(&db, &tokens, a.seed, &templates, &config)?;
+            let records = grounding::benchmark(db, &tokens, a.seed, &templates, &config)?;
             let mut out = AtomicFile::create(&a.common.out)?;
             let mut counts = std::collections::BTreeMap::new();
             for r in records {
@@ -145,14 +147,13 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         }
         Which::Baseline(a) => baseline(a)?,
         Which::Planning(a) => {
-            let ds = a.common.dataset.resolve()?;
-            let (db, tokens) = samples(&a.common)?;
+            let (source, tokens) = samples(&a.common)?;
             let protocol = a.protocol;
             let map_dir = a
                 .map_dir
                 .clone()
-                .or_else(|| a.map.then(|| ds.dataroot.join("maps")));
-            let bench = planning::benchmark(&db, &tokens, protocol, map_dir.as_deref())?;
+                .or_else(|| a.map.then(|| source.dataroot.join("maps")));
+            let bench = planning::benchmark(&source.db, &tokens, protocol, map_dir.as_deref())?;
             let mut out = AtomicFile::create(&a.common.out)?;
             let (written, skipped) = (bench.records.len(), bench.skipped);
             for r in &bench.records {
