@@ -14,8 +14,9 @@
 
 use serde::Serialize;
 
-use super::planning::{Horizons, PlanningGt, STEPS, flags, mean_over};
+use super::horizons::{EGO_LENGTH_M, EGO_WIDTH_M, Horizons, flags, mean_over};
 use super::raster::Grid;
+use crate::bench::planning::{PlanningGt, STEPS};
 
 /// Cells per side of the grids.
 pub const E2E_GRID: usize = 200;
@@ -23,9 +24,6 @@ pub const E2E_GRID: usize = 200;
 const DX: f32 = 0.5;
 /// The centre of the first cell, metres (`bound + dx / 2`).
 const BX: f32 = -49.75;
-/// The ego box of both codes: length and width, metres.
-const EGO_H: f64 = 4.084;
-const EGO_W: f64 = 1.85;
 
 /// The VAD family's six per-horizon numbers, named as its code names them.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -78,12 +76,12 @@ enum Code {
 }
 
 /// skimage `polygon`'s cells for the ego box: (r, c) over (x, y) in grid units.
-pub fn ego_cells() -> Vec<(i64, i64)> {
+pub fn skimage_ego_cells() -> Vec<(i64, i64)> {
     // The corners' x and y in grid units, as `(pts - bx) / dx`.
     let bx = f64::from(BX);
     let dx = f64::from(DX);
-    let xs = [-EGO_H / 2.0 + 0.5, EGO_H / 2.0 + 0.5].map(|x| (x - bx) / dx);
-    let ys = [-EGO_W / 2.0, EGO_W / 2.0].map(|y| (y - bx) / dx);
+    let xs = [-EGO_LENGTH_M / 2.0 + 0.5, EGO_LENGTH_M / 2.0 + 0.5].map(|x| (x - bx) / dx);
+    let ys = [-EGO_WIDTH_M / 2.0, EGO_WIDTH_M / 2.0].map(|y| (y - bx) / dx);
     // Pixels whose centres are inside the rectangle (no corner is on a
     // lattice point, so none is on its boundary).
     let inside = |lo: f64, hi: f64| (lo.floor() as i64 + 1)..=(hi.ceil() as i64 - 1);
@@ -181,7 +179,7 @@ pub fn e2e_steps(
     pred: &[[f64; 2]; STEPS],
     gt_traj: &[[f64; 2]; STEPS],
 ) -> E2eSteps {
-    let cells = ego_cells();
+    let cells = skimage_ego_cells();
     let mut out = E2eSteps {
         vad_box: [false; STEPS],
         vad_point: [false; STEPS],
@@ -246,7 +244,7 @@ mod tests {
 
     #[test]
     fn the_ego_is_32_cells_8_long_and_4_wide() {
-        let cells = ego_cells();
+        let cells = skimage_ego_cells();
         assert_eq!(cells.len(), 32);
         let rows: Vec<i64> = cells.iter().map(|c| c.0).collect();
         let cols: Vec<i64> = cells.iter().map(|c| c.1).collect();

@@ -6,6 +6,7 @@
 pub mod baseline;
 pub mod e2e_planning;
 pub mod grounding;
+pub mod horizons;
 pub mod input;
 pub mod language;
 pub mod parse;

@@ -2,7 +2,6 @@
 
 use std::path::PathBuf;
 
-
 use super::dataset::DatasetArgs;
 use saqa::bench::{grounding, planning};
 use saqa::eval::planning::Protocol;

@@ -195,7 +195,10 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             // published code that reports it that way.
             println!("| metric | 1s | 2s | 3s | Avg | aggregation (convention) |");
             println!("|---|---|---|---|---|---|");
-            let row = |name: &str, h: Option<&planning::Horizons>, scale: f64, how: &str| match h {
+            let row = |name: &str,
+                       h: Option<&saqa::eval::horizons::Horizons>,
+                       scale: f64,
+                       how: &str| match h {
                 Some(h) => println!(
                     "| {name} | {:.2} | {:.2} | {:.2} | {:.2} | {how} |",
                     scale * h.s1,
@@ -258,7 +261,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
             if let (Some(v), Some(u)) = (&r.vad, &r.uniad) {
                 println!("\n| code's own metric (0.5 m grid) | 1s | 2s | 3s | Avg |");
                 println!("|---|---|---|---|---|");
-                let line = |name: &str, h: &planning::Horizons, scale: f64| {
+                let line = |name: &str, h: &saqa::eval::horizons::Horizons, scale: f64| {
                     println!(
                         "| {name} | {:.2} | {:.2} | {:.2} | {:.2} |",
                         scale * h.s1,
