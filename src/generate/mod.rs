@@ -69,8 +69,8 @@ impl Format {
         Format::Parquet,
     ];
 
-    /// The `--format` name: jsonl, llava, sharegpt, internvl, qwen.
-    pub fn name(self) -> &'static str {
+    /// The `--format` name: jsonl, llava, sharegpt, internvl, qwen, webdataset, parquet.
+    pub const fn name(self) -> &'static str {
         match self {
             Format::Jsonl => "jsonl",
             Format::Llava => "llava",
@@ -97,16 +97,17 @@ impl Format {
         })
     }
 
-    /// Every layout's name, in `--format` order.
-    pub const NAMES: [&'static str; 7] = [
-        "jsonl",
-        "llava",
-        "sharegpt",
-        "internvl",
-        "qwen",
-        "webdataset",
-        "parquet",
-    ];
+    /// Every layout's name, in `--format` order (made from [`Format::ALL`]
+    /// and [`Format::name`], so the three never disagree).
+    pub const NAMES: [&'static str; 7] = {
+        let mut names = [""; 7];
+        let mut i = 0;
+        while i < names.len() {
+            names[i] = Format::ALL[i].name();
+            i += 1;
+        }
+        names
+    };
 
     /// The layout named `name` (see [`Format::name`]).
     pub fn from_name(name: &str) -> Option<Format> {

@@ -444,14 +444,19 @@ pub struct ExportSummary {
 
 /// The layouts `export` writes: every format but `jsonl` (which is
 /// `qa.jsonl` itself), in `--format` order.
-pub const EXPORT_FORMATS: [&str; 6] = [
-    "llava",
-    "sharegpt",
-    "internvl",
-    "qwen",
-    "webdataset",
-    "parquet",
-];
+pub const EXPORT_FORMATS: [&str; 6] = {
+    let mut names = [""; 6];
+    let (mut i, mut n) = (0, 0);
+    while i < super::Format::ALL.len() {
+        let f = super::Format::ALL[i];
+        if !matches!(f, super::Format::Jsonl) {
+            names[n] = f.name();
+            n += 1;
+        }
+        i += 1;
+    }
+    names
+};
 
 /// The rules of `export`'s options, as one message: `jsonl` is no layout to
 /// export to, an image root is for a trainer layout's paths (a shard format
