@@ -322,24 +322,25 @@ def generate(
     paths), "absolute", or a folder."""
     if db is None:
         db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
+    # By keyword: the native function takes its options by name only.
     return _saqa.generate(
         os.fspath(out),
         _db(db)._native,
-        split,
-        _tasks(tasks),
-        _whole("seed", seed),
-        _pair("shard", shard, "k", "n"),
-        str(format),
-        _flag("images", images),
-        _whole("per_sample", per_sample),
-        _flag("force", force),
-        None if image_root is None else os.fspath(image_root),
-        _flag("allow_unresolved", allow_unresolved),
-        _flag("blind", blind),
-        _fraction("sp01_yes", sp01_yes),
-        _per_task(per_task),
-        str(balance_targets),
-        _byte_count("shard_size", shard_size),
+        split=split,
+        tasks=_tasks(tasks),
+        seed=_whole("seed", seed),
+        shard=_pair("shard", shard, "k", "n"),
+        format=str(format),
+        images=_flag("images", images),
+        per_sample=_whole("per_sample", per_sample),
+        force=_flag("force", force),
+        image_root=None if image_root is None else os.fspath(image_root),
+        allow_unresolved=_flag("allow_unresolved", allow_unresolved),
+        blind=_flag("blind", blind),
+        sp01_yes=_fraction("sp01_yes", sp01_yes),
+        per_task=_per_task(per_task),
+        balance_targets=str(balance_targets),
+        shard_size=_byte_count("shard_size", shard_size),
     )
 
 
@@ -370,12 +371,12 @@ def export(
         os.fspath(qa),
         str(format),
         os.fspath(out),
-        _path(dataroot),
-        None if image_root is None else os.fspath(image_root),
-        _flag("force", force),
-        _flag("allow_unresolved", allow_unresolved),
-        _byte_count("shard_size", shard_size),
-        None if version is None else str(version),
+        dataroot=_path(dataroot),
+        image_root=None if image_root is None else os.fspath(image_root),
+        force=_flag("force", force),
+        allow_unresolved=_flag("allow_unresolved", allow_unresolved),
+        shard_size=_byte_count("shard_size", shard_size),
+        version=None if version is None else str(version),
     )
 
 
@@ -388,7 +389,7 @@ def combine(parts: Sequence[Any], out, force: bool = False) -> dict:
     "records", "format", "files", "copied", "summary"}."""
     if isinstance(parts, (str, bytes, os.PathLike)):
         raise SaqaError("parts: expected a list of the parts' folders, not one path")
-    return _saqa.combine([os.fspath(p) for p in parts], os.fspath(out), _flag("force", force))
+    return _saqa.combine([os.fspath(p) for p in parts], os.fspath(out), force=_flag("force", force))
 
 
 def sample_key(id: str) -> str:
@@ -412,7 +413,7 @@ def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int =
         os.fspath(qa),
         os.fspath(out),
         _db(db)._native,
-        _whole("per_task", per_task),
-        _whole("seed", seed),
-        _flag("force", force),
+        per_task=_whole("per_task", per_task),
+        seed=_whole("seed", seed),
+        force=_flag("force", force),
     )

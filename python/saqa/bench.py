@@ -29,10 +29,10 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, l
     return _saqa.bench_baseline(
         _db(db)._native,
         split,
-        None if qa is None else _input(qa, "qa"),
-        None if grounding is None else _input(grounding, "grounding"),
-        _whole("seed", seed),
-        _flag("lidar", lidar),
+        qa=None if qa is None else _input(qa, "qa"),
+        grounding=None if grounding is None else _input(grounding, "grounding"),
+        seed=_whole("seed", seed),
+        lidar=_flag("lidar", lidar),
     )
 
 

@@ -744,7 +744,7 @@ fn bench_grounding<'py>(
 /// `saqa bench baseline`: blind answers to the records of a qa.jsonl (`qa`)
 /// or a grounding benchmark (`grounding`), from `split`'s statistics.
 #[pyfunction]
-#[pyo3(signature = (db, split="train", qa=None, grounding=None, seed=0, lidar=false))]
+#[pyo3(signature = (db, split, *, qa=None, grounding=None, seed=0, lidar=false))]
 fn bench_baseline<'py>(
     py: Python<'py>,
     db: &NuScenes,
@@ -836,7 +836,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates", shard_size=None))]
+#[pyo3(signature = (out, db, *, split="train", tasks=None, seed=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates", shard_size=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -924,7 +924,7 @@ fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generat
 
 /// `saqa export`: a run's qa.jsonl in a trainer's layout; returns what was written.
 #[pyfunction]
-#[pyo3(signature = (qa, format, out, dataroot=None, image_root=None, force=false, allow_unresolved=false, shard_size=None, version=None))]
+#[pyo3(signature = (qa, format, out, *, dataroot=None, image_root=None, force=false, allow_unresolved=false, shard_size=None, version=None))]
 #[allow(clippy::too_many_arguments)]
 fn export<'py>(
     py: Python<'py>,
@@ -976,7 +976,7 @@ fn export<'py>(
 
 /// `saqa combine`: the outputs of a run's scene shards as the run's output; returns what was written.
 #[pyfunction]
-#[pyo3(signature = (parts, out, force=false))]
+#[pyo3(signature = (parts, out, *, force=false))]
 fn combine<'py>(
     py: Python<'py>,
     parts: Vec<PathBuf>,
@@ -1003,7 +1003,7 @@ fn sample_id(key: &str) -> Option<String> {
 
 /// `saqa gallery`: a static HTML page of a run; returns what it holds.
 #[pyfunction]
-#[pyo3(signature = (qa, out, db, per_task=12, seed=0, force=false))]
+#[pyo3(signature = (qa, out, db, *, per_task=12, seed=0, force=false))]
 fn gallery<'py>(
     py: Python<'py>,
     qa: PathBuf,

@@ -193,3 +193,19 @@ def test_a_dataroot_without_splits_falls_back_to_the_openlane_index_alike(saqa_b
     out = tmp_path / "b.jsonl"
     run([saqa_bin, "bench", "grounding", "--dataroot", root, "--openlane", lanes, "--split", "val", "--out", out], cwd=tmp_path)
     assert [json.loads(line) for line in out.read_text().splitlines()] == want
+
+
+def test_native_options_are_taken_by_name_only(db, tmp_path):
+    """A native option passed by position is refused, so the wrapper's keywords are the
+    only way in: an option renamed or moved in the binding fails loudly, never shifts."""
+    from saqa import _saqa
+
+    with pytest.raises(TypeError):
+        _saqa.generate(str(tmp_path / "o"), db._native, "train")
+    with pytest.raises(TypeError):
+        _saqa.export("qa.jsonl", "qwen", str(tmp_path / "o"), None)
+    with pytest.raises(TypeError):
+        _saqa.combine(["a"], str(tmp_path / "o"), False)
+    with pytest.raises(TypeError):
+        _saqa.bench_baseline(db._native, "train", None)
+    assert not (tmp_path / "o").exists()
