@@ -825,7 +825,7 @@ fn bench_planning<'py>(
     let protocol = protocol_of(protocol)?;
     let samples = db.source.split_samples(split).map_err(py_err)?.samples;
     let source = &db.source;
-    let map_dir = map_dir.or_else(|| map.then(|| source.dataroot.join("maps")));
+    let map_dir = saqa::bench::planning::map_folder(&source.dataroot, map, map_dir);
     let r = native(py, || {
         saqa::bench::planning::benchmark(&source.db, &samples, protocol, map_dir.as_deref())
             .map(|b| b.records)

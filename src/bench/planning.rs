@@ -257,6 +257,17 @@ pub struct PlanningBench {
     pub skipped: usize,
 }
 
+/// The folder of map-expansion files a planning benchmark reads: `map_dir`
+/// when given, else `DATAROOT/maps` when `map` is asked for, else none (no
+/// drivable area; the intersection rates are then not computed).
+pub fn map_folder(
+    dataroot: &std::path::Path,
+    map: bool,
+    map_dir: Option<std::path::PathBuf>,
+) -> Option<std::path::PathBuf> {
+    map_dir.or_else(|| map.then(|| dataroot.join("maps")))
+}
+
 /// The planning GT of `samples` (sample tokens, in order). With `map_dir`
 /// (a folder holding `expansion/<location>.json`), each record carries the
 /// drivable area of its location.

@@ -148,10 +148,7 @@ pub fn run(which: Which) -> anyhow::Result<()> {
         Which::Planning(a) => {
             let (source, tokens) = samples(&a.common)?;
             let protocol = a.protocol;
-            let map_dir = a
-                .map_dir
-                .clone()
-                .or_else(|| a.map.then(|| source.dataroot.join("maps")));
+            let map_dir = planning::map_folder(&source.dataroot, a.map, a.map_dir.clone());
             let bench = planning::benchmark(&source.db, &tokens, protocol, map_dir.as_deref())?;
             let mut out = AtomicFile::create(&a.common.out)?;
             let (written, skipped) = (bench.records.len(), bench.skipped);
