@@ -5,17 +5,32 @@
 /// each part, then the splitmix64 finaliser). Stable across releases: changing
 /// it changes every generated dataset.
 pub fn hash64(parts: &[&str]) -> u64 {
-    hash64_with(0xcbf2_9ce4_8422_2325, parts)
+    hash64_with(FNV_BASIS, parts)
 }
 
 pub(crate) fn hash64_with(basis: u64, parts: &[&str]) -> u64 {
     let mut h = basis;
     for p in parts {
-        for b in p.bytes().chain(std::iter::once(0x1f)) {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
+        h = fnv1a(h, p.as_bytes());
+        h = fnv1a(h, &[0x1f]);
     }
+    finalise(h)
+}
+
+/// FNV-1a's offset basis: the state before any byte.
+pub(crate) const FNV_BASIS: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a state `h` after `bytes`.
+pub(crate) fn fnv1a(mut h: u64, bytes: &[u8]) -> u64 {
+    for &b in bytes {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// The splitmix64 finaliser, which spreads an FNV state's bits.
+pub(crate) fn finalise(mut h: u64) -> u64 {
     h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
     h ^ (h >> 31)
@@ -25,7 +40,7 @@ pub(crate) fn hash64_with(basis: u64, parts: &[&str]) -> u64 {
 pub fn token32(parts: &[&str]) -> String {
     format!(
         "{:016x}{:016x}",
-        hash64_with(0xcbf2_9ce4_8422_2325, parts),
+        hash64_with(FNV_BASIS, parts),
         hash64_with(0x8422_2325_cbf2_9ce4, parts)
     )
 }

@@ -8,28 +8,49 @@ use common::{fixture_world, gen_config, read_records, run_in_pool, samples_of};
 use saqa::eval::baseline::{Baseline, RecordKind};
 use saqa::tasks::{Target, TaskConfig, TaskId, Templates, format::round1};
 
-#[test]
-fn blind_answers_are_the_training_statistics_and_score_as_they_imply() {
-    let (db, index) = fixture_world();
-    let templates = Templates::bundled().unwrap();
-    let train_scenes = ["synth-0001", "synth-0002"];
-    let train: Vec<String> = train_scenes
+/// The example world's two training scenes.
+const TRAIN_SCENES: [&str; 2] = ["synth-0001", "synth-0002"];
+
+/// The blind statistics of the training scenes (seed 0).
+fn train_stats(db: &saqa::nuscenes::NuScenes, index: &saqa::openlane::SubsetIndex) -> Baseline {
+    let train: Vec<String> = TRAIN_SCENES
         .iter()
-        .flat_map(|s| samples_of(&db, s))
+        .flat_map(|s| samples_of(db, s))
         .collect();
-    let stats = Baseline::of_split(
-        &db,
-        Some(&index),
+    let templates = Templates::bundled().unwrap();
+    Baseline::of_split(
+        db,
+        Some(index),
         &train,
         &templates,
         &TaskConfig::default(),
         0,
     )
-    .unwrap();
+    .unwrap()
+}
+
+/// The grounding benchmark of the held-out scene (seed 0).
+fn heldout_bench(db: &saqa::nuscenes::NuScenes) -> Vec<saqa::bench::grounding::GroundingRecord> {
+    let templates = Templates::bundled().unwrap();
+    saqa::bench::grounding::benchmark(
+        db,
+        &samples_of(db, "synth-0003"),
+        0,
+        &templates,
+        &TaskConfig::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn blind_answers_are_the_training_statistics_and_score_as_they_imply() {
+    let (db, index) = fixture_world();
+    let templates = Templates::bundled().unwrap();
+    let stats = train_stats(&db, &index);
 
     // The same statistics as the pairs `generate` writes for those scenes.
     let tmp = tempfile::tempdir().unwrap();
-    let mut config = gen_config(&train_scenes, &tmp.path().join("train"), 1, 0);
+    let mut config = gen_config(&TRAIN_SCENES, &tmp.path().join("train"), 1, 0);
     config.images = false;
     run_in_pool(2, &config);
     let train_records = read_records(&tmp.path().join("train/qa.jsonl"));
@@ -125,14 +146,7 @@ fn blind_answers_are_the_training_statistics_and_score_as_they_imply() {
     assert!((metric(TaskId::Sp02, "class_accuracy") - same as f64 / n).abs() < 1e-12);
 
     // The grounding benchmark gets an answer for every record too.
-    let bench = saqa::bench::grounding::benchmark(
-        &db,
-        &samples_of(&db, "synth-0003"),
-        0,
-        &templates,
-        &TaskConfig::default(),
-    )
-    .unwrap();
+    let bench = heldout_bench(&db);
     let bench_path = tmp.path().join("bench.jsonl");
     common::write_lines(
         &bench_path,
@@ -172,27 +186,8 @@ fn the_lidar_readout_reads_the_sweep_and_beats_the_blind_answers() {
     use saqa::eval::baseline::Readout;
     let (db, index) = fixture_world();
     let templates = Templates::bundled().unwrap();
-    let train: Vec<String> = ["synth-0001", "synth-0002"]
-        .iter()
-        .flat_map(|s| samples_of(&db, s))
-        .collect();
-    let stats = Baseline::of_split(
-        &db,
-        Some(&index),
-        &train,
-        &templates,
-        &TaskConfig::default(),
-        0,
-    )
-    .unwrap();
-    let bench = saqa::bench::grounding::benchmark(
-        &db,
-        &samples_of(&db, "synth-0003"),
-        0,
-        &templates,
-        &TaskConfig::default(),
-    )
-    .unwrap();
+    let stats = train_stats(&db, &index);
+    let bench = heldout_bench(&db);
     let records: Vec<serde_json::Value> = bench
         .iter()
         .map(|r| serde_json::to_value(r).unwrap())

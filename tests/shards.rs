@@ -65,6 +65,33 @@ fn members(out: &Path) -> Vec<(String, Vec<u8>)> {
         .collect()
 }
 
+/// `run`'s `qa.jsonl` exported into WebDataset shards of 3 MB in `out`,
+/// its originals read under `dataroot`.
+fn export_wds(
+    run: &Path,
+    dataroot: &Path,
+    out: &Path,
+) -> Result<saqa::generate::trainer::ExportSummary, saqa::generate::trainer::ExportError> {
+    export_shards(
+        &run.join("qa.jsonl"),
+        dataroot,
+        None,
+        Format::Webdataset,
+        out,
+        false,
+        3_000_000,
+    )
+}
+
+/// `records` written as `qa` (a `qa.jsonl`), one a line.
+fn write_records(qa: &Path, records: &[QaRecord]) {
+    let text: String = records
+        .iter()
+        .map(|r| serde_json::to_string(r).unwrap() + "\n")
+        .collect();
+    std::fs::write(qa, text).unwrap();
+}
+
 fn all_scenes() -> Vec<String> {
     let db = common::fixtures_db();
     let mut names: Vec<String> = db.scene.records().iter().map(|s| s.name.clone()).collect();
@@ -162,16 +189,7 @@ fn export_packs_a_loose_run_into_the_shards_generate_writes() {
     common::generate_on_fixtures(&config(&loose, Format::Jsonl));
     common::generate_on_fixtures(&config(&shards, Format::Webdataset));
     let dataroot = common::fixtures().join("nuscenes");
-    let s = export_shards(
-        &loose.join("qa.jsonl"),
-        &dataroot,
-        None,
-        Format::Webdataset,
-        &exported,
-        false,
-        3_000_000,
-    )
-    .unwrap();
+    let s = export_wds(&loose, &dataroot, &exported).unwrap();
     assert_eq!(s.records, index_of(&shards).samples);
     // Every file: the shards, the index with the run's summary, qa.jsonl,
     // summary.json and the run record (so the folder combines as generate's).
@@ -197,16 +215,7 @@ fn exported_shard_parts_combine_as_generated_ones() {
         .enumerate()
         .map(|(k, part)| {
             let out = tmp.path().join(format!("exported-{k}"));
-            export_shards(
-                &part.join("qa.jsonl"),
-                &dataroot,
-                None,
-                Format::Webdataset,
-                &out,
-                false,
-                3_000_000,
-            )
-            .unwrap();
+            export_wds(part, &dataroot, &out).unwrap();
             out
         })
         .collect();
@@ -261,17 +270,7 @@ fn export_refuses_camera_files_that_generate_refuses() {
     for (name, bytes, want) in cases {
         std::fs::write(&file, &bytes).unwrap();
         let out = tmp.path().join(format!("out-{name}"));
-        let e = export_shards(
-            &run.join("qa.jsonl"),
-            &root,
-            None,
-            Format::Webdataset,
-            &out,
-            false,
-            3_000_000,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = export_wds(&run, &root, &out).unwrap_err().to_string();
         assert!(
             e.contains(want) && e.contains(&original.path),
             "{name}: {e}"
@@ -297,24 +296,10 @@ fn export_refuses_an_empty_or_repeated_id_as_a_shard_key() {
             } else {
                 records[1].id = records[0].id.clone();
             }
-            let text: String = records
-                .iter()
-                .map(|r| serde_json::to_string(r).unwrap() + "\n")
-                .collect();
-            std::fs::write(&qa, text).unwrap();
+            write_records(&qa, &records);
         });
         let out = tmp.path().join(format!("out-{name}"));
-        let e = export_shards(
-            &run.join("qa.jsonl"),
-            &dataroot,
-            None,
-            Format::Webdataset,
-            &out,
-            false,
-            3_000_000,
-        )
-        .unwrap_err()
-        .to_string();
+        let e = export_wds(&run, &dataroot, &out).unwrap_err().to_string();
         assert!(
             e.contains("qa.jsonl:2: ") && e.contains(want),
             "{name}: {e}"
@@ -848,11 +833,7 @@ fn combine_refuses_a_part_whose_files_were_edited_and_restated() {
                     .collect();
                 let img = records[0].images.iter_mut().find(|i| !i.rendered).unwrap();
                 img.path = "../../../etc/passwd".into();
-                let lines: String = records
-                    .iter()
-                    .map(|r| serde_json::to_string(r).unwrap() + "\n")
-                    .collect();
-                std::fs::write(&qa, lines).unwrap();
+                write_records(&qa, &records);
             },
             "\"../../../etc/passwd\"",
         ),
@@ -981,17 +962,7 @@ fn export_into_shards_refuses_a_no_images_run_and_a_camera_of_another_file() {
     c.images = false;
     common::generate_on_fixtures(&c);
     let out = tmp.path().join("out");
-    let e = export_shards(
-        &run.join("qa.jsonl"),
-        &dataroot,
-        None,
-        Format::Webdataset,
-        &out,
-        false,
-        3_000_000,
-    )
-    .unwrap_err()
-    .to_string();
+    let e = export_wds(&run, &dataroot, &out).unwrap_err().to_string();
     assert!(
         e.contains("has prompts to draw on an original image"),
         "{e}"
@@ -1015,23 +986,9 @@ fn export_into_shards_refuses_a_no_images_run_and_a_camera_of_another_file() {
         front.path = other;
         front.rendered = false;
         front.prompts.clear();
-        let text: String = records
-            .iter()
-            .map(|r| serde_json::to_string(r).unwrap() + "\n")
-            .collect();
-        std::fs::write(&qa, text).unwrap();
+        write_records(&qa, &records);
     });
-    let e = export_shards(
-        &run.join("qa.jsonl"),
-        &dataroot,
-        None,
-        Format::Webdataset,
-        &out,
-        false,
-        3_000_000,
-    )
-    .unwrap_err()
-    .to_string();
+    let e = export_wds(&run, &dataroot, &out).unwrap_err().to_string();
     assert!(
         e.contains("CAM_FRONT names the original") && e.contains("the tables give"),
         "{e}"
@@ -1050,16 +1007,7 @@ fn an_export_of_an_edited_qa_jsonl_carries_no_run_files_over_and_says_so() {
         std::fs::write(&qa, kept).unwrap();
     });
     let out = tmp.path().join("out");
-    let s = export_shards(
-        &run.join("qa.jsonl"),
-        &dataroot,
-        None,
-        Format::Webdataset,
-        &out,
-        false,
-        3_000_000,
-    )
-    .unwrap();
+    let s = export_wds(&run, &dataroot, &out).unwrap();
     assert!(
         s.notes[0].contains("is not the qa.jsonl its run wrote"),
         "{:?}",
@@ -1220,16 +1168,7 @@ fn exported_parts_of_a_text_only_run_without_prompts_combine() {
             c.shard = Shard::new(k, 2).unwrap();
             common::generate_on_fixtures(&c);
             let out = tmp.path().join(format!("x{k}"));
-            export_shards(
-                &run.join("qa.jsonl"),
-                &dataroot,
-                None,
-                Format::Webdataset,
-                &out,
-                false,
-                3_000_000,
-            )
-            .unwrap();
+            export_wds(&run, &dataroot, &out).unwrap();
             out
         })
         .collect();

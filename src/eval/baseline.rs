@@ -432,7 +432,7 @@ impl Baseline {
         &self,
         record: &GroundingRecord,
         camera: Option<&CameraView>,
-        points: Option<&[crate::scene::LidarPoint]>,
+        points: &[crate::scene::LidarPoint],
         templates: &Templates,
     ) -> Result<(String, bool), NoAnswer> {
         let means = self
@@ -444,7 +444,7 @@ impl Baseline {
         })?;
         let b = record.box_2d;
         let pixel = [(b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0];
-        let Some((depth, _)) = points.and_then(|p| box_depth(p, camera, b)) else {
+        let Some((depth, _)) = box_depth(points, camera, b) else {
             return Ok((object_answer(&means, camera, pixel, templates)?, false));
         };
         let (origin, dir) = camera.ray(pixel).ok_or(NoAnswer::NoRayPoint)?;
@@ -460,6 +460,30 @@ impl Baseline {
             means.yaw_deg,
         );
         Ok((answer, true))
+    }
+}
+
+/// A keyframe's cameras and LIDAR_TOP points, for the LiDAR readout.
+type LidarFrame = (Vec<CameraView>, Vec<crate::scene::LidarPoint>);
+
+/// The cameras and the sweep of `sample`, built once: a sweep that cannot be
+/// read (missing, a folder, truncated, holding no point) is
+/// [`NoAnswer::Sweep`], a keyframe that cannot be built without it either
+/// [`NoAnswer::Keyframe`].
+fn lidar_frame(db: &NuScenes, sample: &str) -> Result<LidarFrame, NoAnswer> {
+    match db.build_keyframe(sample, KeyframeOptions { load_points: true }) {
+        Ok(k) => match k.lidar.points {
+            Some(p) if !p.is_empty() => Ok((k.cameras, p)),
+            _ => Err(NoAnswer::Sweep(format!(
+                "{}: holds no point",
+                k.lidar.path.display()
+            ))),
+        },
+        // Without its points the keyframe may still build: then the sweep is what fails.
+        Err(e) => match db.build_keyframe(sample, KeyframeOptions { load_points: false }) {
+            Ok(_) => Err(NoAnswer::Sweep(e.to_string())),
+            Err(e) => Err(NoAnswer::Keyframe(e.to_string())),
+        },
     }
 }
 
@@ -520,7 +544,7 @@ impl Baseline {
     ) -> Answers {
         let mut problems = lines.problems.clone();
         let (mut lidar_fallbacks, mut sweep_errors) = (0, 0);
-        let mut sweep: Option<(String, Result<Vec<crate::scene::LidarPoint>, String>)> = None;
+        let mut sweep: Option<(String, Result<LidarFrame, NoAnswer>)> = None;
         // Each sample's cameras, built once (records of a sample share them);
         // a keyframe that cannot be built is the record's reason.
         let mut cameras: HashMap<String, Result<Vec<CameraView>, String>> = HashMap::new();
@@ -571,47 +595,32 @@ impl Baseline {
                     let line = first_line.get(&r.id).copied().unwrap_or(0);
                     let a = if db.sample.index_of_str(&r.sample_token).is_none() {
                         Err(NoAnswer::UnknownSample(r.sample_token.clone()))
-                    } else {
-                        match geometry(&r.sample_token, Some(r.camera)) {
-                            Err(e) => Err(e),
-                            Ok(camera) if readout == Readout::Lidar => {
-                                if sweep.as_ref().is_none_or(|(s, _)| *s != r.sample_token) {
-                                    let points = db
-                                        .build_keyframe(
-                                            &r.sample_token,
-                                            KeyframeOptions { load_points: true },
-                                        )
-                                        .map_err(|e| e.to_string())
-                                        .and_then(|k| {
-                                            let path = k.lidar.path.display().to_string();
-                                            match k.lidar.points {
-                                                Some(p) if !p.is_empty() => Ok(p),
-                                                _ => Err(format!("{path}: holds no point")),
-                                            }
-                                        });
-                                    sweep = Some((r.sample_token.clone(), points));
-                                }
-                                match sweep.as_ref().map(|(_, p)| p) {
-                                    Some(Ok(points)) => self
-                                        .grounding_lidar_answer(
-                                            r,
-                                            camera.as_ref(),
-                                            Some(points),
-                                            templates,
-                                        )
-                                        .map(|(answer, read)| {
-                                            lidar_fallbacks += usize::from(!read);
-                                            answer
-                                        }),
-                                    Some(Err(e)) => {
-                                        sweep_errors += 1;
-                                        Err(NoAnswer::Sweep(e.clone()))
-                                    }
-                                    None => Err(NoAnswer::Sweep("not read".to_string())),
-                                }
+                    } else if readout == Readout::Lidar {
+                        // One keyframe a sample, its sweep with it.
+                        let frame = match &mut sweep {
+                            Some((s, f)) if *s == r.sample_token => &*f,
+                            slot => {
+                                let f = lidar_frame(db, &r.sample_token);
+                                &slot.insert((r.sample_token.clone(), f)).1
                             }
-                            Ok(camera) => self.grounding_answer(r, camera.as_ref(), templates),
+                        };
+                        match frame {
+                            Ok((views, points)) => {
+                                let camera = views.iter().find(|v| v.channel == r.camera);
+                                self.grounding_lidar_answer(r, camera, points, templates)
+                                    .map(|(answer, read)| {
+                                        lidar_fallbacks += usize::from(!read);
+                                        answer
+                                    })
+                            }
+                            Err(e) => {
+                                sweep_errors += usize::from(matches!(e, NoAnswer::Sweep(_)));
+                                Err(e.clone())
+                            }
                         }
+                    } else {
+                        geometry(&r.sample_token, Some(r.camera))
+                            .and_then(|c| self.grounding_answer(r, c.as_ref(), templates))
                     };
                     results.push((r.id.clone(), line, a));
                 }
@@ -877,24 +886,7 @@ mod tests {
 
     #[test]
     fn the_ray_point_at_a_bev_distance() {
-        // A front camera 1.5 m up at x = 1, looking along +x (camera z), x
-        // right (ego -y), y down (ego -z); K with f = 1000 and centre (800, 450).
-        let k = Matrix3::new(1000.0, 0.0, 800.0, 0.0, 1000.0, 450.0, 0.0, 0.0, 1.0);
-        let ego_from_camera_rot = Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0);
-        let rot = UnitQuaternion::from_matrix(&ego_from_camera_rot);
-        let ego_from_camera = Isometry3::from_parts(Translation3::new(1.0, 0.0, 1.5), rot);
-        let camera = CameraView {
-            channel: CameraChannel::Front,
-            pinhole: crate::geometry::Pinhole {
-                intrinsic: k,
-                width_px: 1600,
-                height_px: 900,
-            },
-            image_path: Default::default(),
-            image_file: String::new(),
-            timestamp_us: 0,
-            camera_from_ego: ego_from_camera.inverse(),
-        };
+        let camera = front_camera();
         // The principal point: straight ahead, at 20 m from the ego origin.
         let p = ray_point(&camera, [800.0, 450.0], 20.0).unwrap();
         assert!(

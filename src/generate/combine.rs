@@ -160,21 +160,31 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
     let mut qa = crate::output::AtomicFile::create(&qa_path)?;
     let mut hash = ContentHash::default();
     for part in &read {
+        // Copied in pieces, hashed again on the way (a part changed since it
+        // was checked is refused).
+        use std::io::Read;
         let path = part.dir.join("qa.jsonl");
-        let bytes = std::fs::read(&path).map_err(|source| CombineError::Read {
+        let read_err = |source| CombineError::Read {
             path: path.clone(),
             source,
-        })?;
-        let mut own = ContentHash::default();
-        own.update(&bytes);
+        };
+        let mut file = std::fs::File::open(&path).map_err(read_err)?;
+        let (mut own, mut buf) = (ContentHash::default(), vec![0u8; 1 << 20]);
+        loop {
+            let n = file.read(&mut buf).map_err(read_err)?;
+            if n == 0 {
+                break;
+            }
+            own.update(&buf[..n]);
+            hash.update(&buf[..n]);
+            qa.write(&buf[..n])?;
+        }
         if own.hex() != part.run.qa_hash {
             return Err(part_problem(
                 part,
                 "qa.jsonl changed while it was combined".to_string(),
             ));
         }
-        hash.update(&bytes);
-        qa.write(&bytes)?;
     }
     qa.commit()?;
     let records: usize = read.iter().map(|p| p.run.records).sum();
@@ -313,10 +323,10 @@ fn write_layout(
     };
     let paths = PathMap::new(out, out, &dataroot, image_root.as_ref()).map_err(io(out))?;
     let mut file = TrainerFile::create(&staging.join(name), lines)?;
-    let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
+    let mut sizes = super::trainer::ImageSizes::default();
     for record in super::stats::qa_records(qa).map_err(ExportError::from)? {
         let (_, r) = record.map_err(ExportError::from)?;
-        let mut sizes = Vec::with_capacity(r.images.len());
+        let mut record_sizes = Vec::with_capacity(r.images.len());
         if format == Format::Internvl {
             for img in &r.images {
                 let file = if img.rendered {
@@ -324,24 +334,10 @@ fn write_layout(
                 } else {
                     dataroot.join(&img.path)
                 };
-                let size = match sizes_of.get(&file) {
-                    Some(s) => *s,
-                    None => {
-                        let s = super::trainer::image_size(&file).map_err(|message| {
-                            ExportError::Image {
-                                path: file.clone(),
-                                id: r.id.clone(),
-                                message,
-                            }
-                        })?;
-                        sizes_of.insert(file, s);
-                        s
-                    }
-                };
-                sizes.push(size);
+                record_sizes.push(sizes.of(file, &r.id)?);
             }
         }
-        let Some(v) = super::trainer::item(format, &r, &paths, &sizes) else {
+        let Some(v) = super::trainer::item(format, &r, &paths, &record_sizes) else {
             continue;
         };
         if !allow_unresolved {
@@ -472,97 +468,100 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
     let summary: super::Summary = serde_json::from_value(json("summary.json")?)
         .map_err(|e| problem(format!("summary.json: not a generate summary ({e})")))?;
 
-    // qa.jsonl: the size, hash and record count the run record gives.
-    let qa_meta = own_file(dir, "qa.jsonl").map_err(&problem)?;
+    // qa.jsonl, read once: its size and hash against the run record's, then
+    // every line the record `generate` writes for it, byte for byte (a final
+    // newline, no blank line, the canonical JSON). The hash is judged first,
+    // so the first bad line is reported only for a file the run record
+    // describes.
+    own_file(dir, "qa.jsonl").map_err(&problem)?;
     let qa_path = dir.join("qa.jsonl");
-    let hash = ContentHash::of_file(&qa_path).map_err(|source| CombineError::Read {
-        path: qa_path.clone(),
-        source,
-    })?;
-    if qa_meta.len() != run.qa_bytes || hash.hex() != run.qa_hash {
-        return Err(problem(format!(
-            "qa.jsonl is {} bytes with hash {}, but {RUN_FILE} says {} bytes with hash {}: the \
-             file was cut short or changed after generate wrote it",
-            qa_meta.len(),
-            hash.hex(),
-            run.qa_bytes,
-            run.qa_hash
-        )));
-    }
-    // Every line the record `generate` writes, byte for byte: a final
-    // newline, no blank line, the canonical JSON.
     let (mut first_scene, mut last_scene) = (None, None);
     let mut rendered = BTreeSet::new();
     let mut ids = Vec::new();
     let mut made: std::collections::BTreeMap<crate::tasks::TaskId, usize> = Default::default();
     let mut members: Vec<(String, Option<Vec<u8>>)> = Vec::new();
     let dataroot = PathBuf::from(&run.dataroot);
+    let mut take = |n: usize, line: &[u8]| -> Result<(), CombineError> {
+        let bad = |what: String| problem(format!("qa.jsonl:{n}: {what}"));
+        let Some(text) = line.strip_suffix(b"\n") else {
+            return Err(bad(
+                "the last line has no newline (the file was cut short)".into()
+            ));
+        };
+        let r: super::QaRecord =
+            serde_json::from_slice(text).map_err(|e| bad(format!("not a QA record ({e})")))?;
+        let canonical = serde_json::to_vec(&r).map_err(|e| bad(e.to_string()))?;
+        if canonical != text {
+            return Err(bad(
+                "not the line generate writes for its record (edited, re-encoded, or a \
+                 blank line or a CR LF ending)"
+                    .into(),
+            ));
+        }
+        for img in &r.images {
+            img.file(dir, &dataroot)
+                .map_err(|p| bad(format!("record {}: image {:?} {p}", r.id, img.path)))?;
+            if img.rendered {
+                rendered.insert(img.path.clone());
+            } else if !img.prompts.is_empty() && format.is_shards() {
+                return Err(bad(format!(
+                    "record {}: {} has prompts to draw on an image that was not rendered",
+                    r.id,
+                    img.camera.name()
+                )));
+            }
+        }
+        if format.is_shards() {
+            let (json, images) = super::shards::member_names(&r);
+            let mut bytes = serde_json::to_vec(&super::shards::member_record(&r))
+                .map_err(|e| bad(e.to_string()))?;
+            bytes.push(b'\n');
+            members.push((json, Some(bytes)));
+            members.extend(images.into_iter().map(|n| (n, None)));
+        }
+        *made.entry(r.task).or_default() += 1;
+        if first_scene.is_none() {
+            first_scene = Some(r.scene.clone());
+        }
+        last_scene = Some(r.scene);
+        ids.push(r.id);
+        Ok(())
+    };
+    let mut hash = ContentHash::default();
+    let mut first_bad = None;
     {
         use std::io::BufRead;
-        let file = std::fs::File::open(&qa_path).map_err(|source| CombineError::Read {
+        let read_err = |source| CombineError::Read {
             path: qa_path.clone(),
             source,
-        })?;
+        };
+        let file = std::fs::File::open(&qa_path).map_err(read_err)?;
         let mut reader = std::io::BufReader::new(file);
-        let mut line = Vec::new();
-        let mut n = 0;
+        let (mut line, mut n) = (Vec::new(), 0);
         loop {
             line.clear();
-            let read =
-                reader
-                    .read_until(b'\n', &mut line)
-                    .map_err(|source| CombineError::Read {
-                        path: qa_path.clone(),
-                        source,
-                    })?;
-            if read == 0 {
+            if reader.read_until(b'\n', &mut line).map_err(read_err)? == 0 {
                 break;
             }
             n += 1;
-            let bad = |what: String| problem(format!("qa.jsonl:{n}: {what}"));
-            let Some(text) = line.strip_suffix(b"\n") else {
-                return Err(bad(
-                    "the last line has no newline (the file was cut short)".into()
-                ));
-            };
-            let r: super::QaRecord =
-                serde_json::from_slice(text).map_err(|e| bad(format!("not a QA record ({e})")))?;
-            let canonical = serde_json::to_vec(&r).map_err(|e| bad(e.to_string()))?;
-            if canonical != text {
-                return Err(bad(
-                    "not the line generate writes for its record (edited, re-encoded, or a \
-                     blank line or a CR LF ending)"
-                        .into(),
-                ));
+            hash.update(&line);
+            if first_bad.is_none() {
+                first_bad = take(n, &line).err();
             }
-            for img in &r.images {
-                img.file(dir, &dataroot)
-                    .map_err(|p| bad(format!("record {}: image {:?} {p}", r.id, img.path)))?;
-                if img.rendered {
-                    rendered.insert(img.path.clone());
-                } else if !img.prompts.is_empty() && format.is_shards() {
-                    return Err(bad(format!(
-                        "record {}: {} has prompts to draw on an image that was not rendered",
-                        r.id,
-                        img.camera.name()
-                    )));
-                }
-            }
-            if format.is_shards() {
-                let (json, images) = super::shards::member_names(&r);
-                let mut bytes = serde_json::to_vec(&super::shards::member_record(&r))
-                    .map_err(|e| bad(e.to_string()))?;
-                bytes.push(b'\n');
-                members.push((json, Some(bytes)));
-                members.extend(images.into_iter().map(|n| (n, None)));
-            }
-            *made.entry(r.task).or_default() += 1;
-            if first_scene.is_none() {
-                first_scene = Some(r.scene.clone());
-            }
-            last_scene = Some(r.scene);
-            ids.push(r.id);
         }
+    }
+    if hash.len() != run.qa_bytes || hash.hex() != run.qa_hash {
+        return Err(problem(format!(
+            "qa.jsonl is {} bytes with hash {}, but {RUN_FILE} says {} bytes with hash {}: the \
+             file was cut short or changed after generate wrote it",
+            hash.len(),
+            hash.hex(),
+            run.qa_bytes,
+            run.qa_hash
+        )));
+    }
+    if let Some(e) = first_bad {
+        return Err(e);
     }
     let records = ids.len();
     if records != run.records || records != summary.records {
@@ -715,16 +714,11 @@ fn own_folder(dir: &Path, name: &str) -> Result<(), String> {
 /// A rendered image is a whole JPEG: not empty, its start-of-image and
 /// end-of-image markers at its two ends (read there, not decoded).
 fn whole_jpeg(path: &Path, len: u64) -> Result<(), String> {
-    use std::io::{Read, Seek, SeekFrom};
     if len < 4 {
         return Err(format!("{len} bytes: not a JPEG"));
     }
-    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    let (mut head, mut tail) = ([0u8; 2], [0u8; 2]);
-    f.read_exact(&mut head).map_err(|e| e.to_string())?;
-    f.seek(SeekFrom::End(-2)).map_err(|e| e.to_string())?;
-    f.read_exact(&mut tail).map_err(|e| e.to_string())?;
-    if head != [0xFF, 0xD8] || tail != [0xFF, 0xD9] {
+    let ends = file_ends::<2>(path)?;
+    if ends != Some(([0xFF, 0xD8], [0xFF, 0xD9])) {
         return Err(
             "not a whole JPEG (no start- and end-of-image markers at its ends)".to_string(),
         );
@@ -805,17 +799,14 @@ fn check_index(
                     match expected.next() {
                         Some((want, json)) if want == name => {
                             // A sample's record, compared byte for byte (it
-                            // is small); the images are checked by size.
-                            if let Some(json) = json {
-                                let got = read_at(&path, member.offset, member.size)
-                                    .map_err(|e| format!("{}: {e}", entry.file))?;
-                                if got != *json {
-                                    return Err(format!(
-                                        "{}: member {name} is not the record qa.jsonl holds \
-                                         for it (a shard of another run or an edited one)",
-                                        entry.file
-                                    ));
-                                }
+                            // is small; the images are not read: both sides
+                            // are `None` for them).
+                            if member.json != *json {
+                                return Err(format!(
+                                    "{}: member {name} is not the record qa.jsonl holds for it \
+                                     (a shard of another run or an edited one)",
+                                    entry.file
+                                ));
                             }
                         }
                         Some((want, _)) => {
@@ -855,28 +846,30 @@ fn check_index(
     Ok(())
 }
 
-/// `size` bytes of `path` from `offset`.
-fn read_at(path: &Path, offset: u64, size: u64) -> Result<Vec<u8>, String> {
+/// A file's first and last `N` bytes.
+type Ends<const N: usize> = ([u8; N], [u8; N]);
+
+/// The first and the last `N` bytes of a file (`None` when it is shorter
+/// than `N`).
+fn file_ends<const N: usize>(path: &Path) -> Result<Option<Ends<N>>, String> {
     use std::io::{Read, Seek, SeekFrom};
     let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    f.seek(SeekFrom::Start(offset)).map_err(|e| e.to_string())?;
-    let mut data = vec![0u8; size as usize];
-    f.read_exact(&mut data).map_err(|e| e.to_string())?;
-    Ok(data)
+    if f.metadata().map_err(|e| e.to_string())?.len() < N as u64 {
+        return Ok(None);
+    }
+    let (mut head, mut tail) = ([0u8; N], [0u8; N]);
+    f.read_exact(&mut head).map_err(|e| e.to_string())?;
+    f.seek(SeekFrom::End(-(N as i64)))
+        .map_err(|e| e.to_string())?;
+    f.read_exact(&mut tail).map_err(|e| e.to_string())?;
+    Ok(Some((head, tail)))
 }
 
 /// A Parquet file begins and ends with `PAR1`.
 fn parquet_magic(path: &Path) -> Result<(), String> {
-    use std::io::{Read, Seek, SeekFrom};
-    let mut f = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    let (mut head, mut tail) = ([0u8; 4], [0u8; 4]);
-    let ok = f.read_exact(&mut head).is_ok()
-        && f.seek(SeekFrom::End(-4)).is_ok()
-        && f.read_exact(&mut tail).is_ok();
-    if ok && &head == b"PAR1" && &tail == b"PAR1" {
-        Ok(())
-    } else {
-        Err("not a whole Parquet file (no PAR1 at its start and end: truncated?)".to_string())
+    match file_ends::<4>(path)? {
+        Some((head, tail)) if &head == b"PAR1" && &tail == b"PAR1" => Ok(()),
+        _ => Err("not a whole Parquet file (no PAR1 at its start and end: truncated?)".to_string()),
     }
 }
 

@@ -130,7 +130,7 @@ pub struct ContentHash {
 impl Default for ContentHash {
     fn default() -> Self {
         ContentHash {
-            h: 0xcbf2_9ce4_8422_2325,
+            h: crate::seed::FNV_BASIS,
             bytes: 0,
         }
     }
@@ -139,12 +139,7 @@ impl Default for ContentHash {
 impl ContentHash {
     /// Feed more bytes.
     pub fn update(&mut self, bytes: &[u8]) {
-        let mut h = self.h;
-        for &b in bytes {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        self.h = h;
+        self.h = crate::seed::fnv1a(self.h, bytes);
         self.bytes += bytes.len() as u64;
     }
 
@@ -160,10 +155,7 @@ impl ContentHash {
 
     /// The hash as 16 hex digits.
     pub fn hex(&self) -> String {
-        let mut h = self.h;
-        h = (h ^ (h >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        h = (h ^ (h >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        format!("{:016x}", h ^ (h >> 31))
+        format!("{:016x}", crate::seed::finalise(self.h))
     }
 
     /// The hash of a whole file, read in pieces.

@@ -486,23 +486,19 @@ pub fn export_shards(
         writer.write(ShardSample { record, images })?;
     }
     qa_copy.commit()?;
-    // The run's files describe its qa.jsonl only while it is the file the
-    // run wrote: otherwise neither is carried over, and the summary says so.
+    // The run's files describe the records only while they are the ones the
+    // run wrote: the copy (generate's canonical lines) is then its qa.jsonl
+    // byte for byte. Otherwise neither is carried over, and a note says so.
     let mut notes = Vec::new();
     if let Some((_, record)) = &run {
-        let (bytes, hash) = super::run::ContentHash::of_file(qa)
-            .map(|h| (h.len(), h.hex()))
-            .map_err(|source| ExportError::Io {
-                path: qa.to_path_buf(),
-                source,
-            })?;
-        if bytes != record.qa_bytes || hash != record.qa_hash {
+        if qa_hash.len() != record.qa_bytes || qa_hash.hex() != record.qa_hash {
             notes.push(format!(
-                "{} is not the qa.jsonl its run wrote ({} bytes with hash {hash}; {} says {} \
-                 bytes with hash {}): its summary.json and run record are not carried over, so \
-                 the folder cannot be combined",
+                "{} is not the qa.jsonl its run wrote (its records are {} bytes with hash {}; \
+                 {} says {} bytes with hash {}): its summary.json and run record are not \
+                 carried over, so the folder cannot be combined",
                 qa.display(),
-                bytes,
+                qa_hash.len(),
+                qa_hash.hex(),
                 super::run::RUN_FILE,
                 record.qa_bytes,
                 record.qa_hash
@@ -590,20 +586,19 @@ fn read_run_files(
     Ok(Some((read(&summary)?, record)))
 }
 
-/// A member of a tar file: its name and where its data is.
+/// A member of a tar file: its name, and a sample's record.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TarMember {
     /// Its name, as a tar reader sees it (a pax `path` record applied).
     pub name: String,
-    /// The byte where its data starts.
-    pub offset: u64,
-    /// Its size in bytes.
-    pub size: u64,
+    /// The bytes of a `.json` member (a sample's record, small); `None` for
+    /// the others (the images are not read).
+    pub json: Option<Vec<u8>>,
 }
 
 /// The members of a WebDataset tar that saqa wrote, in order, found by
-/// walking its headers (the data is skipped, not read; a pax `path` record
-/// is applied): every header's checksum must hold, its name be the name
+/// walking its headers (a pax `path` record applied; the data skipped but
+/// for the `.json` members'): every header's checksum must hold, its name be the name
 /// field as written (no ustar prefix, nothing trimmed), every member fit in
 /// the file, and the file end with the two zero blocks and nothing after.
 pub fn read_tar_members(path: &Path) -> Result<Vec<TarMember>, String> {
@@ -671,11 +666,17 @@ pub fn read_tar_members(path: &Path) -> Result<Vec<TarMember>, String> {
                     .split_once(" path=")
                     .map(|(_, v)| v.strip_suffix('\n').unwrap_or(v).to_string());
             }
-            b'0' => members.push(TarMember {
-                name: long_name.take().unwrap_or_else(|| raw(0, 100)),
-                offset: data_at,
-                size,
-            }),
+            b'0' => {
+                let name = long_name.take().unwrap_or_else(|| raw(0, 100));
+                let json = if name.ends_with(".json") {
+                    let mut data = vec![0u8; size as usize];
+                    f.read_exact(&mut data).map_err(|e| e.to_string())?;
+                    Some(data)
+                } else {
+                    None
+                };
+                members.push(TarMember { name, json });
+            }
             t => {
                 return Err(format!(
                     "member type {:?} at byte {at}: not a tar saqa wrote",

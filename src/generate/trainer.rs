@@ -527,7 +527,7 @@ pub fn export(
         crate::output::OutputFolder::begin(out, crate::output::FolderKind::Generated, force)?;
     let staging = folder.path().to_path_buf();
     let mut file = TrainerFile::create(&staging.join(name), lines)?;
-    let mut sizes_of: std::collections::HashMap<PathBuf, (u32, u32)> = Default::default();
+    let mut image_sizes = ImageSizes::default();
     let mut n = 0;
     let mut unresolved = Unresolved::default();
     for record in records {
@@ -537,20 +537,7 @@ pub fn export(
         for img in &r.images {
             export_image_file(qa, line, img, &inputs, dataroot)?;
             if format == super::Format::Internvl {
-                let file = paths.source(img.rendered, &img.path);
-                let size = match sizes_of.get(&file) {
-                    Some(s) => *s,
-                    None => {
-                        let s = image_size(&file).map_err(|message| ExportError::Image {
-                            path: file.clone(),
-                            id: r.id.clone(),
-                            message,
-                        })?;
-                        sizes_of.insert(file, s);
-                        s
-                    }
-                };
-                sizes.push(size);
+                sizes.push(image_sizes.of(paths.source(img.rendered, &img.path), &r.id)?);
             }
         }
         let Some(v) = item(format, &r, &paths, &sizes) else {
@@ -633,8 +620,29 @@ impl Unresolved {
     }
 }
 
+/// Image sizes (InternVL's `width_list`, `height_list`) read from the files'
+/// headers, each file once.
+#[derive(Default)]
+pub(crate) struct ImageSizes(std::collections::HashMap<PathBuf, (u32, u32)>);
+
+impl ImageSizes {
+    /// (width, height) of `file`, an image of the record `id`.
+    pub(crate) fn of(&mut self, file: PathBuf, id: &str) -> Result<(u32, u32), ExportError> {
+        if let Some(s) = self.0.get(&file) {
+            return Ok(*s);
+        }
+        let s = image_size(&file).map_err(|message| ExportError::Image {
+            path: file.clone(),
+            id: id.to_string(),
+            message,
+        })?;
+        self.0.insert(file, s);
+        Ok(s)
+    }
+}
+
 /// (width, height) from an image file's header.
-pub(crate) fn image_size(path: &Path) -> Result<(u32, u32), String> {
+fn image_size(path: &Path) -> Result<(u32, u32), String> {
     crate::files::regular_file(path).map_err(|p| p.to_string())?;
     image::ImageReader::open(path)
         .and_then(|r| r.with_guessed_format())

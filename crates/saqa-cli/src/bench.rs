@@ -101,12 +101,7 @@ pub struct PlanningArgs {
 /// The dataset and the split's samples, opened as every subcommand and the
 /// Python package open them ([`saqa::source::Source::open`]).
 fn samples(c: &Common) -> anyhow::Result<(saqa::source::Source, Vec<String>)> {
-    let ds = c.dataset.resolve()?;
-    let mut options = c.dataset.open_options();
-    options.version = Some(ds.version.clone());
-    options.openlane = c.openlane.clone();
-    options.splits = c.splits.clone();
-    let source = saqa::source::Source::open(&options)?;
+    let source = c.dataset.open(c.openlane.clone(), c.splits.clone())?;
     let split = source.split_samples(&c.split)?;
     if split.scenes_not_in_tables > 0 {
         eprintln!(
@@ -190,12 +185,7 @@ fn baseline(a: BaselineArgs) -> anyhow::Result<()> {
             a.out.display()
         );
     }
-    let ds = a.dataset.resolve()?;
-    let mut options = a.dataset.open_options();
-    options.version = Some(ds.version.clone());
-    options.openlane = a.openlane.clone();
-    options.splits = a.splits.clone();
-    let source = saqa::source::Source::open(&options)?;
+    let source = a.dataset.open(a.openlane.clone(), a.splits.clone())?;
     let split = source.split_samples(&a.split)?;
     let templates = Templates::bundled()?;
     let stats = Baseline::of_split(

@@ -41,6 +41,22 @@ impl DatasetArgs {
         Ok(Dataset { dataroot, version })
     }
 
+    /// The dataset opened as every subcommand and the Python package open it
+    /// ([`saqa::source::Source::open`]), with these lanes and splits; the
+    /// dataroot and version checked first, with the CLI's advice.
+    pub fn open(
+        &self,
+        openlane: Option<PathBuf>,
+        splits: Option<PathBuf>,
+    ) -> anyhow::Result<saqa::source::Source> {
+        let ds = self.resolve()?;
+        let mut options = self.open_options();
+        options.version = Some(ds.version);
+        options.openlane = openlane;
+        options.splits = splits;
+        Ok(saqa::source::Source::open(&options)?)
+    }
+
     /// The options that open this dataset through [`saqa::source::Source`].
     pub fn open_options(&self) -> saqa::source::OpenOptions {
         saqa::source::OpenOptions {

@@ -99,7 +99,6 @@ pub struct Args {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let ds = args.dataset.resolve()?;
     let templates = match &args.templates {
         Some(dir) => Templates::load_dir(dir)?,
         None => Templates::bundled()?,
@@ -135,11 +134,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     config.shard_bytes = saqa::generate::shards::shard_size_for(args.format, args.shard_size)
         .map_err(anyhow::Error::msg)?;
     config.check().map_err(anyhow::Error::msg)?;
-    let mut options = args.dataset.open_options();
-    options.version = Some(ds.version.clone());
-    options.openlane = args.openlane.clone();
-    options.splits = args.splits.clone();
-    let source = saqa::source::Source::open(&options)?;
+    let source = args
+        .dataset
+        .open(args.openlane.clone(), args.splits.clone())?;
     config.split_scenes = source.split_scenes(&args.split)?;
 
     let bar = indicatif::ProgressBar::new(0);

@@ -790,14 +790,17 @@ fn saqa_in(dir: &Path, args: &[&str]) -> (i32, String, String) {
     )
 }
 
+/// [`saqa_in`] of a command that must succeed.
+fn saqa_ok(dir: &Path, args: &[&str]) {
+    let (code, out, err) = saqa_in(dir, args);
+    assert_eq!(code, 0, "saqa {args:?}: {out}{err}");
+}
+
 #[test]
 fn a_baseline_that_does_not_answer_every_evaluated_record_is_refused_not_printed_as_zeros() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
-    let ok = |args: &[&str]| {
-        let (code, out, err) = saqa_in(d, args);
-        assert_eq!(code, 0, "saqa {args:?}: {out}{err}");
-    };
+    let ok = |args: &[&str]| saqa_ok(d, args);
     ok(&["bench", "grounding", "--split", "val", "--out", "val.jsonl"]);
     ok(&[
         "bench",
@@ -1008,10 +1011,7 @@ fn the_lidar_readout_is_refused_for_qa_records_and_for_sweeps_it_cannot_read() {
     let tmp = tempfile::tempdir().unwrap();
     let d = tmp.path();
     let root = copy_fixtures(d);
-    let ok = |args: &[&str]| {
-        let (code, out, err) = saqa_in(d, args);
-        assert_eq!(code, 0, "saqa {args:?}: {out}{err}");
-    };
+    let ok = |args: &[&str]| saqa_ok(d, args);
     ok(&[
         "generate",
         "--split",
