@@ -59,6 +59,13 @@ def _flag(name: str, value: Any) -> bool:
     raise SaqaError(f"{name} {value!r}: expected True or False, not {type(value).__name__}")
 
 
+def _name(name: str, value: Any) -> str | None:
+    """None (the library's default) or a setting's name, such as "distance"."""
+    if value is None or isinstance(value, str):
+        return value
+    raise SaqaError(f"{name} {value!r}: expected a setting's name (a str) or None, not {type(value).__name__}")
+
+
 def _byte_count(name: str, value: Any) -> int | str | None:
     """None, a whole number of bytes, or a size string such as "1G" (parsed by the library)."""
     if value is None or isinstance(value, str):
@@ -130,14 +137,14 @@ class NuScenes:
     """
 
     def __init__(self, dataroot=None, version=None, openlane=None, splits=None):
-        self._args = (_path(dataroot), version, _path(openlane), _path(splits))
-        self._native = _saqa.NuScenes(*self._args)
+        self._kwargs: dict[str, Any] = dict(dataroot=_path(dataroot), version=version, openlane=_path(openlane), splits=_path(splits))
+        self._native = _saqa.NuScenes(**self._kwargs)
 
     def __getstate__(self):
-        return {"args": self._args}
+        return {"kwargs": self._kwargs}
 
     def __setstate__(self, state):
-        self.__init__(*state["args"])
+        self.__init__(**state["kwargs"])
 
     def __repr__(self):
         return f"saqa.NuScenes(dataroot={str(self.dataroot)!r}, version={self.version!r})"
@@ -195,7 +202,10 @@ class SaqaDataset:
     `per_task={"SP-02": 3}` draws those tasks that many times a sample instead
     of `per_sample` (as `--per-sample SP-02=3`), the epoch's mix.
     `sp01_drivable="lane-segments"` takes SP-01's drivable area from the
-    lane segments' lane lines (as `--sp01-drivable`).
+    lane segments' lane lines (as `--sp01-drivable`). `balance_targets`
+    ("candidates", "distance" or "class", as `--balance-targets`) is what the
+    object tasks draw their target uniformly over. None, for either: the
+    library's default, as the CLI's.
     """
 
     def __init__(
@@ -212,11 +222,11 @@ class SaqaDataset:
         blind: bool = False,
         sp01_yes: float | None = None,
         per_task: dict[str, int] | None = None,
-        balance_targets: str = "candidates",
-        sp01_drivable: str = "centerlines",
+        balance_targets: str | None = None,
+        sp01_drivable: str | None = None,
     ):
         self._db = _db(db)
-        self._kwargs = dict(
+        self._kwargs: dict[str, Any] = dict(
             split=split,
             seed=_whole("seed", seed),
             tasks=_tasks(tasks),
@@ -228,8 +238,8 @@ class SaqaDataset:
             blind=_flag("blind", blind),
             sp01_yes=_fraction("sp01_yes", sp01_yes),
             per_task=_per_task(per_task),
-            balance_targets=str(balance_targets),
-            sp01_drivable=str(sp01_drivable),
+            balance_targets=_name("balance_targets", balance_targets),
+            sp01_drivable=_name("sp01_drivable", sp01_drivable),
         )
         self._native = _saqa.Dataset(db._native, **self._kwargs)
         self.epoch = 0
@@ -315,8 +325,8 @@ def generate(
     blind: bool = False,
     sp01_yes: float | None = None,
     per_task: dict[str, int] | None = None,
-    balance_targets: str = "candidates",
-    sp01_drivable: str = "centerlines",
+    balance_targets: str | None = None,
+    sp01_drivable: str | None = None,
     shard_size: int | str | None = None,
 ) -> dict:
     """`saqa generate`: writes the same files as the CLI; returns summary.json's dict.
@@ -347,8 +357,8 @@ def generate(
         blind=_flag("blind", blind),
         sp01_yes=_fraction("sp01_yes", sp01_yes),
         per_task=_per_task(per_task),
-        balance_targets=str(balance_targets),
-        sp01_drivable=str(sp01_drivable),
+        balance_targets=_name("balance_targets", balance_targets),
+        sp01_drivable=_name("sp01_drivable", sp01_drivable),
         shard_size=_byte_count("shard_size", shard_size),
     )
 

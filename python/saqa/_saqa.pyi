@@ -1,11 +1,132 @@
-"""The native half of saqa (python/src/lib.rs), private. The public API is
-declared once, typed, in saqa/*.py, which wrap these names."""
+"""The native half of saqa (python/src/lib.rs), private: the public API in
+saqa/*.py wraps these names. Every option is keyword-only, and an option
+given as None takes the library's default (the Rust configs, as the CLI's).
+stubtest checks this file against the built module (python/tests/test_stubs.py)."""
 
-from typing import Any
+import os
+from typing import Any, Callable, Sequence, final
 
 __version__: str
 
-class SaqaError(ValueError):
-    def __init__(self, message: str) -> None: ...
+_Path = str | os.PathLike[str]
+# A JSONL path, or records in memory: each a JSON text, or (why,) where
+# Python could not serialise it.
+_Input = _Path | Sequence[str | tuple[str]]
 
-def __getattr__(name: str) -> Any: ...
+class SaqaError(ValueError): ...
+
+@final
+class NuScenes:
+    def __new__(
+        cls,
+        *,
+        dataroot: _Path | None = None,
+        version: str | None = None,
+        openlane: _Path | None = None,
+        splits: _Path | None = None,
+    ) -> NuScenes: ...
+    @property
+    def dataroot(self) -> os.PathLike[str]: ...
+    @property
+    def version(self) -> str: ...
+    @property
+    def has_lanes(self) -> bool: ...
+    def scenes(self, split: str) -> list[str]: ...
+    def splits(self) -> list[str]: ...
+    def sample_tokens(self) -> list[str]: ...
+    def split_samples(self, split: str) -> list[str]: ...
+    def inspect(self, sample_token: str) -> dict[str, Any]: ...
+    def report(self) -> dict[str, Any]: ...
+
+@final
+class Dataset:
+    def __new__(
+        cls,
+        db: NuScenes,
+        *,
+        split: str = "train",
+        seed: int = 0,
+        tasks: Sequence[str] | None = None,
+        per_sample: int = 1,
+        image_size: tuple[int, int] | None = None,
+        rank: int = 0,
+        world_size: int = 1,
+        load_points: bool = True,
+        blind: bool = False,
+        sp01_yes: float | None = None,
+        per_task: dict[str, int] | None = None,
+        balance_targets: str | None = None,
+        sp01_drivable: str | None = None,
+    ) -> Dataset: ...
+    def __len__(self) -> int: ...
+    def total_slots(self) -> int: ...
+    def capped_draws(self) -> int: ...
+    def num_samples(self) -> int: ...
+    def get(self, epoch: int, index: int) -> dict[str, Any]: ...
+    def get_many(
+        self, epoch: int, indices: Sequence[int], alloc: Callable[[tuple[int, ...]], Any] | None = None
+    ) -> list[dict[str, Any]]: ...
+    def skip_reason(self, epoch: int, index: int) -> str | None: ...
+
+def eval_grounding(predictions: _Input, *, bench: _Input | None = None) -> dict[str, Any]: ...
+def eval_planning(predictions: _Input, gt: _Input, *, protocol: str = "omnidrive") -> dict[str, Any]: ...
+def eval_language(predictions: _Input, *, pretokenized: bool = False) -> dict[str, Any]: ...
+def eval_qa(predictions: _Input, *, qa: _Input | None = None) -> dict[str, Any]: ...
+def bench_grounding(db: NuScenes, *, split: str = "val", seed: int = 0) -> list[dict[str, Any]]: ...
+def bench_baseline(
+    db: NuScenes,
+    *,
+    split: str,
+    qa: _Input | None = None,
+    grounding: _Input | None = None,
+    seed: int = 0,
+    lidar: bool = False,
+) -> dict[str, Any]: ...
+def bench_planning(
+    db: NuScenes,
+    *,
+    split: str = "val",
+    protocol: str = "omnidrive",
+    map: bool = False,
+    map_dir: _Path | None = None,
+) -> list[dict[str, Any]]: ...
+def generate(
+    out: _Path,
+    db: NuScenes,
+    *,
+    split: str = "train",
+    tasks: Sequence[str] | None = None,
+    seed: int = 0,
+    epoch: int = 0,
+    shard: tuple[int, int] = ...,
+    format: str = "jsonl",
+    images: bool = True,
+    per_sample: int = 1,
+    force: bool = False,
+    image_root: str | None = None,
+    allow_unresolved: bool = False,
+    blind: bool = False,
+    sp01_yes: float | None = None,
+    per_task: dict[str, int] | None = None,
+    balance_targets: str | None = None,
+    sp01_drivable: str | None = None,
+    shard_size: int | str | None = None,
+) -> dict[str, Any]: ...
+def export(
+    qa: _Path,
+    format: str,
+    out: _Path,
+    *,
+    dataroot: _Path | None = None,
+    image_root: str | None = None,
+    force: bool = False,
+    allow_unresolved: bool = False,
+    shard_size: int | str | None = None,
+    version: str | None = None,
+) -> dict[str, Any]: ...
+def combine(parts: Sequence[_Path], out: _Path, *, force: bool = False) -> dict[str, Any]: ...
+def sample_key(id: str) -> str: ...
+def sample_id(key: str) -> str | None: ...
+def gallery(
+    qa: _Path, out: _Path, db: NuScenes, *, per_task: int = 12, seed: int = 0, force: bool = False
+) -> dict[str, Any]: ...

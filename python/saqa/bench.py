@@ -10,7 +10,7 @@ from ._saqa import SaqaError
 
 def grounding(db, split: str = "val", seed: int = 0) -> list[dict]:
     """`saqa bench grounding`: one object per distance group per frame."""
-    return _saqa.bench_grounding(_db(db)._native, split, _whole("seed", seed))
+    return _saqa.bench_grounding(_db(db)._native, split=split, seed=_whole("seed", seed))
 
 
 def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, lidar: bool = False) -> dict:
@@ -30,7 +30,7 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, l
 
     return _saqa.bench_baseline(
         _db(db)._native,
-        split,
+        split=split,
         qa=None if qa is None else _input(qa, "qa"),
         grounding=None if grounding is None else _input(grounding, "grounding"),
         seed=_whole("seed", seed),
@@ -44,5 +44,9 @@ def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool | No
     if map is False and map_dir is not None:
         raise SaqaError("map_dir is given but map=False: the map would be read from map_dir; drop one of them")
     return _saqa.bench_planning(
-        _db(db)._native, split, protocol, (map is not None and _flag("map", map)) or map_dir is not None, None if map_dir is None else os.fspath(map_dir)
+        _db(db)._native,
+        split=split,
+        protocol=protocol,
+        map=(map is not None and _flag("map", map)) or map_dir is not None,
+        map_dir=None if map_dir is None else os.fspath(map_dir),
     )

@@ -40,19 +40,19 @@ def _input(x, name: str):
 
 def grounding(predictions, bench=None) -> dict:
     """`saqa eval grounding`: BEV mIoU per distance group, class accuracy."""
-    return _saqa.eval_grounding(_input(predictions, "predictions"), _input(bench, "bench"))
+    return _saqa.eval_grounding(_input(predictions, "predictions"), bench=_input(bench, "bench"))
 
 
 def planning(predictions, gt, protocol: str = "omnidrive") -> dict:
     """`saqa eval planning`: L2, collision and intersection rates at 1/2/3 s."""
-    return _saqa.eval_planning(_input(predictions, "predictions"), _input(gt, "gt"), protocol)
+    return _saqa.eval_planning(_input(predictions, "predictions"), _input(gt, "gt"), protocol=protocol)
 
 
 def language(predictions, pretokenized: bool = False) -> dict:
     """`saqa eval language`: BLEU-1..4, ROUGE-L, CIDEr (pycocoevalcap's numbers)."""
-    return _saqa.eval_language(_input(predictions, "predictions"), _flag("pretokenized", pretokenized))
+    return _saqa.eval_language(_input(predictions, "predictions"), pretokenized=_flag("pretokenized", pretokenized))
 
 
 def qa(predictions, qa=None) -> dict:
     """`saqa eval qa`: a score for every SA-QA task."""
-    return _saqa.eval_qa(_input(predictions, "predictions"), _input(qa, "qa"))
+    return _saqa.eval_qa(_input(predictions, "predictions"), qa=_input(qa, "qa"))

@@ -87,8 +87,8 @@ class SaqaDataset(torch.utils.data.Dataset):
         blind: bool = False,
         sp01_yes: float | None = None,
         per_task: dict[str, int] | None = None,
-        balance_targets: str = "candidates",
-        sp01_drivable: str = "centerlines",
+        balance_targets: str | None = None,
+        sp01_drivable: str | None = None,
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()

@@ -109,6 +109,18 @@ fn json_to_py<'py>(py: Python<'py>, v: &impl serde::Serialize) -> PyResult<Bound
     to_py(py, &value)
 }
 
+/// A setting given by name, or (`None`) the library's default: defaults live
+/// in the Rust configs alone.
+fn parsed_or_default<T>(name: Option<&str>) -> PyResult<T>
+where
+    T: std::str::FromStr<Err = String> + Default,
+{
+    name.map_or_else(
+        || Ok(T::default()),
+        |n| n.parse().map_err(SaqaError::new_err),
+    )
+}
+
 fn tasks_of(tasks: Option<Vec<String>>) -> PyResult<Vec<TaskId>> {
     match tasks {
         None => Ok(TaskId::ALL.to_vec()),
@@ -125,7 +137,7 @@ struct NuScenes {
 #[pymethods]
 impl NuScenes {
     #[new]
-    #[pyo3(signature = (dataroot=None, version=None, openlane=None, splits=None))]
+    #[pyo3(signature = (*, dataroot=None, version=None, openlane=None, splits=None))]
     fn new(
         py: Python<'_>,
         dataroot: Option<PathBuf>,
@@ -244,7 +256,7 @@ struct Dataset {
 #[pymethods]
 impl Dataset {
     #[new]
-    #[pyo3(signature = (db, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates", sp01_drivable="centerlines"))]
+    #[pyo3(signature = (db, *, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         db: &NuScenes,
@@ -259,8 +271,8 @@ impl Dataset {
         blind: bool,
         sp01_yes: Option<f64>,
         per_task: Option<BTreeMap<String, usize>>,
-        balance_targets: &str,
-        sp01_drivable: &str,
+        balance_targets: Option<&str>,
+        sp01_drivable: Option<&str>,
     ) -> PyResult<Self> {
         let scenes = db.source.split_scenes(split).map_err(py_err)?;
         let config = LoaderConfig {
@@ -275,8 +287,8 @@ impl Dataset {
             blind,
             task_config: saqa::tasks::TaskConfig {
                 sp01_yes,
-                balance: balance_targets.parse().map_err(SaqaError::new_err)?,
-                sp01_drivable: sp01_drivable.parse().map_err(SaqaError::new_err)?,
+                balance: parsed_or_default(balance_targets)?,
+                sp01_drivable: parsed_or_default(sp01_drivable)?,
                 ..Default::default()
             },
             ..LoaderConfig::default()
@@ -643,7 +655,7 @@ fn report<'py>(
 
 /// `saqa eval grounding`.
 #[pyfunction]
-#[pyo3(signature = (predictions, bench=None))]
+#[pyo3(signature = (predictions, *, bench=None))]
 fn eval_grounding<'py>(
     py: Python<'py>,
     predictions: Input,
@@ -678,7 +690,7 @@ fn checked_benchmark(
 
 /// `saqa eval planning`.
 #[pyfunction]
-#[pyo3(signature = (predictions, gt, protocol="omnidrive"))]
+#[pyo3(signature = (predictions, gt, *, protocol="omnidrive"))]
 fn eval_planning<'py>(
     py: Python<'py>,
     predictions: Input,
@@ -701,7 +713,7 @@ fn eval_planning<'py>(
 
 /// `saqa eval language`.
 #[pyfunction]
-#[pyo3(signature = (predictions, pretokenized=false))]
+#[pyo3(signature = (predictions, *, pretokenized=false))]
 fn eval_language<'py>(
     py: Python<'py>,
     predictions: Input,
@@ -716,7 +728,7 @@ fn eval_language<'py>(
 
 /// `saqa eval qa`.
 #[pyfunction]
-#[pyo3(signature = (predictions, qa=None))]
+#[pyo3(signature = (predictions, *, qa=None))]
 fn eval_qa<'py>(
     py: Python<'py>,
     predictions: Input,
@@ -758,7 +770,7 @@ fn per_task_of(
 
 /// `saqa bench grounding` records of a split, in memory.
 #[pyfunction]
-#[pyo3(signature = (db, split="val", seed=0))]
+#[pyo3(signature = (db, *, split="val", seed=0))]
 fn bench_grounding<'py>(
     py: Python<'py>,
     db: &NuScenes,
@@ -784,7 +796,7 @@ fn bench_grounding<'py>(
 /// `saqa bench baseline`: blind answers to the records of a qa.jsonl (`qa`)
 /// or a grounding benchmark (`grounding`), from `split`'s statistics.
 #[pyfunction]
-#[pyo3(signature = (db, split, *, qa=None, grounding=None, seed=0, lidar=false))]
+#[pyo3(signature = (db, *, split, qa=None, grounding=None, seed=0, lidar=false))]
 fn bench_baseline<'py>(
     py: Python<'py>,
     db: &NuScenes,
@@ -859,7 +871,7 @@ fn bench_baseline<'py>(
 
 /// `saqa bench planning` records of a split, in memory.
 #[pyfunction]
-#[pyo3(signature = (db, split="val", protocol="omnidrive", map=false, map_dir=None))]
+#[pyo3(signature = (db, *, split="val", protocol="omnidrive", map=false, map_dir=None))]
 fn bench_planning<'py>(
     py: Python<'py>,
     db: &NuScenes,
@@ -882,7 +894,7 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, *, split="train", tasks=None, seed=0, epoch=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets="candidates", sp01_drivable="centerlines", shard_size=None))]
+#[pyo3(signature = (out, db, *, split="train", tasks=None, seed=0, epoch=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None, shard_size=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
@@ -902,8 +914,8 @@ fn generate<'py>(
     blind: bool,
     sp01_yes: Option<f64>,
     per_task: Option<BTreeMap<String, usize>>,
-    balance_targets: &str,
-    sp01_drivable: &str,
+    balance_targets: Option<&str>,
+    sp01_drivable: Option<&str>,
     shard_size: Option<ShardSize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
@@ -925,8 +937,8 @@ fn generate<'py>(
     config.blind = blind;
     config.task_config.sp01_yes = sp01_yes;
     config.per_task = per_task_of(per_task)?;
-    config.task_config.balance = balance_targets.parse().map_err(SaqaError::new_err)?;
-    config.task_config.sp01_drivable = sp01_drivable.parse().map_err(SaqaError::new_err)?;
+    config.task_config.balance = parsed_or_default(balance_targets)?;
+    config.task_config.sp01_drivable = parsed_or_default(sp01_drivable)?;
     config.check().map_err(SaqaError::new_err)?;
     config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
     let source = &db.source;

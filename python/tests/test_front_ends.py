@@ -208,4 +208,17 @@ def test_native_options_are_taken_by_name_only(db, tmp_path):
         _saqa.combine(["a"], str(tmp_path / "o"), False)
     with pytest.raises(TypeError):
         _saqa.bench_baseline(db._native, "train", None)
+    with pytest.raises(TypeError):
+        _saqa.NuScenes(None)
+    with pytest.raises(TypeError):
+        _saqa.Dataset(db._native, "train")
+    with pytest.raises(TypeError):
+        _saqa.bench_grounding(db._native, "val")
+    with pytest.raises(TypeError):
+        _saqa.bench_planning(db._native, "val")
+    for f in (_saqa.eval_grounding, _saqa.eval_language, _saqa.eval_qa):
+        with pytest.raises(TypeError):
+            f("predictions.jsonl", None)
+    with pytest.raises(TypeError):
+        _saqa.eval_planning("predictions.jsonl", "gt.jsonl", "omnidrive")
     assert not (tmp_path / "o").exists()

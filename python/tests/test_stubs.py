@@ -2,6 +2,7 @@
 mypy's stubtest over the package (saqa, saqa.torch and its fusion model, saqa.eval, saqa.bench,
 saqa.harness and the private native module's stub; scripts/test-python installs mypy)."""
 
+import os
 import subprocess
 import sys
 
@@ -20,3 +21,38 @@ def test_stubtest_finds_no_mismatch():
     )
     assert p.returncode == 0, p.stdout + p.stderr
     assert "7 modules" in p.stdout, p.stdout
+
+
+def test_stubtest_fails_a_renamed_reordered_or_redefaulted_native_argument(tmp_path):
+    """The native module's stub is checked for real: each edit below makes the
+    stub disagree with the built module, and stubtest names the function."""
+    pytest.importorskip("mypy", reason="mypy is installed by scripts/test-python")
+    stub = (ROOT / "python" / "saqa" / "_saqa.pyi").read_text()
+    edits = {
+        # renamed
+        "eval_grounding": ("*, bench: _Input | None = None", "*, benchmark: _Input | None = None"),
+        # reordered
+        "eval_planning": ("predictions: _Input, gt: _Input,", "gt: _Input, predictions: _Input,"),
+        # another default
+        "bench_grounding": ('*, split: str = "val", seed: int = 0', '*, split: str = "train", seed: int = 0'),
+        # keyword-only made positional
+        "combine": ("out: _Path, *, force: bool = False", "out: _Path, force: bool = False"),
+    }
+    for name, (old, new) in edits.items():
+        assert stub.count(old) == 1, f"{name}: the stub's text changed; update this test"
+        stub = stub.replace(old, new)
+    package = tmp_path / "saqa"
+    package.mkdir()
+    (package / "__init__.pyi").write_text("")
+    (package / "_saqa.pyi").write_text(stub)
+    config = ROOT / "python" / "pyproject.toml"
+    p = subprocess.run(
+        [sys.executable, "-m", "mypy.stubtest", "--mypy-config-file", str(config), "saqa._saqa"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "MYPYPATH": str(tmp_path)},
+    )
+    assert p.returncode != 0, p.stdout + p.stderr
+    for name in edits:
+        assert f"saqa._saqa.{name}" in p.stdout, f"{name} not reported:\n{p.stdout}"
+    assert "saqa._saqa.sample_key" not in p.stdout, p.stdout

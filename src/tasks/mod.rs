@@ -293,6 +293,15 @@ impl TargetBalance {
     /// The names `--balance-targets` takes.
     pub const NAMES: [&'static str; 3] = ["candidates", "distance", "class"];
 
+    /// The balance's name, as `--balance-targets` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            TargetBalance::Candidates => "candidates",
+            TargetBalance::Distance => "distance",
+            TargetBalance::Class => "class",
+        }
+    }
+
     /// The group of an object of `class` at BEV `center` (`None`: no grouping).
     pub fn group(self, class: crate::scene::DetectionClass, center: [f64; 2]) -> Option<usize> {
         match self {
@@ -379,8 +388,8 @@ impl Default for TaskConfig {
             max_future_steps: 6,
             cross_camera_probability: 0.75,
             sp01_yes: None,
-            balance: TargetBalance::Candidates,
-            sp01_drivable: DrivableRule::Centerlines,
+            balance: TargetBalance::default(),
+            sp01_drivable: DrivableRule::default(),
         }
     }
 }

@@ -95,13 +95,13 @@ pub struct Args {
     sp01_yes: Option<f64>,
     /// What the object tasks draw their target uniformly over: every
     /// candidate (the paper's draw), each BEV distance group, or each class.
-    #[arg(long, default_value = "candidates", value_parser = crate::named::<saqa::tasks::TargetBalance>(&saqa::tasks::TargetBalance::NAMES))]
+    #[arg(long, default_value = saqa::tasks::TargetBalance::default().name(), value_parser = crate::named::<saqa::tasks::TargetBalance>(&saqa::tasks::TargetBalance::NAMES))]
     balance_targets: saqa::tasks::TargetBalance,
     /// SP-01's drivable area: the lane centerlines buffered by the lane
     /// half-width (the paper's rule), or the union of the lane segments'
     /// surfaces between their lane lines (OpenLane-V2 frames with the
     /// lane-segment form, `<timestamp>-ls.json`; other samples are skipped and counted).
-    #[arg(long, default_value = "centerlines", value_parser = crate::named::<saqa::tasks::DrivableRule>(&saqa::tasks::DrivableRule::NAMES))]
+    #[arg(long, default_value = saqa::tasks::DrivableRule::default().name(), value_parser = crate::named::<saqa::tasks::DrivableRule>(&saqa::tasks::DrivableRule::NAMES))]
     sp01_drivable: saqa::tasks::DrivableRule,
     /// Blank the sensors (the text-only check): every camera image dark grey,
     /// prompts still drawn, the same records as without it.
