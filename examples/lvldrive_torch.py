@@ -158,7 +158,7 @@ def main(argv=None) -> int:
     torch.manual_seed(args.seed)  # the same initial weights on every rank
     torch.set_num_threads(1)
 
-    db = saqa.NuScenes()
+    db = saqa.Source()
     cfg = st.QFormerConfig(d_model=32, n_heads=4, n_layers=2, n_carrier=8, n_instance=8, n_propagated=0,
                            n_memory=0, ffn_dim=64, n_classes=10, llm_dim=64, pe_freqs=4, depth_bins=4)
     model = LVLDrive(tiny_vlm(), cfg)

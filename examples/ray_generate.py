@@ -29,7 +29,7 @@ import saqa
 @ray.remote
 def generate_part(k: int, n: int, out: str, options: dict) -> dict:
     """Scene shard k of n into `out`; returns its summary."""
-    db = saqa.NuScenes(
+    db = saqa.Source(
         dataroot=options["dataroot"], version=options["version"], openlane=options["openlane"]
     )
     return saqa.generate(

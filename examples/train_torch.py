@@ -3,7 +3,7 @@ by saqa's own grounding benchmark.
 
     torchrun --standalone --nproc_per_node=2 examples/train_torch.py [OUT_DIR]
 
-Each rank reads its own part of every epoch through saqa.torch.SaqaDataset
+Each rank reads its own part of every epoch through saqa.torch.TorchDataset
 (rank and world size from torch.distributed), DDP (gloo, CPU) averages the
 gradients, and rank 0 answers the held-out grounding benchmark
 (saqa.bench.grounding on the val split), writes OUT_DIR/predictions.jsonl and
@@ -103,8 +103,8 @@ def main():
     dist.init_process_group("gloo")
     rank, world = dist.get_rank(), dist.get_world_size()
     torch.manual_seed(0)
-    db = saqa.NuScenes()
-    ds = saqa.torch.SaqaDataset(db, "train", seed=0, tasks=["SP-02"], per_sample=8, image_size=IMAGE, even=True)
+    db = saqa.Source()
+    ds = saqa.torch.TorchDataset(db, "train", seed=0, tasks=["SP-02"], per_sample=8, image_size=IMAGE, even=True)
     dl = DataLoader(ds, batch_size=16, num_workers=1, persistent_workers=True, collate_fn=collate)
     model = torch.nn.parallel.DistributedDataParallel(Model())
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)

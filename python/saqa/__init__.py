@@ -1,7 +1,7 @@
 """saqa from Python: the same Rust code as the `saqa` CLI.
 
     import saqa
-    db = saqa.NuScenes()                      # the bundled example data
+    db = saqa.Source()                        # the bundled example data
     ds = saqa.SaqaDataset(db, split="train", seed=0)
     item = ds[0]                              # dict: question, answer, images, points, ...
     saqa.generate("saqa-out", split="train")  # the same files as `saqa generate`
@@ -15,12 +15,13 @@ from __future__ import annotations
 import numbers
 import operator
 import os
+import warnings
 from typing import Any, Iterable, Sequence
 
 from . import _saqa
 from ._saqa import SaqaError
 
-__all__ = ["NuScenes", "SaqaDataset", "SaqaError", "generate", "export", "combine", "sample_key", "sample_id", "gallery", "bench", "eval", "__version__"]
+__all__ = ["Source", "NuScenes", "SaqaDataset", "SaqaError", "generate", "export", "combine", "sample_key", "sample_id", "gallery", "bench", "eval", "__version__"]
 __version__ = _saqa.__version__
 
 
@@ -121,14 +122,15 @@ def _tasks(value: Any) -> list[str] | None:
     return out
 
 
-def _db(value: Any) -> "NuScenes":
-    if not isinstance(value, NuScenes):
-        raise TypeError(f"db must be a saqa.NuScenes, not {type(value).__name__}")
+def _db(value: Any) -> "Source":
+    if not isinstance(value, Source):
+        raise TypeError(f"db must be a saqa.Source, not {type(value).__name__}")
     return value
 
 
-class NuScenes:
-    """An opened dataset: nuScenes tables, OpenLane-V2 lanes and splits.
+class Source:
+    """An opened dataset (Rust's `saqa::source::Source`): nuScenes tables,
+    OpenLane-V2 lanes and splits.
 
     Every argument None means the bundled example data with its lanes and
     splits. `version` None: the only table folder (or the one `v1.0-*`).
@@ -137,17 +139,20 @@ class NuScenes:
     """
 
     def __init__(self, dataroot=None, version=None, openlane=None, splits=None):
-        self._kwargs: dict[str, Any] = dict(dataroot=_path(dataroot), version=version, openlane=_path(openlane), splits=_path(splits))
-        self._native = _saqa.NuScenes(**self._kwargs)
+        self._open(dict(dataroot=_path(dataroot), version=version, openlane=_path(openlane), splits=_path(splits)))
+
+    def _open(self, kwargs: dict[str, Any]) -> None:
+        self._kwargs = kwargs
+        self._native = _saqa.Source(**kwargs)
 
     def __getstate__(self):
         return {"kwargs": self._kwargs}
 
     def __setstate__(self, state):
-        self.__init__(**state["kwargs"])
+        self._open(state["kwargs"])
 
     def __repr__(self):
-        return f"saqa.NuScenes(dataroot={str(self.dataroot)!r}, version={self.version!r})"
+        return f"saqa.Source(dataroot={str(self.dataroot)!r}, version={self.version!r})"
 
     @property
     def dataroot(self) -> str:
@@ -184,6 +189,15 @@ class NuScenes:
         return self._native.report()
 
 
+class NuScenes(Source):
+    """Deprecated: `saqa.Source`, under the name it had before it took the
+    Rust type's. Kept for one release; making one warns."""
+
+    def __init__(self, dataroot=None, version=None, openlane=None, splits=None):
+        warnings.warn("saqa.NuScenes is now saqa.Source (same arguments); the old name goes in the next release", DeprecationWarning, stacklevel=2)
+        super().__init__(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
+
+
 class SaqaDataset:
     """The on-the-fly SA-QA loader over a split, map-style.
 
@@ -210,7 +224,7 @@ class SaqaDataset:
 
     def __init__(
         self,
-        db: NuScenes,
+        db: Source,
         split: str = "train",
         seed: int = 0,
         tasks: Sequence[str] | None = None,
@@ -307,7 +321,7 @@ class SaqaDataset:
 def generate(
     out,
     split: str = "train",
-    db: NuScenes | None = None,
+    db: Source | None = None,
     dataroot=None,
     version=None,
     openlane=None,
@@ -338,7 +352,7 @@ def generate(
     paths), "absolute", or a folder. `epoch`: write the pairs the loader (`SaqaDataset`) hands
     out in that epoch for the same seed and options (0: the seed's own draws)."""
     if db is None:
-        db = NuScenes(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
+        db = Source(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
     # By keyword: the native function takes its options by name only.
     return _saqa.generate(
         os.fspath(out),
@@ -422,12 +436,12 @@ def sample_id(key: str) -> str | None:
     return _saqa.sample_id(str(key))
 
 
-def gallery(qa, out, db: NuScenes | None = None, per_task: int = 12, seed: int = 0, force: bool = False) -> dict:
+def gallery(qa, out, db: Source | None = None, per_task: int = 12, seed: int = 0, force: bool = False) -> dict:
     """`saqa gallery`: a static HTML page of the run `qa` in the folder `out`
     (`db`: the dataset the run read; None: the bundled example data). Returns
     {"pairs", "per_task", "pictures"}."""
     if db is None:
-        db = NuScenes()
+        db = Source()
     return _saqa.gallery(
         os.fspath(qa),
         os.fspath(out),

@@ -16,7 +16,7 @@ _Input = _Path | Sequence[str | tuple[str]]
 class SaqaError(ValueError): ...
 
 @final
-class NuScenes:
+class Source:
     def __new__(
         cls,
         *,
@@ -24,7 +24,7 @@ class NuScenes:
         version: str | None = None,
         openlane: _Path | None = None,
         splits: _Path | None = None,
-    ) -> NuScenes: ...
+    ) -> Source: ...
     @property
     def dataroot(self) -> os.PathLike[str]: ...
     @property
@@ -42,7 +42,7 @@ class NuScenes:
 class Dataset:
     def __new__(
         cls,
-        db: NuScenes,
+        db: Source,
         *,
         split: str = "train",
         seed: int = 0,
@@ -72,9 +72,9 @@ def eval_grounding(predictions: _Input, *, bench: _Input | None = None) -> dict[
 def eval_planning(predictions: _Input, gt: _Input, *, protocol: str = "omnidrive") -> dict[str, Any]: ...
 def eval_language(predictions: _Input, *, pretokenized: bool = False) -> dict[str, Any]: ...
 def eval_qa(predictions: _Input, *, qa: _Input | None = None) -> dict[str, Any]: ...
-def bench_grounding(db: NuScenes, *, split: str = "val", seed: int = 0) -> list[dict[str, Any]]: ...
+def bench_grounding(db: Source, *, split: str = "val", seed: int = 0) -> list[dict[str, Any]]: ...
 def bench_baseline(
-    db: NuScenes,
+    db: Source,
     *,
     split: str,
     qa: _Input | None = None,
@@ -83,7 +83,7 @@ def bench_baseline(
     lidar: bool = False,
 ) -> dict[str, Any]: ...
 def bench_planning(
-    db: NuScenes,
+    db: Source,
     *,
     split: str = "val",
     protocol: str = "omnidrive",
@@ -92,7 +92,7 @@ def bench_planning(
 ) -> list[dict[str, Any]]: ...
 def generate(
     out: _Path,
-    db: NuScenes,
+    db: Source,
     *,
     split: str = "train",
     tasks: Sequence[str] | None = None,
@@ -128,5 +128,5 @@ def combine(parts: Sequence[_Path], out: _Path, *, force: bool = False) -> dict[
 def sample_key(id: str) -> str: ...
 def sample_id(key: str) -> str | None: ...
 def gallery(
-    qa: _Path, out: _Path, db: NuScenes, *, per_task: int = 12, seed: int = 0, force: bool = False
+    qa: _Path, out: _Path, db: Source, *, per_task: int = 12, seed: int = 0, force: bool = False
 ) -> dict[str, Any]: ...

@@ -119,7 +119,7 @@ def _yaml(task: str, docs: str, metrics: list[str], key: str) -> str:
 
 def write_tasks(out, qa=None, grounding=None, db=None) -> dict:
     """Write the lmms-eval task folder `out` (absent or empty) for a generated `qa.jsonl` and/or a
-    grounding benchmark file (`saqa bench grounding`); `db` (a `saqa.NuScenes`) finds the grounding
+    grounding benchmark file (`saqa bench grounding`); `db` (a `saqa.Source`) finds the grounding
     records' camera images (default: the dataroot the benchmark's manifest names). Returns the
     folder's manifest as a dict. The folder is written whole or not at all."""
     if qa is None and grounding is None:
@@ -174,11 +174,11 @@ def _write(tmp: pathlib.Path, out: pathlib.Path, qa, grounding, db) -> dict:
         manifest_path = grounding.with_name(grounding.name + ".manifest.json")
         if db is None:
             if not manifest_path.is_file():
-                raise SaqaError(f"{grounding}: no manifest beside it to find its dataroot; pass db=saqa.NuScenes(...)")
-            from . import NuScenes
+                raise SaqaError(f"{grounding}: no manifest beside it to find its dataroot; pass db=saqa.Source(...)")
+            from . import Source
 
             m = json.loads(manifest_path.read_text())
-            db = NuScenes(dataroot=m["data"]["dataroot"], version=m["data"]["version"])
+            db = Source(dataroot=m["data"]["dataroot"], version=m["data"]["version"])
         records = _records(grounding)
         report = _eval.grounding([{"id": r["id"], "prediction": ""} for r in records], bench=grounding)
         if "benchmark" in report:

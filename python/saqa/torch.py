@@ -1,6 +1,6 @@
 """PyTorch: a `torch.utils.data.Dataset` over the saqa loader, and `collate`.
 
-    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), split="train", seed=0)
+    ds = saqa.torch.TorchDataset(saqa.Source(), split="train", seed=0)
     dl = DataLoader(ds, batch_size=8, num_workers=2, persistent_workers=True,
                     collate_fn=saqa.torch.collate)       # shuffle=False: saqa shuffles
     for epoch in range(n):
@@ -42,6 +42,7 @@ import os
 import sys
 import threading
 import time
+import warnings
 import weakref
 
 import numpy as np
@@ -50,7 +51,7 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import NuScenes, SaqaDataset as _Native, SaqaError, _flag, _whole
+from . import SaqaDataset as _Native, SaqaError, Source, _flag, _whole
 from ._fusion import (  # noqa: F401  (the fusion model, exported here)
     BevEncoder,
     GradualFusionQFormer,
@@ -64,7 +65,7 @@ from ._fusion import (  # noqa: F401  (the fusion model, exported here)
 )
 
 
-class SaqaDataset(torch.utils.data.Dataset):
+class TorchDataset(torch.utils.data.Dataset):
     """Map-style dataset: item i of the current epoch (see `saqa.SaqaDataset`).
 
     The epoch lives in a shared-memory tensor, so `set_epoch` in the main
@@ -74,7 +75,7 @@ class SaqaDataset(torch.utils.data.Dataset):
 
     def __init__(
         self,
-        db: NuScenes | None = None,
+        db: Source | None = None,
         split: str = "train",
         seed: int = 0,
         tasks: Sequence[str] | None = None,
@@ -103,7 +104,7 @@ class SaqaDataset(torch.utils.data.Dataset):
             even = distributed  # DDP needs equal lengths on every rank
         self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), _flag("even", even)
         self.dataset = _Native(
-            NuScenes() if db is None else db,
+            Source() if db is None else db,
             split=split,
             seed=seed,
             tasks=tasks,
@@ -133,7 +134,7 @@ class SaqaDataset(torch.utils.data.Dataset):
         caller = sys._getframe(1).f_locals.get("self")
         if isinstance(caller, torch.utils.data.DistributedSampler):
             raise SaqaError(
-                "saqa.torch.SaqaDataset already gives each rank its own part of every epoch "
+                "saqa.torch.TorchDataset already gives each rank its own part of every epoch "
                 f"(rank {self.rank} of {self.world_size}); a DistributedSampler would divide it "
                 "again, so each rank would see a 1/world_size^2 share. Use the DataLoader's "
                 "default sequential sampler (shuffle=False): saqa shuffles every epoch itself."
@@ -190,6 +191,19 @@ def _storages_outlive_their_names() -> bool:
         return held and lease() is None
     except Exception:
         return False
+
+
+class SaqaDataset(TorchDataset):
+    """Deprecated: `saqa.torch.TorchDataset`, under the name it shared with
+    `saqa.SaqaDataset`. Kept for one release; making one warns."""
+
+    def __init__(self, *args, **kwargs):
+        warnings.warn(
+            "saqa.torch.SaqaDataset is now saqa.torch.TorchDataset (same arguments); the old name goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        super().__init__(*args, **kwargs)
 
 
 class _Segments:

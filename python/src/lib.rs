@@ -129,7 +129,7 @@ fn tasks_of(tasks: Option<Vec<String>>) -> PyResult<Vec<TaskId>> {
 }
 
 /// An opened dataset: nuScenes tables, OpenLane-V2 lanes and splits.
-#[pyclass(frozen, module = "saqa._saqa")]
+#[pyclass(frozen, name = "Source", module = "saqa._saqa")]
 struct NuScenes {
     source: Source,
 }

@@ -31,8 +31,8 @@ def digests_bin() -> pathlib.Path:
 
 
 @pytest.fixture(scope="session")
-def db() -> saqa.NuScenes:
-    return saqa.NuScenes()
+def db() -> saqa.Source:
+    return saqa.Source()
 
 
 def run(args, cwd=None, check=True):

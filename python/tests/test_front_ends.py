@@ -51,7 +51,7 @@ def sweep_folder_root(tmp_path_factory):
     for sweep in (root / "samples" / "LIDAR_TOP").iterdir():
         sweep.unlink()
         sweep.mkdir()
-    token = saqa.NuScenes(dataroot=root).sample_tokens()[0]
+    token = saqa.Source(dataroot=root).sample_tokens()[0]
     return root, token
 
 
@@ -90,7 +90,7 @@ def test_planning_protocol_mismatch_alike(planning_gt, saqa_bin, tmp_path):
 
 def test_a_folder_where_the_sweep_should_be_alike(sweep_folder_root, saqa_bin, tmp_path):
     root, token = sweep_folder_root
-    message = python_error(lambda: saqa.NuScenes(dataroot=root).inspect(token))
+    message = python_error(lambda: saqa.Source(dataroot=root).inspect(token))
     assert message.startswith(str(root / "samples" / "LIDAR_TOP")), message
     assert message.endswith(": is a folder, not a file"), message
     err = cli_error(saqa_bin, ["inspect", "--dataroot", root, "--sample", token], tmp_path)
@@ -107,7 +107,7 @@ def test_missing_splits_file_alike(saqa_bin, tmp_path):
     root = tmp_path / "nuscenes"
     shutil.copytree(FIXTURES / "nuscenes", root, ignore=shutil.ignore_patterns(".saqa-cache"))
     (root / "splits.json").unlink()
-    message = python_error(lambda: saqa.NuScenes(dataroot=root).scenes("train"))
+    message = python_error(lambda: saqa.Source(dataroot=root).scenes("train"))
     err = cli_error(saqa_bin, ["bench", "grounding", "--dataroot", root, "--out", tmp_path / "b.jsonl"], tmp_path)
     assert message in err, err
 
@@ -141,7 +141,7 @@ def test_loader_and_generate_share_the_task_rule(db, saqa_bin, tmp_path):
 def test_a_version_that_is_a_path_alike(version, saqa_bin, tmp_path):
     """A version names a folder inside the dataroot: a path would read the
     tables, and write their cache, outside it."""
-    message = python_error(lambda: saqa.NuScenes(version=version))
+    message = python_error(lambda: saqa.Source(version=version))
     assert f"version {json.dumps(version)}: give the name of a version folder" in message, message
     err = cli_error(saqa_bin, ["inspect", "--version", version], tmp_path)
     assert message in err, err
@@ -187,7 +187,7 @@ def test_a_dataroot_without_splits_falls_back_to_the_openlane_index_alike(saqa_b
     shutil.copytree(FIXTURES / "nuscenes", root, ignore=shutil.ignore_patterns(".saqa-cache"))
     (root / "splits.json").unlink()
     lanes = FIXTURES / "openlane"
-    db = saqa.NuScenes(dataroot=root, openlane=lanes)
+    db = saqa.Source(dataroot=root, openlane=lanes)
     want = saqa.bench.grounding(db, "val")
     assert want, "the OpenLane-V2 index's val split has records"
     out = tmp_path / "b.jsonl"
@@ -209,7 +209,7 @@ def test_native_options_are_taken_by_name_only(db, tmp_path):
     with pytest.raises(TypeError):
         _saqa.bench_baseline(db._native, "train", None)
     with pytest.raises(TypeError):
-        _saqa.NuScenes(None)
+        _saqa.Source(None)
     with pytest.raises(TypeError):
         _saqa.Dataset(db._native, "train")
     with pytest.raises(TypeError):

@@ -107,7 +107,7 @@ def test_bad_arguments_raise_saqa_error_with_a_one_string_constructor(db):
     e = saqa.SaqaError("a message")
     assert isinstance(e, ValueError) and str(type(e)(str(e))) == "a message"
     with pytest.raises(saqa.SaqaError, match="not a folder"):
-        saqa.NuScenes(dataroot="/no/such/folder")
+        saqa.Source(dataroot="/no/such/folder")
 
 
 @pytest.mark.parametrize(
@@ -142,7 +142,7 @@ def test_indices_epochs_and_db_of_the_wrong_kind_are_refused(db):
             ds.set_epoch(epoch)
     with pytest.raises(saqa.SaqaError, match="epoch -1"):
         ds.get(-1, 0)
-    with pytest.raises(TypeError, match="db must be a saqa.NuScenes, not str"):
+    with pytest.raises(TypeError, match="db must be a saqa.Source, not str"):
         saqa.SaqaDataset("fixtures", "train")
     with pytest.raises(saqa.SaqaError, match="map_dir is given but map=False"):
         saqa.bench.planning(db, map=False, map_dir="/tmp")
@@ -243,3 +243,23 @@ def test_generate_epoch_writes_the_loaders_epoch(db, tmp_path):
                 assert item[field] == records[key][field], (epoch, key, field)
     run_json = json.loads((tmp_path / "2" / "saqa-run.json").read_text())
     assert run_json["settings"]["epoch"] == 2
+
+
+def test_the_old_names_are_deprecated_aliases_of_the_new(db):
+    """saqa.NuScenes is saqa.Source, and saqa.torch.SaqaDataset saqa.torch.TorchDataset, for one release:
+    the same objects, made with a DeprecationWarning."""
+    with pytest.warns(DeprecationWarning, match="saqa.NuScenes is now saqa.Source"):
+        old = saqa.NuScenes()
+    assert isinstance(old, saqa.Source)
+    assert old.sample_tokens() == db.sample_tokens()
+    again = pickle.loads(pickle.dumps(old))
+    assert again.sample_tokens() == db.sample_tokens()
+    a = saqa.SaqaDataset(old, "train", seed=3, load_points=False)
+    b = saqa.SaqaDataset(db, "train", seed=3, load_points=False)
+    assert a[0]["question"] == b[0]["question"]
+    torch = pytest.importorskip("torch")
+    st = pytest.importorskip("saqa.torch")
+    with pytest.warns(DeprecationWarning, match="saqa.torch.SaqaDataset is now saqa.torch.TorchDataset"):
+        t = st.SaqaDataset(db, "train", seed=3, load_points=False)
+    assert isinstance(t, st.TorchDataset) and isinstance(t, torch.utils.data.Dataset)
+    assert t[0]["question"] == st.TorchDataset(db, "train", seed=3, load_points=False)[0]["question"]

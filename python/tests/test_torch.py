@@ -32,7 +32,7 @@ RECYCLING = pytest.mark.skipif(
 
 
 def make(db, **kw):
-    return saqa.torch.SaqaDataset(db, "train", seed=2, image_size=SIZE, **kw)
+    return saqa.torch.TorchDataset(db, "train", seed=2, image_size=SIZE, **kw)
 
 
 def run_epochs(db, workers, context):
@@ -318,7 +318,7 @@ def files():
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
     dl = DataLoader(ds, batch_size=4, sampler=range(24), num_workers=2, collate_fn=saqa.torch.collate)
     counts = []
     for epoch in range(3):  # new workers every epoch
@@ -355,7 +355,7 @@ def shm_bytes():
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
     dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=sys.modules["saqa.torch"].collate)
     held = []
     for epoch in range(6):  # new workers every epoch, each stopped early
@@ -392,7 +392,7 @@ import saqa, saqa.torch
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2, image_size=(96, 54))
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
     dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=saqa.torch.collate)
     it = iter(dl)
     batch = next(it)
@@ -512,7 +512,7 @@ import json, sys
 import torch.distributed as dist
 import saqa, saqa.torch
 dist.init_process_group("gloo")
-ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=0, image_size=(64, 36), load_points=False)
+ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=0, image_size=(64, 36), load_points=False)
 ids = [ds[i]["id"] for i in range(len(ds))]
 with open(f"{sys.argv[1]}/rank{dist.get_rank()}.json", "w") as f:
     json.dump({"rank": ds.rank, "world": ds.world_size, "even": ds.even, "len": len(ds), "ids": ids}, f)
@@ -545,7 +545,7 @@ from torch.utils.data import DataLoader
 import saqa, saqa.torch
 
 if __name__ == "__main__":
-    ds = saqa.torch.SaqaDataset(saqa.NuScenes(), "train", seed=2)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2)
     dl = DataLoader(ds, batch_size=4, num_workers=2, multiprocessing_context="spawn",
                     collate_fn=saqa.torch.collate)
     for epoch in range(2):

@@ -24,7 +24,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     // Opened as every subcommand and the Python package open a dataset: the
-    // bundled example data comes with its lanes, as `saqa.NuScenes().inspect` does.
+    // bundled example data comes with its lanes, as `saqa.Source().inspect` does.
     let source = args.dataset.open(args.openlane.clone(), None)?;
     let db = &source.db;
     let report = &db.report;
