@@ -147,6 +147,11 @@ pub struct GroundingOutputs {
     /// With points: the box the pointer reads from the point tokens
     /// (normalised centres, sizes, (sin 2y, cos 2y)), before its gate.
     pub pointer: Option<[Tensor; 3]>,
+    /// With points through the pointer's gate: the heads' own box, before it
+    /// moves towards the pointer's (the answer is the blend of the two).
+    pub heads: Option<[Tensor; 3]>,
+    /// With points through the pointer's gate: its `tanh(g)`, shape `[1]`.
+    pub pointer_gate: Option<Tensor>,
 }
 
 /// How the model's LiDAR points reach its queries.
@@ -161,6 +166,15 @@ pub enum Fusion {
     /// that query's token from the image Q-Former before the heads. Without
     /// points the model is the image Q-Former alone.
     TwoQFormers,
+}
+
+impl Fusion {
+    /// Whether the pointer's box reaches the answer through a gate (the
+    /// Q-Former's gated rows but the open one); else the answer is the
+    /// pointer's read.
+    pub fn has_pointer_gate(self) -> bool {
+        !matches!(self, Fusion::Gated(GateMode::Open) | Fusion::TwoQFormers)
+    }
 }
 
 /// The model: feature projections, the prompt MLP, the depth embeddings,
@@ -230,14 +244,13 @@ impl GroundingNet {
                 linear(d, d, vb.pp("point_tokens"))?,
             )),
         };
-        let open = matches!(fusion, Fusion::Gated(GateMode::Open) | Fusion::TwoQFormers);
         let pointer = Pointer {
             query: linear(d, d, vb.pp("pointer.query"))?,
             key: linear(POINT_FEATS, d, vb.pp("pointer.key"))?,
-            gate: if open {
-                None
-            } else {
+            gate: if fusion.has_pointer_gate() {
                 Some(vb.get_with_hints(1, "pointer.gate", candle_nn::Init::Const(0.0))?)
+            } else {
+                None
             },
         };
         Ok(GroundingNet {
@@ -258,6 +271,21 @@ impl GroundingNet {
             score: linear(d, 1, vb.pp("score"))?,
             qf: QFormer::with_gate(cfg, gate, vb.pp("qformer"))?,
         })
+    }
+
+    /// `tanh(g)` of the pointer's gate (`None` for the ungated rows, whose
+    /// answer is the pointer's read).
+    pub fn pointer_gate(&self) -> CResult<Option<f32>> {
+        self.pointer
+            .gate
+            .as_ref()
+            .map(|g| {
+                g.tanh()?
+                    .to_dtype(candle_core::DType::F32)?
+                    .to_vec1::<f32>()
+                    .map(|v| v[0])
+            })
+            .transpose()
     }
 
     /// Answer every prompt of `f`, with the frustum's LiDAR points when `with_points`.
@@ -313,7 +341,7 @@ impl GroundingNet {
             det.sizes.narrow(1, n, k)?,
             det.yaw_sin_cos.narrow(1, n, k)?,
         );
-        let mut pointer = None;
+        let (mut pointer, mut heads, mut pointer_gate) = (None, None, None);
         if with_points {
             let d = self.qf.cfg.d_model as f64;
             let q = self.pointer.query.forward(&tokens)?;
@@ -334,9 +362,16 @@ impl GroundingNet {
                     None => Ok(read.clone()),
                 }
             };
-            centers = toward(&centers, &pc)?;
-            sizes = toward(&sizes, &ps)?;
-            yaw2 = toward(&yaw2, &py)?;
+            let (c, s, y) = (
+                toward(&centers, &pc)?,
+                toward(&sizes, &ps)?,
+                toward(&yaw2, &py)?,
+            );
+            if let Some(g) = &self.pointer.gate {
+                heads = Some([centers, sizes, yaw2]);
+                pointer_gate = Some(g.tanh()?);
+            }
+            (centers, sizes, yaw2) = (c, s, y);
             pointer = Some([pc, ps, py]);
         }
         Ok(GroundingOutputs {
@@ -346,6 +381,8 @@ impl GroundingNet {
             sizes,
             yaw2,
             pointer,
+            heads,
+            pointer_gate,
         })
     }
 }

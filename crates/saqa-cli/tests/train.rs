@@ -73,6 +73,56 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
 }
 
 #[test]
+fn the_pointers_gate_learns_from_its_soft_miss_alone() {
+    use train::inputs::loss;
+    let db = demo_world();
+    let frames = train::ablation::training_frames(
+        db,
+        &common::samples_of(db, "demo-0001")[..1],
+        &train::encoder::untrained(0).unwrap(),
+        4,
+        PromptImage::Plain,
+    )
+    .unwrap();
+    let rc = train::ablation::Row::MultiHeadGate.run_config(&base_config(2));
+    let (vm, net, _) = train::ablation::model(&rc).unwrap();
+    let vars: Vec<(String, candle_core::Var)> = vm
+        .data()
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    let reached = |t: &candle_core::Tensor| -> Vec<String> {
+        let grads = t.backward().unwrap();
+        let mut names: Vec<String> = vars
+            .iter()
+            .filter(|(_, v)| grads.get(v.as_tensor()).is_some())
+            .map(|(k, _)| k.clone())
+            .collect();
+        names.sort();
+        names
+    };
+    let parts = loss(&net, &frames[0], true).unwrap();
+    let gate = parts
+        .gate
+        .as_ref()
+        .expect("a gated row with points has a gate loss");
+    assert_eq!(reached(gate), ["pointer.gate"]);
+    let heads = parts.heads.as_ref().expect("and the heads' own loss");
+    assert!(!reached(heads).contains(&"pointer.gate".to_string()));
+    // A soft miss rate is a share: in [0, 1).
+    let miss = gate.to_scalar::<f32>().unwrap();
+    assert!((0.0..1.0).contains(&miss), "soft miss {miss}");
+    // Without points, or without a gate, nothing is blended.
+    assert!(loss(&net, &frames[0], false).unwrap().gate.is_none());
+    let open = train::ablation::Row::NoGate.run_config(&base_config(2));
+    let (_, net, _) = train::ablation::model(&open).unwrap();
+    let parts = loss(&net, &frames[0], true).unwrap();
+    assert!(parts.gate.is_none() && parts.heads.is_none());
+}
+
+#[test]
 fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
     use train::ablation::{Row, train_run};
     let db = demo_world();
@@ -261,6 +311,7 @@ fn summary_and_target_follow_the_runs() {
         loss_after_injection: None,
         lidar_from_epoch: None,
         gates: Vec::new(),
+        pointer_gate: Vec::new(),
         seconds: 1.0,
         predictions: String::new(),
     };

@@ -176,6 +176,10 @@ pub struct RowReport {
     pub lidar_from_epoch: Option<usize>,
     /// Per epoch (after it), per layer, per head `tanh(g)`.
     pub gates: Vec<Vec<Vec<f32>>>,
+    /// Per epoch (after it), `tanh(g)` of the pointer's gate (`null` for
+    /// the rows without one).
+    #[serde(default)]
+    pub pointer_gate: Vec<Option<f32>>,
     /// Wall-clock seconds of the run (training and scoring).
     pub seconds: f64,
     /// The predictions file, relative to the output folder.
@@ -461,18 +465,16 @@ fn is_pointer_gate(name: &str) -> bool {
     name == "pointer.gate"
 }
 
-/// The pointer's gate learns this many times faster than the cross-attention
-/// gates (chosen on `--dev`): it is one number that must travel from 0 to
-/// nearly 1 in half the epochs.
-pub const POINTER_GATE_BOOST: f64 = 10.0;
-
 /// Epochs with points before the pointer's gate moves: its read (trained by
 /// its own loss from injection on) is untrained at first, and a gate moved
-/// by it then would learn to shut.
+/// by it then would learn to shut. The gate descends the soft miss rate of
+/// the answered box ([`inputs::Loss::gate`]) at the cross-attention gates'
+/// learning rate.
 pub const POINTER_GATE_WARMUP: usize = 2;
 
 /// The optimizer of a run: AdamW, the cross-attention gates at `lr *
-/// gate_lr_scale`, the pointer's gate [`POINTER_GATE_BOOST`] times faster still.
+/// gate_lr_scale`, the pointer's gate too but in an optimizer of its own (it
+/// stands still for [`POINTER_GATE_WARMUP`] epochs after injection).
 pub struct Optim {
     rest: candle_nn::AdamW,
     gates: candle_nn::AdamW,
@@ -518,10 +520,7 @@ pub fn model(rc: &RunConfig) -> CResult<(VarMap, GroundingNet, Optim)> {
             rc.lr,
         )?,
         gates: adamw(sorted_vars(&vm, is_gate), rc.lr * rc.gate_lr_scale)?,
-        pointer_gate: adamw(
-            sorted_vars(&vm, is_pointer_gate),
-            rc.lr * rc.gate_lr_scale * POINTER_GATE_BOOST,
-        )?,
+        pointer_gate: adamw(sorted_vars(&vm, is_pointer_gate), rc.lr * rc.gate_lr_scale)?,
     };
     Ok((vm, net, opt))
 }
@@ -536,10 +535,25 @@ pub struct Trained {
     pub loss_curve: Vec<f64>,
     /// Per epoch, per layer, per head `tanh(g)`.
     pub gates: Vec<Vec<Vec<f32>>>,
+    /// Per epoch (after it), `tanh(g)` of the pointer's gate.
+    pub pointer_gate: Vec<Option<f32>>,
     /// See [`RowReport::loss_before_injection`].
     pub loss_before_injection: Option<f64>,
     /// See [`RowReport::loss_after_injection`].
     pub loss_after_injection: Option<f64>,
+}
+
+/// The frames of one epoch in a seeded order.
+fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..n).collect();
+    rand::seq::SliceRandom::shuffle(
+        order.as_mut_slice(),
+        &mut <rand_pcg::Pcg64 as rand::SeedableRng>::seed_from_u64(saqa::seed::hash64(&[
+            &seed.to_string(),
+            &epoch.to_string(),
+        ])),
+    );
+    order
 }
 
 /// Train one run on `train`.
@@ -551,17 +565,14 @@ pub fn train_run(
     let (vm, net, mut opt) = model(rc)?;
     let mut loss_curve = Vec::with_capacity(rc.epochs);
     let mut gates = Vec::with_capacity(rc.epochs);
+    let mut pointer_gate = Vec::with_capacity(rc.epochs);
     let (mut before, mut after) = (None, None);
     for epoch in 0..rc.epochs {
         let with_points = rc.lidar_from_epoch.is_some_and(|e| epoch >= e);
-        let mut order: Vec<usize> = (0..train.len()).collect();
-        rand::seq::SliceRandom::shuffle(
-            order.as_mut_slice(),
-            &mut <rand_pcg::Pcg64 as rand::SeedableRng>::seed_from_u64(saqa::seed::hash64(&[
-                &rc.seed.to_string(),
-                &epoch.to_string(),
-            ])),
-        );
+        let gate_moves = rc
+            .lidar_from_epoch
+            .is_some_and(|e| epoch >= e + POINTER_GATE_WARMUP);
+        let order = shuffled(train.len(), rc.seed, epoch);
         let mut total = 0.0;
         for i in order {
             let parts = inputs::loss(&net, &train[i], with_points)?;
@@ -572,17 +583,22 @@ pub fn train_run(
                 after = Some(f64::from(parts.answer.to_scalar::<f32>()?));
             }
             total += f64::from(parts.answer.to_scalar::<f32>()?);
-            let pointer_gate = rc
-                .lidar_from_epoch
-                .is_some_and(|e| epoch >= e + POINTER_GATE_WARMUP);
-            opt.backward_step(&parts.total()?, pointer_gate)?;
+            opt.backward_step(&parts.total()?, gate_moves)?;
         }
         loss_curve.push(total / train.len().max(1) as f64);
         gates.push(net.qf.gates()?);
+        pointer_gate.push(match rc.lidar_from_epoch {
+            Some(_) => net.pointer_gate()?,
+            None => None,
+        });
         progress(&format!(
             "epoch {epoch}: loss {:.4}{}",
             loss_curve[epoch],
-            if with_points { " (with LiDAR)" } else { "" }
+            match (with_points, pointer_gate[epoch]) {
+                (false, _) => String::new(),
+                (true, None) => " (with LiDAR)".into(),
+                (true, Some(g)) => format!(" (with LiDAR; pointer gate {g:.3})"),
+            }
         ));
     }
     Ok(Trained {
@@ -590,6 +606,7 @@ pub fn train_run(
         net,
         loss_curve,
         gates,
+        pointer_gate,
         loss_before_injection: before,
         loss_after_injection: after,
     })
@@ -758,6 +775,7 @@ pub fn train(
                 loss_after_injection: trained.loss_after_injection,
                 lidar_from_epoch: rc.lidar_from_epoch,
                 gates: trained.gates,
+                pointer_gate: trained.pointer_gate,
                 seconds: t_run.elapsed().as_secs_f64(),
                 predictions: preds_name,
             });

@@ -514,7 +514,11 @@ pub fn depth_bin(depth_m: f64) -> usize {
         .unwrap_or(0)
 }
 
-/// A batch's training loss: the answer's, and with points the pointer's.
+/// The distance (metres) at which [`Loss::gate`] counts a centre 63 % missed.
+pub const MISS_SCALE_M: f64 = 1.0;
+
+/// A batch's training loss: the answer's, with points the pointer's, and
+/// through the pointer's gate the heads' own and the gate's.
 pub struct Loss {
     /// The loss of the model's answers: the depth scores' cross-entropy, and on
     /// the true depth bin's query the class cross-entropy and the box's L1.
@@ -523,15 +527,32 @@ pub struct Loss {
     /// that query, so the pointer learns to read the tokens while its gate is
     /// still nearly shut.
     pub pointer: Option<Tensor>,
+    /// With points through the pointer's gate: `answer` with the heads' own
+    /// box in place of the blend.
+    pub heads: Option<Tensor>,
+    /// With points through the pointer's gate, what the gate alone descends:
+    /// the soft miss rate of the box the model answers with (the
+    /// best-scored query's, not the true depth bin's), the mean over the
+    /// prompts of `1 - exp(-d / MISS_SCALE_M)`, `d` its centre's error in
+    /// metres. The blend is taken of the two boxes detached, so this trains
+    /// the gate and nothing else. Like the IoU it stands for, it counts a box
+    /// metres off as a miss however far off it is, where the answer's L1
+    /// (the true bin's query, outliers weighed in full) prefers a blend of
+    /// the two boxes that is seldom right.
+    pub gate: Option<Tensor>,
 }
 
 impl Loss {
-    /// What training descends: the sum of the two.
+    /// What training descends: the heads' loss (the answer's when nothing
+    /// blends their box), the pointer's and the gate's. Heads trained on the
+    /// blend would learn to correct the pointer on the frames they see,
+    /// which does not carry to new scenes.
     pub fn total(&self) -> CResult<Tensor> {
-        match &self.pointer {
-            Some(p) => &self.answer + p,
-            None => Ok(self.answer.clone()),
+        let mut total = self.heads.as_ref().unwrap_or(&self.answer).clone();
+        for part in [&self.pointer, &self.gate].into_iter().flatten() {
+            total = (total + part)?;
         }
+        Ok(total)
     }
 }
 
@@ -553,10 +574,20 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Lo
         .map(|(i, bin)| (i * k) as u32 + bin)
         .collect();
     let rows = Tensor::new(rows.as_slice(), &dev)?;
-    let pick = |t: &Tensor| -> CResult<Tensor> {
+    let best: Vec<u32> = out
+        .scores
+        .argmax(D::Minus1)?
+        .to_vec1::<u32>()?
+        .iter()
+        .enumerate()
+        .map(|(i, q)| (i * k) as u32 + q)
+        .collect();
+    let best = Tensor::new(best.as_slice(), &dev)?;
+    let pick_in = |t: &Tensor, rows: &Tensor| -> CResult<Tensor> {
         let last = t.dim(D::Minus1)?;
-        t.reshape((b * k, last))?.index_select(&rows, 0)
+        t.reshape((b * k, last))?.index_select(rows, 0)
     };
+    let pick = |t: &Tensor| pick_in(t, &rows);
     let classes: Vec<u32> = f
         .truths
         .iter()
@@ -601,12 +632,36 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Lo
         let l_yaw = (pick(yaw2)? - &y)?.abs()?.mean_all()?;
         (l_center + l_size)? + (l_yaw * 0.5)?
     };
-    let answer = ((l_score + l_class)? + l_box(&out.centers, &out.sizes, &out.yaw2)?)?;
+    let rest = (l_score + l_class)?;
+    let answer = (&rest + l_box(&out.centers, &out.sizes, &out.yaw2)?)?;
+    let gate = match (&out.heads, &out.pointer, &out.pointer_gate) {
+        (Some([own, ..]), Some([read, ..]), Some(g)) => {
+            let (own, read) = (own.detach(), read.detach());
+            let blend = (&own + (read - &own)?.broadcast_mul(g)?)?;
+            let d_m = (pick_in(&blend, &best)? - &c)?
+                .broadcast_mul(&(&scale * 2.0)?)?
+                .sqr()?
+                .sum(1)?
+                .affine(1.0, 1e-6)?
+                .sqrt()?;
+            Some((1.0 - (d_m.neg()? / MISS_SCALE_M)?.exp()?.mean_all()?)?)
+        }
+        _ => None,
+    };
     let pointer = match &out.pointer {
         Some([pc, ps, py]) => Some(l_box(pc, ps, py)?),
         None => None,
     };
-    Ok(Loss { answer, pointer })
+    let heads = match &out.heads {
+        Some([hc, hs, hy]) => Some((&rest + l_box(hc, hs, hy)?)?),
+        None => None,
+    };
+    Ok(Loss {
+        answer,
+        pointer,
+        heads,
+        gate,
+    })
 }
 
 /// The model's box for each prompt of the batch (the best-scored query's).

@@ -309,7 +309,8 @@ fn absolute_losses(report: &TrainReport) -> RgbImage {
     f.img
 }
 
-/// `tanh(g)` per layer and head over the epochs of the gated runs of the first seed.
+/// `tanh(g)` per layer and head, and the pointer's, over the epochs of the
+/// gated runs of the first seed.
 pub fn gate_openings(report: &TrainReport) -> RgbImage {
     let seed = report.rows.first().map_or(0, |r| r.seed);
     let gated: Vec<_> = report
@@ -317,12 +318,17 @@ pub fn gate_openings(report: &TrainReport) -> RgbImage {
         .iter()
         .filter(|r| r.seed == seed && matches!(r.row, Row::SingleGate | Row::MultiHeadGate))
         .collect();
-    let all = gated
-        .iter()
-        .flat_map(|r| r.gates.iter().flatten().flatten().map(|g| f64::from(*g)));
+    let all = gated.iter().flat_map(|r| {
+        r.gates
+            .iter()
+            .flatten()
+            .flatten()
+            .chain(r.pointer_gate.iter().flatten())
+            .map(|g| f64::from(*g))
+    });
     let (y0, y1) = range(all.chain([0.0]), 0.1, false);
     let mut f = Frame::new(
-        &format!("gate openings tanh(g) per layer and head (seed {seed})"),
+        &format!("gate openings tanh(g) per layer and head, and the pointer's (seed {seed})"),
         "epoch",
         "tanh(g)",
         (1.0, report.epochs.max(2) as f64),
@@ -355,6 +361,18 @@ pub fn gate_openings(report: &TrainReport) -> RgbImage {
                 };
                 legend.push((what, c));
             }
+        }
+        let pointer: Vec<(f64, f64)> = r
+            .pointer_gate
+            .iter()
+            .enumerate()
+            .filter_map(|(e, g)| g.map(|g| (e as f64 + 1.0, f64::from(g))))
+            .collect();
+        if !pointer.is_empty() {
+            let c = PALETTE[colour % PALETTE.len()];
+            colour += 1;
+            f.line(&pointer, c, r.row == Row::SingleGate);
+            legend.push((format!("{} pointer", r.row.name()), c));
         }
     }
     f.legend(&legend);
