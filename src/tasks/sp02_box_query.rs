@@ -18,7 +18,7 @@ use std::collections::BTreeMap;
 
 use super::{
     Candidate, Draft, OBJECT_SLOTS, ObjectTarget, Prompt, Skip, Target, Task, TaskId, TaskInput,
-    TemplateSpec, candidates, format, object_slots,
+    TemplateSpec, Templates, box_slots, candidates, format, object_slots,
 };
 use crate::geometry::Rect;
 use crate::scene::CameraChannel;
@@ -111,4 +111,28 @@ pub(super) fn identified(
         prompts,
         target: Target::Object { object: target },
     }
+}
+
+/// The SP-02 answer sentence for an object (class and 3D box) seen in `camera`: the templates'
+/// first (the paper's) phrasing, as `saqa bench grounding` writes it and as a
+/// model's grounding predictions are written for `saqa eval grounding`.
+pub fn sp02_answer(
+    templates: &Templates,
+    camera: &str,
+    class: crate::scene::DetectionClass,
+    center: [f64; 3],
+    size_lwh: [f64; 3],
+    yaw_deg: f64,
+) -> String {
+    let mut slots = BTreeMap::new();
+    box_slots(class, center, size_lwh, yaw_deg, &mut slots);
+    slots.insert("camera", camera.to_string());
+    // Templates are checked at load: SP-02 has its "answer" form.
+    templates
+        .of(TaskId::Sp02)
+        .answers
+        .get("answer")
+        .and_then(|t| t.first())
+        .map(|t| t.fill(&slots))
+        .unwrap_or_default()
 }
