@@ -25,7 +25,7 @@ pub struct TaskConfig {
     /// decides its wanted answer from its own seed (Yes with probability
     /// p), then draws points until one has it (at most [`SP01_TRIES`]); a
     /// sample where it does not occur is skipped
-    /// ([`Skip::NoWantedAnswer`]), never given the other answer.
+    /// ([`Skip::NoWantedAnswer`](super::Skip::NoWantedAnswer)), never given the other answer.
     pub sp01_yes: Option<f64>,
     /// What the object tasks (SP-02..04, SR-02..04) balance their target over.
     pub balance: TargetBalance,
