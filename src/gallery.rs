@@ -18,11 +18,12 @@ use std::path::Path;
 use rand::SeedableRng;
 use rayon::prelude::*;
 
+use crate::generate::QaRecord;
 use crate::generate::stats::DatasetStats;
-use crate::generate::{QaRecord, keyframe_with_lanes};
 use crate::nuscenes::NuScenes;
 use crate::openlane::SubsetIndex;
 use crate::output::{FolderKind, OutputFolder, write_atomic};
+use crate::source::keyframe_with_lanes;
 use crate::tasks::TaskId;
 
 /// Camera thumbnails are this wide (their height keeps the aspect).

@@ -5,9 +5,9 @@ mod common;
 
 use common::fixture_world;
 use nalgebra::Point3;
-use saqa::generate::keyframe_with_lanes;
 use saqa::nuscenes::NuScenes;
 use saqa::scene::{CameraChannel, Keyframe, Object, Visibility};
+use saqa::source::keyframe_with_lanes;
 use saqa::tasks::{
     ObjectTarget, Sector, Target, TaskConfig, TaskId, TaskInput, Templates, format, make_pair, task,
 };

@@ -71,7 +71,7 @@ fn reduced_trainval_world_has_the_promised_counts_and_regenerates() {
     let index = SubsetIndex::load(&a.join("openlane")).unwrap();
     let mut objects = 0;
     for token in db.sample_tokens_sorted() {
-        let scene = saqa::generate::keyframe_with_lanes(
+        let scene = saqa::source::keyframe_with_lanes(
             &db,
             Some(&index),
             &token,

@@ -31,7 +31,7 @@ use crate::nuscenes::{KeyframeOptions, NuScenes, SceneError};
 use crate::openlane::{OpenLaneError, SubsetIndex};
 use crate::render::{draw_prompts, encode_jpeg, layout_prompts};
 use crate::scene::Keyframe;
-use crate::source::Shard;
+use crate::source::{Shard, keyframe_with_lanes};
 use crate::tasks::{Pair, Prompt, Skip, TaskConfig, TaskId, TaskInput, Templates, make_pair, task};
 
 /// Output layout: `qa.jsonl` always (typed targets, for evaluation), and the
@@ -395,7 +395,6 @@ impl From<crate::output::OutputError> for GenerateError {
     }
 }
 
-pub use crate::output::write_atomic;
 use crate::output::{AtomicFile, FolderKind, OutputFolder};
 
 /// Pairs made and skipped for one task.
@@ -648,8 +647,6 @@ fn io_err(path: &Path, source: std::io::Error) -> GenerateError {
         source,
     }
 }
-
-pub use crate::source::keyframe_with_lanes;
 
 fn sample_pairs(
     db: &NuScenes,

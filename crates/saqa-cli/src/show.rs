@@ -6,8 +6,9 @@ use anyhow::Context;
 
 use super::dataset::DatasetArgs;
 use saqa::generate::stats::read_qa;
-use saqa::generate::{keyframe_with_lanes, write_atomic};
+use saqa::output::write_atomic;
 use saqa::show::show_picture;
+use saqa::source::keyframe_with_lanes;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
