@@ -1001,7 +1001,7 @@ fn export<'py>(
     version: Option<String>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let format = parse_format(format)?;
-    let size = saqa::generate::trainer::check_export_options(
+    let size = saqa::generate::shards::check_export_options(
         format,
         image_root.is_some(),
         shard_size.map(ShardSize::bytes).transpose()?,

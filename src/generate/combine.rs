@@ -230,7 +230,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
         write_json(&staging.join(INDEX_FILE), &index)?;
         if format == Format::Parquet {
             // Every part registers the same name and folder.
-            let reg = super::shards::REGISTRATION_FILE;
+            let reg = super::trainer::REGISTRATION_FILE;
             let from = read[0].dir.join(reg);
             if from.is_file() {
                 link_or_copy(&from, &staging.join(reg))?;

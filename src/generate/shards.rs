@@ -47,9 +47,6 @@ pub fn shard_file(format: super::Format, n: usize) -> String {
     }
 }
 
-/// LLaMA-Factory's registration of a `parquet` run (as for `sharegpt`).
-pub const REGISTRATION_FILE: &str = "dataset_info.json";
-
 #[cfg(feature = "parquet")]
 mod parquet;
 
@@ -66,6 +63,28 @@ pub fn shard_size_for(format: super::Format, given: Option<u64>) -> Result<u64, 
         Some(n) => Ok(n),
         None => Ok(DEFAULT_SHARD_BYTES),
     }
+}
+
+/// The rules of `export`'s options, as one message: `jsonl` is no layout to
+/// export to, an image root is for a trainer layout's paths (a shard format
+/// holds the images), and a shard size is for a shard format (see
+/// [`shard_size_for`]). Returns the shard size.
+pub fn check_export_options(
+    format: super::Format,
+    image_root_given: bool,
+    shard_size: Option<u64>,
+) -> Result<u64, String> {
+    if format == super::Format::Jsonl {
+        return Err(super::trainer::ExportError::NotATrainerFormat.to_string());
+    }
+    if format.is_shards() && image_root_given {
+        return Err(format!(
+            "image root: format {} holds the images in its shards, so there are no image paths \
+             to root",
+            format.name()
+        ));
+    }
+    shard_size_for(format, shard_size)
 }
 
 /// A byte count as `--shard-size` takes it: digits, then optionally `K`,
@@ -524,7 +543,7 @@ pub fn export_shards(
     let mut files: Vec<String> = index.shards.iter().map(|s| s.file.clone()).collect();
     files.extend([INDEX_FILE.to_string(), "qa.jsonl".to_string()]);
     if format == super::Format::Parquet {
-        files.push(REGISTRATION_FILE.to_string());
+        files.push(super::trainer::REGISTRATION_FILE.to_string());
     }
     if let Some((summary, mut record)) = run {
         crate::output::write_atomic(&staging.join("summary.json"), &summary)?;

@@ -316,6 +316,9 @@ pub fn sharegpt_registration(file_name: &str) -> Value {
 /// The name the trainer registrations use for the dataset.
 pub const DATASET_NAME: &str = "saqa";
 
+/// LLaMA-Factory's registration file (`sharegpt` and `parquet` runs).
+pub const REGISTRATION_FILE: &str = "dataset_info.json";
+
 /// The registration file a layout needs beside its records, as (file name,
 /// contents): LLaMA-Factory's `dataset_info.json`, InternVL's meta JSON.
 /// `out` is the final output folder, `records` the number of records.
@@ -327,10 +330,7 @@ pub fn registration(
 ) -> std::io::Result<Option<(&'static str, Value)>> {
     use super::Format;
     Ok(match format {
-        Format::Sharegpt => Some((
-            super::shards::REGISTRATION_FILE,
-            sharegpt_registration("sharegpt.json"),
-        )),
+        Format::Sharegpt => Some((REGISTRATION_FILE, sharegpt_registration("sharegpt.json"))),
         Format::Internvl => Some((
             "internvl_meta.json",
             json!({ DATASET_NAME: {
@@ -458,28 +458,6 @@ pub const EXPORT_FORMATS: [&str; 6] = {
     names
 };
 
-/// The rules of `export`'s options, as one message: `jsonl` is no layout to
-/// export to, an image root is for a trainer layout's paths (a shard format
-/// holds the images), and a shard size is for a shard format (see
-/// [`shard_size_for`](super::shards::shard_size_for)). Returns the shard size.
-pub fn check_export_options(
-    format: super::Format,
-    image_root_given: bool,
-    shard_size: Option<u64>,
-) -> Result<u64, String> {
-    if format == super::Format::Jsonl {
-        return Err(ExportError::NotATrainerFormat.to_string());
-    }
-    if format.is_shards() && image_root_given {
-        return Err(format!(
-            "image root: format {} holds the images in its shards, so there are no image paths \
-             to root",
-            format.name()
-        ));
-    }
-    super::shards::shard_size_for(format, shard_size)
-}
-
 /// `saqa export`: the records of `qa` (a `qa.jsonl`) in a trainer's layout,
 /// written into the folder `out` (replaced as a whole, as `generate` does;
 /// `force` as there). Rendered images stay where they are (relative to the
@@ -504,8 +482,10 @@ pub fn export(
     allow_unresolved: bool,
 ) -> Result<ExportSummary, ExportError> {
     if format.is_shards() {
-        let size = super::shards::DEFAULT_SHARD_BYTES;
-        return super::shards::export_shards(qa, dataroot, None, format, out, force, size);
+        return Err(ExportError::Settings(format!(
+            "format {}: a shard format, exported by shards::export_shards",
+            format.name()
+        )));
     }
     let Some((name, lines)) = records_file(format) else {
         return Err(ExportError::NotATrainerFormat);

@@ -50,7 +50,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .dataroot
         .clone()
         .unwrap_or_else(saqa::source::bundled_dataroot);
-    let shard_size = saqa::generate::trainer::check_export_options(
+    let shard_size = saqa::generate::shards::check_export_options(
         args.format,
         args.image_root.is_some(),
         args.shard_size,

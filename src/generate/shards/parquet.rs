@@ -328,7 +328,7 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
 
 /// LLaMA-Factory's `dataset_info.json`: the ShareGPT columns of the files under [`PARQUET_DIR`].
 pub fn write_registration(dir: &Path) -> Result<(), OutputError> {
-    let path = dir.join(super::REGISTRATION_FILE);
+    let path = dir.join(super::super::trainer::REGISTRATION_FILE);
     let value = super::super::trainer::sharegpt_registration(PARQUET_DIR);
     crate::output::write_json(&path, &value)
 }
