@@ -471,7 +471,8 @@ pub const EXPORT_FORMATS: [&str; 6] = {
 /// resolve to its file from the trainer's root, through the file system as
 /// the trainer will (symbolic links included); paths that do not are an
 /// error naming the first, or, with `allow_unresolved`, counted in the
-/// summary and written as they are.
+/// summary and written as they are. A shard format is refused: its records
+/// and images are packed by [`export_shards`](super::shards::export_shards).
 pub fn export(
     qa: &Path,
     dataroot: &Path,
