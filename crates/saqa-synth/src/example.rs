@@ -3,7 +3,7 @@
 //! tables, camera JPEGs, LIDAR_TOP sweeps, OpenLane-V2 frames and a map.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{Isometry3, Point3};
 use rayon::prelude::*;
@@ -17,6 +17,7 @@ use super::schema::{
     ATTRIBUTES, CATEGORIES, Pose, VISIBILITY, attribute_of, rows3, token, visibility_token,
 };
 use super::world::{self, CameraSpec, SceneSpec};
+use super::writer::Writer;
 use super::{SynthError, SynthSummary};
 use saqa::geometry::Box3;
 use saqa::nuscenes::encode_pcd_bin;
@@ -28,39 +29,6 @@ pub(super) const KEYFRAME_US: i64 = 500_000;
 /// Objects further than this from the ego (BEV) are not annotated.
 pub(super) const ANNOTATION_RANGE_M: f64 = 60.0;
 pub(super) const JPEG_QUALITY: u8 = 65;
-
-pub(super) struct Writer {
-    pub(super) root: PathBuf,
-    pub(super) files: usize,
-}
-
-impl Writer {
-    pub(super) fn write(&mut self, rel: &str, bytes: &[u8]) -> Result<(), SynthError> {
-        let path = self.root.join(rel);
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent).map_err(|source| SynthError::Io {
-                path: parent.to_path_buf(),
-                source,
-            })?;
-        }
-        std::fs::write(&path, bytes).map_err(|source| SynthError::Io { path, source })?;
-        self.files += 1;
-        Ok(())
-    }
-
-    /// nuScenes-style JSON: one space of indent.
-    pub(super) fn json(&mut self, rel: &str, value: &Value) -> Result<(), SynthError> {
-        let mut buf = Vec::new();
-        let fmt = serde_json::ser::PrettyFormatter::with_indent(b" ");
-        let mut ser = serde_json::Serializer::with_formatter(&mut buf, fmt);
-        serde::Serialize::serialize(value, &mut ser).map_err(|e| SynthError::Encode {
-            path: self.root.join(rel),
-            message: e.to_string(),
-        })?;
-        buf.push(b'\n');
-        self.write(rel, &buf)
-    }
-}
 
 pub(super) const README: &str = "# Example data (generated)\n\n\
 This folder is written by `saqa synth --out fixtures` and must not be edited by hand: \
@@ -639,7 +607,7 @@ pub(super) fn write_world(
     }
     w.json("nuscenes/splits.json", &json!(splits))?;
     w.json("openlane/data_dict_subset_B.json", &json!(openlane_index))?;
-    write_map(&mut w, scenes, &map_token)?;
+    write_map(&mut w, scenes, &map_token, LOCATION)?;
     w.write("README.md", plan.readme.as_bytes())?;
     summary.files = w.files;
     Ok(summary)

@@ -26,6 +26,7 @@ mod render;
 mod schema;
 pub mod trainval;
 pub mod world;
+mod writer;
 
 use std::path::{Path, PathBuf};
 

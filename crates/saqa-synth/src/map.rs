@@ -4,9 +4,9 @@ use nalgebra::Vector3;
 use serde_json::{Value, json};
 
 use super::SynthError;
-use super::example::{LOCATION, Writer};
 use super::schema::token;
 use super::world::{self, LANE_WIDTH_M, SceneSpec};
+use super::writer::Writer;
 
 /// The map-expansion JSON (drivable area, road segments, lanes as polygons
 /// along each road) and a 1 px/m raster of the drivable area for the map PNG.
@@ -14,6 +14,7 @@ pub(super) fn write_map(
     w: &mut Writer,
     scenes: &[SceneSpec],
     map_token: &str,
+    location: &str,
 ) -> Result<(), SynthError> {
     let mut nodes = Vec::new();
     let mut polygons = Vec::new();
@@ -123,7 +124,7 @@ pub(super) fn write_map(
     w.write(&png_path, &png)?;
     let empty: Vec<Value> = Vec::new();
     w.json(
-        &format!("nuscenes/maps/expansion/{LOCATION}.json"),
+        &format!("nuscenes/maps/expansion/{location}.json"),
         &json!({
             "version": "1.3", "canvas_edge": [width, height],
             "node": nodes, "line": empty, "polygon": polygons,
