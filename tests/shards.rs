@@ -667,7 +667,7 @@ fn a_run_failing_mid_shard_leaves_the_previous_output_as_it_was() {
 fn shard_formats_refuse_an_image_root_and_a_tiny_shard_size() {
     let tmp = tempfile::tempdir().unwrap();
     let mut c = config(&tmp.path().join("o"), Format::Webdataset);
-    c.image_root = Some(saqa::generate::ImageRoot::Absolute);
+    c.image_root = Some(saqa::generate::trainer::ImageRoot::Absolute);
     assert!(
         c.check()
             .unwrap_err()
@@ -1023,7 +1023,7 @@ fn a_relative_image_root_is_recorded_as_the_folder_it_names() {
     let out = tmp.path().join("run");
     let mut c = config(&out, Format::Sharegpt);
     c.tasks = vec![saqa::tasks::TaskId::Sp02];
-    c.image_root = Some(saqa::generate::ImageRoot::Dir(PathBuf::from(
+    c.image_root = Some(saqa::generate::trainer::ImageRoot::Dir(PathBuf::from(
         "some/../root",
     )));
     c.allow_unresolved = true;

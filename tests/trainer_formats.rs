@@ -6,8 +6,9 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
+use saqa::generate::trainer::ImageRoot;
 use saqa::generate::trainer::{ExportError, export};
-use saqa::generate::{Format, ImageRoot, QaRecord, generate};
+use saqa::generate::{Format, QaRecord, generate};
 use saqa::tasks::{TaskId, Templates};
 use serde_json::Value;
 

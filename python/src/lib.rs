@@ -978,7 +978,9 @@ fn parse_format(format: &str) -> PyResult<saqa::generate::Format> {
     format.parse().map_err(SaqaError::new_err)
 }
 
-fn parse_image_root(image_root: Option<String>) -> PyResult<Option<saqa::generate::ImageRoot>> {
+fn parse_image_root(
+    image_root: Option<String>,
+) -> PyResult<Option<saqa::generate::trainer::ImageRoot>> {
     image_root
         .map(|r| r.parse().map_err(SaqaError::new_err))
         .transpose()

@@ -19,7 +19,7 @@ pub mod stats;
 pub mod trainer;
 
 pub use record::{ImageRef, PromptGeometry, QaRecord};
-pub use trainer::ImageRoot;
+use trainer::ImageRoot;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

@@ -77,11 +77,11 @@ pub fn settings(config: &super::GenerateConfig) -> BTreeMap<String, Value> {
         "image_root",
         json!(config.image_root.as_ref().map(|r| {
             match r {
-                super::ImageRoot::Out => "out".to_string(),
-                super::ImageRoot::Absolute => "absolute".to_string(),
+                super::trainer::ImageRoot::Out => "out".to_string(),
+                super::trainer::ImageRoot::Absolute => "absolute".to_string(),
                 // Absolute, so that it means the same folder from wherever a
                 // part is combined.
-                super::ImageRoot::Dir(d) => crate::files::lexical_absolute(d)
+                super::trainer::ImageRoot::Dir(d) => crate::files::lexical_absolute(d)
                     .unwrap_or_else(|_| d.clone())
                     .to_string_lossy()
                     .into_owned(),

@@ -3,8 +3,9 @@
 
 use std::path::PathBuf;
 
+use saqa::generate::Format;
+use saqa::generate::trainer::ImageRoot;
 use saqa::generate::trainer::{ExportError, export};
-use saqa::generate::{Format, ImageRoot};
 
 #[derive(Debug, clap::Args)]
 pub struct Args {

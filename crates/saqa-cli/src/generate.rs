@@ -66,7 +66,7 @@ pub struct Args {
     /// Where the trainer layouts' image paths are rooted: OUT (the default;
     /// llava then keeps qa.jsonl's paths), a folder, or `absolute`.
     #[arg(long, value_name = "DIR|absolute")]
-    image_root: Option<saqa::generate::ImageRoot>,
+    image_root: Option<saqa::generate::trainer::ImageRoot>,
     /// Write the layout's image paths without checking that they resolve to
     /// their files from the image root (without it, one that does not is an error).
     #[arg(long)]
