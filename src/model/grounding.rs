@@ -147,11 +147,17 @@ pub struct GroundingOutputs {
     /// With points: the box the pointer reads from the point tokens
     /// (normalised centres, sizes, (sin 2y, cos 2y)), before its gate.
     pub pointer: Option<[Tensor; 3]>,
-    /// With points through the pointer's gate: the heads' own box, before it
-    /// moves towards the pointer's (the answer is the blend of the two).
-    pub heads: Option<[Tensor; 3]>,
-    /// With points through the pointer's gate: its `tanh(g)`, shape `[1]`.
-    pub pointer_gate: Option<Tensor>,
+    /// With points through the pointer's gate: what the answer blends.
+    pub blend: Option<PointerBlend>,
+}
+
+/// The two sides of a gated answer: the heads' own box moves towards the
+/// pointer's read by `gate`.
+pub struct PointerBlend {
+    /// The heads' own box (normalised centres, sizes, (sin 2y, cos 2y)).
+    pub heads: [Tensor; 3],
+    /// The pointer's gate, `tanh(g)`, shape `[1]`.
+    pub gate: Tensor,
 }
 
 /// How the model's LiDAR points reach its queries.
@@ -341,7 +347,7 @@ impl GroundingNet {
             det.sizes.narrow(1, n, k)?,
             det.yaw_sin_cos.narrow(1, n, k)?,
         );
-        let (mut pointer, mut heads, mut pointer_gate) = (None, None, None);
+        let (mut pointer, mut blend) = (None, None);
         if with_points {
             let d = self.qf.cfg.d_model as f64;
             let q = self.pointer.query.forward(&tokens)?;
@@ -368,8 +374,10 @@ impl GroundingNet {
                 toward(&yaw2, &py)?,
             );
             if let Some(g) = &self.pointer.gate {
-                heads = Some([centers, sizes, yaw2]);
-                pointer_gate = Some(g.tanh()?);
+                blend = Some(PointerBlend {
+                    heads: [centers, sizes, yaw2],
+                    gate: g.tanh()?,
+                });
             }
             (centers, sizes, yaw2) = (c, s, y);
             pointer = Some([pc, ps, py]);
@@ -381,8 +389,7 @@ impl GroundingNet {
             sizes,
             yaw2,
             pointer,
-            heads,
-            pointer_gate,
+            blend,
         })
     }
 }

@@ -36,6 +36,20 @@ fn demo_world() -> &'static saqa::nuscenes::NuScenes {
         .1
 }
 
+/// Training batches of the first `n` frames of the demo world's train
+/// scene, plain prompts, through an untrained encoder.
+fn plain_frames(n: usize) -> Vec<train::inputs::FrameBatch> {
+    let db = demo_world();
+    train::ablation::training_frames(
+        db,
+        &common::samples_of(db, "demo-0001")[..n],
+        &train::encoder::untrained(0).unwrap(),
+        4,
+        PromptImage::Plain,
+    )
+    .unwrap()
+}
+
 fn base_config(epochs: usize) -> train::ablation::RunConfig {
     train::ablation::RunConfig {
         seed: 5,
@@ -51,15 +65,7 @@ fn base_config(epochs: usize) -> train::ablation::RunConfig {
 #[test]
 fn one_training_step_on_the_demo_world_decreases_the_loss() {
     use train::inputs::loss;
-    let db = demo_world();
-    let frames = train::ablation::training_frames(
-        db,
-        &common::samples_of(db, "demo-0001")[..2],
-        &train::encoder::untrained(0).unwrap(),
-        4,
-        PromptImage::Plain,
-    )
-    .unwrap();
+    let frames = plain_frames(2);
     assert!(frames[0].len() >= 3, "a demo frame has several prompts");
     let (_vm, net, mut opt) = train::ablation::model(&base_config(1)).unwrap();
     let before = loss(&net, &frames[0], false).unwrap().answer;
@@ -75,15 +81,7 @@ fn one_training_step_on_the_demo_world_decreases_the_loss() {
 #[test]
 fn the_pointers_gate_learns_from_its_soft_miss_alone() {
     use train::inputs::loss;
-    let db = demo_world();
-    let frames = train::ablation::training_frames(
-        db,
-        &common::samples_of(db, "demo-0001")[..1],
-        &train::encoder::untrained(0).unwrap(),
-        4,
-        PromptImage::Plain,
-    )
-    .unwrap();
+    let frames = plain_frames(1);
     let rc = train::ablation::Row::MultiHeadGate.run_config(&base_config(2));
     let (vm, net, _) = train::ablation::model(&rc).unwrap();
     let vars: Vec<(String, candle_core::Var)> = vm
@@ -125,15 +123,7 @@ fn the_pointers_gate_learns_from_its_soft_miss_alone() {
 #[test]
 fn at_injection_the_gated_loss_equals_the_image_only_loss_bitwise() {
     use train::ablation::{Row, train_run};
-    let db = demo_world();
-    let frames = train::ablation::training_frames(
-        db,
-        &common::samples_of(db, "demo-0001")[..3],
-        &train::encoder::untrained(0).unwrap(),
-        4,
-        PromptImage::Plain,
-    )
-    .unwrap();
+    let frames = plain_frames(3);
     let base = base_config(2);
     let run = |row: Row| train_run(&row.run_config(&base), &frames, &|_| {}).unwrap();
     let image_only = run(Row::ImageOnly);

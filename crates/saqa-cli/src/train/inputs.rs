@@ -574,15 +574,6 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Lo
         .map(|(i, bin)| (i * k) as u32 + bin)
         .collect();
     let rows = Tensor::new(rows.as_slice(), &dev)?;
-    let best: Vec<u32> = out
-        .scores
-        .argmax(D::Minus1)?
-        .to_vec1::<u32>()?
-        .iter()
-        .enumerate()
-        .map(|(i, q)| (i * k) as u32 + q)
-        .collect();
-    let best = Tensor::new(best.as_slice(), &dev)?;
     let pick_in = |t: &Tensor, rows: &Tensor| -> CResult<Tensor> {
         let last = t.dim(D::Minus1)?;
         t.reshape((b * k, last))?.index_select(rows, 0)
@@ -634,10 +625,20 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Lo
     };
     let rest = (l_score + l_class)?;
     let answer = (&rest + l_box(&out.centers, &out.sizes, &out.yaw2)?)?;
-    let gate = match (&out.heads, &out.pointer, &out.pointer_gate) {
-        (Some([own, ..]), Some([read, ..]), Some(g)) => {
-            let (own, read) = (own.detach(), read.detach());
-            let blend = (&own + (read - &own)?.broadcast_mul(g)?)?;
+    let gate = match (&out.blend, &out.pointer) {
+        (Some(b), Some([read, ..])) => {
+            // The query the model answers with: the best-scored, per prompt.
+            let best: Vec<u32> = out
+                .scores
+                .argmax(D::Minus1)?
+                .to_vec1::<u32>()?
+                .iter()
+                .enumerate()
+                .map(|(i, q)| (i * k) as u32 + q)
+                .collect();
+            let best = Tensor::new(best.as_slice(), &dev)?;
+            let (own, read) = (b.heads[0].detach(), read.detach());
+            let blend = (&own + (read - &own)?.broadcast_mul(&b.gate)?)?;
             let d_m = (pick_in(&blend, &best)? - &c)?
                 .broadcast_mul(&(&scale * 2.0)?)?
                 .sqr()?
@@ -652,8 +653,8 @@ pub fn loss(net: &GroundingNet, f: &FrameBatch, with_points: bool) -> CResult<Lo
         Some([pc, ps, py]) => Some(l_box(pc, ps, py)?),
         None => None,
     };
-    let heads = match &out.heads {
-        Some([hc, hs, hy]) => Some((&rest + l_box(hc, hs, hy)?)?),
+    let heads = match &out.blend {
+        Some(b) => Some((&rest + l_box(&b.heads[0], &b.heads[1], &b.heads[2])?)?),
         None => None,
     };
     Ok(Loss {
