@@ -66,7 +66,7 @@ fn generation_memory_does_not_grow_with_samples() {
             // This world has tables but no camera images.
             allow_unresolved: true,
             blind: false,
-            shard_bytes: saqa::generate::shards::DEFAULT_SHARD_BYTES,
+            shard_bytes: saqa::generate::DEFAULT_SHARD_BYTES,
         };
         generate(&db, Some(&openlane), &templates, &config, &|_, _| {}).unwrap()
     };

@@ -32,7 +32,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use super::Format;
+use super::layouts::Format;
 use super::run::{ContentHash, RUN_FILE, RunRecord};
 use super::shards::{INDEX_FILE, ShardEntry, ShardIndex};
 use crate::output::{FolderKind, OutputFolder};
@@ -109,7 +109,7 @@ pub struct CombineSummary {
     /// Of those, how many were copied because a hard link was not possible.
     pub copied: usize,
     /// The combined summary (`summary.json`).
-    pub summary: super::Summary,
+    pub summary: super::summary::Summary,
 }
 
 /// One part as read and checked.
@@ -117,7 +117,7 @@ struct Part {
     dir: PathBuf,
     run: RunRecord,
     format: Format,
-    summary: super::Summary,
+    summary: super::summary::Summary,
     index: Option<ShardIndex>,
     /// The rendered images its records name, by their path (`images/NAME`).
     rendered: BTreeSet<String>,
@@ -189,7 +189,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
     qa.commit()?;
     let records: usize = read.iter().map(|p| p.run.records).sum();
 
-    let mut summary = super::Summary::default();
+    let mut summary = super::summary::Summary::default();
     for part in &read {
         summary.add(&part.summary);
     }
@@ -230,7 +230,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
         write_json(&staging.join(INDEX_FILE), &index)?;
         if format == Format::Parquet {
             // Every part registers the same name and folder.
-            let reg = super::trainer::REGISTRATION_FILE;
+            let reg = super::layouts::sharegpt::REGISTRATION_FILE;
             let from = read[0].dir.join(reg);
             if from.is_file() {
                 link_or_copy(&from, &staging.join(reg))?;
@@ -265,7 +265,7 @@ pub fn combine(parts: &[PathBuf], out: &Path, force: bool) -> Result<CombineSumm
                 files += 1;
             }
         }
-        if let Some((name, lines)) = super::trainer::records_file(format) {
+        if let Some((name, lines)) = format.trainer().map(|l| l.records_file()) {
             write_layout(
                 &read[0], format, out, &staging, &qa_path, name, lines, records,
             )?;
@@ -327,7 +327,7 @@ fn write_layout(
     for record in super::stats::qa_records(qa).map_err(ExportError::from)? {
         let (_, r) = record.map_err(ExportError::from)?;
         let mut record_sizes = Vec::with_capacity(r.images.len());
-        if format == Format::Internvl {
+        if format.trainer().is_some_and(|l| l.needs_sizes()) {
             for img in &r.images {
                 let file = if img.rendered {
                     staging.join(&img.path)
@@ -465,7 +465,7 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
         .and_then(|v| v.as_str())
         .and_then(Format::from_name)
         .ok_or_else(|| problem(format!("{RUN_FILE}: names no format saqa writes")))?;
-    let summary: super::Summary = serde_json::from_value(json("summary.json")?)
+    let summary: super::summary::Summary = serde_json::from_value(json("summary.json")?)
         .map_err(|e| problem(format!("summary.json: not a generate summary ({e})")))?;
 
     // qa.jsonl, read once: its size and hash against the run record's, then
@@ -488,7 +488,7 @@ fn read_part(dir: &Path) -> Result<Part, CombineError> {
                 "the last line has no newline (the file was cut short)".into()
             ));
         };
-        let r: super::QaRecord =
+        let r: super::record::QaRecord =
             serde_json::from_slice(text).map_err(|e| bad(format!("not a QA record ({e})")))?;
         let canonical = serde_json::to_vec(&r).map_err(|e| bad(e.to_string()))?;
         if canonical != text {
@@ -924,9 +924,7 @@ fn check_parts(parts: &[Part]) -> Result<(), CombineError> {
                 || crate::output::resolved(Path::new(a))
                     .is_some_and(|x| crate::output::resolved(Path::new(b)).is_some_and(|y| x == y))
         };
-        if super::trainer::records_file(first.format).is_some()
-            && !same_folder(&p.run.dataroot, &first.run.dataroot)
-        {
+        if first.format.trainer().is_some() && !same_folder(&p.run.dataroot, &first.run.dataroot) {
             return Err(part_problem(
                 p,
                 format!(

@@ -41,7 +41,7 @@ pub struct RunRecord {
 /// quality), the shard size of a shard format and the image root of a trainer
 /// layout (and whether its unresolved paths were allowed). Not the scene
 /// shard (each part's own) nor where OUT is.
-pub fn settings(config: &super::GenerateConfig) -> BTreeMap<String, Value> {
+pub fn settings(config: &super::config::GenerateConfig) -> BTreeMap<String, Value> {
     let names: Vec<&str> = config.split_scenes.iter().map(String::as_str).collect();
     let per_task: BTreeMap<&str, usize> = config
         .per_task

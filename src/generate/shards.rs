@@ -23,14 +23,10 @@ use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
+use super::config::{DEFAULT_SHARD_BYTES, check_shard_bytes};
+use super::layouts::Format;
 use super::record::QaRecord;
 use crate::output::{AtomicFile, OutputError};
-
-/// The shard size unless asked otherwise: about 1 GB.
-pub const DEFAULT_SHARD_BYTES: u64 = 1_000_000_000;
-
-/// The smallest shard size accepted (a tar's own end takes 1 KiB).
-pub const MIN_SHARD_BYTES: u64 = 64 * 1024;
 
 /// The index written beside the shards.
 pub const INDEX_FILE: &str = "saqa-index.json";
@@ -40,9 +36,9 @@ pub const PARQUET_DIR: &str = "data";
 
 /// The `n`-th shard file of `format` (a shard format), relative to the output
 /// folder: `saqa-000000.tar`, or `data/saqa-000000.parquet`.
-pub fn shard_file(format: super::Format, n: usize) -> String {
+pub fn shard_file(format: Format, n: usize) -> String {
     match format {
-        super::Format::Parquet => format!("{PARQUET_DIR}/saqa-{n:06}.parquet"),
+        Format::Parquet => format!("{PARQUET_DIR}/saqa-{n:06}.parquet"),
         _ => format!("saqa-{n:06}.tar"),
     }
 }
@@ -53,7 +49,7 @@ mod parquet;
 /// The shard size of a run or export of `format`: `given`, else
 /// [`DEFAULT_SHARD_BYTES`]; a size given for a format that writes no shard
 /// files is refused (it would be ignored without a word).
-pub fn shard_size_for(format: super::Format, given: Option<u64>) -> Result<u64, String> {
+pub fn shard_size_for(format: Format, given: Option<u64>) -> Result<u64, String> {
     match given {
         Some(_) if !format.is_shards() => Err(format!(
             "shard size: format {} writes no shard files (webdataset and parquet do; the scene \
@@ -70,11 +66,11 @@ pub fn shard_size_for(format: super::Format, given: Option<u64>) -> Result<u64, 
 /// holds the images), and a shard size is for a shard format (see
 /// [`shard_size_for`]). Returns the shard size.
 pub fn check_export_options(
-    format: super::Format,
+    format: Format,
     image_root_given: bool,
     shard_size: Option<u64>,
 ) -> Result<u64, String> {
-    if format == super::Format::Jsonl {
+    if format == Format::Jsonl {
         return Err(super::trainer::ExportError::NotATrainerFormat.to_string());
     }
     if format.is_shards() && image_root_given {
@@ -246,13 +242,13 @@ impl ShardWriter {
     /// a shard format.
     pub fn create(
         dir: &Path,
-        format: super::Format,
+        format: Format,
         limit: u64,
     ) -> Result<Option<ShardWriter>, OutputError> {
         let kind = match format {
-            super::Format::Webdataset => Kind::Tar(None),
+            Format::Webdataset => Kind::Tar(None),
             #[cfg(feature = "parquet")]
-            super::Format::Parquet => {
+            Format::Parquet => {
                 let data = dir.join(PARQUET_DIR);
                 std::fs::create_dir(&data).map_err(|source| OutputError { path: data, source })?;
                 Kind::Parquet(None)
@@ -327,7 +323,7 @@ impl ShardWriter {
                 if let Some(s) = current.take() {
                     self.done.push(s.close()?);
                 }
-                super::Format::Webdataset
+                Format::Webdataset
             }
             #[cfg(feature = "parquet")]
             Kind::Parquet(current) => {
@@ -335,7 +331,7 @@ impl ShardWriter {
                     self.done.push(s.close()?);
                 }
                 parquet::write_registration(&self.dir)?;
-                super::Format::Parquet
+                Format::Parquet
             }
         };
         let index = ShardIndex {
@@ -368,7 +364,7 @@ pub fn export_shards(
     qa: &Path,
     dataroot: &Path,
     version: Option<&str>,
-    format: super::Format,
+    format: Format,
     out: &Path,
     force: bool,
     shard_bytes: u64,
@@ -380,11 +376,7 @@ pub fn export_shards(
     if !format.is_shards() {
         return Err(ExportError::NotATrainerFormat);
     }
-    if shard_bytes < MIN_SHARD_BYTES {
-        return Err(ExportError::Settings(format!(
-            "shard size {shard_bytes} bytes: expected at least {MIN_SHARD_BYTES} (64 KiB)"
-        )));
-    }
+    check_shard_bytes(shard_bytes).map_err(ExportError::Settings)?;
     let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
     let version = match version {
         Some(v) => v.to_string(),
@@ -542,8 +534,8 @@ pub fn export_shards(
     let index = writer.finish(summary, scene_shard)?;
     let mut files: Vec<String> = index.shards.iter().map(|s| s.file.clone()).collect();
     files.extend([INDEX_FILE.to_string(), "qa.jsonl".to_string()]);
-    if format == super::Format::Parquet {
-        files.push(super::trainer::REGISTRATION_FILE.to_string());
+    if format == Format::Parquet {
+        files.push(super::layouts::sharegpt::REGISTRATION_FILE.to_string());
     }
     if let Some((summary, mut record)) = run {
         crate::output::write_atomic(&staging.join("summary.json"), &summary)?;
@@ -787,7 +779,7 @@ struct TarShard {
 
 impl TarShard {
     fn create(dir: &Path, n: usize) -> Result<TarShard, OutputError> {
-        let name = shard_file(super::Format::Webdataset, n);
+        let name = shard_file(Format::Webdataset, n);
         Ok(TarShard {
             file: AtomicFile::create(&dir.join(&name))?,
             name,

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Serialize;
 
-use super::QaRecord;
+use super::record::QaRecord;
 use crate::tasks::{ObjectTarget, Target, TaskId};
 
 /// What `saqa stats` reports about a set of QA records.

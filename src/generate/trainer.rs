@@ -1,9 +1,6 @@
-//! Trainer file layouts: the same records as `qa.jsonl`, shaped the way
-//! LLaVA, LLaMA-Factory (ShareGPT), InternVL and Qwen-VL load them.
-//!
-//! Every layout has one `<image>` tag per image, all of them before the
-//! question (the six cameras in the record's order), and the answer as the
-//! assistant turn with no tag. Image paths:
+//! Trainer files: the same records as `qa.jsonl`, in one of the trainer
+//! layouts (see [`Format::trainer`]), written beside it or exported from
+//! it. Image paths:
 //!
 //! - `llava` keeps `qa.jsonl`'s paths as they are (rendered images relative
 //!   to OUT, original ones relative to the dataroot), as it always has,
@@ -24,8 +21,9 @@ use std::path::{Path, PathBuf};
 use crate::files::lexical_absolute;
 use crate::output::{AtomicFile, OutputError};
 
-use serde_json::{Value, json};
+use serde_json::Value;
 
+use super::layouts::Format;
 use super::record::QaRecord;
 
 /// Where the image paths of the trainer layouts are rooted (`--image-root`).
@@ -131,12 +129,18 @@ impl PathMap {
         }
     }
 
+    /// Whether `format` writes the records' own image paths: a layout that
+    /// keeps them ([`TrainerLayout::keeps_record_paths`](super::layouts::TrainerLayout::keeps_record_paths)) when no image root was given.
+    fn keeps_record_paths(&self, format: Format) -> bool {
+        self.keep_llava_paths && format.trainer().is_some_and(|l| l.keeps_record_paths())
+    }
+
     /// The image paths a layout writes for `r`, in its images' order.
-    pub fn written(&self, format: super::Format, r: &QaRecord) -> Vec<String> {
+    pub fn written(&self, format: Format, r: &QaRecord) -> Vec<String> {
         r.images
             .iter()
             .map(|i| {
-                if format == super::Format::Llava && self.keep_llava_paths {
+                if self.keeps_record_paths(format) {
                     i.path.clone()
                 } else {
                     self.image(i.rendered, &i.path)
@@ -156,13 +160,13 @@ impl PathMap {
     /// lexically.
     pub fn physical(
         &self,
-        format: super::Format,
+        format: Format,
         written: &str,
         rendered: bool,
         path: &str,
         staging: &Path,
     ) -> PathBuf {
-        let target = if format == super::Format::Llava && self.keep_llava_paths {
+        let target = if self.keeps_record_paths(format) {
             self.source(rendered, path)
         } else {
             match &self.root {
@@ -187,60 +191,26 @@ impl PathMap {
     }
 }
 
-/// A trainer's layout of one record. `sizes` are the images' (width, height).
-pub fn item(
-    format: super::Format,
-    r: &QaRecord,
-    paths: &PathMap,
-    sizes: &[(u32, u32)],
-) -> Option<Value> {
-    use super::Format;
-    let images = || paths.written(format, r);
-    let tags = |sep: &str| format!("<image>{sep}").repeat(r.images.len());
-    Some(match format {
-        Format::Jsonl | Format::Webdataset | Format::Parquet => return None,
-        Format::Llava if paths.keep_llava_paths => super::llava_item(r),
-        Format::Llava => super::llava_item_with(r, &images()),
-        Format::Sharegpt => {
-            let [(user, question), (assistant, answer)] = sharegpt_messages(r);
-            json!({
-                "messages": [
-                    {"role": user, "content": question},
-                    {"role": assistant, "content": answer},
-                ],
-                "images": images(),
-            })
-        }
-        Format::Internvl => json!({
-            "id": r.id,
-            "image": images(),
-            "width_list": sizes.iter().map(|s| s.0).collect::<Vec<_>>(),
-            "height_list": sizes.iter().map(|s| s.1).collect::<Vec<_>>(),
-            "conversations": [
-                {"from": "human", "value": format!("{}{}", tags("\n"), r.question)},
-                {"from": "gpt", "value": r.answer},
-            ],
-        }),
-        Format::Qwen => json!({
-            "image": images(),
-            "conversations": [
-                {"from": "human", "value": format!("{}{}", tags("\n"), r.question)},
-                {"from": "gpt", "value": r.answer},
-            ],
-        }),
-    })
+/// A trainer layout's item of one record, with its image paths as `paths`
+/// writes them for `format`; `None` for a format without one. `sizes` are
+/// the images' (width, height).
+pub fn item(format: Format, r: &QaRecord, paths: &PathMap, sizes: &[(u32, u32)]) -> Option<Value> {
+    let layout = format.trainer()?;
+    Some(layout.item(r, paths.written(format, r), sizes))
 }
 
-/// The file a layout's records go to (in OUT), and whether it is JSON Lines
-/// (else one JSON array).
-pub fn records_file(format: super::Format) -> Option<(&'static str, bool)> {
-    use super::Format;
-    match format {
-        Format::Jsonl | Format::Webdataset | Format::Parquet => None,
-        Format::Llava => Some(("llava.json", false)),
-        Format::Sharegpt => Some(("sharegpt.json", false)),
-        Format::Internvl => Some(("internvl.jsonl", true)),
-        Format::Qwen => Some(("qwen.json", false)),
+/// The registration file `format` needs beside its records, as (file name,
+/// contents): LLaMA-Factory's `dataset_info.json`, InternVL's meta JSON.
+/// `out` is the final output folder, `records` the number of records.
+pub fn registration(
+    format: Format,
+    out: &Path,
+    paths: &PathMap,
+    records: usize,
+) -> std::io::Result<Option<(&'static str, Value)>> {
+    match format.trainer() {
+        Some(layout) => layout.registration(out, &paths.root_absolute(), records),
+        None => Ok(None),
     }
 }
 
@@ -284,65 +254,6 @@ impl TrainerFile {
         }
         self.file.commit()
     }
-}
-
-/// LLaMA-Factory's ShareGPT messages of a record, as (role, content): the
-/// user turn (one `<image>` tag per image, then the question) and the
-/// assistant's (the answer).
-pub fn sharegpt_messages(r: &QaRecord) -> [(&'static str, String); 2] {
-    [
-        (
-            "user",
-            format!("{}{}", "<image>".repeat(r.images.len()), r.question),
-        ),
-        ("assistant", r.answer.clone()),
-    ]
-}
-
-/// LLaMA-Factory's `dataset_info.json` entry for records with ShareGPT
-/// `messages` and `images` columns in `file_name` (a file or a folder).
-pub fn sharegpt_registration(file_name: &str) -> Value {
-    json!({ DATASET_NAME: {
-        "file_name": file_name,
-        "formatting": "sharegpt",
-        "columns": {"messages": "messages", "images": "images"},
-        "tags": {
-            "role_tag": "role", "content_tag": "content",
-            "user_tag": "user", "assistant_tag": "assistant",
-        },
-    }})
-}
-
-/// The name the trainer registrations use for the dataset.
-pub const DATASET_NAME: &str = "saqa";
-
-/// LLaMA-Factory's registration file (`sharegpt` and `parquet` runs).
-pub const REGISTRATION_FILE: &str = "dataset_info.json";
-
-/// The registration file a layout needs beside its records, as (file name,
-/// contents): LLaMA-Factory's `dataset_info.json`, InternVL's meta JSON.
-/// `out` is the final output folder, `records` the number of records.
-pub fn registration(
-    format: super::Format,
-    out: &Path,
-    paths: &PathMap,
-    records: usize,
-) -> std::io::Result<Option<(&'static str, Value)>> {
-    use super::Format;
-    Ok(match format {
-        Format::Sharegpt => Some((REGISTRATION_FILE, sharegpt_registration("sharegpt.json"))),
-        Format::Internvl => Some((
-            "internvl_meta.json",
-            json!({ DATASET_NAME: {
-                "root": format!("{}/", paths.root_absolute().to_string_lossy().trim_end_matches('/')),
-                "annotation": lexical_absolute(out)?.join("internvl.jsonl").to_string_lossy(),
-                "data_augment": false,
-                "repeat_time": 1,
-                "length": records,
-            }}),
-        )),
-        Format::Jsonl | Format::Llava | Format::Qwen | Format::Webdataset | Format::Parquet => None,
-    })
 }
 
 /// Why `export` failed.
@@ -447,9 +358,9 @@ pub struct ExportSummary {
 pub const EXPORT_FORMATS: [&str; 6] = {
     let mut names = [""; 6];
     let (mut i, mut n) = (0, 0);
-    while i < super::Format::ALL.len() {
-        let f = super::Format::ALL[i];
-        if !matches!(f, super::Format::Jsonl) {
+    while i < Format::ALL.len() {
+        let f = Format::ALL[i];
+        if !matches!(f, Format::Jsonl) {
             names[n] = f.name();
             n += 1;
         }
@@ -476,7 +387,7 @@ pub const EXPORT_FORMATS: [&str; 6] = {
 pub fn export(
     qa: &Path,
     dataroot: &Path,
-    format: super::Format,
+    format: Format,
     out: &Path,
     image_root: Option<&ImageRoot>,
     force: bool,
@@ -488,9 +399,10 @@ pub fn export(
             format.name()
         )));
     }
-    let Some((name, lines)) = records_file(format) else {
+    let Some(layout) = format.trainer() else {
         return Err(ExportError::NotATrainerFormat);
     };
+    let (name, lines) = layout.records_file();
     let inputs = crate::output::RunInputs::check(out, qa, dataroot)?;
     if let Some(ImageRoot::Dir(d)) = image_root
         && !d.is_dir()
@@ -517,7 +429,7 @@ pub fn export(
         let mut sizes = Vec::with_capacity(r.images.len());
         for img in &r.images {
             export_image_file(qa, line, img, &inputs, dataroot)?;
-            if format == super::Format::Internvl {
+            if layout.needs_sizes() {
                 sizes.push(image_sizes.of(paths.source(img.rendered, &img.path), &r.id)?);
             }
         }
@@ -564,7 +476,7 @@ pub fn export(
 pub(super) fn export_image_file(
     qa: &Path,
     line: usize,
-    img: &super::ImageRef,
+    img: &super::record::ImageRef,
     inputs: &crate::output::RunInputs,
     dataroot: &Path,
 ) -> Result<PathBuf, ExportError> {

@@ -40,7 +40,7 @@ pub fn sample_size(s: &ShardSample) -> u64 {
     let paths: usize = r.images.iter().map(|i| i.path.len() + 4).sum();
     let target = serde_json::to_string(&r.target).map_or(0, |t| t.len());
     let record = serde_json::to_string(r).map_or(0, |t| t.len());
-    let turns: usize = super::super::trainer::sharegpt_messages(r)
+    let turns: usize = super::super::layouts::sharegpt::messages(r)
         .iter()
         .map(|(role, content)| role.len() + content.len() + 8)
         .sum();
@@ -162,7 +162,7 @@ fn parquet_err(path: &Path, e: impl std::fmt::Display) -> OutputError {
 impl ParquetShard {
     /// The `n`-th file, under `dir`/[`PARQUET_DIR`].
     pub fn create(dir: &Path, n: usize) -> Result<ParquetShard, OutputError> {
-        let file = shard_file(crate::generate::Format::Parquet, n);
+        let file = shard_file(crate::generate::layouts::Format::Parquet, n);
         let path = dir.join(&file);
         let props = WriterProperties::builder()
             .set_max_row_group_row_count(Some(ROWS_PER_GROUP))
@@ -296,7 +296,7 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
     let messages = {
         let turns: Vec<[(&str, String); 2]> = rows
             .iter()
-            .map(|r| super::super::trainer::sharegpt_messages(&r.sample.record))
+            .map(|r| super::super::layouts::sharegpt::messages(&r.sample.record))
             .collect();
         let roles = StringArray::from_iter_values(turns.iter().flatten().map(|(role, _)| *role));
         let contents =
@@ -328,7 +328,7 @@ fn batch(rows: &[Row]) -> Result<RecordBatch, arrow_schema::ArrowError> {
 
 /// LLaMA-Factory's `dataset_info.json`: the ShareGPT columns of the files under [`PARQUET_DIR`].
 pub fn write_registration(dir: &Path) -> Result<(), OutputError> {
-    let path = dir.join(super::super::trainer::REGISTRATION_FILE);
-    let value = super::super::trainer::sharegpt_registration(PARQUET_DIR);
+    let path = dir.join(super::super::layouts::sharegpt::REGISTRATION_FILE);
+    let value = super::super::layouts::sharegpt::registration(PARQUET_DIR);
     crate::output::write_json(&path, &value)
 }
