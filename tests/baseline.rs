@@ -2,7 +2,7 @@
 //! statistics, every one is read by the evaluator, and the scores they get
 //! are the ones those statistics imply.
 
-mod common;
+use crate::common;
 
 use common::{fixture_world, gen_config, read_records, run_in_pool, samples_of};
 use saqa::eval::baseline::{Baseline, RecordKind};

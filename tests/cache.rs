@@ -2,7 +2,7 @@
 //! edited table, a damaged cache or an unwritable place falls back to the
 //! JSON, says why, and never panics.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

@@ -1,7 +1,7 @@
 //! The evaluation toolkit end to end on the example data, and its handling of
 //! bad prediction files.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

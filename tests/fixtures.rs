@@ -1,7 +1,7 @@
 //! The bundled example data: it regenerates byte for byte, and everything in
 //! it loads through the same readers as real data and agrees with itself.
 
-mod common;
+use crate::common;
 
 use std::path::PathBuf;
 

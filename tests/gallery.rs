@@ -1,7 +1,7 @@
 //! `saqa gallery`: the page's structure, its pictures, and the prompts drawn
 //! for a text-only run. (`scripts/check-gallery` opens it in Chromium.)
 
-mod common;
+use crate::common;
 
 use saqa::tasks::TaskId;
 

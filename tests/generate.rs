@@ -1,7 +1,7 @@
 //! `saqa generate`: reproducible bytes whatever the thread count, shards that
 //! partition the split, the LLaVA layout, and the summary's counts.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 
@@ -252,6 +252,9 @@ fn blind_records_the_same_pairs_on_grey_images() {
         read_records(&blind.path().join("qa.jsonl")),
     );
     let mut shared = BTreeSet::new();
+    // (dark pixels, all pixels) of each image file, decoded once: the shared
+    // blank images are every record's.
+    let mut darkness = std::collections::HashMap::new();
     for (x, y) in ra.iter().zip(&rb) {
         assert_eq!(
             (&x.id, &x.question, &x.answer, &x.target),
@@ -261,12 +264,15 @@ fn blind_records_the_same_pairs_on_grey_images() {
             assert_eq!((&ix.camera, &ix.prompts), (&iy.camera, &iy.prompts));
             // Every image is the run's own: none is read from the dataroot.
             assert!(iy.rendered, "{}", iy.path);
-            let img = image::open(blind.path().join(&iy.path)).unwrap().to_rgb8();
-            let dark = img
-                .pixels()
-                .filter(|p| p.0.iter().all(|c| c.abs_diff(64) <= 2))
-                .count();
-            let all = (img.width() * img.height()) as usize;
+            let &mut (dark, all) = darkness.entry(iy.path.clone()).or_insert_with(|| {
+                let img = image::open(blind.path().join(&iy.path)).unwrap().to_rgb8();
+                let dark = img
+                    .as_raw()
+                    .chunks_exact(3)
+                    .filter(|p| p.iter().all(|c| c.abs_diff(64) <= 2))
+                    .count();
+                (dark, (img.width() * img.height()) as usize)
+            });
             if ix.rendered {
                 // The prompted camera: its prompt drawn on the grey (an
                 // SP-04 mask of a near object may cover most of it).

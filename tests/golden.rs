@@ -1,9 +1,9 @@
 //! Golden snapshots: every task on the example data (scene synth-0003, seed
 //! 42) and the lane-free tasks on the real keyframe, as readable text under
 //! tests/golden/. Review a change with `git diff`; accept it with
-//! `SAQA_UPDATE_GOLDEN=1 cargo test --test golden`.
+//! `SAQA_UPDATE_GOLDEN=1 cargo test --test suite golden::`.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -68,7 +68,7 @@ fn check(dir: &Path, name: &str, actual: &str) {
     }
     let expected = std::fs::read_to_string(&path).unwrap_or_else(|_| {
         panic!(
-            "{} is missing: run SAQA_UPDATE_GOLDEN=1 cargo test --test golden",
+            "{} is missing: run SAQA_UPDATE_GOLDEN=1 cargo test --test suite golden::",
             path.display()
         )
     });

@@ -1,7 +1,7 @@
 //! The on-the-fly loader: item = f(seed, epoch, index), epochs re-draw,
 //! ranks partition, prompts drawn in memory, batches.
 
-mod common;
+use crate::common;
 
 use std::collections::BTreeSet;
 use std::sync::Arc;
@@ -542,6 +542,9 @@ fn assert_items_are_records(
         "{what}: the same ids"
     );
     let dataroot = common::fixtures().join("nuscenes");
+    // The pixels of each shared file (a blind run's blank image) whose JPEG
+    // was found to be its bytes: the same pixels are the same JPEG.
+    let mut encoded: std::collections::HashMap<&str, &image::RgbImage> = Default::default();
     for (item, record) in items.iter().zip(records) {
         assert_eq!(item.question, record.question, "{what} {}", item.id);
         assert_eq!(item.answer, record.answer, "{what} {}", item.id);
@@ -561,6 +564,15 @@ fn assert_items_are_records(
                 item.id,
                 image.camera.name()
             );
+            if let Some(&rgb) = encoded.get(image.path.as_str()) {
+                assert!(
+                    camera.rgb == *rgb,
+                    "{what} {}: {} is the shared image's pixels",
+                    item.id,
+                    image.path
+                );
+                continue;
+            }
             let bytes = if image.rendered {
                 std::fs::read(out.join(&image.path)).unwrap()
             } else {
@@ -585,6 +597,9 @@ fn assert_items_are_records(
                 item.id,
                 image.path
             );
+            if image.prompts.is_empty() {
+                encoded.insert(&image.path, &camera.rgb);
+            }
         }
     }
 }

@@ -2,7 +2,7 @@
 //! (images under `images/`, not `samples/`) writes paths relative to the
 //! dataroot or to OUT, never the machine's absolute paths.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! OpenLane-V2 and split sources: the real subset_B index and split lists,
 //! and the frame reader's refusals on corrupted copies of fixture frames.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

@@ -1,7 +1,7 @@
 //! The nuScenes reader on real tables (Lyft, the second nuScenes sample) and
 //! one test per class of bad input, on corrupted copies in a temp dir.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

@@ -1,7 +1,7 @@
 //! The real nuScenes keyframe in ../shared/data/nuscenes-sample against the
 //! independent mmdetection3d oracle (mmdet3d_demo_info.json).
 
-mod common;
+use crate::common;
 
 use common::{angle_diff, f64s, read_json, shared_data};
 use nalgebra::Point3;

@@ -1,7 +1,7 @@
 //! Prompts drawn into real and example camera images: arrows land on their
 //! targets and stay inside the image; masks fill their box and nothing else.
 
-mod common;
+use crate::common;
 
 use image::RgbImage;
 use rand::SeedableRng;

@@ -4,7 +4,7 @@
 //! a loose run into the same bytes; the parts of a sharded run combine into
 //! the unsharded run; a failed run leaves the previous output as it was.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 
@@ -119,8 +119,8 @@ fn loose_image(loose: &Path, r: &QaRecord, i: usize) -> Vec<u8> {
 fn webdataset_samples_are_the_records_and_the_images_of_a_loose_run() {
     let tmp = tempfile::tempdir().unwrap();
     let (loose, shards) = (tmp.path().join("loose"), tmp.path().join("wds"));
-    let loose_summary = common::generate_on_fixtures(&config(&loose, Format::Jsonl));
-    let summary = common::generate_on_fixtures(&config(&shards, Format::Webdataset));
+    let loose_summary = whole_run(&loose, Format::Jsonl);
+    let summary = whole_run(&shards, Format::Webdataset);
     assert_eq!(summary, loose_summary);
     assert_eq!(
         std::fs::read(shards.join("qa.jsonl")).unwrap(),
@@ -186,8 +186,8 @@ fn export_packs_a_loose_run_into_the_shards_generate_writes() {
         tmp.path().join("wds"),
         tmp.path().join("exported"),
     );
-    common::generate_on_fixtures(&config(&loose, Format::Jsonl));
-    common::generate_on_fixtures(&config(&shards, Format::Webdataset));
+    whole_run(&loose, Format::Jsonl);
+    whole_run(&shards, Format::Webdataset);
     let dataroot = common::fixtures().join("nuscenes");
     let s = export_wds(&loose, &dataroot, &exported).unwrap();
     assert_eq!(s.records, index_of(&shards).samples);
@@ -222,17 +222,28 @@ fn exported_shard_parts_combine_as_generated_ones() {
     let out = tmp.path().join("combined");
     let c = combine(&exported, &out, false).unwrap();
     let whole = tmp.path().join("whole");
-    common::generate_on_fixtures(&config(&whole, Format::Webdataset));
+    whole_run(&whole, Format::Webdataset);
     assert_eq!(c.records, index_of(&whole).samples);
     assert!(members(&out) == members(&whole));
+}
+
+/// The example data's whole run in `format` at `out`, and its summary
+/// (generated once per test process).
+fn whole_run(out: &Path, format: Format) -> saqa::generate::Summary {
+    made_once(&format!("{}-whole", format.name()), format, out, |made| {
+        common::generate_on_fixtures(&config(made, format));
+    });
+    serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap()
 }
 
 /// A loose run of the example data whose `qa.jsonl` or images are edited.
 fn loose_run_edited(dir: &Path, edit: impl FnOnce(&Path)) -> PathBuf {
     let run = dir.join("run");
-    let mut c = config(&run, Format::Jsonl);
-    c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sp03];
-    common::generate_on_fixtures(&c);
+    common::cached_run("sp02-sp03", &run, |made| {
+        let mut c = config(made, Format::Jsonl);
+        c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sp03];
+        common::generate_on_fixtures(&c);
+    });
     edit(&run);
     run
 }
@@ -317,13 +328,32 @@ fn the_same_run_gives_the_same_shard_bytes_on_one_and_two_threads() {
     assert!(common::files_under(&a) == common::files_under(&b));
 }
 
+/// A run made by `make` into `out`: generated once per test process and
+/// copied where its files name no folder (qa.jsonl and the shard formats),
+/// made in place for a trainer layout (its image paths lead from OUT).
+fn made_once(key: &str, format: Format, out: &Path, make: impl FnOnce(&Path)) {
+    if format.trainer().is_some() {
+        make(out);
+    } else {
+        common::cached_run(key, out, make);
+    }
+}
+
+/// The example data's `n` scene shards in `format`, as parts `dir/part-K`.
 fn sharded(dir: &Path, format: Format, n: usize) -> Vec<PathBuf> {
     (0..n)
         .map(|k| {
             let out = dir.join(format!("part-{k}"));
-            let mut c = config(&out, format);
-            c.shard = Shard::new(k, n).unwrap();
-            common::generate_on_fixtures(&c);
+            made_once(
+                &format!("{}-{k}-of-{n}", format.name()),
+                format,
+                &out,
+                |made| {
+                    let mut c = config(made, format);
+                    c.shard = Shard::new(k, n).unwrap();
+                    common::generate_on_fixtures(&c);
+                },
+            );
             out
         })
         .collect()
@@ -335,7 +365,7 @@ fn combined_parts_are_the_unsharded_run() {
     for format in [Format::Webdataset, Format::Jsonl, Format::Sharegpt] {
         let dir = tmp.path().join(format.name());
         let whole = dir.join("whole");
-        let summary = common::generate_on_fixtures(&config(&whole, format));
+        let summary = whole_run(&whole, format);
         let parts = sharded(&dir, format, 3);
         let out = dir.join("combined");
         let c = combine(&parts, &out, false).unwrap();

@@ -1,7 +1,7 @@
 //! Every answer's numbers re-derived independently from the scene model (and,
 //! for SR-04, from the raw annotation table).
 
-mod common;
+use crate::common;
 
 use common::fixture_world;
 use nalgebra::Point3;

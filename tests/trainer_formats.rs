@@ -2,7 +2,7 @@
 //! each trainer reads them, record by record against `qa.jsonl`, and
 //! `saqa export` agreeing with `generate`.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 

@@ -1,7 +1,7 @@
 //! The trainval-scale preset at a reduced scale: the record counts it
 //! promises, byte-identical regeneration, and a world every reader accepts.
 
-mod common;
+use crate::common;
 
 use common::files_under;
 use saqa::nuscenes::{KeyframeOptions, NuScenes};

@@ -13,6 +13,15 @@ import saqa
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "slow: ten seconds or more (torchrun, Ray, the VLM example, spawned and killed workers, "
+        "stubtest); every run of scripts/test, CI's included, runs them, and "
+        "`scripts/test-python -m 'not slow'` leaves them out",
+    )
+
+
 def _binary(env: str, rel: str) -> pathlib.Path:
     p = pathlib.Path(os.environ.get(env, ROOT / rel))
     if not p.is_file():

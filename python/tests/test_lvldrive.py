@@ -14,6 +14,7 @@ import pytest
 from conftest import ROOT
 
 
+@pytest.mark.slow
 def test_a_few_ddp_steps_train_and_the_answers_are_scored(tmp_path):
     pytest.importorskip("transformers", reason="scripts/test-python installs transformers")
     torchrun = pathlib.Path(sys.executable).with_name("torchrun")  # it comes with torch

@@ -146,6 +146,7 @@ def test_export_packs_a_loose_run_as_generate_does(loose, wds, parquet, tmp_path
             assert (out / rel).read_bytes() == pathlib.Path(f).read_bytes(), rel
 
 
+@pytest.mark.slow
 def test_generation_on_ray_equals_the_single_process_run(loose, wds, tmp_path):
     pytest.importorskip("ray")
     for fmt, whole in [("jsonl", loose), ("webdataset", wds)]:

@@ -11,6 +11,7 @@ import pytest
 from conftest import ROOT
 
 
+@pytest.mark.slow
 def test_stubtest_finds_no_mismatch():
     pytest.importorskip("mypy", reason="mypy is installed by scripts/test-python")
     config = ROOT / "python" / "pyproject.toml"
@@ -23,6 +24,7 @@ def test_stubtest_finds_no_mismatch():
     assert "7 modules" in p.stdout, p.stdout
 
 
+@pytest.mark.slow
 def test_stubtest_fails_a_renamed_reordered_or_redefaulted_native_argument(tmp_path):
     """The native module's stub is checked for real: each edit below makes the
     stub disagree with the built module, and stubtest names the function."""

@@ -294,6 +294,7 @@ def _switch_often(_):
     sys.setswitchinterval(1e-6)
 
 
+@pytest.mark.slow
 @RECYCLING
 def test_threads_making_batches_in_one_worker_never_share_a_segment(db):
     ds = _InHalves(make(db))
@@ -368,6 +369,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
 def test_breaking_out_of_epochs_leaves_no_shared_memory_behind_under_the_file_system_strategy(tmp_path):
     """Under the file_system strategy every batch sent holds a /dev/shm file
@@ -410,6 +412,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir("/dev/shm"), reason="no /dev/shm")
 def test_a_killed_worker_leaves_none_of_the_other_workers_shared_memory_behind(tmp_path):
     """When one worker is SIGKILLed the DataLoader shuts the other down; that
@@ -521,6 +524,7 @@ dist.destroy_process_group()
 """
 
 
+@pytest.mark.slow
 def test_torchrun_ranks_are_disjoint_and_together_the_epoch(db, tmp_path):
     script = tmp_path / "ranks.py"
     script.write_text(SCRIPT)
@@ -556,6 +560,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow
 def test_spawned_workers_shut_down_cleanly_after_a_break(tmp_path):
     """A spawned worker ends with the interpreter's shutdown; it waits for its
     queue's feeder thread first, which would otherwise still be inside torch

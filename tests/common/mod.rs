@@ -203,3 +203,58 @@ pub fn bits(t: &candle_core::Tensor) -> Vec<u32> {
         .map(|v| v.to_bits())
         .collect()
 }
+
+/// A copy of the folder `from` at `to`: every folder (empty ones too) and
+/// file below it.
+pub fn copy_folder(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let (src, dst) = (e.path(), to.join(e.file_name()));
+        if e.file_type().unwrap().is_dir() {
+            copy_folder(&src, &dst);
+        } else {
+            std::fs::copy(&src, &dst).unwrap();
+        }
+    }
+}
+
+/// A run made once per test process, copied to `to` for each caller: `make`
+/// writes it into the folder it is given, the first time `key` is asked for.
+/// Generating the example data with rendered images is most of a test's time
+/// where the test reads or edits its output, not how it is made. The runs live
+/// in cargo's temporary folder for tests, one folder per process; a later
+/// process removes the folders of processes that have ended.
+pub fn cached_run(key: &str, to: &std::path::Path, make: impl FnOnce(&std::path::Path)) {
+    use std::sync::{Mutex, OnceLock};
+    static BASE: OnceLock<PathBuf> = OnceLock::new();
+    static MADE: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let base = BASE.get_or_init(|| {
+        let tmp = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+        let ours = format!("runs-{}", std::process::id());
+        if let Ok(entries) = std::fs::read_dir(&tmp) {
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let ended = name
+                    .strip_prefix("runs-")
+                    .and_then(|pid| pid.parse::<u32>().ok())
+                    .is_some_and(|pid| !std::path::Path::new(&format!("/proc/{pid}")).exists());
+                if name == ours || ended {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        }
+        let base = tmp.join(ours);
+        std::fs::create_dir_all(&base).unwrap();
+        base
+    });
+    let made_here = base.join(key);
+    {
+        let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
+        if !made.iter().any(|k| k == key) {
+            make(&made_here);
+            made.push(key.to_string());
+        }
+    }
+    copy_folder(&made_here, to);
+}

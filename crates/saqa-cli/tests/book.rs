@@ -4,8 +4,7 @@
 //! lists lines its output must contain. The page is the test's script, so
 //! the two cannot drift apart.
 
-#[path = "../../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -2,8 +2,7 @@
 //! and `show` on a generated run, and the advice the CLI adds to library
 //! errors.
 
-#[path = "../../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use common::{gen_config, read_records, run_in_pool, write_lines};
 

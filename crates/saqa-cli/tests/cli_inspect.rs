@@ -1,7 +1,6 @@
 //! `saqa inspect` prints the documented shape, on the example data and on the real sample.
 
-#[path = "../../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::process::Command;
 

@@ -1,8 +1,7 @@
 //! Bad input found by an adversarial trial: each is an error naming the
 //! file (or a listed problem), never a silent wrong answer or a hang.
 
-#[path = "../../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -2,8 +2,7 @@
 //! killed run leaves the previous output exactly as it was, two runs into
 //! one folder cannot mix, and no temp file outlives its run.
 
-#[path = "../../../tests/common/mod.rs"]
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
