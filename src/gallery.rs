@@ -95,6 +95,9 @@ pub fn choose(
     by_task
 }
 
+/// Records shown per task unless asked otherwise.
+pub const DEFAULT_PER_TASK: usize = 12;
+
 /// The gallery of the run `qa` (a `qa.jsonl`; its rendered images are
 /// relative to its folder, originals to `db`'s dataroot) into the folder
 /// `out` (replaced as a whole, as `generate --out`; `force` as there).

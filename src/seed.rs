@@ -1,6 +1,9 @@
 //! Deterministic seeds and ids from names: the same parts give the same
 //! number on every machine, whatever the thread count or run.
 
+/// The seed of a run, a loader, a benchmark and a gallery unless another is given.
+pub const DEFAULT_SEED: u64 = 0;
+
 /// A 64-bit hash of the parts (FNV-1a over the bytes with a separator after
 /// each part, then the splitmix64 finaliser). Stable across releases: changing
 /// it changes every generated dataset.

@@ -211,6 +211,9 @@ impl std::str::FromStr for Shard {
     }
 }
 
+/// The split generate and the loader read unless another is named.
+pub const DEFAULT_SPLIT: &str = "train";
+
 /// The samples of the scenes named `names` (sorted by name, repeats
 /// dropped), keeping scene shard K of N: the contiguous range
 /// `[K * n / N, (K + 1) * n / N)` of that sorted list of n names, so the

@@ -50,6 +50,11 @@ def _whole(name: str, value: Any) -> int:
     return n
 
 
+def _whole_or_none(name: str, value: Any) -> int | None:
+    """None (the library's default) or a whole number >= 0."""
+    return None if value is None else _whole(name, value)
+
+
 def _flag(name: str, value: Any) -> bool:
     """True or False (a bool or numpy bool), never another value made one:
     `blind="false"` would be a blind run."""
@@ -218,20 +223,21 @@ class SaqaDataset:
     `sp01_drivable="lane-segments"` takes SP-01's drivable area from the
     lane segments' lane lines (as `--sp01-drivable`). `balance_targets`
     ("candidates", "distance" or "class", as `--balance-targets`) is what the
-    object tasks draw their target uniformly over. None, for either: the
-    library's default, as the CLI's.
+    object tasks draw their target uniformly over. Every option left None
+    (`split`, `seed`, `per_sample` and these two among them) takes the
+    library's default, the one the CLI shows in `saqa generate --help`.
     """
 
     def __init__(
         self,
         db: Source,
-        split: str = "train",
-        seed: int = 0,
+        split: str | None = None,
+        seed: int | None = None,
         tasks: Sequence[str] | None = None,
-        per_sample: int = 1,
+        per_sample: int | None = None,
         image_size: tuple[int, int] | None = None,
-        rank: int = 0,
-        world_size: int = 1,
+        rank: int | None = None,
+        world_size: int | None = None,
         load_points: bool = True,
         blind: bool = False,
         sp01_yes: float | None = None,
@@ -241,13 +247,13 @@ class SaqaDataset:
     ):
         self._db = _db(db)
         self._kwargs: dict[str, Any] = dict(
-            split=split,
-            seed=_whole("seed", seed),
+            split=_name("split", split),
+            seed=_whole_or_none("seed", seed),
             tasks=_tasks(tasks),
-            per_sample=_whole("per_sample", per_sample),
+            per_sample=_whole_or_none("per_sample", per_sample),
             image_size=_size(image_size),
-            rank=_whole("rank", rank),
-            world_size=_whole("world_size", world_size),
+            rank=_whole_or_none("rank", rank),
+            world_size=_whole_or_none("world_size", world_size),
             load_points=_flag("load_points", load_points),
             blind=_flag("blind", blind),
             sp01_yes=_fraction("sp01_yes", sp01_yes),
@@ -320,19 +326,19 @@ class SaqaDataset:
 
 def generate(
     out,
-    split: str = "train",
+    split: str | None = None,
     db: Source | None = None,
     dataroot=None,
     version=None,
     openlane=None,
     splits=None,
     tasks: Sequence[str] | None = None,
-    seed: int = 0,
-    epoch: int = 0,
-    shard: tuple[int, int] = (0, 1),
-    format: str = "jsonl",
+    seed: int | None = None,
+    epoch: int | None = None,
+    shard: tuple[int, int] | None = None,
+    format: str | None = None,
     images: bool = True,
-    per_sample: int = 1,
+    per_sample: int | None = None,
     force: bool = False,
     image_root=None,
     allow_unresolved: bool = False,
@@ -350,21 +356,22 @@ def generate(
     `shard_size` each: a byte count or a string such as "1G"; None: 1G).
     `image_root`: None (trainer image paths relative to `out`; llava keeps qa.jsonl's own
     paths), "absolute", or a folder. `epoch`: write the pairs the loader (`SaqaDataset`) hands
-    out in that epoch for the same seed and options (0: the seed's own draws)."""
+    out in that epoch for the same seed and options (0: the seed's own draws). An option
+    left None takes the library's default, as `saqa generate` does."""
     if db is None:
         db = Source(dataroot=dataroot, version=version, openlane=openlane, splits=splits)
     # By keyword: the native function takes its options by name only.
     return _saqa.generate(
         os.fspath(out),
         _db(db)._native,
-        split=split,
+        split=_name("split", split),
         tasks=_tasks(tasks),
-        seed=_whole("seed", seed),
-        epoch=_whole("epoch", epoch),
-        shard=_pair("shard", shard, "k", "n"),
-        format=str(format),
+        seed=_whole_or_none("seed", seed),
+        epoch=_whole_or_none("epoch", epoch),
+        shard=None if shard is None else _pair("shard", shard, "k", "n"),
+        format=_name("format", format),
         images=_flag("images", images),
-        per_sample=_whole("per_sample", per_sample),
+        per_sample=_whole_or_none("per_sample", per_sample),
         force=_flag("force", force),
         image_root=None if image_root is None else os.fspath(image_root),
         allow_unresolved=_flag("allow_unresolved", allow_unresolved),
@@ -436,7 +443,7 @@ def sample_id(key: str) -> str | None:
     return _saqa.sample_id(str(key))
 
 
-def gallery(qa, out, db: Source | None = None, per_task: int = 12, seed: int = 0, force: bool = False) -> dict:
+def gallery(qa, out, db: Source | None = None, per_task: int | None = None, seed: int | None = None, force: bool = False) -> dict:
     """`saqa gallery`: a static HTML page of the run `qa` in the folder `out`
     (`db`: the dataset the run read; None: the bundled example data). Returns
     {"pairs", "per_task", "pictures"}."""
@@ -446,7 +453,7 @@ def gallery(qa, out, db: Source | None = None, per_task: int = 12, seed: int = 0
         os.fspath(qa),
         os.fspath(out),
         _db(db)._native,
-        per_task=_whole("per_task", per_task),
-        seed=_whole("seed", seed),
+        per_task=_whole_or_none("per_task", per_task),
+        seed=_whole_or_none("seed", seed),
         force=_flag("force", force),
     )

@@ -44,13 +44,13 @@ class Dataset:
         cls,
         db: Source,
         *,
-        split: str = "train",
-        seed: int = 0,
+        split: str | None = None,
+        seed: int | None = None,
         tasks: Sequence[str] | None = None,
-        per_sample: int = 1,
+        per_sample: int | None = None,
         image_size: tuple[int, int] | None = None,
-        rank: int = 0,
-        world_size: int = 1,
+        rank: int | None = None,
+        world_size: int | None = None,
         load_points: bool = True,
         blind: bool = False,
         sp01_yes: float | None = None,
@@ -69,24 +69,24 @@ class Dataset:
     def skip_reason(self, epoch: int, index: int) -> str | None: ...
 
 def eval_grounding(predictions: _Input, *, bench: _Input | None = None) -> dict[str, Any]: ...
-def eval_planning(predictions: _Input, gt: _Input, *, protocol: str = "omnidrive") -> dict[str, Any]: ...
+def eval_planning(predictions: _Input, gt: _Input, *, protocol: str | None = None) -> dict[str, Any]: ...
 def eval_language(predictions: _Input, *, pretokenized: bool = False) -> dict[str, Any]: ...
 def eval_qa(predictions: _Input, *, qa: _Input | None = None) -> dict[str, Any]: ...
-def bench_grounding(db: Source, *, split: str = "val", seed: int = 0) -> list[dict[str, Any]]: ...
+def bench_grounding(db: Source, *, split: str | None = None, seed: int | None = None) -> list[dict[str, Any]]: ...
 def bench_baseline(
     db: Source,
     *,
-    split: str,
+    split: str | None = None,
     qa: _Input | None = None,
     grounding: _Input | None = None,
-    seed: int = 0,
+    seed: int | None = None,
     lidar: bool = False,
 ) -> dict[str, Any]: ...
 def bench_planning(
     db: Source,
     *,
-    split: str = "val",
-    protocol: str = "omnidrive",
+    split: str | None = None,
+    protocol: str | None = None,
     map: bool = False,
     map_dir: _Path | None = None,
 ) -> list[dict[str, Any]]: ...
@@ -94,14 +94,14 @@ def generate(
     out: _Path,
     db: Source,
     *,
-    split: str = "train",
+    split: str | None = None,
     tasks: Sequence[str] | None = None,
-    seed: int = 0,
-    epoch: int = 0,
-    shard: tuple[int, int] = ...,
-    format: str = "jsonl",
+    seed: int | None = None,
+    epoch: int | None = None,
+    shard: tuple[int, int] | None = None,
+    format: str | None = None,
     images: bool = True,
-    per_sample: int = 1,
+    per_sample: int | None = None,
     force: bool = False,
     image_root: str | None = None,
     allow_unresolved: bool = False,
@@ -128,5 +128,5 @@ def combine(parts: Sequence[_Path], out: _Path, *, force: bool = False) -> dict[
 def sample_key(id: str) -> str: ...
 def sample_id(key: str) -> str | None: ...
 def gallery(
-    qa: _Path, out: _Path, db: Source, *, per_task: int = 12, seed: int = 0, force: bool = False
+    qa: _Path, out: _Path, db: Source, *, per_task: int | None = None, seed: int | None = None, force: bool = False
 ) -> dict[str, Any]: ...

@@ -4,16 +4,18 @@ from __future__ import annotations
 
 import os
 
-from . import _saqa, _db, _flag, _whole
+from . import _saqa, _db, _flag, _name, _whole_or_none
 from ._saqa import SaqaError
 
 
-def grounding(db, split: str = "val", seed: int = 0) -> list[dict]:
+def grounding(db, split: str | None = None, seed: int | None = None) -> list[dict]:
     """`saqa bench grounding`: one object per distance group per frame."""
-    return _saqa.bench_grounding(_db(db)._native, split=split, seed=_whole("seed", seed))
+    return _saqa.bench_grounding(_db(db)._native, split=_name("split", split), seed=_whole_or_none("seed", seed))
 
 
-def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, lidar: bool = False) -> dict:
+def baseline(
+    db, split: str | None = None, qa=None, grounding=None, seed: int | None = None, lidar: bool = False
+) -> dict:
     """`saqa bench baseline`: the sensor-blind answers to the records of a generated
     qa.jsonl (`qa`) or a grounding benchmark (`grounding`), each a path or a list of
     dicts, from `split`'s statistics. Returns `{"predictions": [{"id", "prediction"}, ...],
@@ -30,23 +32,25 @@ def baseline(db, split: str = "train", qa=None, grounding=None, seed: int = 0, l
 
     return _saqa.bench_baseline(
         _db(db)._native,
-        split=split,
+        split=_name("split", split),
         qa=None if qa is None else _input(qa, "qa"),
         grounding=None if grounding is None else _input(grounding, "grounding"),
-        seed=_whole("seed", seed),
+        seed=_whole_or_none("seed", seed),
         lidar=_flag("lidar", lidar),
     )
 
 
-def planning(db, split: str = "val", protocol: str = "omnidrive", map: bool | None = None, map_dir=None) -> list[dict]:
+def planning(
+    db, split: str | None = None, protocol: str | None = None, map: bool | None = None, map_dir=None
+) -> list[dict]:
     """`saqa bench planning`: GT trajectories, obstacles and (with `map`) the drivable area,
     read from DATAROOT/maps, or from `map_dir` (which implies `map`, as `--map-dir` does)."""
     if map is False and map_dir is not None:
         raise SaqaError("map_dir is given but map=False: the map would be read from map_dir; drop one of them")
     return _saqa.bench_planning(
         _db(db)._native,
-        split=split,
-        protocol=protocol,
+        split=_name("split", split),
+        protocol=_name("protocol", protocol),
         map=(map is not None and _flag("map", map)) or map_dir is not None,
         map_dir=None if map_dir is None else os.fspath(map_dir),
     )

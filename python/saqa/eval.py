@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import os
 
-from . import _flag, _saqa
+from . import _flag, _name, _saqa
 from ._saqa import SaqaError
 
 
@@ -43,9 +43,9 @@ def grounding(predictions, bench=None) -> dict:
     return _saqa.eval_grounding(_input(predictions, "predictions"), bench=_input(bench, "bench"))
 
 
-def planning(predictions, gt, protocol: str = "omnidrive") -> dict:
+def planning(predictions, gt, protocol: str | None = None) -> dict:
     """`saqa eval planning`: L2, collision and intersection rates at 1/2/3 s."""
-    return _saqa.eval_planning(_input(predictions, "predictions"), _input(gt, "gt"), protocol=protocol)
+    return _saqa.eval_planning(_input(predictions, "predictions"), _input(gt, "gt"), protocol=_name("protocol", protocol))
 
 
 def language(predictions, pretokenized: bool = False) -> dict:

@@ -76,10 +76,10 @@ class TorchDataset(torch.utils.data.Dataset):
     def __init__(
         self,
         db: Source | None = None,
-        split: str = "train",
-        seed: int = 0,
+        split: str | None = None,
+        seed: int | None = None,
         tasks: Sequence[str] | None = None,
-        per_sample: int = 1,
+        per_sample: int | None = None,
         image_size: tuple[int, int] | None = None,
         rank: int | None = None,
         world_size: int | None = None,

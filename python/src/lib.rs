@@ -256,17 +256,17 @@ struct Dataset {
 #[pymethods]
 impl Dataset {
     #[new]
-    #[pyo3(signature = (db, *, split="train", seed=0, tasks=None, per_sample=1, image_size=None, rank=0, world_size=1, load_points=true, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None))]
+    #[pyo3(signature = (db, *, split=None, seed=None, tasks=None, per_sample=None, image_size=None, rank=None, world_size=None, load_points=true, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         db: &NuScenes,
-        split: &str,
-        seed: u64,
+        split: Option<&str>,
+        seed: Option<u64>,
         tasks: Option<Vec<String>>,
-        per_sample: usize,
+        per_sample: Option<usize>,
         image_size: Option<(u32, u32)>,
-        rank: usize,
-        world_size: usize,
+        rank: Option<usize>,
+        world_size: Option<usize>,
         load_points: bool,
         blind: bool,
         sp01_yes: Option<f64>,
@@ -274,14 +274,21 @@ impl Dataset {
         balance_targets: Option<&str>,
         sp01_drivable: Option<&str>,
     ) -> PyResult<Self> {
-        let scenes = db.source.split_scenes(split).map_err(py_err)?;
+        let scenes = db
+            .source
+            .split_scenes(split.unwrap_or(saqa::source::DEFAULT_SPLIT))
+            .map_err(py_err)?;
+        let defaults = LoaderConfig::default();
         let config = LoaderConfig {
-            seed,
+            seed: seed.unwrap_or(defaults.seed),
             tasks: tasks_of(tasks)?,
             // Checked with every other setting by the loader itself.
-            partition: saqa::loader::Partition { rank, world_size },
+            partition: saqa::loader::Partition {
+                rank: rank.unwrap_or(defaults.partition.rank),
+                world_size: world_size.unwrap_or(defaults.partition.world_size),
+            },
             load_points,
-            per_sample,
+            per_sample: per_sample.unwrap_or(defaults.per_sample),
             per_task: per_task_of(per_task)?,
             image_size,
             blind,
@@ -291,7 +298,7 @@ impl Dataset {
                 sp01_drivable: parsed_or_default(sp01_drivable)?,
                 ..Default::default()
             },
-            ..LoaderConfig::default()
+            ..defaults
         };
         let templates = Templates::bundled().map_err(py_err)?;
         let inner = SaqaDataset::new(
@@ -690,14 +697,14 @@ fn checked_benchmark(
 
 /// `saqa eval planning`.
 #[pyfunction]
-#[pyo3(signature = (predictions, gt, *, protocol="omnidrive"))]
+#[pyo3(signature = (predictions, gt, *, protocol=None))]
 fn eval_planning<'py>(
     py: Python<'py>,
     predictions: Input,
     gt: Input,
-    protocol: &str,
+    protocol: Option<&str>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let want = protocol_of(protocol)?;
+    let want: saqa::eval::planning::Protocol = parsed_or_default(protocol)?;
     let r = native(py, || {
         let gt_path = gt.path();
         let p = predictions.read("predictions")?;
@@ -750,10 +757,6 @@ fn eval_qa<'py>(
     report(py, r)
 }
 
-fn protocol_of(protocol: &str) -> PyResult<saqa::eval::planning::Protocol> {
-    protocol.parse().map_err(SaqaError::new_err)
-}
-
 /// Per-task draw counts from `{"SP-02": 3, ...}` (checked with the settings).
 fn per_task_of(
     per_task: Option<BTreeMap<String, usize>>,
@@ -770,13 +773,15 @@ fn per_task_of(
 
 /// `saqa bench grounding` records of a split, in memory.
 #[pyfunction]
-#[pyo3(signature = (db, *, split="val", seed=0))]
+#[pyo3(signature = (db, *, split=None, seed=None))]
 fn bench_grounding<'py>(
     py: Python<'py>,
     db: &NuScenes,
-    split: &str,
-    seed: u64,
+    split: Option<&str>,
+    seed: Option<u64>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let split = split.unwrap_or(saqa::bench::DEFAULT_SPLIT);
+    let seed = seed.unwrap_or(saqa::seed::DEFAULT_SEED);
     let samples = db.source.split_samples(split).map_err(py_err)?.samples;
     let source = &db.source;
     let r = native(py, || {
@@ -796,16 +801,18 @@ fn bench_grounding<'py>(
 /// `saqa bench baseline`: blind answers to the records of a qa.jsonl (`qa`)
 /// or a grounding benchmark (`grounding`), from `split`'s statistics.
 #[pyfunction]
-#[pyo3(signature = (db, *, split, qa=None, grounding=None, seed=0, lidar=false))]
+#[pyo3(signature = (db, *, split=None, qa=None, grounding=None, seed=None, lidar=false))]
 fn bench_baseline<'py>(
     py: Python<'py>,
     db: &NuScenes,
-    split: &str,
+    split: Option<&str>,
     qa: Option<Input>,
     grounding: Option<Input>,
-    seed: u64,
+    seed: Option<u64>,
     lidar: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let split = split.unwrap_or(saqa::source::DEFAULT_SPLIT);
+    let seed = seed.unwrap_or(saqa::seed::DEFAULT_SEED);
     use saqa::eval::baseline::{Baseline, Readout, RecordKind};
     if lidar && qa.is_some() {
         return Err(SaqaError::new_err(
@@ -871,17 +878,21 @@ fn bench_baseline<'py>(
 
 /// `saqa bench planning` records of a split, in memory.
 #[pyfunction]
-#[pyo3(signature = (db, *, split="val", protocol="omnidrive", map=false, map_dir=None))]
+#[pyo3(signature = (db, *, split=None, protocol=None, map=false, map_dir=None))]
 fn bench_planning<'py>(
     py: Python<'py>,
     db: &NuScenes,
-    split: &str,
-    protocol: &str,
+    split: Option<&str>,
+    protocol: Option<&str>,
     map: bool,
     map_dir: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let protocol = protocol_of(protocol)?;
-    let samples = db.source.split_samples(split).map_err(py_err)?.samples;
+    let protocol: saqa::bench::planning::Protocol = parsed_or_default(protocol)?;
+    let samples = db
+        .source
+        .split_samples(split.unwrap_or(saqa::bench::DEFAULT_SPLIT))
+        .map_err(py_err)?
+        .samples;
     let source = &db.source;
     let map_dir = saqa::bench::planning::map_folder(&source.dataroot, map, map_dir);
     let r = native(py, || {
@@ -894,20 +905,20 @@ fn bench_planning<'py>(
 
 /// `saqa generate`: the same files as the CLI; returns the summary.
 #[pyfunction]
-#[pyo3(signature = (out, db, *, split="train", tasks=None, seed=0, epoch=0, shard=(0, 1), format="jsonl", images=true, per_sample=1, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None, shard_size=None))]
+#[pyo3(signature = (out, db, *, split=None, tasks=None, seed=None, epoch=None, shard=None, format=None, images=true, per_sample=None, force=false, image_root=None, allow_unresolved=false, blind=false, sp01_yes=None, per_task=None, balance_targets=None, sp01_drivable=None, shard_size=None))]
 #[allow(clippy::too_many_arguments)]
 fn generate<'py>(
     py: Python<'py>,
     out: PathBuf,
     db: &NuScenes,
-    split: &str,
+    split: Option<&str>,
     tasks: Option<Vec<String>>,
-    seed: u64,
-    epoch: u64,
-    shard: (usize, usize),
-    format: &str,
+    seed: Option<u64>,
+    epoch: Option<u64>,
+    shard: Option<(usize, usize)>,
+    format: Option<&str>,
     images: bool,
-    per_sample: usize,
+    per_sample: Option<usize>,
     force: bool,
     image_root: Option<String>,
     allow_unresolved: bool,
@@ -919,18 +930,22 @@ fn generate<'py>(
     shard_size: Option<ShardSize>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let mut config = saqa::generate::GenerateConfig::new(Vec::new(), out);
-    config.format = parse_format(format)?;
+    if let Some(format) = format {
+        config.format = parse_format(format)?;
+    }
     config.shard_bytes = saqa::generate::shards::shard_size_for(
         config.format,
         shard_size.map(ShardSize::bytes).transpose()?,
     )
     .map_err(SaqaError::new_err)?;
     config.image_root = parse_image_root(image_root)?;
-    config.shard = saqa::source::Shard::new(shard.0, shard.1).map_err(SaqaError::new_err)?;
+    if let Some((k, n)) = shard {
+        config.shard = saqa::source::Shard::new(k, n).map_err(SaqaError::new_err)?;
+    }
     config.tasks = tasks_of(tasks)?;
-    config.per_sample = per_sample;
-    config.seed = seed;
-    config.epoch = epoch;
+    config.per_sample = per_sample.unwrap_or(config.per_sample);
+    config.seed = seed.unwrap_or(config.seed);
+    config.epoch = epoch.unwrap_or(config.epoch);
     config.images = images;
     config.force = force;
     config.allow_unresolved = allow_unresolved;
@@ -940,7 +955,10 @@ fn generate<'py>(
     config.task_config.balance = parsed_or_default(balance_targets)?;
     config.task_config.sp01_drivable = parsed_or_default(sp01_drivable)?;
     config.check().map_err(SaqaError::new_err)?;
-    config.split_scenes = db.source.split_scenes(split).map_err(py_err)?;
+    config.split_scenes = db
+        .source
+        .split_scenes(split.unwrap_or(saqa::source::DEFAULT_SPLIT))
+        .map_err(py_err)?;
     let source = &db.source;
     let r = native(py, || {
         let templates = Templates::bundled().map_err(|e| message(&e))?;
@@ -1067,16 +1085,18 @@ fn sample_id(key: &str) -> Option<String> {
 
 /// `saqa gallery`: a static HTML page of a run; returns what it holds.
 #[pyfunction]
-#[pyo3(signature = (qa, out, db, *, per_task=12, seed=0, force=false))]
+#[pyo3(signature = (qa, out, db, *, per_task=None, seed=None, force=false))]
 fn gallery<'py>(
     py: Python<'py>,
     qa: PathBuf,
     out: PathBuf,
     db: &NuScenes,
-    per_task: usize,
-    seed: u64,
+    per_task: Option<usize>,
+    seed: Option<u64>,
     force: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let per_task = per_task.unwrap_or(saqa::gallery::DEFAULT_PER_TASK);
+    let seed = seed.unwrap_or(saqa::seed::DEFAULT_SEED);
     let source = &db.source;
     let r = native(py, || {
         saqa::gallery::gallery(

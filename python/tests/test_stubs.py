@@ -2,6 +2,7 @@
 mypy's stubtest over the package (saqa, saqa.torch and its fusion model, saqa.eval, saqa.bench,
 saqa.harness and the private native module's stub; scripts/test-python installs mypy)."""
 
+import inspect
 import os
 import subprocess
 import sys
@@ -9,6 +10,8 @@ import sys
 import pytest
 
 from conftest import ROOT
+
+import saqa
 
 
 @pytest.mark.slow
@@ -36,7 +39,7 @@ def test_stubtest_fails_a_renamed_reordered_or_redefaulted_native_argument(tmp_p
         # reordered
         "eval_planning": ("predictions: _Input, gt: _Input,", "gt: _Input, predictions: _Input,"),
         # another default
-        "bench_grounding": ('*, split: str = "val", seed: int = 0', '*, split: str = "train", seed: int = 0'),
+        "bench_grounding": ("*, split: str | None = None, seed", '*, split: str = "val", seed'),
         # keyword-only made positional
         "combine": ("out: _Path, *, force: bool = False", "out: _Path, force: bool = False"),
     }
@@ -58,3 +61,45 @@ def test_stubtest_fails_a_renamed_reordered_or_redefaulted_native_argument(tmp_p
     for name in edits:
         assert f"saqa._saqa.{name}" in p.stdout, f"{name} not reported:\n{p.stdout}"
     assert "saqa._saqa.sample_key" not in p.stdout, p.stdout
+
+
+def _signature_defaults(f):
+    try:
+        return inspect.signature(f).parameters.values()
+    except (TypeError, ValueError):  # a native without a text signature
+        return []
+
+
+def test_every_option_defaults_to_none_or_a_flag_so_the_library_holds_the_defaults():
+    """No front-end signature holds a default of its own but a flag's: every
+    other option defaults to None, which the binding turns into the Rust
+    config's default (the one `saqa ... --help` shows). A seed, split, count or
+    name written into a signature again fails here."""
+    import saqa.bench
+    import saqa.eval
+    import saqa.torch
+
+    native = [getattr(saqa._saqa, n) for n in dir(saqa._saqa) if not n.startswith("_")]
+    wrappers = [
+        saqa.Source.__init__,
+        saqa.SaqaDataset.__init__,
+        saqa.torch.TorchDataset.__init__,
+        saqa.generate,
+        saqa.export,
+        saqa.combine,
+        saqa.gallery,
+        *(getattr(saqa.bench, n) for n in ("grounding", "baseline", "planning")),
+        *(getattr(saqa.eval, n) for n in ("grounding", "planning", "language", "qa")),
+    ]
+    checked, offenders = 0, []
+    for f in [*native, *wrappers]:
+        if not callable(f):
+            continue
+        for p in _signature_defaults(f):
+            if p.default is inspect.Parameter.empty:
+                continue
+            checked += 1
+            if p.default is not None and not isinstance(p.default, bool):
+                offenders.append(f"{getattr(f, '__qualname__', f)}({p.name}={p.default!r})")
+    assert checked > 60, checked  # the natives' signatures are read, not skipped
+    assert not offenders, offenders

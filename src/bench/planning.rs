@@ -24,11 +24,12 @@ use crate::scene::{DetectionClass, Keyframe};
 use serde::{Deserialize, Serialize};
 
 /// The protocol a GT record follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Protocol {
     /// OmniDrive's evaluator (the default): the current vehicle boxes moved along their GT motion,
     /// and the map's drivable area.
+    #[default]
     Omnidrive,
     /// BEV-Planner's variant: the next six keyframes' boxes, and the map's road boundary.
     Bevplanner,

@@ -93,9 +93,9 @@ impl GenerateConfig {
         GenerateConfig {
             split_scenes,
             tasks: TaskId::ALL.to_vec(),
-            per_sample: 1,
+            per_sample: crate::tasks::DEFAULT_PER_SAMPLE,
             per_task: Default::default(),
-            seed: 0,
+            seed: crate::seed::DEFAULT_SEED,
             epoch: 0,
             shard: Shard::ALL,
             out,

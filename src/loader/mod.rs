@@ -132,13 +132,13 @@ pub use crate::render::BLIND_GREY;
 impl Default for LoaderConfig {
     fn default() -> Self {
         LoaderConfig {
-            seed: 0,
+            seed: crate::seed::DEFAULT_SEED,
             tasks: TaskId::ALL.to_vec(),
             partition: Partition::WHOLE,
             prefetch: 16,
             load_points: true,
             task_config: TaskConfig::default(),
-            per_sample: 1,
+            per_sample: crate::tasks::DEFAULT_PER_SAMPLE,
             per_task: Default::default(),
             image_size: None,
             blind: false,

@@ -11,6 +11,9 @@ use super::TaskId;
 /// hundred annotations).
 pub const MAX_PER_SAMPLE: usize = 1000;
 
+/// Draws per task per sample unless asked otherwise.
+pub const DEFAULT_PER_SAMPLE: usize = 1;
+
 /// Check a number of draws per task per sample (`per_sample`, `--per-sample`).
 pub fn check_per_sample(per_sample: usize) -> Result<(), String> {
     if (1..=MAX_PER_SAMPLE).contains(&per_sample) {

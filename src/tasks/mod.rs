@@ -46,8 +46,8 @@ use serde::{Deserialize, Serialize};
 
 pub use candidates::{Candidate, candidates, is_observable};
 pub use draws::{
-    MAX_PER_SAMPLE, check_per_sample, check_per_task, check_task_list, draws_of, parse_per_sample,
-    parse_task_list,
+    DEFAULT_PER_SAMPLE, MAX_PER_SAMPLE, check_per_sample, check_per_task, check_task_list,
+    draws_of, parse_per_sample, parse_task_list,
 };
 pub use registry::{TaskId, registry, task};
 pub use settings::{DrivableRule, SP01_TRIES, TargetBalance, TaskConfig, check_sp01_settings};

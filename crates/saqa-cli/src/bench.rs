@@ -24,7 +24,7 @@ pub struct BaselineArgs {
     #[command(flatten)]
     dataset: DatasetArgs,
     /// The split whose pairs give the statistics.
-    #[arg(long, default_value = "train")]
+    #[arg(long, default_value = saqa::source::DEFAULT_SPLIT)]
     split: String,
     /// OpenLane-V2 subset_B root (lanes for SP-01 and SR-01). Default: the
     /// bundled fixtures/openlane when reading the bundled example data.
@@ -44,7 +44,7 @@ pub struct BaselineArgs {
     #[arg(long)]
     grounding: Option<PathBuf>,
     /// The seed of the training pairs drawn (draw 0 of every task on every sample).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = saqa::seed::DEFAULT_SEED)]
     seed: u64,
     /// Answer the grounding records from the LIDAR_TOP sweep instead of
     /// blind: the blind class, size and yaw on the ray through the box's
@@ -61,7 +61,7 @@ pub struct BaselineArgs {
 pub struct Common {
     #[command(flatten)]
     dataset: DatasetArgs,
-    #[arg(long, default_value = "val")]
+    #[arg(long, default_value = saqa::bench::DEFAULT_SPLIT)]
     split: String,
     /// OpenLane-V2 subset_B root: its index gives the splits where the
     /// dataroot has no splits.json (as for generate). Default: the bundled
@@ -80,7 +80,7 @@ pub struct Common {
 pub struct GroundingArgs {
     #[command(flatten)]
     common: Common,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = saqa::seed::DEFAULT_SEED)]
     seed: u64,
 }
 
@@ -94,7 +94,7 @@ pub struct PlanningArgs {
     /// A folder holding `expansion/<location>.json` instead of DATAROOT/maps (implies --map).
     #[arg(long)]
     map_dir: Option<PathBuf>,
-    #[arg(long, default_value = "omnidrive", value_parser = crate::named::<Protocol>(&Protocol::NAMES))]
+    #[arg(long, default_value = Protocol::default().name(), value_parser = crate::named::<Protocol>(&Protocol::NAMES))]
     protocol: Protocol,
 }
 

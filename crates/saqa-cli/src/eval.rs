@@ -29,7 +29,7 @@ pub enum Which {
         #[arg(long)]
         gt: PathBuf,
         /// The protocol the GT records must follow.
-        #[arg(long, default_value = "omnidrive", value_parser = crate::named::<planning::Protocol>(&planning::Protocol::NAMES))]
+        #[arg(long, default_value = planning::Protocol::default().name(), value_parser = crate::named::<planning::Protocol>(&planning::Protocol::NAMES))]
         protocol: planning::Protocol,
         #[arg(long)]
         json: bool,

@@ -13,9 +13,9 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Pairs shown per task (chosen by --seed).
-    #[arg(long, default_value_t = 12)]
+    #[arg(long, default_value_t = saqa::gallery::DEFAULT_PER_TASK)]
     per_task: usize,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = saqa::seed::DEFAULT_SEED)]
     seed: u64,
     /// The dataroot the run read (default: the bundled example data).
     #[command(flatten)]

@@ -12,7 +12,7 @@ pub struct Args {
     #[command(flatten)]
     dataset: DatasetArgs,
     /// Split to generate (a name in the split source: train, val, ...).
-    #[arg(long, default_value = "train")]
+    #[arg(long, default_value = saqa::source::DEFAULT_SPLIT)]
     split: String,
     /// OpenLane-V2 subset_B root (lanes for SP-01 and SR-01). Default: the
     /// bundled fixtures/openlane when reading the bundled example data.
@@ -26,10 +26,11 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     tasks: Vec<String>,
     /// Pairs per task per sample: N for every task, TASK=N for one (the
-    /// others 1), or both (2,SP-02=5): the mix of the run.
-    #[arg(long, default_value = "1", value_name = "N|TASK=N,...")]
-    per_sample: String,
-    #[arg(long, default_value_t = 0)]
+    /// others 1), or both (2,SP-02=5): the mix of the run. Default: one
+    /// pair per task per sample.
+    #[arg(long, value_name = "N|TASK=N,...")]
+    per_sample: Option<String>,
+    #[arg(long, default_value_t = saqa::seed::DEFAULT_SEED)]
     seed: u64,
     /// Write the pairs of the loader's epoch K for this seed: the same ids,
     /// questions, answers, targets and images the loader hands out in epoch
@@ -122,10 +123,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The settings are checked before anything is opened.
     let mut config = GenerateConfig::new(Vec::new(), args.out.clone());
     config.tasks = tasks;
-    let (all, per_task) =
-        saqa::tasks::parse_per_sample(&args.per_sample).map_err(anyhow::Error::msg)?;
-    config.per_sample = all.unwrap_or(1);
-    config.per_task = per_task;
+    if let Some(per_sample) = &args.per_sample {
+        let (all, per_task) =
+            saqa::tasks::parse_per_sample(per_sample).map_err(anyhow::Error::msg)?;
+        config.per_sample = all.unwrap_or(config.per_sample);
+        config.per_task = per_task;
+    }
     config.seed = args.seed;
     config.epoch = args.epoch;
     config.shard = args.shard;
