@@ -35,11 +35,11 @@ from __future__ import annotations
 from typing import Sequence
 
 import gc
+import inspect
 import math
 import multiprocessing.queues
 import multiprocessing.util
 import os
-import sys
 import threading
 import time
 import warnings
@@ -130,8 +130,14 @@ class TorchDataset(torch.utils.data.Dataset):
 
     def __len__(self) -> int:
         # A DistributedSampler asks for the length first (in its constructor
-        # and in each __iter__): refuse it there, before it shards anything.
-        caller = sys._getframe(1).f_locals.get("self")
+        # and in each __iter__), and len() is all torch lets a map-style
+        # dataset see of its sampler: refuse it there, before it shards
+        # anything, by the caller's frame through the documented
+        # inspect.currentframe() (None where the interpreter keeps no frames:
+        # then nothing is refused).
+        frame = inspect.currentframe()
+        caller = frame.f_back.f_locals.get("self") if frame is not None and frame.f_back is not None else None
+        del frame
         if isinstance(caller, torch.utils.data.DistributedSampler):
             raise SaqaError(
                 "saqa.torch.TorchDataset already gives each rank its own part of every epoch "
