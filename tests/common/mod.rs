@@ -219,17 +219,13 @@ pub fn copy_folder(from: &std::path::Path, to: &std::path::Path) {
     }
 }
 
-/// A run made once per test process, copied to `to` for each caller: `make`
-/// writes it into the folder it is given, the first time `key` is asked for.
-/// Generating the example data with rendered images is most of a test's time
-/// where the test reads or edits its output, not how it is made. The runs live
-/// in cargo's temporary folder for tests, one folder per process; a later
-/// process removes the folders of processes that have ended.
-pub fn cached_run(key: &str, to: &std::path::Path, make: impl FnOnce(&std::path::Path)) {
-    use std::sync::{Mutex, OnceLock};
-    static BASE: OnceLock<PathBuf> = OnceLock::new();
-    static MADE: Mutex<Vec<String>> = Mutex::new(Vec::new());
-    let base = BASE.get_or_init(|| {
+/// This test process's own folder in cargo's temporary folder for tests,
+/// for what is made once per process and kept to its end (a static TempDir
+/// would never be removed); a later process removes the folders of processes
+/// that have ended.
+pub fn process_dir() -> &'static std::path::Path {
+    static BASE: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BASE.get_or_init(|| {
         let tmp = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
         let ours = format!("runs-{}", std::process::id());
         if let Ok(entries) = std::fs::read_dir(&tmp) {
@@ -247,8 +243,17 @@ pub fn cached_run(key: &str, to: &std::path::Path, make: impl FnOnce(&std::path:
         let base = tmp.join(ours);
         std::fs::create_dir_all(&base).unwrap();
         base
-    });
-    let made_here = base.join(key);
+    })
+}
+
+/// A run made once per test process, copied to `to` for each caller: `make`
+/// writes it into the folder it is given, the first time `key` is asked for.
+/// Generating the example data with rendered images is most of a test's time
+/// where the test reads or edits its output, not how it is made. The runs live
+/// in [`process_dir`].
+pub fn cached_run(key: &str, to: &std::path::Path, make: impl FnOnce(&std::path::Path)) {
+    static MADE: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+    let made_here = process_dir().join(key);
     {
         let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
         if !made.iter().any(|k| k == key) {

@@ -14,26 +14,21 @@ use saqa_cli::train::inputs::PromptImage;
 
 /// A demo world of one train and one val scene, written once for these tests.
 fn demo_world() -> &'static saqa::nuscenes::NuScenes {
-    static WORLD: std::sync::OnceLock<(tempfile::TempDir, saqa::nuscenes::NuScenes)> =
-        std::sync::OnceLock::new();
-    &WORLD
-        .get_or_init(|| {
-            let tmp = tempfile::tempdir().unwrap();
-            let out = tmp.path().join("world");
-            saqa_synth::generate(
-                &out,
-                saqa_synth::Preset::Demo {
-                    train_scenes: 1,
-                    val_scenes: 1,
-                },
-                false,
-                &|_, _| {},
-            )
-            .unwrap();
-            let db = saqa::nuscenes::NuScenes::load(out.join("nuscenes"), "v1.0-mini").unwrap();
-            (tmp, db)
-        })
-        .1
+    static WORLD: std::sync::OnceLock<saqa::nuscenes::NuScenes> = std::sync::OnceLock::new();
+    WORLD.get_or_init(|| {
+        let out = common::process_dir().join("demo-world");
+        saqa_synth::generate(
+            &out,
+            saqa_synth::Preset::Demo {
+                train_scenes: 1,
+                val_scenes: 1,
+            },
+            false,
+            &|_, _| {},
+        )
+        .unwrap();
+        saqa::nuscenes::NuScenes::load(out.join("nuscenes"), "v1.0-mini").unwrap()
+    })
 }
 
 /// Training batches of the first `n` frames of the demo world's train
