@@ -400,7 +400,8 @@ fn bad_prediction_files_are_reported_by_line() {
 #[test]
 fn qa_scores_perfect_and_wrong_answers() {
     let tmp = tempfile::tempdir().unwrap();
-    let config = common::gen_config(&["synth-0001", "synth-0003"], tmp.path(), 2, 9);
+    let mut config = common::gen_config(&["synth-0001", "synth-0003"], tmp.path(), 2, 9);
+    config.images = false; // scores read the text only
     common::generate_on_fixtures(&config);
     let qa = tmp.path().join("qa.jsonl");
     let records = common::read_records(&qa);
@@ -490,7 +491,8 @@ fn every_evaluator_joins_predictions_the_same_way() {
     );
 
     let tmp = tempfile::tempdir().unwrap();
-    let config = common::gen_config(&["synth-0001"], tmp.path(), 1, 9);
+    let mut config = common::gen_config(&["synth-0001"], tmp.path(), 1, 9);
+    config.images = false; // the join reads the text only
     common::generate_on_fixtures(&config);
     let records = common::read_records(&tmp.path().join("qa.jsonl"));
     let qa_lines = lines(
@@ -574,6 +576,7 @@ fn an_embedded_prediction_is_read_from_its_own_records_line_only() {
     let tmp = tempfile::tempdir().unwrap();
     let mut config = common::gen_config(&["synth-0001"], tmp.path(), 1, 9);
     config.tasks = vec![saqa::tasks::TaskId::Sp02];
+    config.images = false; // the join reads the text only
     common::generate_on_fixtures(&config);
     let r = common::read_records(&tmp.path().join("qa.jsonl")).remove(0);
     let mut good = serde_json::to_value(&r).unwrap();
@@ -615,7 +618,8 @@ fn an_embedded_prediction_is_read_from_its_own_records_line_only() {
 fn the_fields_success_within_25_percent_and_mean_absolute_errors_by_hand() {
     use saqa::tasks::TaskId::{Sp02, Sr02, Sr03};
     let tmp = tempfile::tempdir().unwrap();
-    let config = common::gen_config(&["synth-0001"], &tmp.path().join("g"), 1, 3);
+    let mut config = common::gen_config(&["synth-0001"], &tmp.path().join("g"), 1, 3);
+    config.images = false; // scores read the text only
     common::generate_on_fixtures(&config);
     let records = common::read_records(&tmp.path().join("g/qa.jsonl"));
     let of = |t: saqa::tasks::TaskId| records.iter().find(|r| r.task == t).unwrap().clone();

@@ -40,10 +40,18 @@ fn same_seed_same_bytes_on_one_and_two_threads() {
         std::fs::read(a.join("summary.json")).unwrap(),
         std::fs::read(b.join("summary.json")).unwrap()
     );
-    // Another seed gives other pairs.
+    // Another seed gives other pairs (their text: no image is rendered).
     let c = tmp.path().join("c");
-    run_in_pool(2, &gen_config(&ALL, &c, 2, 8));
-    assert_ne!(qa, std::fs::read(c.join("qa.jsonl")).unwrap());
+    let mut other = gen_config(&ALL, &c, 2, 8);
+    other.images = false;
+    run_in_pool(2, &other);
+    let texts = |dir: &std::path::Path| -> Vec<(String, String)> {
+        read_records(&dir.join("qa.jsonl"))
+            .into_iter()
+            .map(|r| (r.question, r.answer))
+            .collect()
+    };
+    assert_ne!(texts(&a), texts(&c));
     // No temp files are left behind.
     for dir in [&a, &b, &c] {
         for e in std::fs::read_dir(dir).unwrap() {
@@ -366,9 +374,12 @@ fn sp01_yes_sets_the_wanted_answer_and_skips_samples_without_it() {
 #[test]
 fn per_task_draws_set_the_mix_and_keep_every_other_pair() {
     let tmp = tempfile::tempdir().unwrap();
-    let plain_config = gen_config(&ALL, &tmp.path().join("plain"), 1, 3);
+    // The mix is in the records and counts: no image is rendered.
+    let mut plain_config = gen_config(&ALL, &tmp.path().join("plain"), 1, 3);
+    plain_config.images = false;
     let plain = run_in_pool(2, &plain_config);
     let mut config = gen_config(&ALL, &tmp.path().join("mix"), 1, 3);
+    config.images = false;
     config.per_task.insert(saqa::tasks::TaskId::Sp02, 3);
     let mix = run_in_pool(2, &config);
     let drawn = |s: &saqa::generate::Summary, t| {
