@@ -498,3 +498,48 @@ fn the_pretrained_encoder_finds_the_boxes_of_its_frames() {
             .all(|h| *h < 0.3)
     );
 }
+
+#[test]
+fn the_encoders_cache_key_follows_the_sweeps_and_boxes_not_only_the_sample_names() {
+    use train::encoder::frames_digest;
+    let db = demo_world();
+    let samples = &common::samples_of(db, "demo-0001")[..3];
+    let digest = frames_digest(db, samples).unwrap();
+    // The same world elsewhere: the same digest.
+    let tmp = tempfile::tempdir().unwrap();
+    let copy = tmp.path().join("nuscenes");
+    common::copy_folder(&db.dataroot, &copy);
+    let moved = saqa::nuscenes::NuScenes::load(&copy, "v1.0-mini").unwrap();
+    assert_eq!(frames_digest(&moved, samples).unwrap(), digest);
+    // One sweep's bytes changed under the same sample token: another digest.
+    let sweep = moved
+        .build_keyframe(
+            &samples[1],
+            saqa::nuscenes::KeyframeOptions { load_points: false },
+        )
+        .unwrap()
+        .lidar
+        .path;
+    let mut bytes = std::fs::read(&sweep).unwrap();
+    bytes[0] ^= 1;
+    std::fs::write(&sweep, bytes).unwrap();
+    assert_ne!(frames_digest(&moved, samples).unwrap(), digest);
+    // A box of another size, the sweeps as they were: another digest too.
+    common::copy_folder(&db.dataroot, &copy);
+    let table = copy.join("v1.0-mini/sample_annotation.json");
+    let mut rows: Vec<serde_json::Value> =
+        serde_json::from_slice(&std::fs::read(&table).unwrap()).unwrap();
+    let first = samples[0].as_str();
+    let row = rows
+        .iter_mut()
+        .find(|r| r["sample_token"] == first)
+        .unwrap();
+    row["size"][0] = serde_json::json!(row["size"][0].as_f64().unwrap() + 0.5);
+    std::fs::write(&table, serde_json::to_vec(&rows).unwrap()).unwrap();
+    let edited = saqa::nuscenes::NuScenes::load(&copy, "v1.0-mini").unwrap();
+    assert_eq!(
+        frames_digest(&edited, &samples[1..]).unwrap(),
+        frames_digest(db, &samples[1..]).unwrap()
+    );
+    assert_ne!(frames_digest(&edited, samples).unwrap(), digest);
+}

@@ -7,7 +7,8 @@
 //!
 //! The trained encoder is cached in the output folder
 //! (`encoder.safetensors`, `encoder.json`): a later run with the same
-//! settings and training frames loads it instead of training again.
+//! settings and the same training frames (their boxes and their sweeps'
+//! bytes, not only their names) loads it instead of training again.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -50,8 +51,9 @@ pub struct EncoderConfig {
 pub struct EncoderReport {
     /// Its settings.
     pub config: EncoderConfig,
-    /// A hash of the settings and the training frames' tokens: a cached
-    /// encoder is reused only when it matches.
+    /// A hash of the settings and of what the encoder learns from (each
+    /// training frame's objects, its sweep's calibration and bytes, see
+    /// [`frames_digest`]): a cached encoder is reused only when it matches.
     pub key: String,
     /// Training frames.
     pub train_frames: usize,
@@ -154,6 +156,29 @@ fn targets(
         }
     }
     (heat, reg, mask)
+}
+
+/// A digest of what the encoder learns from `samples`: each frame's objects
+/// in its ego frame (boxes, classes, point counts), the sweep's calibration
+/// and the sweep file's bytes; not where the dataroot lies. A world made
+/// again with other boxes or other sweeps under the same sample tokens gives
+/// another digest.
+pub fn frames_digest(db: &NuScenes, samples: &[String]) -> Result<String> {
+    let parts = samples
+        .par_iter()
+        .map(|t| {
+            let scene = db.build_keyframe(t, KeyframeOptions { load_points: false })?;
+            let sweep = std::fs::read(&scene.lidar.path).map_err(|source| TrainError::Read {
+                path: scene.lidar.path.clone(),
+                source,
+            })?;
+            let mut h = saqa::generate::run::ContentHash::default();
+            h.update(format!("{:?} {:?}", scene.objects, scene.lidar.lidar_from_ego).as_bytes());
+            h.update(&sweep);
+            Ok(h.hex())
+        })
+        .collect::<Result<Vec<String>>>()?;
+    Ok(parts.join(","))
 }
 
 /// The frames of `samples` with their sweeps (`load_points`).
@@ -401,7 +426,8 @@ pub fn load_or_pretrain(
         saqa::seed::hash64(&[
             &serde_json::to_string(cfg)?,
             &train_samples.join(","),
-            "bev-encoder-2",
+            &frames_digest(db, train_samples)?,
+            "bev-encoder-3",
         ])
     );
     let (json, weights) = (out.join("encoder.json"), out.join("encoder.safetensors"));

@@ -25,6 +25,14 @@ pub enum TrainError {
         /// The underlying I/O error.
         source: std::io::Error,
     },
+    /// A sweep could not be read.
+    #[error("{}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The underlying I/O error.
+        source: std::io::Error,
+    },
     /// An output file could not be written.
     #[error(transparent)]
     Write(#[from] saqa::output::OutputError),
