@@ -239,7 +239,7 @@ fn whole_run(out: &Path, format: Format) -> saqa::generate::Summary {
 /// A loose run of the example data whose `qa.jsonl` or images are edited.
 fn loose_run_edited(dir: &Path, edit: impl FnOnce(&Path)) -> PathBuf {
     let run = dir.join("run");
-    common::cached_run("sp02-sp03", &run, |made| {
+    made_once("sp02-sp03", Format::Jsonl, &run, |made| {
         let mut c = config(made, Format::Jsonl);
         c.tasks = vec![saqa::tasks::TaskId::Sp02, saqa::tasks::TaskId::Sp03];
         common::generate_on_fixtures(&c);

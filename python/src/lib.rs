@@ -811,9 +811,9 @@ fn bench_baseline<'py>(
     seed: Option<u64>,
     lidar: bool,
 ) -> PyResult<Bound<'py, PyAny>> {
+    use saqa::eval::baseline::{Baseline, Readout, RecordKind};
     let split = split.unwrap_or(saqa::source::DEFAULT_SPLIT);
     let seed = seed.unwrap_or(saqa::seed::DEFAULT_SEED);
-    use saqa::eval::baseline::{Baseline, Readout, RecordKind};
     if lidar && qa.is_some() {
         return Err(SaqaError::new_err(
             "lidar: the LiDAR readout answers the grounding benchmark's records (grounding=...)",

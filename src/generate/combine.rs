@@ -324,10 +324,11 @@ fn write_layout(
     let paths = PathMap::new(out, out, &dataroot, image_root.as_ref()).map_err(io(out))?;
     let mut file = TrainerFile::create(&staging.join(name), lines)?;
     let mut sizes = super::trainer::ImageSizes::default();
+    let needs_sizes = format.trainer().is_some_and(|l| l.needs_sizes());
     for record in super::stats::qa_records(qa).map_err(ExportError::from)? {
         let (_, r) = record.map_err(ExportError::from)?;
         let mut record_sizes = Vec::with_capacity(r.images.len());
-        if format.trainer().is_some_and(|l| l.needs_sizes()) {
+        if needs_sizes {
             for img in &r.images {
                 let file = if img.rendered {
                     staging.join(&img.path)
@@ -337,11 +338,11 @@ fn write_layout(
                 record_sizes.push(sizes.of(file, &r.id)?);
             }
         }
-        let Some(v) = super::trainer::item(format, &r, &paths, &record_sizes) else {
+        let Some((v, written)) = super::trainer::item(format, &r, &paths, &record_sizes) else {
             continue;
         };
         if !allow_unresolved {
-            for (img, written) in r.images.iter().zip(paths.written(format, &r)) {
+            for (img, written) in r.images.iter().zip(written) {
                 let physical = paths.physical(format, &written, img.rendered, &img.path, staging);
                 if !physical.is_file() {
                     let shown = physical

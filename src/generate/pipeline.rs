@@ -287,26 +287,26 @@ fn sample_pairs(
                         .iter()
                         .map(|c| (c.pinhole.width_px, c.pinhole.height_px))
                         .collect();
-                    let item = trainer::item(config.format, &record, paths, &sizes)
-                        .map(|v| serde_json::to_vec(&v))
-                        .transpose()
-                        .map_err(|e| io_err(&config.out, e.into()))?;
-                    if item.is_some() && !config.allow_unresolved {
-                        for (img, written) in record
-                            .images
-                            .iter()
-                            .zip(paths.written(config.format, &record))
-                        {
-                            let physical = paths.physical(
-                                config.format,
-                                &written,
-                                img.rendered,
-                                &img.path,
-                                run.staging,
-                            );
-                            out.paths_to_check.push((written, physical));
+                    let item = match trainer::item(config.format, &record, paths, &sizes) {
+                        None => None,
+                        Some((value, written)) => {
+                            if !config.allow_unresolved {
+                                for (img, written) in record.images.iter().zip(written) {
+                                    let physical = paths.physical(
+                                        config.format,
+                                        &written,
+                                        img.rendered,
+                                        &img.path,
+                                        run.staging,
+                                    );
+                                    out.paths_to_check.push((written, physical));
+                                }
+                            }
+                            let bytes = serde_json::to_vec(&value)
+                                .map_err(|e| io_err(&config.out, e.into()))?;
+                            Some(bytes)
                         }
-                    }
+                    };
                     let shard = if config.format.is_shards() {
                         let images = shard_files.images(&scene, &record, rendered, run.blanks)?;
                         Some(shards::ShardSample { record, images })

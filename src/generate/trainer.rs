@@ -72,8 +72,9 @@ pub struct PathMap {
     pub dataroot: PathBuf,
     /// The root the written paths are relative to; `None` for absolute paths.
     pub root: Option<PathBuf>,
-    /// No image root was given: `llava` keeps the records' own paths.
-    pub keep_llava_paths: bool,
+    /// No image root was given: a layout that keeps the records' own paths
+    /// (`llava`) writes them.
+    pub keep_record_paths: bool,
     /// The final output folder the layout is written for, absolute.
     pub out: PathBuf,
 }
@@ -98,7 +99,7 @@ impl PathMap {
                 ImageRoot::Absolute => None,
                 ImageRoot::Dir(d) => Some(lexical_absolute(d)?),
             },
-            keep_llava_paths: image_root.is_none(),
+            keep_record_paths: image_root.is_none(),
             out: lexical_absolute(out)?,
         })
     }
@@ -132,7 +133,7 @@ impl PathMap {
     /// Whether `format` writes the records' own image paths: a layout that
     /// keeps them ([`TrainerLayout::keeps_record_paths`](super::layouts::TrainerLayout::keeps_record_paths)) when no image root was given.
     fn keeps_record_paths(&self, format: Format) -> bool {
-        self.keep_llava_paths && format.trainer().is_some_and(|l| l.keeps_record_paths())
+        self.keep_record_paths && format.trainer().is_some_and(|l| l.keeps_record_paths())
     }
 
     /// The image paths a layout writes for `r`, in its images' order.
@@ -191,12 +192,18 @@ impl PathMap {
     }
 }
 
-/// A trainer layout's item of one record, with its image paths as `paths`
-/// writes them for `format`; `None` for a format without one. `sizes` are
-/// the images' (width, height).
-pub fn item(format: Format, r: &QaRecord, paths: &PathMap, sizes: &[(u32, u32)]) -> Option<Value> {
+/// A trainer layout's item of one record and the image paths it holds (as
+/// `paths` writes them for `format`); `None` for a format without one.
+/// `sizes` are the images' (width, height).
+pub fn item(
+    format: Format,
+    r: &QaRecord,
+    paths: &PathMap,
+    sizes: &[(u32, u32)],
+) -> Option<(Value, Vec<String>)> {
     let layout = format.trainer()?;
-    Some(layout.item(r, paths.written(format, r), sizes))
+    let written = paths.written(format, r);
+    Some((layout.item(r, &written, sizes), written))
 }
 
 /// The registration file `format` needs beside its records, as (file name,
@@ -433,10 +440,10 @@ pub fn export(
                 sizes.push(image_sizes.of(paths.source(img.rendered, &img.path), &r.id)?);
             }
         }
-        let Some(v) = item(format, &r, &paths, &sizes) else {
+        let Some((v, written)) = item(format, &r, &paths, &sizes) else {
             continue;
         };
-        for (img, written) in r.images.iter().zip(paths.written(format, &r)) {
+        for (img, written) in r.images.iter().zip(written) {
             let physical = paths.physical(format, &written, img.rendered, &img.path, &staging);
             if !physical.is_file() {
                 unresolved.add(&r.id, &written, &physical);
@@ -554,7 +561,7 @@ mod tests {
             rendered_base: "/w/out".into(),
             dataroot: "/data/nuscenes".into(),
             root: Some("/w/out".into()),
-            keep_llava_paths: false,
+            keep_record_paths: false,
             out: "/w/out".into(),
         };
         assert_eq!(map.image(true, "images/a.jpg"), "images/a.jpg");

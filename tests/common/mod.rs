@@ -167,12 +167,18 @@ pub fn files_under(
     out
 }
 
-/// A copy of every file below `from` at the same place below `to`.
+/// A copy of the folder `from` at `to`: every folder (empty ones too) and
+/// file below it, at the same place.
 pub fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
-    for (rel, bytes) in files_under(from) {
-        let p = to.join(rel);
-        std::fs::create_dir_all(p.parent().unwrap()).unwrap();
-        std::fs::write(p, bytes).unwrap();
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let src = e.unwrap().path();
+        let dst = to.join(src.file_name().unwrap());
+        if src.is_dir() {
+            copy_tree(&src, &dst);
+        } else {
+            std::fs::copy(&src, &dst).unwrap();
+        }
     }
 }
 
@@ -202,21 +208,6 @@ pub fn bits(t: &candle_core::Tensor) -> Vec<u32> {
         .iter()
         .map(|v| v.to_bits())
         .collect()
-}
-
-/// A copy of the folder `from` at `to`: every folder (empty ones too) and
-/// file below it.
-pub fn copy_folder(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let (src, dst) = (e.path(), to.join(e.file_name()));
-        if e.file_type().unwrap().is_dir() {
-            copy_folder(&src, &dst);
-        } else {
-            std::fs::copy(&src, &dst).unwrap();
-        }
-    }
 }
 
 /// This test process's own folder in cargo's temporary folder for tests,
@@ -261,5 +252,5 @@ pub fn cached_run(key: &str, to: &std::path::Path, make: impl FnOnce(&std::path:
             made.push(key.to_string());
         }
     }
-    copy_folder(&made_here, to);
+    copy_tree(&made_here, to);
 }

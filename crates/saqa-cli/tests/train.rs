@@ -508,7 +508,7 @@ fn the_encoders_cache_key_follows_the_sweeps_and_boxes_not_only_the_sample_names
     // The same world elsewhere: the same digest.
     let tmp = tempfile::tempdir().unwrap();
     let copy = tmp.path().join("nuscenes");
-    common::copy_folder(&db.dataroot, &copy);
+    common::copy_tree(&db.dataroot, &copy);
     let moved = saqa::nuscenes::NuScenes::load(&copy, "v1.0-mini").unwrap();
     assert_eq!(frames_digest(&moved, samples).unwrap(), digest);
     // One sweep's bytes changed under the same sample token: another digest.
@@ -525,7 +525,7 @@ fn the_encoders_cache_key_follows_the_sweeps_and_boxes_not_only_the_sample_names
     std::fs::write(&sweep, bytes).unwrap();
     assert_ne!(frames_digest(&moved, samples).unwrap(), digest);
     // A box of another size, the sweeps as they were: another digest too.
-    common::copy_folder(&db.dataroot, &copy);
+    common::copy_tree(&db.dataroot, &copy);
     let table = copy.join("v1.0-mini/sample_annotation.json");
     let mut rows: Vec<serde_json::Value> =
         serde_json::from_slice(&std::fs::read(&table).unwrap()).unwrap();

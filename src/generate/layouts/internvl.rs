@@ -19,16 +19,13 @@ impl super::TrainerLayout for Internvl {
         true
     }
 
-    fn item(&self, r: &QaRecord, images: Vec<String>, sizes: &[(u32, u32)]) -> Value {
+    fn item(&self, r: &QaRecord, images: &[String], sizes: &[(u32, u32)]) -> Value {
         json!({
             "id": r.id,
             "image": images,
             "width_list": sizes.iter().map(|s| s.0).collect::<Vec<_>>(),
             "height_list": sizes.iter().map(|s| s.1).collect::<Vec<_>>(),
-            "conversations": [
-                {"from": "human", "value": format!("{}{}", super::image_tags(r, "\n"), r.question)},
-                {"from": "gpt", "value": r.answer},
-            ],
+            "conversations": super::conversations(r),
         })
     }
 

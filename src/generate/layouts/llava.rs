@@ -16,15 +16,11 @@ impl super::TrainerLayout for Llava {
         true
     }
 
-    fn item(&self, r: &QaRecord, images: Vec<String>, _sizes: &[(u32, u32)]) -> Value {
-        let prefix = "<image>\n".repeat(images.len());
+    fn item(&self, r: &QaRecord, images: &[String], _sizes: &[(u32, u32)]) -> Value {
         json!({
             "id": r.id,
             "image": images,
-            "conversations": [
-                {"from": "human", "value": format!("{prefix}{}", r.question)},
-                {"from": "gpt", "value": r.answer},
-            ],
+            "conversations": super::conversations(r),
         })
     }
 }

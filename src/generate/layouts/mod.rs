@@ -54,7 +54,7 @@ pub trait TrainerLayout: Sync {
 
     /// One record's item, given its images' paths as the layout writes them
     /// and their (width, height), in the record's order.
-    fn item(&self, r: &QaRecord, images: Vec<String>, sizes: &[(u32, u32)]) -> Value;
+    fn item(&self, r: &QaRecord, images: &[String], sizes: &[(u32, u32)]) -> Value;
 
     /// The registration file it needs beside its records, as (file name,
     /// contents), if any. `out` is the final output folder, `image_root`
@@ -73,6 +73,15 @@ pub trait TrainerLayout: Sync {
 /// One `<image>` tag, then `sep`, per image of `r`.
 fn image_tags(r: &QaRecord, sep: &str) -> String {
     format!("<image>{sep}").repeat(r.images.len())
+}
+
+/// The `conversations` of LLaVA, InternVL and Qwen-VL: the human turn (one
+/// `<image>` line per image, then the question) and the answer.
+fn conversations(r: &QaRecord) -> Value {
+    serde_json::json!([
+        {"from": "human", "value": format!("{}{}", image_tags(r, "\n"), r.question)},
+        {"from": "gpt", "value": r.answer},
+    ])
 }
 
 impl Format {

@@ -12,13 +12,10 @@ impl super::TrainerLayout for Qwen {
         ("qwen.json", false)
     }
 
-    fn item(&self, r: &QaRecord, images: Vec<String>, _sizes: &[(u32, u32)]) -> Value {
+    fn item(&self, r: &QaRecord, images: &[String], _sizes: &[(u32, u32)]) -> Value {
         json!({
             "image": images,
-            "conversations": [
-                {"from": "human", "value": format!("{}{}", super::image_tags(r, "\n"), r.question)},
-                {"from": "gpt", "value": r.answer},
-            ],
+            "conversations": super::conversations(r),
         })
     }
 }

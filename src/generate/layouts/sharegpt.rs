@@ -22,7 +22,7 @@ pub fn messages(r: &QaRecord) -> [(&'static str, String); 2] {
     [
         (
             "user",
-            format!("{}{}", "<image>".repeat(r.images.len()), r.question),
+            format!("{}{}", super::image_tags(r, ""), r.question),
         ),
         ("assistant", r.answer.clone()),
     ]
@@ -47,7 +47,7 @@ impl super::TrainerLayout for Sharegpt {
         ("sharegpt.json", false)
     }
 
-    fn item(&self, r: &QaRecord, images: Vec<String>, _sizes: &[(u32, u32)]) -> Value {
+    fn item(&self, r: &QaRecord, images: &[String], _sizes: &[(u32, u32)]) -> Value {
         let [(user, question), (assistant, answer)] = messages(r);
         json!({
             "messages": [
