@@ -20,8 +20,10 @@ use saqa::loader::{Item, LoaderConfig, SaqaDataset};
 use saqa::source::{OpenOptions, Source};
 use saqa::tasks::{TaskId, Templates};
 
+// Named by its public path, `saqa.SaqaError`, which is also where pickle
+// finds it: a DataLoader worker sends its errors to the main process pickled.
 create_exception!(
-    _saqa,
+    saqa,
     SaqaError,
     PyValueError,
     "A saqa error: the same message the CLI prints (file, line, token)."

@@ -8,6 +8,7 @@ import json
 import multiprocessing
 import os
 import pathlib
+import pickle
 import subprocess
 import sys
 import threading
@@ -502,6 +503,14 @@ def test_a_distributed_sampler_around_a_saqa_dataset_is_refused(db):
     # len() itself, and the DataLoader's own sampler, are fine.
     assert len(ds) > 0
     assert len(list(torch.utils.data.SequentialSampler(ds))) == len(ds)
+
+
+def test_a_saqa_error_pickles_as_itself():
+    """A DataLoader worker sends its error to the main process pickled: the
+    class is found by its public name, and the message is kept."""
+    error = pickle.loads(pickle.dumps(saqa.SaqaError("qa.jsonl line 3: expected an object")))
+    assert type(error) is saqa.SaqaError and str(error) == "qa.jsonl line 3: expected an object"
+    assert saqa.SaqaError.__module__ == "saqa" and saqa.SaqaError is saqa._saqa.SaqaError
 
 
 def test_even_ranks_have_equal_lengths(db):
