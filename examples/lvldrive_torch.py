@@ -164,7 +164,7 @@ def main(argv=None) -> int:
     model = LVLDrive(tiny_vlm(), cfg)
     ddp = nn.parallel.DistributedDataParallel(model, find_unused_parameters=True) if distributed else model
     opt = torch.optim.AdamW(ddp.parameters(), lr=args.lr)
-    ds = st.SaqaDataset(db, split="train", seed=args.seed, tasks=TASKS, image_size=(IMAGE, IMAGE))
+    ds = st.TorchDataset(db, split="train", seed=args.seed, tasks=TASKS, image_size=(IMAGE, IMAGE), batch_size=args.batch_size)
     losses, step, epoch = [], 0, 0
     while step < args.steps:
         ds.set_epoch(epoch)
@@ -187,7 +187,7 @@ def main(argv=None) -> int:
         saqa.generate(val, db=db, split="val", tasks=TASKS, seed=args.seed, force=True)
         records = [json.loads(line) for line in open(val / "qa.jsonl")]
         sensors = {}
-        vds = st.SaqaDataset(db, split="val", seed=args.seed, tasks=TASKS, image_size=(IMAGE, IMAGE), rank=0, world_size=1)
+        vds = st.TorchDataset(db, split="val", seed=args.seed, tasks=TASKS, image_size=(IMAGE, IMAGE), rank=0, world_size=1)
         for i in range(len(vds)):
             it = vds[i]
             sensors.setdefault(it["sample_token"], it)

@@ -104,7 +104,8 @@ def main():
     rank, world = dist.get_rank(), dist.get_world_size()
     torch.manual_seed(0)
     db = saqa.Source()
-    ds = saqa.torch.TorchDataset(db, "train", seed=0, tasks=["SP-02"], per_sample=8, image_size=IMAGE, even=True)
+    ds = saqa.torch.TorchDataset(db, "train", seed=0, tasks=["SP-02"], per_sample=8, image_size=IMAGE, even=True,
+                                 batch_size=16)
     dl = DataLoader(ds, batch_size=16, num_workers=1, persistent_workers=True, collate_fn=collate)
     model = torch.nn.parallel.DistributedDataParallel(Model())
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)

@@ -27,7 +27,7 @@ def native(size=None):
 
 
 def python_loader(workers, size=None, resize_to=None):
-    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=0, image_size=size)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=0, image_size=size, batch_size=16)
     dl = DataLoader(ds, batch_size=16, num_workers=workers, persistent_workers=workers > 0, collate_fn=saqa.torch.collate)
     # One whole epoch outside the timing: workers started, their tables
     # loaded and their segments made (a `break` would leave prefetched

@@ -1,8 +1,8 @@
-"""PyTorch: a `torch.utils.data.Dataset` over the saqa loader, and `collate`.
+"""PyTorch: a `torch.utils.data.IterableDataset` over the saqa loader, and `collate`.
 
-    ds = saqa.torch.TorchDataset(saqa.Source(), split="train", seed=0)
+    ds = saqa.torch.TorchDataset(saqa.Source(), split="train", seed=0, batch_size=8)
     dl = DataLoader(ds, batch_size=8, num_workers=2, persistent_workers=True,
-                    collate_fn=saqa.torch.collate)       # shuffle=False: saqa shuffles
+                    collate_fn=saqa.torch.collate)       # the same batch_size
     for epoch in range(n):
         ds.set_epoch(epoch)                               # reaches persistent workers
         for batch in dl: ...
@@ -10,8 +10,14 @@
 Under `torchrun` the rank and world size come from `torch.distributed`
 (or pass them): rank r serves a disjoint part of every epoch, and the ranks
 together serve the whole epoch. Each epoch's order is shuffled by saqa from
-(seed, epoch), so use a sequential sampler (the default with shuffle=False);
-a `DistributedSampler` would divide the epoch a second time and is refused.
+(seed, epoch). The dataset is iterable, so torch's DataLoader itself refuses
+a sampler (a `DistributedSampler` would divide the epoch a second time),
+`shuffle=True` and a batch_sampler; `ds[i]`, `len(ds)` and
+`ds.__getitems__(indices)` index this rank's epoch.
+With DataLoader workers, give the DataLoader's batch size to the dataset
+too: worker w of n serves batches w, w + n, ..., which the DataLoader
+hands out in turn, so the batches are the epoch's in order whatever
+num_workers is.
 With an initialised process group every rank gets the same length (floor of
 slots / world size), which DDP needs to keep its ranks in step (unequal
 lengths hang the job at the last batch); it leaves out at most
@@ -35,7 +41,6 @@ from __future__ import annotations
 from typing import Sequence
 
 import gc
-import inspect
 import math
 import multiprocessing.queues
 import multiprocessing.util
@@ -51,7 +56,7 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import SaqaDataset as _Native, SaqaError, Source, _flag, _whole
+from . import SaqaDataset as _Native, SaqaError, Source, _flag, _whole, _whole_or_none
 from ._fusion import (  # noqa: F401  (the fusion model, exported here)
     BevEncoder,
     GradualFusionQFormer,
@@ -65,8 +70,14 @@ from ._fusion import (  # noqa: F401  (the fusion model, exported here)
 )
 
 
-class TorchDataset(torch.utils.data.Dataset):
-    """Map-style dataset: item i of the current epoch (see `saqa.SaqaDataset`).
+class TorchDataset(torch.utils.data.IterableDataset):
+    """This rank's part of every epoch, in saqa's order (see `saqa.SaqaDataset`).
+
+    Iterating gives the items of the current epoch in order; in DataLoader
+    workers each worker serves whole batches of `batch_size` in turn (so it
+    must be the DataLoader's batch size, and is needed there). `ds[i]`,
+    `len(ds)` and `ds.__getitems__(indices)` index the same items, for a
+    map-style wrapper of one's own (`torch.utils.data.Subset`).
 
     The epoch lives in a shared-memory tensor, so `set_epoch` in the main
     process reaches DataLoader workers, persistent ones included, whatever
@@ -90,6 +101,7 @@ class TorchDataset(torch.utils.data.Dataset):
         per_task: dict[str, int] | None = None,
         balance_targets: str | None = None,
         sp01_drivable: str | None = None,
+        batch_size: int | None = None,
     ):
         dist = torch.distributed
         distributed = dist.is_available() and dist.is_initialized()
@@ -103,6 +115,9 @@ class TorchDataset(torch.utils.data.Dataset):
         if even is None:
             even = distributed  # DDP needs equal lengths on every rank
         self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), _flag("even", even)
+        self.batch_size = _whole_or_none("batch_size", batch_size)
+        if self.batch_size == 0:
+            raise SaqaError("batch_size 0: expected a whole number >= 1 (the DataLoader's batch size)")
         self.dataset = _Native(
             Source() if db is None else db,
             split=split,
@@ -129,35 +144,46 @@ class TorchDataset(torch.utils.data.Dataset):
         return int(self._epoch[0])
 
     def __len__(self) -> int:
-        # A DistributedSampler asks for the length first (in its constructor
-        # and in each __iter__), and len() is all torch lets a map-style
-        # dataset see of its sampler: refuse it there, before it shards
-        # anything, by the caller's frame through the documented
-        # inspect.currentframe() (None where the interpreter keeps no frames:
-        # then nothing is refused).
-        frame = inspect.currentframe()
-        caller = frame.f_back.f_locals.get("self") if frame is not None and frame.f_back is not None else None
-        del frame
-        if isinstance(caller, torch.utils.data.DistributedSampler):
-            raise SaqaError(
-                "saqa.torch.TorchDataset already gives each rank its own part of every epoch "
-                f"(rank {self.rank} of {self.world_size}); a DistributedSampler would divide it "
-                "again, so each rank would see a 1/world_size^2 share. Use the DataLoader's "
-                "default sequential sampler (shuffle=False): saqa shuffles every epoch itself."
-            )
         if self.even:
             return self.dataset.total_slots // self.world_size
         return len(self.dataset)
+
+    def __iter__(self):
+        epoch, n = self.epoch, len(self)
+        worker = torch.utils.data.get_worker_info()
+        if worker is None:
+            if self.batch_size is None:
+                for index in range(n):
+                    yield self.dataset.get(epoch, index)
+                return
+            first, step = 0, 1
+        else:
+            if self.batch_size is None:
+                raise SaqaError(
+                    "saqa.torch.TorchDataset in DataLoader workers needs batch_size=, the DataLoader's "
+                    "batch size: each worker serves whole batches in turn, so that the batches are the "
+                    "epoch's in order whatever num_workers is"
+                )
+            first, step = worker.id, worker.num_workers
+        size = self.batch_size
+        for batch in range(first, -(-n // size), step):
+            items = self._batch(epoch, range(batch * size, min(n, (batch + 1) * size)))
+            items.reverse()
+            while items:  # hold no item once it is handed on (its segment is free when the batch is)
+                yield items.pop()
 
     def __getitem__(self, index: int) -> dict:
         return self.dataset.get(self.epoch, index)
 
     def __getitems__(self, indices) -> list[dict]:
+        return self._batch(self.epoch, indices)
+
+    def _batch(self, epoch: int, indices) -> list[dict]:
         # In a DataLoader worker the batch is decoded straight into a
         # recycled shared segment, so sending it to the main process copies
         # nothing (torch would otherwise copy every batch into a fresh one).
         in_worker = torch.utils.data.get_worker_info() is not None
-        return self.dataset.get_many(self.epoch, indices, alloc=_segments().acquire if in_worker else None)
+        return self.dataset.get_many(epoch, indices, alloc=_segments().acquire if in_worker else None)
 
 
 def _shared_storage(nbytes: int):

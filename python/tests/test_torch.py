@@ -1,6 +1,6 @@
 """DataLoader: the same batches with 0 or 2 workers (fork and spawn),
-set_epoch reaching persistent workers, and torchrun ranks that split an
-epoch disjointly and together cover it."""
+set_epoch reaching persistent workers, samplers refused by torch itself,
+and torchrun ranks that split an epoch disjointly and together cover it."""
 
 import concurrent.futures
 import gc
@@ -21,7 +21,8 @@ import saqa
 import saqa.torch
 
 SIZE = (96, 54)
-FIRST = list(range(24))
+# A 40-item epoch (one task drawn twice a sample), which the tests read whole.
+EPOCH = {"tasks": ["SP-02"], "per_sample": 2}
 
 
 # Tests of segment recycling, which is on only where its accounting is verified.
@@ -33,15 +34,14 @@ RECYCLING = pytest.mark.skipif(
 
 
 def make(db, **kw):
-    return saqa.torch.TorchDataset(db, "train", seed=2, image_size=SIZE, **kw)
+    return saqa.torch.TorchDataset(db, "train", seed=2, image_size=SIZE, **{**EPOCH, **kw})
 
 
 def run_epochs(db, workers, context):
-    ds = make(db)
+    ds = make(db, batch_size=3)  # 14 batches, the last of one item
     dl = DataLoader(
         ds,
-        batch_size=4,
-        sampler=FIRST,
+        batch_size=3,
         num_workers=workers,
         multiprocessing_context=context,
         persistent_workers=workers > 0,
@@ -79,8 +79,8 @@ def test_workers_give_the_same_batches_as_the_main_process(db, workers, context,
             assert all(x.dtype == y.dtype and torch.equal(x, y) for x, y in zip(a, b))
     # Persistent workers saw set_epoch: epoch 1 is epoch 1's items, not epoch 0's again.
     assert got[0][0] != got[1][0]
-    ds = saqa.SaqaDataset(db, "train", seed=2, image_size=SIZE)
-    assert got[1][0] == [ds.get(1, i)["id"] for i in FIRST]
+    native = saqa.SaqaDataset(db, "train", seed=2, image_size=SIZE, **EPOCH)
+    assert got[1][0] == [native.get(1, i)["id"] for i in range(len(native))]
 
 
 def _decoded_into_shared_memory(items):
@@ -93,10 +93,13 @@ def test_workers_decode_batches_straight_into_shared_memory(db):
     the recycled native buffer."""
     flags = {}
     for workers in (0, 1):
-        dl = DataLoader(make(db), batch_size=4, sampler=FIRST[:8], num_workers=workers,
+        dl = DataLoader(make(db, per_sample=1, batch_size=4), batch_size=4, num_workers=workers,
                         collate_fn=_decoded_into_shared_memory)
         flags[workers] = list(dl)
-    assert flags == {0: [False, False], 1: [True, True]}
+    assert flags == {0: [False] * 5, 1: [True] * 5}
+    # A map-style part of the epoch (torch's Subset) is decoded the same way.
+    part = torch.utils.data.Subset(make(db), range(8))
+    assert list(DataLoader(part, batch_size=4, num_workers=1, collate_fn=_decoded_into_shared_memory)) == [True, True]
 
 
 def _segment(tensor):
@@ -109,9 +112,9 @@ def _segment(tensor):
 def test_workers_recycle_the_segments_of_batches_the_main_process_freed(db):
     """A worker decodes into the shared segment of a batch the main process
     has dropped instead of a fresh one (whose pages cost more than decoding)."""
-    dl = DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1, collate_fn=saqa.torch.collate)
+    dl = DataLoader(make(db, batch_size=2), batch_size=2, num_workers=1, collate_fn=saqa.torch.collate)
     segments = [_segment(batch["images"]) for batch in dl]
-    assert len(segments) == 12
+    assert len(segments) == 20
     assert len(set(segments)) <= 4  # the segments a worker keeps
 
 
@@ -160,9 +163,9 @@ def _images(batch):
     return images
 
 
-def _reference_images(db, sampler=FIRST):
+def _reference_images(db, **kw):
     reference = {}
-    for batch in DataLoader(make(db), batch_size=2, sampler=sampler, collate_fn=saqa.torch.collate):
+    for batch in DataLoader(make(db, batch_size=2, **kw), batch_size=2, collate_fn=saqa.torch.collate):
         for id, images in zip(batch["id"], batch["images"]):
             reference[id] = images.clone()
     return reference
@@ -174,13 +177,13 @@ def _reference_images(db, sampler=FIRST):
 )
 def test_a_batch_the_main_process_holds_is_never_overwritten(db, collate):
     """Recycling waits until the main process has freed everything on a
-    segment: views of 12 batches kept past their batch (more than a worker
+    segment: views of 20 batches kept past their batch (more than a worker
     keeps segments) still hold their own pixels, whatever the collate_fn."""
     reference = _reference_images(db)
     kept = []
-    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1, collate_fn=collate):
+    for batch in DataLoader(make(db, batch_size=2), batch_size=2, num_workers=1, collate_fn=collate):
         kept.append((batch["id"][1], _images(batch)[1][2:4]))  # the batch itself is dropped
-    assert len(kept) == 12
+    assert len(kept) == 20
     for id, view in kept:
         assert torch.equal(view, reference[id][2:4])
 
@@ -191,7 +194,7 @@ def test_a_segment_sent_twice_is_recycled_only_when_both_copies_are_freed(db):
     kept = []
     # Two workers running ahead: a worker's previous batch has often been
     # freed by the main process while its second copy is still on the way.
-    dl = DataLoader(make(db), batch_size=1, sampler=FIRST, num_workers=2, prefetch_factor=4,
+    dl = DataLoader(make(db, batch_size=1), batch_size=1, num_workers=2, prefetch_factor=4,
                     collate_fn=_collate_with_the_previous_batch)
     for step, batch in enumerate(dl):
         ids, images = batch["previous"]
@@ -257,7 +260,7 @@ def test_a_process_forked_from_the_main_process_releases_nothing_it_inherited(db
     validation DataLoader's workers) inherits their finalizers; its copies
     going away must not hand the segments back to the worker."""
     reference = _reference_images(db)
-    it = iter(DataLoader(make(db), batch_size=2, sampler=FIRST, num_workers=1,
+    it = iter(DataLoader(make(db, batch_size=2), batch_size=2, num_workers=1,
                          persistent_workers=True, collate_fn=saqa.torch.collate))
     _HELD[:] = [next(it) for _ in range(4)]  # held only there, so the child frees them
     child = multiprocessing.get_context("fork").Process(target=_free_what_was_inherited)
@@ -298,8 +301,8 @@ def _switch_often(_):
 @pytest.mark.slow
 @RECYCLING
 def test_threads_making_batches_in_one_worker_never_share_a_segment(db):
-    ds = _InHalves(make(db))
-    reference = _reference_images(db, sampler=None)
+    ds = _InHalves(make(db, per_sample=8))  # 160 items
+    reference = _reference_images(db, per_sample=8)
     wrong = []
     for _ in range(2):
         dl = DataLoader(ds, batch_size=8, num_workers=1, collate_fn=saqa.torch.collate,
@@ -320,8 +323,8 @@ def files():
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
-    dl = DataLoader(ds, batch_size=4, sampler=range(24), num_workers=2, collate_fn=saqa.torch.collate)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54), tasks=["SP-02"], per_sample=2, batch_size=4)
+    dl = DataLoader(ds, batch_size=4, num_workers=2, collate_fn=saqa.torch.collate)
     counts = []
     for epoch in range(3):  # new workers every epoch
         for batch in dl:
@@ -357,8 +360,8 @@ def shm_bytes():
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
-    dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=sys.modules["saqa.torch"].collate)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54), tasks=["SP-02"], per_sample=2, batch_size=4)
+    dl = DataLoader(ds, batch_size=4, num_workers=2, collate_fn=sys.modules["saqa.torch"].collate)
     held = []
     for epoch in range(6):  # new workers every epoch, each stopped early
         for batch in dl:
@@ -395,8 +398,8 @@ import saqa, saqa.torch
 
 if __name__ == "__main__":
     torch.multiprocessing.set_sharing_strategy("file_system")
-    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54))
-    dl = DataLoader(ds, batch_size=4, sampler=range(40), num_workers=2, collate_fn=saqa.torch.collate)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, image_size=(96, 54), tasks=["SP-02"], per_sample=2, batch_size=4)
+    dl = DataLoader(ds, batch_size=4, num_workers=2, collate_fn=saqa.torch.collate)
     it = iter(dl)
     batch = next(it)
     killed, survivor = [w.pid for w in it._workers]
@@ -466,13 +469,13 @@ def _first_repeated(items):
 def test_collate_keeps_images_with_their_items_after_a_user_reorders_them(db, workers, collate, expected):
     """collate hands a native batch's buffer on as is only while the images
     are still its consecutive views in order; otherwise it stacks them."""
-    reference = _reference_images(db)
+    reference = _reference_images(db, per_sample=1)
     n = 0
-    for batch in DataLoader(make(db), batch_size=2, sampler=FIRST[:8], num_workers=workers, collate_fn=collate):
+    for batch in DataLoader(make(db, per_sample=1, batch_size=2), batch_size=2, num_workers=workers, collate_fn=collate):
         for id, images in zip(batch["id"], batch["images"]):
             assert torch.equal(images, expected(reference[id])), id
             n += 1
-    assert n == 8
+    assert n == 20
 
 
 def test_collate_shapes(db):
@@ -496,13 +499,51 @@ def test_without_a_process_group_ranks_keep_their_own_lengths_unless_asked(db):
     assert make(db, rank=0, world_size=3, even=False).even is False
 
 
-def test_a_distributed_sampler_around_a_saqa_dataset_is_refused(db):
-    ds = make(db, rank=0, world_size=2)
-    with pytest.raises(saqa.SaqaError, match="DistributedSampler would divide it again"):
-        torch.utils.data.DistributedSampler(ds, num_replicas=2, rank=0)
-    # len() itself, and the DataLoader's own sampler, are fine.
-    assert len(ds) > 0
-    assert len(list(torch.utils.data.SequentialSampler(ds))) == len(ds)
+def test_the_dataloader_itself_refuses_a_distributed_sampler_shuffle_or_batch_sampler(db):
+    """The dataset already divides and shuffles each epoch: a DistributedSampler
+    would divide it again (each rank a 1/world_size^2 share). It is iterable,
+    so torch's DataLoader refuses any sampler of its own accord."""
+    ds = make(db, rank=0, world_size=2, batch_size=2)
+    refused = [
+        {"sampler": torch.utils.data.DistributedSampler(ds, num_replicas=2, rank=0)},
+        {"shuffle": True},
+        {"batch_sampler": torch.utils.data.BatchSampler(range(len(ds)), 2, False)},
+    ]
+    for kw in refused:
+        with pytest.raises(ValueError, match="IterableDataset: expected unspecified"):
+            DataLoader(ds, **kw)
+    # Iterating is this rank's epoch in order, as indexing it is.
+    ids = [id for batch in DataLoader(ds, batch_size=2, collate_fn=saqa.torch.collate) for id in batch["id"]]
+    assert ids == [ds[i]["id"] for i in range(len(ds))] and len(ids) == len(ds) == 20
+    # A map-style part of one's own (torch's Subset) takes a sampler.
+    part = torch.utils.data.Subset(ds, range(4))
+    got = [id for batch in DataLoader(part, batch_size=2, sampler=[3, 2, 1, 0], collate_fn=saqa.torch.collate) for id in batch["id"]]
+    assert got == [ds[i]["id"] for i in (3, 2, 1, 0)]
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_workers_give_the_epoch_in_order_for_any_batch_size(db, workers):
+    """Worker w of n serves batches w, w + n, ...: the DataLoader's batches are
+    the epoch's in order, a short last batch included (40 = 7 * 6 - 2)."""
+    ds = make(db, batch_size=6)
+    dl = DataLoader(ds, batch_size=6, num_workers=workers, collate_fn=saqa.torch.collate)
+    batches = [batch["id"] for batch in dl]
+    assert [len(b) for b in batches] == [6] * 6 + [4]
+    assert sum(batches, []) == [ds[i]["id"] for i in range(len(ds))]
+    assert len(dl) == 7
+
+
+def test_workers_need_the_dataloaders_batch_size(db):
+    """Without it a worker cannot tell which items its batches hold; it says
+    so, and the error reaches the main process as a saqa.SaqaError."""
+    with pytest.raises(saqa.SaqaError, match="needs batch_size=, the DataLoader's batch size"):
+        next(iter(DataLoader(make(db), batch_size=4, num_workers=1)))
+    with pytest.raises(saqa.SaqaError, match="batch_size 0: expected a whole number >= 1"):
+        make(db, batch_size=0)
+    # The main process needs none: the items come one by one, in order.
+    ids = [id for batch in DataLoader(make(db), batch_size=4, collate_fn=saqa.torch.collate) for id in batch["id"]]
+    one = make(db)
+    assert ids == [one[i]["id"] for i in range(len(one))]
 
 
 def test_a_saqa_error_pickles_as_itself():
@@ -558,7 +599,7 @@ from torch.utils.data import DataLoader
 import saqa, saqa.torch
 
 if __name__ == "__main__":
-    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2)
+    ds = saqa.torch.TorchDataset(saqa.Source(), "train", seed=2, batch_size=4)
     dl = DataLoader(ds, batch_size=4, num_workers=2, multiprocessing_context="spawn",
                     collate_fn=saqa.torch.collate)
     for epoch in range(2):
