@@ -115,9 +115,7 @@ class TorchDataset(torch.utils.data.IterableDataset):
         if even is None:
             even = distributed  # DDP needs equal lengths on every rank
         self.rank, self.world_size, self.even = _whole("rank", rank), _whole("world_size", world_size), _flag("even", even)
-        self.batch_size = _whole_or_none("batch_size", batch_size)
-        if self.batch_size == 0:
-            raise SaqaError("batch_size 0: expected a whole number >= 1 (the DataLoader's batch size)")
+        self.batch_size = batch_size
         self.dataset = _Native(
             Source() if db is None else db,
             split=split,
@@ -135,13 +133,35 @@ class TorchDataset(torch.utils.data.IterableDataset):
             sp01_drivable=sp01_drivable,
         )
         self._epoch = torch.zeros(1, dtype=torch.int64).share_memory_()
+        self._served_last = False  # in a worker: this pass has served the epoch's last batch
+
+    def __setstate__(self, state) -> None:
+        self.__dict__.update(state)
+        # A copy (copy.deepcopy, pickle, torch.load) has an epoch of its own,
+        # which must be shared again to reach the workers forked from it.
+        # A spawned worker's copy arrives shared with the main process's.
+        if not self._epoch.is_shared():
+            self._epoch.share_memory_()
+
+    @property
+    def batch_size(self) -> int | None:
+        return self._batch_size
+
+    @batch_size.setter
+    def batch_size(self, value: int | None) -> None:
+        size = _whole_or_none("batch_size", value)
+        if size == 0:
+            raise SaqaError("batch_size 0: expected a whole number >= 1 (the DataLoader's batch size)")
+        self._batch_size = size
 
     def set_epoch(self, epoch: int) -> None:
-        self._epoch[0] = _whole("epoch", epoch)
+        # Any epoch the loader takes (0 .. 2**64 - 1), kept as the int64 of its bits.
+        epoch = _whole("epoch", epoch)
+        self._epoch[0] = epoch - 2**64 if epoch >= 2**63 else epoch
 
     @property
     def epoch(self) -> int:
-        return int(self._epoch[0])
+        return int(self._epoch[0]) % 2**64
 
     def __len__(self) -> int:
         if self.even:
@@ -165,9 +185,11 @@ class TorchDataset(torch.utils.data.IterableDataset):
                     "epoch's in order whatever num_workers is"
                 )
             first, step = worker.id, worker.num_workers
-        size = self.batch_size
-        for batch in range(first, -(-n // size), step):
+        size, batches = self.batch_size, -(-n // self.batch_size)
+        self._served_last = False
+        for batch in range(first, batches, step):
             items = self._batch(epoch, range(batch * size, min(n, (batch + 1) * size)))
+            self._served_last = batch == batches - 1
             items.reverse()
             while items:  # hold no item once it is handed on (its segment is free when the batch is)
                 yield items.pop()
@@ -588,6 +610,25 @@ class _Tensors:
         return out
 
 
+def _check_batch_size(n: int) -> None:
+    """Warn, in a DataLoader worker over a TorchDataset, when a batch is not
+    the dataset's batch_size (the epoch's short last batch aside): the
+    worker's batches then mix the dataset's, and their order depends on
+    num_workers."""
+    worker = torch.utils.data.get_worker_info()
+    ds = worker.dataset if worker is not None else None
+    if not isinstance(ds, TorchDataset) or ds.batch_size is None or n == ds.batch_size:
+        return
+    if n < ds.batch_size and ds._served_last:
+        return
+    warnings.warn(
+        f"saqa.torch.collate: a batch of {n} items from a TorchDataset(batch_size={ds.batch_size}): give "
+        "the dataset the DataLoader's batch size, or the batches are not the epoch's in order "
+        "(every item still comes once an epoch)",
+        stacklevel=2,
+    )
+
+
 def collate(items: list[dict]) -> dict:
     """A batch: `images` (B, 6, H, W, 3) uint8 when all images share a size
     (else a list per item), `intrinsics` (B, 6, 3, 3) and `camera_from_ego`
@@ -595,6 +636,7 @@ def collate(items: list[dict]) -> dict:
     differ) with `num_points` (B,), and the other fields as lists."""
     if not items:
         raise SaqaError("collate: no items (a batch holds at least one)")
+    _check_batch_size(len(items))
     batch: dict = {k: [it[k] for it in items] for k in _LISTS}
     tensors = _Tensors()
     stacked = _batch_array(items)

@@ -3,6 +3,7 @@ set_epoch reaching persistent workers, samplers refused by torch itself,
 and torchrun ranks that split an epoch disjointly and together cover it."""
 
 import concurrent.futures
+import copy
 import gc
 import json
 import multiprocessing
@@ -12,7 +13,9 @@ import pickle
 import subprocess
 import sys
 import threading
+import warnings
 
+import numpy as np
 import pytest
 import torch
 from torch.utils.data import DataLoader
@@ -544,6 +547,64 @@ def test_workers_need_the_dataloaders_batch_size(db):
     ids = [id for batch in DataLoader(make(db), batch_size=4, collate_fn=saqa.torch.collate) for id in batch["id"]]
     one = make(db)
     assert ids == [one[i]["id"] for i in range(len(one))]
+
+
+@pytest.mark.parametrize("copy_of", [copy.deepcopy, lambda ds: pickle.loads(pickle.dumps(ds))], ids=["deepcopy", "pickle"])
+def test_a_copied_dataset_still_reaches_its_persistent_forked_workers(db, copy_of):
+    """A copy has an epoch of its own, shared again, so set_epoch on it
+    reaches the workers forked from it."""
+    ds = copy_of(make(db, per_sample=1, batch_size=4))
+    dl = DataLoader(ds, batch_size=4, num_workers=2, multiprocessing_context="fork", persistent_workers=True,
+                    collate_fn=saqa.torch.collate)
+    served = []
+    for epoch in (0, 1, 2):
+        ds.set_epoch(epoch)
+        served.append({e for batch in dl for e in batch["epoch"]})
+    assert served == [{0}, {1}, {2}]
+
+
+def test_set_epoch_keeps_every_epoch_the_loader_takes(db):
+    ds = make(db, per_sample=1)
+    for epoch in (0, 2**63 - 1, 2**63, np.uint64(2**63 + 5), 2**64 - 1):
+        ds.set_epoch(epoch)
+        assert ds.epoch == int(epoch) and ds[0]["epoch"] == int(epoch)
+    with pytest.raises(saqa.SaqaError, match="epoch 18446744073709551616: over the largest whole number"):
+        ds.set_epoch(2**64)
+    assert ds.epoch == 2**64 - 1
+
+
+def test_batch_size_set_after_construction_is_checked_too(db):
+    ds = make(db)
+    refused = [(-3, "batch_size -3: expected a whole number >= 0"), (0, "batch_size 0: expected a whole number >= 1"),
+               (2.5, "batch_size 2.5: expected a whole number >= 0, not float"), (True, "not bool")]
+    for value, message in refused:
+        with pytest.raises(saqa.SaqaError, match=message):
+            ds.batch_size = value
+    ds.batch_size = np.int64(4)
+    assert ds.batch_size == 4 and type(ds.batch_size) is int
+
+
+def _collate_and_warnings(items):
+    # The warnings collate gives in the worker, handed back with the batch.
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        batch = saqa.torch.collate(items)
+    batch["warnings"] = [str(w.message) for w in caught]
+    return batch
+
+
+def test_a_dataloader_batch_size_other_than_the_datasets_warns(db):
+    """With the same batch size (and the epoch's short last batch) collate
+    warns of nothing; with another, every item still comes, and it warns."""
+    one = make(db)
+    epoch = sorted(one[i]["id"] for i in range(len(one)))
+    for size, loader_size, warned in ((6, 6, False), (4, 6, True), (4, 2, True)):
+        batches = list(DataLoader(make(db, batch_size=size), batch_size=loader_size, num_workers=1,
+                                  collate_fn=_collate_and_warnings))
+        assert sorted(id for batch in batches for id in batch["id"]) == epoch
+        said = [w for batch in batches for w in batch["warnings"]]
+        assert bool(said) == warned, (size, loader_size, said)
+        assert all(f"TorchDataset(batch_size={size}): give the dataset the DataLoader's batch size" in w for w in said)
 
 
 def test_a_saqa_error_pickles_as_itself():
