@@ -55,6 +55,17 @@ def _whole_or_none(name: str, value: Any) -> int | None:
     return None if value is None else _whole(name, value)
 
 
+def _index(index: Any, n: int) -> int:
+    """Item `index` of `n` as Python sequences take it (from the end when
+    negative), or an IndexError; an int or numpy integer, never a str or float."""
+    i = operator.index(index)
+    if i < 0:
+        i += n
+    if not 0 <= i < n:
+        raise IndexError(f"index {index} out of range for {n} items")
+    return i
+
+
 def _flag(name: str, value: Any) -> bool:
     """True or False (a bool or numpy bool), never another value made one:
     `blind="false"` would be a blind run."""
@@ -291,13 +302,7 @@ class SaqaDataset:
         self.epoch = _whole("epoch", epoch)
 
     def _index(self, index: int) -> int:
-        n = len(self)
-        i = operator.index(index)  # an int (or numpy integer), never a str or float
-        if i < 0:
-            i += n
-        if not 0 <= i < n:
-            raise IndexError(f"index {index} out of range for {n} items")
-        return i
+        return _index(index, len(self))
 
     def get(self, epoch: int, index: int) -> dict:
         """Item `index` of `epoch`."""

@@ -56,7 +56,7 @@ import torch.utils.data
 from multiprocessing.reduction import ForkingPickler
 from torch.multiprocessing import reductions
 
-from . import SaqaDataset as _Native, SaqaError, Source, _flag, _whole, _whole_or_none
+from . import SaqaDataset as _Native, SaqaError, Source, _flag, _index, _whole, _whole_or_none
 from ._fusion import (  # noqa: F401  (the fusion model, exported here)
     BevEncoder,
     GradualFusionQFormer,
@@ -194,11 +194,13 @@ class TorchDataset(torch.utils.data.IterableDataset):
             while items:  # hold no item once it is handed on (its segment is free when the batch is)
                 yield items.pop()
 
+    # Indices count this dataset's items: with `even`, fewer than the rank's own.
     def __getitem__(self, index: int) -> dict:
-        return self.dataset.get(self.epoch, index)
+        return self.dataset.get(self.epoch, _index(index, len(self)))
 
     def __getitems__(self, indices) -> list[dict]:
-        return self._batch(self.epoch, indices)
+        n = len(self)
+        return self._batch(self.epoch, [_index(i, n) for i in indices])
 
     def _batch(self, epoch: int, indices) -> list[dict]:
         # In a DataLoader worker the batch is decoded straight into a

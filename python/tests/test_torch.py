@@ -621,6 +621,19 @@ def test_even_ranks_have_equal_lengths(db):
     assert len(a) == len(b) == a.dataset.total_slots // 3
 
 
+def test_an_even_ranks_indices_count_its_own_items(db):
+    """With `even` a rank has fewer items than its own part (13 of 14 here):
+    ds[-1] is its last item and ds[len(ds)] is out of range, as for a list."""
+    ds = make(db, rank=0, world_size=3, even=True)
+    assert len(ds) == 13 and len(ds.dataset) == 14
+    assert ds[-1]["id"] == ds[12]["id"] and [it["id"] for it in ds.__getitems__([-1, 0])] == [ds[12]["id"], ds[0]["id"]]
+    for index in (13, -14):
+        with pytest.raises(IndexError, match=f"index {index} out of range for 13 items"):
+            ds[index]
+        with pytest.raises(IndexError, match=f"index {index} out of range for 13 items"):
+            ds.__getitems__([0, index])
+
+
 SCRIPT = """
 import json, sys
 import torch.distributed as dist
