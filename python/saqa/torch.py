@@ -38,7 +38,7 @@ and the gate "per_head", "single" or "open"), `GroundingNet` (the model
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import gc
 import math
@@ -168,7 +168,7 @@ class TorchDataset(torch.utils.data.IterableDataset):
             return self.dataset.total_slots // self.world_size
         return len(self.dataset)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[dict]:
         epoch, n = self.epoch, len(self)
         worker = torch.utils.data.get_worker_info()
         if worker is None:
