@@ -172,20 +172,17 @@ class TorchDataset(torch.utils.data.IterableDataset):
         epoch, n = self.epoch, len(self)
         worker = torch.utils.data.get_worker_info()
         if worker is None:
-            if self.batch_size is None:
-                for index in range(n):
-                    yield self.dataset.get(epoch, index)
-                return
             first, step = 0, 1
+        elif self.batch_size is None:
+            raise SaqaError(
+                "saqa.torch.TorchDataset in DataLoader workers needs batch_size=, the DataLoader's "
+                "batch size: each worker serves whole batches in turn, so that the batches are the "
+                "epoch's in order whatever num_workers is"
+            )
         else:
-            if self.batch_size is None:
-                raise SaqaError(
-                    "saqa.torch.TorchDataset in DataLoader workers needs batch_size=, the DataLoader's "
-                    "batch size: each worker serves whole batches in turn, so that the batches are the "
-                    "epoch's in order whatever num_workers is"
-                )
             first, step = worker.id, worker.num_workers
-        size, batches = self.batch_size, -(-n // self.batch_size)
+        size = self.batch_size or 1  # the main process decodes one item at a time without it
+        batches = -(-n // size)
         self._served_last = False
         for batch in range(first, batches, step):
             items = self._batch(epoch, range(batch * size, min(n, (batch + 1) * size)))

@@ -40,6 +40,11 @@ def make(db, **kw):
     return saqa.torch.TorchDataset(db, "train", seed=2, image_size=SIZE, **{**EPOCH, **kw})
 
 
+def ids_of(ds):
+    """The ids of a dataset's items by index: its epoch in order."""
+    return [ds[i]["id"] for i in range(len(ds))]
+
+
 def run_epochs(db, workers, context):
     ds = make(db, batch_size=3)  # 14 batches, the last of one item
     dl = DataLoader(
@@ -83,7 +88,8 @@ def test_workers_give_the_same_batches_as_the_main_process(db, workers, context,
     # Persistent workers saw set_epoch: epoch 1 is epoch 1's items, not epoch 0's again.
     assert got[0][0] != got[1][0]
     native = saqa.SaqaDataset(db, "train", seed=2, image_size=SIZE, **EPOCH)
-    assert got[1][0] == [native.get(1, i)["id"] for i in range(len(native))]
+    native.set_epoch(1)
+    assert got[1][0] == ids_of(native)
 
 
 def _decoded_into_shared_memory(items):
@@ -517,7 +523,7 @@ def test_the_dataloader_itself_refuses_a_distributed_sampler_shuffle_or_batch_sa
             DataLoader(ds, **kw)
     # Iterating is this rank's epoch in order, as indexing it is.
     ids = [id for batch in DataLoader(ds, batch_size=2, collate_fn=saqa.torch.collate) for id in batch["id"]]
-    assert ids == [ds[i]["id"] for i in range(len(ds))] and len(ids) == len(ds) == 20
+    assert ids == ids_of(ds) and len(ids) == len(ds) == 20
     # A map-style part of one's own (torch's Subset) takes a sampler.
     part = torch.utils.data.Subset(ds, range(4))
     got = [id for batch in DataLoader(part, batch_size=2, sampler=[3, 2, 1, 0], collate_fn=saqa.torch.collate) for id in batch["id"]]
@@ -532,7 +538,7 @@ def test_workers_give_the_epoch_in_order_for_any_batch_size(db, workers):
     dl = DataLoader(ds, batch_size=6, num_workers=workers, collate_fn=saqa.torch.collate)
     batches = [batch["id"] for batch in dl]
     assert [len(b) for b in batches] == [6] * 6 + [4]
-    assert sum(batches, []) == [ds[i]["id"] for i in range(len(ds))]
+    assert sum(batches, []) == ids_of(ds)
     assert len(dl) == 7
 
 
@@ -545,8 +551,7 @@ def test_workers_need_the_dataloaders_batch_size(db):
         make(db, batch_size=0)
     # The main process needs none: the items come one by one, in order.
     ids = [id for batch in DataLoader(make(db), batch_size=4, collate_fn=saqa.torch.collate) for id in batch["id"]]
-    one = make(db)
-    assert ids == [one[i]["id"] for i in range(len(one))]
+    assert ids == ids_of(make(db))
 
 
 @pytest.mark.parametrize("copy_of", [copy.deepcopy, lambda ds: pickle.loads(pickle.dumps(ds))], ids=["deepcopy", "pickle"])
@@ -596,8 +601,7 @@ def _collate_and_warnings(items):
 def test_a_dataloader_batch_size_other_than_the_datasets_warns(db):
     """With the same batch size (and the epoch's short last batch) collate
     warns of nothing; with another, every item still comes, and it warns."""
-    one = make(db)
-    epoch = sorted(one[i]["id"] for i in range(len(one)))
+    epoch = sorted(ids_of(make(db)))
     for size, loader_size, warned in ((6, 6, False), (4, 6, True), (4, 2, True)):
         batches = list(DataLoader(make(db, batch_size=size), batch_size=loader_size, num_workers=1,
                                   collate_fn=_collate_and_warnings))
